@@ -1,1 +1,31 @@
-//! placeholder
+//! Every type that crosses a process boundary in FuzzyLight edge, its wire encoding, and the
+//! deterministic sensing matrix of the sensor–controller handshake.
+//!
+//! Terminology:
+//! - **intersection**: a signalised junction, identified by [`IntersectionId`] (its index in the
+//!   scenario's signal order) and named in its [`SensorLayout`].
+//! - **entering lane** / **exiting lane**: the 12 lanes flowing into / out of an intersection, in
+//!   the order W, E, N, S approach × lane 0 (left), 1 (through), 2 (right). A [`LaneIndex`]
+//!   0..12 is an entering lane, 12..24 an exiting lane.
+//! - **detection**: one vehicle seen by the detector: lane, distance to the stop line, speed.
+//! - **X**: the sparse vehicle matrix (n entering lanes × m cells); **y = A·X** the measurement.
+//! - **epoch**: one handshake's lifetime; every measurement carries its epoch and the
+//!   fingerprint of A, so a receiver can reject data made with another matrix.
+//! - **features**: the per-lane values the non-learning baselines read (waiting and running
+//!   counts, pressures), computed by the sensor and sent over the same link as y.
+//!
+//! Nothing here does IO. Encoding is postcard behind a one-byte protocol version
+//! ([`codec`]); decoding never panics.
+
+pub mod codec;
+pub mod ids;
+pub mod layout;
+pub mod matrix;
+pub mod messages;
+
+pub use codec::{DecodeError, MAX_MESSAGE_BYTES, PROTOCOL_VERSION, decode, encode};
+pub use ids::{IntersectionId, LaneIndex, PhaseIndex, Seconds};
+pub use layout::{LaneGeometry, SensorLayout};
+pub use messages::{
+    Detection, Detections, Features, Header, Measurement, Message, PhaseRequest, SignalStatus,
+};

@@ -1,1 +1,3 @@
-//! placeholder
+//! placeholder crate root (lead owns it)
+pub mod features;
+pub mod sparse;
