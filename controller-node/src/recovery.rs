@@ -1,1 +1,466 @@
-//! placeholder
+//! Compressed-sensing recovery of the vehicle matrix X from a noisy measurement y' = A·X + η,
+//! and its defuzzification `X_defuzi = round(max(X̂, 0))` (METHOD.md, Stage 1).
+//!
+//! Three decoders share one contract ([`Recovery`]): given A (per epoch) and y' (z × m,
+//! row-major), return X̂ (n × m, row-major), column by column — column j of X (one cell
+//! position across all lanes) from column j of y'.
+//!
+//! - [`Method::Bpdn`]: basis pursuit denoising with clarabel, `min Σx s.t. ‖y_j − A x‖₂ ≤ δ,
+//!   x ≥ 0`, the reference ([`bpdn`]).
+//! - [`Method::Fista`]: non-negative LASSO by FISTA, `½‖Ax − y_j‖² + λ Σx, x ≥ 0`, the fast
+//!   default, validated against BPDN in the tests ([`fista`]).
+//! - [`Method::LeastSquares`]: the minimum-norm least-squares solution `A⁺ y_j`, the
+//!   comparison that shows what compressed sensing adds ([`least_squares`]).
+//!
+//! Inputs are validated before any solve: the measurement's intersection, epoch, fingerprint
+//! and shape must match A, and every value must be finite and at most
+//! [`RecoveryConfig::max_abs_value`] in magnitude; otherwise a typed [`RecoveryError`] comes
+//! back, never a panic or a decision built on garbage.
+//!
+//! All arithmetic on the decision path is plain `f64` loops in a fixed order (no BLAS, no
+//! runtime CPU dispatch), so FISTA and least squares give the same bits on every machine;
+//! clarabel is deterministic on one build.
+
+pub mod bpdn;
+pub mod fista;
+pub mod least_squares;
+#[cfg(test)]
+mod tests;
+
+use fuzzylight_proto::{IntersectionId, Measurement, NoiseModel, SensingMatrix};
+use serde::{Deserialize, Serialize};
+
+pub use bpdn::{Bpdn, BpdnConfig};
+pub use fista::{Fista, FistaConfig};
+pub use least_squares::LeastSquares;
+
+/// Which decoder to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// BPDN with clarabel (the reference).
+    Bpdn,
+    /// Non-negative LASSO by FISTA (the default: same decisions, ~40× faster).
+    #[default]
+    Fista,
+    /// Minimum-norm least squares (no sparsity, no sign constraint).
+    LeastSquares,
+}
+
+/// Recovery configuration of one controller.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecoveryConfig {
+    /// The decoder.
+    pub method: Method,
+    /// The noise the link is assumed to add to y (sets BPDN's δ and FISTA's λ).
+    pub noise: NoiseModel,
+    /// BPDN settings.
+    pub bpdn: BpdnConfig,
+    /// FISTA settings (also BPDN's fallback).
+    pub fista: FistaConfig,
+    /// Largest |y| accepted; a larger value is rejected as implausible (|A·X| is a few
+    /// hundred at most for real queues).
+    pub max_abs_value: f64,
+}
+
+impl Default for RecoveryConfig {
+    fn default() -> Self {
+        Self {
+            method: Method::default(),
+            noise: NoiseModel::None,
+            bpdn: BpdnConfig::default(),
+            fista: FistaConfig::default(),
+            max_abs_value: 1e6,
+        }
+    }
+}
+
+/// Why a decoder could not be built or a measurement could not be recovered.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RecoveryError {
+    /// A configuration value is out of range.
+    #[error("recovery config: {what} = {value} is out of range ({expected})")]
+    BadConfig {
+        /// Which field.
+        what: &'static str,
+        /// The value.
+        value: f64,
+        /// What is accepted.
+        expected: &'static str,
+    },
+    /// A is unusable for this decoder (e.g. its Gram matrix has no positive eigenvalue).
+    #[error("{intersection}: sensing matrix (epoch {epoch}) unusable: {reason}")]
+    BadMatrix {
+        /// The intersection.
+        intersection: IntersectionId,
+        /// A's epoch.
+        epoch: u32,
+        /// What went wrong.
+        reason: String,
+    },
+    /// The measurement is about another intersection.
+    #[error("{expected}: measurement is about {found}")]
+    WrongIntersection {
+        /// This decoder's intersection.
+        expected: IntersectionId,
+        /// The message's intersection.
+        found: IntersectionId,
+    },
+    /// The measurement belongs to another epoch.
+    #[error("{intersection}: measurement seq {seq} is from epoch {found}, expected {expected}")]
+    WrongEpoch {
+        /// The intersection.
+        intersection: IntersectionId,
+        /// The message's sequence number.
+        seq: u64,
+        /// The message's epoch.
+        found: u32,
+        /// A's epoch.
+        expected: u32,
+    },
+    /// The measurement was made with another matrix.
+    #[error("{intersection}: measurement seq {seq} was made with another sensing matrix")]
+    WrongFingerprint {
+        /// The intersection.
+        intersection: IntersectionId,
+        /// The message's sequence number.
+        seq: u64,
+    },
+    /// The shape does not match A and the cells per lane.
+    #[error(
+        "{intersection}: measurement is {z} x {m} with {len} values, expected {expected_z} x {expected_m}"
+    )]
+    WrongShape {
+        /// The intersection.
+        intersection: IntersectionId,
+        /// Rows claimed.
+        z: usize,
+        /// Columns claimed.
+        m: usize,
+        /// Values present.
+        len: usize,
+        /// Rows of A.
+        expected_z: usize,
+        /// Cells per lane of the spec.
+        expected_m: usize,
+    },
+    /// A value is NaN, infinite or implausibly large.
+    #[error("{intersection}: measurement value #{index} = {value} is not finite or exceeds {max}")]
+    BadValue {
+        /// The intersection.
+        intersection: IntersectionId,
+        /// Its row-major index.
+        index: usize,
+        /// The value.
+        value: f32,
+        /// The magnitude limit.
+        max: f64,
+    },
+}
+
+/// The recovered matrix X̂ (lanes × cells, row-major `f64`), before defuzzification.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecoveredMatrix {
+    lanes: usize,
+    cells: usize,
+    values: Vec<f64>,
+}
+
+impl RecoveredMatrix {
+    /// A matrix from row-major values; `None` if the length does not match.
+    pub fn from_values(lanes: usize, cells: usize, values: Vec<f64>) -> Option<Self> {
+        (lanes.checked_mul(cells) == Some(values.len())).then_some(Self { lanes, cells, values })
+    }
+
+    /// Rows (n lanes).
+    pub fn lanes(&self) -> usize {
+        self.lanes
+    }
+
+    /// Columns (m cells).
+    pub fn cells(&self) -> usize {
+        self.cells
+    }
+
+    /// `X̂[lane, cell]`.
+    pub fn get(&self, lane: usize, cell: usize) -> Option<f64> {
+        (lane < self.lanes && cell < self.cells).then(|| self.values[lane * self.cells + cell])
+    }
+
+    /// All values, row-major.
+    pub fn values(&self) -> &[f64] {
+        &self.values
+    }
+
+    /// `X_defuzi = round(max(X̂, 0))` (half away from zero; saturating at `u32::MAX`).
+    pub fn defuzzify(&self) -> CountMatrix {
+        CountMatrix { lanes: self.lanes, cells: self.cells, counts: self.values.iter().map(|&v| defuzzify_value(v)).collect() }
+    }
+}
+
+/// `round(max(v, 0))` as a count (NaN maps to 0; decoders never produce one).
+pub fn defuzzify_value(v: f64) -> u32 {
+    // `as` saturates and maps NaN to 0.
+    v.max(0.0).round() as u32
+}
+
+/// The defuzzified vehicle matrix X_defuzi: lanes × cells counts, row-major. This is what the
+/// phase rule, the Stage 2 state and the reward read.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CountMatrix {
+    lanes: usize,
+    cells: usize,
+    counts: Vec<u32>,
+}
+
+impl CountMatrix {
+    /// A matrix from row-major counts; `None` if the length does not match.
+    pub fn from_counts(lanes: usize, cells: usize, counts: Vec<u32>) -> Option<Self> {
+        (lanes.checked_mul(cells) == Some(counts.len())).then_some(Self { lanes, cells, counts })
+    }
+
+    /// Rows (n lanes).
+    pub fn lanes(&self) -> usize {
+        self.lanes
+    }
+
+    /// Columns (m cells).
+    pub fn cells(&self) -> usize {
+        self.cells
+    }
+
+    /// `X[lane, cell]`.
+    pub fn get(&self, lane: usize, cell: usize) -> Option<u32> {
+        (lane < self.lanes && cell < self.cells).then(|| self.counts[lane * self.cells + cell])
+    }
+
+    /// Row `lane`.
+    pub fn lane(&self, lane: usize) -> Option<&[u32]> {
+        self.counts.get(lane * self.cells..(lane + 1) * self.cells)
+    }
+
+    /// All counts, row-major.
+    pub fn counts(&self) -> &[u32] {
+        &self.counts
+    }
+}
+
+/// What happened while recovering one measurement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct RecoveryStats {
+    /// Measurements recovered.
+    pub measurements: u64,
+    /// Columns solved.
+    pub columns: u64,
+    /// BPDN re-solves with a larger δ (infeasible or failed solves).
+    pub bpdn_retries: u64,
+    /// BPDN columns that fell back to the FISTA estimate after all retries.
+    pub bpdn_fallbacks: u64,
+    /// FISTA solves that hit the iteration limit before the tolerance.
+    pub fista_unconverged: u64,
+}
+
+impl RecoveryStats {
+    fn add(&mut self, other: &RecoveryStats) {
+        self.measurements += other.measurements;
+        self.columns += other.columns;
+        self.bpdn_retries += other.bpdn_retries;
+        self.bpdn_fallbacks += other.bpdn_fallbacks;
+        self.fista_unconverged += other.fista_unconverged;
+    }
+}
+
+/// The result of one recovery.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recovered {
+    /// X̂.
+    pub x_hat: RecoveredMatrix,
+    /// X_defuzi = round(max(X̂, 0)).
+    pub x_defuzi: CountMatrix,
+    /// What this recovery needed (retries, fallbacks).
+    pub stats: RecoveryStats,
+}
+
+/// A per-column decoder: the contract every method implements.
+///
+/// `solve_column` receives one column `y_j` (length z, finite, validated) and writes `x̂_j`
+/// (length n) into `out`; it must always write finite values and never panic, and it
+/// records retries and fallbacks in `stats`.
+pub trait ColumnDecoder {
+    /// Recovers one column.
+    fn solve_column(&mut self, y: &[f64], out: &mut [f64], stats: &mut RecoveryStats);
+}
+
+#[derive(Debug)]
+enum Solver {
+    Bpdn(Box<Bpdn>),
+    Fista(Fista),
+    LeastSquares(LeastSquares),
+}
+
+impl Solver {
+    fn column(&mut self) -> &mut dyn ColumnDecoder {
+        match self {
+            Self::Bpdn(s) => s.as_mut(),
+            Self::Fista(s) => s,
+            Self::LeastSquares(s) => s,
+        }
+    }
+}
+
+/// The recovery of one intersection for one epoch: A's per-epoch precomputation and the
+/// chosen decoder. Build a new one when the epoch rotates.
+#[derive(Debug)]
+pub struct Recovery {
+    intersection: IntersectionId,
+    epoch: u32,
+    fingerprint: [u8; 32],
+    z: usize,
+    n: usize,
+    m: usize,
+    max_abs_value: f64,
+    solver: Solver,
+    totals: RecoveryStats,
+}
+
+/// A's entries as `f64`, row-major z × n (exact: every `f32` is an `f64`).
+pub(crate) fn a_f64(a: &SensingMatrix) -> Vec<f64> {
+    a.entries().iter().map(|&v| f64::from(v)).collect()
+}
+
+impl Recovery {
+    /// Precomputes what the method needs from A (once per epoch).
+    pub fn new(intersection: IntersectionId, a: &SensingMatrix, cfg: &RecoveryConfig) -> Result<Self, RecoveryError> {
+        if !(cfg.max_abs_value.is_finite() && cfg.max_abs_value > 0.0) {
+            return Err(RecoveryError::BadConfig { what: "max_abs_value", value: cfg.max_abs_value, expected: "finite and > 0" });
+        }
+        let y_std = cfg.noise.y_std();
+        if !(y_std.is_finite() && y_std >= 0.0) {
+            return Err(RecoveryError::BadConfig { what: "noise scale", value: y_std, expected: "finite and >= 0" });
+        }
+        let bad_matrix = |reason: String| RecoveryError::BadMatrix { intersection, epoch: a.spec().epoch, reason };
+        let solver = match cfg.method {
+            Method::Bpdn => Solver::Bpdn(Box::new(Bpdn::new(a, &cfg.bpdn, &cfg.fista, y_std).map_err(|e| e.into_error(bad_matrix))?)),
+            Method::Fista => Solver::Fista(Fista::new(a, &cfg.fista, y_std).map_err(|e| e.into_error(bad_matrix))?),
+            Method::LeastSquares => Solver::LeastSquares(LeastSquares::new(a).map_err(bad_matrix)?),
+        };
+        Ok(Self {
+            intersection,
+            epoch: a.spec().epoch,
+            fingerprint: a.fingerprint(),
+            z: a.rows(),
+            n: a.cols(),
+            m: usize::from(a.spec().m),
+            max_abs_value: cfg.max_abs_value,
+            solver,
+            totals: RecoveryStats::default(),
+        })
+    }
+
+    /// Recovers X from a received measurement after checking intersection, epoch, fingerprint,
+    /// shape and values.
+    pub fn recover(&mut self, msg: &Measurement) -> Result<Recovered, RecoveryError> {
+        let h = &msg.header;
+        if h.intersection != self.intersection {
+            return Err(RecoveryError::WrongIntersection { expected: self.intersection, found: h.intersection });
+        }
+        if h.epoch != self.epoch {
+            return Err(RecoveryError::WrongEpoch { intersection: self.intersection, seq: h.seq, found: h.epoch, expected: self.epoch });
+        }
+        if msg.fingerprint != self.fingerprint {
+            return Err(RecoveryError::WrongFingerprint { intersection: self.intersection, seq: h.seq });
+        }
+        self.check_shape(usize::from(msg.z), usize::from(msg.m), msg.values.len())?;
+        self.recover_values(&msg.values)
+    }
+
+    fn check_shape(&self, z: usize, m: usize, len: usize) -> Result<(), RecoveryError> {
+        if z != self.z || m != self.m || len != self.z * self.m {
+            return Err(RecoveryError::WrongShape {
+                intersection: self.intersection,
+                z,
+                m,
+                len,
+                expected_z: self.z,
+                expected_m: self.m,
+            });
+        }
+        Ok(())
+    }
+
+    /// Recovers X from raw y values (z × m row-major) after checking length and values.
+    pub fn recover_values(&mut self, values: &[f32]) -> Result<Recovered, RecoveryError> {
+        self.check_shape(self.z, self.m, values.len())?;
+        if let Some((index, &value)) =
+            values.iter().enumerate().find(|(_, v)| !(v.is_finite() && f64::from(v.abs()) <= self.max_abs_value))
+        {
+            return Err(RecoveryError::BadValue { intersection: self.intersection, index, value, max: self.max_abs_value });
+        }
+        let (z, n, m) = (self.z, self.n, self.m);
+        let mut stats = RecoveryStats { measurements: 1, ..RecoveryStats::default() };
+        let mut x = vec![0.0; n * m];
+        let mut y_col = vec![0.0; z];
+        let mut x_col = vec![0.0; n];
+        let solver = self.solver.column();
+        for j in 0..m {
+            for (r, y) in y_col.iter_mut().enumerate() {
+                *y = f64::from(values[r * m + j]);
+            }
+            solver.solve_column(&y_col, &mut x_col, &mut stats);
+            stats.columns += 1;
+            for (l, &v) in x_col.iter().enumerate() {
+                // The decoders guarantee finite output; keep the guarantee local anyway.
+                x[l * m + j] = if v.is_finite() { v } else { 0.0 };
+            }
+        }
+        self.totals.add(&stats);
+        let x_hat = RecoveredMatrix { lanes: n, cells: m, values: x };
+        let x_defuzi = x_hat.defuzzify();
+        Ok(Recovered { x_hat, x_defuzi, stats })
+    }
+
+    /// Counters since this recovery was built.
+    pub fn totals(&self) -> RecoveryStats {
+        self.totals
+    }
+
+    /// The epoch of A.
+    pub fn epoch(&self) -> u32 {
+        self.epoch
+    }
+}
+
+/// A setup failure of a decoder, turned into a [`RecoveryError`] with context by [`Recovery`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum SetupError {
+    /// A config field out of range.
+    Config {
+        /// Which field.
+        what: &'static str,
+        /// The value.
+        value: f64,
+        /// What is accepted.
+        expected: &'static str,
+    },
+    /// A is unusable.
+    Matrix(String),
+}
+
+impl SetupError {
+    fn into_error(self, matrix: impl FnOnce(String) -> RecoveryError) -> RecoveryError {
+        match self {
+            Self::Config { what, value, expected } => RecoveryError::BadConfig { what, value, expected },
+            Self::Matrix(reason) => matrix(reason),
+        }
+    }
+}
+
+impl std::fmt::Display for SetupError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Config { what, value, expected } => write!(f, "{what} = {value} ({expected})"),
+            Self::Matrix(r) => f.write_str(r),
+        }
+    }
+}

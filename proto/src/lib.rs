@@ -20,12 +20,18 @@
 pub mod codec;
 pub mod ids;
 pub mod layout;
+pub mod lockstep;
 pub mod matrix;
 pub mod messages;
+pub mod noise;
+pub mod topics;
 
 pub use codec::{DecodeError, MAX_MESSAGE_BYTES, PROTOCOL_VERSION, decode, encode};
 pub use ids::{IntersectionId, LaneIndex, PhaseIndex, Seconds};
 pub use layout::{LaneGeometry, SensorLayout};
+pub use matrix::{MatrixError, MatrixSpec, SensingMatrix};
+pub use noise::{NoiseModel, NoiseParseError};
 pub use messages::{
-    Detection, Detections, Features, Header, Measurement, Message, PhaseRequest, SignalStatus,
+    Detection, Detections, Features, HandshakeReply, HandshakeRequest, Header, Measurement,
+    Message, PhaseRequest, SignalStatus,
 };

@@ -59,13 +59,13 @@ pub struct Features {
     /// Header.
     pub header: Header,
     /// Waiting vehicles (speed < 0.1 m/s) per entering lane.
-    pub waiting: Vec<f32>,
+    pub waiting: Vec<f64>,
     /// Effective running vehicles per entering lane (Advanced-MP's D).
-    pub running: Vec<f32>,
+    pub running: Vec<f64>,
     /// MaxPressure's per-lane pressure: waiting minus the downstream sum.
-    pub pressure: Vec<f32>,
+    pub pressure: Vec<f64>,
     /// Efficient-MP's per-lane pressure: waiting minus the downstream mean.
-    pub efficient_pressure: Vec<f32>,
+    pub efficient_pressure: Vec<f64>,
 }
 
 /// A controller's request to the signal of its intersection.

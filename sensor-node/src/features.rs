@@ -1,1 +1,151 @@
-//! placeholder
+//! The per-lane features the non-learning baselines read, computed from detections the way the
+//! reference protocol defines them (CITYFLOW_MODEL.md, "Reference protocol"): waiting counts,
+//! MaxPressure and Efficient-MP pressures, and Advanced-MP's effective running vehicles.
+
+use fuzzylight_proto::{Detection, Features, Header, SensorLayout};
+use serde::{Deserialize, Serialize};
+
+/// How features are computed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FeatureConfig {
+    /// A vehicle is waiting when its speed is strictly below this (m/s).
+    pub waiting_speed: f64,
+    /// Advanced-MP's running range: a vehicle counts when its distance along the lane is at
+    /// least `road_length − running_range` (the reference code measures from the untrimmed road
+    /// length, so this is 152 m from the stop line on boundary approaches and 137 m on
+    /// interior ones with the default 167 m).
+    pub running_range: f64,
+    /// Advanced-MP's running count leaves out vehicles at or below this speed (m/s).
+    pub running_speed: f64,
+}
+
+impl Default for FeatureConfig {
+    fn default() -> Self {
+        Self { waiting_speed: 0.1, running_range: 167.0, running_speed: 0.1 }
+    }
+}
+
+/// Computes the features of one intersection from its detections.
+///
+/// Detections on lanes outside the layout or with non-finite values are ignored (a detector
+/// glitch must not sink the decision); the layout must be [`SensorLayout::validate`]d.
+pub fn compute_features(
+    header: Header,
+    detections: &[Detection],
+    layout: &SensorLayout,
+    cfg: &FeatureConfig,
+) -> Features {
+    let lanes = SensorLayout::LANES;
+    let mut waiting_in = vec![0u32; lanes];
+    let mut waiting_out = vec![0u32; lanes];
+    let mut running = vec![0u32; lanes];
+    for d in detections {
+        if !d.to_stop_line.is_finite() || !d.speed.is_finite() {
+            continue;
+        }
+        let lane = usize::from(d.lane.0);
+        if lane < lanes {
+            if d.speed < cfg.waiting_speed {
+                waiting_in[lane] += 1;
+            }
+            let geometry = &layout.entering[lane];
+            let along = geometry.length - d.to_stop_line;
+            if along >= geometry.road_length - cfg.running_range && d.speed > cfg.running_speed {
+                running[lane] += 1;
+            }
+        } else if lane < 2 * lanes && d.speed < cfg.waiting_speed {
+            waiting_out[lane - lanes] += 1;
+        }
+    }
+    let mut pressure = Vec::with_capacity(lanes);
+    let mut efficient = Vec::with_capacity(lanes);
+    for (lane, down) in layout.downstream.iter().enumerate() {
+        let downstream: u32 = down.iter().map(|&k| waiting_out[usize::from(k)]).sum();
+        let own = f64::from(waiting_in[lane]);
+        pressure.push(own - f64::from(downstream));
+        efficient.push(own - f64::from(downstream) / down.len() as f64);
+    }
+    Features {
+        header,
+        waiting: waiting_in.iter().map(|&w| f64::from(w)).collect(),
+        running: running.iter().map(|&r| f64::from(r)).collect(),
+        pressure,
+        efficient_pressure: efficient,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fuzzylight_proto::{IntersectionId, LaneGeometry, LaneIndex, Seconds};
+
+    fn layout() -> SensorLayout {
+        let lane = |i: usize, road_length: f64| LaneGeometry {
+            lane_id: format!("lane_{i}"),
+            length: road_length - 15.0,
+            road_length,
+        };
+        SensorLayout {
+            name: "intersection_1_1".into(),
+            entering: (0..12).map(|i| lane(i, 400.0)).collect(),
+            exiting: (0..12).map(|i| lane(i + 12, 800.0)).collect(),
+            downstream: (0..12).map(|i| {
+                let r = ((i / 3 + 1) % 4 * 3) as u8;
+                [r, r + 1, r + 2]
+            }).collect(),
+            phase_lanes: SensorLayout::BENCHMARK_PHASE_LANES.to_vec(),
+        }
+    }
+
+    fn header() -> Header {
+        Header { intersection: IntersectionId(0), seq: 0, sim_time: Seconds(0.0), epoch: 0 }
+    }
+
+    fn det(lane: u8, to_stop_line: f64, speed: f64) -> Detection {
+        Detection { lane: LaneIndex(lane), to_stop_line, speed }
+    }
+
+    #[test]
+    fn waiting_and_pressures_follow_the_reference_definitions() {
+        let l = layout();
+        l.validate().unwrap();
+        // lane 1 (W through) leads to exiting lanes 3..6; put 2 waiting there and 3 at lane 1.
+        let dets = vec![
+            det(1, 0.5, 0.0),
+            det(1, 8.0, 0.05),
+            det(1, 16.0, 0.09),
+            det(1, 40.0, 5.0),  // moving: not waiting
+            det(1, 60.0, 0.1),  // exactly 0.1: not waiting (strict)
+            det(15, 300.0, 0.0),
+            det(16, 200.0, 0.0),
+        ];
+        let f = compute_features(header(), &dets, &l, &FeatureConfig::default());
+        assert_eq!(f.waiting[1], 3.0);
+        assert_eq!(f.pressure[1], 1.0);
+        assert!((f.efficient_pressure[1] - (3.0 - 2.0 / 3.0)).abs() < 1e-6);
+        assert_eq!(f.waiting.iter().sum::<f64>(), 3.0);
+    }
+
+    #[test]
+    fn running_range_is_measured_from_the_untrimmed_road_length() {
+        let l = layout();
+        // length 385, road 400: range starts at x = 233, i.e. 152 m from the stop line.
+        let dets = vec![
+            det(0, 151.9, 5.0), // inside
+            det(0, 152.1, 5.0), // outside
+            det(0, 10.0, 0.1),  // inside but not running (speed <= 0.1)
+            det(0, 10.0, 0.11), // inside and running
+        ];
+        let f = compute_features(header(), &dets, &l, &FeatureConfig::default());
+        assert_eq!(f.running[0], 2.0);
+    }
+
+    #[test]
+    fn garbage_detections_are_ignored() {
+        let l = layout();
+        let dets = vec![det(200, 1.0, 0.0), det(0, f64::NAN, 0.0), det(0, 1.0, f64::INFINITY)];
+        let f = compute_features(header(), &dets, &l, &FeatureConfig::default());
+        assert!(f.waiting.iter().chain(&f.running).chain(&f.pressure).all(|&v| v == 0.0));
+    }
+}

@@ -1,2 +1,47 @@
-//! placeholder: the engine helper owns this file (see the task prompt); `scenario` is owned separately.
+//! A CityFlow-compatible microscopic traffic simulator (lane change off): roadnet and flow loading, dynamics, signals with clearance, metrics.
+//!
+//! It ports CityFlow's engine (`/work/shared/docs/CITYFLOW_MODEL.md`) rule by rule, quirks
+//! included, so that runs reproduce the reference engine's traces and benchmark numbers.
+//!
+//! # Terminology
+//! - **drivable**: a lane or a lane link; vehicles move along drivables. Numbered lanes first,
+//!   then lane links.
+//! - **lane**: one lane of a road, `<roadId>_<index>`; index 0 is the innermost (leftmost).
+//! - **roadLink**: one movement (straight, left, right) from a road to a road at an
+//!   intersection; a phase turns roadLinks green.
+//! - **lane link**: a drivable of a roadLink from one lane to one lane, `<lane>_TO_<lane>`.
+//! - **cross**: the conflict point of two lane links of one intersection.
+//! - **signal**: a non-virtual intersection; its index is its rank among them in file order.
+//! - **phase**: an index into the roadnet's `lightphases`; phase 0 is the clearance phase.
+//! - **clearance**: phase 0 shown for `clearance_steps` between two greens.
+//! - **waiting buffer**: the queue of vehicles that have a route but have not entered their
+//!   first lane yet.
+//! - **log-ATT**: the benchmark's travel time, measured on entering lanes only (§1.13).
+//! - **engine ATT**: CityFlow's `get_average_travel_time`.
+//!
+//! The static map ([`roadnet::RoadNet`]) is built once; the mutable state lives in
+//! [`engine::Engine`]; [`World`] is the public face.
+pub mod config;
+pub mod cxx;
+pub mod engine;
+pub mod error;
+pub mod flow;
+pub mod geometry;
+pub mod layout;
+pub mod metrics;
+#[cfg(feature = "node")]
+pub mod node;
+pub mod observation;
+pub mod roadnet;
+pub mod route;
 pub mod scenario;
+pub mod signal;
+pub mod vehicle;
+pub mod world;
+
+pub use error::{LayoutError, LoadError, LoadErrorKind, SignalError};
+pub use layout::{IntersectionLayout, LaneInfo};
+pub use metrics::Metrics;
+pub use observation::{IntersectionObservation, LaneObservation, VehicleObservation};
+pub use signal::{SignalConfig, SignalState};
+pub use world::{GeometryReport, LaneGeometry, LinkGeometry, VehicleSnapshot, World, WorldOptions};

@@ -1,0 +1,341 @@
+//! Behavioural tests of the whole agent: seeding, acting, learning on toy problems, determinism.
+
+use std::path::PathBuf;
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::{Agent, DdpgConfig, NUM_LANES, NUM_PHASES, NUM_SEGMENTS, SegmentState, Transition};
+
+/// A state of small integer counts, like `X_defuzi` sums.
+pub(crate) fn random_state(seed: u64) -> SegmentState {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut s = [[0.0; NUM_SEGMENTS]; NUM_LANES];
+    for row in &mut s {
+        for c in row {
+            *c = rng.random_range(0..5u8) as f32;
+        }
+    }
+    s
+}
+
+/// `n` transitions with random states, phases and actions `a ~ U(0, 1)`, reward `r(s, a)`.
+pub(crate) fn toy_transitions(
+    n: usize,
+    seed: u64,
+    reward: impl Fn(&(SegmentState, usize), f32) -> f32,
+) -> Vec<Transition> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| {
+            let s = random_state(rng.random());
+            let phase = rng.random_range(0..NUM_PHASES);
+            let a: f32 = rng.random();
+            Transition {
+                s,
+                phase,
+                a,
+                r: reward(&(s, phase), a),
+                s_next: random_state(rng.random()),
+                phase_next: rng.random_range(0..NUM_PHASES),
+            }
+        })
+        .collect()
+}
+
+/// An empty directory of its own under the system's temp dir.
+pub(crate) fn scratch_dir(name: &str) -> PathBuf {
+    let dir =
+        std::env::temp_dir().join(format!("fuzzylight-duration-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn same_seed_same_weights_other_seed_other_weights() {
+    let a = Agent::new(DdpgConfig::default(), 1).unwrap();
+    let b = Agent::new(DdpgConfig::default(), 1).unwrap();
+    let c = Agent::new(DdpgConfig::default(), 2).unwrap();
+    let (wa, wc) = (a.all_weights(), c.all_weights());
+    assert_eq!(wa, b.all_weights());
+    for ((name, x), (_, y)) in wa.iter().zip(&wc) {
+        if !name.ends_with(".bias") {
+            assert_ne!(x, y, "{name} equal across seeds");
+        }
+    }
+    // Targets start as exact copies; actor and critic bodies are initialised independently.
+    assert_eq!(
+        a.actor.params.flat_values(),
+        a.target_actor.params.flat_values()
+    );
+    assert_eq!(
+        a.critic.params.flat_values(),
+        a.target_critic.params.flat_values()
+    );
+    let actor_embed = &a.actor.params.flat_values()[0];
+    let critic_embed = &a.critic.params.flat_values()[0];
+    assert_eq!(actor_embed.0, "nnfm.embed.weight");
+    assert_ne!(actor_embed.1, critic_embed.1);
+}
+
+#[test]
+fn act_gives_bounded_seconds_and_batch_agrees() {
+    let agent = Agent::new(DdpgConfig::default(), 5).unwrap();
+    let states: Vec<_> = (0..8).map(random_state).collect();
+    let phases: Vec<usize> = (0..8).map(|i| i % 4).collect();
+    let batch = agent.act_batch(&states, &phases, None);
+    assert_eq!(batch.len(), 8);
+    for ((s, &p), &(h_b, t_b)) in states.iter().zip(&phases).zip(&batch) {
+        let (h, t) = agent.act(s, p, None);
+        assert!(h > 0.0 && h < 1.0, "{h}");
+        assert_eq!(t, (h * 40.0).clamp(5.0, 40.0));
+        assert!(
+            (h - h_b).abs() < 1e-6 && (t - t_b).abs() < 1e-4,
+            "{h} {h_b} {t} {t_b}"
+        );
+    }
+    assert!(agent.act_batch(&[], &[], None).is_empty());
+}
+
+#[test]
+fn exploration_noise_moves_action_and_seconds_together() {
+    let agent = Agent::new(DdpgConfig::default(), 5).unwrap();
+    let s = random_state(1);
+    let (h, _) = agent.act(&s, 2, None);
+    let mut noise = agent.noise(9);
+    let mut reference = agent.noise(9);
+    let mut moved = false;
+    for _ in 0..50 {
+        let (a, t) = agent.act(&s, 2, Some(&mut noise));
+        let eps = reference.sample();
+        assert!((a - (h + eps / 40.0).clamp(0.0, 1.0)).abs() < 1e-6);
+        assert!((t - (h * 40.0 + eps).clamp(5.0, 40.0)).abs() < 1e-4);
+        moved |= (a - h).abs() > 1e-3;
+    }
+    assert!(moved);
+    // One process per state in the batched path.
+    let mut noises = vec![agent.noise(1), agent.noise(2)];
+    let out = agent.act_batch(&[s, s], &[2, 2], Some(&mut noises));
+    assert_ne!(out[0], out[1]);
+}
+
+#[test]
+#[should_panic(expected = "phase index 4 out of range")]
+fn phase_out_of_range_panics_with_its_value() {
+    let agent = Agent::new(DdpgConfig::default(), 5).unwrap();
+    agent.act(&random_state(1), 4, None);
+}
+
+#[test]
+fn train_pass_waits_for_a_full_batch() {
+    let mut agent = Agent::new(DdpgConfig::default(), 5).unwrap();
+    let before = agent.all_weights();
+    for t in toy_transitions(19, 1, |_, _| -1.0) {
+        agent.store(t);
+    }
+    let stats = agent.train_pass();
+    assert_eq!(stats.steps, 0);
+    assert_eq!(agent.rounds_trained(), 0);
+    assert_eq!(agent.all_weights(), before);
+    agent.store(toy_transitions(1, 2, |_, _| -1.0)[0]);
+    let stats = agent.train_pass();
+    assert_eq!((stats.steps, agent.rounds_trained()), (200, 1));
+    assert!(stats.critic_loss.is_finite() && stats.actor_loss.is_finite());
+    assert_ne!(agent.all_weights(), before);
+}
+
+#[test]
+fn replay_keeps_the_newest_transitions() {
+    let cfg = DdpgConfig {
+        replay_capacity: 25,
+        ..DdpgConfig::default()
+    };
+    let mut agent = Agent::new(cfg, 5).unwrap();
+    let ts = toy_transitions(40, 1, |_, a| a);
+    for t in &ts {
+        agent.store(*t);
+    }
+    assert_eq!(agent.replay_len(), 25);
+    assert_eq!(agent.replay_items(), ts[15..]);
+}
+
+fn mse(agent: &Agent, ts: &[Transition]) -> f32 {
+    let states: Vec<_> = ts.iter().map(|t| t.s).collect();
+    let phases: Vec<_> = ts.iter().map(|t| t.phase).collect();
+    let actions: Vec<_> = ts.iter().map(|t| t.a).collect();
+    let q = agent.q_values(&states, &phases, &actions);
+    q.iter()
+        .zip(ts)
+        .map(|(q, t)| (q - t.r).powi(2))
+        .sum::<f32>()
+        / ts.len() as f32
+}
+
+#[test]
+fn critic_fits_a_state_dependent_reward() {
+    // γ = 0: Q(s, a) must become r(s) = −0.1 · (vehicles on the chosen phase's two lanes).
+    let cfg = DdpgConfig {
+        gamma: 0.0,
+        reward_scale: 1.0,
+        ..DdpgConfig::default()
+    };
+    let lanes = cfg.phase_lanes.0;
+    let reward = |(s, p): &(SegmentState, usize), _a: f32| -> f32 {
+        -0.1 * lanes[*p]
+            .iter()
+            .map(|&l| s[l].iter().sum::<f32>())
+            .sum::<f32>()
+    };
+    let train = toy_transitions(400, 7, reward);
+    let held_out = toy_transitions(200, 8, reward);
+    let mut agent = Agent::new(cfg, 3).unwrap();
+    for t in &train {
+        agent.store(*t);
+    }
+    let (before, before_held) = (mse(&agent, &train), mse(&agent, &held_out));
+    let mut passes = Vec::new();
+    for _ in 0..4 {
+        passes.push(agent.train_pass().critic_loss);
+    }
+    let (after, after_held) = (mse(&agent, &train), mse(&agent, &held_out));
+    // Predicting the mean reward would leave the variance (~0.3 here).
+    let mean = held_out.iter().map(|t| t.r).sum::<f32>() / 200.0;
+    let var = held_out.iter().map(|t| (t.r - mean).powi(2)).sum::<f32>() / 200.0;
+    eprintln!(
+        "critic mse {before} -> {after}, held out {before_held} -> {after_held} (var {var}); pass losses {passes:?}"
+    );
+    assert!(after < before / 10.0, "train mse {before} -> {after}");
+    assert!(
+        after_held < var / 3.0,
+        "held-out mse {after_held}, reward variance {var}"
+    );
+    assert!(passes[3] < passes[0] / 3.0, "pass losses {passes:?}");
+}
+
+fn mean_h(agent: &Agent) -> f32 {
+    let states: Vec<_> = (0..64).map(|i| random_state(1000 + i)).collect();
+    let phases: Vec<_> = (0..64).map(|i| i as usize % 4).collect();
+    agent.actor_h(&states, &phases).iter().sum::<f32>() / 64.0
+}
+
+#[test]
+fn actor_moves_towards_the_better_action() {
+    // Q*(s, a) = −(a − 0.8)²; the actor's lr is raised from 1e-5 so a few passes suffice.
+    let cfg = DdpgConfig {
+        gamma: 0.0,
+        reward_scale: 1.0,
+        actor_lr: 1e-4,
+        ..DdpgConfig::default()
+    };
+    let mut agent = Agent::new(cfg, 21).unwrap();
+    for t in toy_transitions(1000, 9, |_, a| -(a - 0.8).powi(2)) {
+        agent.store(t);
+    }
+    let start = mean_h(&agent);
+    let mut trace = vec![start];
+    for _ in 0..5 {
+        agent.train_pass();
+        trace.push(mean_h(&agent));
+    }
+    let end = *trace.last().unwrap();
+    eprintln!("mean h over passes: {trace:?}");
+    assert!(
+        (end - 0.8).abs() < 0.5 * (start - 0.8).abs(),
+        "mean h {trace:?}"
+    );
+    // The learned critic prefers 0.8 to the starting action.
+    let s = [random_state(1)];
+    let q = agent.q_values(&[s[0], s[0]], &[0, 0], &[0.8, start]);
+    assert!(q[0] > q[1], "{q:?}");
+}
+
+#[test]
+fn short_training_run_is_bit_identical_for_the_same_seed() {
+    let cfg = DdpgConfig {
+        updates_per_pass: 30,
+        ..DdpgConfig::default()
+    };
+    let ts = toy_transitions(100, 4, |(s, _), a| -s[1].iter().sum::<f32>() * a);
+    let run = |seed| {
+        let mut agent = Agent::new(cfg.clone(), seed).unwrap();
+        let mut stats = Vec::new();
+        for chunk in ts.chunks(50) {
+            for t in chunk {
+                agent.store(*t);
+            }
+            let st = agent.train_pass();
+            stats.push((st.critic_loss.to_bits(), st.actor_loss.to_bits()));
+        }
+        (agent, stats)
+    };
+    let (a, sa) = run(11);
+    let (b, sb) = run(11);
+    let (c, _) = run(12);
+    assert_eq!(sa, sb);
+    assert_eq!(a.all_weights(), b.all_weights());
+    let states: Vec<_> = (0..5).map(random_state).collect();
+    let phases = [0, 1, 2, 3, 1];
+    let ha: Vec<u32> = a
+        .actor_h(&states, &phases)
+        .iter()
+        .map(|x| x.to_bits())
+        .collect();
+    let hb: Vec<u32> = b
+        .actor_h(&states, &phases)
+        .iter()
+        .map(|x| x.to_bits())
+        .collect();
+    assert_eq!(ha, hb);
+    assert_ne!(a.all_weights(), c.all_weights());
+    // Training changed the targets, but only partly towards the online networks (τ = 0.1).
+    let init = Agent::new(cfg, 11).unwrap();
+    assert_ne!(
+        a.target_actor.params.flat_values(),
+        init.target_actor.params.flat_values()
+    );
+    assert_ne!(
+        a.target_critic.params.flat_values(),
+        a.critic.params.flat_values()
+    );
+}
+
+/// Not a test of speed: prints the time of one `act`, one `act_batch` of 16 and one training
+/// pass. Run with `cargo test --release -p fuzzylight-controller-node timing -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn timing() {
+    use std::time::Instant;
+    let mut agent = Agent::new(DdpgConfig::default(), 1).unwrap();
+    for t in toy_transitions(2000, 1, |_, a| -(a - 0.8).powi(2)) {
+        agent.store(t);
+    }
+    let s = random_state(3);
+    for _ in 0..50 {
+        agent.act(&s, 1, None);
+    }
+    let n = 2000;
+    let t0 = Instant::now();
+    for i in 0..n {
+        std::hint::black_box(agent.act(&s, i % 4, None));
+    }
+    let act = t0.elapsed() / n as u32;
+    let states: Vec<_> = (0..16).map(random_state).collect();
+    let phases: Vec<_> = (0..16).map(|i| i % 4).collect();
+    let t0 = Instant::now();
+    for _ in 0..200 {
+        std::hint::black_box(agent.act_batch(&states, &phases, None));
+    }
+    let batch = t0.elapsed() / 200;
+    agent.train_pass();
+    let t0 = Instant::now();
+    let passes = 3;
+    for _ in 0..passes {
+        agent.train_pass();
+    }
+    let pass = t0.elapsed() / passes;
+    eprintln!(
+        "act: {act:?}; act_batch(16): {batch:?}; train pass (200 steps, batch 20): {pass:?}; threads {:?}",
+        std::env::var("RAYON_NUM_THREADS")
+    );
+}

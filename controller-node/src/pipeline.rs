@@ -1,0 +1,361 @@
+//! One intersection's controller as a state machine: it answers its sensor's handshake, takes
+//! the sensor's messages (rejecting what does not belong to it), and when a decision is due turns
+//! the newest data into a phase request. The in-process experiments and the controller-node
+//! binary both drive this type, so they decide identically.
+
+use fuzzylight_proto::{
+    Features, HandshakeReply, HandshakeRequest, Header, IntersectionId, MatrixSpec, Measurement,
+    Message, PhaseRequest, Seconds, SensingMatrix, SensorLayout, SignalStatus,
+};
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::baselines::{Baseline, BaselineConfig, BaselineKind};
+
+/// How the controller's side of the handshake makes the sensing matrix.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MatrixConfig {
+    /// Rows of A (METHOD.md's default 20).
+    pub z: u16,
+    /// Seed from which each epoch's seed of A is derived (with the intersection and epoch).
+    pub seed: u64,
+}
+
+impl Default for MatrixConfig {
+    fn default() -> Self {
+        Self { z: 20, seed: 0 }
+    }
+}
+
+/// The decision strategy.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StrategyConfig {
+    /// A baseline on the fixed decision grid.
+    Baseline(BaselineKind, BaselineConfig),
+}
+
+/// A controller's configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControllerConfig {
+    /// The sensing matrix.
+    pub matrix: MatrixConfig,
+    /// The strategy.
+    pub strategy: StrategyConfig,
+    /// Steps between decisions of the fixed-grid strategies (the reference protocol's 15).
+    pub decision_steps: u64,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            matrix: MatrixConfig::default(),
+            strategy: StrategyConfig::Baseline(BaselineKind::MaxPressure, BaselineConfig::default()),
+            decision_steps: 15,
+        }
+    }
+}
+
+/// Why a message was not accepted. Each is counted; none stops the controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, thiserror::Error)]
+pub enum Rejection {
+    /// About another intersection.
+    #[error("message for {0}, not this controller's intersection")]
+    WrongIntersection(IntersectionId),
+    /// From an epoch other than the current one (or before any handshake).
+    #[error("measurement of epoch {found}, current epoch {current:?}")]
+    WrongEpoch {
+        /// Epoch in the message.
+        found: u32,
+        /// Current epoch, if any.
+        current: Option<u32>,
+    },
+    /// Made with another sensing matrix.
+    #[error("measurement fingerprint does not match A of the current epoch")]
+    FingerprintMismatch,
+    /// Wrong dimensions.
+    #[error("message has the wrong dimensions")]
+    BadShape,
+    /// NaN or infinity in the values.
+    #[error("message carries non-finite values")]
+    NonFinite,
+    /// Not newer than the newest accepted message of its stream.
+    #[error("sequence number {found} not newer than {newest}")]
+    Stale {
+        /// Sequence number of the message.
+        found: u64,
+        /// Newest accepted.
+        newest: u64,
+    },
+    /// A message kind a controller does not take.
+    #[error("unexpected message kind")]
+    UnexpectedKind,
+}
+
+/// Counters of a controller.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ControllerStats {
+    /// Messages accepted.
+    pub accepted: u64,
+    /// Messages rejected, by reason (in the order of [`Rejection`]'s variants).
+    pub rejected: [u64; 7],
+    /// Decisions taken.
+    pub decisions: u64,
+    /// Handshakes answered.
+    pub handshakes: u64,
+}
+
+impl ControllerStats {
+    fn count(&mut self, r: &Rejection) {
+        let i = match r {
+            Rejection::WrongIntersection(_) => 0,
+            Rejection::WrongEpoch { .. } => 1,
+            Rejection::FingerprintMismatch => 2,
+            Rejection::BadShape => 3,
+            Rejection::NonFinite => 4,
+            Rejection::Stale { .. } => 5,
+            Rejection::UnexpectedKind => 6,
+        };
+        self.rejected[i] += 1;
+    }
+
+    /// All rejections.
+    pub fn rejected_total(&self) -> u64 {
+        self.rejected.iter().sum()
+    }
+}
+
+enum Strategy {
+    Baseline(Baseline),
+}
+
+/// One intersection's controller.
+pub struct ControllerPipeline {
+    id: IntersectionId,
+    layout: SensorLayout,
+    config: ControllerConfig,
+    strategy: Strategy,
+    matrix: Option<SensingMatrix>,
+    epoch: u32,
+    features: Option<Features>,
+    measurement: Option<Measurement>,
+    stats: ControllerStats,
+}
+
+impl ControllerPipeline {
+    /// A controller for intersection `id`; the layout must validate.
+    pub fn new(
+        id: IntersectionId,
+        layout: SensorLayout,
+        config: ControllerConfig,
+    ) -> Result<Self, fuzzylight_proto::layout::LayoutError> {
+        layout.validate()?;
+        let strategy = match &config.strategy {
+            StrategyConfig::Baseline(kind, cfg) => Strategy::Baseline(Baseline::new(*kind, cfg.clone(), &layout)),
+        };
+        Ok(Self {
+            id,
+            layout,
+            config,
+            strategy,
+            matrix: None,
+            epoch: 0,
+            features: None,
+            measurement: None,
+            stats: ControllerStats::default(),
+        })
+    }
+
+    /// The intersection.
+    pub fn id(&self) -> IntersectionId {
+        self.id
+    }
+
+    /// The layout.
+    pub fn layout(&self) -> &SensorLayout {
+        &self.layout
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> &ControllerStats {
+        &self.stats
+    }
+
+    /// The current sensing matrix, once a handshake has happened.
+    pub fn matrix(&self) -> Option<&SensingMatrix> {
+        self.matrix.as_ref()
+    }
+
+    /// Answers a sensor's handshake: opens a new epoch whose seed of A is derived from the
+    /// configured seed, the intersection and the epoch (unkeyed lab setup: the seed travels in
+    /// the reply). Data of older epochs is rejected from now on.
+    pub fn handshake(&mut self, request: &HandshakeRequest) -> Result<HandshakeReply, HandshakeError> {
+        if request.intersection != self.id {
+            return Err(HandshakeError::WrongIntersection(request.intersection));
+        }
+        if usize::from(request.n) != SensorLayout::LANES {
+            return Err(HandshakeError::Shape { n: request.n, m: request.m });
+        }
+        let epoch = self.epoch + 1;
+        let seed = derive_seed(self.config.matrix.seed, self.id, epoch);
+        let spec = MatrixSpec { z: self.config.matrix.z, n: request.n, m: request.m, epoch, seed };
+        let a = SensingMatrix::generate(spec).map_err(HandshakeError::Matrix)?;
+        let mut controller_nonce = [0u8; 16];
+        controller_nonce.copy_from_slice(&Sha256::digest(seed.to_le_bytes())[..16]);
+        let reply = HandshakeReply {
+            intersection: self.id,
+            z: spec.z,
+            n: spec.n,
+            m: spec.m,
+            epoch,
+            seed: Some(seed),
+            controller_nonce,
+            fingerprint: a.fingerprint(),
+        };
+        self.epoch = epoch;
+        self.matrix = Some(a);
+        self.measurement = None;
+        self.stats.handshakes += 1;
+        Ok(reply)
+    }
+
+    /// Takes one message from the sensor (through the channel). Rejections are counted.
+    pub fn on_message(&mut self, message: &Message) -> Result<(), Rejection> {
+        let result = self.check_and_store(message);
+        match &result {
+            Ok(()) => self.stats.accepted += 1,
+            Err(r) => self.stats.count(r),
+        }
+        result
+    }
+
+    fn check_and_store(&mut self, message: &Message) -> Result<(), Rejection> {
+        match message {
+            Message::Features(f) => {
+                self.check_header(&f.header, self.features.as_ref().map(|f| f.header.seq))?;
+                let lanes = SensorLayout::LANES;
+                let vectors = [&f.waiting, &f.running, &f.pressure, &f.efficient_pressure];
+                if vectors.iter().any(|v| v.len() != lanes) {
+                    return Err(Rejection::BadShape);
+                }
+                if vectors.iter().any(|v| v.iter().any(|x| !x.is_finite())) {
+                    return Err(Rejection::NonFinite);
+                }
+                self.features = Some(f.clone());
+                Ok(())
+            }
+            Message::Measurement(m) => {
+                self.check_header(&m.header, self.measurement.as_ref().map(|m| m.header.seq))?;
+                let Some(a) = &self.matrix else {
+                    return Err(Rejection::WrongEpoch { found: m.header.epoch, current: None });
+                };
+                if m.header.epoch != self.epoch {
+                    return Err(Rejection::WrongEpoch { found: m.header.epoch, current: Some(self.epoch) });
+                }
+                if m.fingerprint != a.fingerprint() {
+                    return Err(Rejection::FingerprintMismatch);
+                }
+                let spec = a.spec();
+                if m.z != spec.z || m.m != spec.m || m.values.len() != usize::from(spec.z) * usize::from(spec.m) {
+                    return Err(Rejection::BadShape);
+                }
+                if m.values.iter().any(|v| !v.is_finite()) {
+                    return Err(Rejection::NonFinite);
+                }
+                self.measurement = Some(m.clone());
+                Ok(())
+            }
+            _ => Err(Rejection::UnexpectedKind),
+        }
+    }
+
+    fn check_header(&self, header: &Header, newest: Option<u64>) -> Result<(), Rejection> {
+        if header.intersection != self.id {
+            return Err(Rejection::WrongIntersection(header.intersection));
+        }
+        match newest {
+            Some(newest) if header.seq <= newest => Err(Rejection::Stale { found: header.seq, newest }),
+            _ => Ok(()),
+        }
+    }
+
+    /// The sequence number of the newest accepted sensor message of any stream.
+    pub fn newest_seq(&self) -> Option<u64> {
+        let f = self.features.as_ref().map(|f| f.header.seq);
+        let m = self.measurement.as_ref().map(|m| m.header.seq);
+        f.max(m)
+    }
+
+    /// True when a decision is due at this step.
+    pub fn due(&self, step: u64, _signal: &SignalStatus) -> bool {
+        match self.strategy {
+            Strategy::Baseline(_) => step % self.config.decision_steps.max(1) == 0,
+        }
+    }
+
+    /// Decides if a decision is due, from the newest accepted data; `None` when not due.
+    /// Without any data yet, the baselines decide on empty features (all zero).
+    pub fn decide(&mut self, step: u64, sim_time: Seconds, signal: &SignalStatus) -> Option<PhaseRequest> {
+        if !self.due(step, signal) {
+            return None;
+        }
+        let header = Header { intersection: self.id, seq: step, sim_time, epoch: self.epoch };
+        let phase = match &mut self.strategy {
+            Strategy::Baseline(b) => {
+                let empty;
+                let features = match &self.features {
+                    Some(f) => f,
+                    None => {
+                        empty = empty_features(header);
+                        &empty
+                    }
+                };
+                b.decide(features, signal)
+            }
+        };
+        self.stats.decisions += 1;
+        Some(PhaseRequest { header, phase, green: None })
+    }
+}
+
+/// Why a handshake request was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum HandshakeError {
+    /// For another intersection.
+    #[error("handshake request for {0}, not this controller's intersection")]
+    WrongIntersection(IntersectionId),
+    /// A shape this controller does not serve.
+    #[error("handshake request for n = {n}, m = {m}: this controller serves 12 lanes")]
+    Shape {
+        /// Lanes asked for.
+        n: u16,
+        /// Cells asked for.
+        m: u16,
+    },
+    /// The spec makes no matrix.
+    #[error(transparent)]
+    Matrix(fuzzylight_proto::MatrixError),
+}
+
+/// The seed of A for one epoch: the first 8 bytes of SHA-256 over a domain string, the
+/// configured seed, the intersection and the epoch.
+pub fn derive_seed(seed: u64, id: IntersectionId, epoch: u32) -> u64 {
+    let mut h = Sha256::new();
+    h.update(b"fuzzylight-edge/epoch-seed/v1");
+    h.update(seed.to_le_bytes());
+    h.update(id.0.to_le_bytes());
+    h.update(epoch.to_le_bytes());
+    let d = h.finalize();
+    u64::from_le_bytes([d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]])
+}
+
+fn empty_features(header: Header) -> Features {
+    let zeros = vec![0.0; SensorLayout::LANES];
+    Features {
+        header,
+        waiting: zeros.clone(),
+        running: zeros.clone(),
+        pressure: zeros.clone(),
+        efficient_pressure: zeros,
+    }
+}

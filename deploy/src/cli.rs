@@ -1,0 +1,175 @@
+//! Command-line interface of `fuzzylight`: argument types and the subcommand dispatch.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use fuzzylight_sim_world::WorldOptions;
+use fuzzylight_sim_world::scenario::{DemandProfile, GridSpec};
+
+use crate::experiment::{ControllerSpec, EpisodeConfig, EpisodeResult, run_episode};
+use crate::scenario_source::Scenario;
+
+/// FuzzyLight edge: traffic-signal control by compressed sensing and DDPG.
+#[derive(Debug, Parser)]
+#[command(name = "fuzzylight", version, about)]
+pub struct Cli {
+    /// Log as JSON lines (for journald or containers) instead of plain text.
+    #[arg(long, global = true, env = "FUZZYLIGHT_LOG_JSON")]
+    pub log_json: bool,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run one episode in one process and report its metrics.
+    Bench(BenchArgs),
+    /// Generate scenarios.
+    #[command(subcommand)]
+    Scenario(ScenarioCommand),
+}
+
+/// `fuzzylight bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Roadnet JSON (CityFlow format); with --flow. Default: the embedded City1 scenario.
+    #[arg(long, requires = "flow")]
+    pub roadnet: Option<PathBuf>,
+    /// Flow JSON (CityFlow format); with --roadnet.
+    #[arg(long, requires = "roadnet")]
+    pub flow: Option<PathBuf>,
+    /// Controller: fixed-time, max-pressure, efficient-mp, advanced-mp.
+    #[arg(long, default_value = "max-pressure")]
+    pub controller: String,
+    /// Engine steps (seconds at the 1 s interval).
+    #[arg(long, default_value_t = 3600)]
+    pub steps: u64,
+    /// World seed (CityFlow's mt19937 seed).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u32,
+    /// Print exactly one JSON object on stdout instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `fuzzylight scenario ...`.
+#[derive(Debug, Subcommand)]
+pub enum ScenarioCommand {
+    /// A rows × cols grid with the benchmark roadnets' conventions and Poisson demand.
+    Grid(GridArgs),
+}
+
+/// `fuzzylight scenario grid`.
+#[derive(Debug, Args)]
+pub struct GridArgs {
+    /// Rows of intersections.
+    #[arg(long)]
+    pub rows: usize,
+    /// Columns of intersections.
+    #[arg(long)]
+    pub cols: usize,
+    /// Spacing of the columns: length of the east–west roads (m).
+    #[arg(long, default_value_t = 400.0)]
+    pub ew_length: f64,
+    /// Spacing of the rows: length of the north–south roads (m).
+    #[arg(long, default_value_t = 800.0)]
+    pub ns_length: f64,
+    /// Demand profile: `start-end:veh_per_hour,...[;left=L,through=T,right=R]`, or JSON, or
+    /// `@FILE` to read either from a file. Default: City1's peak/normal/off-peak hour.
+    #[arg(long)]
+    pub demand: Option<String>,
+    /// Seed of the arrivals and turns.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output directory (created); writes roadnet.json and flow.json.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Installs the tracing subscriber (stderr; plain text or JSON), filtered by `RUST_LOG`.
+pub fn init_tracing(json: bool) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    if json {
+        let _ = builder.json().try_init();
+    } else {
+        let _ = builder.try_init();
+    }
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Command::Bench(args) => bench(&args),
+        Command::Scenario(ScenarioCommand::Grid(args)) => scenario_grid(&args),
+    }
+}
+
+fn bench(args: &BenchArgs) -> Result<ExitCode> {
+    let scenario = Scenario::from_args(args.roadnet.as_deref(), args.flow.as_deref())?;
+    let controller = ControllerSpec::from_name(&args.controller)?;
+    let options = WorldOptions { seed: args.seed, ..WorldOptions::default() };
+    let mut world = scenario.load(options)?;
+    let config = EpisodeConfig { steps: args.steps, ..EpisodeConfig::default() };
+    let result = run_episode(&mut world, &scenario.name(), args.seed, &controller, &config)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&result)?);
+    } else {
+        print_table(&[result]);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Prints results as a readable table.
+pub fn print_table(results: &[EpisodeResult]) {
+    println!(
+        "{:<16} {:<20} {:>9} {:>10} {:>10} {:>8} {:>7} {:>7} {:>6} {:>8}",
+        "scenario", "controller", "log ATT", "engine ATT", "throughput", "vehicles", "stops", "queue", "viol.", "wall s"
+    );
+    for r in results {
+        println!(
+            "{:<16} {:<20} {:>9.2} {:>10.2} {:>10} {:>8} {:>7.2} {:>7.2} {:>6} {:>8.3}",
+            r.scenario,
+            r.controller,
+            r.log_att,
+            r.engine_att,
+            r.throughput,
+            r.vehicles,
+            r.stops_per_vehicle,
+            r.mean_queue,
+            r.clearance_violations,
+            r.wall_seconds
+        );
+    }
+}
+
+fn read_arg_or_file(value: &str) -> Result<String> {
+    match value.strip_prefix('@') {
+        Some(path) => std::fs::read_to_string(path).with_context(|| format!("reading {path}")),
+        None => Ok(value.to_owned()),
+    }
+}
+
+fn scenario_grid(args: &GridArgs) -> Result<ExitCode> {
+    let spec = GridSpec { rows: args.rows, cols: args.cols, ew_length: args.ew_length, ns_length: args.ns_length };
+    let demand = match &args.demand {
+        Some(text) => DemandProfile::parse(&read_arg_or_file(text)?).context("parsing --demand")?,
+        None => DemandProfile::default(),
+    };
+    let roadnet = fuzzylight_sim_world::scenario::generate_roadnet(&spec)?;
+    let flow = fuzzylight_sim_world::scenario::generate_flows(&spec, &demand, args.seed)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    write(&args.out.join("roadnet.json"), &roadnet)?;
+    write(&args.out.join("flow.json"), &flow)?;
+    println!("wrote {} and {}", args.out.join("roadnet.json").display(), args.out.join("flow.json").display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn write(path: &Path, text: &str) -> Result<()> {
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}

@@ -1,0 +1,697 @@
+//! The launcher: a whole deployment as separate processes on this machine — the world (which
+//! is also the zenoh router and every intersection's detector source), the channel, and the
+//! sensors and controllers (one process per intersection, or grouped) — run to the end of the
+//! episode, then shut down. [`run_deployment`] is `fuzzylight run`; [`Deployment`] is the same
+//! machinery with handles on each child, for tests that kill and restart nodes.
+//!
+//! Children talk over zenoh on `tcp/127.0.0.1:<free port>` with multicast scouting off, in a
+//! scope of their own, so runs side by side do not meet. Each child's stderr goes to a log file;
+//! the world's stdout carries JSON event lines (progress, presence, fallbacks, the report).
+//! A child that cannot be spawned, or exits before the end, is reported by name with its error
+//! (and the tail of its log), and every other child is stopped.
+
+use std::collections::BTreeMap;
+use std::ffi::OsString;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow, bail};
+use serde::{Deserialize, Serialize};
+
+use crate::experiment::{ControllerSpec, EpisodeConfig, EpisodeResult, run_episode};
+use crate::scenario_source::Scenario;
+
+/// How to start one kind of node: an executable and the arguments that come before the
+/// node's own (empty for the node binaries; `["sensor-node"]` for a multi-call binary).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeProgram {
+    /// The executable.
+    pub exe: PathBuf,
+    /// Leading arguments.
+    pub args: Vec<OsString>,
+}
+
+/// The four node programs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodePrograms {
+    /// `sim-world`.
+    pub world: NodeProgram,
+    /// `sensor-node`.
+    pub sensor: NodeProgram,
+    /// `channel-sim`.
+    pub channel: NodeProgram,
+    /// `controller-node`.
+    pub controller: NodeProgram,
+}
+
+impl NodePrograms {
+    /// The node binaries in `dir` (as `cargo build` puts them beside `fuzzylight`).
+    pub fn in_dir(dir: &Path) -> Self {
+        let p = |name: &str| NodeProgram { exe: dir.join(name), args: Vec::new() };
+        Self { world: p("sim-world"), sensor: p("sensor-node"), channel: p("channel-sim"), controller: p("controller-node") }
+    }
+
+    /// The node binaries beside the running executable.
+    pub fn beside_current_exe() -> Result<Self> {
+        let exe = std::env::current_exe().context("finding the running executable")?;
+        let dir = exe.parent().context("the running executable has no directory")?;
+        Ok(Self::in_dir(dir))
+    }
+
+    /// One multi-call executable that takes the node name as its first argument.
+    pub fn multi_call(exe: &Path) -> Self {
+        let p = |name: &str| NodeProgram { exe: exe.to_owned(), args: vec![name.into()] };
+        Self { world: p("sim-world"), sensor: p("sensor-node"), channel: p("channel-sim"), controller: p("controller-node") }
+    }
+}
+
+/// How the world advances time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LaunchMode {
+    /// Bit-for-bit equal to the in-process episode.
+    Lockstep,
+    /// Wall-clock speed × `speed`.
+    Realtime,
+}
+
+/// What to launch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LaunchOptions {
+    /// The scenario (default: the embedded City1).
+    pub scenario: Scenario,
+    /// A bench controller name.
+    pub controller: String,
+    /// Channel noise, e.g. `gaussian:1.0` or `none`.
+    pub noise: String,
+    /// Seed of the channel's noise draws.
+    pub noise_seed: u64,
+    /// Lockstep or real time.
+    pub mode: LaunchMode,
+    /// Real-time speed factor.
+    pub speed: f64,
+    /// Steps to run.
+    pub steps: u64,
+    /// World seed.
+    pub seed: u32,
+    /// Intersections per sensor and per controller process (0: all in one process each).
+    pub group_size: usize,
+    /// Show a progress bar on stderr.
+    pub progress: bool,
+    /// Also run these bench controllers in one process and report them beside.
+    pub in_process: Vec<String>,
+    /// The node programs.
+    pub programs: NodePrograms,
+    /// Scope (default: unique per run).
+    pub scope: Option<String>,
+    /// zenoh port on 127.0.0.1 (default: a free one).
+    pub port: Option<u16>,
+    /// Directory for the children's logs (default: a fresh one under the temp dir).
+    pub log_dir: Option<PathBuf>,
+    /// How long the nodes may take to come up.
+    pub startup_timeout: Duration,
+    /// Lockstep: least wall time per step, ms (paces a run so tests can act mid-episode).
+    pub min_step_ms: f64,
+    /// Extra `--set key=value` per role, e.g. for tests.
+    pub extra: BTreeMap<String, Vec<String>>,
+}
+
+impl LaunchOptions {
+    /// The defaults of `fuzzylight run`: City1, lockstep, one process per intersection.
+    pub fn new(programs: NodePrograms) -> Self {
+        Self {
+            scenario: Scenario::Default,
+            controller: "max-pressure".into(),
+            noise: "gaussian:1.0".into(),
+            noise_seed: 0,
+            mode: LaunchMode::Lockstep,
+            speed: 1.0,
+            steps: 3600,
+            seed: 0,
+            group_size: 1,
+            progress: true,
+            in_process: vec!["max-pressure".into()],
+            programs,
+            scope: None,
+            port: None,
+            log_dir: None,
+            startup_timeout: Duration::from_secs(60),
+            min_step_ms: 0.0,
+            extra: BTreeMap::new(),
+        }
+    }
+}
+
+/// The world's final report, as `sim-world` prints it (the bench's keys plus the deployment's
+/// counts).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DeploymentReport {
+    /// Scenario name.
+    pub scenario: String,
+    /// Controller name (filled in by the launcher).
+    #[serde(default)]
+    pub controller: String,
+    /// World seed.
+    pub seed: u32,
+    /// The benchmark's per-lane log ATT (s).
+    pub log_att: f64,
+    /// CityFlow's engine ATT (s).
+    pub engine_att: f64,
+    /// Vehicles that finished.
+    pub throughput: u64,
+    /// Vehicles generated.
+    pub vehicles: u64,
+    /// Stops per vehicle.
+    pub stops_per_vehicle: f64,
+    /// Mean queue.
+    pub mean_queue: f64,
+    /// Conflicting greens without clearance (must be 0).
+    pub clearance_violations: u64,
+    /// Steps run.
+    pub sim_steps: u64,
+    /// Phase requests applied.
+    pub decisions: u64,
+    /// Wall time of the episode (s).
+    pub wall_seconds: f64,
+    /// `lockstep` or `realtime`.
+    pub mode: String,
+    /// The episode ran to its last step.
+    pub completed: bool,
+    /// The world's state hash at the end.
+    pub state_hash: u64,
+    /// Lockstep answers missing at their deadline.
+    pub missed_deadlines: u64,
+    /// Step inputs sent again.
+    pub retransmissions: u64,
+    /// Signals that ran their own fixed plan (times).
+    pub signal_fallbacks: u64,
+    /// Requests of the signals' own fixed plan.
+    pub signal_fallback_decisions: u64,
+    /// Controller fallbacks (times).
+    pub controller_fallbacks: u64,
+    /// Controller fixed-plan decisions.
+    pub controller_fallback_decisions: u64,
+    /// Requests the world refused.
+    pub rejected_requests: u64,
+    /// Sensor messages controllers rejected.
+    pub controller_rejected: u64,
+    /// Detections left out of full frames.
+    pub truncated_detections: u64,
+    /// Lockstep: median wall time from a due step's detections to its controller's answer, ms.
+    pub answer_p50_ms: f64,
+    /// Lockstep: 99th percentile of the same, ms.
+    pub answer_p99_ms: f64,
+}
+
+/// What a run produced.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LaunchResult {
+    /// The distributed run.
+    pub distributed: DeploymentReport,
+    /// The in-process runs asked for.
+    pub in_process: Vec<EpisodeResult>,
+    /// True when the in-process run of the same controller gave the same log ATT, throughput,
+    /// vehicles, stops, queue and violations (`None` when it was not run).
+    pub equal_to_in_process: Option<bool>,
+    /// Where the children's logs are.
+    pub log_dir: PathBuf,
+}
+
+/// One world event line.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct WorldLine {
+    /// The event kind.
+    pub event: String,
+    /// The whole line.
+    #[serde(flatten)]
+    pub fields: serde_json::Map<String, serde_json::Value>,
+}
+
+impl WorldLine {
+    /// An integer field.
+    pub fn u64(&self, key: &str) -> Option<u64> {
+        self.fields.get(key).and_then(serde_json::Value::as_u64)
+    }
+
+    /// A boolean field.
+    pub fn bool(&self, key: &str) -> Option<bool> {
+        self.fields.get(key).and_then(serde_json::Value::as_bool)
+    }
+
+    /// A string field.
+    pub fn str(&self, key: &str) -> Option<&str> {
+        self.fields.get(key).and_then(serde_json::Value::as_str)
+    }
+}
+
+/// The role of a child.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum ChildRole {
+    /// The world.
+    World,
+    /// The channel.
+    Channel,
+    /// A sensor process (index of its group).
+    Sensor(usize),
+    /// A controller process (index of its group).
+    Controller(usize),
+}
+
+impl std::fmt::Display for ChildRole {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::World => write!(f, "sim-world"),
+            Self::Channel => write!(f, "channel-sim"),
+            Self::Sensor(g) => write!(f, "sensor-node #{g}"),
+            Self::Controller(g) => write!(f, "controller-node #{g}"),
+        }
+    }
+}
+
+struct ChildProc {
+    child: Child,
+    log: PathBuf,
+    args: Vec<OsString>,
+    program: NodeProgram,
+}
+
+/// A running deployment.
+pub struct Deployment {
+    options: LaunchOptions,
+    scope: String,
+    port: u16,
+    log_dir: PathBuf,
+    groups: Vec<Vec<u32>>,
+    children: BTreeMap<ChildRole, ChildProc>,
+    lines: mpsc::Receiver<WorldLine>,
+    seen: Vec<WorldLine>,
+}
+
+fn free_port() -> Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port")?;
+    Ok(l.local_addr()?.port())
+}
+
+fn tail(path: &Path, lines: usize) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let all: Vec<&str> = text.lines().collect();
+    all[all.len().saturating_sub(lines)..].join("\n")
+}
+
+/// Sends SIGTERM to a child.
+fn terminate(child: &Child) {
+    // SAFETY: kill(2) on a pid we spawned and have not reaped; at worst it fails with ESRCH.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+    }
+}
+
+impl Deployment {
+    /// Starts the world, waits until it serves, then starts every other node.
+    pub fn start(options: LaunchOptions) -> Result<Self> {
+        let world = options.scenario.load(fuzzylight_sim_world::WorldOptions { seed: options.seed, ..Default::default() })?;
+        let n = world.signals().len() as u32;
+        drop(world);
+        ControllerSpec::from_name(&options.controller)?;
+        let scope = options.scope.clone().unwrap_or_else(|| {
+            let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_nanos()).unwrap_or(0);
+            format!("run-{}-{nanos}", std::process::id())
+        });
+        let port = match options.port {
+            Some(p) => p,
+            None => free_port()?,
+        };
+        let log_dir = match &options.log_dir {
+            Some(d) => d.clone(),
+            None => std::env::temp_dir().join(format!("fuzzylight-{scope}")),
+        };
+        std::fs::create_dir_all(&log_dir).with_context(|| format!("creating {}", log_dir.display()))?;
+        let ids: Vec<u32> = (0..n).collect();
+        let size = if options.group_size == 0 { ids.len().max(1) } else { options.group_size };
+        let groups: Vec<Vec<u32>> = ids.chunks(size).map(<[u32]>::to_vec).collect();
+        let (tx, lines) = mpsc::channel();
+        let mut d = Self { options, scope, port, log_dir, groups, children: BTreeMap::new(), lines, seen: Vec::new() };
+        let world_stdout = d.spawn(ChildRole::World, true)?;
+        if let Some(stdout) = world_stdout {
+            std::thread::spawn(move || {
+                for line in BufReader::new(stdout).lines() {
+                    let Ok(line) = line else { break };
+                    if let Ok(parsed) = serde_json::from_str::<WorldLine>(&line) {
+                        if tx.send(parsed).is_err() {
+                            break;
+                        }
+                    }
+                }
+            });
+        }
+        let deadline = Instant::now() + d.options.startup_timeout;
+        d.wait_line(deadline, |l| l.event == "serving")
+            .context("waiting for sim-world to serve")?;
+        d.spawn(ChildRole::Channel, false)?;
+        for g in 0..d.groups.len() {
+            d.spawn(ChildRole::Controller(g), false)?;
+            d.spawn(ChildRole::Sensor(g), false)?;
+        }
+        d.wait_line(deadline, |l| l.event == "started").context("waiting for every node to come up")?;
+        Ok(d)
+    }
+
+    /// The scope.
+    pub fn scope(&self) -> &str {
+        &self.scope
+    }
+
+    /// The log directory.
+    pub fn log_dir(&self) -> &Path {
+        &self.log_dir
+    }
+
+    /// The intersections of each sensor/controller group.
+    pub fn groups(&self) -> &[Vec<u32>] {
+        &self.groups
+    }
+
+    fn args_for(&self, role: ChildRole) -> Vec<OsString> {
+        let o = &self.options;
+        let endpoint = format!("tcp/127.0.0.1:{}", self.port);
+        let mut a: Vec<String> = vec!["--scope".into(), self.scope.clone()];
+        let mut set = |kv: String| {
+            a.push("--set".into());
+            a.push(kv);
+        };
+        let role_key = match role {
+            ChildRole::World => "world",
+            ChildRole::Channel => "channel",
+            ChildRole::Sensor(_) => "sensor",
+            ChildRole::Controller(_) => "controller",
+        };
+        let list = |g: usize| {
+            self.groups[g].iter().map(u32::to_string).collect::<Vec<_>>().join(",")
+        };
+        let mode = match o.mode {
+            LaunchMode::Lockstep => "lockstep",
+            LaunchMode::Realtime => "realtime",
+        };
+        match role {
+            ChildRole::World => {
+                set(format!("zenoh.listen=[\"{endpoint}\"]"));
+                set("zenoh.mode=router".into());
+                set(format!("mode={mode}"));
+                set(format!("steps={}", o.steps));
+                set(format!("seed={}", o.seed));
+                set(format!("realtime.speed={:?}", o.speed));
+                set(format!("lockstep.min_step_ms={:?}", o.min_step_ms));
+                set(format!("start.timeout_ms={}", o.startup_timeout.as_millis()));
+                if let Scenario::Files { roadnet, flow } = &o.scenario {
+                    set(format!("roadnet={}", roadnet.display()));
+                    set(format!("flow={}", flow.display()));
+                }
+            }
+            ChildRole::Channel => {
+                set(format!("zenoh.connect=[\"{endpoint}\"]"));
+                set(format!("noise.model={}", o.noise));
+                set(format!("noise.seed={}", o.noise_seed));
+            }
+            ChildRole::Sensor(g) => {
+                set(format!("zenoh.connect=[\"{endpoint}\"]"));
+                set(format!("intersections=[{}]", list(g)));
+            }
+            ChildRole::Controller(g) => {
+                set(format!("zenoh.connect=[\"{endpoint}\"]"));
+                set(format!("intersections=[{}]", list(g)));
+                set(format!("strategy={}", o.controller));
+                set(format!("mode={mode}"));
+                let period = (15_000.0 / o.speed).round().max(1.0) as u64;
+                set(format!("realtime.decision_period_ms={period}"));
+            }
+        }
+        for kv in o.extra.get(role_key).into_iter().flatten() {
+            set(kv.clone());
+        }
+        a.into_iter().map(OsString::from).collect()
+    }
+
+    fn program(&self, role: ChildRole) -> NodeProgram {
+        let p = &self.options.programs;
+        match role {
+            ChildRole::World => p.world.clone(),
+            ChildRole::Channel => p.channel.clone(),
+            ChildRole::Sensor(_) => p.sensor.clone(),
+            ChildRole::Controller(_) => p.controller.clone(),
+        }
+    }
+
+    fn log_name(role: ChildRole) -> String {
+        match role {
+            ChildRole::World => "sim-world.log".into(),
+            ChildRole::Channel => "channel-sim.log".into(),
+            ChildRole::Sensor(g) => format!("sensor-node-{g}.log"),
+            ChildRole::Controller(g) => format!("controller-node-{g}.log"),
+        }
+    }
+
+    fn spawn(&mut self, role: ChildRole, piped_stdout: bool) -> Result<Option<std::process::ChildStdout>> {
+        let program = self.program(role);
+        let args = self.args_for(role);
+        let log = self.log_dir.join(Self::log_name(role));
+        let stderr = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&log)
+            .with_context(|| format!("opening {}", log.display()))?;
+        let mut cmd = Command::new(&program.exe);
+        cmd.args(&program.args).args(&args).stdin(Stdio::null()).stderr(stderr);
+        cmd.stdout(if piped_stdout { Stdio::piped() } else { Stdio::null() });
+        let mut child = match cmd.spawn() {
+            Ok(c) => c,
+            Err(e) => {
+                self.stop_all();
+                return Err(anyhow!("{role} failed to start ({}): {e}", program.exe.display()));
+            }
+        };
+        let stdout = if piped_stdout { child.stdout.take() } else { None };
+        self.children.insert(role, ChildProc { child, log, args, program });
+        Ok(stdout)
+    }
+
+    /// Checks that no child has exited; an exited one is an error naming it.
+    fn check_children(&mut self) -> Result<()> {
+        for (role, c) in &mut self.children {
+            if let Ok(Some(status)) = c.child.try_wait() {
+                if *role == ChildRole::World && status.success() {
+                    continue;
+                }
+                let msg = format!(
+                    "{role} exited early ({status}); last lines of {}:\n{}",
+                    c.log.display(),
+                    tail(&c.log, 15)
+                );
+                self.stop_all();
+                bail!(msg);
+            }
+        }
+        Ok(())
+    }
+
+    /// Waits for a world line satisfying `pred` (every line seen is kept), failing when a
+    /// child exits or the deadline passes.
+    pub fn wait_line(&mut self, deadline: Instant, mut pred: impl FnMut(&WorldLine) -> bool) -> Result<WorldLine> {
+        loop {
+            let now = Instant::now();
+            if now >= deadline {
+                let logs = self.log_dir.display().to_string();
+                self.stop_all();
+                bail!("timed out (logs in {logs})");
+            }
+            let slice = (deadline - now).min(Duration::from_millis(100));
+            match self.lines.recv_timeout(slice) {
+                Ok(line) => {
+                    self.seen.push(line.clone());
+                    if pred(&line) {
+                        return Ok(line);
+                    }
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) => self.check_children()?,
+                Err(mpsc::RecvTimeoutError::Disconnected) => {
+                    self.check_children()?;
+                    let log = self.log_dir.join(Self::log_name(ChildRole::World));
+                    let msg = format!("sim-world closed its output; last lines of {}:\n{}", log.display(), tail(&log, 15));
+                    self.stop_all();
+                    bail!(msg);
+                }
+            }
+        }
+    }
+
+    /// Every world line received so far.
+    pub fn lines_seen(&self) -> &[WorldLine] {
+        &self.seen
+    }
+
+    /// Kills a child with SIGKILL (a crash, for fault tests) and reaps it.
+    pub fn kill(&mut self, role: ChildRole) -> Result<()> {
+        let c = self.children.get_mut(&role).with_context(|| format!("no child {role}"))?;
+        c.child.kill().with_context(|| format!("killing {role}"))?;
+        let _ = c.child.wait();
+        self.children.remove(&role);
+        Ok(())
+    }
+
+    /// Starts a killed child again with the same arguments.
+    pub fn restart(&mut self, role: ChildRole) -> Result<()> {
+        if self.children.contains_key(&role) {
+            bail!("{role} is still running");
+        }
+        self.spawn(role, false)?;
+        Ok(())
+    }
+
+    /// Stops every child: SIGTERM, then SIGKILL after a grace period.
+    pub fn stop_all(&mut self) {
+        for c in self.children.values() {
+            terminate(&c.child);
+        }
+        let grace = Instant::now() + Duration::from_secs(5);
+        for c in self.children.values_mut() {
+            loop {
+                match c.child.try_wait() {
+                    Ok(Some(_)) | Err(_) => break,
+                    Ok(None) if Instant::now() < grace => std::thread::sleep(Duration::from_millis(20)),
+                    Ok(None) => {
+                        let _ = c.child.kill();
+                        let _ = c.child.wait();
+                        break;
+                    }
+                }
+            }
+        }
+        self.children.clear();
+    }
+
+    /// Waits for the report (showing progress if asked), then stops everything.
+    pub fn finish(mut self, timeout: Duration) -> Result<DeploymentReport> {
+        let deadline = Instant::now() + timeout;
+        let bar = self.options.progress.then(|| {
+            let bar = indicatif::ProgressBar::new(self.options.steps);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} steps ({elapsed})")
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                    .progress_chars("=> "),
+            );
+            bar.set_message(format!("{} over {} processes", self.options.controller, self.children.len()));
+            bar
+        });
+        let line = self.wait_line(deadline, |l| {
+            if let (Some(bar), "progress") = (&bar, l.event.as_str()) {
+                bar.set_position(l.u64("step").unwrap_or(0));
+            }
+            l.event == "report"
+        });
+        if let Some(bar) = &bar {
+            bar.finish_and_clear();
+        }
+        let line = line.context("waiting for the world's report")?;
+        let mut report: DeploymentReport =
+            serde_json::from_value(serde_json::Value::Object(line.fields)).context("reading the world's report")?;
+        report.controller = self.options.controller.clone();
+        // The world exits by itself after its report; give it a moment, then stop the rest.
+        if let Some(w) = self.children.get_mut(&ChildRole::World) {
+            let until = Instant::now() + Duration::from_secs(10);
+            while Instant::now() < until {
+                if let Ok(Some(_)) = w.child.try_wait() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+        self.stop_all();
+        Ok(report)
+    }
+
+    /// The arguments a child was started with (for reports).
+    pub fn command_line(&self, role: ChildRole) -> Option<String> {
+        self.children.get(&role).map(|c| {
+            let mut s = c.program.exe.display().to_string();
+            for a in c.program.args.iter().chain(&c.args) {
+                s.push(' ');
+                s.push_str(&a.to_string_lossy());
+            }
+            s
+        })
+    }
+}
+
+impl Drop for Deployment {
+    fn drop(&mut self) {
+        self.stop_all();
+    }
+}
+
+/// `fuzzylight run`: the whole deployment on this machine, then the in-process runs beside.
+pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
+    let in_process_names = options.in_process.clone();
+    let scenario = options.scenario.clone();
+    let (steps, seed, controller) = (options.steps, options.seed, options.controller.clone());
+    let timeout = match options.mode {
+        LaunchMode::Lockstep => Duration::from_secs(24 * 3600),
+        LaunchMode::Realtime => Duration::from_secs_f64(steps as f64 / options.speed + 120.0),
+    };
+    let deployment = Deployment::start(options)?;
+    let log_dir = deployment.log_dir().to_owned();
+    let distributed = deployment.finish(timeout)?;
+    let mut in_process = Vec::new();
+    for name in &in_process_names {
+        let spec = ControllerSpec::from_name(name)?;
+        let mut world = scenario.load(fuzzylight_sim_world::WorldOptions { seed, ..Default::default() })?;
+        let config = EpisodeConfig { steps, ..EpisodeConfig::default() };
+        in_process.push(run_episode(&mut world, &scenario.name(), seed, &spec, &config)?);
+    }
+    let equal_to_in_process = in_process.iter().find(|r| r.controller == controller).map(|r| {
+        r.log_att == distributed.log_att
+            && r.engine_att == distributed.engine_att
+            && r.throughput == distributed.throughput
+            && r.vehicles == distributed.vehicles
+            && r.stops_per_vehicle == distributed.stops_per_vehicle
+            && r.mean_queue == distributed.mean_queue
+            && r.clearance_violations == distributed.clearance_violations
+            && r.sim_steps == distributed.sim_steps
+    });
+    Ok(LaunchResult { distributed, in_process, equal_to_in_process, log_dir })
+}
+
+/// Prints the distributed run beside the in-process ones.
+pub fn print_launch_table(result: &LaunchResult) {
+    println!(
+        "{:<14} {:<16} {:>9} {:>10} {:>10} {:>8} {:>6} {:>7} {:>6} {:>9} {:>9}",
+        "run", "controller", "log ATT", "engine ATT", "throughput", "vehicles", "viol.", "missed", "fallb.", "sig.fallb", "wall s"
+    );
+    let d = &result.distributed;
+    println!(
+        "{:<14} {:<16} {:>9.3} {:>10.3} {:>10} {:>8} {:>6} {:>7} {:>6} {:>9} {:>9.2}",
+        format!("{} (procs)", d.mode),
+        d.controller,
+        d.log_att,
+        d.engine_att,
+        d.throughput,
+        d.vehicles,
+        d.clearance_violations,
+        d.missed_deadlines,
+        d.controller_fallbacks,
+        d.signal_fallbacks,
+        d.wall_seconds
+    );
+    for r in &result.in_process {
+        println!(
+            "{:<14} {:<16} {:>9.3} {:>10.3} {:>10} {:>8} {:>6} {:>7} {:>6} {:>9} {:>9.2}",
+            "in-process", r.controller, r.log_att, r.engine_att, r.throughput, r.vehicles, r.clearance_violations, "-", "-", "-", r.wall_seconds
+        );
+    }
+    match result.equal_to_in_process {
+        Some(true) => println!("distributed run equals the in-process run of {}", d.controller),
+        Some(false) => println!("distributed run DIFFERS from the in-process run of {}", d.controller),
+        None => {}
+    }
+}

@@ -1,0 +1,13 @@
+//! The `fuzzylight` CLI and launcher: one-process experiments (`bench`), scenario generation,
+//! and (later) the multi-process deployment. Holds no logic the nodes need.
+//!
+//! Terminology:
+//! - **episode**: one run of the world for a number of steps under one controller.
+//! - **scenario**: a roadnet + flow pair; the embedded default is the paper's City1 layout.
+//! - **pipeline**: world observation → detections → sensor (features or y) → channel →
+//!   controller → phase request, the same path the distributed nodes take.
+
+pub mod cli;
+pub mod experiment;
+pub mod launcher;
+pub mod scenario_source;

@@ -1,0 +1,116 @@
+//! The command-line arguments every node binary shares, and the step from them to a typed
+//! config: `--config FILE`, repeatable `--set key=value`, `--print-config`, `--log-json`.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::config::{ConfigError, Override, env_overrides, load_config};
+
+/// Arguments shared by the node binaries (flatten into the node's parser).
+#[derive(Debug, Clone, Default, Args)]
+pub struct CommonArgs {
+    /// TOML config file (defaults apply to every key it leaves out; unknown keys are errors).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Override one config key, e.g. `--set zenoh.mode=client` (repeatable, applied last).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Print the effective configuration as TOML and exit.
+    #[arg(long)]
+    pub print_config: bool,
+    /// Log JSON lines (journald, containers) instead of plain text.
+    #[arg(long, env = "FUZZYLIGHT_LOG_JSON")]
+    pub log_json: bool,
+}
+
+impl CommonArgs {
+    /// The effective config: defaults, then the file (`--config`, else the variable
+    /// `<env_prefix>_CONFIG`), then `<env_prefix>__KEY` variables, then `flags` (the node's
+    /// named flags), then `--set`.
+    pub fn load<T>(&self, env_prefix: &str, flags: Vec<Override>) -> Result<T, ConfigError>
+    where
+        T: Default + Serialize + DeserializeOwned,
+    {
+        let file = self
+            .config
+            .clone()
+            .or_else(|| std::env::var_os(format!("{env_prefix}_CONFIG")).map(PathBuf::from));
+        let mut overrides = env_overrides(env_prefix, std::env::vars());
+        overrides.extend(flags);
+        for s in &self.set {
+            overrides.push(Override::parse(s, "--set")?);
+        }
+        load_config(file.as_deref(), &overrides)
+    }
+}
+
+/// Exit code for a configuration the node refuses (unknown key, bad value, bad flag).
+pub const EXIT_BAD_CONFIG: u8 = 2;
+/// Exit code for a failure while running.
+pub const EXIT_FAILURE: u8 = 1;
+
+/// The body of every node binary after argument parsing: tracing, the layered config (exit 2
+/// when it is refused), `--print-config`, then `body` on a multi-threaded tokio runtime with a
+/// SIGTERM/SIGINT [`Shutdown`](crate::Shutdown) (exit 1 with the whole error chain on failure).
+pub fn run_node<T, F, Fut>(
+    common: &CommonArgs,
+    env_prefix: &str,
+    flags: Vec<Override>,
+    validate: impl FnOnce(&T) -> anyhow::Result<()>,
+    body: F,
+) -> std::process::ExitCode
+where
+    T: Default + Serialize + DeserializeOwned,
+    F: FnOnce(T, crate::Shutdown) -> Fut,
+    Fut: std::future::Future<Output = anyhow::Result<()>>,
+{
+    use std::process::ExitCode;
+    crate::telemetry::init_tracing(common.log_json);
+    let config: T = match common.load(env_prefix, flags) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_BAD_CONFIG);
+        }
+    };
+    if let Err(e) = validate(&config) {
+        eprintln!("error: invalid configuration: {e:#}");
+        return ExitCode::from(EXIT_BAD_CONFIG);
+    }
+    if common.print_config {
+        print!("{}", crate::config::to_toml(&config));
+        return ExitCode::SUCCESS;
+    }
+    let rt = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: starting the tokio runtime: {e}");
+            return ExitCode::from(EXIT_FAILURE);
+        }
+    };
+    let result = rt.block_on(async move {
+        let shutdown = crate::Shutdown::on_signals().map_err(|e| anyhow::anyhow!("installing signal handlers: {e}"))?;
+        body(config, shutdown).await
+    });
+    // zenoh's runtime threads must not outlive a failed run by long.
+    rt.shutdown_timeout(std::time::Duration::from_secs(2));
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(EXIT_FAILURE)
+        }
+    }
+}
+
+/// Parses a node's command line; on `--help`/`--version` or a parse error, the exit code to
+/// return (0 or 2).
+pub fn parse_args<P: clap::Parser>(args: impl IntoIterator<Item = std::ffi::OsString>) -> Result<P, std::process::ExitCode> {
+    P::try_parse_from(args).map_err(|e| {
+        let _ = e.print();
+        if e.use_stderr() { std::process::ExitCode::from(EXIT_BAD_CONFIG) } else { std::process::ExitCode::SUCCESS }
+    })
+}

@@ -1,0 +1,302 @@
+//! Layered configuration: the type's `Default`, then a TOML file, then environment variables,
+//! then command-line overrides, each layer replacing the keys it names; the result is
+//! deserialised into the node's typed config, so an unknown key or a wrong type is an error
+//! that names the key and the layer it came from.
+//!
+//! Lookup order (later wins):
+//! 1. `T::default()` — the one source of defaults;
+//! 2. the TOML file given with `--config` (or the node's `*_CONFIG` variable);
+//! 3. environment variables `<PREFIX>__<KEY>__<SUBKEY>=value` (e.g.
+//!    `FUZZYLIGHT_SENSOR__ZENOH__MODE=client`), keys lower-cased;
+//! 4. flags: `--set key.subkey=value` and the node's named flags, in order.
+//!
+//! A value is read as a TOML value (`1`, `true`, `["a", "b"]`, `"text"`), except where the
+//! default at that key is a string: then the raw text is taken as is.
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use toml::{Table, Value};
+
+/// Why a configuration could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("reading config file {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The IO error.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML.
+    #[error("parsing config file {path}: {source}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The TOML error.
+        source: Box<toml::de::Error>,
+    },
+    /// An override is not `key=value`.
+    #[error("override {0:?} is not key=value")]
+    BadOverride(String),
+    /// An override names a key under a value that is not a table.
+    #[error("override {key:?} ({origin}): {parent:?} is not a table")]
+    NotATable {
+        /// The dotted key.
+        key: String,
+        /// Where the override came from.
+        origin: String,
+        /// The part that is not a table.
+        parent: String,
+    },
+    /// The merged configuration does not fit the typed config (unknown key, wrong type,
+    /// bad value).
+    #[error("invalid configuration at `{path}`: {message}")]
+    Invalid {
+        /// Dotted path of the offending key.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The defaults could not be turned into TOML (a bug in the config type).
+    #[error("config defaults are not representable as TOML: {0}")]
+    Defaults(String),
+}
+
+/// One override: a dotted key, its raw text, and where it came from (for error messages).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Override {
+    /// Dotted key, e.g. `zenoh.mode`.
+    pub key: String,
+    /// The value as typed.
+    pub raw: String,
+    /// `--set`, `--scope`, `env FOO`, ...
+    pub origin: String,
+}
+
+impl Override {
+    /// Parses `key=value`.
+    pub fn parse(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let (key, raw) = text.split_once('=').ok_or_else(|| ConfigError::BadOverride(text.to_owned()))?;
+        let key = key.trim();
+        if key.is_empty() || key.split('.').any(str::is_empty) {
+            return Err(ConfigError::BadOverride(text.to_owned()));
+        }
+        Ok(Self { key: key.to_owned(), raw: raw.to_owned(), origin: origin.to_owned() })
+    }
+
+    /// An override from a named flag.
+    pub fn flag(key: &str, raw: impl Into<String>, flag: &str) -> Self {
+        Self { key: key.to_owned(), raw: raw.into(), origin: flag.to_owned() }
+    }
+
+    /// An override whose value is an array of strings (for repeatable flags).
+    pub fn strings(key: &str, values: &[String], flag: &str) -> Self {
+        let items: Vec<Value> = values.iter().map(|v| Value::String(v.clone())).collect();
+        Self { key: key.to_owned(), raw: Value::Array(items).to_string(), origin: flag.to_owned() }
+    }
+}
+
+/// The overrides found in the environment under `prefix` (`<PREFIX>__A__B=v` → `a.b=v`).
+pub fn env_overrides(prefix: &str, vars: impl IntoIterator<Item = (String, String)>) -> Vec<Override> {
+    let marker = format!("{prefix}__");
+    let mut out: Vec<Override> = vars
+        .into_iter()
+        .filter_map(|(name, raw)| {
+            let rest = name.strip_prefix(&marker)?;
+            let key = rest.split("__").map(str::to_lowercase).collect::<Vec<_>>().join(".");
+            Some(Override { key, raw, origin: format!("env {name}") })
+        })
+        .collect();
+    // Environment order is unspecified; sort so the result does not depend on it.
+    out.sort_by(|a, b| a.key.cmp(&b.key));
+    out
+}
+
+/// Builds a config: defaults, then `file`, then `overrides` in order.
+pub fn load_config<T>(file: Option<&Path>, overrides: &[Override]) -> Result<T, ConfigError>
+where
+    T: Default + Serialize + DeserializeOwned,
+{
+    let mut value = Value::try_from(T::default()).map_err(|e| ConfigError::Defaults(e.to_string()))?;
+    if let Some(path) = file {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Read { path: path.to_owned(), source })?;
+        let table: Table = toml::from_str(&text)
+            .map_err(|source| ConfigError::Parse { path: path.to_owned(), source: Box::new(source) })?;
+        merge(&mut value, Value::Table(table));
+    }
+    for o in overrides {
+        apply(&mut value, o)?;
+    }
+    let text = toml::to_string(&value).map_err(|e| ConfigError::Defaults(e.to_string()))?;
+    let de = toml::Deserializer::parse(&text).map_err(|e| ConfigError::Invalid { path: String::new(), message: e.to_string() })?;
+    serde_path_to_error::deserialize(de).map_err(|e| ConfigError::Invalid {
+        path: e.path().to_string(),
+        message: e.inner().message().to_owned(),
+    })
+}
+
+/// The effective config as TOML (for `--print-config`).
+pub fn to_toml<T: Serialize>(config: &T) -> String {
+    toml::to_string_pretty(config).unwrap_or_else(|e| format!("# config not representable as TOML: {e}\n"))
+}
+
+fn merge(base: &mut Value, top: Value) {
+    match (base, top) {
+        (Value::Table(b), Value::Table(t)) => {
+            for (k, v) in t {
+                match b.get_mut(&k) {
+                    Some(existing) => merge(existing, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (b, t) => *b = t,
+    }
+}
+
+fn apply(root: &mut Value, o: &Override) -> Result<(), ConfigError> {
+    let parts: Vec<&str> = o.key.split('.').collect();
+    let (last, parents) = parts.split_last().ok_or_else(|| ConfigError::BadOverride(o.key.clone()))?;
+    let mut node = root;
+    for (depth, part) in parents.iter().enumerate() {
+        let Value::Table(t) = node else {
+            return Err(ConfigError::NotATable {
+                key: o.key.clone(),
+                origin: o.origin.clone(),
+                parent: parts[..depth].join("."),
+            });
+        };
+        node = t.entry(part.to_string()).or_insert_with(|| Value::Table(Table::new()));
+    }
+    let Value::Table(t) = node else {
+        return Err(ConfigError::NotATable {
+            key: o.key.clone(),
+            origin: o.origin.clone(),
+            parent: parents.join("."),
+        });
+    };
+    let value = match t.get(*last) {
+        Some(Value::String(_)) => Value::String(o.raw.clone()),
+        _ => parse_value(&o.raw),
+    };
+    t.insert(last.to_string(), value);
+    Ok(())
+}
+
+fn parse_value(raw: &str) -> Value {
+    toml::from_str::<Table>(&format!("v = {raw}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| Value::String(raw.to_owned()))
+}
+
+#[cfg(test)]
+mod tests {
+    use serde::Deserialize;
+
+    use super::*;
+
+    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    struct Inner {
+        mode: String,
+        endpoints: Vec<String>,
+    }
+
+    impl Default for Inner {
+        fn default() -> Self {
+            Self { mode: "peer".into(), endpoints: vec![] }
+        }
+    }
+
+    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+    #[serde(default, deny_unknown_fields)]
+    struct Cfg {
+        scope: String,
+        steps: u64,
+        verbose: bool,
+        inner: Inner,
+    }
+
+    impl Default for Cfg {
+        fn default() -> Self {
+            Self { scope: "default".into(), steps: 3600, verbose: false, inner: Inner::default() }
+        }
+    }
+
+    fn file(text: &str) -> tempfile_path::TempPath {
+        tempfile_path::TempPath::with(text)
+    }
+
+    mod tempfile_path {
+        //! A minimal temporary file for config tests.
+        pub struct TempPath(pub std::path::PathBuf);
+        impl TempPath {
+            pub fn with(text: &str) -> Self {
+                use std::sync::atomic::{AtomicU64, Ordering};
+                static N: AtomicU64 = AtomicU64::new(0);
+                let n = N.fetch_add(1, Ordering::Relaxed);
+                let path = std::env::temp_dir().join(format!("fl-cfg-{}-{n}.toml", std::process::id()));
+                std::fs::write(&path, text).unwrap();
+                Self(path)
+            }
+        }
+        impl Drop for TempPath {
+            fn drop(&mut self) {
+                let _ = std::fs::remove_file(&self.0);
+            }
+        }
+    }
+
+    #[test]
+    fn layers_apply_in_order() {
+        let f = file("steps = 600\n[inner]\nmode = \"client\"\n");
+        let env = env_overrides(
+            "FL_TEST",
+            [("FL_TEST__INNER__ENDPOINTS".to_owned(), "[\"tcp/127.0.0.1:1\"]".to_owned()), ("OTHER".into(), "x".into())],
+        );
+        let mut overrides = env;
+        overrides.push(Override::parse("steps=60", "--set").unwrap());
+        overrides.push(Override::flag("scope", "7", "--scope"));
+        let cfg: Cfg = load_config(Some(&f.0), &overrides).unwrap();
+        assert_eq!(cfg.steps, 60);
+        assert_eq!(cfg.scope, "7", "a string key keeps digits as text");
+        assert_eq!(cfg.inner.mode, "client");
+        assert_eq!(cfg.inner.endpoints, vec!["tcp/127.0.0.1:1".to_owned()]);
+        assert!(!cfg.verbose);
+    }
+
+    #[test]
+    fn unknown_keys_are_errors_that_name_the_key() {
+        let f = file("[inner]\nmodee = \"client\"\n");
+        let err = load_config::<Cfg>(Some(&f.0), &[]).unwrap_err().to_string();
+        assert!(err.contains("inner") && err.contains("modee"), "{err}");
+        let err = load_config::<Cfg>(None, &[Override::parse("nope=1", "--set").unwrap()]).unwrap_err();
+        assert!(err.to_string().contains("nope"), "{err}");
+    }
+
+    #[test]
+    fn wrong_types_and_bad_overrides_are_errors() {
+        let err = load_config::<Cfg>(None, &[Override::parse("steps=many", "--set").unwrap()]).unwrap_err();
+        assert!(err.to_string().contains("steps"), "{err}");
+        assert!(Override::parse("novalue", "--set").is_err());
+        assert!(Override::parse("a..b=1", "--set").is_err());
+        let err = load_config::<Cfg>(None, &[Override::parse("steps.x=1", "--set").unwrap()]).unwrap_err();
+        assert!(matches!(err, ConfigError::NotATable { .. }), "{err}");
+        let f = file("steps = [");
+        assert!(matches!(load_config::<Cfg>(Some(&f.0), &[]), Err(ConfigError::Parse { .. })));
+    }
+
+    #[test]
+    fn printed_config_parses_back_to_the_same() {
+        let cfg: Cfg = load_config(None, &[Override::parse("inner.mode=router", "--set").unwrap()]).unwrap();
+        let f = file(&to_toml(&cfg));
+        assert_eq!(load_config::<Cfg>(Some(&f.0), &[]).unwrap(), cfg);
+    }
+}

@@ -1,0 +1,178 @@
+//! The zenoh session of a node: its typed config (mode, explicit endpoints, multicast scouting
+//! off by default, a short lease so a hung peer is noticed within about a second) and opening.
+
+use serde::{Deserialize, Serialize};
+
+/// The zenoh role of a process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ZenohMode {
+    /// Talks to peers directly (and routes nothing).
+    Peer,
+    /// Talks through one router.
+    Client,
+    /// Routes for clients and peers; the world process is the router of a one-box deployment.
+    Router,
+}
+
+impl ZenohMode {
+    fn as_str(self) -> &'static str {
+        match self {
+            Self::Peer => "peer",
+            Self::Client => "client",
+            Self::Router => "router",
+        }
+    }
+}
+
+/// How a node joins the zenoh network.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ZenohConfig {
+    /// `peer`, `client` or `router`.
+    pub mode: ZenohMode,
+    /// Endpoints to connect to, e.g. `tcp/127.0.0.1:7447`.
+    pub connect: Vec<String>,
+    /// Endpoints to listen on (routers and peers), e.g. `tcp/127.0.0.1:7447`. Empty: zenoh's
+    /// default for the mode.
+    pub listen: Vec<String>,
+    /// Multicast scouting (off: explicit endpoints only, as in tests and deployments).
+    pub multicast_scouting: bool,
+    /// Gossip scouting between peers.
+    pub gossip: bool,
+    /// Lease of a link, ms: a peer silent this long is considered gone.
+    pub lease_ms: u64,
+    /// Keep-alive messages per lease.
+    pub keep_alive: u32,
+    /// How long to keep retrying the connect endpoints at start, ms (-1: forever).
+    pub connect_timeout_ms: i64,
+    /// Extra zenoh settings as `path=json5` pairs (e.g. `transport/link/tls/root_ca_certificate=
+    /// "/etc/fuzzylight/ca.pem"`), applied last; for what this struct does not name.
+    pub extra: Vec<String>,
+}
+
+impl Default for ZenohConfig {
+    fn default() -> Self {
+        Self {
+            mode: ZenohMode::Peer,
+            connect: Vec::new(),
+            listen: Vec::new(),
+            multicast_scouting: false,
+            gossip: true,
+            lease_ms: 1000,
+            keep_alive: 4,
+            connect_timeout_ms: 30_000,
+            extra: Vec::new(),
+        }
+    }
+}
+
+/// Why a zenoh config or session could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    /// A setting was refused by zenoh.
+    #[error("zenoh setting {key} = {value}: {message}")]
+    Setting {
+        /// The zenoh config path.
+        key: String,
+        /// The json5 value.
+        value: String,
+        /// zenoh's message.
+        message: String,
+    },
+    /// An `extra` entry is not `path=json5`.
+    #[error("zenoh.extra entry {0:?} is not path=json5")]
+    BadExtra(String),
+    /// Opening the session failed (no endpoint reachable, port taken, ...).
+    #[error("opening the zenoh session ({mode}, connect {connect:?}, listen {listen:?}): {message}")]
+    Open {
+        /// Mode.
+        mode: &'static str,
+        /// Connect endpoints.
+        connect: Vec<String>,
+        /// Listen endpoints.
+        listen: Vec<String>,
+        /// zenoh's message.
+        message: String,
+    },
+}
+
+fn json_strings(values: &[String]) -> String {
+    serde_json::to_string(values).unwrap_or_else(|_| "[]".into())
+}
+
+impl ZenohConfig {
+    /// The zenoh configuration this describes.
+    pub fn to_zenoh(&self) -> Result<zenoh::Config, SessionError> {
+        let mut c = zenoh::Config::default();
+        let mut set = |key: &str, value: String| {
+            c.insert_json5(key, &value).map_err(|e| SessionError::Setting {
+                key: key.to_owned(),
+                value: value.clone(),
+                message: e.to_string(),
+            })
+        };
+        set("mode", format!("\"{}\"", self.mode.as_str()))?;
+        set("connect/endpoints", json_strings(&self.connect))?;
+        if !self.listen.is_empty() {
+            set("listen/endpoints", json_strings(&self.listen))?;
+        } else if self.mode == ZenohMode::Client {
+            set("listen/endpoints", "[]".into())?;
+        }
+        set("connect/timeout_ms", self.connect_timeout_ms.to_string())?;
+        set("scouting/multicast/enabled", self.multicast_scouting.to_string())?;
+        set("scouting/gossip/enabled", self.gossip.to_string())?;
+        set("transport/link/tx/lease", self.lease_ms.to_string())?;
+        set("transport/link/tx/keep_alive", self.keep_alive.to_string())?;
+        for entry in &self.extra {
+            let (key, value) = entry.split_once('=').ok_or_else(|| SessionError::BadExtra(entry.clone()))?;
+            set(key.trim(), value.trim().to_owned())?;
+        }
+        Ok(c)
+    }
+
+    /// A config for one-box tests and the launcher: `mode` with multicast off, connecting to
+    /// or listening on `tcp/127.0.0.1:<port>`.
+    pub fn loopback(mode: ZenohMode, port: u16) -> Self {
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let mut c = Self { mode, ..Self::default() };
+        match mode {
+            ZenohMode::Router => c.listen = vec![endpoint],
+            ZenohMode::Client | ZenohMode::Peer => c.connect = vec![endpoint],
+        }
+        c
+    }
+}
+
+/// Opens a session (call inside a multi-threaded tokio runtime).
+pub async fn open_session(config: &ZenohConfig) -> Result<zenoh::Session, SessionError> {
+    let z = config.to_zenoh()?;
+    zenoh::open(z).await.map_err(|e| SessionError::Open {
+        mode: config.mode.as_str(),
+        connect: config.connect.clone(),
+        listen: config.listen.clone(),
+        message: e.to_string(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_and_loopback_configs_are_accepted_by_zenoh() {
+        ZenohConfig::default().to_zenoh().unwrap();
+        for mode in [ZenohMode::Peer, ZenohMode::Client, ZenohMode::Router] {
+            ZenohConfig::loopback(mode, 7447).to_zenoh().unwrap();
+        }
+    }
+
+    #[test]
+    fn bad_settings_are_errors_naming_the_key() {
+        let c = ZenohConfig { connect: vec!["not an endpoint".into()], ..ZenohConfig::default() };
+        let err = c.to_zenoh().unwrap_err().to_string();
+        assert!(err.contains("connect/endpoints"), "{err}");
+        let c = ZenohConfig { extra: vec!["no-equals".into()], ..ZenohConfig::default() };
+        assert!(matches!(c.to_zenoh(), Err(SessionError::BadExtra(_))));
+    }
+}

@@ -1,0 +1,404 @@
+//! The sensor-node process (with the `node` feature): for each of its intersections it fetches
+//! the layout, handshakes with the controller (retrying until the controller is up, and again
+//! whenever the controller comes back, which opens a new epoch), reads detections from the
+//! detector feed (iceoryx2 on this host, or zenoh from a remote source), runs the
+//! [`SensorPipeline`] and publishes what it produces.
+//!
+//! The same detections (same sequence number) give the same messages again: a retransmitted
+//! lockstep step is answered from a cache without running the pipeline twice.
+
+use std::ffi::OsString;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use fuzzylight_proto::lockstep::{self, Coordination, LayoutReply};
+use fuzzylight_proto::topics::{Role, Stream, Topics};
+use fuzzylight_proto::{Detections, IntersectionId, Message};
+use fuzzylight_runtime::config::Override;
+use fuzzylight_runtime::detector::DetectorReader;
+use fuzzylight_runtime::presence::{Presence, announce};
+use fuzzylight_runtime::query::ask_until;
+use fuzzylight_runtime::{CommonArgs, RateLimited, Shutdown, ZenohConfig, ZenohMode};
+use serde::{Deserialize, Serialize};
+use tokio::sync::mpsc;
+use tracing::{Instrument, debug, info, info_span, warn};
+use zenoh::qos::{CongestionControl, Priority};
+
+use crate::pipeline::{SensorConfig, SensorPipeline};
+
+/// Where detections come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DetectorSource {
+    /// The iceoryx2 feed on this host.
+    Iceoryx2,
+    /// `…/i/<id>/detections` on zenoh (a source on another host).
+    Zenoh,
+}
+
+/// Handshake timing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HandshakeTiming {
+    /// Each attempt waits this long for an answer, ms.
+    pub retry_ms: u64,
+    /// Give up after this long, ms.
+    pub timeout_ms: u64,
+}
+
+impl Default for HandshakeTiming {
+    fn default() -> Self {
+        Self { retry_ms: 500, timeout_ms: 60_000 }
+    }
+}
+
+/// The sensor node's configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorNodeConfig {
+    /// Deployment scope.
+    pub scope: String,
+    /// The intersections this process serves.
+    pub intersections: Vec<u32>,
+    /// Where detections come from.
+    pub source: DetectorSource,
+    /// Publish to the channel (`…/y-raw`, `…/features-raw`) rather than straight to the
+    /// controller (`…/y`, `…/features`).
+    pub via_channel: bool,
+    /// Handshake and layout-query timing.
+    pub handshake: HandshakeTiming,
+    /// The pipeline (sparse matrix, features, streams, nonce seed).
+    pub sensor: SensorConfig,
+    /// zenoh session (default: a client of `tcp/127.0.0.1:7447`).
+    pub zenoh: ZenohConfig,
+}
+
+impl Default for SensorNodeConfig {
+    fn default() -> Self {
+        Self {
+            scope: "default".into(),
+            intersections: vec![0],
+            source: DetectorSource::Iceoryx2,
+            via_channel: true,
+            handshake: HandshakeTiming::default(),
+            sensor: SensorConfig::default(),
+            zenoh: ZenohConfig::loopback(ZenohMode::Client, 7447),
+        }
+    }
+}
+
+impl SensorNodeConfig {
+    /// Checks what the types cannot.
+    pub fn validate(&self) -> Result<()> {
+        Topics::new(&self.scope).context("scope")?;
+        if self.intersections.is_empty() {
+            bail!("intersections is empty: a sensor node serves at least one");
+        }
+        let mut ids = self.intersections.clone();
+        ids.sort_unstable();
+        ids.dedup();
+        if ids.len() != self.intersections.len() {
+            bail!("intersections lists an intersection twice");
+        }
+        self.sensor.sparse.cells().context("sensor.sparse")?;
+        Ok(())
+    }
+}
+
+/// `sensor-node`.
+#[derive(Debug, clap::Parser)]
+#[command(name = "sensor-node", version, about = "Per intersection: detections to y = A X and the baselines' features")]
+pub struct Cli {
+    /// Shared node flags.
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Deployment scope.
+    #[arg(long)]
+    pub scope: Option<String>,
+    /// Intersections served, comma-separated (e.g. `0,1`).
+    #[arg(long, value_delimiter = ',')]
+    pub intersections: Vec<u32>,
+    /// zenoh endpoint to connect to (repeatable).
+    #[arg(long)]
+    pub connect: Vec<String>,
+}
+
+/// The environment prefix of this node's settings.
+pub const ENV_PREFIX: &str = "FUZZYLIGHT_SENSOR";
+
+impl Cli {
+    fn flags(&self) -> Vec<Override> {
+        let mut out = Vec::new();
+        if let Some(s) = &self.scope {
+            out.push(Override::flag("scope", s.clone(), "--scope"));
+        }
+        if !self.intersections.is_empty() {
+            let list: Vec<String> = self.intersections.iter().map(u32::to_string).collect();
+            out.push(Override::flag("intersections", format!("[{}]", list.join(",")), "--intersections"));
+        }
+        if !self.connect.is_empty() {
+            out.push(Override::strings("zenoh.connect", &self.connect, "--connect"));
+        }
+        out
+    }
+}
+
+/// The whole binary.
+pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {
+    let cli: Cli = match fuzzylight_runtime::cli::parse_args(args) {
+        Ok(cli) => cli,
+        Err(code) => return code,
+    };
+    fuzzylight_runtime::cli::run_node(&cli.common, ENV_PREFIX, cli.flags(), SensorNodeConfig::validate, |config, shutdown| async move {
+        let session = fuzzylight_runtime::open_session(&config.zenoh).await?;
+        let result = run(session.clone(), config, shutdown).await;
+        let _ = session.close().await;
+        result
+    })
+}
+
+/// Serves the configured intersections on an open session until `shutdown`.
+pub async fn run(session: zenoh::Session, config: SensorNodeConfig, shutdown: Shutdown) -> Result<()> {
+    let topics = Topics::new(&config.scope)?;
+    let presence = Arc::new(Presence::follow(&session, &topics).await.map_err(anyhow::Error::from_boxed)?);
+    let mut tasks = tokio::task::JoinSet::new();
+    for &id in &config.intersections {
+        let id = IntersectionId(id);
+        let (session, topics, config, shutdown, presence) =
+            (session.clone(), topics.clone(), config.clone(), shutdown.clone(), presence.clone());
+        tasks.spawn(
+            async move { serve(session, topics, config, id, presence, shutdown).await.with_context(|| format!("sensor of {id}")) }
+                .instrument(info_span!("sensor", intersection = id.0)),
+        );
+    }
+    let mut result = Ok(());
+    while let Some(joined) = tasks.join_next().await {
+        let r = joined.map_err(anyhow::Error::from).and_then(|r| r);
+        if let Err(e) = r {
+            shutdown.trigger();
+            if result.is_ok() {
+                result = Err(e);
+            }
+        }
+    }
+    result
+}
+
+/// Fetches the layout of `id` from the world.
+pub async fn fetch_layout(
+    session: &zenoh::Session,
+    topics: &Topics,
+    id: IntersectionId,
+    timing: &HandshakeTiming,
+    shutdown: &Shutdown,
+) -> Result<LayoutReply> {
+    let key = topics.intersection(id, Stream::Layout);
+    let reply = ask_until(
+        session,
+        &key,
+        None,
+        Duration::from_millis(timing.retry_ms),
+        Duration::from_millis(timing.timeout_ms),
+        shutdown,
+        |bytes| match lockstep::decode(bytes) {
+            Ok(Coordination::Layout(l)) if l.intersection == id => Ok(l),
+            Ok(_) => Err("not a layout of this intersection".into()),
+            Err(e) => Err(e.to_string()),
+        },
+    )
+    .await?;
+    Ok(reply)
+}
+
+async fn handshake(
+    session: &zenoh::Session,
+    topics: &Topics,
+    pipeline: &mut SensorPipeline,
+    timing: &HandshakeTiming,
+    shutdown: &Shutdown,
+) -> Result<u32> {
+    let id = pipeline.id();
+    let request = pipeline.handshake_request();
+    let key = topics.intersection(id, Stream::Handshake);
+    let payload = fuzzylight_proto::encode(&Message::HandshakeRequest(request));
+    let epoch = ask_until(
+        session,
+        &key,
+        Some(payload),
+        Duration::from_millis(timing.retry_ms),
+        Duration::from_millis(timing.timeout_ms),
+        shutdown,
+        |bytes| match fuzzylight_proto::decode(bytes) {
+            Ok(Message::HandshakeReply(reply)) => {
+                pipeline.accept_handshake(&reply).map_err(|e| e.to_string())?;
+                Ok(reply.epoch)
+            }
+            Ok(_) => Err("not a handshake reply".into()),
+            Err(e) => Err(e.to_string()),
+        },
+    )
+    .await?;
+    info!(epoch, "handshake done");
+    Ok(epoch)
+}
+
+/// Starts the detector source of `id`: frames arrive on the returned channel.
+async fn detector_source(
+    session: &zenoh::Session,
+    topics: &Topics,
+    config: &SensorNodeConfig,
+    id: IntersectionId,
+    shutdown: &Shutdown,
+) -> Result<(mpsc::Receiver<Detections>, Option<zenoh::pubsub::Subscriber<()>>)> {
+    let (tx, rx) = mpsc::channel(64);
+    match config.source {
+        DetectorSource::Iceoryx2 => {
+            let name = topics.detector_service(id);
+            let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
+            let stop = Arc::new(AtomicBool::new(false));
+            let stop_thread = stop.clone();
+            let shutdown_watch = shutdown.clone();
+            tokio::spawn(async move {
+                shutdown_watch.wait().await;
+                stop.store(true, Ordering::Relaxed);
+            });
+            std::thread::Builder::new()
+                .name(format!("detector-{}", id.0))
+                .spawn(move || {
+                    let reader = match DetectorReader::open(&name) {
+                        Ok(r) => {
+                            let _ = ready_tx.send(Ok(()));
+                            r
+                        }
+                        Err(e) => {
+                            let _ = ready_tx.send(Err(e));
+                            return;
+                        }
+                    };
+                    let mut failures = RateLimited::default();
+                    while !stop_thread.load(Ordering::Relaxed) {
+                        match reader.wait(Duration::from_millis(100)) {
+                            Ok(frames) => {
+                                for f in frames {
+                                    if tx.blocking_send(f).is_err() {
+                                        return;
+                                    }
+                                }
+                            }
+                            Err(e) => {
+                                if let Some(n) = failures.hit() {
+                                    warn!(occurrences = n, "detector feed: {e}");
+                                }
+                                reader.cleanup_dead_nodes();
+                                std::thread::sleep(Duration::from_millis(100));
+                            }
+                        }
+                    }
+                })
+                .context("starting the detector thread")?;
+            ready_rx.await.context("the detector thread ended")??;
+            Ok((rx, None))
+        }
+        DetectorSource::Zenoh => {
+            let mut bad = RateLimited::default();
+            let sub = session
+                .declare_subscriber(topics.intersection(id, Stream::Detections))
+                .callback(move |sample| match fuzzylight_proto::decode(&sample.payload().to_bytes()) {
+                    Ok(Message::Detections(d)) if d.header.intersection == id => {
+                        let _ = tx.try_send(d);
+                    }
+                    Ok(_) => {
+                        if let Some(n) = bad.hit() {
+                            warn!(occurrences = n, "unexpected message on the detections key");
+                        }
+                    }
+                    Err(e) => {
+                        if let Some(n) = bad.hit() {
+                            warn!(occurrences = n, "undecodable detections: {e}");
+                        }
+                    }
+                })
+                .await
+                .map_err(anyhow::Error::from_boxed)?;
+            Ok((rx, Some(sub)))
+        }
+    }
+}
+
+async fn serve(
+    session: zenoh::Session,
+    topics: Topics,
+    config: SensorNodeConfig,
+    id: IntersectionId,
+    presence: Arc<Presence>,
+    shutdown: Shutdown,
+) -> Result<()> {
+    let layout = fetch_layout(&session, &topics, id, &config.handshake, &shutdown).await?;
+    let mut pipeline = SensorPipeline::new(id, layout.layout, config.sensor.clone())?;
+    handshake(&session, &topics, &mut pipeline, &config.handshake, &shutdown).await?;
+    let (features_key, y_key) = if config.via_channel {
+        (Stream::FeaturesRaw, Stream::YRaw)
+    } else {
+        (Stream::Features, Stream::Y)
+    };
+    let declare = |stream| {
+        session
+            .declare_publisher(topics.intersection(id, stream))
+            .priority(Priority::DataHigh)
+            .congestion_control(CongestionControl::Block)
+            .express(true)
+    };
+    let features_pub = declare(features_key).await.map_err(anyhow::Error::from_boxed)?;
+    let y_pub = declare(y_key).await.map_err(anyhow::Error::from_boxed)?;
+    let (mut frames, _zenoh_source) = detector_source(&session, &topics, &config, id, &shutdown).await?;
+    let _token = announce(&session, &topics, Role::Sensor, id.0).await.map_err(anyhow::Error::from_boxed)?;
+    info!(source = ?config.source, via_channel = config.via_channel, "sensor ready");
+    let mut controller = presence.subscribe();
+    let mut controller_present = presence.contains(Role::Controller, id.0);
+    let mut cache: Option<(u64, Vec<(bool, Vec<u8>)>)> = None;
+    loop {
+        tokio::select! {
+            frame = frames.recv() => {
+                let Some(frame) = frame else { bail!("the detector source ended") };
+                if frame.header.intersection != id {
+                    continue;
+                }
+                let seq = frame.header.seq;
+                let outputs = match &cache {
+                    Some((s, out)) if *s == seq => out.clone(),
+                    _ => {
+                        let messages = pipeline.process(seq, frame.header.sim_time, &frame.vehicles);
+                        let out: Vec<(bool, Vec<u8>)> = messages
+                            .iter()
+                            .map(|m| (matches!(m, Message::Measurement(_)), fuzzylight_proto::encode(m)))
+                            .collect();
+                        cache = Some((seq, out.clone()));
+                        out
+                    }
+                };
+                for (is_y, bytes) in outputs {
+                    let publisher = if is_y { &y_pub } else { &features_pub };
+                    publisher.put(bytes).await.map_err(anyhow::Error::from_boxed)?;
+                }
+                debug!(seq, "published");
+            }
+            changed = controller.changed() => {
+                if changed.is_err() {
+                    bail!("presence tracking ended");
+                }
+                let now = presence.contains(Role::Controller, id.0);
+                if now && !controller_present {
+                    // A controller that (re)appears has a fresh state: open a new epoch with it.
+                    info!("controller (re)appeared: new handshake");
+                    handshake(&session, &topics, &mut pipeline, &config.handshake, &shutdown).await?;
+                    cache = None;
+                }
+                controller_present = now;
+            }
+            _ = shutdown.wait() => return Ok(()),
+        }
+    }
+}

@@ -1,0 +1,63 @@
+//! Times JiNan1 (or a given roadnet/flow pair) for 3600 steps under the fixed 30 s + 5 s plan, all metrics on.
+//!
+//! `cargo run --release -p fuzzylight-sim-world --example bench_fixed_plan [roadnet flow]`
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use fuzzylight_sim_world::{IntersectionObservation, World, WorldOptions};
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let base =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/datasets/cityflow/jinan_3_4");
+    let (roadnet, flow) = if args.len() == 3 {
+        (PathBuf::from(&args[1]), PathBuf::from(&args[2]))
+    } else {
+        (
+            base.join("roadnet_3_4.json"),
+            base.join("anon_3_4_jinan_real.json"),
+        )
+    };
+    let load = Instant::now();
+    let mut world = match World::from_files(&roadnet, &flow, WorldOptions::default()) {
+        Ok(w) => w,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
+    };
+    let load = load.elapsed();
+    let observe = std::env::var_os("OBSERVE").is_some();
+    let mut obs = IntersectionObservation::default();
+    let start = Instant::now();
+    for _ in 0..3600 {
+        let s = world.step_count() % 140;
+        let p = if s % 35 < 30 {
+            1 + (s / 35) as usize
+        } else {
+            0
+        };
+        for i in 0..world.signals().len() {
+            world.set_raw_phase(i, p);
+        }
+        world.step();
+        if observe {
+            for i in 0..world.signals().len() {
+                world.observe(i, &mut obs);
+            }
+        }
+    }
+    let run = start.elapsed();
+    let m = world.metrics();
+    println!(
+        "load {:.3} s, 3600 steps {:.3} s{}; {m:?}",
+        load.as_secs_f64(),
+        run.as_secs_f64(),
+        if observe {
+            " (with observe() of every signal every step)"
+        } else {
+            ""
+        }
+    );
+}

@@ -1,0 +1,924 @@
+//! The engine: CityFlow's `nextStep` (flows, route planning, insertion, cross notification, synchronous action, location and leader updates) over index-based state.
+//!
+//! The engine owns only mutable state and takes the static [`RoadNet`] by reference.
+//! Drivables are numbered lanes first (`0..n_lanes`), then lane links (`n_lanes + link`).
+
+use std::collections::{BTreeSet, VecDeque};
+
+use rand_mt::Mt;
+
+use crate::flow::Flow;
+use crate::geometry::{max2, min2};
+use crate::roadnet::{CrossRef, RoadNet};
+use crate::route;
+use crate::vehicle::{Action, NONE, NOT_ON_LINK, Status, Vehicle, no_collision_speed};
+
+/// A cross's notification slot: the nearest relevant vehicle on one of its links, and its
+/// signed distance to the cross.
+#[derive(Clone, Copy)]
+struct Slot {
+    vehicle: u32,
+    dist: f64,
+}
+
+const EMPTY_SLOT: Slot = Slot {
+    vehicle: NONE,
+    dist: 0.0,
+};
+
+/// Mutable simulation state of one run.
+pub struct Engine {
+    /// Step length T.
+    pub interval: f64,
+    /// Steps done.
+    pub step: u64,
+    rng: Mt,
+    /// Vehicle slots (a slot is reused after its vehicle is gone).
+    pub vehicles: Vec<Vehicle>,
+    free: Vec<u32>,
+    priorities: BTreeSet<i32>,
+    /// Flows in file order.
+    pub flows: Vec<Flow>,
+    by_start: Vec<u32>,
+    next_start: usize,
+    active: Vec<u32>,
+    flow_clock: f64,
+    paths: Vec<u32>,
+    plan: Vec<(u32, u32)>,
+    /// Waiting buffer of each lane, front first.
+    pub waiting: Vec<VecDeque<u32>>,
+    /// Vehicles on each drivable, front (largest x) first.
+    pub lists: Vec<Vec<u32>>,
+    notify: Vec<[Slot; 2]>,
+    touched: Vec<u32>,
+    /// Current phase index of every intersection (0 for virtual ones).
+    pub phase: Vec<u32>,
+    remain: Vec<f64>,
+    /// Built-in timers on (`rlTrafficLight: false`).
+    pub timer: bool,
+    link_green: Vec<bool>,
+    order: Vec<u32>,
+    dirty: Vec<u32>,
+    is_dirty: Vec<bool>,
+    push: Vec<(u32, f64)>,
+    n_lanes: u32,
+    drv_len: Vec<f64>,
+    drv_speed: Vec<f64>,
+    link_start: Vec<u32>,
+    link_end: Vec<u32>,
+    link_turn: Vec<bool>,
+    link_rank: Vec<u8>,
+    lane_links: Vec<Vec<u32>>,
+    /// Serials of the vehicles that finished this step (for log bookkeeping).
+    pub finished_now: Vec<u32>,
+    /// Finished vehicles.
+    pub finished: u64,
+    /// Σ travel time of finished vehicles.
+    pub cum_tt: f64,
+    /// Running vehicles.
+    pub running: u64,
+    /// Vehicles generated with a valid route.
+    pub generated: u64,
+    /// Vehicles that entered the network.
+    pub entered: u64,
+    /// Speed transitions from ≥ 0.1 to < 0.1 m/s.
+    pub stops: u64,
+    next_serial: u32,
+}
+
+impl Engine {
+    /// A new engine at step 0: every signalised intersection in phase `initial_phase`.
+    pub fn new(
+        net: &RoadNet,
+        flows: Vec<Flow>,
+        interval: f64,
+        seed: u32,
+        initial_phase: u32,
+        timer: bool,
+    ) -> Engine {
+        let n_lanes = net.lanes.len() as u32;
+        let n_drv = net.lanes.len() + net.links.len();
+        let mut drv_len = Vec::with_capacity(n_drv);
+        let mut drv_speed = Vec::with_capacity(n_drv);
+        for l in &net.lanes {
+            drv_len.push(l.length);
+            drv_speed.push(l.max_speed);
+        }
+        for k in &net.links {
+            drv_len.push(k.length);
+            drv_speed.push(10000.0);
+        }
+        let mut by_start: Vec<u32> = (0..flows.len() as u32).collect();
+        by_start.sort_by_key(|&i| (flows[i as usize].start_time, i));
+        let phase = net
+            .intersections
+            .iter()
+            .map(|it| {
+                if it.is_virtual || it.phases.is_empty() {
+                    0
+                } else {
+                    initial_phase.min(it.phases.len() as u32 - 1)
+                }
+            })
+            .collect::<Vec<_>>();
+        let remain = net
+            .intersections
+            .iter()
+            .zip(&phase)
+            .map(|(it, &p)| it.phases.get(p as usize).map_or(0.0, |ph| ph.time))
+            .collect();
+        Engine {
+            interval,
+            step: 0,
+            rng: Mt::new(seed),
+            vehicles: Vec::new(),
+            free: Vec::new(),
+            priorities: BTreeSet::new(),
+            flows,
+            by_start,
+            next_start: 0,
+            active: Vec::new(),
+            flow_clock: 0.0,
+            paths: Vec::new(),
+            plan: Vec::new(),
+            waiting: vec![VecDeque::new(); net.lanes.len()],
+            lists: vec![Vec::new(); n_drv],
+            notify: vec![[EMPTY_SLOT; 2]; net.crosses.len()],
+            touched: Vec::new(),
+            phase,
+            remain,
+            timer,
+            link_green: vec![false; net.links.len()],
+            order: Vec::new(),
+            dirty: Vec::new(),
+            is_dirty: vec![false; n_drv],
+            push: Vec::new(),
+            n_lanes,
+            drv_len,
+            drv_speed,
+            link_start: net.links.iter().map(|k| k.start_lane).collect(),
+            link_end: net.links.iter().map(|k| k.end_lane).collect(),
+            link_turn: net.links.iter().map(|k| k.movement.is_turn()).collect(),
+            link_rank: net.links.iter().map(|k| k.movement.rank()).collect(),
+            lane_links: net.lanes.iter().map(|l| l.links.clone()).collect(),
+            finished_now: Vec::new(),
+            finished: 0,
+            cum_tt: 0.0,
+            running: 0,
+            generated: 0,
+            entered: 0,
+            stops: 0,
+            next_serial: 0,
+        }
+    }
+
+    /// Number of lanes (drivables below this index are lanes).
+    pub fn n_lanes(&self) -> u32 {
+        self.n_lanes
+    }
+
+    /// Length of a drivable.
+    pub fn drivable_length(&self, d: u32) -> f64 {
+        self.drv_len[d as usize]
+    }
+
+    /// Engine time `step · T`.
+    pub fn time(&self) -> f64 {
+        self.step as f64 * self.interval
+    }
+
+    /// Live vehicles: running plus waiting to enter.
+    pub fn live(&self) -> u64 {
+        self.running + self.waiting.iter().map(|w| w.len() as u64).sum::<u64>()
+    }
+
+    /// CityFlow's `get_average_travel_time`.
+    pub fn average_travel_time(&self) -> f64 {
+        let now = self.time();
+        let mut tt = self.cum_tt;
+        let mut n = self.finished;
+        for v in &self.vehicles {
+            if v.status != Status::Gone {
+                tt += now - v.enter_time;
+                n += 1;
+            }
+        }
+        if n == 0 { 0.0 } else { tt / n as f64 }
+    }
+
+    #[inline]
+    fn next_drivable(&self, v: &Vehicle, i: u32) -> u32 {
+        let idx = v.pos + 1 + i;
+        if idx < v.path_len {
+            self.paths[(v.path_off + idx) as usize]
+        } else {
+            NONE
+        }
+    }
+
+    /// The drivable after the vehicle's current one ([`NONE`] at the end of its path).
+    pub fn next_of(&self, vid: u32) -> u32 {
+        self.next_drivable(&self.vehicles[vid as usize], 0)
+    }
+
+    /// One engine step (§1.4).
+    pub fn step(&mut self, net: &RoadNet) {
+        self.generate();
+        self.plan_route(net);
+        self.handle_waiting(net);
+        for (k, link) in net.links.iter().enumerate() {
+            let rl = &net.road_links[link.road_link as usize];
+            let it = &net.intersections[rl.intersection as usize];
+            self.link_green[k] =
+                it.phases[self.phase[rl.intersection as usize] as usize].green[rl.index as usize];
+        }
+        self.notify_cross(net);
+        self.get_action(net);
+        self.update_location();
+        self.update_action();
+        self.update_leaders();
+        if self.timer {
+            for (i, it) in net.intersections.iter().enumerate() {
+                if it.is_virtual || it.phases.is_empty() {
+                    continue;
+                }
+                self.remain[i] -= self.interval;
+                while self.remain[i] <= 0.0 {
+                    self.phase[i] = (self.phase[i] + 1) % it.phases.len() as u32;
+                    self.remain[i] += it.phases[self.phase[i] as usize].time;
+                }
+            }
+        }
+        self.step += 1;
+    }
+
+    fn generate(&mut self) {
+        let t = self.interval;
+        while self.next_start < self.by_start.len() {
+            let f = self.by_start[self.next_start];
+            if self.flow_clock >= f64::from(self.flows[f as usize].start_time) {
+                self.active.push(f);
+                self.next_start += 1;
+            } else {
+                break;
+            }
+        }
+        self.active.sort_unstable();
+        let clock = self.flow_clock;
+        let mut k = 0;
+        while k < self.active.len() {
+            let fi = self.active[k] as usize;
+            let f = &self.flows[fi];
+            if !f.valid || (f.end_time != -1 && clock > f64::from(f.end_time)) {
+                self.active.remove(k);
+                continue;
+            }
+            while self.flows[fi].now_time >= self.flows[fi].interval {
+                self.create_vehicle(fi);
+                let f = &mut self.flows[fi];
+                f.now_time -= f.interval;
+            }
+            self.flows[fi].now_time += t;
+            k += 1;
+        }
+        self.flow_clock += t;
+    }
+
+    fn create_vehicle(&mut self, fi: usize) {
+        let priority = loop {
+            let p = self.rng.next_u32() as i32;
+            if !self.priorities.contains(&p) {
+                break p;
+            }
+        };
+        let _thread = self.rng.next_u32();
+        self.priorities.insert(priority);
+        let f = &mut self.flows[fi];
+        let p = f.params;
+        let seq = f.count;
+        f.count += 1;
+        let vehicle = Vehicle {
+            flow: fi as u32,
+            seq,
+            serial: self.next_serial,
+            priority,
+            enter_time: self.step as f64 * self.interval,
+            p,
+            approach_dist: p.max_speed * p.max_speed / p.usual_neg_acc / 2.0
+                + p.max_speed * self.interval * 2.0,
+            path_off: 0,
+            path_len: 0,
+            path_complete: false,
+            pos: 0,
+            status: Status::Waiting,
+            x: 0.0,
+            v: 0.0,
+            drivable: NONE,
+            prev_drivable: NONE,
+            leader: NONE,
+            gap: 0.0,
+            blocker: NONE,
+            enter_link_step: NOT_ON_LINK,
+            act: Action {
+                speed: 0.0,
+                x: 0.0,
+                pos: 0,
+                end: false,
+                blocker: NONE,
+            },
+            log_head: NONE,
+            log_seen: (u64::MAX, NONE),
+        };
+        self.next_serial += 1;
+        let vid = match self.free.pop() {
+            Some(slot) => {
+                self.vehicles[slot as usize] = vehicle;
+                slot
+            }
+            None => {
+                self.vehicles.push(vehicle);
+                (self.vehicles.len() - 1) as u32
+            }
+        };
+        let road = self.flows[fi].first_road;
+        self.plan.push((road, vid));
+    }
+
+    fn release(&mut self, vid: u32) {
+        let v = &mut self.vehicles[vid as usize];
+        v.status = Status::Gone;
+        self.priorities.remove(&v.priority);
+        self.free.push(vid);
+    }
+
+    fn plan_route(&mut self, net: &RoadNet) {
+        if self.plan.is_empty() {
+            return;
+        }
+        let mut plan = std::mem::take(&mut self.plan);
+        plan.sort_by_key(|&(road, _)| road);
+        for &(_, vid) in &plan {
+            let fi = self.vehicles[vid as usize].flow as usize;
+            let Some(route) = self.flows[fi].route.as_deref() else {
+                self.flows[fi].valid = false;
+                self.release(vid);
+                continue;
+            };
+            let n = route::first_lane_candidates(net, route).count() as u32;
+            let pick = self.rng.next_u32() % n;
+            let lane = route::first_lane_candidates(net, route)
+                .nth(pick as usize)
+                .unwrap_or(net.roads[route[0] as usize].first_lane);
+            let cached = self.flows[fi].paths.iter().find(|c| c.0 == lane).copied();
+            let (_, off, len, complete) = match cached {
+                Some(c) => c,
+                None => {
+                    let off = self.paths.len() as u32;
+                    let complete = route::drivable_path(net, route, lane, &mut self.paths);
+                    let c = (lane, off, self.paths.len() as u32 - off, complete);
+                    self.flows[fi].paths.push(c);
+                    c
+                }
+            };
+            let v = &mut self.vehicles[vid as usize];
+            v.path_off = off;
+            v.path_len = len;
+            v.path_complete = complete;
+            v.pos = 0;
+            v.drivable = lane;
+            v.status = Status::Waiting;
+            self.waiting[lane as usize].push_back(vid);
+            self.generated += 1;
+        }
+        plan.clear();
+        self.plan = plan;
+    }
+
+    fn handle_waiting(&mut self, net: &RoadNet) {
+        for lane in 0..net.lanes.len() {
+            let Some(&vid) = self.waiting[lane].front() else {
+                continue;
+            };
+            let tail = self.lists[lane].last().copied().unwrap_or(NONE);
+            if tail != NONE {
+                let t = &self.vehicles[tail as usize];
+                if t.x <= t.p.len + self.vehicles[vid as usize].p.min_gap {
+                    continue;
+                }
+            }
+            self.waiting[lane].pop_front();
+            self.vehicles[vid as usize].status = Status::Running;
+            self.running += 1;
+            self.entered += 1;
+            self.lists[lane].push(vid);
+            self.update_leader(vid, tail);
+        }
+    }
+
+    /// `Vehicle::updateLeaderAndGap(leader)`.
+    fn update_leader(&mut self, vid: u32, prev: u32) {
+        let a = &self.vehicles[vid as usize];
+        if prev != NONE && self.vehicles[prev as usize].drivable == a.drivable {
+            let l = &self.vehicles[prev as usize];
+            let gap = l.x - l.p.len - a.x;
+            let a = &mut self.vehicles[vid as usize];
+            a.leader = prev;
+            a.gap = gap;
+            return;
+        }
+        let mut leader = NONE;
+        let mut gap = 0.0;
+        let mut dis = self.drv_len[a.drivable as usize] - a.x;
+        let mut i = 0;
+        loop {
+            let d = self.next_drivable(a, i);
+            if d == NONE {
+                break;
+            }
+            if d >= self.n_lanes {
+                let start_lane = self.link_start[(d - self.n_lanes) as usize];
+                for &k in &self.lane_links[start_lane as usize] {
+                    if let Some(&c) = self.lists[(self.n_lanes + k) as usize].last() {
+                        let cv = &self.vehicles[c as usize];
+                        let cand = dis + cv.x - cv.p.len;
+                        if leader == NONE || cand < gap {
+                            leader = c;
+                            gap = cand;
+                        }
+                    }
+                }
+                if leader != NONE {
+                    break;
+                }
+            } else if let Some(&c) = self.lists[d as usize].last() {
+                let cv = &self.vehicles[c as usize];
+                leader = c;
+                gap = dis + cv.x - cv.p.len;
+                break;
+            }
+            dis += self.drv_len[d as usize];
+            if dis
+                > a.p.max_speed * a.p.max_speed / a.p.usual_neg_acc / 2.0
+                    + a.p.max_speed * self.interval * 2.0
+            {
+                break;
+            }
+            i += 1;
+        }
+        let a = &mut self.vehicles[vid as usize];
+        a.leader = leader;
+        a.gap = gap;
+    }
+
+    fn notify_one(&mut self, c: &CrossRef, vehicle: u32, dist: f64) {
+        let slots = &mut self.notify[c.cross as usize];
+        if slots[0].vehicle == NONE && slots[1].vehicle == NONE {
+            self.touched.push(c.cross);
+        }
+        slots[c.side as usize] = Slot { vehicle, dist };
+    }
+
+    /// `threadNotifyCross`.
+    fn notify_cross(&mut self, net: &RoadNet) {
+        for k in 0..self.touched.len() {
+            self.notify[self.touched[k] as usize] = [EMPTY_SLOT; 2];
+        }
+        self.touched.clear();
+        let n_lanes = self.n_lanes;
+        for (k, link) in net.links.iter().enumerate() {
+            let crosses = &link.crosses;
+            if crosses.is_empty() {
+                continue;
+            }
+            let me = n_lanes + k as u32;
+            let len = self.drv_len[me as usize];
+            let mut r = crosses.len();
+            // (a) the end lane's last vehicle, if it came from this link
+            if let Some(&vid) = self.lists[link.end_lane as usize].last() {
+                let v = &self.vehicles[vid as usize];
+                if v.prev_drivable == me {
+                    let (x, vlen) = (v.x, v.p.len);
+                    let veh_distance = x - vlen;
+                    while r > 0 {
+                        let c = &crosses[r - 1];
+                        let cross_distance = len - c.dist;
+                        if cross_distance + veh_distance < 0.0 {
+                            self.notify_one(c, vid, -(x + cross_distance));
+                            r -= 1;
+                        } else {
+                            break;
+                        }
+                    }
+                }
+            }
+            // (b) vehicles on the link, front first
+            for idx in 0..self.lists[me as usize].len() {
+                let vid = self.lists[me as usize][idx];
+                let v = &self.vehicles[vid as usize];
+                let (x, vlen) = (v.x, v.p.len);
+                while r > 0 {
+                    let c = &crosses[r - 1];
+                    let cd = c.dist;
+                    if x > cd {
+                        if x - cd - vlen <= 0.0 {
+                            self.notify_one(c, vid, cd - x);
+                        } else {
+                            break;
+                        }
+                    } else {
+                        self.notify_one(c, vid, cd - x);
+                    }
+                    r -= 1;
+                }
+            }
+            // (c) the start lane's first vehicle, if it heads here on green
+            if r > 0
+                && self.link_green[k]
+                && let Some(&vid) = self.lists[link.start_lane as usize].first()
+            {
+                let v = &self.vehicles[vid as usize];
+                if self.next_drivable(v, 0) == me {
+                    let veh_distance = self.drv_len[link.start_lane as usize] - v.x;
+                    while r > 0 {
+                        let c = &crosses[r - 1];
+                        self.notify_one(c, vid, veh_distance + c.dist);
+                        r -= 1;
+                    }
+                }
+            }
+        }
+    }
+
+    /// `Lane::canEnter`.
+    #[inline]
+    fn can_enter(&self, lane: u32, a: &Vehicle) -> bool {
+        match self.lists[lane as usize].last() {
+            None => true,
+            Some(&t) => {
+                let t = &self.vehicles[t as usize];
+                t.x > t.p.len + a.p.len || t.v >= 2.0
+            }
+        }
+    }
+
+    /// `Cross::canPass` for vehicle `a` heading along `link`, at signed distance `sigma` from
+    /// the link's start.
+    fn can_pass(&self, net: &RoadNet, a: &Vehicle, link: u32, c: &CrossRef, sigma: f64) -> bool {
+        let i = c.side as usize;
+        let slot = self.notify[c.cross as usize][1 - i];
+        if slot.vehicle == NONE {
+            return true;
+        }
+        let other = net.crosses[c.cross as usize].links[1 - i];
+        let t1 = self.link_rank[link as usize];
+        let t2 = self.link_rank[other as usize];
+        let d1 = c.dist - sigma;
+        let d2 = slot.dist;
+        if !a.can_yield(d1) {
+            return true;
+        }
+        let f = &self.vehicles[slot.vehicle as usize];
+        let t = self.interval;
+        let mut y = 0i32;
+        if !f.can_yield(d2) {
+            y = 1;
+        }
+        if y == 0 {
+            if t1 > t2 {
+                y = -1;
+            } else if t1 < t2 {
+                if d2 > 0.0 {
+                    let fs = f.reach_steps(d2, self.link_turn[other as usize], t);
+                    let s = a.reach_steps(d1, self.link_turn[link as usize], t);
+                    if fs > s {
+                        y = -1;
+                    }
+                } else if d2 + f.p.len < 0.0 {
+                    y = -1;
+                }
+                if y == 0 {
+                    y = 1;
+                }
+            } else if d2 > 0.0 {
+                let fs = f.reach_steps(d2, self.link_turn[other as usize], t);
+                let s = a.reach_steps(d1, self.link_turn[link as usize], t);
+                y = if fs > s {
+                    -1
+                } else if fs < s {
+                    1
+                } else if a.enter_link_step == f.enter_link_step {
+                    if d1 == d2 {
+                        if a.priority > f.priority { -1 } else { 1 }
+                    } else if d1 < d2 {
+                        -1
+                    } else {
+                        1
+                    }
+                } else if a.enter_link_step < f.enter_link_step {
+                    -1
+                } else {
+                    1
+                };
+            } else {
+                y = if d2 + f.p.len < 0.0 { -1 } else { 1 };
+            }
+        }
+        if y == 1 {
+            // deadlock override: a cycle in the committed blockers lets A pass
+            let mut fast = slot.vehicle;
+            let mut slow = slot.vehicle;
+            while fast != NONE && self.vehicles[fast as usize].blocker != NONE {
+                slow = self.vehicles[slow as usize].blocker;
+                fast = self.vehicles[self.vehicles[fast as usize].blocker as usize].blocker;
+                if slow == fast {
+                    y = -1;
+                    break;
+                }
+            }
+        }
+        y == -1
+    }
+
+    /// `getIntersectionRelatedSpeed`.
+    fn intersection_speed(&self, net: &RoadNet, a: &Vehicle, next: u32, blocker: &mut u32) -> f64 {
+        let t = self.interval;
+        let cur = a.drivable;
+        let mut v = a.p.max_speed;
+        let mut link = NONE;
+        if next != NONE && next >= self.n_lanes {
+            link = next - self.n_lanes;
+            if !self.link_green[link as usize] || !self.can_enter(self.link_end[link as usize], a) {
+                let r = self.drv_len[cur as usize] - a.x;
+                if a.min_brake_distance() > r {
+                    // cannot stop: runs the red
+                } else {
+                    return min2(v, a.stop_before_speed(r, t));
+                }
+            }
+            if self.link_turn[link as usize] {
+                v = min2(v, a.p.turn_speed);
+            }
+        }
+        if link == NONE && cur >= self.n_lanes {
+            link = cur - self.n_lanes;
+        }
+        if link == NONE {
+            return v;
+        }
+        let sigma = if cur < self.n_lanes {
+            -(self.drv_len[cur as usize] - a.x)
+        } else {
+            a.x
+        };
+        for c in &net.links[link as usize].crosses {
+            if c.dist < sigma {
+                continue;
+            }
+            if !self.can_pass(net, a, link, c, sigma) {
+                v = min2(
+                    v,
+                    a.stop_before_speed(c.dist - sigma - a.p.yield_distance, t),
+                );
+                *blocker = self.notify[c.cross as usize][1 - c.side as usize].vehicle;
+                break;
+            }
+        }
+        v
+    }
+
+    /// `vehicleControl` with `getNextSpeed` and `setDeltaDistance`.
+    fn action(&self, net: &RoadNet, vid: u32) -> Action {
+        let a = &self.vehicles[vid as usize];
+        let t = self.interval;
+        let cur = a.drivable;
+        let next = self.next_drivable(a, 0);
+        let mut blocker = NONE;
+        let mut v = a.p.max_speed;
+        v = min2(v, a.v + a.p.max_pos_acc * t);
+        v = min2(v, self.drv_speed[cur as usize]);
+        // car following
+        let cf = if a.leader == NONE {
+            a.p.max_speed
+        } else {
+            let l = &self.vehicles[a.leader as usize];
+            let mut w =
+                no_collision_speed(l.v, l.p.max_neg_acc, a.v, a.p.max_neg_acc, a.gap, t, 0.0);
+            let assume = if a.v > l.v { a.v - l.v } else { 0.0 };
+            w = min2(
+                w,
+                no_collision_speed(
+                    l.v,
+                    l.p.usual_neg_acc,
+                    a.v,
+                    a.p.usual_neg_acc,
+                    a.gap,
+                    t,
+                    a.p.min_gap,
+                ),
+            );
+            min2(
+                w,
+                (a.gap + (l.v + assume / 2.0) * t - a.v * t / 2.0) / (a.p.headway_time + t / 2.0),
+            )
+        };
+        v = min2(v, cf);
+        let related = cur >= self.n_lanes
+            || (next != NONE
+                && next >= self.n_lanes
+                && self.drv_len[cur as usize] - a.x <= a.approach_dist);
+        if related {
+            v = min2(v, self.intersection_speed(net, a, next, &mut blocker));
+        }
+        v = min2(v, 100.0); // lane-change yield speed, always 100 without lane change
+        if next == NONE && !a.path_complete {
+            // a lane that cannot continue the route: stop at its end
+            let vn = no_collision_speed(
+                0.0,
+                1.0,
+                a.v,
+                a.p.max_neg_acc,
+                self.drv_len[cur as usize] - a.x,
+                t,
+                a.p.min_gap,
+            );
+            v = min2(v, vn);
+        }
+        v = max2(v, a.v - a.p.max_neg_acc * t);
+        let (speed, delta) = if v < 0.0 {
+            (0.0, 0.5 * a.v * a.v / a.p.max_neg_acc)
+        } else {
+            (v, (a.v + v) * t / 2.0)
+        };
+        let mut dis = delta + a.x;
+        let mut pos = a.pos;
+        let mut d = cur;
+        let mut end = false;
+        while dis > self.drv_len[d as usize] {
+            dis -= self.drv_len[d as usize];
+            if pos + 1 < a.path_len {
+                pos += 1;
+                d = self.paths[(a.path_off + pos) as usize];
+            } else {
+                end = true;
+                break;
+            }
+        }
+        Action {
+            speed,
+            x: dis,
+            pos,
+            end,
+            blocker,
+        }
+    }
+
+    fn get_action(&mut self, net: &RoadNet) {
+        let mut order = std::mem::take(&mut self.order);
+        order.clear();
+        for list in &self.lists {
+            order.extend_from_slice(list);
+        }
+        for &vid in &order {
+            let act = self.action(net, vid);
+            self.vehicles[vid as usize].act = act;
+        }
+        self.order = order;
+    }
+
+    /// `updateLocation`: take moved and finished vehicles off their drivables, count the
+    /// finished, and append the moved ones to their new drivables' tails.
+    fn update_location(&mut self) {
+        self.push.clear();
+        self.dirty.clear();
+        self.finished_now.clear();
+        let now = self.time();
+        for idx in 0..self.order.len() {
+            let vid = self.order[idx];
+            let v = &self.vehicles[vid as usize];
+            if v.act.end || v.act.pos != v.pos {
+                let d = v.drivable as usize;
+                if !self.is_dirty[d] {
+                    self.is_dirty[d] = true;
+                    self.dirty.push(d as u32);
+                }
+                if !v.act.end {
+                    self.push.push((vid, v.act.x));
+                }
+            }
+        }
+        for k in 0..self.dirty.len() {
+            let d = self.dirty[k] as usize;
+            self.is_dirty[d] = false;
+            let vehicles = &self.vehicles;
+            self.lists[d].retain(|&vid| {
+                let v = &vehicles[vid as usize];
+                !(v.act.end || v.act.pos != v.pos)
+            });
+        }
+        for idx in 0..self.order.len() {
+            let vid = self.order[idx];
+            if self.vehicles[vid as usize].act.end {
+                self.finished += 1;
+                self.cum_tt += now - self.vehicles[vid as usize].enter_time;
+                self.running -= 1;
+                self.finished_now.push(self.vehicles[vid as usize].serial);
+                self.release(vid);
+            }
+        }
+        // stable: ties keep the action order
+        self.push
+            .sort_by(|a, b| b.1.partial_cmp(&a.1).unwrap_or(std::cmp::Ordering::Equal));
+        for k in 0..self.push.len() {
+            let vid = self.push[k].0;
+            let v = &mut self.vehicles[vid as usize];
+            let d = self.paths[(v.path_off + v.act.pos) as usize];
+            v.enter_link_step = if d >= self.n_lanes {
+                self.step
+            } else {
+                NOT_ON_LINK
+            };
+            self.lists[d as usize].push(vid);
+        }
+    }
+
+    /// `updateAction`: commit the buffers.
+    fn update_action(&mut self) {
+        for idx in 0..self.order.len() {
+            let vid = self.order[idx];
+            if self.vehicles[vid as usize].status == Status::Gone {
+                continue;
+            }
+            let b = self.vehicles[vid as usize].act.blocker;
+            let blocker = if b != NONE && self.vehicles[b as usize].status == Status::Gone {
+                NONE
+            } else {
+                b
+            };
+            let n_off = self.vehicles[vid as usize].path_off;
+            let v = &mut self.vehicles[vid as usize];
+            if v.v >= 0.1 && v.act.speed < 0.1 {
+                self.stops += 1;
+            }
+            v.x = v.act.x;
+            v.v = v.act.speed;
+            if v.act.pos != v.pos {
+                v.prev_drivable = v.drivable;
+                v.pos = v.act.pos;
+                v.drivable = self.paths[(n_off + v.pos) as usize];
+            }
+            v.blocker = blocker;
+        }
+    }
+
+    /// `updateLeaderAndGap` over every drivable.
+    fn update_leaders(&mut self) {
+        for d in 0..self.lists.len() {
+            let n = self.lists[d].len();
+            if n == 0 {
+                continue;
+            }
+            let front = self.lists[d][0];
+            self.update_leader(front, NONE);
+            for k in 1..n {
+                let (prev, vid) = (self.lists[d][k - 1], self.lists[d][k]);
+                let l = &self.vehicles[prev as usize];
+                let gap = l.x - l.p.len - self.vehicles[vid as usize].x;
+                let a = &mut self.vehicles[vid as usize];
+                a.leader = prev;
+                a.gap = gap;
+            }
+        }
+    }
+
+    /// FNV-1a over the running state: every vehicle's serial, drivable, x and v (drivable by
+    /// drivable), the waiting buffers, the phases and the counters.
+    pub fn state_hash(&self) -> u64 {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut eat = |x: u64| {
+            for b in x.to_le_bytes() {
+                h ^= u64::from(b);
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        };
+        eat(self.step);
+        for (d, list) in self.lists.iter().enumerate() {
+            for &vid in list {
+                let v = &self.vehicles[vid as usize];
+                eat(d as u64);
+                eat(u64::from(v.serial));
+                eat(v.x.to_bits());
+                eat(v.v.to_bits());
+            }
+        }
+        for w in &self.waiting {
+            eat(w.len() as u64);
+        }
+        for &p in &self.phase {
+            eat(u64::from(p));
+        }
+        eat(self.finished);
+        eat(self.generated);
+        eat(self.cum_tt.to_bits());
+        h
+    }
+}

@@ -1,0 +1,343 @@
+//! The world node: serves a [`World`] to a deployment over zenoh (with the `node` feature).
+//!
+//! It is the detector source of every intersection on its host (iceoryx2 feeds, optionally a
+//! zenoh copy for remote sensors), the signal side (it applies phase requests and publishes
+//! signal status), the layout service sensors and controllers start from, and the clock: in
+//! lockstep it advances only when every due controller has answered ([`lockstep`]), in real
+//! time at wall-clock speed × a factor ([`realtime`]). A signal whose controller is gone or
+//! silent runs the fixed plan by itself ([`fixed_plan`]).
+//!
+//! The engine stays IO-free: this module only calls the public [`World`] API.
+
+pub mod convert;
+pub mod fixed_plan;
+pub mod lockstep;
+pub mod realtime;
+mod server;
+
+use std::ffi::OsString;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use fuzzylight_runtime::config::Override;
+use fuzzylight_runtime::{CommonArgs, Shutdown, ZenohConfig, ZenohMode};
+use serde::{Deserialize, Serialize};
+
+use crate::{SignalConfig, World, WorldOptions};
+
+pub use server::WorldReport;
+
+/// How the world advances time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WorldMode {
+    /// A step only when every due controller has answered or its deadline passed.
+    Lockstep,
+    /// Wall-clock speed × `realtime.speed`.
+    Realtime,
+}
+
+/// Lockstep tunables.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LockstepConfig {
+    /// How long the world waits for a due controller's answer before stepping without it
+    /// (counted as a missed deadline), ms of wall time.
+    pub step_deadline_ms: u64,
+    /// While an answer is missing, the step's inputs are sent again this often, ms.
+    pub retransmit_ms: u64,
+    /// Consecutive missed deadlines after which the signal runs the fixed plan by itself.
+    pub misses_to_fallback: u32,
+    /// Least wall time per step, ms (0: as fast as the answers come). Paces a lockstep run,
+    /// e.g. so a fault test can act mid-episode; it changes no result.
+    pub min_step_ms: f64,
+}
+
+impl Default for LockstepConfig {
+    fn default() -> Self {
+        Self { step_deadline_ms: 3000, retransmit_ms: 250, misses_to_fallback: 1, min_step_ms: 0.0 }
+    }
+}
+
+/// Real-time tunables.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RealtimeConfig {
+    /// Simulated seconds per wall second.
+    pub speed: f64,
+    /// Detections and status are published every this many steps.
+    pub sample_steps: u64,
+    /// A signal whose controller sent no command for this long (wall seconds at 1×, scaled
+    /// by `speed`: it is measured in simulated seconds) runs the fixed plan.
+    pub controller_silence_s: f64,
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        Self { speed: 1.0, sample_steps: 1, controller_silence_s: 45.0 }
+    }
+}
+
+/// Where detections go.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FeedConfig {
+    /// Write each intersection's detections to its iceoryx2 feed on this host.
+    pub iceoryx2: bool,
+    /// Also publish them on zenoh (`…/i/<id>/detections`) for sensors on other hosts.
+    pub zenoh: bool,
+}
+
+impl Default for FeedConfig {
+    fn default() -> Self {
+        Self { iceoryx2: true, zenoh: false }
+    }
+}
+
+/// What the world waits for before step 0.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StartConfig {
+    /// Wait for a controller token of every intersection.
+    pub controllers: bool,
+    /// Wait for a sensor token of every intersection.
+    pub sensors: bool,
+    /// Wait for at least one channel token.
+    pub channel: bool,
+    /// Give up after this long, ms.
+    pub timeout_ms: u64,
+}
+
+impl Default for StartConfig {
+    fn default() -> Self {
+        Self { controllers: true, sensors: true, channel: true, timeout_ms: 60_000 }
+    }
+}
+
+/// The signal side's timing (the benchmark protocol's by default: 5 s clearance, no minimum
+/// or maximum green; deployments set e.g. 7 s and 120 s).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SignalTiming {
+    /// Clearance steps between two greens.
+    pub clearance_steps: u32,
+    /// Minimum green, steps (0: off).
+    pub min_green_steps: u32,
+    /// Maximum green, steps (0: off).
+    pub max_green_steps: u32,
+    /// The signal's own fixed plan, used while its controller is gone: green steps per phase.
+    pub fixed_plan_green_steps: u32,
+}
+
+impl Default for SignalTiming {
+    fn default() -> Self {
+        Self { clearance_steps: 5, min_green_steps: 0, max_green_steps: 0, fixed_plan_green_steps: 15 }
+    }
+}
+
+/// The world node's configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorldNodeConfig {
+    /// Deployment scope (first chunk of every key after `fuzzylight/`).
+    pub scope: String,
+    /// `lockstep` or `realtime`.
+    pub mode: WorldMode,
+    /// Roadnet JSON; with `flow`. Neither: the embedded City1 default.
+    pub roadnet: Option<PathBuf>,
+    /// Flow JSON; with `roadnet`.
+    pub flow: Option<PathBuf>,
+    /// Engine seed.
+    pub seed: u32,
+    /// Steps to run.
+    pub steps: u64,
+    /// Steps between decisions of the fixed-grid controllers (told to nodes with the layout).
+    pub decision_steps: u64,
+    /// Lockstep tunables.
+    pub lockstep: LockstepConfig,
+    /// Real-time tunables.
+    pub realtime: RealtimeConfig,
+    /// Detector feeds.
+    pub feed: FeedConfig,
+    /// Start barrier.
+    pub start: StartConfig,
+    /// Signal timing.
+    pub signal: SignalTiming,
+    /// Also write the final report (JSON) here.
+    pub report_file: Option<PathBuf>,
+    /// zenoh session (default: a router on `tcp/127.0.0.1:7447`).
+    pub zenoh: ZenohConfig,
+}
+
+impl Default for WorldNodeConfig {
+    fn default() -> Self {
+        Self {
+            scope: "default".into(),
+            mode: WorldMode::Lockstep,
+            roadnet: None,
+            flow: None,
+            seed: 0,
+            steps: 3600,
+            decision_steps: 15,
+            lockstep: LockstepConfig::default(),
+            realtime: RealtimeConfig::default(),
+            feed: FeedConfig::default(),
+            start: StartConfig::default(),
+            signal: SignalTiming::default(),
+            report_file: None,
+            zenoh: ZenohConfig::loopback(ZenohMode::Router, 7447),
+        }
+    }
+}
+
+impl WorldNodeConfig {
+    /// Checks what the types cannot.
+    pub fn validate(&self) -> Result<()> {
+        fuzzylight_proto::topics::Topics::new(&self.scope).context("scope")?;
+        if self.roadnet.is_some() != self.flow.is_some() {
+            bail!("roadnet and flow go together (give both or neither)");
+        }
+        if self.decision_steps == 0 {
+            bail!("decision_steps must be at least 1");
+        }
+        if !(self.realtime.speed.is_finite() && self.realtime.speed > 0.0) {
+            bail!("realtime.speed must be a positive number, got {}", self.realtime.speed);
+        }
+        if self.realtime.sample_steps == 0 {
+            bail!("realtime.sample_steps must be at least 1");
+        }
+        if self.signal.fixed_plan_green_steps == 0 {
+            bail!("signal.fixed_plan_green_steps must be at least 1");
+        }
+        Ok(())
+    }
+
+    /// The engine options this config asks for.
+    pub fn world_options(&self) -> WorldOptions {
+        let opt = |v: u32| (v > 0).then_some(v);
+        WorldOptions {
+            seed: self.seed,
+            signal: SignalConfig {
+                clearance_steps: self.signal.clearance_steps,
+                min_green_steps: opt(self.signal.min_green_steps),
+                max_green_steps: opt(self.signal.max_green_steps),
+                ..SignalConfig::default()
+            },
+            ..WorldOptions::default()
+        }
+    }
+
+    /// Loads the world this config names.
+    pub fn load_world(&self) -> Result<World> {
+        let options = self.world_options();
+        match (&self.roadnet, &self.flow) {
+            (Some(r), Some(f)) => World::from_files(r, f, options)
+                .with_context(|| format!("loading {} and {}", r.display(), f.display())),
+            _ => {
+                let (roadnet, flow) = crate::scenario::city1_default();
+                World::from_json(&roadnet, "<embedded city1 roadnet>", &flow, "<embedded city1 flow>", options)
+                    .context("loading the embedded default scenario")
+            }
+        }
+    }
+}
+
+/// `sim-world`: serves the world to a deployment.
+#[derive(Debug, clap::Parser)]
+#[command(name = "sim-world", version, about = "Serves the simulated city to a FuzzyLight deployment over zenoh")]
+pub struct Cli {
+    /// Shared node flags.
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Deployment scope.
+    #[arg(long)]
+    pub scope: Option<String>,
+    /// `lockstep` or `realtime`.
+    #[arg(long)]
+    pub mode: Option<String>,
+    /// Roadnet JSON (with --flow).
+    #[arg(long)]
+    pub roadnet: Option<PathBuf>,
+    /// Flow JSON (with --roadnet).
+    #[arg(long)]
+    pub flow: Option<PathBuf>,
+    /// Steps to run.
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Engine seed.
+    #[arg(long)]
+    pub seed: Option<u32>,
+    /// Real-time speed factor.
+    #[arg(long)]
+    pub speed: Option<f64>,
+    /// zenoh endpoint to listen on (repeatable).
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// zenoh endpoint to connect to (repeatable).
+    #[arg(long)]
+    pub connect: Vec<String>,
+}
+
+impl Cli {
+    fn flags(&self) -> Vec<Override> {
+        let mut out = Vec::new();
+        let mut text = |key: &str, v: Option<String>, flag: &str| {
+            if let Some(v) = v {
+                out.push(Override::flag(key, v, flag));
+            }
+        };
+        text("scope", self.scope.clone(), "--scope");
+        text("mode", self.mode.clone(), "--mode");
+        text("roadnet", self.roadnet.as_ref().map(|p| p.display().to_string()), "--roadnet");
+        text("flow", self.flow.as_ref().map(|p| p.display().to_string()), "--flow");
+        text("steps", self.steps.map(|v| v.to_string()), "--steps");
+        text("seed", self.seed.map(|v| v.to_string()), "--seed");
+        text("realtime.speed", self.speed.map(|v| format!("{v:?}")), "--speed");
+        if !self.listen.is_empty() {
+            out.push(Override::strings("zenoh.listen", &self.listen, "--listen"));
+        }
+        if !self.connect.is_empty() {
+            out.push(Override::strings("zenoh.connect", &self.connect, "--connect"));
+        }
+        out
+    }
+}
+
+/// The environment prefix of this node's settings (`FUZZYLIGHT_WORLD__STEPS=600`).
+pub const ENV_PREFIX: &str = "FUZZYLIGHT_WORLD";
+
+/// The whole binary: parse, configure, run, map errors to an exit code (2: bad config,
+/// 1: failure while running).
+pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {
+    let cli: Cli = match fuzzylight_runtime::cli::parse_args(args) {
+        Ok(cli) => cli,
+        Err(code) => return code,
+    };
+    fuzzylight_runtime::cli::run_node(&cli.common, ENV_PREFIX, cli.flags(), WorldNodeConfig::validate, run_main)
+}
+
+async fn run_main(config: WorldNodeConfig, shutdown: Shutdown) -> Result<()> {
+    let world = config.load_world()?;
+    let session = fuzzylight_runtime::open_session(&config.zenoh).await?;
+    let report = run(session.clone(), config.clone(), world, shutdown).await;
+    let _ = session.close().await;
+    let report = report?;
+    if let Some(path) = &config.report_file {
+        let json = serde_json::to_string(&report).context("serialising the report")?;
+        std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// Serves `world` on an already-open `session` until the episode ends or `shutdown` fires;
+/// returns the report (also on shutdown, then with `completed: false`).
+pub async fn run(session: zenoh::Session, config: WorldNodeConfig, world: World, shutdown: Shutdown) -> Result<WorldReport> {
+    let mut server = server::Server::start(session, config, world).await?;
+    server.wait_for_nodes(&shutdown).await?;
+    match server.config.mode {
+        WorldMode::Lockstep => lockstep::run(&mut server, &shutdown).await?,
+        WorldMode::Realtime => realtime::run(&mut server, &shutdown).await?,
+    }
+    server.finish().await
+}

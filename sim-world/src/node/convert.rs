@@ -1,0 +1,70 @@
+//! Conversions from the world's types to the protocol's: intersection layouts, detections and
+//! signal status. They mirror `fuzzylight_deploy::experiment` (the in-process reference), which
+//! the end-to-end equality test checks bit for bit.
+
+use anyhow::{Context, Result, bail};
+use fuzzylight_proto::{Detection, Header, LaneGeometry, LaneIndex, PhaseIndex, SensorLayout, SignalStatus};
+
+use crate::{IntersectionLayout, IntersectionObservation, LaneInfo, World};
+
+/// The layout sensors and controllers share, from the world's layout of one intersection.
+pub fn sensor_layout(layout: &IntersectionLayout) -> Result<SensorLayout> {
+    let lanes = |infos: &[LaneInfo]| {
+        infos
+            .iter()
+            .map(|l| LaneGeometry { lane_id: l.lane_id.clone(), length: l.length, road_length: l.road_length })
+            .collect::<Vec<_>>()
+    };
+    let to_u8 = |v: usize| u8::try_from(v).context("lane index out of range");
+    let downstream = layout
+        .downstream
+        .iter()
+        .map(|d| Ok([to_u8(d[0])?, to_u8(d[1])?, to_u8(d[2])?]))
+        .collect::<Result<Vec<_>>>()?;
+    let mut phase_lanes = Vec::new();
+    for phase in 1..=SensorLayout::PHASES {
+        let lanes = layout
+            .phase_lanes
+            .get(phase)
+            .with_context(|| format!("intersection {} has no phase {phase}", layout.id))?;
+        match lanes.as_slice() {
+            &[a, b] => phase_lanes.push([to_u8(a)?, to_u8(b)?]),
+            other => bail!(
+                "intersection {}: phase {phase} serves {} controlled lanes, expected 2",
+                layout.id,
+                other.len()
+            ),
+        }
+    }
+    let out = SensorLayout {
+        name: layout.id.clone(),
+        entering: lanes(&layout.entering),
+        exiting: lanes(&layout.exiting),
+        downstream,
+        phase_lanes,
+    };
+    out.validate()?;
+    Ok(out)
+}
+
+/// Every vehicle on the entering lanes (0..12) and exiting lanes (12..24), front first.
+pub fn detections_of(obs: &IntersectionObservation, out: &mut Vec<Detection>) {
+    out.clear();
+    for (index, lane) in obs.entering.iter().chain(&obs.exiting).enumerate() {
+        for v in &lane.vehicles {
+            out.push(Detection { lane: LaneIndex(index as u8), to_stop_line: v.to_stop_line, speed: v.speed });
+        }
+    }
+}
+
+/// The signal's status as its controller sees it.
+pub fn signal_status(world: &World, i: usize, header: Header) -> SignalStatus {
+    let s = world.signal_state(i);
+    SignalStatus {
+        header,
+        current_green: PhaseIndex(s.current_green as u8),
+        in_clearance: s.in_clearance,
+        requested: PhaseIndex(s.requested as u8),
+        elapsed_steps: s.elapsed_steps,
+    }
+}

@@ -1,0 +1,622 @@
+//! The world node's state shared by both time modes: the world, its zenoh ports and iceoryx2
+//! feeds, the per-signal fallback state, the counters, and the event lines on stdout.
+
+use std::collections::BTreeSet;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use fuzzylight_proto::lockstep::{self, Coordination, EpisodeEnd, LayoutReply, TimeMode, WorldTick};
+use fuzzylight_proto::topics::{Role, Stream, Topics};
+use fuzzylight_proto::{Detections, Header, IntersectionId, Message, PhaseRequest, Seconds, SensorLayout};
+use fuzzylight_runtime::RateLimited;
+use fuzzylight_runtime::detector::DetectorFeed;
+use fuzzylight_runtime::presence::{Member, Presence, announce};
+use serde::Serialize;
+use tracing::{info, warn};
+use zenoh::Wait;
+use zenoh::qos::{CongestionControl, Priority};
+
+use super::fixed_plan::FixedPlan;
+use super::{WorldMode, WorldNodeConfig, convert};
+use crate::{IntersectionObservation, World};
+
+/// What a run of the world node measured: the keys of `fuzzylight bench --json`, plus the
+/// deployment's own counts.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct WorldReport {
+    /// Scenario name (`city1-default` or the flow file's stem).
+    pub scenario: String,
+    /// World seed.
+    pub seed: u32,
+    /// The benchmark's per-lane log ATT (s).
+    pub log_att: f64,
+    /// CityFlow's engine ATT (s).
+    pub engine_att: f64,
+    /// Vehicles that finished their route.
+    pub throughput: u64,
+    /// Vehicles generated.
+    pub vehicles: u64,
+    /// Stops per vehicle that entered the network.
+    pub stops_per_vehicle: f64,
+    /// Waiting vehicles on entering lanes, averaged over steps and intersections.
+    pub mean_queue: f64,
+    /// Conflicting greens started without a full clearance (must be 0).
+    pub clearance_violations: u64,
+    /// Engine steps run.
+    pub sim_steps: u64,
+    /// Phase requests applied (controllers' and the signals' own fixed plan).
+    pub decisions: u64,
+    /// Wall-clock time of the episode (s), from step 0.
+    pub wall_seconds: f64,
+    /// `lockstep` or `realtime`.
+    pub mode: String,
+    /// False when the run was stopped before its last step.
+    pub completed: bool,
+    /// [`World::state_hash`] at the end.
+    pub state_hash: u64,
+    /// Lockstep: due answers that did not arrive before the step deadline.
+    pub missed_deadlines: u64,
+    /// Lockstep: times a step's inputs were sent again while an answer was missing.
+    pub retransmissions: u64,
+    /// Times a signal switched to its own fixed plan (controller gone or silent).
+    pub signal_fallbacks: u64,
+    /// Phase requests the signals' own fixed plan made.
+    pub signal_fallback_decisions: u64,
+    /// Times controllers entered their fallback (sensor data gone or stale), as they report.
+    pub controller_fallbacks: u64,
+    /// Decisions controllers took by their fixed plan, as they report.
+    pub controller_fallback_decisions: u64,
+    /// Phase requests the world refused (bad phase, wrong intersection) or could not decode.
+    pub rejected_requests: u64,
+    /// Sensor messages the controllers rejected, as they report.
+    pub controller_rejected: u64,
+    /// Detections left out of full iceoryx2 frames.
+    pub truncated_detections: u64,
+    /// Lockstep: median wall time from writing a due step's detections to receiving its
+    /// controller's answer (detector feed → sensor → channel → controller → world), ms.
+    pub answer_p50_ms: f64,
+    /// Lockstep: 99th percentile of the same, ms.
+    pub answer_p99_ms: f64,
+}
+
+/// One line of the world's stdout (JSON, `event` names the kind).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum WorldEvent {
+    /// The world's session, layout service and feeds are up; nodes may start.
+    Serving {
+        /// Deployment scope.
+        scope: String,
+        /// Signalised intersections.
+        intersections: u32,
+    },
+    /// Every node is present; step 0 follows.
+    Started {
+        /// Signalised intersections.
+        intersections: u32,
+        /// Steps to run.
+        steps: u64,
+    },
+    /// Every `progress_every` steps.
+    Progress {
+        /// Steps run.
+        step: u64,
+        /// Steps to run.
+        steps: u64,
+    },
+    /// A node appeared or vanished.
+    Presence {
+        /// Its role.
+        role: String,
+        /// Its id.
+        id: u32,
+        /// Present now.
+        present: bool,
+        /// World step at which the world saw it.
+        step: u64,
+    },
+    /// A controller's decisions switched between adaptive and its fixed plan.
+    ControllerMode {
+        /// Intersection.
+        intersection: u32,
+        /// Step of the first decision in the new mode.
+        step: u64,
+        /// True: fixed plan.
+        fallback: bool,
+    },
+    /// A signal switched between its controller and its own fixed plan.
+    SignalPlan {
+        /// Intersection.
+        intersection: u32,
+        /// Step of the switch.
+        step: u64,
+        /// True: the signal's own fixed plan.
+        local: bool,
+        /// Why.
+        reason: String,
+    },
+    /// The final report.
+    Report(WorldReport),
+}
+
+/// Prints an event line on stdout.
+pub fn emit(event: &WorldEvent) {
+    match serde_json::to_string(event) {
+        Ok(line) => println!("{line}"),
+        Err(e) => warn!("could not serialise an event: {e}"),
+    }
+}
+
+/// Per-signal state on the world side.
+#[derive(Debug, Clone)]
+pub struct SignalSide {
+    /// The signal runs its own fixed plan.
+    pub local_plan: bool,
+    /// That plan.
+    pub plan: FixedPlan,
+    /// Consecutive missed deadlines.
+    pub misses: u32,
+    /// The last controller mode reported (fallback or not).
+    pub controller_fallback: Option<bool>,
+    /// Per-controller counters as last reported: fallbacks, fallback decisions, rejected.
+    pub reported: (u64, u64, u64),
+    /// Sim time of the last command (real time).
+    pub last_command: Option<f64>,
+}
+
+/// The world node's state.
+pub struct Server {
+    /// Its config.
+    pub config: WorldNodeConfig,
+    /// The world.
+    pub world: World,
+    /// Keys.
+    pub topics: Topics,
+    /// Layouts served.
+    pub layouts: Vec<SensorLayout>,
+    /// Per signal.
+    pub signals: Vec<SignalSide>,
+    /// Counters.
+    pub report: WorldReport,
+    /// Controller answers (lockstep).
+    pub acks: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    /// Phase requests (real time).
+    pub commands: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    /// Who is present.
+    pub presence: Presence,
+    /// Bad input from the network, for rate-limited warnings.
+    pub bad_input: RateLimited,
+    /// Lockstep answer latencies, ms.
+    pub answer_ms: Vec<f64>,
+    session: zenoh::Session,
+    feeds: Vec<Option<DetectorFeed>>,
+    status_pubs: Vec<zenoh::pubsub::Publisher<'static>>,
+    detection_pubs: Vec<Option<zenoh::pubsub::Publisher<'static>>>,
+    tick_pub: zenoh::pubsub::Publisher<'static>,
+    seen: BTreeSet<Member>,
+    presence_rx: tokio::sync::watch::Receiver<BTreeSet<Member>>,
+    obs: IntersectionObservation,
+    started: Instant,
+    _layouts: zenoh::query::Queryable<()>,
+    _token: zenoh::liveliness::LivelinessToken,
+}
+
+impl Server {
+    /// Declares everything and announces the world.
+    pub async fn start(session: zenoh::Session, config: WorldNodeConfig, world: World) -> Result<Self> {
+        let topics = Topics::new(&config.scope)?;
+        let layouts = world
+            .signals()
+            .iter()
+            .map(convert::sensor_layout)
+            .collect::<Result<Vec<_>>>()
+            .context("building the intersection layouts")?;
+        let n = layouts.len();
+        if n == 0 {
+            bail!("the scenario has no signalised intersection");
+        }
+        let mut feeds = Vec::with_capacity(n);
+        let mut status_pubs = Vec::with_capacity(n);
+        let mut detection_pubs = Vec::with_capacity(n);
+        for i in 0..n {
+            let id = IntersectionId(i as u32);
+            feeds.push(if config.feed.iceoryx2 {
+                Some(DetectorFeed::open(&topics.detector_service(id)).with_context(|| format!("detector feed of {id}"))?)
+            } else {
+                None
+            });
+            status_pubs.push(
+                session
+                    .declare_publisher(topics.intersection(id, Stream::Status))
+                    .priority(Priority::RealTime)
+                    .congestion_control(CongestionControl::Block)
+                    .express(true)
+                    .await
+                    .map_err(anyhow::Error::from_boxed)?,
+            );
+            detection_pubs.push(if config.feed.zenoh {
+                Some(
+                    session
+                        .declare_publisher(topics.intersection(id, Stream::Detections))
+                        .priority(Priority::DataHigh)
+                        .congestion_control(CongestionControl::Block)
+                        .await
+                        .map_err(anyhow::Error::from_boxed)?,
+                )
+            } else {
+                None
+            });
+        }
+        let tick_pub = session
+            .declare_publisher(topics.world_tick())
+            .priority(Priority::RealTime)
+            .express(true)
+            .await
+            .map_err(anyhow::Error::from_boxed)?;
+        let acks = session.declare_subscriber(topics.world_ack()).await.map_err(anyhow::Error::from_boxed)?;
+        let commands = session
+            .declare_subscriber(topics.every_intersection(Stream::Command))
+            .await
+            .map_err(anyhow::Error::from_boxed)?;
+        let layouts_queryable = {
+            let topics = topics.clone();
+            let layouts = layouts.clone();
+            let decision_steps = config.decision_steps;
+            let clearance_steps = config.signal.clearance_steps;
+            session
+                .declare_queryable(topics.every_intersection(Stream::Layout))
+                .callback(move |query| {
+                    let key = query.key_expr().as_str().to_owned();
+                    let Some((id, Stream::Layout)) = topics.parse_intersection(&key) else {
+                        return;
+                    };
+                    let Some(layout) = layouts.get(id.index()) else {
+                        return;
+                    };
+                    let reply = Coordination::Layout(LayoutReply {
+                        intersection: id,
+                        intersections: layouts.len() as u32,
+                        layout: layout.clone(),
+                        decision_steps,
+                        clearance_steps,
+                    });
+                    if let Err(e) = query.reply(key.clone(), lockstep::encode(&reply)).wait() {
+                        warn!(%key, "could not answer a layout query: {e}");
+                    }
+                })
+                .await
+                .map_err(anyhow::Error::from_boxed)?
+        };
+        let presence = Presence::follow(&session, &topics).await.map_err(anyhow::Error::from_boxed)?;
+        let token = announce(&session, &topics, Role::World, 0).await.map_err(anyhow::Error::from_boxed)?;
+        let presence_rx = presence.subscribe();
+        let signals = layouts
+            .iter()
+            .enumerate()
+            .map(|(i, _)| SignalSide {
+                local_plan: false,
+                plan: FixedPlan::new(config.signal.fixed_plan_green_steps, world.signals()[i].num_phases),
+                misses: 0,
+                controller_fallback: None,
+                reported: (0, 0, 0),
+                last_command: None,
+            })
+            .collect();
+        let scenario = match &config.flow {
+            Some(f) => f.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+            None => "city1-default".into(),
+        };
+        let report = WorldReport {
+            scenario,
+            seed: config.seed,
+            log_att: 0.0,
+            engine_att: 0.0,
+            throughput: 0,
+            vehicles: 0,
+            stops_per_vehicle: 0.0,
+            mean_queue: 0.0,
+            clearance_violations: 0,
+            sim_steps: 0,
+            decisions: 0,
+            wall_seconds: 0.0,
+            mode: match config.mode {
+                WorldMode::Lockstep => "lockstep".into(),
+                WorldMode::Realtime => "realtime".into(),
+            },
+            completed: false,
+            state_hash: 0,
+            missed_deadlines: 0,
+            retransmissions: 0,
+            signal_fallbacks: 0,
+            signal_fallback_decisions: 0,
+            controller_fallbacks: 0,
+            controller_fallback_decisions: 0,
+            rejected_requests: 0,
+            controller_rejected: 0,
+            truncated_detections: 0,
+            answer_p50_ms: 0.0,
+            answer_p99_ms: 0.0,
+        };
+        info!(scope = %topics.scope(), intersections = n, mode = %report.mode, "world node up");
+        emit(&WorldEvent::Serving { scope: topics.scope().to_owned(), intersections: n as u32 });
+        Ok(Self {
+            config,
+            world,
+            topics,
+            layouts,
+            signals,
+            report,
+            acks,
+            commands,
+            presence,
+            bad_input: RateLimited::default(),
+            answer_ms: Vec::new(),
+            session,
+            feeds,
+            status_pubs,
+            detection_pubs,
+            tick_pub,
+            seen: BTreeSet::new(),
+            presence_rx,
+            obs: IntersectionObservation::default(),
+            started: Instant::now(),
+            _layouts: layouts_queryable,
+            _token: token,
+        })
+    }
+
+    /// Simulated seconds per step.
+    pub fn world_interval(&self) -> f64 {
+        self.config.world_options().interval
+    }
+
+    /// Number of signalised intersections.
+    pub fn intersections(&self) -> usize {
+        self.layouts.len()
+    }
+
+    /// Waits until the nodes the start barrier names are present.
+    pub async fn wait_for_nodes(&mut self, shutdown: &fuzzylight_runtime::Shutdown) -> Result<()> {
+        let n = self.intersections() as u32;
+        let start = self.config.start.clone();
+        let needed = move |set: &BTreeSet<Member>| {
+            (0..n).all(|i| {
+                (!start.controllers || set.contains(&(Role::Controller, i)))
+                    && (!start.sensors || set.contains(&(Role::Sensor, i)))
+            }) && (!start.channel || set.iter().any(|m| m.0 == Role::Channel))
+        };
+        let timeout = Duration::from_millis(self.config.start.timeout_ms);
+        tokio::select! {
+            ok = self.presence.wait_until(timeout, needed.clone()) => {
+                if !ok {
+                    let set = self.presence.members();
+                    let mut missing = Vec::new();
+                    for i in 0..n {
+                        if self.config.start.controllers && !set.contains(&(Role::Controller, i)) {
+                            missing.push(format!("controller {i}"));
+                        }
+                        if self.config.start.sensors && !set.contains(&(Role::Sensor, i)) {
+                            missing.push(format!("sensor {i}"));
+                        }
+                    }
+                    if self.config.start.channel && !set.iter().any(|m| m.0 == Role::Channel) {
+                        missing.push("channel".into());
+                    }
+                    bail!("nodes missing after {} ms: {}", self.config.start.timeout_ms, missing.join(", "));
+                }
+            }
+            _ = shutdown.wait() => bail!("shut down before every node was present"),
+        }
+        self.seen = self.presence.members();
+        self.presence_rx.mark_unchanged();
+        emit(&WorldEvent::Started { intersections: n, steps: self.config.steps });
+        info!(intersections = n, steps = self.config.steps, "every node present: starting");
+        self.started = Instant::now();
+        Ok(())
+    }
+
+    /// Presence changes since the last call, in key order: (member, present now).
+    pub fn presence_changes(&mut self) -> Vec<(Member, bool)> {
+        if !self.presence_rx.has_changed().unwrap_or(false) {
+            return Vec::new();
+        }
+        let now = self.presence_rx.borrow_and_update().clone();
+        let mut out = Vec::new();
+        for m in self.seen.difference(&now) {
+            out.push((*m, false));
+        }
+        for m in now.difference(&self.seen) {
+            out.push((*m, true));
+        }
+        self.seen = now;
+        let step = self.world.step_count();
+        for &((role, id), present) in &out {
+            info!(role = role.chunk(), id, present, step, "presence changed");
+            emit(&WorldEvent::Presence { role: role.chunk().into(), id, present, step });
+        }
+        out
+    }
+
+    /// True while the controller of `i` is present.
+    pub fn controller_present(&self, i: usize) -> bool {
+        self.seen.contains(&(Role::Controller, i as u32))
+    }
+
+    /// Writes intersection `i`'s detections and status for the current step (seq = step).
+    pub async fn send_inputs(&mut self, i: usize, cache: &mut Option<(Detections, Message)>) -> Result<()> {
+        let step = self.world.step_count();
+        if cache.as_ref().is_none_or(|(d, _)| d.header.seq != step) {
+            let header = Header {
+                intersection: IntersectionId(i as u32),
+                seq: step,
+                sim_time: Seconds(self.world.time()),
+                epoch: 0,
+            };
+            self.world.observe(i, &mut self.obs);
+            let mut vehicles = Vec::new();
+            convert::detections_of(&self.obs, &mut vehicles);
+            let status = Message::SignalStatus(convert::signal_status(&self.world, i, header));
+            *cache = Some((Detections { header, vehicles }, status));
+        }
+        let Some((detections, status)) = cache.as_ref() else {
+            return Ok(());
+        };
+        if let Some(feed) = &self.feeds[i] {
+            match feed.publish(detections) {
+                Ok(0) => {}
+                Ok(left_out) => {
+                    self.report.truncated_detections += left_out as u64;
+                    if let Some(n) = self.bad_input.hit() {
+                        warn!(intersection = i, left_out, occurrences = n, "detections frame full");
+                    }
+                }
+                Err(e) => warn!(intersection = i, "detector feed: {e}"),
+            }
+        }
+        if let Some(publisher) = &self.detection_pubs[i] {
+            let bytes = fuzzylight_proto::encode(&Message::Detections(detections.clone()));
+            publisher.put(bytes).await.map_err(anyhow::Error::from_boxed)?;
+        }
+        self.status_pubs[i].put(fuzzylight_proto::encode(status)).await.map_err(anyhow::Error::from_boxed)?;
+        Ok(())
+    }
+
+    /// Publishes a tick.
+    pub async fn tick(&self, mode: TimeMode, due: Vec<IntersectionId>) -> Result<()> {
+        let tick = WorldTick { step: self.world.step_count(), sim_time: Seconds(self.world.time()), mode, due };
+        self.tick_pub.put(lockstep::encode(&Coordination::Tick(tick))).await.map_err(anyhow::Error::from_boxed)
+    }
+
+    /// Applies a controller's request to signal `i`; a bad one is refused and counted.
+    pub fn apply_request(&mut self, i: usize, request: &PhaseRequest) -> bool {
+        if request.header.intersection.index() != i {
+            self.refuse(i, "request names another intersection");
+            return false;
+        }
+        match self.world.request_phase(i, usize::from(request.phase.0)) {
+            Ok(()) => {
+                self.report.decisions += 1;
+                true
+            }
+            Err(e) => {
+                self.refuse(i, &e.to_string());
+                false
+            }
+        }
+    }
+
+    fn refuse(&mut self, i: usize, why: &str) {
+        self.report.rejected_requests += 1;
+        if let Some(n) = self.bad_input.hit() {
+            warn!(intersection = i, occurrences = n, "phase request refused: {why}");
+        }
+    }
+
+    /// Counts undecodable input.
+    pub fn undecodable(&mut self, what: &str, e: &dyn std::fmt::Display) {
+        self.report.rejected_requests += 1;
+        if let Some(n) = self.bad_input.hit() {
+            warn!(occurrences = n, "undecodable {what}: {e}");
+        }
+    }
+
+    /// Switches signal `i` to (or from) its own fixed plan.
+    pub fn set_local_plan(&mut self, i: usize, local: bool, reason: &str) {
+        let side = &mut self.signals[i];
+        if side.local_plan == local {
+            return;
+        }
+        side.local_plan = local;
+        side.misses = 0;
+        let step = self.world.step_count();
+        if local {
+            self.report.signal_fallbacks += 1;
+            warn!(intersection = i, step, reason, "signal runs its own fixed plan");
+        } else {
+            info!(intersection = i, step, reason, "signal back under its controller");
+        }
+        emit(&WorldEvent::SignalPlan { intersection: i as u32, step, local, reason: reason.into() });
+    }
+
+    /// Runs the signal's own fixed plan for `i` at this step.
+    pub fn run_local_plan(&mut self, i: usize) {
+        let state = self.world.signal_state(i);
+        if let Some(phase) = self.signals[i].plan.decide(&state) {
+            match self.world.request_phase(i, phase) {
+                Ok(()) => {
+                    self.report.signal_fallback_decisions += 1;
+                    self.report.decisions += 1;
+                }
+                Err(e) => warn!(intersection = i, "fixed plan request refused: {e}"),
+            }
+        }
+    }
+
+    /// Records what a controller reported in an answer.
+    pub fn note_controller(&mut self, i: usize, fallback: bool, counts: (u64, u64, u64)) {
+        let step = self.world.step_count();
+        let side = &mut self.signals[i];
+        side.reported = counts;
+        if side.controller_fallback != Some(fallback) {
+            let first = side.controller_fallback.is_none();
+            side.controller_fallback = Some(fallback);
+            if !(first && !fallback) {
+                if fallback {
+                    warn!(intersection = i, step, "controller decides by its fixed plan");
+                } else {
+                    info!(intersection = i, step, "controller back to adaptive control");
+                }
+                emit(&WorldEvent::ControllerMode { intersection: i as u32, step, fallback });
+            }
+        }
+    }
+
+    /// Prints progress every so often.
+    pub fn progress(&self) {
+        let step = self.world.step_count();
+        let every = (self.config.steps / 100).max(1);
+        if step % every == 0 || step == self.config.steps {
+            emit(&WorldEvent::Progress { step, steps: self.config.steps });
+        }
+    }
+
+    /// Ends the episode: tells the nodes, fills the report, prints it.
+    pub async fn finish(mut self) -> Result<WorldReport> {
+        let m = self.world.metrics();
+        let r = &mut self.report;
+        r.log_att = m.log_att;
+        r.engine_att = m.engine_att;
+        r.throughput = m.throughput;
+        r.vehicles = m.vehicles;
+        r.stops_per_vehicle = m.stops_per_vehicle;
+        r.mean_queue = m.mean_queue;
+        r.clearance_violations = m.clearance_violations;
+        r.sim_steps = m.sim_steps;
+        r.wall_seconds = self.started.elapsed().as_secs_f64();
+        r.completed = self.world.step_count() >= self.config.steps;
+        r.state_hash = self.world.state_hash();
+        r.controller_fallbacks = self.signals.iter().map(|s| s.reported.0).sum();
+        r.controller_fallback_decisions = self.signals.iter().map(|s| s.reported.1).sum();
+        r.controller_rejected = self.signals.iter().map(|s| s.reported.2).sum();
+        let mut ms = std::mem::take(&mut self.answer_ms);
+        ms.sort_by(f64::total_cmp);
+        let pct = |q: f64| if ms.is_empty() { 0.0 } else { ms[((ms.len() - 1) as f64 * q).round() as usize] };
+        r.answer_p50_ms = pct(0.5);
+        r.answer_p99_ms = pct(0.99);
+        let end = EpisodeEnd { steps: self.world.step_count(), sim_time: Seconds(self.world.time()) };
+        if let Err(e) = self.tick_pub.put(lockstep::encode(&Coordination::End(end))).await {
+            warn!("could not announce the end: {e}");
+        }
+        let _ = &self.session;
+        info!(
+            steps = r.sim_steps,
+            log_att = r.log_att,
+            missed_deadlines = r.missed_deadlines,
+            signal_fallbacks = r.signal_fallbacks,
+            controller_fallbacks = r.controller_fallbacks,
+            "episode done"
+        );
+        emit(&WorldEvent::Report(r.clone()));
+        Ok(self.report)
+    }
+}

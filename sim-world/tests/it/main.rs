@@ -1,0 +1,8 @@
+//! All integration tests of sim-world, in one test binary.
+
+mod benchmark;
+mod common;
+mod conformance;
+mod errors;
+mod scenarios;
+mod signals;

@@ -1,0 +1,32 @@
+//! End-to-end tests of FuzzyLight edge across real node processes (`tests/e2e.rs`), and the
+//! multi-call node binary they start (`fuzzylight-e2e-node <node> [args]`).
+//!
+//! Terminology:
+//! - **deployment**: world, channel, sensors and controllers as separate processes on
+//!   127.0.0.1, in a scope of their own ([`fuzzylight_deploy::launcher::Deployment`]).
+//! - **event line**: a JSON line the world prints on stdout (progress, presence, fallbacks,
+//!   the report); tests wait on them, each wait with a deadline.
+
+use std::ffi::OsString;
+use std::process::ExitCode;
+
+/// Runs the node named by the first argument with the remaining arguments.
+pub fn multi_call(args: impl IntoIterator<Item = OsString>) -> ExitCode {
+    let mut args = args.into_iter();
+    let _self = args.next();
+    let Some(node) = args.next() else {
+        eprintln!("usage: fuzzylight-e2e-node <sim-world|sensor-node|channel-sim|controller-node> [args]");
+        return ExitCode::from(2);
+    };
+    let rest = std::iter::once(node.clone()).chain(args);
+    match node.to_str() {
+        Some("sim-world") => fuzzylight_sim_world::node::main_entry(rest),
+        Some("sensor-node") => fuzzylight_sensor_node::node::main_entry(rest),
+        Some("channel-sim") => fuzzylight_channel_sim::node::main_entry(rest),
+        Some("controller-node") => fuzzylight_controller_node::node::main_entry(rest),
+        _ => {
+            eprintln!("unknown node {node:?}");
+            ExitCode::from(2)
+        }
+    }
+}
