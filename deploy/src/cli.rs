@@ -28,6 +28,8 @@ pub struct Cli {
 pub enum Command {
     /// Run one episode in one process and report its metrics.
     Bench(BenchArgs),
+    /// Time the simulator on the benchmark roadnets and generated grids; writes a report.
+    BenchEngine(BenchEngineArgs),
     /// Generate scenarios.
     #[command(subcommand)]
     Scenario(ScenarioCommand),
@@ -54,6 +56,17 @@ pub struct BenchArgs {
     /// Print exactly one JSON object on stdout instead of a table.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `fuzzylight bench-engine`.
+#[derive(Debug, Args)]
+pub struct BenchEngineArgs {
+    /// Steps per scenario.
+    #[arg(long, default_value_t = 3600)]
+    pub steps: u64,
+    /// Where the JSON report goes.
+    #[arg(long, default_value = "target/bench-engine.json")]
+    pub out: PathBuf,
 }
 
 /// `fuzzylight scenario ...`.
@@ -107,6 +120,11 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Bench(args) => bench(&args),
         Command::Scenario(ScenarioCommand::Grid(args)) => scenario_grid(&args),
+        Command::BenchEngine(args) => {
+            let (timings, notes) = crate::engine_bench::run(&crate::engine_bench::datasets_dir(), args.steps)?;
+            crate::engine_bench::report(&timings, &notes, &args.out)?;
+            Ok(ExitCode::SUCCESS)
+        }
     }
 }
 

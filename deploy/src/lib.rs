@@ -8,6 +8,7 @@
 //!   controller → phase request, the same path the distributed nodes take.
 
 pub mod cli;
+pub mod engine_bench;
 pub mod experiment;
 pub mod launcher;
 pub mod scenario_source;

@@ -1,0 +1,150 @@
+//! `fuzzylight bench-engine`: the simulator's speed on the benchmark roadnets and on generated
+//! grids under the fixed 30 s + 5 s plan (CITYFLOW_MODEL.md's speed reference), reported as
+//! steps per second and vehicle-steps per second, so the cost per vehicle-step of a small and a
+//! large network can be compared in one run (it should not grow with the network's size).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use fuzzylight_sim_world::scenario::{DemandProfile, GridSpec, generate_flows, generate_roadnet};
+use fuzzylight_sim_world::{World, WorldOptions};
+use serde::Serialize;
+
+/// One scenario's timing.
+#[derive(Debug, Clone, Serialize)]
+pub struct EngineTiming {
+    /// Scenario name.
+    pub scenario: String,
+    /// Signalised intersections.
+    pub intersections: usize,
+    /// Steps run.
+    pub steps: u64,
+    /// Sum over steps of the running vehicles.
+    pub vehicle_steps: u64,
+    /// Loading time (parse, geometry, crosses), s.
+    pub load_seconds: f64,
+    /// Wall time of the steps, s.
+    pub run_seconds: f64,
+    /// Steps per second.
+    pub steps_per_second: f64,
+    /// Vehicle-steps per second.
+    pub vehicle_steps_per_second: f64,
+    /// Nanoseconds per vehicle-step.
+    pub ns_per_vehicle_step: f64,
+    /// Engine ATT at the end (a sanity check that the run did what the reference run does).
+    pub engine_att: f64,
+}
+
+/// Times `steps` steps of a world under the fixed plan (k = s mod 140: phase 1 + ⌊k/35⌋ for
+/// k mod 35 < 30, else 0), metrics on.
+pub fn time_world(name: &str, load: impl FnOnce() -> Result<World>, steps: u64) -> Result<EngineTiming> {
+    let t0 = Instant::now();
+    let mut world = load()?;
+    let load_seconds = t0.elapsed().as_secs_f64();
+    let n = world.signals().len();
+    let mut vehicle_steps = 0u64;
+    let t1 = Instant::now();
+    for _ in 0..steps {
+        let k = world.step_count() % 140;
+        let phase = if k % 35 < 30 { 1 + (k / 35) as usize } else { 0 };
+        for i in 0..n {
+            world.set_raw_phase(i, phase);
+        }
+        world.step();
+        vehicle_steps += world.running_vehicles() as u64;
+    }
+    let run_seconds = t1.elapsed().as_secs_f64().max(1e-9);
+    Ok(EngineTiming {
+        scenario: name.to_owned(),
+        intersections: n,
+        steps,
+        vehicle_steps,
+        load_seconds,
+        run_seconds,
+        steps_per_second: steps as f64 / run_seconds,
+        vehicle_steps_per_second: vehicle_steps as f64 / run_seconds,
+        ns_per_vehicle_step: run_seconds * 1e9 / vehicle_steps.max(1) as f64,
+        engine_att: world.metrics().engine_att,
+    })
+}
+
+/// The scenarios of the report: JiNan1 and HangZhou1 from `datasets` (skipped with a note when
+/// absent), the embedded City1, and generated grids of 4 and 196 intersections with the same
+/// demand per entering approach.
+pub fn run(datasets: &Path, steps: u64) -> Result<(Vec<EngineTiming>, Vec<String>)> {
+    let mut out = Vec::new();
+    let mut notes = Vec::new();
+    let options = WorldOptions::default();
+    for (name, roadnet, flow) in [
+        ("jinan1", "jinan_3_4/roadnet_3_4.json", "jinan_3_4/anon_3_4_jinan_real.json"),
+        ("hangzhou1", "hangzhou_4_4/roadnet_4_4.json", "hangzhou_4_4/anon_4_4_hangzhou_real.json"),
+    ] {
+        let (r, f) = (datasets.join("cityflow").join(roadnet), datasets.join("cityflow").join(flow));
+        if !r.is_file() || !f.is_file() {
+            notes.push(format!("SKIPPED {name}: {} not found (set FUZZYLIGHT_DATASETS)", r.display()));
+            continue;
+        }
+        out.push(time_world(name, || World::from_files(&r, &f, options.clone()).map_err(Into::into), steps)?);
+    }
+    out.push(time_world(
+        "city1-default",
+        || {
+            let (r, f) = fuzzylight_sim_world::scenario::city1_default();
+            World::from_json(&r, "city1 roadnet", &f, "city1 flow", options.clone()).map_err(Into::into)
+        },
+        steps,
+    )?);
+    let demand = DemandProfile::parse("0-3600:300").context("grid demand")?;
+    for (rows, cols) in [(2, 2), (28, 7)] {
+        let spec = GridSpec { rows, cols, ew_length: 400.0, ns_length: 400.0 };
+        let name = format!("grid-{rows}x{cols}");
+        out.push(time_world(
+            &name,
+            || {
+                let r = generate_roadnet(&spec)?;
+                let f = generate_flows(&spec, &demand, 0)?;
+                World::from_json(&r, &name, &f, &name, options.clone()).map_err(Into::into)
+            },
+            steps,
+        )?);
+    }
+    Ok((out, notes))
+}
+
+/// Prints the report and writes it as JSON to `out`.
+pub fn report(timings: &[EngineTiming], notes: &[String], out: &Path) -> Result<()> {
+    println!(
+        "{:<14} {:>6} {:>6} {:>12} {:>8} {:>9} {:>12} {:>14} {:>9}",
+        "scenario", "inter.", "steps", "veh-steps", "load s", "run s", "steps/s", "veh-steps/s", "ns/veh-st"
+    );
+    for t in timings {
+        println!(
+            "{:<14} {:>6} {:>6} {:>12} {:>8.3} {:>9.3} {:>12.0} {:>14.0} {:>9.1}",
+            t.scenario,
+            t.intersections,
+            t.steps,
+            t.vehicle_steps,
+            t.load_seconds,
+            t.run_seconds,
+            t.steps_per_second,
+            t.vehicle_steps_per_second,
+            t.ns_per_vehicle_step
+        );
+    }
+    for n in notes {
+        println!("{n}");
+    }
+    if let Some(parent) = out.parent() {
+        std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+    }
+    let json = serde_json::json!({ "timings": timings, "notes": notes });
+    std::fs::write(out, serde_json::to_string_pretty(&json)?).with_context(|| format!("writing {}", out.display()))?;
+    println!("report written to {}", out.display());
+    Ok(())
+}
+
+/// The datasets directory: `FUZZYLIGHT_DATASETS`, else `../shared/datasets`.
+pub fn datasets_dir() -> PathBuf {
+    std::env::var_os("FUZZYLIGHT_DATASETS").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("../shared/datasets"))
+}

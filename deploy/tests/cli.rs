@@ -1,0 +1,96 @@
+//! The `fuzzylight` binary from the outside: JSON output, scenario generation, bad input.
+
+use std::process::Command;
+
+fn fuzzylight() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_fuzzylight"))
+}
+
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("fuzzylight-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn bench_json_is_one_object_with_the_documented_keys() {
+    let out = fuzzylight().args(["bench", "--controller", "fixed-time", "--steps", "900", "--json"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(stdout.trim().lines().count(), 1, "exactly one line of JSON: {stdout}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    for key in [
+        "log_att", "engine_att", "throughput", "vehicles", "stops_per_vehicle", "mean_queue",
+        "clearance_violations", "sim_steps", "wall_seconds",
+    ] {
+        assert!(v.get(key).is_some(), "missing key {key} in {v}");
+    }
+    assert_eq!(v["sim_steps"], 900);
+    assert_eq!(v["clearance_violations"], 0);
+    assert!(v["vehicles"].as_u64().unwrap() > 0);
+    // the log-ATT's "never left" time is the episode end, so it cannot exceed 900 s
+    let log_att = v["log_att"].as_f64().unwrap();
+    assert!(log_att > 0.0 && log_att < 900.0, "{log_att}");
+}
+
+#[test]
+fn generated_grid_runs_under_bench() {
+    let dir = temp_dir("grid");
+    let out = fuzzylight()
+        .args(["scenario", "grid", "--rows", "1", "--cols", "2", "--demand", "0-600:400", "--seed", "3", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = fuzzylight()
+        .args(["bench", "--controller", "max-pressure", "--steps", "600", "--json", "--roadnet"])
+        .arg(dir.join("roadnet.json"))
+        .arg("--flow")
+        .arg(dir.join("flow.json"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["throughput"].as_u64().unwrap() > 0, "{v}");
+}
+
+#[test]
+fn bad_files_fail_with_the_file_and_place_named() {
+    let dir = temp_dir("bad");
+    let (roadnet, flow) = fuzzylight_sim_world::scenario::city1_default();
+    let good_roadnet = dir.join("roadnet.json");
+    std::fs::write(&good_roadnet, &roadnet).unwrap();
+    let cases: Vec<(&str, String, String, &str)> = vec![
+        ("empty-flow.json", roadnet.clone(), "[]".into(), "empty-flow.json"),
+        ("flow.json", roadnet.replacen("\"maxSpeed\":11.111", "\"maxSpeed\":\"fast\"", 1), flow.clone(), "maxSpeed"),
+        ("flow.json", roadnet.replacen("\"endRoad\":\"road_1_1_0\"", "\"endRoad\":\"road_nowhere\"", 1), flow.clone(), "road_nowhere"),
+        ("flow.json", roadnet.replacen("\"availableRoadLinks\":[10,2,3,6]", "\"availableRoadLinks\":[10,2,3,66]", 1), flow.clone(), "lightphases"),
+        ("truncated.json", roadnet.clone(), flow[..flow.len() / 2].to_owned(), "truncated.json"),
+    ];
+    for (i, (flow_name, roadnet_text, flow_text, needle)) in cases.into_iter().enumerate() {
+        let roadnet_path = dir.join(format!("roadnet-{i}.json"));
+        let flow_path = dir.join(flow_name);
+        std::fs::write(&roadnet_path, roadnet_text).unwrap();
+        std::fs::write(&flow_path, flow_text).unwrap();
+        let out = fuzzylight()
+            .args(["bench", "--steps", "10", "--roadnet"])
+            .arg(&roadnet_path)
+            .arg("--flow")
+            .arg(&flow_path)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "case {i} should fail");
+        assert!(stderr.contains(needle), "case {i}: {needle:?} not in {stderr}");
+        assert!(!stderr.contains("panicked"), "case {i} panicked: {stderr}");
+    }
+}
+
+#[test]
+fn unknown_controller_is_a_clear_error() {
+    let out = fuzzylight().args(["bench", "--controller", "magic"]).output().unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("unknown controller") && stderr.contains("max-pressure"), "{stderr}");
+}
