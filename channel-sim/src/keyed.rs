@@ -84,7 +84,11 @@ impl DrawKey {
             Message::HandshakeRequest(m) => (m.intersection, 0),
             Message::HandshakeReply(m) => (m.intersection, u64::from(m.epoch)),
         };
-        Self { intersection, stream, seq }
+        Self {
+            intersection,
+            stream,
+            seq,
+        }
     }
 }
 
@@ -163,7 +167,11 @@ mod tests {
     use super::*;
 
     fn key(seq: u64) -> DrawKey {
-        DrawKey { intersection: IntersectionId(3), stream: StreamKind::Measurement, seq }
+        DrawKey {
+            intersection: IntersectionId(3),
+            stream: StreamKind::Measurement,
+            seq,
+        }
     }
 
     #[test]
@@ -173,9 +181,15 @@ mod tests {
         assert_ne!(a, keyed_rng(2, key(5), Purpose::Noise).next_u64());
         assert_ne!(a, keyed_rng(1, key(6), Purpose::Noise).next_u64());
         assert_ne!(a, keyed_rng(1, key(5), Purpose::Link).next_u64());
-        let other = DrawKey { stream: StreamKind::Features, ..key(5) };
+        let other = DrawKey {
+            stream: StreamKind::Features,
+            ..key(5)
+        };
         assert_ne!(a, keyed_rng(1, other, Purpose::Noise).next_u64());
-        let other = DrawKey { intersection: IntersectionId(4), ..key(5) };
+        let other = DrawKey {
+            intersection: IntersectionId(4),
+            ..key(5)
+        };
         assert_ne!(a, keyed_rng(1, other, Purpose::Noise).next_u64());
     }
 
@@ -187,7 +201,11 @@ mod tests {
         // 0.12332745342448145, -0.9319318361532831, -0.49056593644908913
         assert_eq!(
             bits,
-            vec![0x3FBF_9263_5328_386E, 0xBFED_D262_B6CC_2588, 0xBFDF_656E_AB65_2621],
+            vec![
+                0x3FBF_9263_5328_386E,
+                0xBFED_D262_B6CC_2588,
+                0xBFDF_656E_AB65_2621
+            ],
             "{v:?}"
         );
     }

@@ -20,7 +20,7 @@ pub mod link;
 pub mod node;
 pub mod noise;
 
+pub use fuzzylight_proto::noise::{A0, NoiseModel, NoiseParseError, SIGMA0};
 pub use keyed::{DrawKey, StreamKind};
 pub use link::{Fate, Link, LinkConfig, LinkError, LinkStats, Window};
-pub use fuzzylight_proto::noise::{A0, NoiseModel, NoiseParseError, SIGMA0};
 pub use noise::{FEATURE_SIGMA_PER_SCALE, Noise, NoiseConfig, NoiseConfigError};

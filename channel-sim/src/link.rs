@@ -60,7 +60,14 @@ pub struct LinkConfig {
 
 impl Default for LinkConfig {
     fn default() -> Self {
-        Self { loss: 0.0, delay: 0.0, jitter: 0.0, duplicate: 0.0, disconnections: Vec::new(), seed: 0 }
+        Self {
+            loss: 0.0,
+            delay: 0.0,
+            jitter: 0.0,
+            duplicate: 0.0,
+            disconnections: Vec::new(),
+            seed: 0,
+        }
     }
 }
 
@@ -113,7 +120,11 @@ impl LinkConfig {
         }
         for (index, w) in self.disconnections.iter().enumerate() {
             if !(w.start.is_finite() && w.end.is_finite() && w.start <= w.end) {
-                return Err(LinkError::BadWindow { index, start: w.start, end: w.end });
+                return Err(LinkError::BadWindow {
+                    index,
+                    start: w.start,
+                    end: w.end,
+                });
             }
         }
         Ok(())
@@ -172,7 +183,13 @@ impl<T: Clone> Link<T> {
     /// A connected link with a validated config.
     pub fn new(cfg: LinkConfig) -> Result<Self, LinkError> {
         cfg.validate()?;
-        Ok(Self { cfg, connected: true, in_flight: Vec::new(), next_order: 0, stats: LinkStats::default() })
+        Ok(Self {
+            cfg,
+            connected: true,
+            in_flight: Vec::new(),
+            next_order: 0,
+            stats: LinkStats::default(),
+        })
     }
 
     /// The configuration.
@@ -206,7 +223,12 @@ impl<T: Clone> Link<T> {
         }
         self.stats.pushed += 1;
         let mut rng = keyed_rng(self.cfg.seed, key, Purpose::Link);
-        let (u_loss, u_dup, u_jit1, u_jit2) = (unit(&mut rng), unit(&mut rng), unit(&mut rng), unit(&mut rng));
+        let (u_loss, u_dup, u_jit1, u_jit2) = (
+            unit(&mut rng),
+            unit(&mut rng),
+            unit(&mut rng),
+            unit(&mut rng),
+        );
         if !self.is_up(now) {
             self.stats.disconnected += 1;
             return Ok(Fate::Disconnected);
@@ -216,17 +238,25 @@ impl<T: Clone> Link<T> {
             return Ok(Fate::Lost);
         }
         let due = now.0 + self.cfg.delay + self.cfg.jitter * u_jit1;
-        let duplicate = (u_dup < self.cfg.duplicate).then(|| now.0 + self.cfg.delay + self.cfg.jitter * u_jit2);
+        let duplicate = (u_dup < self.cfg.duplicate)
+            .then_some(now.0 + self.cfg.delay + self.cfg.jitter * u_jit2);
         if let Some(d) = duplicate {
             self.stats.duplicated += 1;
             self.enqueue(d, item.clone());
         }
         self.enqueue(due, item);
-        Ok(Fate::Sent { due: Seconds(due), duplicate: duplicate.map(Seconds) })
+        Ok(Fate::Sent {
+            due: Seconds(due),
+            duplicate: duplicate.map(Seconds),
+        })
     }
 
     fn enqueue(&mut self, due: f64, item: T) {
-        self.in_flight.push(InFlight { due, order: self.next_order, item });
+        self.in_flight.push(InFlight {
+            due,
+            order: self.next_order,
+            item,
+        });
         self.next_order += 1;
     }
 
@@ -236,8 +266,9 @@ impl<T: Clone> Link<T> {
         if !now.0.is_finite() {
             return Vec::new();
         }
-        let (mut ready, waiting): (Vec<_>, Vec<_>) =
-            std::mem::take(&mut self.in_flight).into_iter().partition(|f| f.due <= now.0);
+        let (mut ready, waiting): (Vec<_>, Vec<_>) = std::mem::take(&mut self.in_flight)
+            .into_iter()
+            .partition(|f| f.due <= now.0);
         self.in_flight = waiting;
         ready.sort_by(|a, b| a.due.total_cmp(&b.due).then(a.order.cmp(&b.order)));
         let mut out = Vec::with_capacity(ready.len());
@@ -254,7 +285,11 @@ impl<T: Clone> Link<T> {
 
     /// The earliest due time in flight, for a timer-driven runtime.
     pub fn next_due(&self) -> Option<Seconds> {
-        self.in_flight.iter().map(|f| f.due).min_by(f64::total_cmp).map(Seconds)
+        self.in_flight
+            .iter()
+            .map(|f| f.due)
+            .min_by(f64::total_cmp)
+            .map(Seconds)
     }
 
     /// Copies in flight.
@@ -276,7 +311,11 @@ mod tests {
     use proptest::prelude::*;
 
     fn key(seq: u64) -> DrawKey {
-        DrawKey { intersection: IntersectionId(1), stream: StreamKind::Measurement, seq }
+        DrawKey {
+            intersection: IntersectionId(1),
+            stream: StreamKind::Measurement,
+            seq,
+        }
     }
 
     fn link(cfg: LinkConfig) -> Link<u64> {
@@ -302,35 +341,95 @@ mod tests {
     fn default_link_is_identity() {
         let mut l = link(LinkConfig::default());
         let out = run(&mut l, 100);
-        assert_eq!(out.iter().map(|p| p.1).collect::<Vec<_>>(), (0..100).collect::<Vec<_>>());
+        assert_eq!(
+            out.iter().map(|p| p.1).collect::<Vec<_>>(),
+            (0..100).collect::<Vec<_>>()
+        );
         assert!(out.iter().all(|&(t, v)| t == v as f64));
-        assert_eq!(l.stats(), LinkStats { pushed: 100, delivered: 100, ..LinkStats::default() });
+        assert_eq!(
+            l.stats(),
+            LinkStats {
+                pushed: 100,
+                delivered: 100,
+                ..LinkStats::default()
+            }
+        );
     }
 
     #[test]
     fn bad_configs_are_typed_errors() {
-        let e = Link::<u8>::new(LinkConfig { loss: 1.5, ..LinkConfig::default() }).unwrap_err();
-        assert_eq!(e, LinkError::BadProbability { what: "loss", value: 1.5 });
-        let e = Link::<u8>::new(LinkConfig { duplicate: f64::NAN, ..LinkConfig::default() }).unwrap_err();
-        assert!(matches!(e, LinkError::BadProbability { what: "duplicate", .. }));
-        let e = Link::<u8>::new(LinkConfig { jitter: -1.0, ..LinkConfig::default() }).unwrap_err();
-        assert_eq!(e, LinkError::BadDelay { what: "jitter", value: -1.0 });
         let e = Link::<u8>::new(LinkConfig {
-            disconnections: vec![Window { start: 0.0, end: 1.0 }, Window { start: 5.0, end: 4.0 }],
+            loss: 1.5,
+            ..LinkConfig::default()
+        })
+        .unwrap_err();
+        assert_eq!(
+            e,
+            LinkError::BadProbability {
+                what: "loss",
+                value: 1.5
+            }
+        );
+        let e = Link::<u8>::new(LinkConfig {
+            duplicate: f64::NAN,
+            ..LinkConfig::default()
+        })
+        .unwrap_err();
+        assert!(matches!(
+            e,
+            LinkError::BadProbability {
+                what: "duplicate",
+                ..
+            }
+        ));
+        let e = Link::<u8>::new(LinkConfig {
+            jitter: -1.0,
+            ..LinkConfig::default()
+        })
+        .unwrap_err();
+        assert_eq!(
+            e,
+            LinkError::BadDelay {
+                what: "jitter",
+                value: -1.0
+            }
+        );
+        let e = Link::<u8>::new(LinkConfig {
+            disconnections: vec![
+                Window {
+                    start: 0.0,
+                    end: 1.0,
+                },
+                Window {
+                    start: 5.0,
+                    end: 4.0,
+                },
+            ],
             ..LinkConfig::default()
         })
         .unwrap_err();
         assert!(matches!(e, LinkError::BadWindow { index: 1, .. }));
         let mut l = link(LinkConfig::default());
-        assert!(matches!(l.push(Seconds(f64::NAN), key(0), 0), Err(LinkError::BadTime(t)) if t.is_nan()));
+        assert!(
+            matches!(l.push(Seconds(f64::NAN), key(0), 0), Err(LinkError::BadTime(t)) if t.is_nan())
+        );
         assert_eq!(l.stats().pushed, 0);
         assert!(l.pop_ready(Seconds(f64::INFINITY)).is_empty());
     }
 
     #[test]
     fn fixed_delay_shifts_delivery() {
-        let mut l = link(LinkConfig { delay: 1.5, ..LinkConfig::default() });
-        assert_eq!(l.push(Seconds(10.0), key(0), 7).unwrap(), Fate::Sent { due: Seconds(11.5), duplicate: None });
+        let mut l = link(LinkConfig {
+            delay: 1.5,
+            ..LinkConfig::default()
+        });
+        assert_eq!(
+            l.push(Seconds(10.0), key(0), 7).unwrap(),
+            Fate::Sent {
+                due: Seconds(11.5),
+                duplicate: None
+            }
+        );
         assert_eq!(l.next_due(), Some(Seconds(11.5)));
         assert!(l.pop_ready(Seconds(11.49)).is_empty());
         assert_eq!(l.pop_ready(Seconds(11.5)), vec![7]);
@@ -341,7 +440,11 @@ mod tests {
     #[test]
     fn loss_rate_matches_probability() {
         for p in [0.05, 0.3, 0.9] {
-            let mut l = link(LinkConfig { loss: p, seed: 11, ..LinkConfig::default() });
+            let mut l = link(LinkConfig {
+                loss: p,
+                seed: 11,
+                ..LinkConfig::default()
+            });
             let n = 20_000u64;
             for s in 0..n {
                 l.push(Seconds(0.0), key(s), s).unwrap();
@@ -352,13 +455,21 @@ mod tests {
             assert!((rate - p).abs() < tol, "p={p} rate={rate}");
             assert_eq!(l.stats().lost as f64, n as f64 - delivered);
         }
-        let mut all = link(LinkConfig { loss: 1.0, ..LinkConfig::default() });
+        let mut all = link(LinkConfig {
+            loss: 1.0,
+            ..LinkConfig::default()
+        });
         assert_eq!(all.push(Seconds(0.0), key(0), 0).unwrap(), Fate::Lost);
     }
 
     #[test]
     fn duplication_rate_and_copies() {
-        let mut l = link(LinkConfig { duplicate: 0.25, jitter: 0.5, seed: 5, ..LinkConfig::default() });
+        let mut l = link(LinkConfig {
+            duplicate: 0.25,
+            jitter: 0.5,
+            seed: 5,
+            ..LinkConfig::default()
+        });
         let n = 8000u64;
         for s in 0..n {
             l.push(Seconds(s as f64), key(s), s).unwrap();
@@ -372,18 +483,33 @@ mod tests {
 
     #[test]
     fn jitter_reorders_sometimes() {
-        let mut l = link(LinkConfig { delay: 0.1, jitter: 3.0, seed: 2, ..LinkConfig::default() });
+        let mut l = link(LinkConfig {
+            delay: 0.1,
+            jitter: 3.0,
+            seed: 2,
+            ..LinkConfig::default()
+        });
         let out: Vec<u64> = run(&mut l, 200).into_iter().map(|p| p.1).collect();
         let mut sorted = out.clone();
         sorted.sort();
         assert_eq!(sorted, (0..200).collect::<Vec<_>>());
         let inversions = out.windows(2).filter(|w| w[0] > w[1]).count();
-        assert!(inversions > 10, "expected reordering, got {inversions} inversions");
+        assert!(
+            inversions > 10,
+            "expected reordering, got {inversions} inversions"
+        );
     }
 
     #[test]
     fn disconnection_windows_drop_at_push_and_at_delivery() {
-        let cfg = LinkConfig { delay: 2.0, disconnections: vec![Window { start: 10.0, end: 20.0 }], ..LinkConfig::default() };
+        let cfg = LinkConfig {
+            delay: 2.0,
+            disconnections: vec![Window {
+                start: 10.0,
+                end: 20.0,
+            }],
+            ..LinkConfig::default()
+        };
         let mut l = link(cfg);
         let out: Vec<u64> = run(&mut l, 30).into_iter().map(|p| p.1).collect();
         // Pushed 10..20 dropped at push; pushed 8, 9 are due at 10, 11: dropped at delivery.
@@ -395,7 +521,10 @@ mod tests {
 
     #[test]
     fn switching_off_drops_in_flight_and_pushes() {
-        let mut l = link(LinkConfig { delay: 5.0, ..LinkConfig::default() });
+        let mut l = link(LinkConfig {
+            delay: 5.0,
+            ..LinkConfig::default()
+        });
         l.push(Seconds(0.0), key(0), 0).unwrap();
         l.set_connected(false);
         assert_eq!(l.in_flight(), 0);

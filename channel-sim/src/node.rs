@@ -61,7 +61,11 @@ impl ChannelNodeConfig {
 
 /// `channel-sim`.
 #[derive(Debug, clap::Parser)]
-#[command(name = "channel-sim", version, about = "The noisy link between FuzzyLight sensors and controllers")]
+#[command(
+    name = "channel-sim",
+    version,
+    about = "The noisy link between FuzzyLight sensors and controllers"
+)]
 pub struct Cli {
     /// Shared node flags.
     #[command(flatten)]
@@ -96,7 +100,11 @@ impl Cli {
             out.push(Override::flag("noise.seed", n.to_string(), "--noise-seed"));
         }
         if !self.connect.is_empty() {
-            out.push(Override::strings("zenoh.connect", &self.connect, "--connect"));
+            out.push(Override::strings(
+                "zenoh.connect",
+                &self.connect,
+                "--connect",
+            ));
         }
         out
     }
@@ -108,12 +116,18 @@ pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {
         Ok(cli) => cli,
         Err(code) => return code,
     };
-    fuzzylight_runtime::cli::run_node(&cli.common, ENV_PREFIX, cli.flags(), ChannelNodeConfig::validate, |config, shutdown| async move {
-        let session = fuzzylight_runtime::open_session(&config.zenoh).await?;
-        let result = run(session.clone(), config, shutdown).await;
-        let _ = session.close().await;
-        result
-    })
+    fuzzylight_runtime::cli::run_node(
+        &cli.common,
+        ENV_PREFIX,
+        cli.flags(),
+        ChannelNodeConfig::validate,
+        |config, shutdown| async move {
+            let session = fuzzylight_runtime::open_session(&config.zenoh).await?;
+            let result = run(session.clone(), config, shutdown).await;
+            let _ = session.close().await;
+            result
+        },
+    )
 }
 
 /// What the channel did.
@@ -128,7 +142,11 @@ pub struct ChannelStats {
 }
 
 /// Relays on an open session until `shutdown`; returns the counts.
-pub async fn run(session: zenoh::Session, config: ChannelNodeConfig, shutdown: Shutdown) -> Result<()> {
+pub async fn run(
+    session: zenoh::Session,
+    config: ChannelNodeConfig,
+    shutdown: Shutdown,
+) -> Result<()> {
     let topics = Topics::new(&config.scope)?;
     let noise = Noise::new(config.noise)?;
     let y_in = session
@@ -139,8 +157,11 @@ pub async fn run(session: zenoh::Session, config: ChannelNodeConfig, shutdown: S
         .declare_subscriber(topics.every_intersection(Stream::FeaturesRaw))
         .await
         .map_err(anyhow::Error::from_boxed)?;
-    let mut publishers: BTreeMap<(IntersectionId, Stream), zenoh::pubsub::Publisher<'static>> = BTreeMap::new();
-    let _token = announce(&session, &topics, Role::Channel, config.id).await.map_err(anyhow::Error::from_boxed)?;
+    let mut publishers: BTreeMap<(IntersectionId, Stream), zenoh::pubsub::Publisher<'static>> =
+        BTreeMap::new();
+    let _token = announce(&session, &topics, Role::Channel, config.id)
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
     info!(noise = %config.noise.model, seed = config.noise.seed, "channel ready");
     let mut stats = ChannelStats::default();
     let mut bad = RateLimited::default();
@@ -150,9 +171,13 @@ pub async fn run(session: zenoh::Session, config: ChannelNodeConfig, shutdown: S
             s = f_in.recv_async() => s,
             _ = shutdown.wait() => break,
         };
-        let Ok(sample) = sample else { bail!("a channel subscriber closed") };
+        let Ok(sample) = sample else {
+            bail!("a channel subscriber closed")
+        };
         let key = sample.key_expr().as_str().to_owned();
-        let Some((id, stream)) = topics.parse_intersection(&key) else { continue };
+        let Some((id, stream)) = topics.parse_intersection(&key) else {
+            continue;
+        };
         if !config.intersections.is_empty() && !config.intersections.contains(&id.0) {
             continue;
         }
@@ -168,7 +193,9 @@ pub async fn run(session: zenoh::Session, config: ChannelNodeConfig, shutdown: S
         };
         let out_stream = match (&message, stream) {
             (Message::Measurement(m), Stream::YRaw) if m.header.intersection == id => Stream::Y,
-            (Message::Features(f), Stream::FeaturesRaw) if f.header.intersection == id => Stream::Features,
+            (Message::Features(f), Stream::FeaturesRaw) if f.header.intersection == id => {
+                Stream::Features
+            }
             _ => {
                 stats.dropped += 1;
                 if let Some(n) = bad.hit() {
@@ -190,9 +217,17 @@ pub async fn run(session: zenoh::Session, config: ChannelNodeConfig, shutdown: S
                     .map_err(anyhow::Error::from_boxed)?,
             ),
         };
-        publisher.put(fuzzylight_proto::encode(&message)).await.map_err(anyhow::Error::from_boxed)?;
+        publisher
+            .put(fuzzylight_proto::encode(&message))
+            .await
+            .map_err(anyhow::Error::from_boxed)?;
         stats.relayed += 1;
     }
-    info!(relayed = stats.relayed, perturbed = stats.perturbed, dropped = stats.dropped, "channel stopped");
+    info!(
+        relayed = stats.relayed,
+        perturbed = stats.perturbed,
+        dropped = stats.dropped,
+        "channel stopped"
+    );
     Ok(())
 }

@@ -38,7 +38,11 @@ pub struct NoiseConfig {
 
 impl Default for NoiseConfig {
     fn default() -> Self {
-        Self { model: NoiseModel::None, feature_sigma_per_scale: FEATURE_SIGMA_PER_SCALE, seed: 0 }
+        Self {
+            model: NoiseModel::None,
+            feature_sigma_per_scale: FEATURE_SIGMA_PER_SCALE,
+            seed: 0,
+        }
     }
 }
 
@@ -91,7 +95,9 @@ impl Noise {
             }
             NoiseModel::Uniform { .. } => {
                 let mut rng = rng;
-                (0..len).map(|_| magnitude * (2.0 * unit(&mut rng) - 1.0)).collect()
+                (0..len)
+                    .map(|_| magnitude * (2.0 * unit(&mut rng) - 1.0))
+                    .collect()
             }
         }
     }
@@ -139,7 +145,12 @@ impl Noise {
         let len = f.waiting.len() + f.running.len() + f.pressure.len() + f.efficient_pressure.len();
         let eta = self.draws(key, self.feature_magnitude(), len);
         let mut rest = eta.as_slice();
-        for v in [&mut f.waiting, &mut f.running, &mut f.pressure, &mut f.efficient_pressure] {
+        for v in [
+            &mut f.waiting,
+            &mut f.running,
+            &mut f.pressure,
+            &mut f.efficient_pressure,
+        ] {
             let (now, later) = rest.split_at(v.len());
             for (x, e) in v.iter_mut().zip(now) {
                 *x += e;
@@ -173,23 +184,48 @@ mod tests {
     use proptest::prelude::*;
 
     fn header(i: u32, seq: u64) -> Header {
-        Header { intersection: IntersectionId(i), seq, sim_time: Seconds(0.0), epoch: 1 }
+        Header {
+            intersection: IntersectionId(i),
+            seq,
+            sim_time: Seconds(0.0),
+            epoch: 1,
+        }
     }
 
     fn measurement(i: u32, seq: u64, values: Vec<f32>) -> Measurement {
-        Measurement { header: header(i, seq), fingerprint: [0; 32], z: 20, m: 20, values }
+        Measurement {
+            header: header(i, seq),
+            fingerprint: [0; 32],
+            z: 20,
+            m: 20,
+            values,
+        }
     }
 
     fn noise(model: NoiseModel, seed: u64) -> Noise {
-        Noise::new(NoiseConfig { model, seed, ..NoiseConfig::default() }).unwrap()
+        Noise::new(NoiseConfig {
+            model,
+            seed,
+            ..NoiseConfig::default()
+        })
+        .unwrap()
     }
 
     #[test]
     fn bad_configs_are_rejected() {
-        let cfg = NoiseConfig { model: NoiseModel::Gaussian { scale: -1.0 }, ..NoiseConfig::default() };
+        let cfg = NoiseConfig {
+            model: NoiseModel::Gaussian { scale: -1.0 },
+            ..NoiseConfig::default()
+        };
         assert_eq!(Noise::new(cfg), Err(NoiseConfigError::BadScale(-1.0)));
-        let cfg = NoiseConfig { feature_sigma_per_scale: f64::NAN, ..NoiseConfig::default() };
-        assert!(matches!(Noise::new(cfg), Err(NoiseConfigError::BadFeatureSigma(_))));
+        let cfg = NoiseConfig {
+            feature_sigma_per_scale: f64::NAN,
+            ..NoiseConfig::default()
+        };
+        assert!(matches!(
+            Noise::new(cfg),
+            Err(NoiseConfigError::BadFeatureSigma(_))
+        ));
     }
 
     fn stats(v: &[f64]) -> (f64, f64) {
@@ -226,7 +262,15 @@ mod tests {
         let ch = noise(NoiseModel::Uniform { scale: s }, 7);
         let eta = (0..200u64)
             .flat_map(|seq| {
-                ch.draws(DrawKey { intersection: IntersectionId(0), stream: StreamKind::Measurement, seq }, ch.y_magnitude(), 400)
+                ch.draws(
+                    DrawKey {
+                        intersection: IntersectionId(0),
+                        stream: StreamKind::Measurement,
+                        seq,
+                    },
+                    ch.y_magnitude(),
+                    400,
+                )
             })
             .collect::<Vec<_>>();
         assert!(eta.iter().all(|e| e.abs() <= s * A0));
@@ -255,17 +299,26 @@ mod tests {
             for v in [&f.waiting, &f.running, &f.pressure, &f.efficient_pressure] {
                 assert!(v.iter().all(|&x| x != 0.0));
             }
-            let key = DrawKey { intersection: IntersectionId(2), stream: StreamKind::Features, seq };
+            let key = DrawKey {
+                intersection: IntersectionId(2),
+                stream: StreamKind::Features,
+                seq,
+            };
             let want = ch.draws(key, 7.0, 48);
             assert_eq!(f.running[0], want[12]);
             assert_eq!(f.efficient_pressure[11], want[47]);
-            eta.extend(f.waiting.iter().chain(&f.pressure).map(|&x| f64::from(x)));
+            eta.extend(f.waiting.iter().chain(&f.pressure).copied());
         }
         let (mean, std) = stats(&eta);
         assert!(mean.abs() < 0.2, "mean {mean}");
         assert!((std / 7.0 - 1.0).abs() < 0.03, "std {std}");
         // Configurable σ_b per scale.
-        let ch1 = Noise::new(NoiseConfig { model: NoiseModel::Uniform { scale: 2.0 }, feature_sigma_per_scale: 1.0, seed: 0 }).unwrap();
+        let ch1 = Noise::new(NoiseConfig {
+            model: NoiseModel::Uniform { scale: 2.0 },
+            feature_sigma_per_scale: 1.0,
+            seed: 0,
+        })
+        .unwrap();
         assert_eq!(ch1.feature_magnitude(), 2.0);
     }
 
@@ -282,7 +335,11 @@ mod tests {
         assert_eq!(msg, before);
         let mut m = Message::Measurement(measurement(0, 0, vec![1.0; 400]));
         assert_eq!(ch.corrupt(&mut m), 400);
-        for silent in [NoiseModel::None, NoiseModel::Gaussian { scale: 0.0 }, NoiseModel::Uniform { scale: 0.0 }] {
+        for silent in [
+            NoiseModel::None,
+            NoiseModel::Gaussian { scale: 0.0 },
+            NoiseModel::Uniform { scale: 0.0 },
+        ] {
             let ch = noise(silent, 1);
             let mut m = measurement(0, 0, vec![1.5; 400]);
             assert_eq!(ch.corrupt_measurement(&mut m), 0);
@@ -296,7 +353,9 @@ mod tests {
         struct W {
             noise: NoiseModel,
         }
-        let w = W { noise: NoiseModel::Uniform { scale: 2.5 } };
+        let w = W {
+            noise: NoiseModel::Uniform { scale: 2.5 },
+        };
         let bytes = postcard::to_allocvec(&w).unwrap();
         // Serialised as the spec string.
         assert_eq!(&bytes[1..], b"uniform:2.5");

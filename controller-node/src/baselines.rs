@@ -22,8 +22,12 @@ pub enum BaselineKind {
 
 impl BaselineKind {
     /// All baselines, in the order results tables list them.
-    pub const ALL: [BaselineKind; 4] =
-        [Self::FixedTime, Self::MaxPressure, Self::EfficientMp, Self::AdvancedMp];
+    pub const ALL: [BaselineKind; 4] = [
+        Self::FixedTime,
+        Self::MaxPressure,
+        Self::EfficientMp,
+        Self::AdvancedMp,
+    ];
 
     /// The command-line name (`fixed-time`, `max-pressure`, `efficient-mp`, `advanced-mp`).
     pub fn name(self) -> &'static str {
@@ -51,7 +55,9 @@ pub struct BaselineConfig {
 
 impl Default for BaselineConfig {
     fn default() -> Self {
-        Self { fixed_time_steps: 15 }
+        Self {
+            fixed_time_steps: 15,
+        }
     }
 }
 
@@ -67,7 +73,12 @@ pub struct Baseline {
 impl Baseline {
     /// A controller for an intersection whose phases 1..=4 serve `layout.phase_lanes`.
     pub fn new(kind: BaselineKind, config: BaselineConfig, layout: &SensorLayout) -> Self {
-        Self { kind, config, phase_lanes: layout.phase_lanes.clone(), decided_once: false }
+        Self {
+            kind,
+            config,
+            phase_lanes: layout.phase_lanes.clone(),
+            decided_once: false,
+        }
     }
 
     /// Which baseline this is.
@@ -116,7 +127,10 @@ impl Baseline {
             let v = values.get(usize::from(lane)).copied().unwrap_or(0.0);
             if v.is_finite() { v } else { 0.0 }
         };
-        self.phase_lanes.iter().map(|&[a, b]| get(a) + get(b)).collect()
+        self.phase_lanes
+            .iter()
+            .map(|&[a, b]| get(a) + get(b))
+            .collect()
     }
 }
 
@@ -137,7 +151,11 @@ mod tests {
     use fuzzylight_proto::{Header, IntersectionId, LaneGeometry, Seconds};
 
     fn layout() -> SensorLayout {
-        let lane = |i: usize| LaneGeometry { lane_id: format!("l{i}"), length: 385.0, road_length: 400.0 };
+        let lane = |i: usize| LaneGeometry {
+            lane_id: format!("l{i}"),
+            length: 385.0,
+            road_length: 400.0,
+        };
         SensorLayout {
             name: "i".into(),
             entering: (0..12).map(lane).collect(),
@@ -148,7 +166,12 @@ mod tests {
     }
 
     fn header() -> Header {
-        Header { intersection: IntersectionId(0), seq: 0, sim_time: Seconds(0.0), epoch: 0 }
+        Header {
+            intersection: IntersectionId(0),
+            seq: 0,
+            sim_time: Seconds(0.0),
+            epoch: 0,
+        }
     }
 
     fn features(pressure: [f64; 12], running: [f64; 12]) -> Features {
@@ -173,7 +196,11 @@ mod tests {
 
     #[test]
     fn fixed_time_cycles_after_fifteen_steps_and_keeps_pending_requests() {
-        let mut b = Baseline::new(BaselineKind::FixedTime, BaselineConfig::default(), &layout());
+        let mut b = Baseline::new(
+            BaselineKind::FixedTime,
+            BaselineConfig::default(),
+            &layout(),
+        );
         let f = features([0.0; 12], [0.0; 12]);
         assert_eq!(b.decide(&f, &status(1, false, 1, 14)), PhaseIndex(1));
         assert_eq!(b.decide(&f, &status(1, false, 1, 15)), PhaseIndex(2));
@@ -183,31 +210,57 @@ mod tests {
 
     #[test]
     fn max_pressure_takes_the_argmax_first_on_ties() {
-        let mut b = Baseline::new(BaselineKind::MaxPressure, BaselineConfig::default(), &layout());
+        let mut b = Baseline::new(
+            BaselineKind::MaxPressure,
+            BaselineConfig::default(),
+            &layout(),
+        );
         let mut p = [0.0; 12];
         p[6] = 2.0; // N left
         p[9] = 1.5; // S left → phase 4 scores 3.5
         p[1] = 3.5; // W through → phase 1 scores 3.5 as well: tie → phase 1
-        assert_eq!(b.decide(&features(p, [0.0; 12]), &status(2, false, 2, 15)), PhaseIndex(1));
+        assert_eq!(
+            b.decide(&features(p, [0.0; 12]), &status(2, false, 2, 15)),
+            PhaseIndex(1)
+        );
         p[1] = 3.0;
-        assert_eq!(b.decide(&features(p, [0.0; 12]), &status(2, false, 2, 15)), PhaseIndex(4));
+        assert_eq!(
+            b.decide(&features(p, [0.0; 12]), &status(2, false, 2, 15)),
+            PhaseIndex(4)
+        );
         p[1] = f64::NAN;
-        assert_eq!(b.decide(&features(p, [0.0; 12]), &status(2, false, 2, 15)), PhaseIndex(4));
+        assert_eq!(
+            b.decide(&features(p, [0.0; 12]), &status(2, false, 2, 15)),
+            PhaseIndex(4)
+        );
     }
 
     #[test]
     fn advanced_mp_keeps_the_phase_while_running_vehicles_dominate() {
-        let mut b = Baseline::new(BaselineKind::AdvancedMp, BaselineConfig::default(), &layout());
+        let mut b = Baseline::new(
+            BaselineKind::AdvancedMp,
+            BaselineConfig::default(),
+            &layout(),
+        );
         let mut p = [0.0; 12];
         p[7] = 4.0; // phase 2 has the pressure
         let mut r = [0.0; 12];
         r[1] = 2.0;
         r[4] = 2.0; // phase 1 has 4 running vehicles
         // first decision: argmax P regardless of running vehicles
-        assert_eq!(b.decide(&features(p, r), &status(1, false, 1, 0)), PhaseIndex(2));
+        assert_eq!(
+            b.decide(&features(p, r), &status(1, false, 1, 0)),
+            PhaseIndex(2)
+        );
         // afterwards: D(current = 1) = 4 >= max P = 4 → keep
-        assert_eq!(b.decide(&features(p, r), &status(1, false, 1, 15)), PhaseIndex(1));
+        assert_eq!(
+            b.decide(&features(p, r), &status(1, false, 1, 15)),
+            PhaseIndex(1)
+        );
         r[4] = 1.0;
-        assert_eq!(b.decide(&features(p, r), &status(1, false, 1, 15)), PhaseIndex(2));
+        assert_eq!(
+            b.decide(&features(p, r), &status(1, false, 1, 15)),
+            PhaseIndex(2)
+        );
     }
 }

@@ -9,6 +9,7 @@
 
 pub mod baselines;
 pub mod duration;
+pub mod fuzzylight;
 #[cfg(feature = "node")]
 pub mod node;
 pub mod phase_rule;

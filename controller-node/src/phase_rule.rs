@@ -47,7 +47,10 @@ pub struct PhaseDecision {
 /// `WV_p = Σ_{l ∈ lanes(p)} Σ_j X[l, j]` for each phase; the phase with the largest WV, ties to
 /// the lower phase number. `phase_lanes[p − 1]` are phase p's lanes (a layout's
 /// `phase_lanes`, or [`SensorLayout::BENCHMARK_PHASE_LANES`]).
-pub fn choose_phase(x: &CountMatrix, phase_lanes: &[[u8; 2]]) -> Result<PhaseDecision, PhaseRuleError> {
+pub fn choose_phase(
+    x: &CountMatrix,
+    phase_lanes: &[[u8; 2]],
+) -> Result<PhaseDecision, PhaseRuleError> {
     if phase_lanes.is_empty() || phase_lanes.len() > usize::from(u8::MAX) {
         return Err(PhaseRuleError::PhaseCount(phase_lanes.len()));
     }
@@ -58,14 +61,24 @@ pub fn choose_phase(x: &CountMatrix, phase_lanes: &[[u8; 2]]) -> Result<PhaseDec
         for &lane in lanes {
             let q = queues
                 .get(usize::from(lane))
-                .ok_or(PhaseRuleError::BadLane { phase: p + 1, lane, lanes: x.lanes() })?;
+                .ok_or(PhaseRuleError::BadLane {
+                    phase: p + 1,
+                    lane,
+                    lanes: x.lanes(),
+                })?;
             sum = sum.saturating_add(*q);
         }
         wv.push(sum);
     }
     // First maximum wins: ties go to the lower phase number.
-    let best = wv.iter().enumerate().fold(0, |best, (p, &v)| if v > wv[best] { p } else { best });
-    Ok(PhaseDecision { phase: PhaseIndex(best as u8 + 1), wv })
+    let best = wv
+        .iter()
+        .enumerate()
+        .fold(0, |best, (p, &v)| if v > wv[best] { p } else { best });
+    Ok(PhaseDecision {
+        phase: PhaseIndex(best as u8 + 1),
+        wv,
+    })
 }
 
 /// [`choose_phase`] with the benchmark phase pairs.
@@ -76,7 +89,10 @@ pub fn choose_benchmark_phase(x: &CountMatrix) -> Result<PhaseDecision, PhaseRul
 /// Queue per lane `q(l) = Σ_j X[l, j]` (the reward is `−Σ_l q(l)`, scaled by configuration).
 pub fn queue_per_lane(x: &CountMatrix) -> Vec<u32> {
     (0..x.lanes())
-        .map(|l| x.lane(l).map_or(0, |row| row.iter().fold(0u32, |s, &c| s.saturating_add(c))))
+        .map(|l| {
+            x.lane(l)
+                .map_or(0, |row| row.iter().fold(0u32, |s, &c| s.saturating_add(c)))
+        })
         .collect()
 }
 
@@ -101,7 +117,8 @@ impl SegmentState {
 
     /// Count of lane `lane`, segment `segment`.
     pub fn get(&self, lane: usize, segment: usize) -> Option<u32> {
-        (lane < self.lanes && segment < self.segments).then(|| self.counts[lane * self.segments + segment])
+        (lane < self.lanes && segment < self.segments)
+            .then(|| self.counts[lane * self.segments + segment])
     }
 
     /// All counts, row-major.
@@ -119,7 +136,7 @@ impl SegmentState {
 /// (segment 0 nearest the stop line); m must be a multiple of `segments`.
 pub fn segment_state(x: &CountMatrix, segments: usize) -> Result<SegmentState, PhaseRuleError> {
     let cells = x.cells();
-    if segments == 0 || cells == 0 || cells % segments != 0 {
+    if segments == 0 || cells == 0 || !cells.is_multiple_of(segments) {
         return Err(PhaseRuleError::Segments { cells, segments });
     }
     let per = cells / segments;
@@ -130,7 +147,11 @@ pub fn segment_state(x: &CountMatrix, segments: usize) -> Result<SegmentState, P
             counts.push(chunk.iter().fold(0u32, |s, &c| s.saturating_add(c)));
         }
     }
-    Ok(SegmentState { lanes: x.lanes(), segments, counts })
+    Ok(SegmentState {
+        lanes: x.lanes(),
+        segments,
+        counts,
+    })
 }
 
 #[cfg(test)]
@@ -148,7 +169,16 @@ mod tests {
     #[test]
     fn picks_the_phase_with_most_waiting() {
         // Phase 2 = lanes 7 and 10 (N, S through): 3 + 2; phase 1 = lanes 1, 4: 4.
-        let x = x_with(&[(1, 0, 1), (1, 1, 1), (4, 0, 2), (7, 0, 1), (7, 5, 2), (10, 3, 2), (0, 0, 1), (2, 0, 9)]);
+        let x = x_with(&[
+            (1, 0, 1),
+            (1, 1, 1),
+            (4, 0, 2),
+            (7, 0, 1),
+            (7, 5, 2),
+            (10, 3, 2),
+            (0, 0, 1),
+            (2, 0, 9),
+        ]);
         let d = choose_benchmark_phase(&x).unwrap();
         assert_eq!(d.wv, vec![4, 5, 1, 0]);
         assert_eq!(d.phase, PhaseIndex(2));
@@ -180,7 +210,14 @@ mod tests {
         assert_eq!(d.wv, vec![1, 6]);
         assert_eq!(d.phase, PhaseIndex(2));
         assert_eq!(choose_phase(&x, &[]), Err(PhaseRuleError::PhaseCount(0)));
-        assert_eq!(choose_phase(&x, &[[0, 12]]), Err(PhaseRuleError::BadLane { phase: 1, lane: 12, lanes: 12 }));
+        assert_eq!(
+            choose_phase(&x, &[[0, 12]]),
+            Err(PhaseRuleError::BadLane {
+                phase: 1,
+                lane: 12,
+                lanes: 12
+            })
+        );
     }
 
     #[test]
@@ -193,7 +230,15 @@ mod tests {
 
     #[test]
     fn queues_and_segments() {
-        let x = x_with(&[(0, 0, 1), (0, 4, 1), (0, 5, 1), (0, 19, 2), (3, 10, 1), (11, 14, 1), (11, 15, 1)]);
+        let x = x_with(&[
+            (0, 0, 1),
+            (0, 4, 1),
+            (0, 5, 1),
+            (0, 19, 2),
+            (3, 10, 1),
+            (11, 14, 1),
+            (11, 15, 1),
+        ]);
         let q = queue_per_lane(&x);
         assert_eq!(q.len(), 12);
         assert_eq!((q[0], q[3], q[11], q[5]), (5, 1, 2, 0));
@@ -206,12 +251,24 @@ mod tests {
         assert_eq!(s.get(12, 0), None);
         assert_eq!(s.to_f32()[3], 2.0);
         // Every segment sum adds up to the lane's queue.
-        for l in 0..12 {
-            assert_eq!((0..4).map(|k| s.get(l, k).unwrap()).sum::<u32>(), q[l]);
+        for (l, &ql) in q.iter().enumerate() {
+            assert_eq!((0..4).map(|k| s.get(l, k).unwrap()).sum::<u32>(), ql);
         }
         let s5 = segment_state(&x, 5).unwrap();
         assert_eq!(&s5.counts()[0..5], &[1, 2, 0, 0, 2]);
-        assert_eq!(segment_state(&x, 3), Err(PhaseRuleError::Segments { cells: 20, segments: 3 }));
-        assert_eq!(segment_state(&x, 0), Err(PhaseRuleError::Segments { cells: 20, segments: 0 }));
+        assert_eq!(
+            segment_state(&x, 3),
+            Err(PhaseRuleError::Segments {
+                cells: 20,
+                segments: 3
+            })
+        );
+        assert_eq!(
+            segment_state(&x, 0),
+            Err(PhaseRuleError::Segments {
+                cells: 20,
+                segments: 0
+            })
+        );
     }
 }

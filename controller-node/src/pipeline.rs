@@ -11,6 +11,8 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::baselines::{Baseline, BaselineConfig, BaselineKind};
+use crate::duration::Agent;
+use crate::fuzzylight::{DurationContext, FuzzyConfig, FuzzyLight, Variant};
 
 /// How the controller's side of the handshake makes the sensing matrix.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -33,6 +35,8 @@ impl Default for MatrixConfig {
 pub enum StrategyConfig {
     /// A baseline on the fixed decision grid.
     Baseline(BaselineKind, BaselineConfig),
+    /// FuzzyLight or one of its ablations.
+    FuzzyLight(Variant, FuzzyConfig),
 }
 
 /// A controller's configuration.
@@ -50,7 +54,10 @@ impl Default for ControllerConfig {
     fn default() -> Self {
         Self {
             matrix: MatrixConfig::default(),
-            strategy: StrategyConfig::Baseline(BaselineKind::MaxPressure, BaselineConfig::default()),
+            strategy: StrategyConfig::Baseline(
+                BaselineKind::MaxPressure,
+                BaselineConfig::default(),
+            ),
             decision_steps: 15,
         }
     }
@@ -127,6 +134,8 @@ impl ControllerStats {
 
 enum Strategy {
     Baseline(Baseline),
+    /// The strategy, and the agent of a controller that owns one (on a roadside unit).
+    FuzzyLight(FuzzyLight, Option<Box<Agent>>),
 }
 
 /// One intersection's controller.
@@ -151,7 +160,12 @@ impl ControllerPipeline {
     ) -> Result<Self, fuzzylight_proto::layout::LayoutError> {
         layout.validate()?;
         let strategy = match &config.strategy {
-            StrategyConfig::Baseline(kind, cfg) => Strategy::Baseline(Baseline::new(*kind, cfg.clone(), &layout)),
+            StrategyConfig::Baseline(kind, cfg) => {
+                Strategy::Baseline(Baseline::new(*kind, cfg.clone(), &layout))
+            }
+            StrategyConfig::FuzzyLight(variant, cfg) => {
+                Strategy::FuzzyLight(FuzzyLight::new(*variant, cfg.clone(), &layout), None)
+            }
         };
         Ok(Self {
             id,
@@ -189,16 +203,28 @@ impl ControllerPipeline {
     /// Answers a sensor's handshake: opens a new epoch whose seed of A is derived from the
     /// configured seed, the intersection and the epoch (unkeyed lab setup: the seed travels in
     /// the reply). Data of older epochs is rejected from now on.
-    pub fn handshake(&mut self, request: &HandshakeRequest) -> Result<HandshakeReply, HandshakeError> {
+    pub fn handshake(
+        &mut self,
+        request: &HandshakeRequest,
+    ) -> Result<HandshakeReply, HandshakeError> {
         if request.intersection != self.id {
             return Err(HandshakeError::WrongIntersection(request.intersection));
         }
         if usize::from(request.n) != SensorLayout::LANES {
-            return Err(HandshakeError::Shape { n: request.n, m: request.m });
+            return Err(HandshakeError::Shape {
+                n: request.n,
+                m: request.m,
+            });
         }
         let epoch = self.epoch + 1;
         let seed = derive_seed(self.config.matrix.seed, self.id, epoch);
-        let spec = MatrixSpec { z: self.config.matrix.z, n: request.n, m: request.m, epoch, seed };
+        let spec = MatrixSpec {
+            z: self.config.matrix.z,
+            n: request.n,
+            m: request.m,
+            epoch,
+            seed,
+        };
         let a = SensingMatrix::generate(spec).map_err(HandshakeError::Matrix)?;
         let mut controller_nonce = [0u8; 16];
         controller_nonce.copy_from_slice(&Sha256::digest(seed.to_le_bytes())[..16]);
@@ -212,6 +238,10 @@ impl ControllerPipeline {
             controller_nonce,
             fingerprint: a.fingerprint(),
         };
+        if let Strategy::FuzzyLight(f, _) = &mut self.strategy {
+            f.set_matrix(self.id, &a)
+                .map_err(HandshakeError::Recovery)?;
+        }
         self.epoch = epoch;
         self.matrix = Some(a);
         self.measurement = None;
@@ -247,16 +277,25 @@ impl ControllerPipeline {
             Message::Measurement(m) => {
                 self.check_header(&m.header, self.measurement.as_ref().map(|m| m.header.seq))?;
                 let Some(a) = &self.matrix else {
-                    return Err(Rejection::WrongEpoch { found: m.header.epoch, current: None });
+                    return Err(Rejection::WrongEpoch {
+                        found: m.header.epoch,
+                        current: None,
+                    });
                 };
                 if m.header.epoch != self.epoch {
-                    return Err(Rejection::WrongEpoch { found: m.header.epoch, current: Some(self.epoch) });
+                    return Err(Rejection::WrongEpoch {
+                        found: m.header.epoch,
+                        current: Some(self.epoch),
+                    });
                 }
                 if m.fingerprint != a.fingerprint() {
                     return Err(Rejection::FingerprintMismatch);
                 }
                 let spec = a.spec();
-                if m.z != spec.z || m.m != spec.m || m.values.len() != usize::from(spec.z) * usize::from(spec.m) {
+                if m.z != spec.z
+                    || m.m != spec.m
+                    || m.values.len() != usize::from(spec.z) * usize::from(spec.m)
+                {
                     return Err(Rejection::BadShape);
                 }
                 if m.values.iter().any(|v| !v.is_finite()) {
@@ -274,7 +313,10 @@ impl ControllerPipeline {
             return Err(Rejection::WrongIntersection(header.intersection));
         }
         match newest {
-            Some(newest) if header.seq <= newest => Err(Rejection::Stale { found: header.seq, newest }),
+            Some(newest) if header.seq <= newest => Err(Rejection::Stale {
+                found: header.seq,
+                newest,
+            }),
             _ => Ok(()),
         }
     }
@@ -288,18 +330,66 @@ impl ControllerPipeline {
 
     /// True when a decision is due at this step.
     pub fn due(&self, step: u64, _signal: &SignalStatus) -> bool {
-        match self.strategy {
+        match &self.strategy {
             Strategy::Baseline(_) => step % self.config.decision_steps.max(1) == 0,
+            Strategy::FuzzyLight(f, _) => f.due(step),
+        }
+    }
+
+    /// Gives a FuzzyLight controller its own agent (a roadside unit's on-board copy); ignored by
+    /// the baselines.
+    pub fn set_agent(&mut self, agent: Agent) {
+        if let Strategy::FuzzyLight(_, own) = &mut self.strategy {
+            *own = Some(Box::new(agent));
+        }
+    }
+
+    /// The FuzzyLight strategy, if this controller runs one.
+    pub fn fuzzylight(&self) -> Option<&FuzzyLight> {
+        match &self.strategy {
+            Strategy::FuzzyLight(f, _) => Some(f),
+            Strategy::Baseline(_) => None,
+        }
+    }
+
+    /// Ends an episode: a FuzzyLight controller drops its pending transition and decides
+    /// afresh at the next step 0.
+    pub fn end_episode(&mut self) {
+        if let Strategy::FuzzyLight(f, _) = &mut self.strategy {
+            f.end_episode();
         }
     }
 
     /// Decides if a decision is due, from the newest accepted data; `None` when not due.
     /// Without any data yet, the baselines decide on empty features (all zero).
-    pub fn decide(&mut self, step: u64, sim_time: Seconds, signal: &SignalStatus) -> Option<PhaseRequest> {
+    pub fn decide(
+        &mut self,
+        step: u64,
+        sim_time: Seconds,
+        signal: &SignalStatus,
+    ) -> Option<PhaseRequest> {
+        self.decide_with(step, sim_time, signal, None)
+    }
+
+    /// [`Self::decide`] with a lent agent (experiments share one agent among all
+    /// intersections); without one, a FuzzyLight controller uses its own agent, and without that
+    /// it runs the phase rule with the fixed decision grid's green.
+    pub fn decide_with(
+        &mut self,
+        step: u64,
+        sim_time: Seconds,
+        signal: &SignalStatus,
+        ctx: Option<DurationContext<'_>>,
+    ) -> Option<PhaseRequest> {
         if !self.due(step, signal) {
             return None;
         }
-        let header = Header { intersection: self.id, seq: step, sim_time, epoch: self.epoch };
+        let header = Header {
+            intersection: self.id,
+            seq: step,
+            sim_time,
+            epoch: self.epoch,
+        };
         let phase = match &mut self.strategy {
             Strategy::Baseline(b) => {
                 let empty;
@@ -310,11 +400,27 @@ impl ControllerPipeline {
                         &empty
                     }
                 };
-                b.decide(features, signal)
+                (b.decide(features, signal), None)
+            }
+            Strategy::FuzzyLight(f, own) => {
+                let ctx = ctx.or_else(|| {
+                    own.as_deref_mut().map(|agent| DurationContext {
+                        agent,
+                        explore: None,
+                        learn: false,
+                    })
+                });
+                let d = f.decide(step, self.measurement.as_ref(), signal, ctx);
+                (d.phase, d.green.map(|g| Seconds(f64::from(g))))
             }
         };
+        let (phase, green) = phase;
         self.stats.decisions += 1;
-        Some(PhaseRequest { header, phase, green: None })
+        Some(PhaseRequest {
+            header,
+            phase,
+            green,
+        })
     }
 }
 
@@ -335,6 +441,9 @@ pub enum HandshakeError {
     /// The spec makes no matrix.
     #[error(transparent)]
     Matrix(fuzzylight_proto::MatrixError),
+    /// The decoder cannot be built for this matrix.
+    #[error(transparent)]
+    Recovery(crate::recovery::RecoveryError),
 }
 
 /// The seed of A for one epoch: the first 8 bytes of SHA-256 over a domain string, the

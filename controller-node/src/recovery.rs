@@ -170,7 +170,11 @@ pub struct RecoveredMatrix {
 impl RecoveredMatrix {
     /// A matrix from row-major values; `None` if the length does not match.
     pub fn from_values(lanes: usize, cells: usize, values: Vec<f64>) -> Option<Self> {
-        (lanes.checked_mul(cells) == Some(values.len())).then_some(Self { lanes, cells, values })
+        (lanes.checked_mul(cells) == Some(values.len())).then_some(Self {
+            lanes,
+            cells,
+            values,
+        })
     }
 
     /// Rows (n lanes).
@@ -195,7 +199,11 @@ impl RecoveredMatrix {
 
     /// `X_defuzi = round(max(X̂, 0))` (half away from zero; saturating at `u32::MAX`).
     pub fn defuzzify(&self) -> CountMatrix {
-        CountMatrix { lanes: self.lanes, cells: self.cells, counts: self.values.iter().map(|&v| defuzzify_value(v)).collect() }
+        CountMatrix {
+            lanes: self.lanes,
+            cells: self.cells,
+            counts: self.values.iter().map(|&v| defuzzify_value(v)).collect(),
+        }
     }
 }
 
@@ -217,7 +225,11 @@ pub struct CountMatrix {
 impl CountMatrix {
     /// A matrix from row-major counts; `None` if the length does not match.
     pub fn from_counts(lanes: usize, cells: usize, counts: Vec<u32>) -> Option<Self> {
-        (lanes.checked_mul(cells) == Some(counts.len())).then_some(Self { lanes, cells, counts })
+        (lanes.checked_mul(cells) == Some(counts.len())).then_some(Self {
+            lanes,
+            cells,
+            counts,
+        })
     }
 
     /// Rows (n lanes).
@@ -331,19 +343,41 @@ pub(crate) fn a_f64(a: &SensingMatrix) -> Vec<f64> {
 
 impl Recovery {
     /// Precomputes what the method needs from A (once per epoch).
-    pub fn new(intersection: IntersectionId, a: &SensingMatrix, cfg: &RecoveryConfig) -> Result<Self, RecoveryError> {
+    pub fn new(
+        intersection: IntersectionId,
+        a: &SensingMatrix,
+        cfg: &RecoveryConfig,
+    ) -> Result<Self, RecoveryError> {
         if !(cfg.max_abs_value.is_finite() && cfg.max_abs_value > 0.0) {
-            return Err(RecoveryError::BadConfig { what: "max_abs_value", value: cfg.max_abs_value, expected: "finite and > 0" });
+            return Err(RecoveryError::BadConfig {
+                what: "max_abs_value",
+                value: cfg.max_abs_value,
+                expected: "finite and > 0",
+            });
         }
         let y_std = cfg.noise.y_std();
         if !(y_std.is_finite() && y_std >= 0.0) {
-            return Err(RecoveryError::BadConfig { what: "noise scale", value: y_std, expected: "finite and >= 0" });
+            return Err(RecoveryError::BadConfig {
+                what: "noise scale",
+                value: y_std,
+                expected: "finite and >= 0",
+            });
         }
-        let bad_matrix = |reason: String| RecoveryError::BadMatrix { intersection, epoch: a.spec().epoch, reason };
+        let bad_matrix = |reason: String| RecoveryError::BadMatrix {
+            intersection,
+            epoch: a.spec().epoch,
+            reason,
+        };
         let solver = match cfg.method {
-            Method::Bpdn => Solver::Bpdn(Box::new(Bpdn::new(a, &cfg.bpdn, &cfg.fista, y_std).map_err(|e| e.into_error(bad_matrix))?)),
-            Method::Fista => Solver::Fista(Fista::new(a, &cfg.fista, y_std).map_err(|e| e.into_error(bad_matrix))?),
-            Method::LeastSquares => Solver::LeastSquares(LeastSquares::new(a).map_err(bad_matrix)?),
+            Method::Bpdn => Solver::Bpdn(Box::new(
+                Bpdn::new(a, &cfg.bpdn, &cfg.fista, y_std).map_err(|e| e.into_error(bad_matrix))?,
+            )),
+            Method::Fista => Solver::Fista(
+                Fista::new(a, &cfg.fista, y_std).map_err(|e| e.into_error(bad_matrix))?,
+            ),
+            Method::LeastSquares => {
+                Solver::LeastSquares(LeastSquares::new(a).map_err(|e| e.into_error(bad_matrix))?)
+            }
         };
         Ok(Self {
             intersection,
@@ -363,13 +397,24 @@ impl Recovery {
     pub fn recover(&mut self, msg: &Measurement) -> Result<Recovered, RecoveryError> {
         let h = &msg.header;
         if h.intersection != self.intersection {
-            return Err(RecoveryError::WrongIntersection { expected: self.intersection, found: h.intersection });
+            return Err(RecoveryError::WrongIntersection {
+                expected: self.intersection,
+                found: h.intersection,
+            });
         }
         if h.epoch != self.epoch {
-            return Err(RecoveryError::WrongEpoch { intersection: self.intersection, seq: h.seq, found: h.epoch, expected: self.epoch });
+            return Err(RecoveryError::WrongEpoch {
+                intersection: self.intersection,
+                seq: h.seq,
+                found: h.epoch,
+                expected: self.epoch,
+            });
         }
         if msg.fingerprint != self.fingerprint {
-            return Err(RecoveryError::WrongFingerprint { intersection: self.intersection, seq: h.seq });
+            return Err(RecoveryError::WrongFingerprint {
+                intersection: self.intersection,
+                seq: h.seq,
+            });
         }
         self.check_shape(usize::from(msg.z), usize::from(msg.m), msg.values.len())?;
         self.recover_values(&msg.values)
@@ -392,13 +437,23 @@ impl Recovery {
     /// Recovers X from raw y values (z × m row-major) after checking length and values.
     pub fn recover_values(&mut self, values: &[f32]) -> Result<Recovered, RecoveryError> {
         self.check_shape(self.z, self.m, values.len())?;
-        if let Some((index, &value)) =
-            values.iter().enumerate().find(|(_, v)| !(v.is_finite() && f64::from(v.abs()) <= self.max_abs_value))
+        if let Some((index, &value)) = values
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !(v.is_finite() && f64::from(v.abs()) <= self.max_abs_value))
         {
-            return Err(RecoveryError::BadValue { intersection: self.intersection, index, value, max: self.max_abs_value });
+            return Err(RecoveryError::BadValue {
+                intersection: self.intersection,
+                index,
+                value,
+                max: self.max_abs_value,
+            });
         }
         let (z, n, m) = (self.z, self.n, self.m);
-        let mut stats = RecoveryStats { measurements: 1, ..RecoveryStats::default() };
+        let mut stats = RecoveryStats {
+            measurements: 1,
+            ..RecoveryStats::default()
+        };
         let mut x = vec![0.0; n * m];
         let mut y_col = vec![0.0; z];
         let mut x_col = vec![0.0; n];
@@ -415,9 +470,17 @@ impl Recovery {
             }
         }
         self.totals.add(&stats);
-        let x_hat = RecoveredMatrix { lanes: n, cells: m, values: x };
+        let x_hat = RecoveredMatrix {
+            lanes: n,
+            cells: m,
+            values: x,
+        };
         let x_defuzi = x_hat.defuzzify();
-        Ok(Recovered { x_hat, x_defuzi, stats })
+        Ok(Recovered {
+            x_hat,
+            x_defuzi,
+            stats,
+        })
     }
 
     /// Counters since this recovery was built.
@@ -450,7 +513,15 @@ pub enum SetupError {
 impl SetupError {
     fn into_error(self, matrix: impl FnOnce(String) -> RecoveryError) -> RecoveryError {
         match self {
-            Self::Config { what, value, expected } => RecoveryError::BadConfig { what, value, expected },
+            Self::Config {
+                what,
+                value,
+                expected,
+            } => RecoveryError::BadConfig {
+                what,
+                value,
+                expected,
+            },
             Self::Matrix(reason) => matrix(reason),
         }
     }
@@ -459,7 +530,11 @@ impl SetupError {
 impl std::fmt::Display for SetupError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Self::Config { what, value, expected } => write!(f, "{what} = {value} ({expected})"),
+            Self::Config {
+                what,
+                value,
+                expected,
+            } => write!(f, "{what} = {value} ({expected})"),
             Self::Matrix(r) => f.write_str(r),
         }
     }

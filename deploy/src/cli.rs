@@ -8,7 +8,13 @@ use clap::{Args, Parser, Subcommand};
 use fuzzylight_sim_world::WorldOptions;
 use fuzzylight_sim_world::scenario::{DemandProfile, GridSpec};
 
-use crate::experiment::{ControllerSpec, EpisodeConfig, EpisodeResult, run_episode};
+use fuzzylight_channel_sim::{Noise, NoiseConfig, NoiseModel};
+use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
+use fuzzylight_controller_node::fuzzylight::Variant;
+
+use crate::experiment::{
+    ControllerSpec, EpisodeConfig, EpisodeResult, Learning, run_episode, run_episode_with,
+};
 use crate::scenario_source::Scenario;
 
 /// FuzzyLight edge: traffic-signal control by compressed sensing and DDPG.
@@ -28,6 +34,8 @@ pub struct Cli {
 pub enum Command {
     /// Run one episode in one process and report its metrics.
     Bench(BenchArgs),
+    /// Train FuzzyLight's duration agent by the paper's round protocol.
+    Train(TrainArgs),
     /// Time the simulator on the benchmark roadnets and generated grids; writes a report.
     BenchEngine(BenchEngineArgs),
     /// Generate scenarios.
@@ -56,6 +64,55 @@ pub struct BenchArgs {
     /// Print exactly one JSON object on stdout instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Noise on the link: `none`, `gaussian:S` or `uniform:S` (S = 1 is the paper's max scale).
+    /// FuzzyLight's y gets scale S·1; a baseline's features get σ_b = S · --feature-sigma.
+    #[arg(long, default_value = "none")]
+    pub noise: String,
+    /// σ_b per unit of noise scale on the baselines' features (METHOD.md: 7).
+    #[arg(long, default_value_t = 7.0)]
+    pub feature_sigma: f64,
+    /// Seed of the link noise draws.
+    #[arg(long, default_value_t = 0)]
+    pub noise_seed: u64,
+    /// A trained FuzzyLight checkpoint directory (from `fuzzylight train`); FuzzyLight
+    /// controllers without one run an untrained agent initialised from --seed.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Recovery decoder of FuzzyLight: fista (default), bpdn (clarabel), least-squares.
+    #[arg(long)]
+    pub recovery: Option<String>,
+}
+
+/// `fuzzylight train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Roadnet JSON; with --flow. Default: the embedded City1 scenario.
+    #[arg(long, requires = "flow")]
+    pub roadnet: Option<PathBuf>,
+    /// Flow JSON; with --roadnet.
+    #[arg(long, requires = "roadnet")]
+    pub flow: Option<PathBuf>,
+    /// Rounds (exploring episode + training pass + evaluation episode each).
+    #[arg(long, default_value_t = 50)]
+    pub rounds: u32,
+    /// Variant: fuzzylight, fuzzylight-cycle, fuzzylight-raw, fuzzylight-no-attention.
+    #[arg(long, default_value = "fuzzylight")]
+    pub controller: String,
+    /// Noise on the link (as for bench).
+    #[arg(long, default_value = "none")]
+    pub noise: String,
+    /// Seed of the agent, the exploration, the world and the noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Steps per episode.
+    #[arg(long, default_value_t = 3600)]
+    pub steps: u64,
+    /// Continue training from this checkpoint.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
+    /// Output directory: checkpoint, rounds.csv, training_curve.png.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 /// `fuzzylight bench-engine`.
@@ -107,7 +164,9 @@ pub struct GridArgs {
 pub fn init_tracing(json: bool) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
     if json {
         let _ = builder.json().try_init();
     } else {
@@ -119,9 +178,11 @@ pub fn init_tracing(json: bool) {
 pub fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Bench(args) => bench(&args),
+        Command::Train(args) => train(&args),
         Command::Scenario(ScenarioCommand::Grid(args)) => scenario_grid(&args),
         Command::BenchEngine(args) => {
-            let (timings, notes) = crate::engine_bench::run(&crate::engine_bench::datasets_dir(), args.steps)?;
+            let (timings, notes) =
+                crate::engine_bench::run(&crate::engine_bench::datasets_dir(), args.steps)?;
             crate::engine_bench::report(&timings, &notes, &args.out)?;
             Ok(ExitCode::SUCCESS)
         }
@@ -131,10 +192,61 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
 fn bench(args: &BenchArgs) -> Result<ExitCode> {
     let scenario = Scenario::from_args(args.roadnet.as_deref(), args.flow.as_deref())?;
     let controller = ControllerSpec::from_name(&args.controller)?;
-    let options = WorldOptions { seed: args.seed, ..WorldOptions::default() };
+    let options = WorldOptions {
+        seed: args.seed,
+        ..WorldOptions::default()
+    };
     let mut world = scenario.load(options)?;
-    let config = EpisodeConfig { steps: args.steps, ..EpisodeConfig::default() };
-    let result = run_episode(&mut world, &scenario.name(), args.seed, &controller, &config)?;
+    let mut config = EpisodeConfig {
+        steps: args.steps,
+        ..EpisodeConfig::default()
+    };
+    config.noise = noise_config(&args.noise, args.feature_sigma, args.noise_seed)?;
+    if let Some(method) = &args.recovery {
+        config.fuzzy.recovery.method =
+            serde_json::from_value(serde_json::Value::String(method.replace('-', "_")))
+                .with_context(|| {
+                    format!("--recovery {method:?}: expected fista, bpdn or least-squares")
+                })?;
+    }
+    let result = match &controller {
+        ControllerSpec::FuzzyLight(variant) if variant.learns() => {
+            let mut agent = match &args.model {
+                Some(dir) => {
+                    Agent::load(dir)
+                        .with_context(|| format!("loading --model {}", dir.display()))?
+                        .0
+                }
+                None => {
+                    let cfg = DdpgConfig {
+                        no_attention: *variant == Variant::NoAttention,
+                        ..DdpgConfig::default()
+                    };
+                    Agent::new(cfg, u64::from(args.seed))?
+                }
+            };
+            let learning = Learning {
+                agent: &mut agent,
+                explore_seed: None,
+                learn: false,
+            };
+            run_episode_with(
+                &mut world,
+                &scenario.name(),
+                args.seed,
+                &controller,
+                &config,
+                Some(learning),
+            )?
+        }
+        _ => run_episode(
+            &mut world,
+            &scenario.name(),
+            args.seed,
+            &controller,
+            &config,
+        )?,
+    };
     if args.json {
         println!("{}", serde_json::to_string(&result)?);
     } else {
@@ -147,7 +259,16 @@ fn bench(args: &BenchArgs) -> Result<ExitCode> {
 pub fn print_table(results: &[EpisodeResult]) {
     println!(
         "{:<16} {:<20} {:>9} {:>10} {:>10} {:>8} {:>7} {:>7} {:>6} {:>8}",
-        "scenario", "controller", "log ATT", "engine ATT", "throughput", "vehicles", "stops", "queue", "viol.", "wall s"
+        "scenario",
+        "controller",
+        "log ATT",
+        "engine ATT",
+        "throughput",
+        "vehicles",
+        "stops",
+        "queue",
+        "viol.",
+        "wall s"
     );
     for r in results {
         println!(
@@ -166,6 +287,58 @@ pub fn print_table(results: &[EpisodeResult]) {
     }
 }
 
+/// The link's value noise from `--noise` and σ_b per scale.
+pub fn noise_config(noise: &str, feature_sigma: f64, seed: u64) -> Result<NoiseConfig> {
+    let model: NoiseModel = noise
+        .parse()
+        .with_context(|| format!("--noise {noise:?}"))?;
+    let config = NoiseConfig {
+        model,
+        feature_sigma_per_scale: feature_sigma,
+        seed,
+    };
+    Noise::new(config).with_context(|| format!("--noise {noise:?}"))?;
+    Ok(config)
+}
+
+fn train(args: &TrainArgs) -> Result<ExitCode> {
+    let scenario = Scenario::from_args(args.roadnet.as_deref(), args.flow.as_deref())?;
+    let variant = match ControllerSpec::from_name(&args.controller)? {
+        ControllerSpec::FuzzyLight(v) if v.learns() => v,
+        other => anyhow::bail!(
+            "--controller {}: only FuzzyLight variants with a learned duration train",
+            other.name()
+        ),
+    };
+    let mut episode = EpisodeConfig {
+        steps: args.steps,
+        ..EpisodeConfig::default()
+    };
+    episode.noise = noise_config(&args.noise, 7.0, args.seed)?;
+    let opts = crate::train::TrainOptions {
+        scenario,
+        rounds: args.rounds,
+        variant,
+        episode,
+        seed: args.seed,
+        resume: args.resume.clone(),
+        out: args.out.clone(),
+        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+    };
+    let records = crate::train::train(&opts)?;
+    let (mean, std) = crate::train::last_rounds_summary(&records, 10);
+    println!(
+        "trained {} rounds; evaluation log-ATT over the last {} rounds: {mean:.2} ± {std:.2}",
+        records.len(),
+        records.len().min(10)
+    );
+    println!(
+        "checkpoint, rounds.csv and training_curve.png in {}",
+        args.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
 fn read_arg_or_file(value: &str) -> Result<String> {
     match value.strip_prefix('@') {
         Some(path) => std::fs::read_to_string(path).with_context(|| format!("reading {path}")),
@@ -174,17 +347,27 @@ fn read_arg_or_file(value: &str) -> Result<String> {
 }
 
 fn scenario_grid(args: &GridArgs) -> Result<ExitCode> {
-    let spec = GridSpec { rows: args.rows, cols: args.cols, ew_length: args.ew_length, ns_length: args.ns_length };
+    let spec = GridSpec {
+        rows: args.rows,
+        cols: args.cols,
+        ew_length: args.ew_length,
+        ns_length: args.ns_length,
+    };
     let demand = match &args.demand {
         Some(text) => DemandProfile::parse(&read_arg_or_file(text)?).context("parsing --demand")?,
         None => DemandProfile::default(),
     };
     let roadnet = fuzzylight_sim_world::scenario::generate_roadnet(&spec)?;
     let flow = fuzzylight_sim_world::scenario::generate_flows(&spec, &demand, args.seed)?;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     write(&args.out.join("roadnet.json"), &roadnet)?;
     write(&args.out.join("flow.json"), &flow)?;
-    println!("wrote {} and {}", args.out.join("roadnet.json").display(), args.out.join("flow.json").display());
+    println!(
+        "wrote {} and {}",
+        args.out.join("roadnet.json").display(),
+        args.out.join("flow.json").display()
+    );
     Ok(ExitCode::SUCCESS)
 }
 

@@ -38,7 +38,11 @@ pub struct EngineTiming {
 
 /// Times `steps` steps of a world under the fixed plan (k = s mod 140: phase 1 + ⌊k/35⌋ for
 /// k mod 35 < 30, else 0), metrics on.
-pub fn time_world(name: &str, load: impl FnOnce() -> Result<World>, steps: u64) -> Result<EngineTiming> {
+pub fn time_world(
+    name: &str,
+    load: impl FnOnce() -> Result<World>,
+    steps: u64,
+) -> Result<EngineTiming> {
     let t0 = Instant::now();
     let mut world = load()?;
     let load_seconds = t0.elapsed().as_secs_f64();
@@ -47,7 +51,11 @@ pub fn time_world(name: &str, load: impl FnOnce() -> Result<World>, steps: u64) 
     let t1 = Instant::now();
     for _ in 0..steps {
         let k = world.step_count() % 140;
-        let phase = if k % 35 < 30 { 1 + (k / 35) as usize } else { 0 };
+        let phase = if k % 35 < 30 {
+            1 + (k / 35) as usize
+        } else {
+            0
+        };
         for i in 0..n {
             world.set_raw_phase(i, phase);
         }
@@ -77,27 +85,51 @@ pub fn run(datasets: &Path, steps: u64) -> Result<(Vec<EngineTiming>, Vec<String
     let mut notes = Vec::new();
     let options = WorldOptions::default();
     for (name, roadnet, flow) in [
-        ("jinan1", "jinan_3_4/roadnet_3_4.json", "jinan_3_4/anon_3_4_jinan_real.json"),
-        ("hangzhou1", "hangzhou_4_4/roadnet_4_4.json", "hangzhou_4_4/anon_4_4_hangzhou_real.json"),
+        (
+            "jinan1",
+            "jinan_3_4/roadnet_3_4.json",
+            "jinan_3_4/anon_3_4_jinan_real.json",
+        ),
+        (
+            "hangzhou1",
+            "hangzhou_4_4/roadnet_4_4.json",
+            "hangzhou_4_4/anon_4_4_hangzhou_real.json",
+        ),
     ] {
-        let (r, f) = (datasets.join("cityflow").join(roadnet), datasets.join("cityflow").join(flow));
+        let (r, f) = (
+            datasets.join("cityflow").join(roadnet),
+            datasets.join("cityflow").join(flow),
+        );
         if !r.is_file() || !f.is_file() {
-            notes.push(format!("SKIPPED {name}: {} not found (set FUZZYLIGHT_DATASETS)", r.display()));
+            notes.push(format!(
+                "SKIPPED {name}: {} not found (set FUZZYLIGHT_DATASETS)",
+                r.display()
+            ));
             continue;
         }
-        out.push(time_world(name, || World::from_files(&r, &f, options.clone()).map_err(Into::into), steps)?);
+        out.push(time_world(
+            name,
+            || World::from_files(&r, &f, options.clone()).map_err(Into::into),
+            steps,
+        )?);
     }
     out.push(time_world(
         "city1-default",
         || {
             let (r, f) = fuzzylight_sim_world::scenario::city1_default();
-            World::from_json(&r, "city1 roadnet", &f, "city1 flow", options.clone()).map_err(Into::into)
+            World::from_json(&r, "city1 roadnet", &f, "city1 flow", options.clone())
+                .map_err(Into::into)
         },
         steps,
     )?);
     let demand = DemandProfile::parse("0-3600:300").context("grid demand")?;
     for (rows, cols) in [(2, 2), (28, 7)] {
-        let spec = GridSpec { rows, cols, ew_length: 400.0, ns_length: 400.0 };
+        let spec = GridSpec {
+            rows,
+            cols,
+            ew_length: 400.0,
+            ns_length: 400.0,
+        };
         let name = format!("grid-{rows}x{cols}");
         out.push(time_world(
             &name,
@@ -116,7 +148,15 @@ pub fn run(datasets: &Path, steps: u64) -> Result<(Vec<EngineTiming>, Vec<String
 pub fn report(timings: &[EngineTiming], notes: &[String], out: &Path) -> Result<()> {
     println!(
         "{:<14} {:>6} {:>6} {:>12} {:>8} {:>9} {:>12} {:>14} {:>9}",
-        "scenario", "inter.", "steps", "veh-steps", "load s", "run s", "steps/s", "veh-steps/s", "ns/veh-st"
+        "scenario",
+        "inter.",
+        "steps",
+        "veh-steps",
+        "load s",
+        "run s",
+        "steps/s",
+        "veh-steps/s",
+        "ns/veh-st"
     );
     for t in timings {
         println!(
@@ -136,15 +176,19 @@ pub fn report(timings: &[EngineTiming], notes: &[String], out: &Path) -> Result<
         println!("{n}");
     }
     if let Some(parent) = out.parent() {
-        std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("creating {}", parent.display()))?;
     }
     let json = serde_json::json!({ "timings": timings, "notes": notes });
-    std::fs::write(out, serde_json::to_string_pretty(&json)?).with_context(|| format!("writing {}", out.display()))?;
+    std::fs::write(out, serde_json::to_string_pretty(&json)?)
+        .with_context(|| format!("writing {}", out.display()))?;
     println!("report written to {}", out.display());
     Ok(())
 }
 
 /// The datasets directory: `FUZZYLIGHT_DATASETS`, else `../shared/datasets`.
 pub fn datasets_dir() -> PathBuf {
-    std::env::var_os("FUZZYLIGHT_DATASETS").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("../shared/datasets"))
+    std::env::var_os("FUZZYLIGHT_DATASETS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("../shared/datasets"))
 }

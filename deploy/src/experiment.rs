@@ -5,12 +5,15 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use fuzzylight_channel_sim::{Noise, NoiseConfig};
+use fuzzylight_controller_node::duration::{Agent, OuNoise};
+use fuzzylight_controller_node::fuzzylight::{DurationContext, FuzzyConfig, Variant};
 use fuzzylight_controller_node::{
-    BaselineConfig, BaselineKind, ControllerConfig, ControllerPipeline, MatrixConfig, StrategyConfig,
+    BaselineConfig, BaselineKind, ControllerConfig, ControllerPipeline, MatrixConfig,
+    StrategyConfig,
 };
 use fuzzylight_proto::{
-    Detection, Header, IntersectionId, LaneGeometry, LaneIndex, PhaseIndex, Seconds,
-    SensorLayout, SignalStatus,
+    Detection, Header, IntersectionId, LaneGeometry, LaneIndex, PhaseIndex, Seconds, SensorLayout,
+    SignalStatus,
 };
 use fuzzylight_sensor_node::{SensorConfig, SensorPipeline, Streams};
 use fuzzylight_sim_world::{IntersectionLayout, IntersectionObservation, World};
@@ -21,6 +24,8 @@ use serde::Serialize;
 pub enum ControllerSpec {
     /// A non-learning baseline on the 15 s protocol.
     Baseline(BaselineKind),
+    /// FuzzyLight or one of its ablations.
+    FuzzyLight(Variant),
 }
 
 impl ControllerSpec {
@@ -28,6 +33,7 @@ impl ControllerSpec {
     pub fn name(&self) -> String {
         match self {
             Self::Baseline(kind) => kind.name().to_owned(),
+            Self::FuzzyLight(v) => v.name().to_owned(),
         }
     }
 
@@ -35,6 +41,7 @@ impl ControllerSpec {
     pub fn streams(&self) -> Streams {
         match self {
             Self::Baseline(_) => Streams::Features,
+            Self::FuzzyLight(_) => Streams::Measurement,
         }
     }
 
@@ -43,7 +50,14 @@ impl ControllerSpec {
         if let Some(kind) = BaselineKind::from_name(name) {
             return Ok(Self::Baseline(kind));
         }
-        let known: Vec<_> = BaselineKind::ALL.iter().map(|k| k.name()).collect();
+        if let Some(v) = Variant::from_name(name) {
+            return Ok(Self::FuzzyLight(v));
+        }
+        let known: Vec<_> = BaselineKind::ALL
+            .iter()
+            .map(|k| k.name())
+            .chain(Variant::ALL.iter().map(|v| v.name()))
+            .collect();
         bail!("unknown controller {name:?} (known: {})", known.join(", "))
     }
 }
@@ -63,15 +77,29 @@ pub struct EpisodeConfig {
     pub matrix: MatrixConfig,
     /// Value noise on the link.
     pub noise: NoiseConfig,
+    /// The FuzzyLight strategy (its recovery assumes the link's noise model).
+    pub fuzzy: FuzzyConfig,
 }
 
 impl EpisodeConfig {
     /// The controller configuration for a controller spec.
     pub fn controller_config(&self, controller: &ControllerSpec) -> ControllerConfig {
         let strategy = match controller {
-            ControllerSpec::Baseline(kind) => StrategyConfig::Baseline(*kind, self.baselines.clone()),
+            ControllerSpec::Baseline(kind) => {
+                StrategyConfig::Baseline(*kind, self.baselines.clone())
+            }
+            ControllerSpec::FuzzyLight(v) => {
+                let mut fuzzy = self.fuzzy.clone();
+                fuzzy.recovery.noise = self.noise.model;
+                fuzzy.decision_steps = self.decision_steps;
+                StrategyConfig::FuzzyLight(*v, fuzzy)
+            }
         };
-        ControllerConfig { matrix: self.matrix.clone(), strategy, decision_steps: self.decision_steps }
+        ControllerConfig {
+            matrix: self.matrix.clone(),
+            strategy,
+            decision_steps: self.decision_steps,
+        }
     }
 }
 
@@ -84,6 +112,7 @@ impl Default for EpisodeConfig {
             sensor: SensorConfig::default(),
             matrix: MatrixConfig::default(),
             noise: NoiseConfig::default(),
+            fuzzy: FuzzyConfig::default(),
         }
     }
 }
@@ -115,12 +144,36 @@ pub struct EpisodeResult {
     pub sim_steps: u64,
     /// Controller decisions taken (all intersections).
     pub decisions: u64,
+    /// Mean green duration of the decisions that set one (FuzzyLight), seconds; NaN otherwise.
+    #[serde(serialize_with = "nan_as_null")]
+    pub mean_green: f64,
+    /// DDPG transitions stored during the episode.
+    pub transitions: u64,
     /// Sensor messages the controllers rejected (all reasons).
     pub rejected_messages: u64,
     /// The world's state hash at the end (hex), for determinism checks.
     pub state_hash: String,
     /// Wall-clock time of the episode (s).
     pub wall_seconds: f64,
+}
+
+fn nan_as_null<S: serde::Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+    if v.is_finite() {
+        s.serialize_f64(*v)
+    } else {
+        s.serialize_none()
+    }
+}
+
+/// What a FuzzyLight episode borrows: the agent shared by all intersections, whether it explores
+/// (with OU noise seeded from this seed) and whether it stores transitions.
+pub struct Learning<'a> {
+    /// The shared actor/critic pair.
+    pub agent: &'a mut Agent,
+    /// Explore with OU noise from this seed (one process per intersection); `None`: no noise.
+    pub explore_seed: Option<u64>,
+    /// Store transitions.
+    pub learn: bool,
 }
 
 /// Converts the world's layout of one intersection into the layout sensors and controllers
@@ -144,9 +197,10 @@ pub fn sensor_layout(layout: &IntersectionLayout) -> Result<SensorLayout> {
         .collect::<Result<Vec<_>>>()?;
     let mut phase_lanes = Vec::new();
     for phase in 1..=SensorLayout::PHASES {
-        let lanes = layout.phase_lanes.get(phase).with_context(|| {
-            format!("intersection {} has no phase {phase}", layout.id)
-        })?;
+        let lanes = layout
+            .phase_lanes
+            .get(phase)
+            .with_context(|| format!("intersection {} has no phase {phase}", layout.id))?;
         match lanes.as_slice() {
             &[a, b] => phase_lanes.push([to_u8(a)?, to_u8(b)?]),
             other => bail!(
@@ -205,6 +259,19 @@ pub fn run_episode(
     controller: &ControllerSpec,
     config: &EpisodeConfig,
 ) -> Result<EpisodeResult> {
+    run_episode_with(world, scenario, seed, controller, config, None)
+}
+
+/// [`run_episode`] with a FuzzyLight agent lent to every intersection's controller. FuzzyLight
+/// controllers without one decide phases by the rule and hold each green for the decision grid.
+pub fn run_episode_with(
+    world: &mut World,
+    scenario: &str,
+    seed: u32,
+    controller: &ControllerSpec,
+    config: &EpisodeConfig,
+    mut learning: Option<Learning<'_>>,
+) -> Result<EpisodeResult> {
     let started = Instant::now();
     let layouts = world
         .signals()
@@ -213,28 +280,52 @@ pub fn run_episode(
         .collect::<Result<Vec<_>>>()
         .context("building the intersection layouts")?;
     let noise = Noise::new(config.noise).context("noise configuration")?;
-    let sensor_config = SensorConfig { streams: controller.streams(), ..config.sensor.clone() };
+    let sensor_config = SensorConfig {
+        streams: controller.streams(),
+        ..config.sensor.clone()
+    };
     let mut sensors = Vec::with_capacity(layouts.len());
     let mut controllers = Vec::with_capacity(layouts.len());
     for (i, layout) in layouts.iter().enumerate() {
         let id = IntersectionId(i as u32);
         let mut sensor = SensorPipeline::new(id, layout.clone(), sensor_config.clone())
             .with_context(|| format!("sensor of {}", layout.name))?;
-        let mut ctrl = ControllerPipeline::new(id, layout.clone(), config.controller_config(controller))
-            .with_context(|| format!("controller of {}", layout.name))?;
+        let mut ctrl =
+            ControllerPipeline::new(id, layout.clone(), config.controller_config(controller))
+                .with_context(|| format!("controller of {}", layout.name))?;
         let request = sensor.handshake_request();
-        let reply = ctrl.handshake(&request).with_context(|| format!("handshake of {}", layout.name))?;
-        sensor.accept_handshake(&reply).with_context(|| format!("handshake of {}", layout.name))?;
+        let reply = ctrl
+            .handshake(&request)
+            .with_context(|| format!("handshake of {}", layout.name))?;
+        sensor
+            .accept_handshake(&reply)
+            .with_context(|| format!("handshake of {}", layout.name))?;
         sensors.push(sensor);
         controllers.push(ctrl);
     }
     let mut obs = IntersectionObservation::default();
     let mut detections = Vec::new();
+    let mut noises: Vec<OuNoise> = match &learning {
+        Some(Learning {
+            agent,
+            explore_seed: Some(seed),
+            ..
+        }) => (0..layouts.len() as u64)
+            .map(|i| agent.noise(seed.wrapping_mul(1_000_003).wrapping_add(i)))
+            .collect(),
+        _ => Vec::new(),
+    };
+    let (mut green_sum, mut greens) = (0.0f64, 0u64);
     for _ in 0..config.steps {
         let step = world.step_count();
         let now = Seconds(world.time());
         for (i, (sensor, ctrl)) in sensors.iter_mut().zip(controllers.iter_mut()).enumerate() {
-            let header = Header { intersection: ctrl.id(), seq: step, sim_time: now, epoch: 0 };
+            let header = Header {
+                intersection: ctrl.id(),
+                seq: step,
+                sim_time: now,
+                epoch: 0,
+            };
             let status = signal_status(world, i, header);
             if !ctrl.due(step, &status) {
                 continue;
@@ -246,7 +337,16 @@ pub fn run_episode(
                 // A rejection is counted by the controller; the decision uses what it has.
                 let _ = ctrl.on_message(&message);
             }
-            if let Some(request) = ctrl.decide(step, now, &status) {
+            let ctx = learning.as_mut().map(|l| DurationContext {
+                agent: &mut *l.agent,
+                explore: noises.get_mut(i),
+                learn: l.learn,
+            });
+            if let Some(request) = ctrl.decide_with(step, now, &status, ctx) {
+                if let Some(g) = request.green {
+                    green_sum += g.0;
+                    greens += 1;
+                }
                 world
                     .request_phase(i, usize::from(request.phase.0))
                     .with_context(|| format!("intersection {}", layouts[i].name))?;
@@ -268,6 +368,16 @@ pub fn run_episode(
         clearance_violations: m.clearance_violations,
         sim_steps: m.sim_steps,
         decisions: controllers.iter().map(|c| c.stats().decisions).sum(),
+        mean_green: if greens > 0 {
+            green_sum / greens as f64
+        } else {
+            f64::NAN
+        },
+        transitions: controllers
+            .iter()
+            .filter_map(|c| c.fuzzylight())
+            .map(|f| f.stats().transitions)
+            .sum(),
         rejected_messages: controllers.iter().map(|c| c.stats().rejected_total()).sum(),
         state_hash: format!("{:016x}", world.state_hash()),
         wall_seconds: started.elapsed().as_secs_f64(),

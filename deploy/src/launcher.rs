@@ -50,21 +50,39 @@ pub struct NodePrograms {
 impl NodePrograms {
     /// The node binaries in `dir` (as `cargo build` puts them beside `fuzzylight`).
     pub fn in_dir(dir: &Path) -> Self {
-        let p = |name: &str| NodeProgram { exe: dir.join(name), args: Vec::new() };
-        Self { world: p("sim-world"), sensor: p("sensor-node"), channel: p("channel-sim"), controller: p("controller-node") }
+        let p = |name: &str| NodeProgram {
+            exe: dir.join(name),
+            args: Vec::new(),
+        };
+        Self {
+            world: p("sim-world"),
+            sensor: p("sensor-node"),
+            channel: p("channel-sim"),
+            controller: p("controller-node"),
+        }
     }
 
     /// The node binaries beside the running executable.
     pub fn beside_current_exe() -> Result<Self> {
         let exe = std::env::current_exe().context("finding the running executable")?;
-        let dir = exe.parent().context("the running executable has no directory")?;
+        let dir = exe
+            .parent()
+            .context("the running executable has no directory")?;
         Ok(Self::in_dir(dir))
     }
 
     /// One multi-call executable that takes the node name as its first argument.
     pub fn multi_call(exe: &Path) -> Self {
-        let p = |name: &str| NodeProgram { exe: exe.to_owned(), args: vec![name.into()] };
-        Self { world: p("sim-world"), sensor: p("sensor-node"), channel: p("channel-sim"), controller: p("controller-node") }
+        let p = |name: &str| NodeProgram {
+            exe: exe.to_owned(),
+            args: vec![name.into()],
+        };
+        Self {
+            world: p("sim-world"),
+            sensor: p("sensor-node"),
+            channel: p("channel-sim"),
+            controller: p("controller-node"),
+        }
     }
 }
 
@@ -312,12 +330,18 @@ fn terminate(child: &Child) {
 impl Deployment {
     /// Starts the world, waits until it serves, then starts every other node.
     pub fn start(options: LaunchOptions) -> Result<Self> {
-        let world = options.scenario.load(fuzzylight_sim_world::WorldOptions { seed: options.seed, ..Default::default() })?;
+        let world = options.scenario.load(fuzzylight_sim_world::WorldOptions {
+            seed: options.seed,
+            ..Default::default()
+        })?;
         let n = world.signals().len() as u32;
         drop(world);
         ControllerSpec::from_name(&options.controller)?;
         let scope = options.scope.clone().unwrap_or_else(|| {
-            let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_nanos()).unwrap_or(0);
+            let nanos = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.subsec_nanos())
+                .unwrap_or(0);
             format!("run-{}-{nanos}", std::process::id())
         });
         let port = match options.port {
@@ -328,12 +352,26 @@ impl Deployment {
             Some(d) => d.clone(),
             None => std::env::temp_dir().join(format!("fuzzylight-{scope}")),
         };
-        std::fs::create_dir_all(&log_dir).with_context(|| format!("creating {}", log_dir.display()))?;
+        std::fs::create_dir_all(&log_dir)
+            .with_context(|| format!("creating {}", log_dir.display()))?;
         let ids: Vec<u32> = (0..n).collect();
-        let size = if options.group_size == 0 { ids.len().max(1) } else { options.group_size };
+        let size = if options.group_size == 0 {
+            ids.len().max(1)
+        } else {
+            options.group_size
+        };
         let groups: Vec<Vec<u32>> = ids.chunks(size).map(<[u32]>::to_vec).collect();
         let (tx, lines) = mpsc::channel();
-        let mut d = Self { options, scope, port, log_dir, groups, children: BTreeMap::new(), lines, seen: Vec::new() };
+        let mut d = Self {
+            options,
+            scope,
+            port,
+            log_dir,
+            groups,
+            children: BTreeMap::new(),
+            lines,
+            seen: Vec::new(),
+        };
         let world_stdout = d.spawn(ChildRole::World, true)?;
         if let Some(stdout) = world_stdout {
             std::thread::spawn(move || {
@@ -355,7 +393,8 @@ impl Deployment {
             d.spawn(ChildRole::Controller(g), false)?;
             d.spawn(ChildRole::Sensor(g), false)?;
         }
-        d.wait_line(deadline, |l| l.event == "started").context("waiting for every node to come up")?;
+        d.wait_line(deadline, |l| l.event == "started")
+            .context("waiting for every node to come up")?;
         Ok(d)
     }
 
@@ -389,7 +428,11 @@ impl Deployment {
             ChildRole::Controller(_) => "controller",
         };
         let list = |g: usize| {
-            self.groups[g].iter().map(u32::to_string).collect::<Vec<_>>().join(",")
+            self.groups[g]
+                .iter()
+                .map(u32::to_string)
+                .collect::<Vec<_>>()
+                .join(",")
         };
         let mode = match o.mode {
             LaunchMode::Lockstep => "lockstep",
@@ -404,7 +447,10 @@ impl Deployment {
                 set(format!("seed={}", o.seed));
                 set(format!("realtime.speed={:?}", o.speed));
                 set(format!("lockstep.min_step_ms={:?}", o.min_step_ms));
-                set(format!("start.timeout_ms={}", o.startup_timeout.as_millis()));
+                set(format!(
+                    "start.timeout_ms={}",
+                    o.startup_timeout.as_millis()
+                ));
                 if let Scenario::Files { roadnet, flow } = &o.scenario {
                     set(format!("roadnet={}", roadnet.display()));
                     set(format!("flow={}", flow.display()));
@@ -453,7 +499,11 @@ impl Deployment {
         }
     }
 
-    fn spawn(&mut self, role: ChildRole, piped_stdout: bool) -> Result<Option<std::process::ChildStdout>> {
+    fn spawn(
+        &mut self,
+        role: ChildRole,
+        piped_stdout: bool,
+    ) -> Result<Option<std::process::ChildStdout>> {
         let program = self.program(role);
         let args = self.args_for(role);
         let log = self.log_dir.join(Self::log_name(role));
@@ -463,17 +513,39 @@ impl Deployment {
             .open(&log)
             .with_context(|| format!("opening {}", log.display()))?;
         let mut cmd = Command::new(&program.exe);
-        cmd.args(&program.args).args(&args).stdin(Stdio::null()).stderr(stderr);
-        cmd.stdout(if piped_stdout { Stdio::piped() } else { Stdio::null() });
+        cmd.args(&program.args)
+            .args(&args)
+            .stdin(Stdio::null())
+            .stderr(stderr);
+        cmd.stdout(if piped_stdout {
+            Stdio::piped()
+        } else {
+            Stdio::null()
+        });
         let mut child = match cmd.spawn() {
             Ok(c) => c,
             Err(e) => {
                 self.stop_all();
-                return Err(anyhow!("{role} failed to start ({}): {e}", program.exe.display()));
+                return Err(anyhow!(
+                    "{role} failed to start ({}): {e}",
+                    program.exe.display()
+                ));
             }
         };
-        let stdout = if piped_stdout { child.stdout.take() } else { None };
-        self.children.insert(role, ChildProc { child, log, args, program });
+        let stdout = if piped_stdout {
+            child.stdout.take()
+        } else {
+            None
+        };
+        self.children.insert(
+            role,
+            ChildProc {
+                child,
+                log,
+                args,
+                program,
+            },
+        );
         Ok(stdout)
     }
 
@@ -498,7 +570,11 @@ impl Deployment {
 
     /// Waits for a world line satisfying `pred` (every line seen is kept), failing when a
     /// child exits or the deadline passes.
-    pub fn wait_line(&mut self, deadline: Instant, mut pred: impl FnMut(&WorldLine) -> bool) -> Result<WorldLine> {
+    pub fn wait_line(
+        &mut self,
+        deadline: Instant,
+        mut pred: impl FnMut(&WorldLine) -> bool,
+    ) -> Result<WorldLine> {
         loop {
             let now = Instant::now();
             if now >= deadline {
@@ -518,7 +594,11 @@ impl Deployment {
                 Err(mpsc::RecvTimeoutError::Disconnected) => {
                     self.check_children()?;
                     let log = self.log_dir.join(Self::log_name(ChildRole::World));
-                    let msg = format!("sim-world closed its output; last lines of {}:\n{}", log.display(), tail(&log, 15));
+                    let msg = format!(
+                        "sim-world closed its output; last lines of {}:\n{}",
+                        log.display(),
+                        tail(&log, 15)
+                    );
                     self.stop_all();
                     bail!(msg);
                 }
@@ -533,7 +613,10 @@ impl Deployment {
 
     /// Kills a child with SIGKILL (a crash, for fault tests) and reaps it.
     pub fn kill(&mut self, role: ChildRole) -> Result<()> {
-        let c = self.children.get_mut(&role).with_context(|| format!("no child {role}"))?;
+        let c = self
+            .children
+            .get_mut(&role)
+            .with_context(|| format!("no child {role}"))?;
         c.child.kill().with_context(|| format!("killing {role}"))?;
         let _ = c.child.wait();
         self.children.remove(&role);
@@ -559,7 +642,9 @@ impl Deployment {
             loop {
                 match c.child.try_wait() {
                     Ok(Some(_)) | Err(_) => break,
-                    Ok(None) if Instant::now() < grace => std::thread::sleep(Duration::from_millis(20)),
+                    Ok(None) if Instant::now() < grace => {
+                        std::thread::sleep(Duration::from_millis(20))
+                    }
                     Ok(None) => {
                         let _ = c.child.kill();
                         let _ = c.child.wait();
@@ -577,11 +662,17 @@ impl Deployment {
         let bar = self.options.progress.then(|| {
             let bar = indicatif::ProgressBar::new(self.options.steps);
             bar.set_style(
-                indicatif::ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} steps ({elapsed})")
-                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-                    .progress_chars("=> "),
+                indicatif::ProgressStyle::with_template(
+                    "{spinner} {msg} [{bar:40}] {pos}/{len} steps ({elapsed})",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
             );
-            bar.set_message(format!("{} over {} processes", self.options.controller, self.children.len()));
+            bar.set_message(format!(
+                "{} over {} processes",
+                self.options.controller,
+                self.children.len()
+            ));
             bar
         });
         let line = self.wait_line(deadline, |l| {
@@ -595,7 +686,8 @@ impl Deployment {
         }
         let line = line.context("waiting for the world's report")?;
         let mut report: DeploymentReport =
-            serde_json::from_value(serde_json::Value::Object(line.fields)).context("reading the world's report")?;
+            serde_json::from_value(serde_json::Value::Object(line.fields))
+                .context("reading the world's report")?;
         report.controller = self.options.controller.clone();
         // The world exits by itself after its report; give it a moment, then stop the rest.
         if let Some(w) = self.children.get_mut(&ChildRole::World) {
@@ -645,28 +737,58 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
     let mut in_process = Vec::new();
     for name in &in_process_names {
         let spec = ControllerSpec::from_name(name)?;
-        let mut world = scenario.load(fuzzylight_sim_world::WorldOptions { seed, ..Default::default() })?;
-        let config = EpisodeConfig { steps, ..EpisodeConfig::default() };
-        in_process.push(run_episode(&mut world, &scenario.name(), seed, &spec, &config)?);
+        let mut world = scenario.load(fuzzylight_sim_world::WorldOptions {
+            seed,
+            ..Default::default()
+        })?;
+        let config = EpisodeConfig {
+            steps,
+            ..EpisodeConfig::default()
+        };
+        in_process.push(run_episode(
+            &mut world,
+            &scenario.name(),
+            seed,
+            &spec,
+            &config,
+        )?);
     }
-    let equal_to_in_process = in_process.iter().find(|r| r.controller == controller).map(|r| {
-        r.log_att == distributed.log_att
-            && r.engine_att == distributed.engine_att
-            && r.throughput == distributed.throughput
-            && r.vehicles == distributed.vehicles
-            && r.stops_per_vehicle == distributed.stops_per_vehicle
-            && r.mean_queue == distributed.mean_queue
-            && r.clearance_violations == distributed.clearance_violations
-            && r.sim_steps == distributed.sim_steps
-    });
-    Ok(LaunchResult { distributed, in_process, equal_to_in_process, log_dir })
+    let equal_to_in_process = in_process
+        .iter()
+        .find(|r| r.controller == controller)
+        .map(|r| {
+            r.log_att == distributed.log_att
+                && r.engine_att == distributed.engine_att
+                && r.throughput == distributed.throughput
+                && r.vehicles == distributed.vehicles
+                && r.stops_per_vehicle == distributed.stops_per_vehicle
+                && r.mean_queue == distributed.mean_queue
+                && r.clearance_violations == distributed.clearance_violations
+                && r.sim_steps == distributed.sim_steps
+        });
+    Ok(LaunchResult {
+        distributed,
+        in_process,
+        equal_to_in_process,
+        log_dir,
+    })
 }
 
 /// Prints the distributed run beside the in-process ones.
 pub fn print_launch_table(result: &LaunchResult) {
     println!(
         "{:<14} {:<16} {:>9} {:>10} {:>10} {:>8} {:>6} {:>7} {:>6} {:>9} {:>9}",
-        "run", "controller", "log ATT", "engine ATT", "throughput", "vehicles", "viol.", "missed", "fallb.", "sig.fallb", "wall s"
+        "run",
+        "controller",
+        "log ATT",
+        "engine ATT",
+        "throughput",
+        "vehicles",
+        "viol.",
+        "missed",
+        "fallb.",
+        "sig.fallb",
+        "wall s"
     );
     let d = &result.distributed;
     println!(
@@ -686,12 +808,28 @@ pub fn print_launch_table(result: &LaunchResult) {
     for r in &result.in_process {
         println!(
             "{:<14} {:<16} {:>9.3} {:>10.3} {:>10} {:>8} {:>6} {:>7} {:>6} {:>9} {:>9.2}",
-            "in-process", r.controller, r.log_att, r.engine_att, r.throughput, r.vehicles, r.clearance_violations, "-", "-", "-", r.wall_seconds
+            "in-process",
+            r.controller,
+            r.log_att,
+            r.engine_att,
+            r.throughput,
+            r.vehicles,
+            r.clearance_violations,
+            "-",
+            "-",
+            "-",
+            r.wall_seconds
         );
     }
     match result.equal_to_in_process {
-        Some(true) => println!("distributed run equals the in-process run of {}", d.controller),
-        Some(false) => println!("distributed run DIFFERS from the in-process run of {}", d.controller),
+        Some(true) => println!(
+            "distributed run equals the in-process run of {}",
+            d.controller
+        ),
+        Some(false) => println!(
+            "distributed run DIFFERS from the in-process run of {}",
+            d.controller
+        ),
         None => {}
     }
 }

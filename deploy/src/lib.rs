@@ -11,4 +11,6 @@ pub mod cli;
 pub mod engine_bench;
 pub mod experiment;
 pub mod launcher;
+pub mod plot;
 pub mod scenario_source;
+pub mod train;

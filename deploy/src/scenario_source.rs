@@ -25,7 +25,10 @@ impl Scenario {
     pub fn from_args(roadnet: Option<&Path>, flow: Option<&Path>) -> Result<Self> {
         match (roadnet, flow) {
             (None, None) => Ok(Self::Default),
-            (Some(r), Some(f)) => Ok(Self::Files { roadnet: r.to_owned(), flow: f.to_owned() }),
+            (Some(r), Some(f)) => Ok(Self::Files {
+                roadnet: r.to_owned(),
+                flow: f.to_owned(),
+            }),
             (Some(_), None) => anyhow::bail!("--roadnet given without --flow"),
             (None, Some(_)) => anyhow::bail!("--flow given without --roadnet"),
         }
@@ -47,8 +50,14 @@ impl Scenario {
         match self {
             Self::Default => {
                 let (roadnet, flow) = fuzzylight_sim_world::scenario::city1_default();
-                World::from_json(&roadnet, "<embedded city1 roadnet>", &flow, "<embedded city1 flow>", options)
-                    .context("loading the embedded default scenario")
+                World::from_json(
+                    &roadnet,
+                    "<embedded city1 roadnet>",
+                    &flow,
+                    "<embedded city1 flow>",
+                    options,
+                )
+                .context("loading the embedded default scenario")
             }
             Self::Files { roadnet, flow } => World::from_files(roadnet, flow, options)
                 .with_context(|| format!("loading {} and {}", roadnet.display(), flow.display())),

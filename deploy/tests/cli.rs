@@ -15,14 +15,39 @@ fn temp_dir(name: &str) -> std::path::PathBuf {
 
 #[test]
 fn bench_json_is_one_object_with_the_documented_keys() {
-    let out = fuzzylight().args(["bench", "--controller", "fixed-time", "--steps", "900", "--json"]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = fuzzylight()
+        .args([
+            "bench",
+            "--controller",
+            "fixed-time",
+            "--steps",
+            "900",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let stdout = String::from_utf8(out.stdout).unwrap();
-    assert_eq!(stdout.trim().lines().count(), 1, "exactly one line of JSON: {stdout}");
+    assert_eq!(
+        stdout.trim().lines().count(),
+        1,
+        "exactly one line of JSON: {stdout}"
+    );
     let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     for key in [
-        "log_att", "engine_att", "throughput", "vehicles", "stops_per_vehicle", "mean_queue",
-        "clearance_violations", "sim_steps", "wall_seconds",
+        "log_att",
+        "engine_att",
+        "throughput",
+        "vehicles",
+        "stops_per_vehicle",
+        "mean_queue",
+        "clearance_violations",
+        "sim_steps",
+        "wall_seconds",
     ] {
         assert!(v.get(key).is_some(), "missing key {key} in {v}");
     }
@@ -38,19 +63,47 @@ fn bench_json_is_one_object_with_the_documented_keys() {
 fn generated_grid_runs_under_bench() {
     let dir = temp_dir("grid");
     let out = fuzzylight()
-        .args(["scenario", "grid", "--rows", "1", "--cols", "2", "--demand", "0-600:400", "--seed", "3", "--out"])
+        .args([
+            "scenario",
+            "grid",
+            "--rows",
+            "1",
+            "--cols",
+            "2",
+            "--demand",
+            "0-600:400",
+            "--seed",
+            "3",
+            "--out",
+        ])
         .arg(&dir)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let out = fuzzylight()
-        .args(["bench", "--controller", "max-pressure", "--steps", "600", "--json", "--roadnet"])
+        .args([
+            "bench",
+            "--controller",
+            "max-pressure",
+            "--steps",
+            "600",
+            "--json",
+            "--roadnet",
+        ])
         .arg(dir.join("roadnet.json"))
         .arg("--flow")
         .arg(dir.join("flow.json"))
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["throughput"].as_u64().unwrap() > 0, "{v}");
 }
@@ -62,11 +115,44 @@ fn bad_files_fail_with_the_file_and_place_named() {
     let good_roadnet = dir.join("roadnet.json");
     std::fs::write(&good_roadnet, &roadnet).unwrap();
     let cases: Vec<(&str, String, String, &str)> = vec![
-        ("empty-flow.json", roadnet.clone(), "[]".into(), "empty-flow.json"),
-        ("flow.json", roadnet.replacen("\"maxSpeed\":11.111", "\"maxSpeed\":\"fast\"", 1), flow.clone(), "maxSpeed"),
-        ("flow.json", roadnet.replacen("\"endRoad\":\"road_1_1_0\"", "\"endRoad\":\"road_nowhere\"", 1), flow.clone(), "road_nowhere"),
-        ("flow.json", roadnet.replacen("\"availableRoadLinks\":[10,2,3,6]", "\"availableRoadLinks\":[10,2,3,66]", 1), flow.clone(), "lightphases"),
-        ("truncated.json", roadnet.clone(), flow[..flow.len() / 2].to_owned(), "truncated.json"),
+        (
+            "empty-flow.json",
+            roadnet.clone(),
+            "[]".into(),
+            "empty-flow.json",
+        ),
+        (
+            "flow.json",
+            roadnet.replacen("\"maxSpeed\":11.111", "\"maxSpeed\":\"fast\"", 1),
+            flow.clone(),
+            "maxSpeed",
+        ),
+        (
+            "flow.json",
+            roadnet.replacen(
+                "\"endRoad\":\"road_1_1_0\"",
+                "\"endRoad\":\"road_nowhere\"",
+                1,
+            ),
+            flow.clone(),
+            "road_nowhere",
+        ),
+        (
+            "flow.json",
+            roadnet.replacen(
+                "\"availableRoadLinks\":[10,2,3,6]",
+                "\"availableRoadLinks\":[10,2,3,66]",
+                1,
+            ),
+            flow.clone(),
+            "lightphases",
+        ),
+        (
+            "truncated.json",
+            roadnet.clone(),
+            flow[..flow.len() / 2].to_owned(),
+            "truncated.json",
+        ),
     ];
     for (i, (flow_name, roadnet_text, flow_text, needle)) in cases.into_iter().enumerate() {
         let roadnet_path = dir.join(format!("roadnet-{i}.json"));
@@ -82,15 +168,24 @@ fn bad_files_fail_with_the_file_and_place_named() {
             .unwrap();
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "case {i} should fail");
-        assert!(stderr.contains(needle), "case {i}: {needle:?} not in {stderr}");
+        assert!(
+            stderr.contains(needle),
+            "case {i}: {needle:?} not in {stderr}"
+        );
         assert!(!stderr.contains("panicked"), "case {i} panicked: {stderr}");
     }
 }
 
 #[test]
 fn unknown_controller_is_a_clear_error() {
-    let out = fuzzylight().args(["bench", "--controller", "magic"]).output().unwrap();
+    let out = fuzzylight()
+        .args(["bench", "--controller", "magic"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("unknown controller") && stderr.contains("max-pressure"), "{stderr}");
+    assert!(
+        stderr.contains("unknown controller") && stderr.contains("max-pressure"),
+        "{stderr}"
+    );
 }

@@ -11,25 +11,65 @@ use fuzzylight_sim_world::{World, WorldOptions};
 fn datasets() -> Option<PathBuf> {
     let dir = std::env::var_os("FUZZYLIGHT_DATASETS")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/datasets")));
+        .unwrap_or_else(|| {
+            PathBuf::from(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../../shared/datasets"
+            ))
+        });
     if dir.join("cityflow").is_dir() {
         Some(dir)
     } else {
-        eprintln!("SKIPPED: benchmark datasets not found at {} (set FUZZYLIGHT_DATASETS)", dir.display());
+        eprintln!(
+            "SKIPPED: benchmark datasets not found at {} (set FUZZYLIGHT_DATASETS)",
+            dir.display()
+        );
         None
     }
 }
 
 /// (roadnet, flow, [(log, engine) for FixedTime, MaxPressure, Efficient-MP, Advanced-MP])
 const TABLE: [(&str, &str, [(f64, f64); 4]); 4] = [
-    ("jinan_3_4/roadnet_3_4.json", "jinan_3_4/anon_3_4_jinan_real.json",
-        [(429.31, 499.90), (276.15, 321.13), (270.29, 315.60), (256.59, 302.35)]),
-    ("jinan_3_4/roadnet_3_4.json", "jinan_3_4/anon_3_4_jinan_real_2000.json",
-        [(370.32, 412.64), (246.86, 293.52), (240.67, 287.84), (242.71, 289.13)]),
-    ("jinan_3_4/roadnet_3_4.json", "jinan_3_4/anon_3_4_jinan_real_2500.json",
-        [(385.14, 445.70), (244.20, 290.81), (239.75, 286.70), (238.84, 284.52)]),
-    ("hangzhou_4_4/roadnet_4_4.json", "hangzhou_4_4/anon_4_4_hangzhou_real.json",
-        [(497.98, 567.49), (289.98, 334.22), (286.36, 331.30), (284.70, 328.90)]),
+    (
+        "jinan_3_4/roadnet_3_4.json",
+        "jinan_3_4/anon_3_4_jinan_real.json",
+        [
+            (429.31, 499.90),
+            (276.15, 321.13),
+            (270.29, 315.60),
+            (256.59, 302.35),
+        ],
+    ),
+    (
+        "jinan_3_4/roadnet_3_4.json",
+        "jinan_3_4/anon_3_4_jinan_real_2000.json",
+        [
+            (370.32, 412.64),
+            (246.86, 293.52),
+            (240.67, 287.84),
+            (242.71, 289.13),
+        ],
+    ),
+    (
+        "jinan_3_4/roadnet_3_4.json",
+        "jinan_3_4/anon_3_4_jinan_real_2500.json",
+        [
+            (385.14, 445.70),
+            (244.20, 290.81),
+            (239.75, 286.70),
+            (238.84, 284.52),
+        ],
+    ),
+    (
+        "hangzhou_4_4/roadnet_4_4.json",
+        "hangzhou_4_4/anon_4_4_hangzhou_real.json",
+        [
+            (497.98, 567.49),
+            (289.98, 334.22),
+            (286.36, 331.30),
+            (284.70, 328.90),
+        ],
+    ),
 ];
 
 #[test]
@@ -41,8 +81,14 @@ fn baselines_reproduce_the_cityflow_reference_table() {
             let roadnet = dir.join("cityflow").join(roadnet);
             let flow = dir.join("cityflow").join(flow);
             let mut world = World::from_files(&roadnet, &flow, WorldOptions::default()).unwrap();
-            let r = run_episode(&mut world, flow.to_str().unwrap(), 0, &ControllerSpec::Baseline(kind), &EpisodeConfig::default())
-                .unwrap();
+            let r = run_episode(
+                &mut world,
+                flow.to_str().unwrap(),
+                0,
+                &ControllerSpec::Baseline(kind),
+                &EpisodeConfig::default(),
+            )
+            .unwrap();
             let rel = |got: f64, want: f64| (got - want).abs() / want;
             let line = format!(
                 "{:<40} {:<13} log {:>7.2} (ref {:>7.2})  engine {:>7.2} (ref {:>7.2})  violations {}",
@@ -55,12 +101,19 @@ fn baselines_reproduce_the_cityflow_reference_table() {
                 r.clearance_violations
             );
             eprintln!("{line}");
-            if rel(r.log_att, log) > 1e-3 || rel(r.engine_att, engine) > 1e-3 || r.clearance_violations != 0 {
+            if rel(r.log_att, log) > 1e-3
+                || rel(r.engine_att, engine) > 1e-3
+                || r.clearance_violations != 0
+            {
                 failures.push(line);
             }
         }
     }
-    assert!(failures.is_empty(), "outside 0.1 % of the reference table:\n{}", failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "outside 0.1 % of the reference table:\n{}",
+        failures.join("\n")
+    );
 }
 
 #[test]
@@ -71,7 +124,10 @@ fn same_seed_same_result_and_state_hash() {
     let run = || {
         let mut world = World::from_files(&roadnet, &flow, WorldOptions::default()).unwrap();
         let spec = ControllerSpec::Baseline(BaselineKind::AdvancedMp);
-        let config = EpisodeConfig { steps: 1200, ..EpisodeConfig::default() };
+        let config = EpisodeConfig {
+            steps: 1200,
+            ..EpisodeConfig::default()
+        };
         let mut r = run_episode(&mut world, "hz1", 0, &spec, &config).unwrap();
         r.wall_seconds = 0.0;
         r

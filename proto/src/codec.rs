@@ -48,17 +48,26 @@ pub fn encode(message: &Message) -> Vec<u8> {
 /// Decodes a message, checking size and version first.
 pub fn decode(bytes: &[u8]) -> Result<Message, DecodeError> {
     if bytes.len() > MAX_MESSAGE_BYTES {
-        return Err(DecodeError::Oversized { len: bytes.len(), max: MAX_MESSAGE_BYTES });
+        return Err(DecodeError::Oversized {
+            len: bytes.len(),
+            max: MAX_MESSAGE_BYTES,
+        });
     }
     let Some((&version, body)) = bytes.split_first() else {
         return Err(DecodeError::Truncated(0));
     };
     if version != PROTOCOL_VERSION {
-        return Err(DecodeError::WrongVersion { found: version, supported: PROTOCOL_VERSION });
+        return Err(DecodeError::WrongVersion {
+            found: version,
+            supported: PROTOCOL_VERSION,
+        });
     }
     match postcard::take_from_bytes::<Message>(body) {
         Ok((message, [])) => Ok(message),
-        Ok((_, rest)) => Err(DecodeError::BadValue(format!("{} trailing bytes", rest.len()))),
+        Ok((_, rest)) => Err(DecodeError::BadValue(format!(
+            "{} trailing bytes",
+            rest.len()
+        ))),
         Err(postcard::Error::DeserializeUnexpectedEnd) => Err(DecodeError::Truncated(bytes.len())),
         Err(e) => Err(DecodeError::BadValue(e.to_string())),
     }

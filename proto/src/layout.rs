@@ -79,7 +79,12 @@ impl SensorLayout {
             if found == expected {
                 Ok(())
             } else {
-                Err(LayoutError::WrongCount { name: name.clone(), what, found, expected })
+                Err(LayoutError::WrongCount {
+                    name: name.clone(),
+                    what,
+                    found,
+                    expected,
+                })
             }
         };
         count("entering", self.entering.len(), Self::LANES)?;
@@ -89,21 +94,32 @@ impl SensorLayout {
         for d in &self.downstream {
             for &i in d {
                 if usize::from(i) >= Self::LANES {
-                    return Err(LayoutError::BadIndex { name: name.clone(), what: "downstream", index: i });
+                    return Err(LayoutError::BadIndex {
+                        name: name.clone(),
+                        what: "downstream",
+                        index: i,
+                    });
                 }
             }
         }
         for p in &self.phase_lanes {
             for &i in p {
                 if usize::from(i) >= Self::LANES {
-                    return Err(LayoutError::BadIndex { name: name.clone(), what: "phase_lanes", index: i });
+                    return Err(LayoutError::BadIndex {
+                        name: name.clone(),
+                        what: "phase_lanes",
+                        index: i,
+                    });
                 }
             }
         }
         for lane in self.entering.iter().chain(&self.exiting) {
             let ok = |v: f64| v.is_finite() && v > 0.0;
             if !ok(lane.length) || !ok(lane.road_length) {
-                return Err(LayoutError::BadLength { name: name.clone(), lane_id: lane.lane_id.clone() });
+                return Err(LayoutError::BadLength {
+                    name: name.clone(),
+                    lane_id: lane.lane_id.clone(),
+                });
             }
         }
         Ok(())

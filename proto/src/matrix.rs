@@ -74,7 +74,10 @@ impl MatrixSpec {
     pub fn validate(&self) -> Result<(), MatrixError> {
         for (what, v) in [("z", self.z), ("n", self.n), ("m", self.m)] {
             if v == 0 {
-                return Err(MatrixError::ZeroDimension { what, epoch: self.epoch });
+                return Err(MatrixError::ZeroDimension {
+                    what,
+                    epoch: self.epoch,
+                });
             }
         }
         if usize::from(self.z) * usize::from(self.n) > MAX_ENTRIES {
@@ -125,7 +128,11 @@ impl SensingMatrix {
             }
         }
         let fingerprint = fingerprint_of(spec.z, spec.n, &entries);
-        Ok(Self { spec, entries, fingerprint })
+        Ok(Self {
+            spec,
+            entries,
+            fingerprint,
+        })
     }
 
     /// The spec A was generated from.
@@ -197,24 +204,35 @@ fn standard_normal_pair(rng: &mut ChaCha8Rng) -> (f64, f64) {
 /// Lower-case hex of a fingerprint (for logs and golden tests).
 pub fn hex(bytes: &[u8]) -> String {
     use std::fmt::Write;
-    bytes.iter().fold(String::with_capacity(bytes.len() * 2), |mut s, b| {
-        let _ = write!(s, "{b:02x}");
-        s
-    })
+    bytes
+        .iter()
+        .fold(String::with_capacity(bytes.len() * 2), |mut s, b| {
+            let _ = write!(s, "{b:02x}");
+            s
+        })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    const SPEC: MatrixSpec = MatrixSpec { z: 20, n: 12, m: 20, epoch: 1, seed: 42 };
+    const SPEC: MatrixSpec = MatrixSpec {
+        z: 20,
+        n: 12,
+        m: 20,
+        epoch: 1,
+        seed: 42,
+    };
 
     #[test]
     fn golden_fingerprint_and_first_entries() {
         let a = SensingMatrix::generate(SPEC).unwrap();
         assert_eq!(a.rows(), 20);
         assert_eq!(a.cols(), 12);
-        assert_eq!(hex(&a.fingerprint()), "c60df32644e5f9fb0303bd2bc1cb9d3b81fb03412f68677c048b8b49a7132095");
+        assert_eq!(
+            hex(&a.fingerprint()),
+            "c60df32644e5f9fb0303bd2bc1cb9d3b81fb03412f68677c048b8b49a7132095"
+        );
         // -0.95616835, -0.8876615, 0.9630322, -0.31321022
         let first: Vec<u32> = a.entries()[..4].iter().map(|e| e.to_bits()).collect();
         assert_eq!(
@@ -256,11 +274,20 @@ mod tests {
 
     #[test]
     fn entries_look_standard_normal() {
-        let a = SensingMatrix::generate(MatrixSpec { z: 256, n: 256, ..SPEC }).unwrap();
+        let a = SensingMatrix::generate(MatrixSpec {
+            z: 256,
+            n: 256,
+            ..SPEC
+        })
+        .unwrap();
         let e = a.entries();
         let n = e.len() as f64;
         let mean = e.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
-        let var = e.iter().map(|&v| (f64::from(v) - mean).powi(2)).sum::<f64>() / n;
+        let var = e
+            .iter()
+            .map(|&v| (f64::from(v) - mean).powi(2))
+            .sum::<f64>()
+            / n;
         assert!(mean.abs() < 0.02, "mean {mean}");
         assert!((var - 1.0).abs() < 0.03, "var {var}");
         let beyond2 = e.iter().filter(|v| v.abs() > 2.0).count() as f64 / n;
@@ -289,15 +316,29 @@ mod tests {
     fn bad_specs_are_typed_errors() {
         assert_eq!(
             SensingMatrix::generate(MatrixSpec { z: 0, ..SPEC }),
-            Err(MatrixError::ZeroDimension { what: "z", epoch: 1 })
+            Err(MatrixError::ZeroDimension {
+                what: "z",
+                epoch: 1
+            })
         );
         assert_eq!(
             MatrixSpec { m: 0, ..SPEC }.validate(),
-            Err(MatrixError::ZeroDimension { what: "m", epoch: 1 })
+            Err(MatrixError::ZeroDimension {
+                what: "m",
+                epoch: 1
+            })
         );
         assert!(matches!(
-            SensingMatrix::generate(MatrixSpec { z: 1000, n: 1000, ..SPEC }),
-            Err(MatrixError::TooLarge { z: 1000, n: 1000, .. })
+            SensingMatrix::generate(MatrixSpec {
+                z: 1000,
+                n: 1000,
+                ..SPEC
+            }),
+            Err(MatrixError::TooLarge {
+                z: 1000,
+                n: 1000,
+                ..
+            })
         ));
     }
 }

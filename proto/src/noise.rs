@@ -87,7 +87,9 @@ impl FromStr for NoiseModel {
             "none" => {
                 return match scale {
                     None => Ok(Self::None),
-                    Some(_) => Err(NoiseParseError::UnexpectedScale { input: input.to_owned() }),
+                    Some(_) => Err(NoiseParseError::UnexpectedScale {
+                        input: input.to_owned(),
+                    }),
                 };
             }
             "gaussian" => "gaussian",
@@ -100,16 +102,26 @@ impl FromStr for NoiseModel {
             }
         };
         let Some(scale_text) = scale.filter(|v| !v.is_empty()) else {
-            return Err(NoiseParseError::MissingScale { input: input.to_owned(), kind: kind_name });
+            return Err(NoiseParseError::MissingScale {
+                input: input.to_owned(),
+                kind: kind_name,
+            });
         };
         let scale: f64 = scale_text.parse().map_err(|_| NoiseParseError::BadScale {
             input: input.to_owned(),
             scale: scale_text.to_owned(),
         })?;
         if !(scale.is_finite() && scale >= 0.0) {
-            return Err(NoiseParseError::OutOfRange { input: input.to_owned(), scale });
+            return Err(NoiseParseError::OutOfRange {
+                input: input.to_owned(),
+                scale,
+            });
         }
-        Ok(if kind_name == "gaussian" { Self::Gaussian { scale } } else { Self::Uniform { scale } })
+        Ok(if kind_name == "gaussian" {
+            Self::Gaussian { scale }
+        } else {
+            Self::Uniform { scale }
+        })
     }
 }
 
@@ -168,12 +180,25 @@ mod tests {
     #[test]
     fn parse_and_display() {
         assert_eq!("none".parse(), Ok(NoiseModel::None));
-        assert_eq!(" Gaussian : 1.5 ".parse(), Ok(NoiseModel::Gaussian { scale: 1.5 }));
+        assert_eq!(
+            " Gaussian : 1.5 ".parse(),
+            Ok(NoiseModel::Gaussian { scale: 1.5 })
+        );
         assert_eq!("uniform:7".parse(), Ok(NoiseModel::Uniform { scale: 7.0 }));
-        assert_eq!("gaussian:0".parse(), Ok(NoiseModel::Gaussian { scale: 0.0 }));
-        assert_eq!(NoiseModel::Gaussian { scale: 0.5 }.to_string(), "gaussian:0.5");
+        assert_eq!(
+            "gaussian:0".parse(),
+            Ok(NoiseModel::Gaussian { scale: 0.0 })
+        );
+        assert_eq!(
+            NoiseModel::Gaussian { scale: 0.5 }.to_string(),
+            "gaussian:0.5"
+        );
         assert_eq!(NoiseModel::None.to_string(), "none");
-        for m in [NoiseModel::None, NoiseModel::Gaussian { scale: 3.0 }, NoiseModel::Uniform { scale: 0.25 }] {
+        for m in [
+            NoiseModel::None,
+            NoiseModel::Gaussian { scale: 3.0 },
+            NoiseModel::Uniform { scale: 0.25 },
+        ] {
             assert_eq!(m.to_string().parse(), Ok(m));
         }
     }
@@ -182,15 +207,49 @@ mod tests {
     fn parse_errors_are_clear() {
         let e = "laplace:1".parse::<NoiseModel>().unwrap_err();
         assert!(matches!(&e, NoiseParseError::UnknownKind { kind, .. } if kind == "laplace"));
-        assert!(e.to_string().contains("expected none, gaussian:S or uniform:S"), "{e}");
-        assert!(matches!("gaussian".parse::<NoiseModel>(), Err(NoiseParseError::MissingScale { kind: "gaussian", .. })));
-        assert!(matches!("uniform:".parse::<NoiseModel>(), Err(NoiseParseError::MissingScale { kind: "uniform", .. })));
-        assert!(matches!("none:1".parse::<NoiseModel>(), Err(NoiseParseError::UnexpectedScale { .. })));
-        assert!(matches!("gaussian:abc".parse::<NoiseModel>(), Err(NoiseParseError::BadScale { .. })));
-        assert!(matches!("gaussian:-1".parse::<NoiseModel>(), Err(NoiseParseError::OutOfRange { .. })));
-        assert!(matches!("uniform:inf".parse::<NoiseModel>(), Err(NoiseParseError::OutOfRange { .. })));
-        assert!(matches!("gaussian:NaN".parse::<NoiseModel>(), Err(NoiseParseError::OutOfRange { .. })));
-        assert!(matches!("".parse::<NoiseModel>(), Err(NoiseParseError::UnknownKind { .. })));
+        assert!(
+            e.to_string()
+                .contains("expected none, gaussian:S or uniform:S"),
+            "{e}"
+        );
+        assert!(matches!(
+            "gaussian".parse::<NoiseModel>(),
+            Err(NoiseParseError::MissingScale {
+                kind: "gaussian",
+                ..
+            })
+        ));
+        assert!(matches!(
+            "uniform:".parse::<NoiseModel>(),
+            Err(NoiseParseError::MissingScale {
+                kind: "uniform",
+                ..
+            })
+        ));
+        assert!(matches!(
+            "none:1".parse::<NoiseModel>(),
+            Err(NoiseParseError::UnexpectedScale { .. })
+        ));
+        assert!(matches!(
+            "gaussian:abc".parse::<NoiseModel>(),
+            Err(NoiseParseError::BadScale { .. })
+        ));
+        assert!(matches!(
+            "gaussian:-1".parse::<NoiseModel>(),
+            Err(NoiseParseError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            "uniform:inf".parse::<NoiseModel>(),
+            Err(NoiseParseError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            "gaussian:NaN".parse::<NoiseModel>(),
+            Err(NoiseParseError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            "".parse::<NoiseModel>(),
+            Err(NoiseParseError::UnknownKind { .. })
+        ));
     }
 
     #[test]

@@ -13,7 +13,13 @@ use proptest::prelude::*;
 // ---------------------------------------------------------------- strategies
 
 fn finite() -> impl Strategy<Value = f64> {
-    prop_oneof![-1e9f64..1e9, Just(0.0), Just(-0.0), Just(f64::MAX), Just(f64::MIN_POSITIVE)]
+    prop_oneof![
+        -1e9f64..1e9,
+        Just(0.0),
+        Just(-0.0),
+        Just(f64::MAX),
+        Just(f64::MIN_POSITIVE)
+    ]
 }
 
 fn finite32() -> impl Strategy<Value = f32> {
@@ -41,22 +47,39 @@ fn vec32(max: usize) -> impl Strategy<Value = Vec<f32>> {
     prop::collection::vec(finite32(), 0..max)
 }
 
+fn vec64(max: usize) -> impl Strategy<Value = Vec<f64>> {
+    prop::collection::vec(finite(), 0..max)
+}
+
 fn message() -> impl Strategy<Value = Message> {
     prop_oneof![
         (header(), prop::collection::vec(detection(), 0..40))
             .prop_map(|(header, vehicles)| Message::Detections(Detections { header, vehicles })),
-        (header(), any::<[u8; 32]>(), any::<u16>(), any::<u16>(), vec32(500)).prop_map(
-            |(header, fingerprint, z, m, values)| Message::Measurement(Measurement {
-                header,
-                fingerprint,
-                z,
-                m,
-                values
-            })
-        ),
-        (header(), vec32(16), vec32(16), vec32(16), vec32(16)).prop_map(
+        (
+            header(),
+            any::<[u8; 32]>(),
+            any::<u16>(),
+            any::<u16>(),
+            vec32(500)
+        )
+            .prop_map(|(header, fingerprint, z, m, values)| Message::Measurement(
+                Measurement {
+                    header,
+                    fingerprint,
+                    z,
+                    m,
+                    values
+                }
+            )),
+        (header(), vec64(16), vec64(16), vec64(16), vec64(16)).prop_map(
             |(header, waiting, running, pressure, efficient_pressure)| Message::Features(
-                Features { header, waiting, running, pressure, efficient_pressure }
+                Features {
+                    header,
+                    waiting,
+                    running,
+                    pressure,
+                    efficient_pressure
+                }
             )
         ),
         (header(), any::<u8>(), prop::option::of(finite())).prop_map(|(header, p, green)| {
@@ -66,17 +89,22 @@ fn message() -> impl Strategy<Value = Message> {
                 green: green.map(Seconds),
             })
         }),
-        (header(), any::<u8>(), any::<bool>(), any::<u8>(), any::<u32>()).prop_map(
-            |(header, cur, in_clearance, req, elapsed_steps)| Message::SignalStatus(
-                SignalStatus {
+        (
+            header(),
+            any::<u8>(),
+            any::<bool>(),
+            any::<u8>(),
+            any::<u32>()
+        )
+            .prop_map(|(header, cur, in_clearance, req, elapsed_steps)| {
+                Message::SignalStatus(SignalStatus {
                     header,
                     current_green: PhaseIndex(cur),
                     in_clearance,
                     requested: PhaseIndex(req),
                     elapsed_steps,
-                }
-            )
-        ),
+                })
+            }),
         (any::<u32>(), any::<u16>(), any::<u16>(), any::<[u8; 16]>()).prop_map(
             |(i, n, m, sensor_nonce)| Message::HandshakeRequest(HandshakeRequest {
                 intersection: IntersectionId(i),
@@ -93,18 +121,20 @@ fn message() -> impl Strategy<Value = Message> {
             any::<[u8; 16]>(),
             any::<[u8; 32]>()
         )
-            .prop_map(|(i, (z, n, m), epoch, seed, controller_nonce, fingerprint)| {
-                Message::HandshakeReply(HandshakeReply {
-                    intersection: IntersectionId(i),
-                    z,
-                    n,
-                    m,
-                    epoch,
-                    seed,
-                    controller_nonce,
-                    fingerprint,
-                })
-            }),
+            .prop_map(
+                |(i, (z, n, m), epoch, seed, controller_nonce, fingerprint)| {
+                    Message::HandshakeReply(HandshakeReply {
+                        intersection: IntersectionId(i),
+                        z,
+                        n,
+                        m,
+                        epoch,
+                        seed,
+                        controller_nonce,
+                        fingerprint,
+                    })
+                }
+            ),
     ]
 }
 
@@ -191,7 +221,10 @@ proptest! {
 #[test]
 fn empty_input_is_truncated() {
     assert_eq!(decode(&[]), Err(DecodeError::Truncated(0)));
-    assert!(matches!(decode(&[PROTOCOL_VERSION]), Err(DecodeError::Truncated(_))));
+    assert!(matches!(
+        decode(&[PROTOCOL_VERSION]),
+        Err(DecodeError::Truncated(_))
+    ));
 }
 
 #[test]
@@ -200,24 +233,41 @@ fn oversized_input_is_rejected_before_parsing() {
     bytes[0] = PROTOCOL_VERSION;
     assert_eq!(
         decode(&bytes),
-        Err(DecodeError::Oversized { len: MAX_MESSAGE_BYTES + 1, max: MAX_MESSAGE_BYTES })
+        Err(DecodeError::Oversized {
+            len: MAX_MESSAGE_BYTES + 1,
+            max: MAX_MESSAGE_BYTES
+        })
     );
     // Exactly at the limit is parsed (and here fails on content, not on size).
     bytes.truncate(MAX_MESSAGE_BYTES);
-    assert!(!matches!(decode(&bytes), Err(DecodeError::Oversized { .. })));
+    assert!(!matches!(
+        decode(&bytes),
+        Err(DecodeError::Oversized { .. })
+    ));
 }
 
 #[test]
 fn unknown_variant_tag_is_a_bad_value() {
-    assert!(matches!(decode(&[PROTOCOL_VERSION, 7]), Err(DecodeError::BadValue(_))));
-    assert!(matches!(decode(&[PROTOCOL_VERSION, 0xff, 0x01]), Err(DecodeError::BadValue(_))));
+    assert!(matches!(
+        decode(&[PROTOCOL_VERSION, 7]),
+        Err(DecodeError::BadValue(_))
+    ));
+    assert!(matches!(
+        decode(&[PROTOCOL_VERSION, 0xff, 0x01]),
+        Err(DecodeError::BadValue(_))
+    ));
 }
 
 /// A Measurement whose `values` length prefix claims u64::MAX (and other huge counts) is
 /// rejected without allocating that much.
 #[test]
 fn huge_length_prefixes_are_rejected() {
-    let header = Header { intersection: IntersectionId(0), seq: 0, sim_time: Seconds(0.0), epoch: 0 };
+    let header = Header {
+        intersection: IntersectionId(0),
+        seq: 0,
+        sim_time: Seconds(0.0),
+        epoch: 0,
+    };
     let small = Message::Measurement(Measurement {
         header,
         fingerprint: [0; 32],
@@ -233,7 +283,9 @@ fn huge_length_prefixes_are_rejected() {
         &[0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x01], // u64::MAX
         &[0xff, 0xff, 0xff, 0xff, 0x0f],                               // u32::MAX
         &[0x80, 0x80, 0x80, 0x80],                                     // unterminated
-        &[0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x7f], // too long
+        &[
+            0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x7f,
+        ], // too long
     ];
     for v in huge_varints {
         let mut b = prefix.to_vec();
@@ -242,7 +294,10 @@ fn huge_length_prefixes_are_rejected() {
         assert!(decode(&b).is_err(), "{v:x?}");
     }
     // The same on a Detections vector and on the Features' first vector.
-    let det = encode(&Message::Detections(Detections { header, vehicles: vec![] }));
+    let det = encode(&Message::Detections(Detections {
+        header,
+        vehicles: vec![],
+    }));
     let mut b = det[..det.len() - 1].to_vec();
     b.extend_from_slice(&[0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x01]);
     assert!(decode(&b).is_err());
@@ -255,16 +310,28 @@ fn hex(bytes: &[u8]) -> String {
 }
 
 fn golden_messages() -> Vec<(&'static str, Message, &'static str)> {
-    let header =
-        Header { intersection: IntersectionId(3), seq: 300, sim_time: Seconds(12.5), epoch: 7 };
+    let header = Header {
+        intersection: IntersectionId(3),
+        seq: 300,
+        sim_time: Seconds(12.5),
+        epoch: 7,
+    };
     vec![
         (
             "detections",
             Message::Detections(Detections {
                 header,
                 vehicles: vec![
-                    Detection { lane: LaneIndex(1), to_stop_line: 3.5, speed: 0.0 },
-                    Detection { lane: LaneIndex(13), to_stop_line: 100.0, speed: 11.25 },
+                    Detection {
+                        lane: LaneIndex(1),
+                        to_stop_line: 3.5,
+                        speed: 0.0,
+                    },
+                    Detection {
+                        lane: LaneIndex(13),
+                        to_stop_line: 100.0,
+                        speed: 11.25,
+                    },
                 ],
             }),
             "010003ac0200000000000029400702010000000000000c4000000000000000000d00000000000059400000000000802640",
@@ -289,7 +356,7 @@ fn golden_messages() -> Vec<(&'static str, Message, &'static str)> {
                 pressure: vec![-3.0],
                 efficient_pressure: vec![],
             }),
-            "010203ac02000000000000294007020000803f00000040010000003f01000040c000",
+            "010203ac0200000000000029400702000000000000f03f000000000000004001000000000000e03f0100000000000008c000",
         ),
         (
             "phase_request",
@@ -351,5 +418,9 @@ fn golden_bytes() {
         }
         assert_eq!(decode(&encode(&msg)), Ok(msg));
     }
-    assert!(failures.is_empty(), "wire format changed:\n{}", failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "wire format changed:\n{}",
+        failures.join("\n")
+    );
 }

@@ -131,9 +131,7 @@ where
     for o in overrides {
         apply(&mut value, o)?;
     }
-    let text = toml::to_string(&value).map_err(|e| ConfigError::Defaults(e.to_string()))?;
-    let de = toml::Deserializer::parse(&text).map_err(|e| ConfigError::Invalid { path: String::new(), message: e.to_string() })?;
-    serde_path_to_error::deserialize(de).map_err(|e| ConfigError::Invalid {
+    serde_path_to_error::deserialize(value).map_err(|e| ConfigError::Invalid {
         path: e.path().to_string(),
         message: e.inner().message().to_owned(),
     })

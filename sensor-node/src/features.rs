@@ -22,7 +22,11 @@ pub struct FeatureConfig {
 
 impl Default for FeatureConfig {
     fn default() -> Self {
-        Self { waiting_speed: 0.1, running_range: 167.0, running_speed: 0.1 }
+        Self {
+            waiting_speed: 0.1,
+            running_range: 167.0,
+            running_speed: 0.1,
+        }
     }
 }
 
@@ -90,20 +94,31 @@ mod tests {
             name: "intersection_1_1".into(),
             entering: (0..12).map(|i| lane(i, 400.0)).collect(),
             exiting: (0..12).map(|i| lane(i + 12, 800.0)).collect(),
-            downstream: (0..12).map(|i| {
-                let r = ((i / 3 + 1) % 4 * 3) as u8;
-                [r, r + 1, r + 2]
-            }).collect(),
+            downstream: (0..12)
+                .map(|i| {
+                    let r = ((i / 3 + 1) % 4 * 3) as u8;
+                    [r, r + 1, r + 2]
+                })
+                .collect(),
             phase_lanes: SensorLayout::BENCHMARK_PHASE_LANES.to_vec(),
         }
     }
 
     fn header() -> Header {
-        Header { intersection: IntersectionId(0), seq: 0, sim_time: Seconds(0.0), epoch: 0 }
+        Header {
+            intersection: IntersectionId(0),
+            seq: 0,
+            sim_time: Seconds(0.0),
+            epoch: 0,
+        }
     }
 
     fn det(lane: u8, to_stop_line: f64, speed: f64) -> Detection {
-        Detection { lane: LaneIndex(lane), to_stop_line, speed }
+        Detection {
+            lane: LaneIndex(lane),
+            to_stop_line,
+            speed,
+        }
     }
 
     #[test]
@@ -115,8 +130,8 @@ mod tests {
             det(1, 0.5, 0.0),
             det(1, 8.0, 0.05),
             det(1, 16.0, 0.09),
-            det(1, 40.0, 5.0),  // moving: not waiting
-            det(1, 60.0, 0.1),  // exactly 0.1: not waiting (strict)
+            det(1, 40.0, 5.0), // moving: not waiting
+            det(1, 60.0, 0.1), // exactly 0.1: not waiting (strict)
             det(15, 300.0, 0.0),
             det(16, 200.0, 0.0),
         ];
@@ -144,8 +159,18 @@ mod tests {
     #[test]
     fn garbage_detections_are_ignored() {
         let l = layout();
-        let dets = vec![det(200, 1.0, 0.0), det(0, f64::NAN, 0.0), det(0, 1.0, f64::INFINITY)];
+        let dets = vec![
+            det(200, 1.0, 0.0),
+            det(0, f64::NAN, 0.0),
+            det(0, 1.0, f64::INFINITY),
+        ];
         let f = compute_features(header(), &dets, &l, &FeatureConfig::default());
-        assert!(f.waiting.iter().chain(&f.running).chain(&f.pressure).all(|&v| v == 0.0));
+        assert!(
+            f.waiting
+                .iter()
+                .chain(&f.running)
+                .chain(&f.pressure)
+                .all(|&v| v == 0.0)
+        );
     }
 }

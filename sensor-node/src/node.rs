@@ -51,7 +51,10 @@ pub struct HandshakeTiming {
 
 impl Default for HandshakeTiming {
     fn default() -> Self {
-        Self { retry_ms: 500, timeout_ms: 60_000 }
+        Self {
+            retry_ms: 500,
+            timeout_ms: 60_000,
+        }
     }
 }
 
@@ -110,7 +113,11 @@ impl SensorNodeConfig {
 
 /// `sensor-node`.
 #[derive(Debug, clap::Parser)]
-#[command(name = "sensor-node", version, about = "Per intersection: detections to y = A X and the baselines' features")]
+#[command(
+    name = "sensor-node",
+    version,
+    about = "Per intersection: detections to y = A X and the baselines' features"
+)]
 pub struct Cli {
     /// Shared node flags.
     #[command(flatten)]
@@ -137,10 +144,18 @@ impl Cli {
         }
         if !self.intersections.is_empty() {
             let list: Vec<String> = self.intersections.iter().map(u32::to_string).collect();
-            out.push(Override::flag("intersections", format!("[{}]", list.join(",")), "--intersections"));
+            out.push(Override::flag(
+                "intersections",
+                format!("[{}]", list.join(",")),
+                "--intersections",
+            ));
         }
         if !self.connect.is_empty() {
-            out.push(Override::strings("zenoh.connect", &self.connect, "--connect"));
+            out.push(Override::strings(
+                "zenoh.connect",
+                &self.connect,
+                "--connect",
+            ));
         }
         out
     }
@@ -152,26 +167,49 @@ pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {
         Ok(cli) => cli,
         Err(code) => return code,
     };
-    fuzzylight_runtime::cli::run_node(&cli.common, ENV_PREFIX, cli.flags(), SensorNodeConfig::validate, |config, shutdown| async move {
-        let session = fuzzylight_runtime::open_session(&config.zenoh).await?;
-        let result = run(session.clone(), config, shutdown).await;
-        let _ = session.close().await;
-        result
-    })
+    fuzzylight_runtime::cli::run_node(
+        &cli.common,
+        ENV_PREFIX,
+        cli.flags(),
+        SensorNodeConfig::validate,
+        |config, shutdown| async move {
+            let session = fuzzylight_runtime::open_session(&config.zenoh).await?;
+            let result = run(session.clone(), config, shutdown).await;
+            let _ = session.close().await;
+            result
+        },
+    )
 }
 
 /// Serves the configured intersections on an open session until `shutdown`.
-pub async fn run(session: zenoh::Session, config: SensorNodeConfig, shutdown: Shutdown) -> Result<()> {
+pub async fn run(
+    session: zenoh::Session,
+    config: SensorNodeConfig,
+    shutdown: Shutdown,
+) -> Result<()> {
     let topics = Topics::new(&config.scope)?;
-    let presence = Arc::new(Presence::follow(&session, &topics).await.map_err(anyhow::Error::from_boxed)?);
+    let presence = Arc::new(
+        Presence::follow(&session, &topics)
+            .await
+            .map_err(anyhow::Error::from_boxed)?,
+    );
     let mut tasks = tokio::task::JoinSet::new();
     for &id in &config.intersections {
         let id = IntersectionId(id);
-        let (session, topics, config, shutdown, presence) =
-            (session.clone(), topics.clone(), config.clone(), shutdown.clone(), presence.clone());
+        let (session, topics, config, shutdown, presence) = (
+            session.clone(),
+            topics.clone(),
+            config.clone(),
+            shutdown.clone(),
+            presence.clone(),
+        );
         tasks.spawn(
-            async move { serve(session, topics, config, id, presence, shutdown).await.with_context(|| format!("sensor of {id}")) }
-                .instrument(info_span!("sensor", intersection = id.0)),
+            async move {
+                serve(session, topics, config, id, presence, shutdown)
+                    .await
+                    .with_context(|| format!("sensor of {id}"))
+            }
+            .instrument(info_span!("sensor", intersection = id.0)),
         );
     }
     let mut result = Ok(());
@@ -233,7 +271,9 @@ async fn handshake(
         shutdown,
         |bytes| match fuzzylight_proto::decode(bytes) {
             Ok(Message::HandshakeReply(reply)) => {
-                pipeline.accept_handshake(&reply).map_err(|e| e.to_string())?;
+                pipeline
+                    .accept_handshake(&reply)
+                    .map_err(|e| e.to_string())?;
                 Ok(reply.epoch)
             }
             Ok(_) => Err("not a handshake reply".into()),
@@ -252,7 +292,10 @@ async fn detector_source(
     config: &SensorNodeConfig,
     id: IntersectionId,
     shutdown: &Shutdown,
-) -> Result<(mpsc::Receiver<Detections>, Option<zenoh::pubsub::Subscriber<()>>)> {
+) -> Result<(
+    mpsc::Receiver<Detections>,
+    Option<zenoh::pubsub::Subscriber<()>>,
+)> {
     let (tx, rx) = mpsc::channel(64);
     match config.source {
         DetectorSource::Iceoryx2 => {
@@ -306,18 +349,20 @@ async fn detector_source(
             let mut bad = RateLimited::default();
             let sub = session
                 .declare_subscriber(topics.intersection(id, Stream::Detections))
-                .callback(move |sample| match fuzzylight_proto::decode(&sample.payload().to_bytes()) {
-                    Ok(Message::Detections(d)) if d.header.intersection == id => {
-                        let _ = tx.try_send(d);
-                    }
-                    Ok(_) => {
-                        if let Some(n) = bad.hit() {
-                            warn!(occurrences = n, "unexpected message on the detections key");
+                .callback(move |sample| {
+                    match fuzzylight_proto::decode(&sample.payload().to_bytes()) {
+                        Ok(Message::Detections(d)) if d.header.intersection == id => {
+                            let _ = tx.try_send(d);
                         }
-                    }
-                    Err(e) => {
-                        if let Some(n) = bad.hit() {
-                            warn!(occurrences = n, "undecodable detections: {e}");
+                        Ok(_) => {
+                            if let Some(n) = bad.hit() {
+                                warn!(occurrences = n, "unexpected message on the detections key");
+                            }
+                        }
+                        Err(e) => {
+                            if let Some(n) = bad.hit() {
+                                warn!(occurrences = n, "undecodable detections: {e}");
+                            }
                         }
                     }
                 })
@@ -338,7 +383,14 @@ async fn serve(
 ) -> Result<()> {
     let layout = fetch_layout(&session, &topics, id, &config.handshake, &shutdown).await?;
     let mut pipeline = SensorPipeline::new(id, layout.layout, config.sensor.clone())?;
-    handshake(&session, &topics, &mut pipeline, &config.handshake, &shutdown).await?;
+    handshake(
+        &session,
+        &topics,
+        &mut pipeline,
+        &config.handshake,
+        &shutdown,
+    )
+    .await?;
     let (features_key, y_key) = if config.via_channel {
         (Stream::FeaturesRaw, Stream::YRaw)
     } else {
@@ -351,10 +403,15 @@ async fn serve(
             .congestion_control(CongestionControl::Block)
             .express(true)
     };
-    let features_pub = declare(features_key).await.map_err(anyhow::Error::from_boxed)?;
+    let features_pub = declare(features_key)
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
     let y_pub = declare(y_key).await.map_err(anyhow::Error::from_boxed)?;
-    let (mut frames, _zenoh_source) = detector_source(&session, &topics, &config, id, &shutdown).await?;
-    let _token = announce(&session, &topics, Role::Sensor, id.0).await.map_err(anyhow::Error::from_boxed)?;
+    let (mut frames, _zenoh_source) =
+        detector_source(&session, &topics, &config, id, &shutdown).await?;
+    let _token = announce(&session, &topics, Role::Sensor, id.0)
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
     info!(source = ?config.source, via_channel = config.via_channel, "sensor ready");
     let mut controller = presence.subscribe();
     let mut controller_present = presence.contains(Role::Controller, id.0);

@@ -4,8 +4,8 @@
 //! exactly the same bytes.
 
 use fuzzylight_proto::{
-    Detection, Header, HandshakeReply, HandshakeRequest, IntersectionId, MatrixSpec, Message,
-    SensingMatrix, SensorLayout, Seconds,
+    Detection, HandshakeReply, HandshakeRequest, Header, IntersectionId, MatrixSpec, Message,
+    Seconds, SensingMatrix, SensorLayout,
 };
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
@@ -61,7 +61,9 @@ pub enum SensorError {
     #[error(transparent)]
     Sparse(#[from] SparseError),
     /// The reply is for another intersection or another shape.
-    #[error("handshake reply for {intersection} (n = {n}, m = {m}) does not fit sensor {own} (n = {own_n}, m = {own_m})")]
+    #[error(
+        "handshake reply for {intersection} (n = {n}, m = {m}) does not fit sensor {own} (n = {own_n}, m = {own_m})"
+    )]
     ReplyMismatch {
         /// Intersection in the reply.
         intersection: IntersectionId,
@@ -83,7 +85,9 @@ pub enum SensorError {
     #[error(transparent)]
     Matrix(#[from] fuzzylight_proto::MatrixError),
     /// The matrix generated here does not match the controller's fingerprint.
-    #[error("handshake epoch {0}: the fingerprint of A generated here differs from the controller's")]
+    #[error(
+        "handshake epoch {0}: the fingerprint of A generated here differs from the controller's"
+    )]
     FingerprintMismatch(u32),
 }
 
@@ -114,7 +118,11 @@ pub struct SensorPipeline {
 
 impl SensorPipeline {
     /// A sensor for intersection `id` with this layout.
-    pub fn new(id: IntersectionId, layout: SensorLayout, config: SensorConfig) -> Result<Self, SensorError> {
+    pub fn new(
+        id: IntersectionId,
+        layout: SensorLayout,
+        config: SensorConfig,
+    ) -> Result<Self, SensorError> {
         layout.validate()?;
         let cells = config.sparse.cells()?;
         let cells = u16::try_from(cells).map_err(|_| SparseError::NotWholeCells {
@@ -122,7 +130,15 @@ impl SensorPipeline {
             cell: config.sparse.cell,
             ratio: cells as f64,
         })?;
-        Ok(Self { id, layout, config, cells, matrix: None, handshakes: 0, stats: SensorStats::default() })
+        Ok(Self {
+            id,
+            layout,
+            config,
+            cells,
+            matrix: None,
+            handshakes: 0,
+            stats: SensorStats::default(),
+        })
     }
 
     /// The intersection.
@@ -180,7 +196,13 @@ impl SensorPipeline {
             });
         }
         let seed = reply.seed.ok_or(SensorError::NoSeed(reply.epoch))?;
-        let spec = MatrixSpec { z: reply.z, n: reply.n, m: reply.m, epoch: reply.epoch, seed };
+        let spec = MatrixSpec {
+            z: reply.z,
+            n: reply.n,
+            m: reply.m,
+            epoch: reply.epoch,
+            seed,
+        };
         let a = SensingMatrix::generate(spec)?;
         if a.fingerprint() != reply.fingerprint {
             return Err(SensorError::FingerprintMismatch(reply.epoch));
@@ -192,7 +214,12 @@ impl SensorPipeline {
     /// The messages for one observation. `step` (the world step, or a sample counter on a
     /// roadside unit) is the sequence number, so the channel's keyed noise is the same however
     /// often a node samples.
-    pub fn process(&mut self, step: u64, sim_time: Seconds, detections: &[Detection]) -> Vec<Message> {
+    pub fn process(
+        &mut self,
+        step: u64,
+        sim_time: Seconds,
+        detections: &[Detection],
+    ) -> Vec<Message> {
         self.stats.observations += 1;
         let header = Header {
             intersection: self.id,
@@ -202,7 +229,12 @@ impl SensorPipeline {
         };
         let mut out = Vec::with_capacity(2);
         if matches!(self.config.streams, Streams::Features | Streams::Both) {
-            out.push(Message::Features(compute_features(header, detections, &self.layout, &self.config.features)));
+            out.push(Message::Features(compute_features(
+                header,
+                detections,
+                &self.layout,
+                &self.config.features,
+            )));
         }
         if matches!(self.config.streams, Streams::Measurement | Streams::Both) {
             match &self.matrix {
@@ -210,9 +242,12 @@ impl SensorPipeline {
                 Some(a) => {
                     // The config and lane count were validated in `new`, so X always builds;
                     // `measurement` only fails on a shape mismatch that the handshake excludes.
-                    if let Ok((x, stats)) = build_x(detections, SensorLayout::LANES, &self.config.sparse) {
+                    if let Ok((x, stats)) =
+                        build_x(detections, SensorLayout::LANES, &self.config.sparse)
+                    {
                         self.stats.counted += u64::from(stats.counted);
-                        self.stats.rejected += u64::from(stats.unknown_lane + stats.out_of_range + stats.non_finite);
+                        self.stats.rejected +=
+                            u64::from(stats.unknown_lane + stats.out_of_range + stats.non_finite);
                         if let Ok(m) = measurement(header, a, &x) {
                             out.push(Message::Measurement(m));
                         }

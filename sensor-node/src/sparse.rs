@@ -29,7 +29,10 @@ pub struct SparseConfig {
 
 impl Default for SparseConfig {
     fn default() -> Self {
-        Self { effective_range: 160.0, cell: 8.0 }
+        Self {
+            effective_range: 160.0,
+            cell: 8.0,
+        }
     }
 }
 
@@ -70,7 +73,10 @@ impl SparseConfig {
     /// Cells per lane `m = ER / cell`, validated to be a whole number ≥ 1 (within a relative
     /// 1e-9, so 160 / 8 and 100 / 0.1 both work).
     pub fn cells(&self) -> Result<usize, SparseError> {
-        for (what, value) in [("effective_range", self.effective_range), ("cell", self.cell)] {
+        for (what, value) in [
+            ("effective_range", self.effective_range),
+            ("cell", self.cell),
+        ] {
             if !(value.is_finite() && value > 0.0) {
                 return Err(SparseError::BadLength { what, value });
             }
@@ -102,12 +108,20 @@ pub struct VehicleMatrix {
 impl VehicleMatrix {
     /// An all-zero `lanes × cells` matrix.
     pub fn zeros(lanes: usize, cells: usize) -> Self {
-        Self { lanes, cells, counts: vec![0; lanes * cells] }
+        Self {
+            lanes,
+            cells,
+            counts: vec![0; lanes * cells],
+        }
     }
 
     /// A matrix from row-major counts; `None` if `counts.len() != lanes * cells`.
     pub fn from_counts(lanes: usize, cells: usize, counts: Vec<u32>) -> Option<Self> {
-        (lanes.checked_mul(cells) == Some(counts.len())).then_some(Self { lanes, cells, counts })
+        (lanes.checked_mul(cells) == Some(counts.len())).then_some(Self {
+            lanes,
+            cells,
+            counts,
+        })
     }
 
     /// Rows: entering lanes (n).
@@ -166,7 +180,12 @@ pub struct SparseStats {
 impl SparseStats {
     /// Detections seen.
     pub fn total(&self) -> u32 {
-        self.counted + self.moving + self.exiting + self.unknown_lane + self.out_of_range + self.non_finite
+        self.counted
+            + self.moving
+            + self.exiting
+            + self.unknown_lane
+            + self.out_of_range
+            + self.non_finite
     }
 }
 
@@ -280,7 +299,10 @@ pub fn measurement(
 ) -> Result<Measurement, MeasureError> {
     let values = measure(a, x)?;
     Ok(Measurement {
-        header: Header { epoch: a.spec().epoch, ..header },
+        header: Header {
+            epoch: a.spec().epoch,
+            ..header
+        },
         fingerprint: a.fingerprint(),
         z: a.spec().z,
         m: a.spec().m,
@@ -295,54 +317,122 @@ mod tests {
     use proptest::prelude::*;
 
     fn det(lane: u8, d: f64, v: f64) -> Detection {
-        Detection { lane: LaneIndex(lane), to_stop_line: d, speed: v }
+        Detection {
+            lane: LaneIndex(lane),
+            to_stop_line: d,
+            speed: v,
+        }
     }
 
     fn spec(z: u16) -> MatrixSpec {
-        MatrixSpec { z, n: 12, m: 20, epoch: 5, seed: 9 }
+        MatrixSpec {
+            z,
+            n: 12,
+            m: 20,
+            epoch: 5,
+            seed: 9,
+        }
     }
 
     #[test]
     fn default_config_has_20_cells() {
         assert_eq!(SparseConfig::default().cells(), Ok(20));
-        assert_eq!(SparseConfig { effective_range: 100.0, cell: 0.1 }.cells(), Ok(1000));
-        assert_eq!(SparseConfig { effective_range: 8.0, cell: 8.0 }.cells(), Ok(1));
+        assert_eq!(
+            SparseConfig {
+                effective_range: 100.0,
+                cell: 0.1
+            }
+            .cells(),
+            Ok(1000)
+        );
+        assert_eq!(
+            SparseConfig {
+                effective_range: 8.0,
+                cell: 8.0
+            }
+            .cells(),
+            Ok(1)
+        );
     }
 
     #[test]
     fn bad_configs_are_typed_errors() {
-        let e = SparseConfig { effective_range: 150.0, cell: 8.0 }.cells();
+        let e = SparseConfig {
+            effective_range: 150.0,
+            cell: 8.0,
+        }
+        .cells();
         assert!(matches!(e, Err(SparseError::NotWholeCells { ratio, .. }) if ratio == 18.75));
-        let e = SparseConfig { effective_range: 4.0, cell: 8.0 }.cells();
+        let e = SparseConfig {
+            effective_range: 4.0,
+            cell: 8.0,
+        }
+        .cells();
         assert!(matches!(e, Err(SparseError::NotWholeCells { .. })));
-        let e = SparseConfig { effective_range: 160.0, cell: 0.0 }.cells();
-        assert_eq!(e, Err(SparseError::BadLength { what: "cell", value: 0.0 }));
-        let e = SparseConfig { effective_range: f64::NAN, cell: 8.0 }.cells();
-        assert!(matches!(e, Err(SparseError::BadLength { what: "effective_range", .. })));
-        let e = SparseConfig { effective_range: 1e9, cell: 1.0 }.cells();
+        let e = SparseConfig {
+            effective_range: 160.0,
+            cell: 0.0,
+        }
+        .cells();
+        assert_eq!(
+            e,
+            Err(SparseError::BadLength {
+                what: "cell",
+                value: 0.0
+            })
+        );
+        let e = SparseConfig {
+            effective_range: f64::NAN,
+            cell: 8.0,
+        }
+        .cells();
+        assert!(matches!(
+            e,
+            Err(SparseError::BadLength {
+                what: "effective_range",
+                ..
+            })
+        ));
+        let e = SparseConfig {
+            effective_range: 1e9,
+            cell: 1.0,
+        }
+        .cells();
         assert!(matches!(e, Err(SparseError::NotWholeCells { .. })));
         let cfg = SparseConfig::default();
-        assert_eq!(build_x(&[], 0, &cfg), Err(SparseError::BadLaneCount { n_lanes: 0, max: 12 }));
-        assert_eq!(build_x(&[], 13, &cfg), Err(SparseError::BadLaneCount { n_lanes: 13, max: 12 }));
+        assert_eq!(
+            build_x(&[], 0, &cfg),
+            Err(SparseError::BadLaneCount {
+                n_lanes: 0,
+                max: 12
+            })
+        );
+        assert_eq!(
+            build_x(&[], 13, &cfg),
+            Err(SparseError::BadLaneCount {
+                n_lanes: 13,
+                max: 12
+            })
+        );
     }
 
     #[test]
     fn cells_lanes_and_filters() {
         let cfg = SparseConfig::default();
         let dets = [
-            det(1, 0.0, 0.0),        // lane 1 cell 0
-            det(1, 7.999, 0.05),     // lane 1 cell 0 again
-            det(1, 8.0, 0.0),        // lane 1 cell 1
-            det(4, 159.99, 0.0),     // lane 4 cell 19
-            det(4, 160.0, 0.0),      // out of range (cell 20)
-            det(4, -0.5, 0.0),       // behind the stop line
-            det(7, 20.0, 0.1),       // moving (speed not < 0.1)
-            det(7, 20.0, 5.0),       // moving
-            det(13, 3.0, 0.0),       // exiting
-            det(23, 3.0, 0.0),       // exiting
-            det(11, f64::NAN, 0.0),  // non-finite
+            det(1, 0.0, 0.0),       // lane 1 cell 0
+            det(1, 7.999, 0.05),    // lane 1 cell 0 again
+            det(1, 8.0, 0.0),       // lane 1 cell 1
+            det(4, 159.99, 0.0),    // lane 4 cell 19
+            det(4, 160.0, 0.0),     // out of range (cell 20)
+            det(4, -0.5, 0.0),      // behind the stop line
+            det(7, 20.0, 0.1),      // moving (speed not < 0.1)
+            det(7, 20.0, 5.0),      // moving
+            det(13, 3.0, 0.0),      // exiting
+            det(23, 3.0, 0.0),      // exiting
+            det(11, f64::NAN, 0.0), // non-finite
             det(11, 3.0, f64::INFINITY),
-            det(11, -0.0, -0.0),     // -0 is the stop line: lane 11 cell 0
+            det(11, -0.0, -0.0), // -0 is the stop line: lane 11 cell 0
         ];
         let (x, stats) = build_x(&dets, 12, &cfg).unwrap();
         assert_eq!((x.lanes(), x.cells()), (12, 20));
@@ -353,7 +443,14 @@ mod tests {
         assert_eq!(x.total(), 5);
         assert_eq!(
             stats,
-            SparseStats { counted: 5, moving: 2, exiting: 2, unknown_lane: 0, out_of_range: 2, non_finite: 2 }
+            SparseStats {
+                counted: 5,
+                moving: 2,
+                exiting: 2,
+                unknown_lane: 0,
+                out_of_range: 2,
+                non_finite: 2
+            }
         );
         assert_eq!(stats.total() as usize, dets.len());
 
@@ -387,15 +484,30 @@ mod tests {
     fn measure_rejects_mismatched_shapes() {
         let a = SensingMatrix::generate(spec(6)).unwrap();
         let e = measure(&a, &VehicleMatrix::zeros(11, 20));
-        assert!(matches!(e, Err(MeasureError::ShapeMismatch { x_lanes: 11, .. })));
+        assert!(matches!(
+            e,
+            Err(MeasureError::ShapeMismatch { x_lanes: 11, .. })
+        ));
         let e = measure(&a, &VehicleMatrix::zeros(12, 19));
-        assert!(matches!(e, Err(MeasureError::ShapeMismatch { x_cells: 19, spec_m: 20, .. })));
+        assert!(matches!(
+            e,
+            Err(MeasureError::ShapeMismatch {
+                x_cells: 19,
+                spec_m: 20,
+                ..
+            })
+        ));
     }
 
     #[test]
     fn measurement_carries_fingerprint_and_epoch() {
         let a = SensingMatrix::generate(spec(20)).unwrap();
-        let header = Header { intersection: IntersectionId(2), seq: 9, sim_time: Seconds(1.0), epoch: 0 };
+        let header = Header {
+            intersection: IntersectionId(2),
+            seq: 9,
+            sim_time: Seconds(1.0),
+            epoch: 0,
+        };
         let msg = measurement(header, &a, &VehicleMatrix::zeros(12, 20)).unwrap();
         assert_eq!(msg.header.epoch, 5);
         assert_eq!(msg.header.seq, 9);

@@ -7,6 +7,13 @@ use std::time::Instant;
 
 use fuzzylight_sim_world::{IntersectionObservation, World, WorldOptions};
 
+/// CPU time of this process (Linux `/proc/self/schedstat`), if available.
+fn cpu_seconds() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/schedstat").ok()?;
+    let ns: f64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(ns / 1e9)
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let base =
@@ -30,6 +37,7 @@ fn main() {
     let load = load.elapsed();
     let observe = std::env::var_os("OBSERVE").is_some();
     let mut obs = IntersectionObservation::default();
+    let cpu0 = cpu_seconds();
     let start = Instant::now();
     for _ in 0..3600 {
         let s = world.step_count() % 140;
@@ -49,11 +57,13 @@ fn main() {
         }
     }
     let run = start.elapsed();
+    let cpu = cpu_seconds().zip(cpu0).map(|(a, b)| a - b);
     let m = world.metrics();
     println!(
-        "load {:.3} s, 3600 steps {:.3} s{}; {m:?}",
+        "load {:.3} s, 3600 steps {:.3} s wall, {} CPU{}; {m:?}",
         load.as_secs_f64(),
         run.as_secs_f64(),
+        cpu.map_or("?".to_string(), |c| format!("{c:.3} s")),
         if observe {
             " (with observe() of every signal every step)"
         } else {

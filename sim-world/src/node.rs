@@ -56,7 +56,12 @@ pub struct LockstepConfig {
 
 impl Default for LockstepConfig {
     fn default() -> Self {
-        Self { step_deadline_ms: 3000, retransmit_ms: 250, misses_to_fallback: 1, min_step_ms: 0.0 }
+        Self {
+            step_deadline_ms: 3000,
+            retransmit_ms: 250,
+            misses_to_fallback: 1,
+            min_step_ms: 0.0,
+        }
     }
 }
 
@@ -75,7 +80,11 @@ pub struct RealtimeConfig {
 
 impl Default for RealtimeConfig {
     fn default() -> Self {
-        Self { speed: 1.0, sample_steps: 1, controller_silence_s: 45.0 }
+        Self {
+            speed: 1.0,
+            sample_steps: 1,
+            controller_silence_s: 45.0,
+        }
     }
 }
 
@@ -91,7 +100,10 @@ pub struct FeedConfig {
 
 impl Default for FeedConfig {
     fn default() -> Self {
-        Self { iceoryx2: true, zenoh: false }
+        Self {
+            iceoryx2: true,
+            zenoh: false,
+        }
     }
 }
 
@@ -111,7 +123,12 @@ pub struct StartConfig {
 
 impl Default for StartConfig {
     fn default() -> Self {
-        Self { controllers: true, sensors: true, channel: true, timeout_ms: 60_000 }
+        Self {
+            controllers: true,
+            sensors: true,
+            channel: true,
+            timeout_ms: 60_000,
+        }
     }
 }
 
@@ -132,7 +149,12 @@ pub struct SignalTiming {
 
 impl Default for SignalTiming {
     fn default() -> Self {
-        Self { clearance_steps: 5, min_green_steps: 0, max_green_steps: 0, fixed_plan_green_steps: 15 }
+        Self {
+            clearance_steps: 5,
+            min_green_steps: 0,
+            max_green_steps: 0,
+            fixed_plan_green_steps: 15,
+        }
     }
 }
 
@@ -202,7 +224,10 @@ impl WorldNodeConfig {
             bail!("decision_steps must be at least 1");
         }
         if !(self.realtime.speed.is_finite() && self.realtime.speed > 0.0) {
-            bail!("realtime.speed must be a positive number, got {}", self.realtime.speed);
+            bail!(
+                "realtime.speed must be a positive number, got {}",
+                self.realtime.speed
+            );
         }
         if self.realtime.sample_steps == 0 {
             bail!("realtime.sample_steps must be at least 1");
@@ -236,8 +261,14 @@ impl WorldNodeConfig {
                 .with_context(|| format!("loading {} and {}", r.display(), f.display())),
             _ => {
                 let (roadnet, flow) = crate::scenario::city1_default();
-                World::from_json(&roadnet, "<embedded city1 roadnet>", &flow, "<embedded city1 flow>", options)
-                    .context("loading the embedded default scenario")
+                World::from_json(
+                    &roadnet,
+                    "<embedded city1 roadnet>",
+                    &flow,
+                    "<embedded city1 flow>",
+                    options,
+                )
+                .context("loading the embedded default scenario")
             }
         }
     }
@@ -245,7 +276,11 @@ impl WorldNodeConfig {
 
 /// `sim-world`: serves the world to a deployment.
 #[derive(Debug, clap::Parser)]
-#[command(name = "sim-world", version, about = "Serves the simulated city to a FuzzyLight deployment over zenoh")]
+#[command(
+    name = "sim-world",
+    version,
+    about = "Serves the simulated city to a FuzzyLight deployment over zenoh"
+)]
 pub struct Cli {
     /// Shared node flags.
     #[command(flatten)]
@@ -289,16 +324,32 @@ impl Cli {
         };
         text("scope", self.scope.clone(), "--scope");
         text("mode", self.mode.clone(), "--mode");
-        text("roadnet", self.roadnet.as_ref().map(|p| p.display().to_string()), "--roadnet");
-        text("flow", self.flow.as_ref().map(|p| p.display().to_string()), "--flow");
+        text(
+            "roadnet",
+            self.roadnet.as_ref().map(|p| p.display().to_string()),
+            "--roadnet",
+        );
+        text(
+            "flow",
+            self.flow.as_ref().map(|p| p.display().to_string()),
+            "--flow",
+        );
         text("steps", self.steps.map(|v| v.to_string()), "--steps");
         text("seed", self.seed.map(|v| v.to_string()), "--seed");
-        text("realtime.speed", self.speed.map(|v| format!("{v:?}")), "--speed");
+        text(
+            "realtime.speed",
+            self.speed.map(|v| format!("{v:?}")),
+            "--speed",
+        );
         if !self.listen.is_empty() {
             out.push(Override::strings("zenoh.listen", &self.listen, "--listen"));
         }
         if !self.connect.is_empty() {
-            out.push(Override::strings("zenoh.connect", &self.connect, "--connect"));
+            out.push(Override::strings(
+                "zenoh.connect",
+                &self.connect,
+                "--connect",
+            ));
         }
         out
     }
@@ -314,7 +365,13 @@ pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {
         Ok(cli) => cli,
         Err(code) => return code,
     };
-    fuzzylight_runtime::cli::run_node(&cli.common, ENV_PREFIX, cli.flags(), WorldNodeConfig::validate, run_main)
+    fuzzylight_runtime::cli::run_node(
+        &cli.common,
+        ENV_PREFIX,
+        cli.flags(),
+        WorldNodeConfig::validate,
+        run_main,
+    )
 }
 
 async fn run_main(config: WorldNodeConfig, shutdown: Shutdown) -> Result<()> {
@@ -332,7 +389,12 @@ async fn run_main(config: WorldNodeConfig, shutdown: Shutdown) -> Result<()> {
 
 /// Serves `world` on an already-open `session` until the episode ends or `shutdown` fires;
 /// returns the report (also on shutdown, then with `completed: false`).
-pub async fn run(session: zenoh::Session, config: WorldNodeConfig, world: World, shutdown: Shutdown) -> Result<WorldReport> {
+pub async fn run(
+    session: zenoh::Session,
+    config: WorldNodeConfig,
+    world: World,
+    shutdown: Shutdown,
+) -> Result<WorldReport> {
     let mut server = server::Server::start(session, config, world).await?;
     server.wait_for_nodes(&shutdown).await?;
     match server.config.mode {

@@ -110,8 +110,6 @@ pub struct Vehicle {
     pub enter_link_step: u64,
     /// This step's buffered action.
     pub act: Action,
-    /// Head of its list of log-ATT records ([`NONE`] if none).
-    pub log_head: u32,
     /// Step at which it was last seen on an entering lane, and where.
     pub log_seen: (u64, u32),
 }
@@ -264,7 +262,6 @@ mod tests {
                 end: false,
                 blocker: NONE,
             },
-            log_head: NONE,
             log_seen: (u64::MAX, NONE),
         }
     }

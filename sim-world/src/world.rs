@@ -230,7 +230,8 @@ impl World {
 
     /// Builds a world from a CityFlow `config.json`: honours `interval`, `seed`, `dir`,
     /// `roadnetFile`, `flowFile` and `rlTrafficLight` (false: the built-in timer cycles through
-    /// all phases from phase 0 and the signal state machines are off); `laneChange` must be false.
+    /// all phases from phase 0 and the signal state machines are off, so read the shown phase
+    /// with [`World::engine_phase`]); `laneChange` must be false.
     pub fn from_cityflow_config(config_json: &Path) -> Result<World, LoadError> {
         let text = read_file(config_json)?;
         let c = parse_config(&text, &config_json.display().to_string())?;
@@ -321,6 +322,7 @@ impl World {
     }
 
     /// A controller's request for phase `phase` (an index into the roadnet's phases, not 0).
+    /// A signal in raw mode (after [`World::set_raw_phase`]) records it but does not act on it.
     pub fn request_phase(&mut self, i: usize, phase: usize) -> Result<(), SignalError> {
         self.check_signal(i)?;
         let m = &mut self.machines[i];

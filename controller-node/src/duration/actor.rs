@@ -27,13 +27,7 @@ impl Actor {
         device: &Device,
     ) -> Result<Self, ParamError> {
         let mut b = ParamBuilder::new(source, "actor", device);
-        let nnfm = Nnfm::build(
-            &mut b,
-            "nnfm",
-            &config.phase_lanes,
-            config.no_attention,
-            device,
-        )?;
+        let nnfm = Nnfm::build(&mut b, "nnfm", config.no_attention)?;
         let hidden1 = b.dense("hidden1", LANE_DIM, HIDDEN)?;
         let hidden2 = b.dense("hidden2", HIDDEN, HIDDEN)?;
         let out = b.dense("out", HIDDEN, 1)?;
@@ -55,13 +49,9 @@ impl Actor {
         Self::build(config, Source::Tensors(&self.params.tensors()), device)
     }
 
-    /// `[B, 12, 4]`, `[B, 4]` → h `[B, 1]`.
-    pub(crate) fn forward(
-        &self,
-        state: &Tensor,
-        phase_onehot: &Tensor,
-    ) -> candle_core::Result<Tensor> {
-        let x = self.nnfm.forward(state, phase_onehot)?;
+    /// `[B, 12, 4]`, lane gather `[2B]` → h `[B, 1]`.
+    pub(crate) fn forward(&self, state: &Tensor, gather: &Tensor) -> candle_core::Result<Tensor> {
+        let x = self.nnfm.forward(state, gather)?;
         let x = self.hidden1.forward(&x)?.relu()?;
         let x = self.hidden2.forward(&x)?.relu()?;
         sigmoid(&self.out.forward(&x)?)
@@ -70,7 +60,7 @@ impl Actor {
 
 #[cfg(test)]
 mod tests {
-    use super::super::nnfm::{phase_onehot, state_tensor};
+    use super::super::nnfm::{PhaseLanes, lane_gather, state_tensor};
     use super::*;
 
     #[test]
@@ -83,7 +73,7 @@ mod tests {
             let h = actor
                 .forward(
                     &state_tensor(&states, &Device::Cpu).unwrap(),
-                    &phase_onehot(&phases, &Device::Cpu).unwrap(),
+                    &lane_gather(&phases, &PhaseLanes::default(), &Device::Cpu).unwrap(),
                 )
                 .unwrap();
             assert_eq!(h.dims(), [b, 1]);

@@ -30,13 +30,7 @@ impl Critic {
         device: &Device,
     ) -> Result<Self, ParamError> {
         let mut b = ParamBuilder::new(source, "critic", device);
-        let nnfm = Nnfm::build(
-            &mut b,
-            "nnfm",
-            &config.phase_lanes,
-            config.no_attention,
-            device,
-        )?;
+        let nnfm = Nnfm::build(&mut b, "nnfm", config.no_attention)?;
         let state1 = b.dense("state1", LANE_DIM, LANE_DIM)?;
         let state2 = b.dense("state2", LANE_DIM, BRANCH)?;
         let action1 = b.dense("action1", 1, BRANCH)?;
@@ -64,14 +58,14 @@ impl Critic {
         Self::build(config, Source::Tensors(&self.params.tensors()), device)
     }
 
-    /// `[B, 12, 4]`, `[B, 4]`, action `[B, 1]` → Q `[B, 1]`.
+    /// `[B, 12, 4]`, lane gather `[2B]`, action `[B, 1]` → Q `[B, 1]`.
     pub(crate) fn forward(
         &self,
         state: &Tensor,
-        phase_onehot: &Tensor,
+        gather: &Tensor,
         action: &Tensor,
     ) -> candle_core::Result<Tensor> {
-        let s = self.nnfm.forward(state, phase_onehot)?;
+        let s = self.nnfm.forward(state, gather)?;
         let s = self.state1.forward(&s)?.relu()?;
         let s = self.state2.forward(&s)?.relu()?;
         let a = self.action1.forward(action)?.relu()?;
@@ -84,7 +78,7 @@ impl Critic {
 
 #[cfg(test)]
 mod tests {
-    use super::super::nnfm::{phase_onehot, state_tensor};
+    use super::super::nnfm::{PhaseLanes, lane_gather, state_tensor};
     use super::*;
 
     #[test]
@@ -95,7 +89,7 @@ mod tests {
             let states = vec![[[1.0; 4]; 12]; b];
             let phases: Vec<usize> = (0..b).map(|i| i % 4).collect();
             let s = state_tensor(&states, &Device::Cpu).unwrap();
-            let p = phase_onehot(&phases, &Device::Cpu).unwrap();
+            let p = lane_gather(&phases, &PhaseLanes::default(), &Device::Cpu).unwrap();
             let q0 = critic.forward(
                 &s,
                 &p,

@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use super::actor::Actor;
 use super::config::{ConfigError, DdpgConfig};
 use super::critic::Critic;
-use super::nnfm::{phase_onehot, state_tensor};
+use super::nnfm::{lane_gather, state_tensor};
 use super::ou_noise::OuNoise;
 use super::params::{ParamError, Source};
 use super::replay::{ReplayBuffer, Transition};
@@ -48,6 +48,17 @@ pub struct Agent {
     pub(crate) sampler: ChaCha8Rng,
 }
 
+impl std::fmt::Debug for Agent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Agent")
+            .field("seed", &self.seed)
+            .field("rounds_trained", &self.rounds_trained)
+            .field("replay_len", &self.replay.len())
+            .field("config", &self.config)
+            .finish_non_exhaustive()
+    }
+}
+
 /// A candle operation on tensors whose shapes this module fixes failed: a bug, not an input.
 fn internal(what: &str, e: candle_core::Error) -> ! {
     panic!("duration agent: {what} failed on internally shaped tensors: {e}")
@@ -77,29 +88,34 @@ pub(crate) fn sampler(seed: u64, stream: u64) -> ChaCha8Rng {
 /// One update batch as tensors.
 struct Batch {
     s: Tensor,
-    p: Tensor,
+    /// Lane gather of the phases ([`lane_gather`]).
+    g: Tensor,
     a: Tensor,
     r: Tensor,
     s_next: Tensor,
-    p_next: Tensor,
+    g_next: Tensor,
 }
 
 impl Batch {
-    fn new(items: &[&Transition], reward_scale: f32, device: &Device) -> candle_core::Result<Self> {
+    fn new(
+        items: &[&Transition],
+        config: &DdpgConfig,
+        device: &Device,
+    ) -> candle_core::Result<Self> {
         let n = items.len();
         let s: Vec<SegmentState> = items.iter().map(|t| t.s).collect();
         let s_next: Vec<SegmentState> = items.iter().map(|t| t.s_next).collect();
         let p: Vec<usize> = items.iter().map(|t| t.phase).collect();
         let p_next: Vec<usize> = items.iter().map(|t| t.phase_next).collect();
         let a: Vec<f32> = items.iter().map(|t| t.a).collect();
-        let r: Vec<f32> = items.iter().map(|t| t.r * reward_scale).collect();
+        let r: Vec<f32> = items.iter().map(|t| t.r * config.reward_scale).collect();
         Ok(Self {
             s: state_tensor(&s, device)?,
-            p: phase_onehot(&p, device)?,
+            g: lane_gather(&p, &config.phase_lanes, device)?,
             a: Tensor::from_vec(a, (n, 1), device)?,
             r: Tensor::from_vec(r, (n, 1), device)?,
             s_next: state_tensor(&s_next, device)?,
-            p_next: phase_onehot(&p_next, device)?,
+            g_next: lane_gather(&p_next, &config.phase_lanes, device)?,
         })
     }
 }
@@ -245,17 +261,11 @@ impl Agent {
         (a, green_seconds(h, eps, &self.config))
     }
 
-    /// The actor's outputs `h`.
+    /// The actor's outputs `h` (panics on a phase index ≥ 4, see [`lane_gather`]).
     pub(crate) fn actor_h(&self, states: &[SegmentState], phases: &[usize]) -> Vec<f32> {
-        for &p in phases {
-            assert!(
-                p < NUM_PHASES,
-                "phase index {p} out of range 0..{NUM_PHASES} (phases 1..4)"
-            );
-        }
         let run = || -> candle_core::Result<Vec<f32>> {
             let s = state_tensor(states, &self.device)?;
-            let p = phase_onehot(phases, &self.device)?;
+            let p = lane_gather(phases, &self.config.phase_lanes, &self.device)?;
             self.actor.forward(&s, &p)?.flatten_all()?.to_vec1()
         };
         run().unwrap_or_else(|e| internal("actor forward", e))
@@ -311,22 +321,22 @@ impl Agent {
             let items = self
                 .replay
                 .sample(&mut self.sampler, self.config.batch_size);
-            Batch::new(&items, self.config.reward_scale, &self.device)?
+            Batch::new(&items, &self.config, &self.device)?
         };
         // Critic: mean((r + γ Q⁻(s', μ⁻(s')) − Q(s, a))²); the target is a constant.
-        let a_next = self.target_actor.forward(&batch.s_next, &batch.p_next)?;
+        let a_next = self.target_actor.forward(&batch.s_next, &batch.g_next)?;
         let q_next = self
             .target_critic
-            .forward(&batch.s_next, &batch.p_next, &a_next)?;
+            .forward(&batch.s_next, &batch.g_next, &a_next)?;
         let y = (&batch.r + (q_next * self.config.gamma)?)?.detach();
-        let q = self.critic.forward(&batch.s, &batch.p, &batch.a)?;
+        let q = self.critic.forward(&batch.s, &batch.g, &batch.a)?;
         let critic_loss = (q - y)?.sqr()?.mean_all()?;
         self.critic_opt.step(&critic_loss.backward()?)?;
         // Actor: −mean(Q(s, μ(s))) with the updated critic; only the actor's Adam steps.
-        let pi = self.actor.forward(&batch.s, &batch.p)?;
+        let pi = self.actor.forward(&batch.s, &batch.g)?;
         let actor_loss = self
             .critic
-            .forward(&batch.s, &batch.p, &pi)?
+            .forward(&batch.s, &batch.g, &pi)?
             .mean_all()?
             .neg()?;
         self.actor_opt.step(&actor_loss.backward()?)?;
@@ -352,7 +362,7 @@ impl Agent {
         actions: &[f32],
     ) -> Vec<f32> {
         let s = state_tensor(states, &self.device).unwrap();
-        let p = phase_onehot(phases, &self.device).unwrap();
+        let p = lane_gather(phases, &self.config.phase_lanes, &self.device).unwrap();
         let a = Tensor::from_vec(actions.to_vec(), (actions.len(), 1), &self.device).unwrap();
         let q = self.critic.forward(&s, &p, &a).unwrap();
         q.flatten_all().unwrap().to_vec1().unwrap()

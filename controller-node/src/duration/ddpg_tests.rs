@@ -80,6 +80,16 @@ fn same_seed_same_weights_other_seed_other_weights() {
 }
 
 #[test]
+fn agent_can_move_between_threads() {
+    fn send_sync<T: Send + Sync>() {}
+    send_sync::<Agent>();
+    send_sync::<super::OuNoise>();
+    let agent = Agent::new(DdpgConfig::default(), 1).unwrap();
+    let dbg = format!("{agent:?}");
+    assert!(dbg.contains("rounds_trained: 0"), "{dbg}");
+}
+
+#[test]
 fn act_gives_bounded_seconds_and_batch_agrees() {
     let agent = Agent::new(DdpgConfig::default(), 5).unwrap();
     let states: Vec<_> = (0..8).map(random_state).collect();
@@ -300,8 +310,18 @@ fn short_training_run_is_bit_identical_for_the_same_seed() {
     );
 }
 
-/// Not a test of speed: prints the time of one `act`, one `act_batch` of 16 and one training
-/// pass. Run with `cargo test --release -p fuzzylight-controller-node timing -- --ignored --nocapture`.
+/// CPU time of this process in seconds (Linux `/proc/self/stat`, ticks of 1/100 s), to read
+/// the timings on a loaded machine; `None` elsewhere.
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let fields: Vec<&str> = stat.rsplit_once(')')?.1.split_whitespace().collect();
+    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
+/// Not a test of speed: prints wall and CPU time of one `act`, one `act_batch` of 16 and one
+/// training pass. Run alone with
+/// `cargo test --release -p fuzzylight-controller-node --lib duration::ddpg_tests::timing -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn timing() {
@@ -314,28 +334,31 @@ fn timing() {
     for _ in 0..50 {
         agent.act(&s, 1, None);
     }
-    let n = 2000;
-    let t0 = Instant::now();
-    for i in 0..n {
+    let report = |what: &str, n: u32, f: &mut dyn FnMut()| {
+        let (t0, c0) = (Instant::now(), cpu_seconds());
+        for _ in 0..n {
+            f();
+        }
+        let wall = t0.elapsed() / n;
+        let cpu = c0.zip(cpu_seconds()).map(|(a, b)| (b - a) / f64::from(n));
+        eprintln!("{what}: wall {wall:?}, cpu {:?} s", cpu);
+    };
+    let mut i = 0;
+    report("act", 5000, &mut || {
+        i += 1;
         std::hint::black_box(agent.act(&s, i % 4, None));
-    }
-    let act = t0.elapsed() / n as u32;
+    });
     let states: Vec<_> = (0..16).map(random_state).collect();
     let phases: Vec<_> = (0..16).map(|i| i % 4).collect();
-    let t0 = Instant::now();
-    for _ in 0..200 {
+    report("act_batch(16)", 1000, &mut || {
         std::hint::black_box(agent.act_batch(&states, &phases, None));
-    }
-    let batch = t0.elapsed() / 200;
+    });
     agent.train_pass();
-    let t0 = Instant::now();
-    let passes = 3;
-    for _ in 0..passes {
-        agent.train_pass();
-    }
-    let pass = t0.elapsed() / passes;
+    report("train_pass (200 steps of batch 20)", 5, &mut || {
+        std::hint::black_box(agent.train_pass());
+    });
     eprintln!(
-        "act: {act:?}; act_batch(16): {batch:?}; train pass (200 steps, batch 20): {pass:?}; threads {:?}",
+        "RAYON_NUM_THREADS = {:?}",
         std::env::var("RAYON_NUM_THREADS")
     );
 }

@@ -1,18 +1,26 @@
-//! The NNFM body: lane embedding, per-phase lane attention, one-hot phase selection, two dense layers.
+//! The NNFM body: lane embedding, per-phase lane attention, phase selection, two dense layers.
 //!
-//! Shapes, batched over `B`: state `[B, 12, 4]` and phase one-hot `[B, 4]` in, `[B, 16]` out.
-//! 1. Every segment count goes through one shared Dense(1 → 4, sigmoid); the 4 segments × 4
-//!    units of a lane are laid side by side (segment-major) → `[B, 12, 16]`.
-//! 2. For each phase its two lanes (`[B, 2, 16]`) pass self-attention (one layer shared by all
+//! As METHOD.md states it, batched over `B` (state `[B, 12, 4]`, phase one-hot `[B, 4]`):
+//! 1. every segment count goes through one shared Dense(1 → 4, sigmoid); a lane's 4 segments
+//!    × 4 units side by side (segment-major) make its 16-vector → `[B, 12, 16]`;
+//! 2. for each phase its two lanes (`[B, 2, 16]`) pass self-attention (one layer shared by all
 //!    phases: 4 heads of key size 8, projections 16 → 32 for Q, K, V and 32 → 16 for the
-//!    output, as Keras' `MultiHeadAttention(num_heads=4, key_dim=8)`), and the two outputs are
-//!    averaged → `[B, 4, 16]`. The `no_attention` ablation averages the two lane vectors.
-//! 3. Multiplying by the one-hot and summing over phases selects the chosen phase → `[B, 16]`.
+//!    output, as Keras' `MultiHeadAttention(num_heads=4, key_dim=8)`), and the two outputs
+//!    are averaged → `[B, 4, 16]`; the `no_attention` ablation averages the two lane vectors;
+//! 3. multiplying by the one-hot and summing over phases selects the chosen phase → `[B, 16]`;
 //! 4. Dense(16, relu) → Dense(16, relu).
+//!
+//! The implementation computes the same function with less work: the one-hot only keeps the
+//! chosen phase (the others are multiplied by 0, so their values and gradients never matter),
+//! so it gathers just the chosen phase's two lanes ([`lane_gather`]) and embeds and attends
+//! those; and with two tokens the attention is written with element-wise products and
+//! `softmax([s₀, s₁]) = [σ(s₀ − s₁), σ(s₁ − s₀)]`, and the mean over the two outputs is taken
+//! before the (linear) output projection. The test `fast_path_equals_the_literal_definition`
+//! checks this against a literal implementation of steps 1–4.
 
-use candle_core::{D, Device, Module, Tensor};
+use candle_core::{Device, Module, Tensor};
 use candle_nn::Linear;
-use candle_nn::ops::{sigmoid, softmax};
+use candle_nn::ops::sigmoid;
 use serde::{Deserialize, Serialize};
 
 use super::config::ConfigError;
@@ -79,24 +87,35 @@ pub(crate) fn state_tensor(
     Tensor::from_vec(flat, (states.len(), NUM_LANES, NUM_SEGMENTS), device)
 }
 
-/// The phase indices as a `[B, 4]` one-hot tensor.
+/// Which rows of the `[B · 12, …]` lane-flattened state the chosen phases read: `[2B]` u32,
+/// first the first lane of every sample's phase, then the second lane.
 ///
 /// # Panics
 ///
 /// If a phase index is not below [`NUM_PHASES`] (phases come from the phase rule).
-pub(crate) fn phase_onehot(phases: &[usize], device: &Device) -> candle_core::Result<Tensor> {
-    let mut v = vec![0.0f32; phases.len() * NUM_PHASES];
-    for (i, &p) in phases.iter().enumerate() {
+pub(crate) fn lane_gather(
+    phases: &[usize],
+    lanes: &PhaseLanes,
+    device: &Device,
+) -> candle_core::Result<Tensor> {
+    for &p in phases {
         assert!(
             p < NUM_PHASES,
             "phase index {p} out of range 0..{NUM_PHASES} (phases 1..4)"
         );
-        v[i * NUM_PHASES + p] = 1.0;
     }
-    Tensor::from_vec(v, (phases.len(), NUM_PHASES), device)
+    let index: Vec<u32> = (0..2)
+        .flat_map(|slot| {
+            phases
+                .iter()
+                .enumerate()
+                .map(move |(i, &p)| (i * NUM_LANES + lanes.0[p][slot]) as u32)
+        })
+        .collect();
+    Tensor::from_vec(index, 2 * phases.len(), device)
 }
 
-/// Keras-style multi-head self-attention over a short sequence.
+/// Keras-style multi-head self-attention over the two lanes of a phase.
 struct SelfAttention {
     query: Linear,
     key: Linear,
@@ -131,25 +150,29 @@ impl SelfAttention {
         })
     }
 
-    /// `[N, T, 16]` → `[N, T, 16]`.
-    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let (n, t, _) = x.dims3()?;
-        let heads = |l: &Linear| -> candle_core::Result<Tensor> {
-            l.forward(x)?
-                .reshape((n, t, HEADS, KEY_DIM))?
-                .transpose(1, 2)?
-                .contiguous()
+    /// Lanes `[2N, 16]` (all first lanes, then all second lanes) → the mean of the two
+    /// attention outputs, `[N, 16]`.
+    fn forward_pair_mean(&self, lanes: &Tensor, n: usize) -> candle_core::Result<Tensor> {
+        let split = |l: &Linear| -> candle_core::Result<(Tensor, Tensor)> {
+            let y = l.forward(lanes)?; // [2N, 32]
+            Ok((y.narrow(0, 0, n)?, y.narrow(0, n, n)?))
         };
-        let q = (heads(&self.query)? * (1.0 / (KEY_DIM as f64).sqrt()))?;
-        let k = heads(&self.key)?;
-        let v = heads(&self.value)?;
-        let scores = q.matmul(&k.t()?.contiguous()?)?; // [N, H, T, T]
-        let weights = softmax(&scores, D::Minus1)?;
-        let mixed = weights
-            .matmul(&v)? // [N, H, T, K]
-            .transpose(1, 2)?
-            .contiguous()?
-            .reshape((n, t, HEADS * KEY_DIM))?;
+        let (q0, q1) = split(&self.query)?;
+        let (k0, k1) = split(&self.key)?;
+        let (v0, v1) = split(&self.value)?;
+        let scale = 1.0 / (KEY_DIM as f64).sqrt();
+        // Per head: s_ij = q_i · k_j / √8 → [N, 4, 1].
+        let dot = |q: &Tensor, k: &Tensor| -> candle_core::Result<Tensor> {
+            (q * k)?.reshape((n, HEADS, KEY_DIM))?.sum_keepdim(2)? * scale
+        };
+        // Softmax over j of two scores: weight of token 0 for query i is σ(s_i0 − s_i1).
+        let w0 = sigmoid(&(dot(&q0, &k0)? - dot(&q0, &k1)?)?)?;
+        let w1 = sigmoid(&(dot(&q1, &k0)? - dot(&q1, &k1)?)?)?;
+        // mean_i (w_i0 v0 + (1 − w_i0) v1) = v1 + ω (v0 − v1), ω = (w00 + w10) / 2.
+        let omega = ((w0 + w1)? * 0.5)?;
+        let v1 = v1.reshape((n, HEADS, KEY_DIM))?;
+        let diff = (v0.reshape((n, HEADS, KEY_DIM))? - &v1)?;
+        let mixed = (v1 + diff.broadcast_mul(&omega)?)?.reshape((n, HEADS * KEY_DIM))?;
         self.output.forward(&mixed)
     }
 }
@@ -160,8 +183,6 @@ pub(crate) struct Nnfm {
     attention: Option<SelfAttention>,
     fuse1: Linear,
     fuse2: Linear,
-    /// `[8]` u32: the two lanes of phase 1, then of phase 2, …
-    lane_index: Tensor,
 }
 
 impl Nnfm {
@@ -170,9 +191,7 @@ impl Nnfm {
     pub(crate) fn build(
         b: &mut ParamBuilder<'_>,
         name: &str,
-        lanes: &PhaseLanes,
         no_attention: bool,
-        device: &Device,
     ) -> Result<Self, ParamError> {
         let embed = b.dense(&format!("{name}.embed"), 1, EMBED_DIM)?;
         let attention = if no_attention {
@@ -182,91 +201,175 @@ impl Nnfm {
         };
         let fuse1 = b.dense(&format!("{name}.fuse1"), LANE_DIM, LANE_DIM)?;
         let fuse2 = b.dense(&format!("{name}.fuse2"), LANE_DIM, LANE_DIM)?;
-        let index: Vec<u32> = lanes.0.iter().flatten().map(|&l| l as u32).collect();
-        let lane_index = Tensor::from_vec(index, NUM_PHASES * 2, device)?;
         Ok(Self {
             embed,
             attention,
             fuse1,
             fuse2,
-            lane_index,
         })
     }
 
-    /// The fused vector of every phase before selection: `[B, 12, 4]` → `[B, 4, 16]`.
-    pub(crate) fn phase_vectors(&self, state: &Tensor) -> candle_core::Result<Tensor> {
-        let b = state.dim(0)?;
-        let lanes = sigmoid(&self.embed.forward(&state.reshape((
-            b,
-            NUM_LANES,
-            NUM_SEGMENTS,
-            1,
-        ))?)?)?
-        .reshape((b, NUM_LANES, LANE_DIM))?;
-        let pairs = lanes
-            .index_select(&self.lane_index, 1)? // [B, 8, 16]
-            .reshape((b * NUM_PHASES, 2, LANE_DIM))?;
-        let mixed = match &self.attention {
-            Some(att) => att.forward(&pairs)?,
-            None => pairs,
-        };
-        mixed.mean(1)?.reshape((b, NUM_PHASES, LANE_DIM))
-    }
-
-    /// `[B, 12, 4]`, `[B, 4]` → `[B, 16]`.
-    pub(crate) fn forward(
+    /// The chosen phase's fused lane vector (steps 1–3): state `[B, 12, 4]`, gather `[2B]`
+    /// from [`lane_gather`] → `[B, 16]`.
+    pub(crate) fn phase_vector(
         &self,
         state: &Tensor,
-        phase_onehot: &Tensor,
+        gather: &Tensor,
     ) -> candle_core::Result<Tensor> {
-        let selected = self
-            .phase_vectors(state)?
-            .broadcast_mul(&phase_onehot.unsqueeze(2)?)?
-            .sum(1)?;
-        self.fuse2
-            .forward(&self.fuse1.forward(&selected)?.relu()?)?
-            .relu()
+        let b = state.dim(0)?;
+        let counts = state
+            .reshape((b * NUM_LANES, NUM_SEGMENTS))?
+            .index_select(gather, 0)?; // [2B, 4]
+        let lanes = sigmoid(
+            &self
+                .embed
+                .forward(&counts.reshape((2 * b * NUM_SEGMENTS, 1))?)?,
+        )?
+        .reshape((2 * b, LANE_DIM))?;
+        match &self.attention {
+            Some(att) => att.forward_pair_mean(&lanes, b),
+            None => (lanes.narrow(0, 0, b)? + lanes.narrow(0, b, b)?)? * 0.5,
+        }
+    }
+
+    /// State `[B, 12, 4]`, gather `[2B]` from [`lane_gather`] → `[B, 16]`.
+    pub(crate) fn forward(&self, state: &Tensor, gather: &Tensor) -> candle_core::Result<Tensor> {
+        let x = self.phase_vector(state, gather)?;
+        self.fuse2.forward(&self.fuse1.forward(&x)?.relu()?)?.relu()
     }
 }
 
 #[cfg(test)]
 mod tests {
+    use candle_nn::ops::softmax;
+
     use super::super::params::{Params, Source};
     use super::*;
 
+    const CPU: Device = Device::Cpu;
+
     fn nnfm(seed: u64, no_attention: bool) -> (Nnfm, Params) {
-        let mut b = ParamBuilder::new(Source::Init { seed }, "test", &Device::Cpu);
-        let n = Nnfm::build(
-            &mut b,
-            "nnfm",
-            &PhaseLanes::default(),
-            no_attention,
-            &Device::Cpu,
-        )
-        .unwrap();
+        let mut b = ParamBuilder::new(Source::Init { seed }, "test", &CPU);
+        let n = Nnfm::build(&mut b, "nnfm", no_attention).unwrap();
         (n, b.finish())
     }
 
-    fn state_tensor(states: &[SegmentState]) -> Tensor {
-        super::state_tensor(states, &Device::Cpu).unwrap()
-    }
-
-    fn onehot(phases: &[usize]) -> Tensor {
-        phase_onehot(phases, &Device::Cpu).unwrap()
-    }
-
     /// Seeded counts in 0..5 (a periodic pattern would give different lanes equal counts).
-    fn sample_state(k: f32) -> SegmentState {
-        crate::duration::ddpg_tests::random_state((k * 1000.0) as u64)
+    fn sample_state(seed: u64) -> SegmentState {
+        crate::duration::ddpg_tests::random_state(seed)
+    }
+
+    fn run(
+        n: &Nnfm,
+        states: &[SegmentState],
+        phases: &[usize],
+        lanes: &PhaseLanes,
+    ) -> Vec<Vec<f32>> {
+        let s = state_tensor(states, &CPU).unwrap();
+        let g = lane_gather(phases, lanes, &CPU).unwrap();
+        n.forward(&s, &g).unwrap().to_vec2().unwrap()
     }
 
     fn out(n: &Nnfm, s: &SegmentState, phase: usize) -> Vec<f32> {
-        n.forward(&state_tensor(&[*s]), &onehot(&[phase]))
+        run(n, &[*s], &[phase], &PhaseLanes::default()).remove(0)
+    }
+
+    /// Steps 1–4 of METHOD.md written out literally: embed all 12 lanes, general multi-head
+    /// attention (matmul + softmax) over each phase's pair, mean, stack the 4 phases, multiply
+    /// by the one-hot, sum, two dense layers.
+    fn literal(
+        n: &Nnfm,
+        states: &[SegmentState],
+        phases: &[usize],
+        lanes: &PhaseLanes,
+    ) -> Vec<Vec<f32>> {
+        let b = states.len();
+        let s = state_tensor(states, &CPU).unwrap();
+        let all = sigmoid(&n.embed.forward(&s.reshape((b, 12, 4, 1)).unwrap()).unwrap())
             .unwrap()
-            .flatten_all()
+            .reshape((b, 12, 16))
+            .unwrap();
+        let mut per_phase = Vec::new();
+        for pair in lanes.0 {
+            let idx = Tensor::from_vec(vec![pair[0] as u32, pair[1] as u32], 2, &CPU).unwrap();
+            let x = all.index_select(&idx, 1).unwrap(); // [B, 2, 16]
+            let mixed = match &n.attention {
+                None => x,
+                Some(att) => {
+                    let heads = |l: &Linear| {
+                        l.forward(&x)
+                            .unwrap()
+                            .reshape((b, 2, HEADS, KEY_DIM))
+                            .unwrap()
+                            .transpose(1, 2)
+                            .unwrap()
+                            .contiguous()
+                            .unwrap()
+                    };
+                    let (q, k, v) = (heads(&att.query), heads(&att.key), heads(&att.value));
+                    let scores = (q.matmul(&k.t().unwrap().contiguous().unwrap()).unwrap()
+                        / (KEY_DIM as f64).sqrt())
+                    .unwrap();
+                    let w = softmax(&scores, 3).unwrap();
+                    let o = w
+                        .matmul(&v)
+                        .unwrap()
+                        .transpose(1, 2)
+                        .unwrap()
+                        .contiguous()
+                        .unwrap();
+                    att.output.forward(&o.reshape((b, 2, 32)).unwrap()).unwrap()
+                }
+            };
+            per_phase.push(mixed.mean(1).unwrap()); // [B, 16]
+        }
+        let stacked = Tensor::stack(&per_phase, 1).unwrap(); // [B, 4, 16]
+        let mut onehot = vec![0f32; b * 4];
+        for (i, &p) in phases.iter().enumerate() {
+            onehot[i * 4 + p] = 1.0;
+        }
+        let onehot = Tensor::from_vec(onehot, (b, 4, 1), &CPU).unwrap();
+        let selected = stacked.broadcast_mul(&onehot).unwrap().sum(1).unwrap();
+        let h = n.fuse1.forward(&selected).unwrap().relu().unwrap();
+        n.fuse2
+            .forward(&h)
             .unwrap()
-            .to_vec1()
+            .relu()
             .unwrap()
+            .to_vec2()
+            .unwrap()
+    }
+
+    fn max_diff(a: &[Vec<f32>], b: &[Vec<f32>]) -> f32 {
+        a.iter()
+            .flatten()
+            .zip(b.iter().flatten())
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn fast_path_equals_the_literal_definition() {
+        let states: Vec<_> = (0..9).map(|i| sample_state(i + 40)).collect();
+        let phases = [0, 1, 2, 3, 3, 2, 1, 0, 2];
+        for (no_att, seed) in [(false, 3), (false, 8), (true, 3)] {
+            let (n, _) = nnfm(seed, no_att);
+            for lanes in [
+                PhaseLanes::default(),
+                PhaseLanes([[2, 5], [7, 10], [11, 3], [6, 6]]),
+            ] {
+                let fast = run(&n, &states, &phases, &lanes);
+                let lit = literal(&n, &states, &phases, &lanes);
+                assert!(
+                    max_diff(&fast, &lit) < 1e-5,
+                    "no_attention {no_att}: {fast:?} vs {lit:?}"
+                );
+                assert!(
+                    fast.iter().flatten().any(|x| *x > 0.0),
+                    "all outputs are 0: the test would be empty"
+                );
+            }
+        }
     }
 
     #[test]
@@ -274,11 +377,14 @@ mod tests {
         for no_att in [false, true] {
             let (n, p) = nnfm(3, no_att);
             for b in [1, 7] {
-                let states: Vec<_> = (0..b).map(|i| sample_state(i as f32 + 1.0)).collect();
+                let states: Vec<_> = (0..b).map(|i| sample_state(i as u64 + 1)).collect();
                 let phases: Vec<_> = (0..b).map(|i| i % 4).collect();
-                let s = state_tensor(&states);
-                assert_eq!(n.phase_vectors(&s).unwrap().dims(), [b, 4, 16]);
-                assert_eq!(n.forward(&s, &onehot(&phases)).unwrap().dims(), [b, 16]);
+                let s = state_tensor(&states, &CPU).unwrap();
+                assert_eq!(s.dims(), [b, 12, 4]);
+                let g = lane_gather(&phases, &PhaseLanes::default(), &CPU).unwrap();
+                assert_eq!(g.dims(), [2 * b]);
+                assert_eq!(n.phase_vector(&s, &g).unwrap().dims(), [b, 16]);
+                assert_eq!(n.forward(&s, &g).unwrap().dims(), [b, 16]);
             }
             // embed 8, attention 3·(16·32+32) + 32·16+16 = 2160, fuse 2·272.
             let expected = 8 + 2 * 272 + if no_att { 0 } else { 2160 };
@@ -289,7 +395,7 @@ mod tests {
     #[test]
     fn onehot_selects_only_the_chosen_phase() {
         let (n, _) = nnfm(5, false);
-        let base = sample_state(1.0);
+        let base = sample_state(1);
         let lanes = PhaseLanes::default().0;
         for phase in 0..NUM_PHASES {
             let reference = out(&n, &base, phase);
@@ -307,10 +413,28 @@ mod tests {
             }
             assert_eq!(out(&n, &other, phase), reference, "phase {phase}");
             // … but this phase's lanes do, and so does the phase.
-            let mut own = base;
-            own[lanes[phase][1]][0] += 4.0;
-            assert_ne!(out(&n, &own, phase), reference, "phase {phase}");
+            for slot in 0..2 {
+                let mut own = base;
+                own[lanes[phase][slot]][0] += 4.0;
+                assert_ne!(
+                    out(&n, &own, phase),
+                    reference,
+                    "phase {phase}, lane slot {slot}"
+                );
+            }
             assert_ne!(out(&n, &base, (phase + 1) % 4), reference, "phase {phase}");
+        }
+    }
+
+    #[test]
+    fn batch_rows_are_independent() {
+        let (n, _) = nnfm(6, false);
+        let states: Vec<_> = (0..5).map(|i| sample_state(i + 7)).collect();
+        let phases = [3, 0, 2, 1, 0];
+        let batch = run(&n, &states, &phases, &PhaseLanes::default());
+        for i in 0..5 {
+            let single = out(&n, &states[i], phases[i]);
+            assert!(max_diff(&[single], &batch[i..=i]) < 1e-6, "row {i}");
         }
     }
 
@@ -327,22 +451,21 @@ mod tests {
 
     #[test]
     fn lane_pairs_are_a_parameter() {
-        let mut b = ParamBuilder::new(Source::Init { seed: 5 }, "test", &Device::Cpu);
+        let (n, _) = nnfm(5, false);
         let lanes = PhaseLanes([[2, 5], [7, 10], [0, 3], [6, 9]]);
-        let n = Nnfm::build(&mut b, "nnfm", &lanes, false, &Device::Cpu).unwrap();
-        let base = sample_state(1.0);
+        let base = sample_state(1);
         let mut s = base;
         s[1] = [9.0; 4]; // the default phase-1 lane, not used by this layout
-        assert_eq!(out(&n, &s, 0), out(&n, &base, 0));
+        assert_eq!(run(&n, &[s], &[0], &lanes), run(&n, &[base], &[0], &lanes));
         s[5] = [9.0; 4];
-        assert_ne!(out(&n, &s, 0), out(&n, &base, 0));
+        assert_ne!(run(&n, &[s], &[0], &lanes), run(&n, &[base], &[0], &lanes));
     }
 
     #[test]
     fn no_attention_differs_from_attention_but_shares_other_weights() {
         let (att, pa) = nnfm(11, false);
         let (mean, pm) = nnfm(11, true);
-        let s = sample_state(1.0);
+        let s = sample_state(1);
         assert_ne!(out(&att, &s, 0), out(&mean, &s, 0));
         // Per-tensor seeding: the layers both variants have start equal.
         let va = pa.flat_values();
@@ -353,44 +476,24 @@ mod tests {
     }
 
     #[test]
-    fn no_attention_is_the_mean_of_the_two_lane_vectors() {
-        let (n, _) = nnfm(2, true);
-        let s = sample_state(1.0);
-        let v = n.phase_vectors(&state_tensor(&[s])).unwrap();
-        let lanes = sigmoid(
-            &n.embed
-                .forward(&state_tensor(&[s]).reshape((1, 12, 4, 1)).unwrap())
-                .unwrap(),
-        )
-        .unwrap()
-        .reshape((12, 16))
-        .unwrap();
-        let l1: Vec<f32> = lanes.get(1).unwrap().to_vec1().unwrap();
-        let l4: Vec<f32> = lanes.get(4).unwrap().to_vec1().unwrap();
-        let got: Vec<f32> = v.get(0).unwrap().get(0).unwrap().to_vec1().unwrap();
-        for ((g, a), b) in got.iter().zip(&l1).zip(&l4) {
-            assert!((g - (a + b) / 2.0).abs() < 1e-6);
-        }
-    }
-
-    #[test]
     fn attention_matches_a_hand_computed_reference() {
-        // Recompute the attention of phase 1 with plain loops from the layer weights.
+        // Recompute phase 1's fused vector with plain loops from the layer weights.
         let (n, _) = nnfm(4, false);
-        let s = sample_state(1.3);
+        let s = sample_state(13);
         let att = n.attention.as_ref().unwrap();
-        let lanes = sigmoid(
-            &n.embed
-                .forward(&state_tensor(&[s]).reshape((1, 12, 4, 1)).unwrap())
-                .unwrap(),
-        )
-        .unwrap()
-        .reshape((12, 16))
-        .unwrap();
-        let x: Vec<Vec<f32>> = [1, 4]
-            .iter()
-            .map(|&l| lanes.get(l).unwrap().to_vec1().unwrap())
-            .collect();
+        let w_embed: Vec<Vec<f32>> = n.embed.weight().to_vec2().unwrap();
+        let b_embed: Vec<f32> = n.embed.bias().unwrap().to_vec1().unwrap();
+        let lane_vec = |l: usize| -> Vec<f32> {
+            let mut v = Vec::new();
+            for seg in 0..4 {
+                for u in 0..4 {
+                    let z = w_embed[u][0] * s[l][seg] + b_embed[u];
+                    v.push(1.0 / (1.0 + (-z).exp()));
+                }
+            }
+            v
+        };
+        let x = [lane_vec(1), lane_vec(4)];
         let dense = |l: &Linear, v: &[f32]| -> Vec<f32> {
             let w: Vec<Vec<f32>> = l.weight().to_vec2().unwrap();
             let b: Vec<f32> = l.bias().unwrap().to_vec1().unwrap();
@@ -420,18 +523,18 @@ mod tests {
                 let e: Vec<f32> = scores.iter().map(|s| (s - m).exp()).collect();
                 let z: f32 = e.iter().sum();
                 for j in 0..2 {
-                    for (d, idx) in r.clone().enumerate() {
-                        mixed[i][idx] += e[j] / z * vv[j][h * KEY_DIM + d];
+                    for idx in r.clone() {
+                        mixed[i][idx] += e[j] / z * vv[j][idx];
                     }
                 }
             }
         }
         let o: Vec<_> = mixed.iter().map(|m| dense(&att.output, m)).collect();
         let want: Vec<f32> = (0..16).map(|d| (o[0][d] + o[1][d]) / 2.0).collect();
+        let st = state_tensor(&[s], &CPU).unwrap();
+        let g = lane_gather(&[0], &PhaseLanes::default(), &CPU).unwrap();
         let got: Vec<f32> = n
-            .phase_vectors(&state_tensor(&[s]))
-            .unwrap()
-            .get(0)
+            .phase_vector(&st, &g)
             .unwrap()
             .get(0)
             .unwrap()

@@ -42,7 +42,13 @@ pub struct BpdnConfig {
 
 impl Default for BpdnConfig {
     fn default() -> Self {
-        Self { kappa: KAPPA, delta_floor_per_sqrt_z: 1e-3, delta_growth: 1.5, max_retries: 4, max_iter: 100 }
+        Self {
+            kappa: KAPPA,
+            delta_floor_per_sqrt_z: 1e-3,
+            delta_growth: 1.5,
+            max_retries: 4,
+            max_iter: 100,
+        }
     }
 }
 
@@ -54,14 +60,42 @@ impl BpdnConfig {
 
     fn validate(&self) -> Result<(), SetupError> {
         let check = |what, value: f64, ok: bool, expected| {
-            if ok { Ok(()) } else { Err(SetupError::Config { what, value, expected }) }
+            if ok {
+                Ok(())
+            } else {
+                Err(SetupError::Config {
+                    what,
+                    value,
+                    expected,
+                })
+            }
         };
-        check("bpdn.kappa", self.kappa, self.kappa.is_finite() && self.kappa > 0.0, "finite and > 0")?;
+        check(
+            "bpdn.kappa",
+            self.kappa,
+            self.kappa.is_finite() && self.kappa > 0.0,
+            "finite and > 0",
+        )?;
         let f = self.delta_floor_per_sqrt_z;
-        check("bpdn.delta_floor_per_sqrt_z", f, f.is_finite() && f > 0.0, "finite and > 0")?;
+        check(
+            "bpdn.delta_floor_per_sqrt_z",
+            f,
+            f.is_finite() && f > 0.0,
+            "finite and > 0",
+        )?;
         let g = self.delta_growth;
-        check("bpdn.delta_growth", g, g.is_finite() && g > 1.0, "finite and > 1")?;
-        check("bpdn.max_iter", f64::from(self.max_iter), self.max_iter > 0, ">= 1")?;
+        check(
+            "bpdn.delta_growth",
+            g,
+            g.is_finite() && g > 1.0,
+            "finite and > 1",
+        )?;
+        check(
+            "bpdn.max_iter",
+            f64::from(self.max_iter),
+            self.max_iter > 0,
+            ">= 1",
+        )?;
         Ok(())
     }
 }
@@ -97,13 +131,23 @@ pub struct Bpdn {
 
 impl std::fmt::Debug for Bpdn {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Bpdn").field("z", &self.z).field("n", &self.n).field("delta", &self.delta).field("cfg", &self.cfg).finish()
+        f.debug_struct("Bpdn")
+            .field("z", &self.z)
+            .field("n", &self.n)
+            .field("delta", &self.delta)
+            .field("cfg", &self.cfg)
+            .finish()
     }
 }
 
 impl Bpdn {
     /// Sets up the conic problem for A and the FISTA fallback.
-    pub fn new(a: &SensingMatrix, cfg: &BpdnConfig, fista: &FistaConfig, y_std: f64) -> Result<Self, SetupError> {
+    pub fn new(
+        a: &SensingMatrix,
+        cfg: &BpdnConfig,
+        fista: &FistaConfig,
+        y_std: f64,
+    ) -> Result<Self, SetupError> {
         cfg.validate()?;
         let fallback = Fista::new(a, fista, y_std)?;
         let (z, n) = (a.rows(), a.cols());
@@ -135,7 +179,10 @@ impl Bpdn {
             p: CscMatrix::zeros((n, n)),
             q: vec![1.0; n],
             a: a_csc,
-            cones: vec![SupportedConeT::SecondOrderConeT(z + 1), SupportedConeT::NonnegativeConeT(n)],
+            cones: vec![
+                SupportedConeT::SecondOrderConeT(z + 1),
+                SupportedConeT::NonnegativeConeT(n),
+            ],
             settings,
             cfg: cfg.clone(),
             delta: cfg.delta(z, y_std),
@@ -150,7 +197,8 @@ impl Bpdn {
         self.delta
     }
 
-    /// One clarabel solve at `delta`; `Some(status)` with `out` written when accepted.
+    /// One clarabel solve at `delta`; `out` is written when the status is `Solved` or
+    /// `AlmostSolved` with a finite x (a non-finite "solution" is reported as a numerical error).
     fn attempt(&mut self, y: &[f64], delta: f64, out: &mut [f64]) -> SolverStatus {
         self.b[0] = delta;
         self.b[1..=self.z].copy_from_slice(y);
@@ -159,7 +207,14 @@ impl Bpdn {
             None => false,
         };
         if !reuse {
-            match DefaultSolver::new(&self.p, &self.q, &self.a, &self.b, &self.cones, self.settings.clone()) {
+            match DefaultSolver::new(
+                &self.p,
+                &self.q,
+                &self.a,
+                &self.b,
+                &self.cones,
+                self.settings.clone(),
+            ) {
                 Ok(s) => self.solver = Some(s),
                 Err(_) => return SolverStatus::NumericalError,
             }
@@ -184,17 +239,35 @@ impl Bpdn {
     }
 
     /// Solves one column with retries and the FISTA fallback.
+    ///
+    /// # Panics
+    /// If `y.len() != z` or `out.len() != n` (a caller bug; [`super::Recovery`] checks shapes).
     pub fn solve(&mut self, y: &[f64], out: &mut [f64]) -> BpdnOutcome {
+        assert_eq!(
+            (y.len(), out.len()),
+            (self.z, self.n),
+            "BPDN column shapes (y, x) vs (z, n)"
+        );
         let mut delta = self.delta;
         let mut retries = 0;
         loop {
             let status = self.attempt(y, delta, out);
             if matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
-                return BpdnOutcome { status, retries, delta, fell_back: false };
+                return BpdnOutcome {
+                    status,
+                    retries,
+                    delta,
+                    fell_back: false,
+                };
             }
             if retries == self.cfg.max_retries {
                 self.fallback.solve(y, out);
-                return BpdnOutcome { status, retries, delta, fell_back: true };
+                return BpdnOutcome {
+                    status,
+                    retries,
+                    delta,
+                    fell_back: true,
+                };
             }
             retries += 1;
             delta *= self.cfg.delta_growth;
@@ -218,12 +291,21 @@ mod tests {
     use fuzzylight_proto::MatrixSpec;
 
     fn a(z: u16) -> SensingMatrix {
-        SensingMatrix::generate(MatrixSpec { z, n: 12, m: 20, epoch: 1, seed: 5 }).unwrap()
+        SensingMatrix::generate(MatrixSpec {
+            z,
+            n: 12,
+            m: 20,
+            epoch: 1,
+            seed: 5,
+        })
+        .unwrap()
     }
 
     fn ax(a: &SensingMatrix, x: &[f64]) -> Vec<f64> {
         let af = a_f64(a);
-        (0..a.rows()).map(|r| (0..a.cols()).map(|c| af[r * a.cols() + c] * x[c]).sum()).collect()
+        (0..a.rows())
+            .map(|r| (0..a.cols()).map(|c| af[r * a.cols() + c] * x[c]).sum())
+            .collect()
     }
 
     #[test]
@@ -239,7 +321,8 @@ mod tests {
     fn exact_sparse_recovery_without_noise() {
         for z in [8u16, 12, 20] {
             let a = a(z);
-            let mut s = Bpdn::new(&a, &BpdnConfig::default(), &FistaConfig::default(), 0.0).unwrap();
+            let mut s =
+                Bpdn::new(&a, &BpdnConfig::default(), &FistaConfig::default(), 0.0).unwrap();
             let mut x = [0.0; 12];
             x[0] = 1.0;
             x[9] = 1.0;
@@ -251,8 +334,17 @@ mod tests {
                 assert!((out[i] - x[i]).abs() < 1e-2, "z={z} lane {i}: {out:?}");
             }
             // The constraint holds at the solution.
-            let r: f64 = ax(&a, &out).iter().zip(&y).map(|(p, y)| (p - y).powi(2)).sum::<f64>().sqrt();
-            assert!(r <= s.delta() * 1.0001, "residual {r} > delta {}", s.delta());
+            let r: f64 = ax(&a, &out)
+                .iter()
+                .zip(&y)
+                .map(|(p, y)| (p - y).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            assert!(
+                r <= s.delta() * 1.0001,
+                "residual {r} > delta {}",
+                s.delta()
+            );
         }
     }
 
@@ -276,19 +368,25 @@ mod tests {
     #[test]
     fn solver_reuse_matches_fresh_setup() {
         let a = a(8);
-        let mut reused = Bpdn::new(&a, &BpdnConfig::default(), &FistaConfig::default(), 1.0).unwrap();
+        let mut reused =
+            Bpdn::new(&a, &BpdnConfig::default(), &FistaConfig::default(), 1.0).unwrap();
         let cols: Vec<Vec<f64>> = (0..5)
             .map(|k| {
                 let mut x = [0.0; 12];
                 x[k] = 1.0;
                 x[(k * 5 + 3) % 12] = 2.0;
-                ax(&a, &x).iter().enumerate().map(|(i, v)| v + 0.3 * ((i + k) as f64).sin()).collect()
+                ax(&a, &x)
+                    .iter()
+                    .enumerate()
+                    .map(|(i, v)| v + 0.3 * ((i + k) as f64).sin())
+                    .collect()
             })
             .collect();
         for y in &cols {
             let mut o1 = [0.0; 12];
             reused.solve(y, &mut o1);
-            let mut fresh = Bpdn::new(&a, &BpdnConfig::default(), &FistaConfig::default(), 1.0).unwrap();
+            let mut fresh =
+                Bpdn::new(&a, &BpdnConfig::default(), &FistaConfig::default(), 1.0).unwrap();
             let mut o2 = [0.0; 12];
             fresh.solve(y, &mut o2);
             for i in 0..12 {
@@ -300,12 +398,27 @@ mod tests {
     #[test]
     fn config_errors() {
         let a = a(8);
-        let bad = BpdnConfig { delta_growth: 1.0, ..BpdnConfig::default() };
+        let bad = BpdnConfig {
+            delta_growth: 1.0,
+            ..BpdnConfig::default()
+        };
         assert!(matches!(
             Bpdn::new(&a, &bad, &FistaConfig::default(), 0.0),
-            Err(SetupError::Config { what: "bpdn.delta_growth", .. })
+            Err(SetupError::Config {
+                what: "bpdn.delta_growth",
+                ..
+            })
         ));
-        let bad = BpdnConfig { kappa: -1.0, ..BpdnConfig::default() };
-        assert!(matches!(Bpdn::new(&a, &bad, &FistaConfig::default(), 0.0), Err(SetupError::Config { what: "bpdn.kappa", .. })));
+        let bad = BpdnConfig {
+            kappa: -1.0,
+            ..BpdnConfig::default()
+        };
+        assert!(matches!(
+            Bpdn::new(&a, &bad, &FistaConfig::default(), 0.0),
+            Err(SetupError::Config {
+                what: "bpdn.kappa",
+                ..
+            })
+        ));
     }
 }

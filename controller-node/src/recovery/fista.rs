@@ -18,11 +18,18 @@ use super::{ColumnDecoder, RecoveryStats, SetupError, a_f64};
 
 /// FISTA settings.
 ///
-/// Defaults, chosen by `recovery::tests::lambda_sweep` (run with `--ignored`): on random
-/// realistic queues, z = 20 and z = 8, noise none / Gaussian 1 / uniform 1, the defuzzified
-/// matrices of FISTA and clarabel's BPDN agree best — and FISTA's own exact-entry rate is at
-/// its best — around `lambda_per_std = 0.5`; `lambda_min = 0.01` keeps the noise-free
-/// problem sparse for z < n while converging within the iteration budget.
+/// The default λ was chosen by a measured comparison with clarabel's BPDN
+/// (`recovery::tests::lambda_sweep`, 60 decisions per cell, z ∈ {4, 6, 8, 12, 16, 20},
+/// Gaussian and uniform noise at scale 1, random queues): the defuzzified matrices of the two
+/// agree best at `lambda_per_std` ≈ 1.0–1.1 (97.7–99.2 % of entries, 73–93 % of phase
+/// decisions), where FISTA's own exact-entry rate is within ±0.01 of BPDN's — the same answer
+/// quality, as METHOD.md asks of a faster default. 1.0 is the default. Smaller λ departs from
+/// BPDN but decides *better*: at 0.5, z = 20, Gaussian 1, 95.3 % exact entries and 83 %
+/// correct phases against BPDN's 91.7 % and 60 % (BPDN's δ = 1.1·σ·√z shrinks hard); that is a
+/// method choice, left to configuration. `lambda_min = 0.01` gives 99.7 % agreement without
+/// noise at z ≤ 8 and converges within `max_iter` on all but ~1.5 % of columns at z = 4; its
+/// bias costs 0.2 % of entries on ill-conditioned square A (z = n = 12; 0.003 halves that
+/// but leaves 4 % of z = 4 columns at the iteration limit).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FistaConfig {
@@ -38,7 +45,12 @@ pub struct FistaConfig {
 
 impl Default for FistaConfig {
     fn default() -> Self {
-        Self { lambda_per_std: 0.5, lambda_min: 0.01, max_iter: 2000, tol: 1e-6 }
+        Self {
+            lambda_per_std: 1.0,
+            lambda_min: 0.01,
+            max_iter: 2000,
+            tol: 1e-6,
+        }
     }
 }
 
@@ -53,16 +65,28 @@ impl FistaConfig {
             if value.is_finite() && value >= 0.0 {
                 Ok(())
             } else {
-                Err(SetupError::Config { what, value, expected: "finite and >= 0" })
+                Err(SetupError::Config {
+                    what,
+                    value,
+                    expected: "finite and >= 0",
+                })
             }
         };
         nonneg("fista.lambda_per_std", self.lambda_per_std)?;
         nonneg("fista.lambda_min", self.lambda_min)?;
         if !(self.tol.is_finite() && self.tol > 0.0) {
-            return Err(SetupError::Config { what: "fista.tol", value: self.tol, expected: "finite and > 0" });
+            return Err(SetupError::Config {
+                what: "fista.tol",
+                value: self.tol,
+                expected: "finite and > 0",
+            });
         }
         if self.max_iter == 0 {
-            return Err(SetupError::Config { what: "fista.max_iter", value: 0.0, expected: ">= 1" });
+            return Err(SetupError::Config {
+                what: "fista.max_iter",
+                value: 0.0,
+                expected: ">= 1",
+            });
         }
         Ok(())
     }
@@ -104,10 +128,18 @@ impl Fista {
     }
 
     /// Like [`Fista::new`] with an explicit λ (≥ 0; 0 gives non-negative least squares).
-    pub fn with_lambda(a: &SensingMatrix, cfg: &FistaConfig, lambda: f64) -> Result<Self, SetupError> {
+    pub fn with_lambda(
+        a: &SensingMatrix,
+        cfg: &FistaConfig,
+        lambda: f64,
+    ) -> Result<Self, SetupError> {
         cfg.validate()?;
         if !(lambda.is_finite() && lambda >= 0.0) {
-            return Err(SetupError::Config { what: "fista lambda", value: lambda, expected: "finite and >= 0" });
+            return Err(SetupError::Config {
+                what: "fista lambda",
+                value: lambda,
+                expected: "finite and >= 0",
+            });
         }
         let (z, n) = (a.rows(), a.cols());
         let af = a_f64(a);
@@ -128,9 +160,15 @@ impl Fista {
             }
         }
         let g = DMatrix::from_row_slice(n, n, &gram);
-        let l = g.symmetric_eigenvalues().iter().cloned().fold(0.0f64, f64::max);
+        let l = g
+            .symmetric_eigenvalues()
+            .iter()
+            .cloned()
+            .fold(0.0f64, f64::max);
         if !(l.is_finite() && l > 0.0) {
-            return Err(SetupError::Matrix(format!("largest eigenvalue of AᵀA is {l}")));
+            return Err(SetupError::Matrix(format!(
+                "largest eigenvalue of AᵀA is {l}"
+            )));
         }
         // A hair above λ_max so rounding in the eigen-solver never gives a too-long step.
         let inv_l = 1.0 / (l * (1.0 + 1e-9));
@@ -161,9 +199,16 @@ impl Fista {
     }
 
     /// Solves one column: `y` has z entries, `out` receives n.
+    ///
+    /// # Panics
+    /// If `y.len() != z` or `out.len() != n` (a caller bug; [`super::Recovery`] checks shapes).
     pub fn solve(&mut self, y: &[f64], out: &mut [f64]) -> FistaOutcome {
         let (z, n) = (self.z, self.n);
-        debug_assert_eq!((y.len(), out.len()), (z, n));
+        assert_eq!(
+            (y.len(), out.len()),
+            (z, n),
+            "FISTA column shapes (y, x) vs (z, n)"
+        );
         for i in 0..n {
             let row = &self.at[i * z..(i + 1) * z];
             self.b[i] = row.iter().zip(y).map(|(a, y)| a * y).sum();
@@ -171,7 +216,10 @@ impl Fista {
         self.x.fill(0.0);
         self.v.fill(0.0);
         let mut t = 1.0f64;
-        let mut outcome = FistaOutcome { iterations: self.max_iter, converged: false };
+        let mut outcome = FistaOutcome {
+            iterations: self.max_iter,
+            converged: false,
+        };
         for k in 0..self.max_iter {
             let mut moved = 0.0f64;
             let mut size = 1.0f64;
@@ -197,7 +245,10 @@ impl Fista {
             std::mem::swap(&mut self.x, &mut self.x_new);
             t = t_next;
             if moved <= self.tol * size {
-                outcome = FistaOutcome { iterations: k + 1, converged: true };
+                outcome = FistaOutcome {
+                    iterations: k + 1,
+                    converged: true,
+                };
                 break;
             }
         }
@@ -220,12 +271,21 @@ mod tests {
     use fuzzylight_proto::MatrixSpec;
 
     fn a(z: u16) -> SensingMatrix {
-        SensingMatrix::generate(MatrixSpec { z, n: 12, m: 20, epoch: 1, seed: 77 }).unwrap()
+        SensingMatrix::generate(MatrixSpec {
+            z,
+            n: 12,
+            m: 20,
+            epoch: 1,
+            seed: 77,
+        })
+        .unwrap()
     }
 
     fn ax(a: &SensingMatrix, x: &[f64]) -> Vec<f64> {
         let af = a_f64(a);
-        (0..a.rows()).map(|r| (0..a.cols()).map(|c| af[r * a.cols() + c] * x[c]).sum()).collect()
+        (0..a.rows())
+            .map(|r| (0..a.cols()).map(|c| af[r * a.cols() + c] * x[c]).sum())
+            .collect()
     }
 
     #[test]
@@ -241,7 +301,10 @@ mod tests {
             let o = f.solve(&y, &mut out);
             assert!(o.converged, "z={z} {o:?}");
             for (i, (&got, &want)) in out.iter().zip(&x).enumerate() {
-                assert!((got - want).abs() < 0.05, "z={z} lane {i}: {got} vs {want}: {out:?}");
+                assert!(
+                    (got - want).abs() < 0.05,
+                    "z={z} lane {i}: {got} vs {want}: {out:?}"
+                );
             }
         }
     }
@@ -258,12 +321,16 @@ mod tests {
         let mut f = Fista::new(&a, &FistaConfig::default(), 0.0).unwrap();
         let mut out = [0.0; 12];
         assert!(f.solve(&y, &mut out).converged);
-        let mut b = super::super::Bpdn::new(&a, &Default::default(), &FistaConfig::default(), 0.0).unwrap();
+        let mut b =
+            super::super::Bpdn::new(&a, &Default::default(), &FistaConfig::default(), 0.0).unwrap();
         let mut reference = [0.0; 12];
         b.solve(&y, &mut reference);
         assert!(out[1] < 0.5, "not recovered: {out:?}");
         for i in 0..12 {
-            assert!((out[i] - reference[i]).abs() < 0.02, "lane {i}: {out:?} vs {reference:?}");
+            assert!(
+                (out[i] - reference[i]).abs() < 0.02,
+                "lane {i}: {out:?} vs {reference:?}"
+            );
         }
     }
 
@@ -279,8 +346,19 @@ mod tests {
     #[test]
     fn output_is_nonnegative_and_kkt_holds() {
         let a = a(20);
-        let mut f = Fista::with_lambda(&a, &FistaConfig { tol: 1e-10, max_iter: 20_000, ..FistaConfig::default() }, 0.7).unwrap();
-        let y: Vec<f64> = (0..20).map(|i| ((i * 37 % 11) as f64 - 5.0) * 0.9).collect();
+        let mut f = Fista::with_lambda(
+            &a,
+            &FistaConfig {
+                tol: 1e-10,
+                max_iter: 20_000,
+                ..FistaConfig::default()
+            },
+            0.7,
+        )
+        .unwrap();
+        let y: Vec<f64> = (0..20)
+            .map(|i| ((i * 37 % 11) as f64 - 5.0) * 0.9)
+            .collect();
         let mut x = [0.0; 12];
         assert!(f.solve(&y, &mut x).converged);
         // KKT: g = Aᵀ(Ax − y) + λ; g_i = 0 where x_i > 0, g_i ≥ 0 where x_i = 0.
@@ -301,13 +379,34 @@ mod tests {
     fn lambda_rule_and_config_errors() {
         let cfg = FistaConfig::default();
         assert_eq!(cfg.lambda(16, 0.0), 0.01);
-        assert!((cfg.lambda(16, 2.0) - 0.5 * 2.0 * 4.0).abs() < 1e-12);
+        assert!((cfg.lambda(16, 2.0) - 2.0 * 4.0).abs() < 1e-12);
         let a = a(8);
-        let bad = FistaConfig { max_iter: 0, ..cfg.clone() };
-        assert!(matches!(Fista::new(&a, &bad, 0.0), Err(SetupError::Config { what: "fista.max_iter", .. })));
-        let bad = FistaConfig { lambda_per_std: f64::NAN, ..cfg.clone() };
-        assert!(matches!(Fista::new(&a, &bad, 0.0), Err(SetupError::Config { what: "fista.lambda_per_std", .. })));
-        assert!(matches!(Fista::with_lambda(&a, &cfg, -1.0), Err(SetupError::Config { .. })));
+        let bad = FistaConfig {
+            max_iter: 0,
+            ..cfg.clone()
+        };
+        assert!(matches!(
+            Fista::new(&a, &bad, 0.0),
+            Err(SetupError::Config {
+                what: "fista.max_iter",
+                ..
+            })
+        ));
+        let bad = FistaConfig {
+            lambda_per_std: f64::NAN,
+            ..cfg.clone()
+        };
+        assert!(matches!(
+            Fista::new(&a, &bad, 0.0),
+            Err(SetupError::Config {
+                what: "fista.lambda_per_std",
+                ..
+            })
+        ));
+        assert!(matches!(
+            Fista::with_lambda(&a, &cfg, -1.0),
+            Err(SetupError::Config { .. })
+        ));
         let f = Fista::new(&a, &cfg, 1.0).unwrap();
         assert!(f.step() > 0.0 && f.step() < 1.0);
     }

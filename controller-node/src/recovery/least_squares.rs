@@ -8,7 +8,7 @@
 use fuzzylight_proto::SensingMatrix;
 use nalgebra::DMatrix;
 
-use super::{ColumnDecoder, RecoveryStats, a_f64};
+use super::{ColumnDecoder, RecoveryStats, SetupError, a_f64};
 
 /// The per-epoch pseudo-inverse of A.
 #[derive(Debug, Clone)]
@@ -21,15 +21,19 @@ pub struct LeastSquares {
 
 impl LeastSquares {
     /// Computes A⁺.
-    pub fn new(a: &SensingMatrix) -> Result<Self, String> {
+    pub fn new(a: &SensingMatrix) -> Result<Self, SetupError> {
         let (z, n) = (a.rows(), a.cols());
         let m = DMatrix::from_row_slice(z, n, &a_f64(a));
         let svd = m.svd(true, true);
         let s_max = svd.singular_values.iter().cloned().fold(0.0f64, f64::max);
         if !(s_max.is_finite() && s_max > 0.0) {
-            return Err(format!("largest singular value of A is {s_max}"));
+            return Err(SetupError::Matrix(format!(
+                "largest singular value of A is {s_max}"
+            )));
         }
-        let p = svd.pseudo_inverse(1e-10 * s_max).map_err(|e| format!("pseudo-inverse: {e}"))?;
+        let p = svd
+            .pseudo_inverse(1e-10 * s_max)
+            .map_err(|e| SetupError::Matrix(format!("pseudo-inverse: {e}")))?;
         let mut pinv = vec![0.0; n * z];
         for i in 0..n {
             for r in 0..z {
@@ -37,15 +41,29 @@ impl LeastSquares {
             }
         }
         if pinv.iter().any(|v| !v.is_finite()) {
-            return Err("pseudo-inverse has non-finite entries".into());
+            return Err(SetupError::Matrix(
+                "pseudo-inverse has non-finite entries".into(),
+            ));
         }
         Ok(Self { z, n, pinv })
     }
 
     /// `out = A⁺ y`.
+    ///
+    /// # Panics
+    /// If `y.len() != z` or `out.len() != n` (a caller bug; [`super::Recovery`] checks shapes).
     pub fn solve(&self, y: &[f64], out: &mut [f64]) {
+        assert_eq!(
+            (y.len(), out.len()),
+            (self.z, self.n),
+            "least-squares column shapes (y, x) vs (z, n)"
+        );
         for (i, o) in out.iter_mut().enumerate().take(self.n) {
-            *o = self.pinv[i * self.z..(i + 1) * self.z].iter().zip(y).map(|(p, y)| p * y).sum();
+            *o = self.pinv[i * self.z..(i + 1) * self.z]
+                .iter()
+                .zip(y)
+                .map(|(p, y)| p * y)
+                .sum();
         }
     }
 }
@@ -62,12 +80,21 @@ mod tests {
     use fuzzylight_proto::MatrixSpec;
 
     fn a(z: u16) -> SensingMatrix {
-        SensingMatrix::generate(MatrixSpec { z, n: 12, m: 20, epoch: 1, seed: 3 }).unwrap()
+        SensingMatrix::generate(MatrixSpec {
+            z,
+            n: 12,
+            m: 20,
+            epoch: 1,
+            seed: 3,
+        })
+        .unwrap()
     }
 
     fn ax(a: &SensingMatrix, x: &[f64]) -> Vec<f64> {
         let af = a_f64(a);
-        (0..a.rows()).map(|r| (0..a.cols()).map(|c| af[r * a.cols() + c] * x[c]).sum()).collect()
+        (0..a.rows())
+            .map(|r| (0..a.cols()).map(|c| af[r * a.cols() + c] * x[c]).sum())
+            .collect()
     }
 
     #[test]
@@ -99,6 +126,9 @@ mod tests {
         }
         let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
         assert!(norm(&out) < norm(&x));
-        assert!((out[2] - 1.0).abs() > 0.1, "LS should not recover the sparse x here: {out:?}");
+        assert!(
+            (out[2] - 1.0).abs() > 0.1,
+            "LS should not recover the sparse x here: {out:?}"
+        );
     }
 }

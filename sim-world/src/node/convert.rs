@@ -3,7 +3,9 @@
 //! the end-to-end equality test checks bit for bit.
 
 use anyhow::{Context, Result, bail};
-use fuzzylight_proto::{Detection, Header, LaneGeometry, LaneIndex, PhaseIndex, SensorLayout, SignalStatus};
+use fuzzylight_proto::{
+    Detection, Header, LaneGeometry, LaneIndex, PhaseIndex, SensorLayout, SignalStatus,
+};
 
 use crate::{IntersectionLayout, IntersectionObservation, LaneInfo, World};
 
@@ -12,7 +14,11 @@ pub fn sensor_layout(layout: &IntersectionLayout) -> Result<SensorLayout> {
     let lanes = |infos: &[LaneInfo]| {
         infos
             .iter()
-            .map(|l| LaneGeometry { lane_id: l.lane_id.clone(), length: l.length, road_length: l.road_length })
+            .map(|l| LaneGeometry {
+                lane_id: l.lane_id.clone(),
+                length: l.length,
+                road_length: l.road_length,
+            })
             .collect::<Vec<_>>()
     };
     let to_u8 = |v: usize| u8::try_from(v).context("lane index out of range");
@@ -52,7 +58,11 @@ pub fn detections_of(obs: &IntersectionObservation, out: &mut Vec<Detection>) {
     out.clear();
     for (index, lane) in obs.entering.iter().chain(&obs.exiting).enumerate() {
         for v in &lane.vehicles {
-            out.push(Detection { lane: LaneIndex(index as u8), to_stop_line: v.to_stop_line, speed: v.speed });
+            out.push(Detection {
+                lane: LaneIndex(index as u8),
+                to_stop_line: v.to_stop_line,
+                speed: v.speed,
+            });
         }
     }
 }

@@ -14,7 +14,10 @@ pub struct FixedPlan {
 impl FixedPlan {
     /// Greens of `green_steps` over the phases 1..num_phases.
     pub fn new(green_steps: u32, num_phases: usize) -> Self {
-        Self { green_steps: green_steps.max(1), greens: num_phases.saturating_sub(1).max(1) }
+        Self {
+            green_steps: green_steps.max(1),
+            greens: num_phases.saturating_sub(1).max(1),
+        }
     }
 
     /// The phase to request now, if the plan changes it.
@@ -32,7 +35,12 @@ mod tests {
     use super::*;
 
     fn state(current_green: usize, in_clearance: bool, elapsed_steps: u32) -> SignalState {
-        SignalState { current_green, in_clearance, requested: current_green, elapsed_steps }
+        SignalState {
+            current_green,
+            in_clearance,
+            requested: current_green,
+            elapsed_steps,
+        }
     }
 
     #[test]
@@ -41,6 +49,10 @@ mod tests {
         assert_eq!(plan.decide(&state(1, false, 14)), None);
         assert_eq!(plan.decide(&state(1, false, 15)), Some(2));
         assert_eq!(plan.decide(&state(4, false, 20)), Some(1));
-        assert_eq!(plan.decide(&state(2, true, 30)), None, "never during a clearance");
+        assert_eq!(
+            plan.decide(&state(2, true, 30)),
+            None,
+            "never during a clearance"
+        );
     }
 }

@@ -43,10 +43,20 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
             }
         }
         drain_late_answers(server, &mut next_due, s);
-        let due: Vec<usize> = (0..n).filter(|&i| !server.signals[i].local_plan && next_due[i] <= s).collect();
+        let due: Vec<usize> = (0..n)
+            .filter(|&i| !server.signals[i].local_plan && next_due[i] <= s)
+            .collect();
         if !due.is_empty() {
-            let answers =
-                collect_answers(server, &due, &mut caches, &mut pokes, deadline, retransmit, shutdown).await?;
+            let answers = collect_answers(
+                server,
+                &due,
+                &mut caches,
+                &mut pokes,
+                deadline,
+                retransmit,
+                shutdown,
+            )
+            .await?;
             let Some(answers) = answers else {
                 return Ok(());
             };
@@ -62,7 +72,11 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
                             // Its sensor came or went while it decided: ask again at once.
                             next_due[i] = s + 1;
                         }
-                        server.note_controller(i, a.fallback, (a.fallbacks, a.fallback_decisions, a.rejected));
+                        server.note_controller(
+                            i,
+                            a.fallback,
+                            (a.fallbacks, a.fallback_decisions, a.rejected),
+                        );
                     }
                     None if server.signals[i].local_plan => {}
                     None => {
@@ -133,7 +147,10 @@ fn drain_late_answers(server: &mut Server, next_due: &mut [u64], s: u64) {
         match lockstep::decode(&bytes) {
             Ok(Coordination::Ack(a)) => {
                 let i = a.intersection.index();
-                if i < next_due.len() && server.signals[i].local_plan && server.controller_present(i) {
+                if i < next_due.len()
+                    && server.signals[i].local_plan
+                    && server.controller_present(i)
+                {
                     server.set_local_plan(i, false, "controller answers again");
                     next_due[i] = s;
                 }
@@ -184,7 +201,9 @@ async fn collect_answers(
                             server.answer_ms.push(sent.elapsed().as_secs_f64() * 1e3);
                         }
                     }
-                    Ok(Coordination::Ack(a)) => debug!(step = a.step, now = s, "stale answer ignored"),
+                    Ok(Coordination::Ack(a)) => {
+                        debug!(step = a.step, now = s, "stale answer ignored")
+                    }
                     Ok(_) => {}
                     Err(e) => server.undecodable("answer", &e),
                 }

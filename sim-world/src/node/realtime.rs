@@ -62,15 +62,23 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
         }
         while let Ok(Some(sample)) = server.acks.try_recv() {
             match fuzzylight_proto::lockstep::decode(&sample.payload().to_bytes()) {
-                Ok(fuzzylight_proto::lockstep::Coordination::Ack(a)) if a.intersection.index() < n => {
-                    server.note_controller(a.intersection.index(), a.fallback, (a.fallbacks, a.fallback_decisions, a.rejected));
+                Ok(fuzzylight_proto::lockstep::Coordination::Ack(a))
+                    if a.intersection.index() < n =>
+                {
+                    server.note_controller(
+                        a.intersection.index(),
+                        a.fallback,
+                        (a.fallbacks, a.fallback_decisions, a.rejected),
+                    );
                 }
                 Ok(_) => {}
                 Err(e) => server.undecodable("answer", &e),
             }
         }
         for i in 0..n {
-            let silent = server.signals[i].last_command.is_none_or(|t| now - t > cfg.controller_silence_s);
+            let silent = server.signals[i]
+                .last_command
+                .is_none_or(|t| now - t > cfg.controller_silence_s);
             if !server.signals[i].local_plan && silent {
                 server.set_local_plan(i, true, "controller silent");
             }
@@ -79,7 +87,12 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
             for i in 0..n {
                 server.send_inputs(i, &mut caches[i]).await?;
             }
-            server.tick(TimeMode::RealTime, (0..n).map(|i| IntersectionId(i as u32)).collect()).await?;
+            server
+                .tick(
+                    TimeMode::RealTime,
+                    (0..n).map(|i| IntersectionId(i as u32)).collect(),
+                )
+                .await?;
         }
         for i in 0..n {
             if server.signals[i].local_plan {

@@ -5,9 +5,13 @@ use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use fuzzylight_proto::lockstep::{self, Coordination, EpisodeEnd, LayoutReply, TimeMode, WorldTick};
+use fuzzylight_proto::lockstep::{
+    self, Coordination, EpisodeEnd, LayoutReply, TimeMode, WorldTick,
+};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
-use fuzzylight_proto::{Detections, Header, IntersectionId, Message, PhaseRequest, Seconds, SensorLayout};
+use fuzzylight_proto::{
+    Detections, Header, IntersectionId, Message, PhaseRequest, Seconds, SensorLayout,
+};
 use fuzzylight_runtime::RateLimited;
 use fuzzylight_runtime::detector::DetectorFeed;
 use fuzzylight_runtime::presence::{Member, Presence, announce};
@@ -181,14 +185,14 @@ pub struct Server {
     /// Controller answers (lockstep).
     pub acks: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
     /// Phase requests (real time).
-    pub commands: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    pub commands:
+        zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
     /// Who is present.
     pub presence: Presence,
     /// Bad input from the network, for rate-limited warnings.
     pub bad_input: RateLimited,
     /// Lockstep answer latencies, ms.
     pub answer_ms: Vec<f64>,
-    session: zenoh::Session,
     feeds: Vec<Option<DetectorFeed>>,
     status_pubs: Vec<zenoh::pubsub::Publisher<'static>>,
     detection_pubs: Vec<Option<zenoh::pubsub::Publisher<'static>>>,
@@ -203,7 +207,11 @@ pub struct Server {
 
 impl Server {
     /// Declares everything and announces the world.
-    pub async fn start(session: zenoh::Session, config: WorldNodeConfig, world: World) -> Result<Self> {
+    pub async fn start(
+        session: zenoh::Session,
+        config: WorldNodeConfig,
+        world: World,
+    ) -> Result<Self> {
         let topics = Topics::new(&config.scope)?;
         let layouts = world
             .signals()
@@ -221,7 +229,10 @@ impl Server {
         for i in 0..n {
             let id = IntersectionId(i as u32);
             feeds.push(if config.feed.iceoryx2 {
-                Some(DetectorFeed::open(&topics.detector_service(id)).with_context(|| format!("detector feed of {id}"))?)
+                Some(
+                    DetectorFeed::open(&topics.detector_service(id))
+                        .with_context(|| format!("detector feed of {id}"))?,
+                )
             } else {
                 None
             });
@@ -253,7 +264,10 @@ impl Server {
             .express(true)
             .await
             .map_err(anyhow::Error::from_boxed)?;
-        let acks = session.declare_subscriber(topics.world_ack()).await.map_err(anyhow::Error::from_boxed)?;
+        let acks = session
+            .declare_subscriber(topics.world_ack())
+            .await
+            .map_err(anyhow::Error::from_boxed)?;
         let commands = session
             .declare_subscriber(topics.every_intersection(Stream::Command))
             .await
@@ -287,15 +301,22 @@ impl Server {
                 .await
                 .map_err(anyhow::Error::from_boxed)?
         };
-        let presence = Presence::follow(&session, &topics).await.map_err(anyhow::Error::from_boxed)?;
-        let token = announce(&session, &topics, Role::World, 0).await.map_err(anyhow::Error::from_boxed)?;
+        let presence = Presence::follow(&session, &topics)
+            .await
+            .map_err(anyhow::Error::from_boxed)?;
+        let token = announce(&session, &topics, Role::World, 0)
+            .await
+            .map_err(anyhow::Error::from_boxed)?;
         let presence_rx = presence.subscribe();
         let signals = layouts
             .iter()
             .enumerate()
             .map(|(i, _)| SignalSide {
                 local_plan: false,
-                plan: FixedPlan::new(config.signal.fixed_plan_green_steps, world.signals()[i].num_phases),
+                plan: FixedPlan::new(
+                    config.signal.fixed_plan_green_steps,
+                    world.signals()[i].num_phases,
+                ),
                 misses: 0,
                 controller_fallback: None,
                 reported: (0, 0, 0),
@@ -303,7 +324,10 @@ impl Server {
             })
             .collect();
         let scenario = match &config.flow {
-            Some(f) => f.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+            Some(f) => f
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default(),
             None => "city1-default".into(),
         };
         let report = WorldReport {
@@ -338,7 +362,10 @@ impl Server {
             answer_p99_ms: 0.0,
         };
         info!(scope = %topics.scope(), intersections = n, mode = %report.mode, "world node up");
-        emit(&WorldEvent::Serving { scope: topics.scope().to_owned(), intersections: n as u32 });
+        emit(&WorldEvent::Serving {
+            scope: topics.scope().to_owned(),
+            intersections: n as u32,
+        });
         Ok(Self {
             config,
             world,
@@ -351,7 +378,6 @@ impl Server {
             presence,
             bad_input: RateLimited::default(),
             answer_ms: Vec::new(),
-            session,
             feeds,
             status_pubs,
             detection_pubs,
@@ -409,8 +435,15 @@ impl Server {
         }
         self.seen = self.presence.members();
         self.presence_rx.mark_unchanged();
-        emit(&WorldEvent::Started { intersections: n, steps: self.config.steps });
-        info!(intersections = n, steps = self.config.steps, "every node present: starting");
+        emit(&WorldEvent::Started {
+            intersections: n,
+            steps: self.config.steps,
+        });
+        info!(
+            intersections = n,
+            steps = self.config.steps,
+            "every node present: starting"
+        );
         self.started = Instant::now();
         Ok(())
     }
@@ -432,7 +465,12 @@ impl Server {
         let step = self.world.step_count();
         for &((role, id), present) in &out {
             info!(role = role.chunk(), id, present, step, "presence changed");
-            emit(&WorldEvent::Presence { role: role.chunk().into(), id, present, step });
+            emit(&WorldEvent::Presence {
+                role: role.chunk().into(),
+                id,
+                present,
+                step,
+            });
         }
         out
     }
@@ -443,7 +481,11 @@ impl Server {
     }
 
     /// Writes intersection `i`'s detections and status for the current step (seq = step).
-    pub async fn send_inputs(&mut self, i: usize, cache: &mut Option<(Detections, Message)>) -> Result<()> {
+    pub async fn send_inputs(
+        &mut self,
+        i: usize,
+        cache: &mut Option<(Detections, Message)>,
+    ) -> Result<()> {
         let step = self.world.step_count();
         if cache.as_ref().is_none_or(|(d, _)| d.header.seq != step) {
             let header = Header {
@@ -467,7 +509,12 @@ impl Server {
                 Ok(left_out) => {
                     self.report.truncated_detections += left_out as u64;
                     if let Some(n) = self.bad_input.hit() {
-                        warn!(intersection = i, left_out, occurrences = n, "detections frame full");
+                        warn!(
+                            intersection = i,
+                            left_out,
+                            occurrences = n,
+                            "detections frame full"
+                        );
                     }
                 }
                 Err(e) => warn!(intersection = i, "detector feed: {e}"),
@@ -475,16 +522,30 @@ impl Server {
         }
         if let Some(publisher) = &self.detection_pubs[i] {
             let bytes = fuzzylight_proto::encode(&Message::Detections(detections.clone()));
-            publisher.put(bytes).await.map_err(anyhow::Error::from_boxed)?;
+            publisher
+                .put(bytes)
+                .await
+                .map_err(anyhow::Error::from_boxed)?;
         }
-        self.status_pubs[i].put(fuzzylight_proto::encode(status)).await.map_err(anyhow::Error::from_boxed)?;
+        self.status_pubs[i]
+            .put(fuzzylight_proto::encode(status))
+            .await
+            .map_err(anyhow::Error::from_boxed)?;
         Ok(())
     }
 
     /// Publishes a tick.
     pub async fn tick(&self, mode: TimeMode, due: Vec<IntersectionId>) -> Result<()> {
-        let tick = WorldTick { step: self.world.step_count(), sim_time: Seconds(self.world.time()), mode, due };
-        self.tick_pub.put(lockstep::encode(&Coordination::Tick(tick))).await.map_err(anyhow::Error::from_boxed)
+        let tick = WorldTick {
+            step: self.world.step_count(),
+            sim_time: Seconds(self.world.time()),
+            mode,
+            due,
+        };
+        self.tick_pub
+            .put(lockstep::encode(&Coordination::Tick(tick)))
+            .await
+            .map_err(anyhow::Error::from_boxed)
     }
 
     /// Applies a controller's request to signal `i`; a bad one is refused and counted.
@@ -508,7 +569,11 @@ impl Server {
     fn refuse(&mut self, i: usize, why: &str) {
         self.report.rejected_requests += 1;
         if let Some(n) = self.bad_input.hit() {
-            warn!(intersection = i, occurrences = n, "phase request refused: {why}");
+            warn!(
+                intersection = i,
+                occurrences = n,
+                "phase request refused: {why}"
+            );
         }
     }
 
@@ -531,11 +596,22 @@ impl Server {
         let step = self.world.step_count();
         if local {
             self.report.signal_fallbacks += 1;
-            warn!(intersection = i, step, reason, "signal runs its own fixed plan");
+            warn!(
+                intersection = i,
+                step, reason, "signal runs its own fixed plan"
+            );
         } else {
-            info!(intersection = i, step, reason, "signal back under its controller");
+            info!(
+                intersection = i,
+                step, reason, "signal back under its controller"
+            );
         }
-        emit(&WorldEvent::SignalPlan { intersection: i as u32, step, local, reason: reason.into() });
+        emit(&WorldEvent::SignalPlan {
+            intersection: i as u32,
+            step,
+            local,
+            reason: reason.into(),
+        });
     }
 
     /// Runs the signal's own fixed plan for `i` at this step.
@@ -562,11 +638,21 @@ impl Server {
             side.controller_fallback = Some(fallback);
             if !(first && !fallback) {
                 if fallback {
-                    warn!(intersection = i, step, "controller decides by its fixed plan");
+                    warn!(
+                        intersection = i,
+                        step, "controller decides by its fixed plan"
+                    );
                 } else {
-                    info!(intersection = i, step, "controller back to adaptive control");
+                    info!(
+                        intersection = i,
+                        step, "controller back to adaptive control"
+                    );
                 }
-                emit(&WorldEvent::ControllerMode { intersection: i as u32, step, fallback });
+                emit(&WorldEvent::ControllerMode {
+                    intersection: i as u32,
+                    step,
+                    fallback,
+                });
             }
         }
     }
@@ -576,7 +662,10 @@ impl Server {
         let step = self.world.step_count();
         let every = (self.config.steps / 100).max(1);
         if step % every == 0 || step == self.config.steps {
-            emit(&WorldEvent::Progress { step, steps: self.config.steps });
+            emit(&WorldEvent::Progress {
+                step,
+                steps: self.config.steps,
+            });
         }
     }
 
@@ -600,14 +689,26 @@ impl Server {
         r.controller_rejected = self.signals.iter().map(|s| s.reported.2).sum();
         let mut ms = std::mem::take(&mut self.answer_ms);
         ms.sort_by(f64::total_cmp);
-        let pct = |q: f64| if ms.is_empty() { 0.0 } else { ms[((ms.len() - 1) as f64 * q).round() as usize] };
+        let pct = |q: f64| {
+            if ms.is_empty() {
+                0.0
+            } else {
+                ms[((ms.len() - 1) as f64 * q).round() as usize]
+            }
+        };
         r.answer_p50_ms = pct(0.5);
         r.answer_p99_ms = pct(0.99);
-        let end = EpisodeEnd { steps: self.world.step_count(), sim_time: Seconds(self.world.time()) };
-        if let Err(e) = self.tick_pub.put(lockstep::encode(&Coordination::End(end))).await {
+        let end = EpisodeEnd {
+            steps: self.world.step_count(),
+            sim_time: Seconds(self.world.time()),
+        };
+        if let Err(e) = self
+            .tick_pub
+            .put(lockstep::encode(&Coordination::End(end)))
+            .await
+        {
             warn!("could not announce the end: {e}");
         }
-        let _ = &self.session;
         info!(
             steps = r.sim_steps,
             log_att = r.log_att,

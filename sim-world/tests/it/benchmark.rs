@@ -63,32 +63,137 @@ fn jinan1() -> Option<World> {
     Some(World::from_files(&r, &f, WorldOptions::default()).unwrap())
 }
 
-#[test]
-fn fixed_time_reproduces_reference_jinan1() {
-    let Some(mut w) = jinan1() else { return };
-    let m = run(&mut w, fixed_time);
-    eprintln!("FixedTime JiNan1: {m:?}");
-    assert!((m.log_att - 429.31).abs() < 0.01, "log-ATT {}", m.log_att);
-    assert!(
-        (m.engine_att - 499.90).abs() < 0.01,
-        "engine ATT {}",
-        m.engine_att
-    );
-    assert_eq!(m.clearance_violations, 0);
+fn efficient_mp(world: &World, i: usize, obs: &IntersectionObservation) -> usize {
+    let l = &world.signals()[i];
+    let pressure = |j: usize| {
+        let down: u32 = l.downstream[j]
+            .iter()
+            .map(|&k| obs.exiting[k].waiting)
+            .sum();
+        f64::from(obs.entering[j].waiting) - f64::from(down) / 3.0
+    };
+    let mut best = (1, f64::NEG_INFINITY);
+    for p in 1..=4 {
+        let score: f64 = l.phase_lanes[p].iter().map(|&j| pressure(j)).sum();
+        if score > best.1 {
+            best = (p, score);
+        }
+    }
+    best.0
 }
 
+fn efficient_scores(world: &World, i: usize, obs: &IntersectionObservation) -> [f64; 5] {
+    let l = &world.signals()[i];
+    let pressure = |j: usize| {
+        let down: u32 = l.downstream[j]
+            .iter()
+            .map(|&k| obs.exiting[k].waiting)
+            .sum();
+        f64::from(obs.entering[j].waiting) - f64::from(down) / 3.0
+    };
+    let mut p = [0.0; 5];
+    for (k, score) in p.iter_mut().enumerate().skip(1) {
+        *score = l.phase_lanes[k].iter().map(|&j| pressure(j)).sum();
+    }
+    p
+}
+
+/// Advanced-MP (W = 1): keep the current phase while its effective running vehicles
+/// (within 167 m of the untrimmed road end, not stopped) are at least the best pressure.
+fn advanced_mp(world: &World, i: usize, obs: &IntersectionObservation) -> usize {
+    let l = &world.signals()[i];
+    let p = efficient_scores(world, i, obs);
+    let mut best = (1, f64::NEG_INFINITY);
+    for (k, &score) in p.iter().enumerate().skip(1) {
+        if score > best.1 {
+            best = (k, score);
+        }
+    }
+    if world.step_count() == 0 {
+        return best.0;
+    }
+    let running = |j: usize| {
+        let range = l.entering[j].road_length - 167.0;
+        let v = &obs.entering[j].vehicles;
+        let near = v.iter().filter(|x| x.distance >= range).count();
+        let stopped = v
+            .iter()
+            .filter(|x| x.distance >= range && x.speed <= 0.1)
+            .count();
+        (near - stopped) as f64
+    };
+    let cur = world.signal_state(i).current_green;
+    let d: f64 = l.phase_lanes[cur].iter().map(|&j| running(j)).sum();
+    if d >= best.1 { cur } else { best.0 }
+}
+
+/// (city, flow file, log/engine ATT of FixedTime, MaxPressure, Efficient-MP, Advanced-MP).
+const REFERENCE: [(&str, &str, [f64; 8]); 4] = [
+    (
+        "jinan",
+        "anon_3_4_jinan_real.json",
+        [
+            429.31, 499.90, 276.15, 321.13, 270.29, 315.60, 256.59, 302.35,
+        ],
+    ),
+    (
+        "jinan",
+        "anon_3_4_jinan_real_2000.json",
+        [
+            370.32, 412.64, 246.86, 293.52, 240.67, 287.84, 242.71, 289.13,
+        ],
+    ),
+    (
+        "jinan",
+        "anon_3_4_jinan_real_2500.json",
+        [
+            385.14, 445.70, 244.20, 290.81, 239.75, 286.70, 238.84, 284.52,
+        ],
+    ),
+    (
+        "hangzhou",
+        "anon_4_4_hangzhou_real.json",
+        [
+            497.98, 567.49, 289.98, 334.22, 286.36, 331.30, 284.70, 328.90,
+        ],
+    ),
+];
+
 #[test]
-fn max_pressure_reproduces_reference_jinan1() {
-    let Some(mut w) = jinan1() else { return };
-    let m = run(&mut w, max_pressure);
-    eprintln!("MaxPressure JiNan1: {m:?}");
-    assert!((m.log_att - 276.15).abs() < 0.01, "log-ATT {}", m.log_att);
-    assert!(
-        (m.engine_att - 321.13).abs() < 0.01,
-        "engine ATT {}",
-        m.engine_att
-    );
-    assert_eq!(m.clearance_violations, 0);
+fn baselines_reproduce_reference_on_every_dataset() {
+    type Rule = fn(&World, usize, &IntersectionObservation) -> usize;
+    let rules: [(&str, Rule); 4] = [
+        ("FixedTime", fixed_time),
+        ("MaxPressure", max_pressure),
+        ("Efficient-MP", efficient_mp),
+        ("Advanced-MP", advanced_mp),
+    ];
+    let mut bad = Vec::new();
+    for (city, flow, want) in REFERENCE {
+        let files = if city == "jinan" {
+            common::jinan(flow)
+        } else {
+            common::hangzhou(flow)
+        };
+        let Some((r, f)) = files else { return };
+        for (k, (name, rule)) in rules.iter().enumerate() {
+            let mut w = World::from_files(&r, &f, WorldOptions::default()).unwrap();
+            let m = run(&mut w, rule);
+            let (log, eng) = (want[2 * k], want[2 * k + 1]);
+            let ok = (m.log_att - log).abs() < 0.01 && (m.engine_att - eng).abs() < 0.01;
+            eprintln!(
+                "{name} {flow}: log {:.3} / engine {:.3}, reference {log} / {eng} {}",
+                m.log_att,
+                m.engine_att,
+                if ok { "ok" } else { "DIFFERS" }
+            );
+            assert_eq!(m.clearance_violations, 0);
+            if !ok {
+                bad.push(format!("{name} {flow}"));
+            }
+        }
+    }
+    assert!(bad.is_empty(), "differs from the reference: {bad:?}");
 }
 
 #[test]

@@ -1,0 +1,325 @@
+//! The FuzzyLight strategy of one intersection (METHOD.md): recover X from the newest
+//! measurement, pick the phase by the fuzzy rule, give it a green from the DDPG actor, and store
+//! the transition when the green expires. Also the paper's ablations as variants.
+//!
+//! FuzzyLight is event-driven: it decides again when its green expires, not on the baselines'
+//! 15 s grid (except the `phase` ablation). A change of phase costs the clearance first; the
+//! signal runs it, this module only accounts for it when it schedules the next decision.
+
+use fuzzylight_proto::{Measurement, PhaseIndex, SensingMatrix, SensorLayout, SignalStatus};
+use serde::{Deserialize, Serialize};
+
+use crate::duration::{self, Agent, OuNoise, SegmentState, Transition};
+use crate::phase_rule::{choose_phase, queue_per_lane, segment_state};
+use crate::recovery::{Method, Recovery, RecoveryConfig, RecoveryError};
+
+/// Which FuzzyLight variant runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Variant {
+    /// The method: CS recovery, fuzzy phase rule, DDPG duration.
+    Full,
+    /// Phases in fixed order 1→2→3→4, DDPG duration.
+    Cycle,
+    /// The fuzzy phase rule on the baselines' 15 s decision protocol (no duration learning).
+    Phase,
+    /// Decisions on the least-squares estimate of X, without sparsity or defuzzification.
+    Raw,
+    /// The full method with the attention replaced by the mean of the two lane vectors (the
+    /// agent's `no_attention`; the strategy itself runs as `Full`).
+    NoAttention,
+}
+
+impl Variant {
+    /// The controller names of `fuzzylight bench --controller`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Full => "fuzzylight",
+            Self::Cycle => "fuzzylight-cycle",
+            Self::Phase => "fuzzylight-phase",
+            Self::Raw => "fuzzylight-raw",
+            Self::NoAttention => "fuzzylight-no-attention",
+        }
+    }
+
+    /// All variants.
+    pub const ALL: [Variant; 5] = [
+        Self::Full,
+        Self::Cycle,
+        Self::Phase,
+        Self::Raw,
+        Self::NoAttention,
+    ];
+
+    /// Parses a controller name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|v| v.name() == name)
+    }
+
+    /// True when the variant learns green durations.
+    pub fn learns(self) -> bool {
+        !matches!(self, Self::Phase)
+    }
+}
+
+/// Configuration of the strategy (the agent has its own, [`duration::DdpgConfig`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FuzzyConfig {
+    /// Recovery (decoder, assumed noise). The `raw` variant forces least squares.
+    pub recovery: RecoveryConfig,
+    /// Clearance steps the signal runs before a new green (the benchmarks' 5).
+    pub clearance_steps: u64,
+    /// Decision grid of the `phase` variant (15 steps).
+    pub decision_steps: u64,
+    /// Segments per lane in the duration state (4).
+    pub segments: usize,
+}
+
+impl Default for FuzzyConfig {
+    fn default() -> Self {
+        Self {
+            recovery: RecoveryConfig::default(),
+            clearance_steps: 5,
+            decision_steps: 15,
+            segments: 4,
+        }
+    }
+}
+
+/// What the caller lends a decision: the (possibly shared) agent, and whether this episode
+/// explores and collects transitions.
+pub struct DurationContext<'a> {
+    /// The actor/critic pair.
+    pub agent: &'a mut Agent,
+    /// Exploration noise of this intersection, when exploring.
+    pub explore: Option<&'a mut OuNoise>,
+    /// Store transitions in the agent's replay buffer.
+    pub learn: bool,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    s: SegmentState,
+    phase: usize,
+    a: f32,
+}
+
+/// Counters of the strategy.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FuzzyStats {
+    /// Decisions taken on a recovered X.
+    pub recovered: u64,
+    /// Decisions taken without usable data (no measurement yet, or recovery failed).
+    pub without_data: u64,
+    /// Transitions stored.
+    pub transitions: u64,
+    /// Recoveries that failed (counted, never fatal).
+    pub recovery_errors: u64,
+}
+
+/// One intersection's FuzzyLight strategy.
+pub struct FuzzyLight {
+    variant: Variant,
+    config: FuzzyConfig,
+    phase_lanes: Vec<[u8; 2]>,
+    recovery: Option<Recovery>,
+    next_decision: u64,
+    pending: Option<Pending>,
+    stats: FuzzyStats,
+}
+
+/// One decision.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FuzzyDecision {
+    /// The green phase requested.
+    pub phase: PhaseIndex,
+    /// The green wanted after any clearance, seconds (`None` for the `phase` variant).
+    pub green: Option<f32>,
+    /// The step at which the next decision is due.
+    pub next_decision: u64,
+}
+
+impl FuzzyLight {
+    /// A strategy for an intersection with this layout.
+    pub fn new(variant: Variant, mut config: FuzzyConfig, layout: &SensorLayout) -> Self {
+        if variant == Variant::Raw {
+            config.recovery.method = Method::LeastSquares;
+        }
+        Self {
+            variant,
+            config,
+            phase_lanes: layout.phase_lanes.clone(),
+            recovery: None,
+            next_decision: 0,
+            pending: None,
+            stats: FuzzyStats::default(),
+        }
+    }
+
+    /// The variant.
+    pub fn variant(&self) -> Variant {
+        self.variant
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> FuzzyStats {
+        self.stats
+    }
+
+    /// A new sensing matrix (a new epoch): rebuild the decoder.
+    pub fn set_matrix(
+        &mut self,
+        id: fuzzylight_proto::IntersectionId,
+        a: &SensingMatrix,
+    ) -> Result<(), RecoveryError> {
+        self.recovery = Some(Recovery::new(id, a, &self.config.recovery)?);
+        Ok(())
+    }
+
+    /// True when a decision is due at `step`.
+    pub fn due(&self, step: u64) -> bool {
+        match self.variant {
+            Variant::Phase => step % self.config.decision_steps.max(1) == 0,
+            _ => step >= self.next_decision,
+        }
+    }
+
+    /// Decides from the newest measurement (if any). Without usable data the phase is kept
+    /// (the signal's current green) with the minimum green, and no transition is stored.
+    pub fn decide(
+        &mut self,
+        step: u64,
+        measurement: Option<&Measurement>,
+        signal: &SignalStatus,
+        ctx: Option<DurationContext<'_>>,
+    ) -> FuzzyDecision {
+        let observed = measurement.and_then(|m| self.observe(m));
+        let Some((wv, state, queue)) = observed else {
+            self.stats.without_data += 1;
+            let green = ctx.as_ref().map(|c| c.agent.config().low);
+            return self.schedule(step, signal.current_green, signal, green);
+        };
+        self.stats.recovered += 1;
+        let phase = match self.variant {
+            Variant::Cycle => {
+                let n = self.phase_lanes.len() as u8;
+                PhaseIndex(signal.current_green.0 % n + 1)
+            }
+            _ => argmax(&wv),
+        };
+        if self.variant == Variant::Phase {
+            return self.schedule(step, phase, signal, None);
+        }
+        let Some(ctx) = ctx else {
+            return self.schedule(step, phase, signal, None);
+        };
+        let phase_index = usize::from(phase.0 - 1);
+        if let Some(p) = self.pending.take() {
+            if ctx.learn {
+                ctx.agent.store(Transition {
+                    s: p.s,
+                    phase: p.phase,
+                    a: p.a,
+                    r: -queue,
+                    s_next: state,
+                    phase_next: phase_index,
+                });
+                self.stats.transitions += 1;
+            }
+        }
+        let (a, green) = ctx.agent.act(&state, phase_index, ctx.explore);
+        self.pending = Some(Pending {
+            s: state,
+            phase: phase_index,
+            a,
+        });
+        self.schedule(step, phase, signal, Some(green))
+    }
+
+    /// Forgets the pending transition (at the end of an episode: its green has no successor).
+    pub fn end_episode(&mut self) {
+        self.pending = None;
+        self.next_decision = 0;
+    }
+
+    fn schedule(
+        &mut self,
+        step: u64,
+        phase: PhaseIndex,
+        signal: &SignalStatus,
+        green: Option<f32>,
+    ) -> FuzzyDecision {
+        let changes = if signal.in_clearance {
+            signal.requested != phase
+        } else {
+            signal.current_green != phase
+        };
+        let green_steps = green.map_or(self.config.decision_steps, |g| (g.round() as u64).max(1));
+        let clearance = if changes {
+            self.config.clearance_steps
+        } else {
+            0
+        };
+        self.next_decision = step + clearance + green_steps;
+        FuzzyDecision {
+            phase,
+            green,
+            next_decision: self.next_decision,
+        }
+    }
+
+    /// Recovers X: the phase scores, the duration state and the total queue (for the reward).
+    fn observe(&mut self, m: &Measurement) -> Option<(Vec<f64>, SegmentState, f32)> {
+        let recovery = self.recovery.as_mut()?;
+        let recovered = match recovery.recover(m) {
+            Ok(r) => r,
+            Err(_) => {
+                self.stats.recovery_errors += 1;
+                return None;
+            }
+        };
+        if self.variant == Variant::Raw {
+            // No sparsity prior, no defuzzification: the raw estimate decides.
+            let x = &recovered.x_hat;
+            let lane_sum = |l: usize| (0..x.cells()).filter_map(|j| x.get(l, j)).sum::<f64>();
+            let wv = self
+                .phase_lanes
+                .iter()
+                .map(|&[a, b]| lane_sum(a.into()) + lane_sum(b.into()))
+                .collect();
+            let per = x.cells() / self.config.segments.max(1);
+            let mut state = [[0f32; duration::NUM_SEGMENTS]; duration::NUM_LANES];
+            for (l, row) in state.iter_mut().enumerate().take(x.lanes()) {
+                for (k, v) in row.iter_mut().enumerate() {
+                    *v = (k * per..(k + 1) * per)
+                        .filter_map(|j| x.get(l, j))
+                        .sum::<f64>() as f32;
+                }
+            }
+            let queue = (0..x.lanes()).map(lane_sum).sum::<f64>() as f32;
+            return Some((wv, state, queue));
+        }
+        let x = &recovered.x_defuzi;
+        let decision = choose_phase(x, &self.phase_lanes).ok()?;
+        let seg = segment_state(x, self.config.segments).ok()?;
+        let state = duration::network_state(&seg).ok()?;
+        let queue = queue_per_lane(x).iter().map(|&q| q as f32).sum();
+        Some((
+            decision.wv.iter().map(|&w| f64::from(w)).collect(),
+            state,
+            queue,
+        ))
+    }
+}
+
+/// The phase (1-based) with the largest score, the lower phase on ties.
+fn argmax(scores: &[f64]) -> PhaseIndex {
+    let mut best = 0;
+    for (k, &s) in scores.iter().enumerate() {
+        if s > scores[best] {
+            best = k;
+        }
+    }
+    PhaseIndex(best as u8 + 1)
+}

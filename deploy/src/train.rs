@@ -1,0 +1,182 @@
+//! `fuzzylight train`: the paper's round protocol — an exploring episode that collects
+//! transitions, a training pass, an evaluation episode without exploration — with one agent
+//! shared by every intersection; writes the checkpoint, a per-round CSV and a PNG curve.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
+use fuzzylight_controller_node::fuzzylight::Variant;
+use fuzzylight_sim_world::WorldOptions;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use crate::experiment::{ControllerSpec, EpisodeConfig, EpisodeResult, Learning, run_episode_with};
+use crate::scenario_source::Scenario;
+
+/// A training run.
+#[derive(Debug, Clone)]
+pub struct TrainOptions {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// Rounds to train.
+    pub rounds: u32,
+    /// The variant trained (fuzzylight, fuzzylight-cycle, fuzzylight-no-attention, fuzzylight-raw).
+    pub variant: Variant,
+    /// The episode settings (noise, steps, sensors, recovery).
+    pub episode: EpisodeConfig,
+    /// Seed of the agent, the exploration and the world.
+    pub seed: u64,
+    /// Continue from this checkpoint instead of fresh weights.
+    pub resume: Option<PathBuf>,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+/// One round's numbers: a line of `rounds.csv`.
+#[derive(Debug, Clone, Serialize)]
+pub struct RoundRecord {
+    /// Round number, from 1 (continuing the checkpoint's count when resuming).
+    pub round: u64,
+    /// Log-ATT of the exploring episode.
+    pub train_att: f64,
+    /// Log-ATT of the evaluation episode.
+    pub eval_att: f64,
+    /// Engine ATT of the evaluation episode.
+    pub eval_engine_att: f64,
+    /// Mean green of the evaluation episode, s.
+    pub mean_duration: f64,
+    /// Mean critic loss of the training pass (NaN before the buffer holds a batch).
+    pub critic_loss: f32,
+    /// Mean actor loss of the training pass.
+    pub actor_loss: f32,
+    /// Transitions collected in the exploring episode.
+    pub transitions: u64,
+}
+
+/// Runs the protocol; returns the per-round records (also written to `out/rounds.csv`).
+pub fn train(opts: &TrainOptions) -> Result<Vec<RoundRecord>> {
+    let world_seed = u32::try_from(opts.seed & 0xffff_ffff).unwrap_or(0);
+    let (mut agent, first_round) = match &opts.resume {
+        Some(dir) => {
+            let (agent, meta) = Agent::load(dir)
+                .with_context(|| format!("loading checkpoint {}", dir.display()))?;
+            (agent, meta.rounds_trained + 1)
+        }
+        None => {
+            let config = DdpgConfig {
+                no_attention: opts.variant == Variant::NoAttention,
+                ..DdpgConfig::default()
+            };
+            (
+                Agent::new(config, opts.seed).context("creating the agent")?,
+                1,
+            )
+        }
+    };
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("creating {}", opts.out.display()))?;
+    let spec = ControllerSpec::FuzzyLight(opts.variant);
+    let name = opts.scenario.name();
+    let bar = if opts.progress {
+        ProgressBar::new(u64::from(opts.rounds))
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{bar:30}] round {pos}/{len} {msg} ({elapsed}, eta {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_prefix("train");
+    let csv_path = opts.out.join("rounds.csv");
+    let mut csv = std::fs::File::create(&csv_path)
+        .with_context(|| format!("creating {}", csv_path.display()))?;
+    writeln!(
+        csv,
+        "round,train_att,eval_att,eval_engine_att,mean_duration,critic_loss,actor_loss,transitions"
+    )?;
+    let mut records = Vec::new();
+    for k in 0..u64::from(opts.rounds) {
+        let round = first_round + k;
+        let episode = |agent: &mut Agent, explore: bool| -> Result<EpisodeResult> {
+            let mut world = opts.scenario.load(WorldOptions {
+                seed: world_seed,
+                ..WorldOptions::default()
+            })?;
+            let learning = Learning {
+                agent,
+                explore_seed: explore.then_some(opts.seed.wrapping_add(round)),
+                learn: explore,
+            };
+            run_episode_with(
+                &mut world,
+                &name,
+                world_seed,
+                &spec,
+                &opts.episode,
+                Some(learning),
+            )
+        };
+        let explored = episode(&mut agent, true)
+            .with_context(|| format!("round {round}: exploring episode"))?;
+        let stats = agent.train_pass();
+        let eval = episode(&mut agent, false)
+            .with_context(|| format!("round {round}: evaluation episode"))?;
+        let record = RoundRecord {
+            round,
+            train_att: explored.log_att,
+            eval_att: eval.log_att,
+            eval_engine_att: eval.engine_att,
+            mean_duration: eval.mean_green,
+            critic_loss: stats.critic_loss,
+            actor_loss: stats.actor_loss,
+            transitions: explored.transitions,
+        };
+        writeln!(
+            csv,
+            "{},{:.4},{:.4},{:.4},{:.3},{},{},{}",
+            record.round,
+            record.train_att,
+            record.eval_att,
+            record.eval_engine_att,
+            record.mean_duration,
+            record.critic_loss,
+            record.actor_loss,
+            record.transitions
+        )?;
+        csv.flush()?;
+        agent
+            .save(&opts.out, &name)
+            .with_context(|| format!("saving the checkpoint to {}", opts.out.display()))?;
+        bar.set_message(format!("eval ATT {:.2}", record.eval_att));
+        bar.inc(1);
+        records.push(record);
+    }
+    bar.finish();
+    let png = opts.out.join("training_curve.png");
+    crate::plot::training_curve(&records, &name, &png)
+        .with_context(|| format!("drawing {}", png.display()))?;
+    Ok(records)
+}
+
+/// Mean and standard deviation of the evaluation ATT over the last `n` rounds (the paper's
+/// summary).
+pub fn last_rounds_summary(records: &[RoundRecord], n: usize) -> (f64, f64) {
+    let tail: Vec<f64> = records.iter().rev().take(n).map(|r| r.eval_att).collect();
+    if tail.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let mean = tail.iter().sum::<f64>() / tail.len() as f64;
+    let var = tail.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / tail.len() as f64;
+    (mean, var.sqrt())
+}
+
+/// Whether `dir` holds a checkpoint.
+pub fn is_checkpoint(dir: &Path) -> bool {
+    dir.join("meta.json").is_file()
+}

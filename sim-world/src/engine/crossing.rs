@@ -1,0 +1,230 @@
+//! Intersections in the engine: cross notification (`threadNotifyCross`), right of way (`Cross::canPass` with the deadlock override) and the intersection speed limit (`getIntersectionRelatedSpeed`).
+
+use super::{EMPTY_SLOT, Engine, Slot};
+use crate::geometry::min2;
+use crate::roadnet::{CrossRef, RoadNet};
+use crate::vehicle::{NONE, Vehicle};
+
+impl Engine {
+    fn notify_one(&mut self, c: &CrossRef, vehicle: u32, dist: f64) {
+        let slots = &mut self.notify[c.cross as usize];
+        if slots[0].vehicle == NONE && slots[1].vehicle == NONE {
+            self.touched.push(c.cross);
+        }
+        slots[c.side as usize] = Slot { vehicle, dist };
+    }
+
+    /// `threadNotifyCross`.
+    pub(super) fn notify_cross(&mut self, net: &RoadNet) {
+        for k in 0..self.touched.len() {
+            self.notify[self.touched[k] as usize] = [EMPTY_SLOT; 2];
+        }
+        self.touched.clear();
+        let n_lanes = self.n_lanes;
+        for (k, link) in net.links.iter().enumerate() {
+            let crosses = &link.crosses;
+            if crosses.is_empty() {
+                continue;
+            }
+            let me = n_lanes + k as u32;
+            let len = self.drv_len[me as usize];
+            let mut r = crosses.len();
+            // (a) the end lane's last vehicle, if it came from this link
+            if let Some(&vid) = self.lists[link.end_lane as usize].last() {
+                let v = &self.vehicles[vid as usize];
+                if v.prev_drivable == me {
+                    let (x, vlen) = (v.x, v.p.len);
+                    let veh_distance = x - vlen;
+                    while r > 0 {
+                        let c = &crosses[r - 1];
+                        let cross_distance = len - c.dist;
+                        if cross_distance + veh_distance < 0.0 {
+                            self.notify_one(c, vid, -(x + cross_distance));
+                            r -= 1;
+                        } else {
+                            break;
+                        }
+                    }
+                }
+            }
+            // (b) vehicles on the link, front first
+            for idx in 0..self.lists[me as usize].len() {
+                let vid = self.lists[me as usize][idx];
+                let v = &self.vehicles[vid as usize];
+                let (x, vlen) = (v.x, v.p.len);
+                while r > 0 {
+                    let c = &crosses[r - 1];
+                    let cd = c.dist;
+                    if x > cd {
+                        if x - cd - vlen <= 0.0 {
+                            self.notify_one(c, vid, cd - x);
+                        } else {
+                            break;
+                        }
+                    } else {
+                        self.notify_one(c, vid, cd - x);
+                    }
+                    r -= 1;
+                }
+            }
+            // (c) the start lane's first vehicle, if it heads here on green
+            if r > 0
+                && self.link_green[k]
+                && let Some(&vid) = self.lists[link.start_lane as usize].first()
+            {
+                let v = &self.vehicles[vid as usize];
+                if self.next_drivable(v, 0) == me {
+                    let veh_distance = self.drv_len[link.start_lane as usize] - v.x;
+                    while r > 0 {
+                        let c = &crosses[r - 1];
+                        self.notify_one(c, vid, veh_distance + c.dist);
+                        r -= 1;
+                    }
+                }
+            }
+        }
+    }
+
+    /// `Lane::canEnter`.
+    #[inline]
+    fn can_enter(&self, lane: u32, a: &Vehicle) -> bool {
+        match self.lists[lane as usize].last() {
+            None => true,
+            Some(&t) => {
+                let t = &self.vehicles[t as usize];
+                t.x > t.p.len + a.p.len || t.v >= 2.0
+            }
+        }
+    }
+
+    /// `Cross::canPass` for vehicle `a` heading along `link`, at signed distance `sigma` from
+    /// the link's start.
+    fn can_pass(&self, net: &RoadNet, a: &Vehicle, link: u32, c: &CrossRef, sigma: f64) -> bool {
+        let i = c.side as usize;
+        let slot = self.notify[c.cross as usize][1 - i];
+        if slot.vehicle == NONE {
+            return true;
+        }
+        let other = net.crosses[c.cross as usize].links[1 - i];
+        let t1 = self.link_rank[link as usize];
+        let t2 = self.link_rank[other as usize];
+        let d1 = c.dist - sigma;
+        let d2 = slot.dist;
+        if !a.can_yield(d1) {
+            return true;
+        }
+        let f = &self.vehicles[slot.vehicle as usize];
+        let t = self.interval;
+        let mut y = 0i32;
+        if !f.can_yield(d2) {
+            y = 1;
+        }
+        if y == 0 {
+            if t1 > t2 {
+                y = -1;
+            } else if t1 < t2 {
+                if d2 > 0.0 {
+                    let fs = f.reach_steps(d2, self.link_turn[other as usize], t);
+                    let s = a.reach_steps(d1, self.link_turn[link as usize], t);
+                    if fs > s {
+                        y = -1;
+                    }
+                } else if d2 + f.p.len < 0.0 {
+                    y = -1;
+                }
+                if y == 0 {
+                    y = 1;
+                }
+            } else if d2 > 0.0 {
+                let fs = f.reach_steps(d2, self.link_turn[other as usize], t);
+                let s = a.reach_steps(d1, self.link_turn[link as usize], t);
+                y = if fs > s {
+                    -1
+                } else if fs < s {
+                    1
+                } else if a.enter_link_step == f.enter_link_step {
+                    if d1 == d2 {
+                        if a.priority > f.priority { -1 } else { 1 }
+                    } else if d1 < d2 {
+                        -1
+                    } else {
+                        1
+                    }
+                } else if a.enter_link_step < f.enter_link_step {
+                    -1
+                } else {
+                    1
+                };
+            } else {
+                y = if d2 + f.p.len < 0.0 { -1 } else { 1 };
+            }
+        }
+        if y == 1 {
+            // deadlock override: a cycle in the committed blockers lets A pass
+            let mut fast = slot.vehicle;
+            let mut slow = slot.vehicle;
+            while fast != NONE && self.vehicles[fast as usize].blocker != NONE {
+                slow = self.vehicles[slow as usize].blocker;
+                fast = self.vehicles[self.vehicles[fast as usize].blocker as usize].blocker;
+                if slow == fast {
+                    y = -1;
+                    break;
+                }
+            }
+        }
+        y == -1
+    }
+
+    /// `getIntersectionRelatedSpeed`.
+    pub(super) fn intersection_speed(
+        &self,
+        net: &RoadNet,
+        a: &Vehicle,
+        next: u32,
+        blocker: &mut u32,
+    ) -> f64 {
+        let t = self.interval;
+        let cur = a.drivable;
+        let mut v = a.p.max_speed;
+        let mut link = NONE;
+        if next != NONE && next >= self.n_lanes {
+            link = next - self.n_lanes;
+            if !self.link_green[link as usize] || !self.can_enter(self.link_end[link as usize], a) {
+                let r = self.drv_len[cur as usize] - a.x;
+                if a.min_brake_distance() > r {
+                    // cannot stop: runs the red
+                } else {
+                    return min2(v, a.stop_before_speed(r, t));
+                }
+            }
+            if self.link_turn[link as usize] {
+                v = min2(v, a.p.turn_speed);
+            }
+        }
+        if link == NONE && cur >= self.n_lanes {
+            link = cur - self.n_lanes;
+        }
+        if link == NONE {
+            return v;
+        }
+        let sigma = if cur < self.n_lanes {
+            -(self.drv_len[cur as usize] - a.x)
+        } else {
+            a.x
+        };
+        for c in &net.links[link as usize].crosses {
+            if c.dist < sigma {
+                continue;
+            }
+            if !self.can_pass(net, a, link, c, sigma) {
+                v = min2(
+                    v,
+                    a.stop_before_speed(c.dist - sigma - a.p.yield_distance, t),
+                );
+                *blocker = self.notify[c.cross as usize][1 - c.side as usize].vehicle;
+                break;
+            }
+        }
+        v
+    }
+}

@@ -1,0 +1,170 @@
+//! Vehicles entering the engine: flow generation with the RNG draws of CityFlow (`Flow::nextStep`), route planning with the random first lane (`planRoute`) and insertion from the waiting buffers (`handleWaiting`).
+
+use super::Engine;
+use crate::roadnet::RoadNet;
+use crate::route;
+use crate::vehicle::{Action, NONE, NOT_ON_LINK, Status, Vehicle};
+
+impl Engine {
+    pub(super) fn generate(&mut self) {
+        let t = self.interval;
+        while self.next_start < self.by_start.len() {
+            let f = self.by_start[self.next_start];
+            if self.flow_clock >= f64::from(self.flows[f as usize].start_time) {
+                self.active.push(f);
+                self.next_start += 1;
+            } else {
+                break;
+            }
+        }
+        self.active.sort_unstable();
+        let clock = self.flow_clock;
+        let mut k = 0;
+        while k < self.active.len() {
+            let fi = self.active[k] as usize;
+            let f = &self.flows[fi];
+            if !f.valid || (f.end_time != -1 && clock > f64::from(f.end_time)) {
+                self.active.remove(k);
+                continue;
+            }
+            while self.flows[fi].now_time >= self.flows[fi].interval {
+                self.create_vehicle(fi);
+                let f = &mut self.flows[fi];
+                f.now_time -= f.interval;
+            }
+            self.flows[fi].now_time += t;
+            k += 1;
+        }
+        self.flow_clock += t;
+    }
+
+    fn create_vehicle(&mut self, fi: usize) {
+        let priority = loop {
+            let p = self.rng.next_u32() as i32;
+            if !self.priorities.contains(&p) {
+                break p;
+            }
+        };
+        let _thread = self.rng.next_u32();
+        self.priorities.insert(priority);
+        let f = &mut self.flows[fi];
+        let p = f.params;
+        let seq = f.count;
+        f.count += 1;
+        let vehicle = Vehicle {
+            flow: fi as u32,
+            seq,
+            serial: self.next_serial,
+            priority,
+            enter_time: self.step as f64 * self.interval,
+            p,
+            approach_dist: p.max_speed * p.max_speed / p.usual_neg_acc / 2.0
+                + p.max_speed * self.interval * 2.0,
+            path_off: 0,
+            path_len: 0,
+            path_complete: false,
+            pos: 0,
+            status: Status::Waiting,
+            x: 0.0,
+            v: 0.0,
+            drivable: NONE,
+            prev_drivable: NONE,
+            leader: NONE,
+            gap: 0.0,
+            blocker: NONE,
+            enter_link_step: NOT_ON_LINK,
+            act: Action {
+                speed: 0.0,
+                x: 0.0,
+                pos: 0,
+                end: false,
+                blocker: NONE,
+            },
+            log_seen: (u64::MAX, NONE),
+        };
+        self.next_serial += 1;
+        let vid = match self.free.pop() {
+            Some(slot) => {
+                self.vehicles[slot as usize] = vehicle;
+                slot
+            }
+            None => {
+                self.vehicles.push(vehicle);
+                (self.vehicles.len() - 1) as u32
+            }
+        };
+        let road = self.flows[fi].first_road;
+        self.plan.push((road, vid));
+    }
+
+    pub(super) fn release(&mut self, vid: u32) {
+        let v = &mut self.vehicles[vid as usize];
+        v.status = Status::Gone;
+        self.priorities.remove(&v.priority);
+        self.free.push(vid);
+    }
+
+    pub(super) fn plan_route(&mut self, net: &RoadNet) {
+        if self.plan.is_empty() {
+            return;
+        }
+        let mut plan = std::mem::take(&mut self.plan);
+        plan.sort_by_key(|&(road, _)| road);
+        for &(_, vid) in &plan {
+            let fi = self.vehicles[vid as usize].flow as usize;
+            let Some(route) = self.flows[fi].route.as_deref() else {
+                self.flows[fi].valid = false;
+                self.release(vid);
+                continue;
+            };
+            let n = route::first_lane_candidates(net, route).count() as u32;
+            let pick = self.rng.next_u32() % n;
+            let lane = route::first_lane_candidates(net, route)
+                .nth(pick as usize)
+                .unwrap_or(net.roads[route[0] as usize].first_lane);
+            let cached = self.flows[fi].paths.iter().find(|c| c.0 == lane).copied();
+            let (_, off, len, complete) = match cached {
+                Some(c) => c,
+                None => {
+                    let off = self.paths.len() as u32;
+                    let complete = route::drivable_path(net, route, lane, &mut self.paths);
+                    let c = (lane, off, self.paths.len() as u32 - off, complete);
+                    self.flows[fi].paths.push(c);
+                    c
+                }
+            };
+            let v = &mut self.vehicles[vid as usize];
+            v.path_off = off;
+            v.path_len = len;
+            v.path_complete = complete;
+            v.pos = 0;
+            v.drivable = lane;
+            v.status = Status::Waiting;
+            self.waiting[lane as usize].push_back(vid);
+            self.generated += 1;
+        }
+        plan.clear();
+        self.plan = plan;
+    }
+
+    pub(super) fn handle_waiting(&mut self, net: &RoadNet) {
+        for lane in 0..net.lanes.len() {
+            let Some(&vid) = self.waiting[lane].front() else {
+                continue;
+            };
+            let tail = self.lists[lane].last().copied().unwrap_or(NONE);
+            if tail != NONE {
+                let t = &self.vehicles[tail as usize];
+                if t.x <= t.p.len + self.vehicles[vid as usize].p.min_gap {
+                    continue;
+                }
+            }
+            self.waiting[lane].pop_front();
+            self.vehicles[vid as usize].status = Status::Running;
+            self.running += 1;
+            self.entered += 1;
+            self.lists[lane].push(vid);
+            self.update_leader(vid, tail);
+        }
+    }
+}
