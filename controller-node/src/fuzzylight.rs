@@ -180,7 +180,7 @@ impl FuzzyLight {
     /// True when a decision is due at `step`.
     pub fn due(&self, step: u64) -> bool {
         match self.variant {
-            Variant::Phase => step % self.config.decision_steps.max(1) == 0,
+            Variant::Phase => step.is_multiple_of(self.config.decision_steps.max(1)),
             _ => step >= self.next_decision,
         }
     }
@@ -215,18 +215,18 @@ impl FuzzyLight {
             return self.schedule(step, phase, signal, None);
         };
         let phase_index = usize::from(phase.0 - 1);
-        if let Some(p) = self.pending.take() {
-            if ctx.learn {
-                ctx.agent.store(Transition {
-                    s: p.s,
-                    phase: p.phase,
-                    a: p.a,
-                    r: -queue,
-                    s_next: state,
-                    phase_next: phase_index,
-                });
-                self.stats.transitions += 1;
-            }
+        if let Some(p) = self.pending.take()
+            && ctx.learn
+        {
+            ctx.agent.store(Transition {
+                s: p.s,
+                phase: p.phase,
+                a: p.a,
+                r: -queue,
+                s_next: state,
+                phase_next: phase_index,
+            });
+            self.stats.transitions += 1;
         }
         let (a, green) = ctx.agent.act(&state, phase_index, ctx.explore);
         self.pending = Some(Pending {

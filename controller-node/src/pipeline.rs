@@ -135,7 +135,7 @@ impl ControllerStats {
 enum Strategy {
     Baseline(Baseline),
     /// The strategy, and the agent of a controller that owns one (on a roadside unit).
-    FuzzyLight(FuzzyLight, Option<Box<Agent>>),
+    FuzzyLight(Box<FuzzyLight>, Option<Box<Agent>>),
 }
 
 /// One intersection's controller.
@@ -163,9 +163,10 @@ impl ControllerPipeline {
             StrategyConfig::Baseline(kind, cfg) => {
                 Strategy::Baseline(Baseline::new(*kind, cfg.clone(), &layout))
             }
-            StrategyConfig::FuzzyLight(variant, cfg) => {
-                Strategy::FuzzyLight(FuzzyLight::new(*variant, cfg.clone(), &layout), None)
-            }
+            StrategyConfig::FuzzyLight(variant, cfg) => Strategy::FuzzyLight(
+                Box::new(FuzzyLight::new(*variant, cfg.clone(), &layout)),
+                None,
+            ),
         };
         Ok(Self {
             id,
@@ -331,7 +332,7 @@ impl ControllerPipeline {
     /// True when a decision is due at this step.
     pub fn due(&self, step: u64, _signal: &SignalStatus) -> bool {
         match &self.strategy {
-            Strategy::Baseline(_) => step % self.config.decision_steps.max(1) == 0,
+            Strategy::Baseline(_) => step.is_multiple_of(self.config.decision_steps.max(1)),
             Strategy::FuzzyLight(f, _) => f.due(step),
         }
     }

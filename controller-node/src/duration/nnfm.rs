@@ -485,9 +485,9 @@ mod tests {
         let b_embed: Vec<f32> = n.embed.bias().unwrap().to_vec1().unwrap();
         let lane_vec = |l: usize| -> Vec<f32> {
             let mut v = Vec::new();
-            for seg in 0..4 {
-                for u in 0..4 {
-                    let z = w_embed[u][0] * s[l][seg] + b_embed[u];
+            for &count in &s[l] {
+                for (w, b) in w_embed.iter().zip(&b_embed) {
+                    let z = w[0] * count + b;
                     v.push(1.0 / (1.0 + (-z).exp()));
                 }
             }

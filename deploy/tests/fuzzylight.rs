@@ -1,0 +1,170 @@
+//! FuzzyLight end to end in one process: the pipeline (sensor → noisy link → recovery → phase
+//! rule → DDPG duration), the ablations, the training protocol and its checkpoint.
+
+use fuzzylight_channel_sim::NoiseModel;
+use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
+use fuzzylight_controller_node::fuzzylight::Variant;
+use fuzzylight_deploy::experiment::{
+    ControllerSpec, EpisodeConfig, EpisodeResult, Learning, run_episode_with,
+};
+use fuzzylight_deploy::scenario_source::Scenario;
+use fuzzylight_deploy::train::{TrainOptions, train};
+use fuzzylight_sim_world::WorldOptions;
+
+fn episode(variant: Variant, noise: NoiseModel, steps: u64, agent: &mut Agent) -> EpisodeResult {
+    let mut world = Scenario::Default.load(WorldOptions::default()).unwrap();
+    let mut config = EpisodeConfig {
+        steps,
+        ..EpisodeConfig::default()
+    };
+    config.noise.model = noise;
+    let learning = Learning {
+        agent,
+        explore_seed: None,
+        learn: false,
+    };
+    let mut r = run_episode_with(
+        &mut world,
+        "city1",
+        0,
+        &ControllerSpec::FuzzyLight(variant),
+        &config,
+        Some(learning),
+    )
+    .unwrap();
+    r.wall_seconds = 0.0;
+    r
+}
+
+#[test]
+fn every_variant_runs_safely_and_deterministically() {
+    let noise = NoiseModel::Gaussian { scale: 1.0 };
+    for variant in Variant::ALL {
+        let config = DdpgConfig {
+            no_attention: variant == Variant::NoAttention,
+            ..DdpgConfig::default()
+        };
+        let mut a = Agent::new(config.clone(), 7).unwrap();
+        let mut b = Agent::new(config, 7).unwrap();
+        let (ra, rb) = (
+            episode(variant, noise, 900, &mut a),
+            episode(variant, noise, 900, &mut b),
+        );
+        // (Debug, not PartialEq: mean_green is NaN for the variant without durations.)
+        assert_eq!(
+            format!("{ra:?}"),
+            format!("{rb:?}"),
+            "{variant:?} is not deterministic"
+        );
+        assert_eq!(ra.clearance_violations, 0, "{variant:?}");
+        assert!(ra.throughput > 0 && ra.decisions > 0, "{variant:?}: {ra:?}");
+        assert_eq!(ra.rejected_messages, 0, "{variant:?}");
+        if variant.learns() {
+            // event-driven greens inside the safe bounds
+            assert!(
+                ra.mean_green >= 5.0 && ra.mean_green <= 40.0,
+                "{variant:?}: {}",
+                ra.mean_green
+            );
+        } else {
+            assert!(ra.mean_green.is_nan());
+        }
+    }
+}
+
+#[test]
+fn fuzzylight_beats_max_pressure_under_noise_on_the_default_scenario() {
+    // The paper's claim in miniature: with Gaussian noise of scale 1 on what crosses the link,
+    // the phase rule on recovered X (even with an untrained duration agent) does better than
+    // MaxPressure on equally noisy features.
+    let noise = NoiseModel::Gaussian { scale: 1.0 };
+    let mut agent = Agent::new(DdpgConfig::default(), 0).unwrap();
+    let fuzzy = episode(Variant::Full, noise, 3600, &mut agent);
+    let mut world = Scenario::Default.load(WorldOptions::default()).unwrap();
+    let mut config = EpisodeConfig::default();
+    config.noise.model = noise;
+    let mp = fuzzylight_deploy::experiment::run_episode(
+        &mut world,
+        "city1",
+        0,
+        &ControllerSpec::Baseline(fuzzylight_controller_node::BaselineKind::MaxPressure),
+        &config,
+    )
+    .unwrap();
+    eprintln!(
+        "fuzzylight {:.2} / max-pressure {:.2} (log ATT, gaussian:1)",
+        fuzzy.log_att, mp.log_att
+    );
+    assert!(
+        fuzzy.log_att < mp.log_att,
+        "fuzzylight {} vs max-pressure {}",
+        fuzzy.log_att,
+        mp.log_att
+    );
+}
+
+#[test]
+fn training_writes_checkpoint_csv_and_curve_and_resumes() {
+    let out = std::env::temp_dir().join(format!("fuzzylight-train-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let mut episode = EpisodeConfig {
+        steps: 600,
+        ..EpisodeConfig::default()
+    };
+    episode.noise.model = NoiseModel::Gaussian { scale: 1.0 };
+    let opts = TrainOptions {
+        scenario: Scenario::Default,
+        rounds: 2,
+        variant: Variant::Full,
+        episode,
+        seed: 3,
+        resume: None,
+        out: out.clone(),
+        progress: false,
+    };
+    let records = train(&opts).unwrap();
+    assert_eq!(records.len(), 2);
+    assert!(records.iter().all(|r| r.transitions > 20), "{records:?}");
+    assert!(
+        records[0].critic_loss.is_finite(),
+        "a batch was available, so the pass trained"
+    );
+    for file in [
+        "rounds.csv",
+        "training_curve.png",
+        "meta.json",
+        "actor.safetensors",
+        "critic.safetensors",
+    ] {
+        assert!(out.join(file).is_file(), "{file} missing");
+    }
+    let csv = std::fs::read_to_string(out.join("rounds.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    // The checkpoint reproduces the last evaluation episode exactly.
+    let (mut agent, meta) = Agent::load(&out).unwrap();
+    assert_eq!(meta.rounds_trained, 2);
+    let mut world = Scenario::Default.load(WorldOptions::default()).unwrap();
+    let learning = Learning {
+        agent: &mut agent,
+        explore_seed: None,
+        learn: false,
+    };
+    let r = run_episode_with(
+        &mut world,
+        "city1",
+        3,
+        &ControllerSpec::FuzzyLight(Variant::Full),
+        &opts.episode,
+        Some(learning),
+    )
+    .unwrap();
+    assert_eq!(r.log_att, records[1].eval_att);
+    // Resuming continues the round count.
+    let resumed = train(&TrainOptions {
+        rounds: 1,
+        resume: Some(out.clone()),
+        ..opts
+    })
+    .unwrap();
+    assert_eq!(resumed[0].round, 3);
+}
