@@ -317,13 +317,28 @@ impl Agent {
 
     /// Critic step, actor step, soft updates; returns both losses.
     fn update_step(&mut self) -> candle_core::Result<(f32, f32)> {
-        let batch = {
-            let items = self
-                .replay
-                .sample(&mut self.sampler, self.config.batch_size);
-            Batch::new(&items, &self.config, &self.device)?
-        };
-        // Critic: mean((r + γ Q⁻(s', μ⁻(s')) − Q(s, a))²); the target is a constant.
+        let batch = self.sample_batch()?;
+        let critic_loss = self.critic_step(&batch)?;
+        let actor_loss = self.actor_step(&batch)?;
+        let tau = self.config.tau;
+        self.target_actor
+            .params
+            .soft_update_from(&self.actor.params, tau)?;
+        self.target_critic
+            .params
+            .soft_update_from(&self.critic.params, tau)?;
+        Ok((critic_loss, actor_loss))
+    }
+
+    fn sample_batch(&mut self) -> candle_core::Result<Batch> {
+        let items = self
+            .replay
+            .sample(&mut self.sampler, self.config.batch_size);
+        Batch::new(&items, &self.config, &self.device)
+    }
+
+    /// One critic step: mean((r + γ Q⁻(s', μ⁻(s')) − Q(s, a))²); the target is a constant.
+    fn critic_step(&mut self, batch: &Batch) -> candle_core::Result<f32> {
         let a_next = self.target_actor.forward(&batch.s_next, &batch.g_next)?;
         let q_next = self
             .target_critic
@@ -332,7 +347,11 @@ impl Agent {
         let q = self.critic.forward(&batch.s, &batch.g, &batch.a)?;
         let critic_loss = (q - y)?.sqr()?.mean_all()?;
         self.critic_opt.step(&critic_loss.backward()?)?;
-        // Actor: −mean(Q(s, μ(s))) with the updated critic; only the actor's Adam steps.
+        critic_loss.to_scalar::<f32>()
+    }
+
+    /// One actor step: −mean(Q(s, μ(s))) with the current critic; only the actor's Adam steps.
+    fn actor_step(&mut self, batch: &Batch) -> candle_core::Result<f32> {
         let pi = self.actor.forward(&batch.s, &batch.g)?;
         let actor_loss = self
             .critic
@@ -340,17 +359,23 @@ impl Agent {
             .mean_all()?
             .neg()?;
         self.actor_opt.step(&actor_loss.backward()?)?;
-        let tau = self.config.tau;
-        self.target_actor
-            .params
-            .soft_update_from(&self.actor.params, tau)?;
-        self.target_critic
-            .params
-            .soft_update_from(&self.critic.params, tau)?;
-        Ok((
-            critic_loss.to_scalar::<f32>()?,
-            actor_loss.to_scalar::<f32>()?,
-        ))
+        actor_loss.to_scalar::<f32>()
+    }
+
+    /// Test hook: one actor step on a sampled batch.
+    #[cfg(test)]
+    pub(crate) fn test_actor_step(&mut self) -> f32 {
+        let batch = self.sample_batch().unwrap();
+        self.actor_step(&batch).unwrap()
+    }
+
+    /// Test hook: `steps` critic steps on one fixed batch; the losses in order.
+    #[cfg(test)]
+    pub(crate) fn test_critic_steps_on_fixed_batch(&mut self, steps: usize) -> Vec<f32> {
+        let batch = self.sample_batch().unwrap();
+        (0..steps)
+            .map(|_| self.critic_step(&batch).unwrap())
+            .collect()
     }
 
     /// Q of the online critic for each (state, phase, action).

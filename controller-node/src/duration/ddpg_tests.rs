@@ -362,3 +362,48 @@ fn timing() {
         std::env::var("RAYON_NUM_THREADS")
     );
 }
+
+#[test]
+fn actor_update_changes_the_actor_and_not_the_critic() {
+    let mut agent = Agent::new(
+        DdpgConfig {
+            actor_lr: 1e-3,
+            ..DdpgConfig::default()
+        },
+        5,
+    )
+    .unwrap();
+    for t in toy_transitions(40, 9, |_, a| -(a - 0.8).powi(2)) {
+        agent.store(t);
+    }
+    let before = agent.all_weights();
+    agent.test_actor_step();
+    let after = agent.all_weights();
+    let changed = |prefix: &str| {
+        before
+            .iter()
+            .zip(&after)
+            .filter(|((n, _), _)| n.starts_with(prefix))
+            .any(|((_, a), (_, b))| a != b)
+    };
+    assert!(changed("actor/"), "the actor step must move the actor");
+    assert!(
+        !changed("critic/"),
+        "the actor step must not touch the critic"
+    );
+    assert!(!changed("target_"), "targets move only in the soft update");
+}
+
+#[test]
+fn critic_loss_falls_on_a_fixed_batch() {
+    let mut agent = Agent::new(DdpgConfig::default(), 6).unwrap();
+    for t in toy_transitions(40, 10, |_, a| -(a - 0.3).powi(2) * 4.0) {
+        agent.store(t);
+    }
+    let losses = agent.test_critic_steps_on_fixed_batch(60);
+    let (first, last) = (losses[0], *losses.last().unwrap());
+    assert!(
+        last < 0.2 * first,
+        "critic loss {first} -> {last}: {losses:?}"
+    );
+}
