@@ -17,7 +17,9 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::lockstep::{self, ControllerAck, Coordination, LayoutReply};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
-use fuzzylight_proto::{Features, Header, IntersectionId, Message, PhaseRequest, SensorLayout, SignalStatus};
+use fuzzylight_proto::{
+    Features, Header, IntersectionId, Message, PhaseRequest, SensorLayout, SignalStatus,
+};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::presence::{Presence, announce};
 use fuzzylight_runtime::query::ask_until;
@@ -54,7 +56,10 @@ pub struct FallbackConfig {
 
 impl Default for FallbackConfig {
     fn default() -> Self {
-        Self { data_wait_ms: 1500, stale_after_s: 1.5 }
+        Self {
+            data_wait_ms: 1500,
+            stale_after_s: 1.5,
+        }
     }
 }
 
@@ -70,7 +75,10 @@ pub struct RealtimeTiming {
 
 impl Default for RealtimeTiming {
     fn default() -> Self {
-        Self { decision_period_ms: 15_000, check_period_ms: 200 }
+        Self {
+            decision_period_ms: 15_000,
+            check_period_ms: 200,
+        }
     }
 }
 
@@ -140,14 +148,22 @@ impl ControllerNodeConfig {
     fn strategy_kind(&self) -> Result<BaselineKind> {
         BaselineKind::from_name(&self.strategy).with_context(|| {
             let known: Vec<_> = BaselineKind::ALL.iter().map(|k| k.name()).collect();
-            format!("unknown strategy {:?} (known: {})", self.strategy, known.join(", "))
+            format!(
+                "unknown strategy {:?} (known: {})",
+                self.strategy,
+                known.join(", ")
+            )
         })
     }
 }
 
 /// `controller-node`.
 #[derive(Debug, clap::Parser)]
-#[command(name = "controller-node", version, about = "Per intersection: the FuzzyLight controller or a baseline")]
+#[command(
+    name = "controller-node",
+    version,
+    about = "Per intersection: the FuzzyLight controller or a baseline"
+)]
 pub struct Cli {
     /// Shared node flags.
     #[command(flatten)]
@@ -180,7 +196,11 @@ impl Cli {
         }
         if !self.intersections.is_empty() {
             let list: Vec<String> = self.intersections.iter().map(u32::to_string).collect();
-            out.push(Override::flag("intersections", format!("[{}]", list.join(",")), "--intersections"));
+            out.push(Override::flag(
+                "intersections",
+                format!("[{}]", list.join(",")),
+                "--intersections",
+            ));
         }
         if let Some(s) = &self.strategy {
             out.push(Override::flag("strategy", s.clone(), "--strategy"));
@@ -189,7 +209,11 @@ impl Cli {
             out.push(Override::flag("mode", m.clone(), "--mode"));
         }
         if !self.connect.is_empty() {
-            out.push(Override::strings("zenoh.connect", &self.connect, "--connect"));
+            out.push(Override::strings(
+                "zenoh.connect",
+                &self.connect,
+                "--connect",
+            ));
         }
         out
     }
@@ -201,26 +225,49 @@ pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {
         Ok(cli) => cli,
         Err(code) => return code,
     };
-    fuzzylight_runtime::cli::run_node(&cli.common, ENV_PREFIX, cli.flags(), ControllerNodeConfig::validate, |config, shutdown| async move {
-        let session = fuzzylight_runtime::open_session(&config.zenoh).await?;
-        let result = run(session.clone(), config, shutdown).await;
-        let _ = session.close().await;
-        result
-    })
+    fuzzylight_runtime::cli::run_node(
+        &cli.common,
+        ENV_PREFIX,
+        cli.flags(),
+        ControllerNodeConfig::validate,
+        |config, shutdown| async move {
+            let session = fuzzylight_runtime::open_session(&config.zenoh).await?;
+            let result = run(session.clone(), config, shutdown).await;
+            let _ = session.close().await;
+            result
+        },
+    )
 }
 
 /// Controls the configured intersections on an open session until `shutdown`.
-pub async fn run(session: zenoh::Session, config: ControllerNodeConfig, shutdown: Shutdown) -> Result<()> {
+pub async fn run(
+    session: zenoh::Session,
+    config: ControllerNodeConfig,
+    shutdown: Shutdown,
+) -> Result<()> {
     let topics = Topics::new(&config.scope)?;
-    let presence = Arc::new(Presence::follow(&session, &topics).await.map_err(anyhow::Error::from_boxed)?);
+    let presence = Arc::new(
+        Presence::follow(&session, &topics)
+            .await
+            .map_err(anyhow::Error::from_boxed)?,
+    );
     let mut tasks = tokio::task::JoinSet::new();
     for &id in &config.intersections {
         let id = IntersectionId(id);
-        let (session, topics, config, shutdown, presence) =
-            (session.clone(), topics.clone(), config.clone(), shutdown.clone(), presence.clone());
+        let (session, topics, config, shutdown, presence) = (
+            session.clone(),
+            topics.clone(),
+            config.clone(),
+            shutdown.clone(),
+            presence.clone(),
+        );
         tasks.spawn(
-            async move { control(session, topics, config, id, presence, shutdown).await.with_context(|| format!("controller of {id}")) }
-                .instrument(info_span!("controller", intersection = id.0)),
+            async move {
+                control(session, topics, config, id, presence, shutdown)
+                    .await
+                    .with_context(|| format!("controller of {id}"))
+            }
+            .instrument(info_span!("controller", intersection = id.0)),
         );
     }
     let mut result = Ok(());
@@ -334,11 +381,18 @@ impl Controller {
     /// The next step after `step` at which the pipeline is due (bounded scan).
     fn next_due(&self, step: u64, status: &SignalStatus) -> u64 {
         let limit = step + 10 * self.decision_steps.max(1) + 1;
-        (step + 1..=limit).find(|&t| self.pipeline.due(t, status)).unwrap_or_else(|| self.next_grid(step))
+        (step + 1..=limit)
+            .find(|&t| self.pipeline.due(t, status))
+            .unwrap_or_else(|| self.next_grid(step))
     }
 
     /// A decision at `step`: adaptive when `adaptive`, else the fixed plan.
-    fn decide(&mut self, step: u64, status: &SignalStatus, adaptive: bool) -> (Option<PhaseRequest>, u64) {
+    fn decide(
+        &mut self,
+        step: u64,
+        status: &SignalStatus,
+        adaptive: bool,
+    ) -> (Option<PhaseRequest>, u64) {
         let sim_time = status.header.sim_time;
         if adaptive {
             if self.in_fallback {
@@ -354,7 +408,12 @@ impl Controller {
                 warn!(step, "sensor data stopped: fixed plan");
             }
             self.fallback_decisions += 1;
-            let header = Header { intersection: self.id, seq: step, sim_time, epoch: 0 };
+            let header = Header {
+                intersection: self.id,
+                seq: step,
+                sim_time,
+                epoch: 0,
+            };
             let empty = Features {
                 header,
                 waiting: vec![0.0; SensorLayout::LANES],
@@ -363,7 +422,14 @@ impl Controller {
                 efficient_pressure: vec![0.0; SensorLayout::LANES],
             };
             let phase = self.fixed.decide(&empty, status);
-            (Some(PhaseRequest { header, phase, green: None }), self.next_grid(step))
+            (
+                Some(PhaseRequest {
+                    header,
+                    phase,
+                    green: None,
+                }),
+                self.next_grid(step),
+            )
         }
     }
 
@@ -392,14 +458,22 @@ async fn control(
     shutdown: Shutdown,
 ) -> Result<()> {
     let layout = fetch_layout(&session, &topics, &config, id, &shutdown).await?;
-    let decision_steps = if config.decision_steps > 0 { config.decision_steps } else { layout.decision_steps.max(1) };
+    let decision_steps = if config.decision_steps > 0 {
+        config.decision_steps
+    } else {
+        layout.decision_steps.max(1)
+    };
     let kind = config.strategy_kind()?;
     let pipeline_config = ControllerConfig {
         matrix: config.matrix.clone(),
         strategy: StrategyConfig::Baseline(kind, config.baselines.clone()),
         decision_steps,
     };
-    let fixed = Baseline::new(BaselineKind::FixedTime, config.baselines.clone(), &layout.layout);
+    let fixed = Baseline::new(
+        BaselineKind::FixedTime,
+        config.baselines.clone(),
+        &layout.layout,
+    );
     let pipeline = ControllerPipeline::new(id, layout.layout, pipeline_config)?;
     let mut c = Controller {
         id,
@@ -421,9 +495,13 @@ async fn control(
         .await
         .map_err(anyhow::Error::from_boxed)?;
     let sub = |stream| session.declare_subscriber(topics.intersection(id, stream));
-    let features = sub(Stream::Features).await.map_err(anyhow::Error::from_boxed)?;
+    let features = sub(Stream::Features)
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
     let ys = sub(Stream::Y).await.map_err(anyhow::Error::from_boxed)?;
-    let statuses = sub(Stream::Status).await.map_err(anyhow::Error::from_boxed)?;
+    let statuses = sub(Stream::Status)
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
     let ack_pub = session
         .declare_publisher(topics.world_ack())
         .priority(Priority::RealTime)
@@ -438,12 +516,25 @@ async fn control(
         .express(true)
         .await
         .map_err(anyhow::Error::from_boxed)?;
-    let _token = announce(&session, &topics, Role::Controller, id.0).await.map_err(anyhow::Error::from_boxed)?;
+    let _token = announce(&session, &topics, Role::Controller, id.0)
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
     info!(strategy = %config.strategy, decision_steps, mode = ?config.mode, "controller ready");
-    let ports = Ports { handshakes, features, ys, statuses, ack_pub, command_pub };
+    let ports = Ports {
+        handshakes,
+        features,
+        ys,
+        statuses,
+        ack_pub,
+        command_pub,
+    };
     match config.mode {
-        ControllerMode::Lockstep => lockstep_loop(&mut c, &ports, &config, &presence, &shutdown).await,
-        ControllerMode::Realtime => realtime_loop(&mut c, &ports, &config, &presence, &shutdown).await,
+        ControllerMode::Lockstep => {
+            lockstep_loop(&mut c, &ports, &config, &presence, &shutdown).await
+        }
+        ControllerMode::Realtime => {
+            realtime_loop(&mut c, &ports, &config, &presence, &shutdown).await
+        }
     }
 }
 
@@ -458,9 +549,13 @@ struct Ports {
 
 fn answer_handshake(c: &mut Controller, query: &zenoh::query::Query) {
     let key = query.key_expr().as_str().to_owned();
-    let request = query.payload().map(|p| fuzzylight_proto::decode(&p.to_bytes()));
+    let request = query
+        .payload()
+        .map(|p| fuzzylight_proto::decode(&p.to_bytes()));
     let reply = match request {
-        Some(Ok(Message::HandshakeRequest(r))) => c.pipeline.handshake(&r).map_err(|e| e.to_string()),
+        Some(Ok(Message::HandshakeRequest(r))) => {
+            c.pipeline.handshake(&r).map_err(|e| e.to_string())
+        }
         Some(Ok(_)) => Err("not a handshake request".to_owned()),
         Some(Err(e)) => Err(e.to_string()),
         None => Err("empty handshake request".to_owned()),
@@ -468,7 +563,12 @@ fn answer_handshake(c: &mut Controller, query: &zenoh::query::Query) {
     let sent = match reply {
         Ok(reply) => {
             info!(epoch = reply.epoch, "handshake answered: new epoch");
-            query.reply(key, fuzzylight_proto::encode(&Message::HandshakeReply(reply))).wait()
+            query
+                .reply(
+                    key,
+                    fuzzylight_proto::encode(&Message::HandshakeReply(reply)),
+                )
+                .wait()
         }
         Err(why) => {
             c.undecodable += 1;
@@ -573,7 +673,11 @@ async fn lockstep_loop(
         let (request, next_due) = c.decide(step, &status, adaptive);
         let ack = c.ack(step, request, next_due);
         let bytes = lockstep::encode(&Coordination::Ack(ack));
-        ports.ack_pub.put(bytes.clone()).await.map_err(anyhow::Error::from_boxed)?;
+        ports
+            .ack_pub
+            .put(bytes.clone())
+            .await
+            .map_err(anyhow::Error::from_boxed)?;
         debug!(step, adaptive, next_due, "answered");
         last_ack = Some((step, bytes));
         pending = None;
@@ -588,8 +692,10 @@ async fn realtime_loop(
     presence: &Presence,
     shutdown: &Shutdown,
 ) -> Result<()> {
-    let mut decide_timer = tokio::time::interval(Duration::from_millis(config.realtime.decision_period_ms));
-    let mut check_timer = tokio::time::interval(Duration::from_millis(config.realtime.check_period_ms));
+    let mut decide_timer =
+        tokio::time::interval(Duration::from_millis(config.realtime.decision_period_ms));
+    let mut check_timer =
+        tokio::time::interval(Duration::from_millis(config.realtime.check_period_ms));
     decide_timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     check_timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut latest: Option<SignalStatus> = None;
@@ -624,9 +730,9 @@ async fn realtime_loop(
         }
         let Some(status) = latest else { continue };
         let fresh = presence.contains(Role::Sensor, c.id.0)
-            && c.newest_features
-                .as_ref()
-                .is_some_and(|f| status.header.sim_time.0 - f.header.sim_time.0 <= config.fallback.stale_after_s);
+            && c.newest_features.as_ref().is_some_and(|f| {
+                status.header.sim_time.0 - f.header.sim_time.0 <= config.fallback.stale_after_s
+            });
         let changed_mode = fresh == c.in_fallback;
         if !decide_now && !changed_mode {
             continue;
@@ -637,7 +743,16 @@ async fn realtime_loop(
             let grid_step = decisions * c.decision_steps;
             let (request, _) = c.decide(grid_step, &status, fresh);
             last_decision_step = status.header.seq;
-            (request.map(|r| PhaseRequest { header: Header { seq: status.header.seq, ..r.header }, ..r }), status.header.seq)
+            (
+                request.map(|r| PhaseRequest {
+                    header: Header {
+                        seq: status.header.seq,
+                        ..r.header
+                    },
+                    ..r
+                }),
+                status.header.seq,
+            )
         } else {
             // Data came back between decisions: adaptive from the next decision on.
             c.in_fallback = false;
@@ -645,10 +760,18 @@ async fn realtime_loop(
             (None, last_decision_step)
         };
         if let Some(r) = &request {
-            ports.command_pub.put(fuzzylight_proto::encode(&Message::PhaseRequest(*r))).await.map_err(anyhow::Error::from_boxed)?;
+            ports
+                .command_pub
+                .put(fuzzylight_proto::encode(&Message::PhaseRequest(*r)))
+                .await
+                .map_err(anyhow::Error::from_boxed)?;
         }
         // Tell the world how we decide (it records mode changes and counts).
         let ack = c.ack(ack_step, None, 0);
-        ports.ack_pub.put(lockstep::encode(&Coordination::Ack(ack))).await.map_err(anyhow::Error::from_boxed)?;
+        ports
+            .ack_pub
+            .put(lockstep::encode(&Coordination::Ack(ack)))
+            .await
+            .map_err(anyhow::Error::from_boxed)?;
     }
 }

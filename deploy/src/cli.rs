@@ -38,6 +38,8 @@ pub enum Command {
     Train(TrainArgs),
     /// Time the simulator on the benchmark roadnets and generated grids; writes a report.
     BenchEngine(BenchEngineArgs),
+    /// Benchmark the recovery decoders on vehicle matrices sampled from simulation.
+    BenchRecovery(BenchRecoveryArgs),
     /// Generate scenarios.
     #[command(subcommand)]
     Scenario(ScenarioCommand),
@@ -126,6 +128,27 @@ pub struct BenchEngineArgs {
     pub out: PathBuf,
 }
 
+/// `fuzzylight bench-recovery`.
+#[derive(Debug, Args)]
+pub struct BenchRecoveryArgs {
+    /// Datasets directory (with `cityflow/jinan_3_4/`); default `FUZZYLIGHT_DATASETS`, else
+    /// `../shared/datasets`. Without JiNan1 the embedded City1 scenario is used.
+    #[arg(long)]
+    pub datasets: Option<PathBuf>,
+    /// Vehicle matrices to sample.
+    #[arg(long, default_value_t = 2000)]
+    pub samples: usize,
+    /// Also run z = 4, 6, 8, 12, 16 (slower).
+    #[arg(long)]
+    pub sweep: bool,
+    /// Samples of the knob sweep (kappa, lambda) that runs when a target fails (0, the default, disables it).
+    #[arg(long, default_value_t = 0)]
+    pub tune_samples: usize,
+    /// Where the JSON report goes.
+    #[arg(long, default_value = "target/bench-recovery.json")]
+    pub out: PathBuf,
+}
+
 /// `fuzzylight scenario ...`.
 #[derive(Debug, Subcommand)]
 pub enum ScenarioCommand {
@@ -184,6 +207,18 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             let (timings, notes) =
                 crate::engine_bench::run(&crate::engine_bench::datasets_dir(), args.steps)?;
             crate::engine_bench::report(&timings, &notes, &args.out)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::BenchRecovery(args) => {
+            crate::recovery_bench::run(&crate::recovery_bench::BenchOptions {
+                datasets: args
+                    .datasets
+                    .unwrap_or_else(crate::engine_bench::datasets_dir),
+                samples: args.samples,
+                sweep: args.sweep,
+                tune_samples: args.tune_samples,
+                out: args.out,
+            })?;
             Ok(ExitCode::SUCCESS)
         }
     }

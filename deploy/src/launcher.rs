@@ -308,9 +308,26 @@ pub struct Deployment {
     seen: Vec<WorldLine>,
 }
 
-fn free_port() -> Result<u16> {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port")?;
-    Ok(l.local_addr()?.port())
+/// A free port below Linux's ephemeral range (32768–60999), so the outgoing connections of
+/// other processes cannot take it between this check and the world's bind.
+fn free_port(attempt: u32) -> Result<u16> {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    let mut candidate =
+        20_000 + ((std::process::id() ^ nanos ^ attempt.wrapping_mul(7919)) % 12_000) as u16;
+    for _ in 0..12_000 {
+        if std::net::TcpListener::bind(("127.0.0.1", candidate)).is_ok() {
+            return Ok(candidate);
+        }
+        candidate = if candidate >= 31_999 {
+            20_000
+        } else {
+            candidate + 1
+        };
+    }
+    bail!("no free port in 20000..32000 on 127.0.0.1")
 }
 
 fn tail(path: &Path, lines: usize) -> String {
@@ -346,7 +363,7 @@ impl Deployment {
         });
         let port = match options.port {
             Some(p) => p,
-            None => free_port()?,
+            None => free_port(0)?,
         };
         let log_dir = match &options.log_dir {
             Some(d) => d.clone(),
@@ -361,7 +378,8 @@ impl Deployment {
             options.group_size
         };
         let groups: Vec<Vec<u32>> = ids.chunks(size).map(<[u32]>::to_vec).collect();
-        let (tx, lines) = mpsc::channel();
+        let (_, lines) = mpsc::channel();
+        let fixed_port = options.port.is_some();
         let mut d = Self {
             options,
             scope,
@@ -372,8 +390,37 @@ impl Deployment {
             lines,
             seen: Vec::new(),
         };
-        let world_stdout = d.spawn(ChildRole::World, true)?;
-        if let Some(stdout) = world_stdout {
+        let deadline = Instant::now() + d.options.startup_timeout;
+        // The port was free when chosen; should something take it before the world binds it,
+        // choose another (a bounded number of times) unless the caller fixed it.
+        for attempt in 1.. {
+            d.start_world()?;
+            match d.wait_line(deadline, |l| l.event == "serving") {
+                Ok(_) => break,
+                Err(e)
+                    if !fixed_port
+                        && attempt < 5
+                        && format!("{e:#}").contains("Address already in use") =>
+                {
+                    d.port = free_port(attempt)?;
+                }
+                Err(e) => return Err(e.context("waiting for sim-world to serve")),
+            }
+        }
+        d.spawn(ChildRole::Channel, false)?;
+        for g in 0..d.groups.len() {
+            d.spawn(ChildRole::Controller(g), false)?;
+            d.spawn(ChildRole::Sensor(g), false)?;
+        }
+        d.wait_line(deadline, |l| l.event == "started")
+            .context("waiting for every node to come up")?;
+        Ok(d)
+    }
+
+    fn start_world(&mut self) -> Result<()> {
+        let (tx, lines) = mpsc::channel();
+        self.lines = lines;
+        if let Some(stdout) = self.spawn(ChildRole::World, true)? {
             std::thread::spawn(move || {
                 for line in BufReader::new(stdout).lines() {
                     let Ok(line) = line else { break };
@@ -385,17 +432,7 @@ impl Deployment {
                 }
             });
         }
-        let deadline = Instant::now() + d.options.startup_timeout;
-        d.wait_line(deadline, |l| l.event == "serving")
-            .context("waiting for sim-world to serve")?;
-        d.spawn(ChildRole::Channel, false)?;
-        for g in 0..d.groups.len() {
-            d.spawn(ChildRole::Controller(g), false)?;
-            d.spawn(ChildRole::Sensor(g), false)?;
-        }
-        d.wait_line(deadline, |l| l.event == "started")
-            .context("waiting for every node to come up")?;
-        Ok(d)
+        Ok(())
     }
 
     /// The scope.
@@ -507,9 +544,13 @@ impl Deployment {
         let program = self.program(role);
         let args = self.args_for(role);
         let log = self.log_dir.join(Self::log_name(role));
+        // A restarted node appends to its log; a new world attempt starts a fresh one.
+        let fresh = role == ChildRole::World;
         let stderr = std::fs::OpenOptions::new()
             .create(true)
-            .append(true)
+            .write(true)
+            .append(!fresh)
+            .truncate(fresh)
             .open(&log)
             .with_context(|| format!("opening {}", log.display()))?;
         let mut cmd = Command::new(&program.exe);

@@ -12,5 +12,6 @@ pub mod engine_bench;
 pub mod experiment;
 pub mod launcher;
 pub mod plot;
+pub mod recovery_bench;
 pub mod scenario_source;
 pub mod train;

@@ -30,8 +30,8 @@ pub use codec::{DecodeError, MAX_MESSAGE_BYTES, PROTOCOL_VERSION, decode, encode
 pub use ids::{IntersectionId, LaneIndex, PhaseIndex, Seconds};
 pub use layout::{LaneGeometry, SensorLayout};
 pub use matrix::{MatrixError, MatrixSpec, SensingMatrix};
-pub use noise::{NoiseModel, NoiseParseError};
 pub use messages::{
     Detection, Detections, Features, HandshakeReply, HandshakeRequest, Header, Measurement,
     Message, PhaseRequest, SignalStatus,
 };
+pub use noise::{NoiseModel, NoiseParseError};

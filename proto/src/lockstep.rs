@@ -108,7 +108,8 @@ pub enum Coordination {
 pub fn encode(message: &Coordination) -> Vec<u8> {
     let mut out = vec![COORDINATION_VERSION];
     // Serialising these plain data types into a Vec cannot fail.
-    let body = postcard::to_allocvec(message).expect("postcard encoding of a Coordination into a Vec");
+    let body =
+        postcard::to_allocvec(message).expect("postcard encoding of a Coordination into a Vec");
     out.extend_from_slice(&body);
     out
 }
@@ -116,17 +117,26 @@ pub fn encode(message: &Coordination) -> Vec<u8> {
 /// Decodes a coordination message, checking size and version first.
 pub fn decode(bytes: &[u8]) -> Result<Coordination, DecodeError> {
     if bytes.len() > MAX_MESSAGE_BYTES {
-        return Err(DecodeError::Oversized { len: bytes.len(), max: MAX_MESSAGE_BYTES });
+        return Err(DecodeError::Oversized {
+            len: bytes.len(),
+            max: MAX_MESSAGE_BYTES,
+        });
     }
     let Some((&version, body)) = bytes.split_first() else {
         return Err(DecodeError::Truncated(0));
     };
     if version != COORDINATION_VERSION {
-        return Err(DecodeError::WrongVersion { found: version, supported: COORDINATION_VERSION });
+        return Err(DecodeError::WrongVersion {
+            found: version,
+            supported: COORDINATION_VERSION,
+        });
     }
     match postcard::take_from_bytes::<Coordination>(body) {
         Ok((message, [])) => Ok(message),
-        Ok((_, rest)) => Err(DecodeError::BadValue(format!("{} trailing bytes", rest.len()))),
+        Ok((_, rest)) => Err(DecodeError::BadValue(format!(
+            "{} trailing bytes",
+            rest.len()
+        ))),
         Err(postcard::Error::DeserializeUnexpectedEnd) => Err(DecodeError::Truncated(bytes.len())),
         Err(e) => Err(DecodeError::BadValue(e.to_string())),
     }
@@ -139,7 +149,12 @@ mod tests {
     use crate::messages::Header;
 
     fn samples() -> Vec<Coordination> {
-        let header = Header { intersection: IntersectionId(2), seq: 30, sim_time: Seconds(30.0), epoch: 1 };
+        let header = Header {
+            intersection: IntersectionId(2),
+            seq: 30,
+            sim_time: Seconds(30.0),
+            epoch: 1,
+        };
         vec![
             Coordination::Tick(WorldTick {
                 step: 30,
@@ -150,14 +165,21 @@ mod tests {
             Coordination::Ack(ControllerAck {
                 intersection: IntersectionId(2),
                 step: 30,
-                request: Some(PhaseRequest { header, phase: PhaseIndex(3), green: None }),
+                request: Some(PhaseRequest {
+                    header,
+                    phase: PhaseIndex(3),
+                    green: None,
+                }),
                 next_due: 45,
                 fallback: false,
                 fallbacks: 1,
                 fallback_decisions: 4,
                 rejected: 0,
             }),
-            Coordination::End(EpisodeEnd { steps: 3600, sim_time: Seconds(3600.0) }),
+            Coordination::End(EpisodeEnd {
+                steps: 3600,
+                sim_time: Seconds(3600.0),
+            }),
         ]
     }
 
@@ -171,11 +193,17 @@ mod tests {
     #[test]
     fn malformed_bytes_are_errors_not_panics() {
         assert_eq!(decode(&[]), Err(DecodeError::Truncated(0)));
-        assert!(matches!(decode(&[9, 0]), Err(DecodeError::WrongVersion { found: 9, .. })));
+        assert!(matches!(
+            decode(&[9, 0]),
+            Err(DecodeError::WrongVersion { found: 9, .. })
+        ));
         for m in samples() {
             let bytes = encode(&m);
             for cut in 1..bytes.len() {
-                assert!(decode(&bytes[..cut]).is_err(), "prefix of {cut} bytes decoded");
+                assert!(
+                    decode(&bytes[..cut]).is_err(),
+                    "prefix of {cut} bytes decoded"
+                );
             }
             let mut long = bytes.clone();
             long.push(0);

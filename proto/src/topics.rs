@@ -158,9 +158,13 @@ impl Topics {
         }
         let ok = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.');
         if !scope.chars().all(ok) || scope.starts_with('.') {
-            return Err(TopicError::BadChar { scope: scope.to_owned() });
+            return Err(TopicError::BadChar {
+                scope: scope.to_owned(),
+            });
         }
-        Ok(Self { scope: scope.to_owned() })
+        Ok(Self {
+            scope: scope.to_owned(),
+        })
     }
 
     /// The scope.
@@ -186,7 +190,9 @@ impl Topics {
     /// The intersection and stream of a per-intersection key of this scope.
     pub fn parse_intersection(&self, key: &str) -> Option<(IntersectionId, Stream)> {
         let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?;
-        let rest = rest.strip_prefix(self.scope.as_str())?.strip_prefix("/i/")?;
+        let rest = rest
+            .strip_prefix(self.scope.as_str())?
+            .strip_prefix("/i/")?;
         let (id, stream) = rest.split_once('/')?;
         Some((IntersectionId(parse_id(id)?), Stream::from_chunk(stream)?))
     }
@@ -219,9 +225,14 @@ impl Topics {
     /// Takes a liveliness key of this scope apart.
     pub fn parse_alive(&self, key: &str) -> Option<AliveKey> {
         let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?;
-        let rest = rest.strip_prefix(self.scope.as_str())?.strip_prefix("/alive/")?;
+        let rest = rest
+            .strip_prefix(self.scope.as_str())?
+            .strip_prefix("/alive/")?;
         let (role, id) = rest.split_once('/')?;
-        Some(AliveKey { role: Role::from_chunk(role)?, id: parse_id(id)? })
+        Some(AliveKey {
+            role: Role::from_chunk(role)?,
+            id: parse_id(id)?,
+        })
     }
 
     /// The iceoryx2 service name of intersection `id`'s detector feed on one host.
@@ -248,12 +259,21 @@ mod tests {
     #[test]
     fn keys_follow_the_layout() {
         let t = Topics::new("city-1").unwrap();
-        assert_eq!(t.intersection(IntersectionId(3), Stream::YRaw), "fuzzylight/city-1/i/3/y-raw");
-        assert_eq!(t.every_intersection(Stream::Features), "fuzzylight/city-1/i/*/features");
+        assert_eq!(
+            t.intersection(IntersectionId(3), Stream::YRaw),
+            "fuzzylight/city-1/i/3/y-raw"
+        );
+        assert_eq!(
+            t.every_intersection(Stream::Features),
+            "fuzzylight/city-1/i/*/features"
+        );
         assert_eq!(t.world_tick(), "fuzzylight/city-1/world/tick");
         assert_eq!(t.world_ack(), "fuzzylight/city-1/world/ack");
         assert_eq!(t.alive(Role::Sensor, 2), "fuzzylight/city-1/alive/sensor/2");
-        assert_eq!(t.detector_service(IntersectionId(0)), "fuzzylight/city-1/detector/0");
+        assert_eq!(
+            t.detector_service(IntersectionId(0)),
+            "fuzzylight/city-1/detector/0"
+        );
     }
 
     #[test]
@@ -261,7 +281,10 @@ mod tests {
         let t = Topics::new("s").unwrap();
         for stream in Stream::ALL {
             let key = t.intersection(IntersectionId(17), stream);
-            assert_eq!(t.parse_intersection(&key), Some((IntersectionId(17), stream)));
+            assert_eq!(
+                t.parse_intersection(&key),
+                Some((IntersectionId(17), stream))
+            );
         }
         for role in Role::ALL {
             let key = t.alive(role, 5);
@@ -283,7 +306,16 @@ mod tests {
 
     #[test]
     fn scopes_with_key_syntax_are_rejected() {
-        for bad in ["", "a/b", "*", "a**", "$x", "a?b", ".hidden", &"x".repeat(65)] {
+        for bad in [
+            "",
+            "a/b",
+            "*",
+            "a**",
+            "$x",
+            "a?b",
+            ".hidden",
+            &"x".repeat(65),
+        ] {
             assert!(Topics::new(bad).is_err(), "{bad:?} accepted");
         }
         assert!(Topics::new("test_1.run-2").is_ok());

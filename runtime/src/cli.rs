@@ -84,7 +84,10 @@ where
         print!("{}", crate::config::to_toml(&config));
         return ExitCode::SUCCESS;
     }
-    let rt = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("error: starting the tokio runtime: {e}");
@@ -92,7 +95,8 @@ where
         }
     };
     let result = rt.block_on(async move {
-        let shutdown = crate::Shutdown::on_signals().map_err(|e| anyhow::anyhow!("installing signal handlers: {e}"))?;
+        let shutdown = crate::Shutdown::on_signals()
+            .map_err(|e| anyhow::anyhow!("installing signal handlers: {e}"))?;
         body(config, shutdown).await
     });
     // zenoh's runtime threads must not outlive a failed run by long.
@@ -108,9 +112,15 @@ where
 
 /// Parses a node's command line; on `--help`/`--version` or a parse error, the exit code to
 /// return (0 or 2).
-pub fn parse_args<P: clap::Parser>(args: impl IntoIterator<Item = std::ffi::OsString>) -> Result<P, std::process::ExitCode> {
+pub fn parse_args<P: clap::Parser>(
+    args: impl IntoIterator<Item = std::ffi::OsString>,
+) -> Result<P, std::process::ExitCode> {
     P::try_parse_from(args).map_err(|e| {
         let _ = e.print();
-        if e.use_stderr() { std::process::ExitCode::from(EXIT_BAD_CONFIG) } else { std::process::ExitCode::SUCCESS }
+        if e.use_stderr() {
+            std::process::ExitCode::from(EXIT_BAD_CONFIG)
+        } else {
+            std::process::ExitCode::SUCCESS
+        }
     })
 }

@@ -79,35 +79,60 @@ pub struct Override {
 impl Override {
     /// Parses `key=value`.
     pub fn parse(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let (key, raw) = text.split_once('=').ok_or_else(|| ConfigError::BadOverride(text.to_owned()))?;
+        let (key, raw) = text
+            .split_once('=')
+            .ok_or_else(|| ConfigError::BadOverride(text.to_owned()))?;
         let key = key.trim();
         if key.is_empty() || key.split('.').any(str::is_empty) {
             return Err(ConfigError::BadOverride(text.to_owned()));
         }
-        Ok(Self { key: key.to_owned(), raw: raw.to_owned(), origin: origin.to_owned() })
+        Ok(Self {
+            key: key.to_owned(),
+            raw: raw.to_owned(),
+            origin: origin.to_owned(),
+        })
     }
 
     /// An override from a named flag.
     pub fn flag(key: &str, raw: impl Into<String>, flag: &str) -> Self {
-        Self { key: key.to_owned(), raw: raw.into(), origin: flag.to_owned() }
+        Self {
+            key: key.to_owned(),
+            raw: raw.into(),
+            origin: flag.to_owned(),
+        }
     }
 
     /// An override whose value is an array of strings (for repeatable flags).
     pub fn strings(key: &str, values: &[String], flag: &str) -> Self {
         let items: Vec<Value> = values.iter().map(|v| Value::String(v.clone())).collect();
-        Self { key: key.to_owned(), raw: Value::Array(items).to_string(), origin: flag.to_owned() }
+        Self {
+            key: key.to_owned(),
+            raw: Value::Array(items).to_string(),
+            origin: flag.to_owned(),
+        }
     }
 }
 
 /// The overrides found in the environment under `prefix` (`<PREFIX>__A__B=v` → `a.b=v`).
-pub fn env_overrides(prefix: &str, vars: impl IntoIterator<Item = (String, String)>) -> Vec<Override> {
+pub fn env_overrides(
+    prefix: &str,
+    vars: impl IntoIterator<Item = (String, String)>,
+) -> Vec<Override> {
     let marker = format!("{prefix}__");
     let mut out: Vec<Override> = vars
         .into_iter()
         .filter_map(|(name, raw)| {
             let rest = name.strip_prefix(&marker)?;
-            let key = rest.split("__").map(str::to_lowercase).collect::<Vec<_>>().join(".");
-            Some(Override { key, raw, origin: format!("env {name}") })
+            let key = rest
+                .split("__")
+                .map(str::to_lowercase)
+                .collect::<Vec<_>>()
+                .join(".");
+            Some(Override {
+                key,
+                raw,
+                origin: format!("env {name}"),
+            })
         })
         .collect();
     // Environment order is unspecified; sort so the result does not depend on it.
@@ -120,12 +145,17 @@ pub fn load_config<T>(file: Option<&Path>, overrides: &[Override]) -> Result<T, 
 where
     T: Default + Serialize + DeserializeOwned,
 {
-    let mut value = Value::try_from(T::default()).map_err(|e| ConfigError::Defaults(e.to_string()))?;
+    let mut value =
+        Value::try_from(T::default()).map_err(|e| ConfigError::Defaults(e.to_string()))?;
     if let Some(path) = file {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| ConfigError::Read { path: path.to_owned(), source })?;
-        let table: Table = toml::from_str(&text)
-            .map_err(|source| ConfigError::Parse { path: path.to_owned(), source: Box::new(source) })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        let table: Table = toml::from_str(&text).map_err(|source| ConfigError::Parse {
+            path: path.to_owned(),
+            source: Box::new(source),
+        })?;
         merge(&mut value, Value::Table(table));
     }
     for o in overrides {
@@ -139,7 +169,8 @@ where
 
 /// The effective config as TOML (for `--print-config`).
 pub fn to_toml<T: Serialize>(config: &T) -> String {
-    toml::to_string_pretty(config).unwrap_or_else(|e| format!("# config not representable as TOML: {e}\n"))
+    toml::to_string_pretty(config)
+        .unwrap_or_else(|e| format!("# config not representable as TOML: {e}\n"))
 }
 
 fn merge(base: &mut Value, top: Value) {
@@ -160,7 +191,9 @@ fn merge(base: &mut Value, top: Value) {
 
 fn apply(root: &mut Value, o: &Override) -> Result<(), ConfigError> {
     let parts: Vec<&str> = o.key.split('.').collect();
-    let (last, parents) = parts.split_last().ok_or_else(|| ConfigError::BadOverride(o.key.clone()))?;
+    let (last, parents) = parts
+        .split_last()
+        .ok_or_else(|| ConfigError::BadOverride(o.key.clone()))?;
     let mut node = root;
     for (depth, part) in parents.iter().enumerate() {
         let Value::Table(t) = node else {
@@ -170,7 +203,9 @@ fn apply(root: &mut Value, o: &Override) -> Result<(), ConfigError> {
                 parent: parts[..depth].join("."),
             });
         };
-        node = t.entry(part.to_string()).or_insert_with(|| Value::Table(Table::new()));
+        node = t
+            .entry(part.to_string())
+            .or_insert_with(|| Value::Table(Table::new()));
     }
     let Value::Table(t) = node else {
         return Err(ConfigError::NotATable {
@@ -209,7 +244,10 @@ mod tests {
 
     impl Default for Inner {
         fn default() -> Self {
-            Self { mode: "peer".into(), endpoints: vec![] }
+            Self {
+                mode: "peer".into(),
+                endpoints: vec![],
+            }
         }
     }
 
@@ -224,7 +262,12 @@ mod tests {
 
     impl Default for Cfg {
         fn default() -> Self {
-            Self { scope: "default".into(), steps: 3600, verbose: false, inner: Inner::default() }
+            Self {
+                scope: "default".into(),
+                steps: 3600,
+                verbose: false,
+                inner: Inner::default(),
+            }
         }
     }
 
@@ -240,7 +283,8 @@ mod tests {
                 use std::sync::atomic::{AtomicU64, Ordering};
                 static N: AtomicU64 = AtomicU64::new(0);
                 let n = N.fetch_add(1, Ordering::Relaxed);
-                let path = std::env::temp_dir().join(format!("fl-cfg-{}-{n}.toml", std::process::id()));
+                let path =
+                    std::env::temp_dir().join(format!("fl-cfg-{}-{n}.toml", std::process::id()));
                 std::fs::write(&path, text).unwrap();
                 Self(path)
             }
@@ -257,7 +301,13 @@ mod tests {
         let f = file("steps = 600\n[inner]\nmode = \"client\"\n");
         let env = env_overrides(
             "FL_TEST",
-            [("FL_TEST__INNER__ENDPOINTS".to_owned(), "[\"tcp/127.0.0.1:1\"]".to_owned()), ("OTHER".into(), "x".into())],
+            [
+                (
+                    "FL_TEST__INNER__ENDPOINTS".to_owned(),
+                    "[\"tcp/127.0.0.1:1\"]".to_owned(),
+                ),
+                ("OTHER".into(), "x".into()),
+            ],
         );
         let mut overrides = env;
         overrides.push(Override::parse("steps=60", "--set").unwrap());
@@ -275,25 +325,35 @@ mod tests {
         let f = file("[inner]\nmodee = \"client\"\n");
         let err = load_config::<Cfg>(Some(&f.0), &[]).unwrap_err().to_string();
         assert!(err.contains("inner") && err.contains("modee"), "{err}");
-        let err = load_config::<Cfg>(None, &[Override::parse("nope=1", "--set").unwrap()]).unwrap_err();
+        let err =
+            load_config::<Cfg>(None, &[Override::parse("nope=1", "--set").unwrap()]).unwrap_err();
         assert!(err.to_string().contains("nope"), "{err}");
     }
 
     #[test]
     fn wrong_types_and_bad_overrides_are_errors() {
-        let err = load_config::<Cfg>(None, &[Override::parse("steps=many", "--set").unwrap()]).unwrap_err();
+        let err = load_config::<Cfg>(None, &[Override::parse("steps=many", "--set").unwrap()])
+            .unwrap_err();
         assert!(err.to_string().contains("steps"), "{err}");
         assert!(Override::parse("novalue", "--set").is_err());
         assert!(Override::parse("a..b=1", "--set").is_err());
-        let err = load_config::<Cfg>(None, &[Override::parse("steps.x=1", "--set").unwrap()]).unwrap_err();
+        let err = load_config::<Cfg>(None, &[Override::parse("steps.x=1", "--set").unwrap()])
+            .unwrap_err();
         assert!(matches!(err, ConfigError::NotATable { .. }), "{err}");
         let f = file("steps = [");
-        assert!(matches!(load_config::<Cfg>(Some(&f.0), &[]), Err(ConfigError::Parse { .. })));
+        assert!(matches!(
+            load_config::<Cfg>(Some(&f.0), &[]),
+            Err(ConfigError::Parse { .. })
+        ));
     }
 
     #[test]
     fn printed_config_parses_back_to_the_same() {
-        let cfg: Cfg = load_config(None, &[Override::parse("inner.mode=router", "--set").unwrap()]).unwrap();
+        let cfg: Cfg = load_config(
+            None,
+            &[Override::parse("inner.mode=router", "--set").unwrap()],
+        )
+        .unwrap();
         let f = file(&to_toml(&cfg));
         assert_eq!(load_config::<Cfg>(Some(&f.0), &[]).unwrap(), cfg);
     }

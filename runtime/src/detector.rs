@@ -39,7 +39,12 @@ pub struct RawDetection {
 }
 
 impl RawDetection {
-    const EMPTY: Self = Self { to_stop_line: 0.0, speed: 0.0, lane: 0, pad: [0; 7] };
+    const EMPTY: Self = Self {
+        to_stop_line: 0.0,
+        speed: 0.0,
+        lane: 0,
+        pad: [0; 7],
+    };
 }
 
 /// One intersection's detections at one instant, in shared memory.
@@ -85,7 +90,12 @@ impl DetectionsFrame {
         let left_out = d.vehicles.len() - n;
         self.truncated = u32::try_from(left_out).unwrap_or(u32::MAX);
         for (slot, v) in self.vehicles.iter_mut().zip(&d.vehicles) {
-            *slot = RawDetection { to_stop_line: v.to_stop_line, speed: v.speed, lane: v.lane.0, pad: [0; 7] };
+            *slot = RawDetection {
+                to_stop_line: v.to_stop_line,
+                speed: v.speed,
+                lane: v.lane.0,
+                pad: [0; 7],
+            };
         }
         left_out
     }
@@ -103,7 +113,11 @@ impl DetectionsFrame {
             },
             vehicles: self.vehicles[..n]
                 .iter()
-                .map(|r| Detection { lane: LaneIndex(r.lane), to_stop_line: r.to_stop_line, speed: r.speed })
+                .map(|r| Detection {
+                    lane: LaneIndex(r.lane),
+                    to_stop_line: r.to_stop_line,
+                    speed: r.speed,
+                })
                 .collect(),
         }
     }
@@ -144,18 +158,27 @@ pub enum DetectorError {
 
 struct Services {
     node: Node<DetectorService>,
-    data: iceoryx2::service::port_factory::publish_subscribe::PortFactory<DetectorService, DetectionsFrame, ()>,
+    data: iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+        DetectorService,
+        DetectionsFrame,
+        (),
+    >,
     event: iceoryx2::service::port_factory::event::PortFactory<DetectorService>,
 }
 
 fn open_services(name: &str) -> Result<Services, DetectorError> {
     let setup = |what: &'static str| {
         let name = name.to_owned();
-        move |e: &dyn std::fmt::Debug| DetectorError::Setup { name: name.clone(), what, message: format!("{e:?}") }
+        move |e: &dyn std::fmt::Debug| DetectorError::Setup {
+            name: name.clone(),
+            what,
+            message: format!("{e:?}"),
+        }
     };
-    let service_name: ServiceName = name
-        .try_into()
-        .map_err(|e| DetectorError::Name { name: name.to_owned(), message: format!("{e:?}") })?;
+    let service_name: ServiceName = name.try_into().map_err(|e| DetectorError::Name {
+        name: name.to_owned(),
+        message: format!("{e:?}"),
+    })?;
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<DetectorService>()
@@ -208,8 +231,17 @@ impl DetectorFeed {
             .max_loaned_samples(2)
             .create()
             .map_err(|e| err("creating the publisher", &e))?;
-        let notifier = services.event.notifier_builder().create().map_err(|e| err("creating the notifier", &e))?;
-        Ok(Self { name: name.to_owned(), publisher, notifier, _services: services })
+        let notifier = services
+            .event
+            .notifier_builder()
+            .create()
+            .map_err(|e| err("creating the notifier", &e))?;
+        Ok(Self {
+            name: name.to_owned(),
+            publisher,
+            notifier,
+            _services: services,
+        })
     }
 
     /// Writes one frame and wakes the readers; returns the vehicles left out for capacity.
@@ -221,7 +253,10 @@ impl DetectorFeed {
         };
         let mut frame = Box::new(DetectionsFrame::EMPTY);
         let left_out = frame.fill(detections);
-        let sample = self.publisher.loan_uninit().map_err(|e| io("loaning a sample", &e))?;
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| io("loaning a sample", &e))?;
         let sample = sample.write_payload(*frame);
         sample.send().map_err(|e| io("sending", &e))?;
         self.notifier.notify().map_err(|e| io("notifying", &e))?;
@@ -246,9 +281,22 @@ impl DetectorReader {
             what,
             message: format!("{e:?}"),
         };
-        let subscriber = services.data.subscriber_builder().create().map_err(|e| err("creating the subscriber", &e))?;
-        let listener = services.event.listener_builder().create().map_err(|e| err("creating the listener", &e))?;
-        Ok(Self { name: name.to_owned(), subscriber, listener, services })
+        let subscriber = services
+            .data
+            .subscriber_builder()
+            .create()
+            .map_err(|e| err("creating the subscriber", &e))?;
+        let listener = services
+            .event
+            .listener_builder()
+            .create()
+            .map_err(|e| err("creating the listener", &e))?;
+        Ok(Self {
+            name: name.to_owned(),
+            subscriber,
+            listener,
+            services,
+        })
     }
 
     /// Waits up to `timeout` for a wake-up, then returns every frame received (possibly none).
@@ -263,7 +311,9 @@ impl DetectorReader {
         // Drain first: a frame may have arrived before we started waiting (history, races).
         self.drain(&mut out).map_err(|e| io("receiving", &e))?;
         if out.is_empty() {
-            self.listener.timed_wait(|_| {}, timeout).map_err(|e| io("waiting for an event", &e))?;
+            self.listener
+                .timed_wait(|_| {}, timeout)
+                .map_err(|e| io("waiting for an event", &e))?;
             self.drain(&mut out).map_err(|e| io("receiving", &e))?;
         } else {
             // Consume pending wake-ups so the next wait does not return at once for nothing.
@@ -291,9 +341,18 @@ mod tests {
 
     fn sample(n: usize) -> Detections {
         Detections {
-            header: Header { intersection: IntersectionId(3), seq: 45, sim_time: Seconds(45.0), epoch: 0 },
+            header: Header {
+                intersection: IntersectionId(3),
+                seq: 45,
+                sim_time: Seconds(45.0),
+                epoch: 0,
+            },
             vehicles: (0..n)
-                .map(|k| Detection { lane: LaneIndex((k % 24) as u8), to_stop_line: k as f64 * 0.5, speed: 1.25 })
+                .map(|k| Detection {
+                    lane: LaneIndex((k % 24) as u8),
+                    to_stop_line: k as f64 * 0.5,
+                    speed: 1.25,
+                })
                 .collect(),
         }
     }

@@ -43,7 +43,10 @@ impl Presence {
                 });
             })
             .await?;
-        Ok(Self { rx, _subscriber: subscriber })
+        Ok(Self {
+            rx,
+            _subscriber: subscriber,
+        })
     }
 
     /// True while the node is present.
@@ -63,9 +66,16 @@ impl Presence {
 
     /// Waits until `pred` holds for the present set, at most `timeout`; returns whether it
     /// held.
-    pub async fn wait_until(&self, timeout: Duration, pred: impl FnMut(&BTreeSet<Member>) -> bool) -> bool {
+    pub async fn wait_until(
+        &self,
+        timeout: Duration,
+        pred: impl FnMut(&BTreeSet<Member>) -> bool,
+    ) -> bool {
         let mut rx = self.rx.clone();
-        matches!(tokio::time::timeout(timeout, rx.wait_for(pred)).await, Ok(Ok(_)))
+        matches!(
+            tokio::time::timeout(timeout, rx.wait_for(pred)).await,
+            Ok(Ok(_))
+        )
     }
 }
 
@@ -76,5 +86,8 @@ pub async fn announce(
     role: Role,
     id: u32,
 ) -> zenoh::Result<zenoh::liveliness::LivelinessToken> {
-    session.liveliness().declare_token(topics.alive(role, id)).await
+    session
+        .liveliness()
+        .declare_token(topics.alive(role, id))
+        .await
 }

@@ -10,7 +10,9 @@ use crate::Shutdown;
 #[derive(Debug, thiserror::Error)]
 pub enum AskError {
     /// No acceptable answer before the deadline.
-    #[error("no acceptable answer from {key} within {waited_ms} ms ({attempts} attempts; last problem: {last})")]
+    #[error(
+        "no acceptable answer from {key} within {waited_ms} ms ({attempts} attempts; last problem: {last})"
+    )]
     Timeout {
         /// The key asked.
         key: String,
@@ -58,7 +60,12 @@ pub async fn ask_until<T>(
                         Ok(v) => return Ok(v),
                         Err(why) => last = why,
                     },
-                    Err(e) => last = format!("error reply: {}", String::from_utf8_lossy(&e.payload().to_bytes())),
+                    Err(e) => {
+                        last = format!(
+                            "error reply: {}",
+                            String::from_utf8_lossy(&e.payload().to_bytes())
+                        )
+                    }
                 }
             },
             Err(e) => last = e.to_string(),

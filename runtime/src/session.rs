@@ -84,7 +84,9 @@ pub enum SessionError {
     #[error("zenoh.extra entry {0:?} is not path=json5")]
     BadExtra(String),
     /// Opening the session failed (no endpoint reachable, port taken, ...).
-    #[error("opening the zenoh session ({mode}, connect {connect:?}, listen {listen:?}): {message}")]
+    #[error(
+        "opening the zenoh session ({mode}, connect {connect:?}, listen {listen:?}): {message}"
+    )]
     Open {
         /// Mode.
         mode: &'static str,
@@ -106,11 +108,12 @@ impl ZenohConfig {
     pub fn to_zenoh(&self) -> Result<zenoh::Config, SessionError> {
         let mut c = zenoh::Config::default();
         let mut set = |key: &str, value: String| {
-            c.insert_json5(key, &value).map_err(|e| SessionError::Setting {
-                key: key.to_owned(),
-                value: value.clone(),
-                message: e.to_string(),
-            })
+            c.insert_json5(key, &value)
+                .map_err(|e| SessionError::Setting {
+                    key: key.to_owned(),
+                    value: value.clone(),
+                    message: e.to_string(),
+                })
         };
         set("mode", format!("\"{}\"", self.mode.as_str()))?;
         set("connect/endpoints", json_strings(&self.connect))?;
@@ -120,12 +123,17 @@ impl ZenohConfig {
             set("listen/endpoints", "[]".into())?;
         }
         set("connect/timeout_ms", self.connect_timeout_ms.to_string())?;
-        set("scouting/multicast/enabled", self.multicast_scouting.to_string())?;
+        set(
+            "scouting/multicast/enabled",
+            self.multicast_scouting.to_string(),
+        )?;
         set("scouting/gossip/enabled", self.gossip.to_string())?;
         set("transport/link/tx/lease", self.lease_ms.to_string())?;
         set("transport/link/tx/keep_alive", self.keep_alive.to_string())?;
         for entry in &self.extra {
-            let (key, value) = entry.split_once('=').ok_or_else(|| SessionError::BadExtra(entry.clone()))?;
+            let (key, value) = entry
+                .split_once('=')
+                .ok_or_else(|| SessionError::BadExtra(entry.clone()))?;
             set(key.trim(), value.trim().to_owned())?;
         }
         Ok(c)
@@ -135,7 +143,10 @@ impl ZenohConfig {
     /// or listening on `tcp/127.0.0.1:<port>`.
     pub fn loopback(mode: ZenohMode, port: u16) -> Self {
         let endpoint = format!("tcp/127.0.0.1:{port}");
-        let mut c = Self { mode, ..Self::default() };
+        let mut c = Self {
+            mode,
+            ..Self::default()
+        };
         match mode {
             ZenohMode::Router => c.listen = vec![endpoint],
             ZenohMode::Client | ZenohMode::Peer => c.connect = vec![endpoint],
@@ -169,10 +180,16 @@ mod tests {
 
     #[test]
     fn bad_settings_are_errors_naming_the_key() {
-        let c = ZenohConfig { connect: vec!["not an endpoint".into()], ..ZenohConfig::default() };
+        let c = ZenohConfig {
+            connect: vec!["not an endpoint".into()],
+            ..ZenohConfig::default()
+        };
         let err = c.to_zenoh().unwrap_err().to_string();
         assert!(err.contains("connect/endpoints"), "{err}");
-        let c = ZenohConfig { extra: vec!["no-equals".into()], ..ZenohConfig::default() };
+        let c = ZenohConfig {
+            extra: vec!["no-equals".into()],
+            ..ZenohConfig::default()
+        };
         assert!(matches!(c.to_zenoh(), Err(SessionError::BadExtra(_))));
     }
 }

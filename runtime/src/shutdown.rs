@@ -14,7 +14,10 @@ impl Shutdown {
     /// A signal not yet triggered.
     pub fn new() -> Self {
         let (tx, rx) = watch::channel(false);
-        Self { tx: std::sync::Arc::new(tx), rx }
+        Self {
+            tx: std::sync::Arc::new(tx),
+            rx,
+        }
     }
 
     /// Triggers it (idempotent).
@@ -69,7 +72,10 @@ mod tests {
         let c = s.clone();
         let h = tokio::spawn(async move { c.wait().await });
         s.trigger();
-        tokio::time::timeout(std::time::Duration::from_secs(5), h).await.unwrap().unwrap();
+        tokio::time::timeout(std::time::Duration::from_secs(5), h)
+            .await
+            .unwrap()
+            .unwrap();
         assert!(s.is_triggered());
         s.wait().await;
     }

@@ -15,7 +15,12 @@ pub struct RateLimited {
 impl RateLimited {
     /// At most one log line per `interval`.
     pub fn new(interval: Duration) -> Self {
-        Self { interval, last: None, total: 0, since_log: 0 }
+        Self {
+            interval,
+            last: None,
+            total: 0,
+            since_log: 0,
+        }
     }
 
     /// Counts one occurrence; `Some(n)` when the caller should log now, `n` being the

@@ -346,7 +346,7 @@ async fn detector_source(
             Ok((rx, None))
         }
         DetectorSource::Zenoh => {
-            let mut bad = RateLimited::default();
+            let bad = std::sync::Mutex::new(RateLimited::default());
             let sub = session
                 .declare_subscriber(topics.intersection(id, Stream::Detections))
                 .callback(move |sample| {
@@ -355,12 +355,12 @@ async fn detector_source(
                             let _ = tx.try_send(d);
                         }
                         Ok(_) => {
-                            if let Some(n) = bad.hit() {
+                            if let Some(n) = bad.lock().ok().and_then(|mut b| b.hit()) {
                                 warn!(occurrences = n, "unexpected message on the detections key");
                             }
                         }
                         Err(e) => {
-                            if let Some(n) = bad.hit() {
+                            if let Some(n) = bad.lock().ok().and_then(|mut b| b.hit()) {
                                 warn!(occurrences = n, "undecodable detections: {e}");
                             }
                         }

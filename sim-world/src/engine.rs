@@ -7,8 +7,11 @@ use std::collections::{BTreeSet, VecDeque};
 
 use rand_mt::Mt;
 
+mod bitset;
 mod crossing;
 mod insertion;
+
+pub(crate) use bitset::{BitSet, bits_of};
 
 use crate::flow::Flow;
 use crate::geometry::{max2, min2};
@@ -47,18 +50,39 @@ pub struct Engine {
     flow_clock: f64,
     paths: Vec<u32>,
     plan: Vec<(u32, u32)>,
-    /// Waiting buffer of each lane, front first.
+    /// Waiting buffer of each lane, front first (change it only through the engine, which
+    /// keeps `waiting_lanes` in step).
     pub waiting: Vec<VecDeque<u32>>,
-    /// Vehicles on each drivable, front (largest x) first.
+    /// Vehicles on each drivable, front (largest x) first (change it only through the engine,
+    /// which keeps `occupied` in step).
     pub lists: Vec<Vec<u32>>,
+    /// Drivables whose list is not empty.
+    occupied: BitSet,
+    /// Lanes whose waiting buffer is not empty.
+    waiting_lanes: BitSet,
+    /// Vehicle slots whose vehicle is running.
+    running_set: BitSet,
+    /// Scratch: occupied drivables in increasing order.
+    occ_list: Vec<u32>,
     notify: Vec<[Slot; 2]>,
     touched: Vec<u32>,
+    /// Scratch: the links whose crosses may be notified this step, and their marks.
+    notify_links: Vec<u32>,
+    notify_mark: Vec<bool>,
     /// Current phase index of every intersection (0 for virtual ones).
     pub phase: Vec<u32>,
     remain: Vec<f64>,
     /// Built-in timers on (`rlTrafficLight: false`).
     pub timer: bool,
     link_green: Vec<bool>,
+    /// The phase `link_green` was last computed for, per intersection ([`NONE`]: never).
+    green_phase: Vec<u32>,
+    /// The lane links of each intersection (through their roadLinks).
+    inter_links: Vec<Vec<u32>>,
+    /// Intersections that have lane links.
+    linked_inters: Vec<u32>,
+    /// Each lane link's roadLink index within its intersection.
+    link_rl_index: Vec<u32>,
     order: Vec<u32>,
     dirty: Vec<u32>,
     is_dirty: Vec<bool>,
@@ -123,6 +147,14 @@ impl Engine {
                 }
             })
             .collect::<Vec<_>>();
+        let mut inter_links = vec![Vec::new(); net.intersections.len()];
+        for (k, link) in net.links.iter().enumerate() {
+            let rl = &net.road_links[link.road_link as usize];
+            inter_links[rl.intersection as usize].push(k as u32);
+        }
+        let linked_inters = (0..net.intersections.len() as u32)
+            .filter(|&i| !inter_links[i as usize].is_empty())
+            .collect();
         let remain = net
             .intersections
             .iter()
@@ -145,12 +177,26 @@ impl Engine {
             plan: Vec::new(),
             waiting: vec![VecDeque::new(); net.lanes.len()],
             lists: vec![Vec::new(); n_drv],
+            occupied: BitSet::new(n_drv),
+            waiting_lanes: BitSet::new(net.lanes.len()),
+            running_set: BitSet::new(0),
+            occ_list: Vec::new(),
             notify: vec![[EMPTY_SLOT; 2]; net.crosses.len()],
             touched: Vec::new(),
+            notify_links: Vec::new(),
+            notify_mark: vec![false; net.links.len()],
             phase,
             remain,
             timer,
             link_green: vec![false; net.links.len()],
+            green_phase: vec![NONE; net.intersections.len()],
+            inter_links,
+            linked_inters,
+            link_rl_index: net
+                .links
+                .iter()
+                .map(|k| net.road_links[k.road_link as usize].index)
+                .collect(),
             order: Vec::new(),
             dirty: Vec::new(),
             is_dirty: vec![false; n_drv],
@@ -227,13 +273,9 @@ impl Engine {
     pub fn step(&mut self, net: &RoadNet) {
         self.generate();
         self.plan_route(net);
-        self.handle_waiting(net);
-        for (k, link) in net.links.iter().enumerate() {
-            let rl = &net.road_links[link.road_link as usize];
-            let it = &net.intersections[rl.intersection as usize];
-            self.link_green[k] =
-                it.phases[self.phase[rl.intersection as usize] as usize].green[rl.index as usize];
-        }
+        self.handle_waiting();
+        self.update_link_green(net);
+        self.collect_occupied();
         self.notify_cross(net);
         self.get_action(net);
         self.update_location();
@@ -252,6 +294,40 @@ impl Engine {
             }
         }
         self.step += 1;
+    }
+
+    /// Whether each lane link is green under its intersection's current phase, recomputed
+    /// only for the intersections whose phase changed since the last step.
+    fn update_link_green(&mut self, net: &RoadNet) {
+        for &i in &self.linked_inters {
+            let p = self.phase[i as usize];
+            if self.green_phase[i as usize] == p {
+                continue;
+            }
+            let green = &net.intersections[i as usize].phases[p as usize].green;
+            for &k in &self.inter_links[i as usize] {
+                self.link_green[k as usize] = green[self.link_rl_index[k as usize] as usize];
+            }
+            self.green_phase[i as usize] = p;
+        }
+    }
+
+    /// Refreshes `occ_list`: the occupied drivables in increasing order.
+    fn collect_occupied(&mut self) {
+        self.occ_list.clear();
+        self.occupied.collect(&mut self.occ_list);
+    }
+
+    /// The drivables that hold vehicles.
+    pub(crate) fn occupied(&self) -> &BitSet {
+        &self.occupied
+    }
+
+    /// Appends `vid` to drivable `d`'s tail.
+    #[inline]
+    pub(super) fn push_on(&mut self, d: u32, vid: u32) {
+        self.lists[d as usize].push(vid);
+        self.occupied.insert(d);
     }
 
     /// `Vehicle::updateLeaderAndGap(leader)`.
@@ -396,16 +472,21 @@ impl Engine {
     }
 
     fn get_action(&mut self, net: &RoadNet) {
+        // the vehicles drivable by drivable (`occ_list` is fresh from `notify_cross`)
         let mut order = std::mem::take(&mut self.order);
         order.clear();
-        for list in &self.lists {
-            order.extend_from_slice(list);
-        }
-        for &vid in &order {
-            let act = self.action(net, vid);
-            self.vehicles[vid as usize].act = act;
+        for &d in &self.occ_list {
+            order.extend_from_slice(&self.lists[d as usize]);
         }
         self.order = order;
+        // Each action reads only committed state, so the running vehicles can be visited in
+        // slot order, which streams through the vehicle table.
+        for w in 0..self.running_set.n_words() {
+            for vid in bits_of(w, self.running_set.word(w)) {
+                let act = self.action(net, vid);
+                self.vehicles[vid as usize].act = act;
+            }
+        }
     }
 
     /// `updateLocation`: take moved and finished vehicles off their drivables, count the
@@ -426,6 +507,14 @@ impl Engine {
                 }
                 if !v.act.end {
                     self.push.push((vid, v.act.x));
+                } else {
+                    // finished (in action order; the lists are filtered on `act` below, which
+                    // releasing leaves alone)
+                    self.finished += 1;
+                    self.cum_tt += now - v.enter_time;
+                    self.running -= 1;
+                    self.finished_now.push(v.serial);
+                    self.release(vid);
                 }
             }
         }
@@ -437,15 +526,8 @@ impl Engine {
                 let v = &vehicles[vid as usize];
                 !(v.act.end || v.act.pos != v.pos)
             });
-        }
-        for idx in 0..self.order.len() {
-            let vid = self.order[idx];
-            if self.vehicles[vid as usize].act.end {
-                self.finished += 1;
-                self.cum_tt += now - self.vehicles[vid as usize].enter_time;
-                self.running -= 1;
-                self.finished_now.push(self.vehicles[vid as usize].serial);
-                self.release(vid);
+            if self.lists[d].is_empty() {
+                self.occupied.remove(d as u32);
             }
         }
         // stable: ties keep the action order
@@ -460,17 +542,24 @@ impl Engine {
             } else {
                 NOT_ON_LINK
             };
-            self.lists[d as usize].push(vid);
+            self.push_on(d, vid);
         }
     }
 
     /// `updateAction`: commit the buffers.
+    ///
+    /// The vehicles that acted and did not finish are the running ones; each commit reads
+    /// only its own buffer and its blocker's status, so they are visited in slot order.
     fn update_action(&mut self) {
-        for idx in 0..self.order.len() {
-            let vid = self.order[idx];
-            if self.vehicles[vid as usize].status == Status::Gone {
-                continue;
+        for w in 0..self.running_set.n_words() {
+            for vid in bits_of(w, self.running_set.word(w)) {
+                self.commit(vid);
             }
+        }
+    }
+
+    fn commit(&mut self, vid: u32) {
+        {
             let b = self.vehicles[vid as usize].act.blocker;
             let blocker = if b != NONE && self.vehicles[b as usize].status == Status::Gone {
                 NONE
@@ -495,11 +584,10 @@ impl Engine {
 
     /// `updateLeaderAndGap` over every drivable.
     fn update_leaders(&mut self) {
-        for d in 0..self.lists.len() {
+        self.collect_occupied();
+        for idx in 0..self.occ_list.len() {
+            let d = self.occ_list[idx] as usize;
             let n = self.lists[d].len();
-            if n == 0 {
-                continue;
-            }
             let front = self.lists[d][0];
             self.update_leader(front, NONE);
             for k in 1..n {

@@ -1,6 +1,9 @@
 //! Metrics: the benchmark's log-ATT bookkeeping on entering lanes (§1.13, with its quirks), engine ATT, throughput, stops and queues.
 
-use crate::engine::Engine;
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+use crate::engine::{BitSet, Engine, bits_of};
 use crate::vehicle::{NONE, Status};
 
 /// Summary of a run so far.
@@ -27,20 +30,50 @@ pub struct Metrics {
 
 #[derive(Debug, Clone, Copy)]
 struct Record {
-    signal: u32,
     enter: f64,
     leave: f64,
-    next: u32,
+}
+
+/// A multiplicative hasher for the `(serial, signal)` keys of the record index.
+#[derive(Default)]
+struct KeyHasher(u64);
+
+impl Hasher for KeyHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(u64::from(b));
+        }
+    }
+
+    fn write_u64(&mut self, x: u64) {
+        let m = u128::from(self.0 ^ x) * 0x9e37_79b9_7f4a_7c15;
+        self.0 = (m as u64) ^ ((m >> 64) as u64);
+    }
+
+    fn finish(&self) -> u64 {
+        self.0
+    }
 }
 
 /// Per-step log-ATT and queue bookkeeping.
 #[derive(Debug, Clone)]
 pub(crate) struct LogTracker {
     lanes: Vec<Vec<u32>>,
+    /// The signals each lane is an entering lane of.
+    lane_signals: Vec<Vec<u32>>,
     prev: Vec<Vec<(u32, u32)>>,
+    /// Signals with a non-empty `prev`.
+    has_prev: BitSet,
+    /// Scratch: the signals to update this step.
+    active: BitSet,
+    active_list: Vec<u32>,
     cur: Vec<(u32, u32)>,
     records: Vec<Record>,
-    head: Vec<u32>,
+    /// The record of each (serial, signal) pair (at most one: one is made only when none is).
+    index: HashMap<u64, u32, BuildHasherDefault<KeyHasher>>,
+    /// Serials with a record.
+    has_record: Vec<bool>,
+    ids: u64,
     queue_sum: u64,
     steps: u64,
 }
@@ -49,35 +82,82 @@ impl LogTracker {
     /// `lanes[s]`: the entering lanes of signal s.
     pub fn new(lanes: Vec<Vec<u32>>) -> Self {
         let n = lanes.len();
+        let n_lanes = lanes
+            .iter()
+            .flatten()
+            .map(|&l| l as usize + 1)
+            .max()
+            .unwrap_or(0);
+        let mut lane_signals = vec![Vec::new(); n_lanes];
+        for (s, ls) in lanes.iter().enumerate() {
+            for &l in ls {
+                if !lane_signals[l as usize].contains(&(s as u32)) {
+                    lane_signals[l as usize].push(s as u32);
+                }
+            }
+        }
         LogTracker {
             lanes,
+            lane_signals,
             prev: vec![Vec::new(); n],
+            has_prev: BitSet::new(n),
+            active: BitSet::new(n),
+            active_list: Vec::new(),
             cur: Vec::new(),
             records: Vec::new(),
-            head: Vec::new(),
+            index: HashMap::default(),
+            has_record: Vec::new(),
+            ids: 0,
             queue_sum: 0,
             steps: 0,
         }
     }
 
-    fn find(&self, serial: u32, signal: u32) -> u32 {
-        let mut r = self.head.get(serial as usize).copied().unwrap_or(NONE);
-        while r != NONE {
-            if self.records[r as usize].signal == signal {
-                return r;
-            }
-            r = self.records[r as usize].next;
-        }
-        NONE
+    fn key(serial: u32, signal: u32) -> u64 {
+        (u64::from(serial) << 32) | u64::from(signal)
     }
 
-    /// Runs after every engine step.
+    fn find(&self, serial: u32, signal: u32) -> u32 {
+        self.index
+            .get(&Self::key(serial, signal))
+            .copied()
+            .unwrap_or(NONE)
+    }
+
+    /// Runs after every engine step. Only the signals with a vehicle on an entering lane now
+    /// or at the last step are visited: for the others there is nothing to do.
     pub fn update(&mut self, e: &mut Engine) {
         let t = e.time();
         let step = e.step;
         self.steps += 1;
-        for s in 0..self.lanes.len() {
-            let sig = s as u32;
+        let occupied = e.occupied();
+        let n_lanes = self.lane_signals.len() as u32;
+        for w in 0..occupied.n_words() {
+            let base = w as u32 * 64;
+            if base >= n_lanes {
+                break;
+            }
+            let mut bits = occupied.word(w);
+            while bits != 0 {
+                let lane = base + bits.trailing_zeros();
+                bits &= bits - 1;
+                if lane >= n_lanes {
+                    break;
+                }
+                for &s in &self.lane_signals[lane as usize] {
+                    self.active.insert(s);
+                }
+            }
+        }
+        let mut active = std::mem::take(&mut self.active_list);
+        active.clear();
+        for w in 0..self.active.n_words() {
+            let bits = self.active.word(w) | self.has_prev.word(w);
+            self.active.set_word(w, 0);
+            active.extend(bits_of(w, bits));
+        }
+        for &sig in &active {
+            let s = sig as usize;
             let mut cur = std::mem::take(&mut self.cur);
             cur.clear();
             for &lane in &self.lanes[s] {
@@ -91,17 +171,19 @@ impl LogTracker {
                     cur.push((v.serial, vid));
                     if !was && self.find(v.serial, sig) == NONE {
                         let serial = v.serial as usize;
-                        if self.head.len() <= serial {
-                            self.head.resize(serial + 1, NONE);
+                        if self.has_record.len() <= serial {
+                            self.has_record.resize(serial + 1, false);
+                        }
+                        if !self.has_record[serial] {
+                            self.has_record[serial] = true;
+                            self.ids += 1;
                         }
                         let r = self.records.len() as u32;
                         self.records.push(Record {
-                            signal: sig,
                             enter: t,
                             leave: f64::NAN,
-                            next: self.head[serial],
                         });
-                        self.head[serial] = r;
+                        self.index.insert(Self::key(v.serial, sig), r);
                     }
                 }
             }
@@ -126,7 +208,13 @@ impl LogTracker {
                 }
             }
             self.cur = prev;
+            if self.prev[s].is_empty() {
+                self.has_prev.remove(sig);
+            } else {
+                self.has_prev.insert(sig);
+            }
         }
+        self.active_list = active;
     }
 
     /// Log-ATT with unfinished records closed at `now`.
@@ -136,8 +224,11 @@ impl LogTracker {
             let leave = if r.leave.is_nan() { now } else { r.leave };
             total += leave - r.enter;
         }
-        let ids = self.head.iter().filter(|&&h| h != NONE).count();
-        if ids == 0 { 0.0 } else { total / ids as f64 }
+        if self.ids == 0 {
+            0.0
+        } else {
+            total / self.ids as f64
+        }
     }
 
     /// Mean queue over steps and signals.

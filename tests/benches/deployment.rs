@@ -15,7 +15,9 @@ use fuzzylight_sim_world::WorldOptions;
 
 fn arg(name: &str) -> Option<String> {
     let args: Vec<String> = std::env::args().collect();
-    args.iter().position(|a| a == name).and_then(|i| args.get(i + 1).cloned())
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1).cloned())
 }
 
 fn scenario() -> Scenario {
@@ -23,8 +25,15 @@ fn scenario() -> Scenario {
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/datasets"));
     let dir = base.join("cityflow/jinan_3_4");
-    let (roadnet, flow) = (dir.join("roadnet_3_4.json"), dir.join("anon_3_4_jinan_real.json"));
-    if roadnet.exists() && flow.exists() { Scenario::Files { roadnet, flow } } else { Scenario::Default }
+    let (roadnet, flow) = (
+        dir.join("roadnet_3_4.json"),
+        dir.join("anon_3_4_jinan_real.json"),
+    );
+    if roadnet.exists() && flow.exists() {
+        Scenario::Files { roadnet, flow }
+    } else {
+        Scenario::Default
+    }
 }
 
 fn main() -> anyhow::Result<()> {
@@ -32,7 +41,10 @@ fn main() -> anyhow::Result<()> {
         println!("deployment: bench");
         return Ok(());
     }
-    let steps: u64 = arg("--steps").map(|s| s.parse()).transpose()?.unwrap_or(3600);
+    let steps: u64 = arg("--steps")
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(3600);
     let controller = arg("--controller").unwrap_or_else(|| "max-pressure".into());
     let scenario = scenario();
     eprintln!("scenario {}, {steps} steps, {controller}", scenario.name());
@@ -40,7 +52,16 @@ fn main() -> anyhow::Result<()> {
     let spec = ControllerSpec::from_name(&controller)?;
     let mut world = scenario.load(WorldOptions::default())?;
     let started = Instant::now();
-    let reference = run_episode(&mut world, &scenario.name(), 0, &spec, &EpisodeConfig { steps, ..EpisodeConfig::default() })?;
+    let reference = run_episode(
+        &mut world,
+        &scenario.name(),
+        0,
+        &spec,
+        &EpisodeConfig {
+            steps,
+            ..EpisodeConfig::default()
+        },
+    )?;
     let in_process_s = started.elapsed().as_secs_f64();
 
     let node = PathBuf::from(env!("CARGO_BIN_EXE_fuzzylight-e2e-node"));

@@ -15,7 +15,9 @@ pub fn multi_call(args: impl IntoIterator<Item = OsString>) -> ExitCode {
     let mut args = args.into_iter();
     let _self = args.next();
     let Some(node) = args.next() else {
-        eprintln!("usage: fuzzylight-e2e-node <sim-world|sensor-node|channel-sim|controller-node> [args]");
+        eprintln!(
+            "usage: fuzzylight-e2e-node <sim-world|sensor-node|channel-sim|controller-node> [args]"
+        );
         return ExitCode::from(2);
     };
     let rest = std::iter::once(node.clone()).chain(args);

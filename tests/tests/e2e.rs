@@ -6,7 +6,9 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use fuzzylight_deploy::experiment::{ControllerSpec, EpisodeConfig, run_episode};
-use fuzzylight_deploy::launcher::{ChildRole, Deployment, LaunchMode, LaunchOptions, NodePrograms, run_deployment};
+use fuzzylight_deploy::launcher::{
+    ChildRole, Deployment, LaunchMode, LaunchOptions, NodePrograms, run_deployment,
+};
 use fuzzylight_deploy::scenario_source::Scenario;
 use fuzzylight_sim_world::WorldOptions;
 
@@ -32,7 +34,10 @@ fn in_process(steps: u64, controller: &str) -> (fuzzylight_deploy::experiment::E
     let scenario = Scenario::Default;
     let mut world = scenario.load(WorldOptions::default()).unwrap();
     let spec = ControllerSpec::from_name(controller).unwrap();
-    let config = EpisodeConfig { steps, ..EpisodeConfig::default() };
+    let config = EpisodeConfig {
+        steps,
+        ..EpisodeConfig::default()
+    };
     let r = run_episode(&mut world, &scenario.name(), 0, &spec, &config).unwrap();
     (r, world.state_hash())
 }
@@ -45,11 +50,20 @@ fn lockstep_run_equals_the_in_process_run_bit_for_bit() {
     let (reference, hash) = in_process(steps, "max-pressure");
     assert!(d.completed, "{d:?}");
     assert_eq!(d.sim_steps, steps);
-    assert_eq!(d.log_att.to_bits(), reference.log_att.to_bits(), "log ATT {} vs {}", d.log_att, reference.log_att);
+    assert_eq!(
+        d.log_att.to_bits(),
+        reference.log_att.to_bits(),
+        "log ATT {} vs {}",
+        d.log_att,
+        reference.log_att
+    );
     assert_eq!(d.engine_att.to_bits(), reference.engine_att.to_bits());
     assert_eq!(d.throughput, reference.throughput);
     assert_eq!(d.vehicles, reference.vehicles);
-    assert_eq!(d.stops_per_vehicle.to_bits(), reference.stops_per_vehicle.to_bits());
+    assert_eq!(
+        d.stops_per_vehicle.to_bits(),
+        reference.stops_per_vehicle.to_bits()
+    );
     assert_eq!(d.mean_queue.to_bits(), reference.mean_queue.to_bits());
     assert_eq!(d.decisions, reference.decisions);
     assert_eq!(d.state_hash, hash, "final world state differs");
@@ -66,13 +80,19 @@ fn grouped_processes_give_the_same_run() {
     o.group_size = 0; // one sensor process and one controller process for all intersections
     let result = run_deployment(o).expect("deployment");
     let (reference, hash) = in_process(steps, "advanced-mp");
-    assert_eq!(result.distributed.log_att.to_bits(), reference.log_att.to_bits());
+    assert_eq!(
+        result.distributed.log_att.to_bits(),
+        reference.log_att.to_bits()
+    );
     assert_eq!(result.distributed.state_hash, hash);
 }
 
 /// Finds the sensor/controller group serving `intersection`.
 fn group_of(d: &Deployment, intersection: u32) -> usize {
-    d.groups().iter().position(|g| g.contains(&intersection)).expect("intersection served")
+    d.groups()
+        .iter()
+        .position(|g| g.contains(&intersection))
+        .expect("intersection served")
 }
 
 #[test]
@@ -81,25 +101,48 @@ fn killed_sensor_falls_back_within_two_seconds_and_recovers_after_restart() {
     o.min_step_ms = 4.0; // paced so the test can act mid-episode; results are unchanged by it
     let mut d = Deployment::start(o).expect("deployment");
     let deadline = Instant::now() + Duration::from_secs(60);
-    d.wait_line(deadline, |l| l.event == "progress" && l.u64("step").unwrap_or(0) >= 300).unwrap();
+    d.wait_line(deadline, |l| {
+        l.event == "progress" && l.u64("step").unwrap_or(0) >= 300
+    })
+    .unwrap();
     let victim = 1u32;
     let g = group_of(&d, victim);
     d.kill(ChildRole::Sensor(g)).unwrap();
     let lost = d
-        .wait_line(deadline, |l| l.event == "presence" && l.str("role") == Some("sensor") && l.u64("id") == Some(victim.into()) && l.bool("present") == Some(false))
+        .wait_line(deadline, |l| {
+            l.event == "presence"
+                && l.str("role") == Some("sensor")
+                && l.u64("id") == Some(victim.into())
+                && l.bool("present") == Some(false)
+        })
         .unwrap();
     let fallback = d
-        .wait_line(deadline, |l| l.event == "controller_mode" && l.u64("intersection") == Some(victim.into()) && l.bool("fallback") == Some(true))
+        .wait_line(deadline, |l| {
+            l.event == "controller_mode"
+                && l.u64("intersection") == Some(victim.into())
+                && l.bool("fallback") == Some(true)
+        })
         .unwrap();
     let (lost_at, fell_back_at) = (lost.u64("step").unwrap(), fallback.u64("step").unwrap());
-    assert!(fell_back_at >= lost_at && fell_back_at - lost_at <= 2, "fell back {} steps (s) after the loss", fell_back_at - lost_at);
+    assert!(
+        fell_back_at >= lost_at && fell_back_at - lost_at <= 2,
+        "fell back {} steps (s) after the loss",
+        fell_back_at - lost_at
+    );
     d.restart(ChildRole::Sensor(g)).unwrap();
-    d.wait_line(deadline, |l| l.event == "controller_mode" && l.u64("intersection") == Some(victim.into()) && l.bool("fallback") == Some(false))
-        .expect("adaptive control after the sensor's restart");
+    d.wait_line(deadline, |l| {
+        l.event == "controller_mode"
+            && l.u64("intersection") == Some(victim.into())
+            && l.bool("fallback") == Some(false)
+    })
+    .expect("adaptive control after the sensor's restart");
     let report = d.finish(Duration::from_secs(120)).unwrap();
     assert!(report.completed);
     assert_eq!(report.clearance_violations, 0);
-    assert!(report.controller_fallbacks >= 1 && report.controller_fallback_decisions >= 1, "{report:?}");
+    assert!(
+        report.controller_fallbacks >= 1 && report.controller_fallback_decisions >= 1,
+        "{report:?}"
+    );
 }
 
 #[test]
@@ -108,18 +151,28 @@ fn killed_controller_leaves_its_signal_on_the_fixed_plan() {
     o.min_step_ms = 4.0;
     let mut d = Deployment::start(o).expect("deployment");
     let deadline = Instant::now() + Duration::from_secs(60);
-    d.wait_line(deadline, |l| l.event == "progress" && l.u64("step").unwrap_or(0) >= 200).unwrap();
+    d.wait_line(deadline, |l| {
+        l.event == "progress" && l.u64("step").unwrap_or(0) >= 200
+    })
+    .unwrap();
     let victim = 2u32;
     let g = group_of(&d, victim);
     d.kill(ChildRole::Controller(g)).unwrap();
     let switched = d
-        .wait_line(deadline, |l| l.event == "signal_plan" && l.u64("intersection") == Some(victim.into()) && l.bool("local") == Some(true))
+        .wait_line(deadline, |l| {
+            l.event == "signal_plan"
+                && l.u64("intersection") == Some(victim.into())
+                && l.bool("local") == Some(true)
+        })
         .unwrap();
     assert_eq!(switched.str("reason"), Some("controller gone"));
     let report = d.finish(Duration::from_secs(120)).unwrap();
     assert!(report.completed, "the run goes on without the controller");
     assert_eq!(report.clearance_violations, 0);
-    assert!(report.signal_fallbacks >= 1 && report.signal_fallback_decisions >= 1, "{report:?}");
+    assert!(
+        report.signal_fallbacks >= 1 && report.signal_fallback_decisions >= 1,
+        "{report:?}"
+    );
 }
 
 #[test]
@@ -128,16 +181,25 @@ fn a_node_that_cannot_start_is_named_and_the_others_are_stopped() {
     o.programs.controller.exe = "/nonexistent/controller-node".into();
     o.programs.controller.args.clear();
     let err = Deployment::start(o).err().expect("must fail").to_string();
-    assert!(err.contains("controller-node") && err.contains("failed to start"), "{err}");
+    assert!(
+        err.contains("controller-node") && err.contains("failed to start"),
+        "{err}"
+    );
 }
 
 #[test]
 fn a_node_with_a_bad_config_exits_2_naming_the_key() {
-    let out = Command::new(NODE).args(["sensor-node", "--set", "no_such_key=1"]).output().unwrap();
+    let out = Command::new(NODE)
+        .args(["sensor-node", "--set", "no_such_key=1"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("no_such_key"), "{stderr}");
-    let out = Command::new(NODE).args(["controller-node", "--strategy", "nope"]).output().unwrap();
+    let out = Command::new(NODE)
+        .args(["controller-node", "--strategy", "nope"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown strategy"));
 }
@@ -145,11 +207,22 @@ fn a_node_with_a_bad_config_exits_2_naming_the_key() {
 #[test]
 fn print_config_shows_the_effective_layers() {
     let out = Command::new(NODE)
-        .args(["sim-world", "--print-config", "--steps", "42", "--set", "lockstep.step_deadline_ms=7"])
+        .args([
+            "sim-world",
+            "--print-config",
+            "--steps",
+            "42",
+            "--set",
+            "lockstep.step_deadline_ms=7",
+        ])
         .env("FUZZYLIGHT_WORLD__SEED", "9")
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("steps = 42"), "{text}");
     assert!(text.contains("seed = 9"), "{text}");

@@ -15,71 +15,108 @@ impl Engine {
     }
 
     /// `threadNotifyCross`.
+    ///
+    /// Each notification slot belongs to one link (a cross's side), and a link's pass writes
+    /// each of its slots at most once, from state that no pass changes, so the links can be
+    /// visited in any order and those that would write nothing can be skipped. A link writes
+    /// only if (a) its end lane's last vehicle came from it, (b) it holds vehicles, or (c) its
+    /// start lane's first vehicle heads into it: every such link is found from the occupied
+    /// drivables (`occ_list`, fresh), so the pass costs the vehicles, not the network.
     pub(super) fn notify_cross(&mut self, net: &RoadNet) {
         for k in 0..self.touched.len() {
             self.notify[self.touched[k] as usize] = [EMPTY_SLOT; 2];
         }
         self.touched.clear();
         let n_lanes = self.n_lanes;
-        for (k, link) in net.links.iter().enumerate() {
-            let crosses = &link.crosses;
-            if crosses.is_empty() {
-                continue;
-            }
-            let me = n_lanes + k as u32;
-            let len = self.drv_len[me as usize];
-            let mut r = crosses.len();
-            // (a) the end lane's last vehicle, if it came from this link
-            if let Some(&vid) = self.lists[link.end_lane as usize].last() {
-                let v = &self.vehicles[vid as usize];
-                if v.prev_drivable == me {
-                    let (x, vlen) = (v.x, v.p.len);
-                    let veh_distance = x - vlen;
-                    while r > 0 {
-                        let c = &crosses[r - 1];
-                        let cross_distance = len - c.dist;
-                        if cross_distance + veh_distance < 0.0 {
-                            self.notify_one(c, vid, -(x + cross_distance));
-                            r -= 1;
-                        } else {
-                            break;
-                        }
-                    }
+        let mut links = std::mem::take(&mut self.notify_links);
+        links.clear();
+        let mark = |links: &mut Vec<u32>, marks: &mut [bool], d: u32| {
+            if d != NONE && d >= n_lanes {
+                let k = d - n_lanes;
+                if !marks[k as usize] {
+                    marks[k as usize] = true;
+                    links.push(k);
                 }
             }
-            // (b) vehicles on the link, front first
-            for idx in 0..self.lists[me as usize].len() {
-                let vid = self.lists[me as usize][idx];
-                let v = &self.vehicles[vid as usize];
+        };
+        for &d in &self.occ_list {
+            let list = &self.lists[d as usize];
+            if d >= n_lanes {
+                mark(&mut links, &mut self.notify_mark, d);
+            } else if let (Some(&first), Some(&last)) = (list.first(), list.last()) {
+                let prev = self.vehicles[last as usize].prev_drivable;
+                mark(&mut links, &mut self.notify_mark, prev);
+                let next = self.next_drivable(&self.vehicles[first as usize], 0);
+                mark(&mut links, &mut self.notify_mark, next);
+            }
+        }
+        for &k in &links {
+            self.notify_mark[k as usize] = false;
+            self.notify_link(net, k);
+        }
+        self.notify_links = links;
+    }
+
+    /// `threadNotifyCross` for lane link `k`.
+    fn notify_link(&mut self, net: &RoadNet, k: u32) {
+        let link = &net.links[k as usize];
+        let crosses = &link.crosses;
+        if crosses.is_empty() {
+            return;
+        }
+        let me = self.n_lanes + k;
+        let len = self.drv_len[me as usize];
+        let mut r = crosses.len();
+        // (a) the end lane's last vehicle, if it came from this link
+        if let Some(&vid) = self.lists[link.end_lane as usize].last() {
+            let v = &self.vehicles[vid as usize];
+            if v.prev_drivable == me {
                 let (x, vlen) = (v.x, v.p.len);
+                let veh_distance = x - vlen;
                 while r > 0 {
                     let c = &crosses[r - 1];
-                    let cd = c.dist;
-                    if x > cd {
-                        if x - cd - vlen <= 0.0 {
-                            self.notify_one(c, vid, cd - x);
-                        } else {
-                            break;
-                        }
+                    let cross_distance = len - c.dist;
+                    if cross_distance + veh_distance < 0.0 {
+                        self.notify_one(c, vid, -(x + cross_distance));
+                        r -= 1;
                     } else {
-                        self.notify_one(c, vid, cd - x);
+                        break;
                     }
-                    r -= 1;
                 }
             }
-            // (c) the start lane's first vehicle, if it heads here on green
-            if r > 0
-                && self.link_green[k]
-                && let Some(&vid) = self.lists[link.start_lane as usize].first()
-            {
-                let v = &self.vehicles[vid as usize];
-                if self.next_drivable(v, 0) == me {
-                    let veh_distance = self.drv_len[link.start_lane as usize] - v.x;
-                    while r > 0 {
-                        let c = &crosses[r - 1];
-                        self.notify_one(c, vid, veh_distance + c.dist);
-                        r -= 1;
+        }
+        // (b) vehicles on the link, front first
+        for idx in 0..self.lists[me as usize].len() {
+            let vid = self.lists[me as usize][idx];
+            let v = &self.vehicles[vid as usize];
+            let (x, vlen) = (v.x, v.p.len);
+            while r > 0 {
+                let c = &crosses[r - 1];
+                let cd = c.dist;
+                if x > cd {
+                    if x - cd - vlen <= 0.0 {
+                        self.notify_one(c, vid, cd - x);
+                    } else {
+                        break;
                     }
+                } else {
+                    self.notify_one(c, vid, cd - x);
+                }
+                r -= 1;
+            }
+        }
+        // (c) the start lane's first vehicle, if it heads here on green
+        if r > 0
+            && self.link_green[k as usize]
+            && let Some(&vid) = self.lists[link.start_lane as usize].first()
+        {
+            let v = &self.vehicles[vid as usize];
+            if self.next_drivable(v, 0) == me {
+                let veh_distance = self.drv_len[link.start_lane as usize] - v.x;
+                while r > 0 {
+                    let c = &crosses[r - 1];
+                    self.notify_one(c, vid, veh_distance + c.dist);
+                    r -= 1;
                 }
             }
         }

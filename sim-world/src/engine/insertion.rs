@@ -1,6 +1,7 @@
 //! Vehicles entering the engine: flow generation with the RNG draws of CityFlow (`Flow::nextStep`), route planning with the random first lane (`planRoute`) and insertion from the waiting buffers (`handleWaiting`).
 
 use super::Engine;
+use super::bits_of;
 use crate::roadnet::RoadNet;
 use crate::route;
 use crate::vehicle::{Action, NONE, NOT_ON_LINK, Status, Vehicle};
@@ -90,6 +91,7 @@ impl Engine {
             }
             None => {
                 self.vehicles.push(vehicle);
+                self.running_set.grow(self.vehicles.len());
                 (self.vehicles.len() - 1) as u32
             }
         };
@@ -100,6 +102,7 @@ impl Engine {
     pub(super) fn release(&mut self, vid: u32) {
         let v = &mut self.vehicles[vid as usize];
         v.status = Status::Gone;
+        self.running_set.remove(vid);
         self.priorities.remove(&v.priority);
         self.free.push(vid);
     }
@@ -141,30 +144,43 @@ impl Engine {
             v.drivable = lane;
             v.status = Status::Waiting;
             self.waiting[lane as usize].push_back(vid);
+            self.waiting_lanes.insert(lane);
             self.generated += 1;
         }
         plan.clear();
         self.plan = plan;
     }
 
-    pub(super) fn handle_waiting(&mut self, net: &RoadNet) {
-        for lane in 0..net.lanes.len() {
-            let Some(&vid) = self.waiting[lane].front() else {
-                continue;
-            };
-            let tail = self.lists[lane].last().copied().unwrap_or(NONE);
-            if tail != NONE {
-                let t = &self.vehicles[tail as usize];
-                if t.x <= t.p.len + self.vehicles[vid as usize].p.min_gap {
-                    continue;
-                }
+    /// `handleWaiting`, over the lanes with a non-empty waiting buffer in lane order.
+    pub(super) fn handle_waiting(&mut self) {
+        for w in 0..self.waiting_lanes.n_words() {
+            for lane in bits_of(w, self.waiting_lanes.word(w)) {
+                self.handle_waiting_lane(lane);
             }
-            self.waiting[lane].pop_front();
-            self.vehicles[vid as usize].status = Status::Running;
-            self.running += 1;
-            self.entered += 1;
-            self.lists[lane].push(vid);
-            self.update_leader(vid, tail);
         }
+    }
+
+    fn handle_waiting_lane(&mut self, lane: u32) {
+        let l = lane as usize;
+        let Some(&vid) = self.waiting[l].front() else {
+            return;
+        };
+        let tail = self.lists[l].last().copied().unwrap_or(NONE);
+        if tail != NONE {
+            let t = &self.vehicles[tail as usize];
+            if t.x <= t.p.len + self.vehicles[vid as usize].p.min_gap {
+                return;
+            }
+        }
+        self.waiting[l].pop_front();
+        if self.waiting[l].is_empty() {
+            self.waiting_lanes.remove(lane);
+        }
+        self.vehicles[vid as usize].status = Status::Running;
+        self.running_set.insert(vid);
+        self.running += 1;
+        self.entered += 1;
+        self.push_on(lane, vid);
+        self.update_leader(vid, tail);
     }
 }

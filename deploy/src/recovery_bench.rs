@@ -1,0 +1,842 @@
+//! `fuzzylight bench-recovery`: how well each decoder recovers *realistic* vehicle matrices.
+//!
+//! 1. Vehicle matrices X (n = 12 lanes × m = 20 cells) are sampled from a simulation: JiNan1
+//!    (or the embedded City1 default when the dataset is absent) under MaxPressure, driven
+//!    through the same sensor → controller pipeline as [`crate::experiment::run_episode`];
+//!    every 15 s each intersection's detections go through
+//!    [`build_x`](fuzzylight_sensor_node::sparse::build_x). All-zero matrices are skipped
+//!    (their share is reported).
+//! 2. For each X, each z and each noise model: A from a [`MatrixSpec`] seeded per
+//!    (sample, z), y = A·X, keyed channel noise (seq = the sample index), recovery by each
+//!    [`Method`], defuzzification, and per (z, noise, method): the share of exact entries,
+//!    the share of phase decisions equal to the decision on the true X, the mean phase regret
+//!    (in vehicles of the true X) and the per-decision time (20 columns, mean and p99).
+//! 3. The per-decision latency of FuzzyLight as a whole: recovery (the default method) +
+//!    phase rule + segment state + one actor forward.
+//!
+//! Then the targets are checked (PASS/FAIL lines; this is a report, not a test) and, when one
+//! fails, the knobs that set the decoders' regularisation (BPDN's κ, FISTA's λ per σ) are
+//! swept on a subset to show which setting would meet it.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use fuzzylight_channel_sim::{Noise, NoiseConfig};
+use fuzzylight_controller_node::duration::{Agent, DdpgConfig, network_state};
+use fuzzylight_controller_node::phase_rule::{SEGMENTS, choose_phase, segment_state};
+use fuzzylight_controller_node::recovery::{
+    BpdnConfig, CountMatrix, FistaConfig, Method, Recovery, RecoveryConfig, RecoveryStats,
+};
+use fuzzylight_controller_node::{BaselineKind, ControllerPipeline};
+use fuzzylight_proto::{
+    Header, IntersectionId, MatrixSpec, NoiseModel, Seconds, SensingMatrix, SensorLayout,
+};
+use fuzzylight_sensor_node::sparse::{SparseConfig, VehicleMatrix, build_x, measurement};
+use fuzzylight_sensor_node::{SensorConfig, SensorPipeline};
+use fuzzylight_sim_world::{IntersectionObservation, World, WorldOptions};
+use serde::Serialize;
+
+use crate::experiment::{
+    ControllerSpec, EpisodeConfig, detections_of, sensor_layout, signal_status,
+};
+
+/// Lanes of X (the benchmark intersections).
+pub const LANES: usize = 12;
+/// Seconds between samples of X.
+pub const SAMPLE_EVERY: u64 = 15;
+/// The paper's per-decision running time of FuzzyLight (Python), ms.
+pub const PAPER_DECISION_MS: f64 = 10.34;
+/// The methods compared.
+pub const METHODS: [Method; 3] = [Method::Bpdn, Method::Fista, Method::LeastSquares];
+
+/// What to run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchOptions {
+    /// The datasets directory (holds `cityflow/jinan_3_4/...`).
+    pub datasets: PathBuf,
+    /// Matrices to sample.
+    pub samples: usize,
+    /// Add z ∈ {4, 6, 8, 12, 16} to z = 20.
+    pub sweep: bool,
+    /// Samples of the knob sweep run when a target fails (0: none).
+    pub tune_samples: usize,
+    /// Where the JSON report goes.
+    pub out: PathBuf,
+}
+
+/// One sampled X with what its phase rule needs.
+#[derive(Debug, Clone)]
+pub struct Sample {
+    /// The intersection (index into the world's signals).
+    pub intersection: u32,
+    /// Simulation step it was taken at.
+    pub step: u64,
+    /// X.
+    pub x: VehicleMatrix,
+    /// The phases' lane pairs of its intersection.
+    pub phase_lanes: Vec<[u8; 2]>,
+}
+
+/// How the samples were obtained.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SampleSummary {
+    /// Scenario name.
+    pub scenario: String,
+    /// A note (e.g. the fallback to the embedded scenario), empty otherwise.
+    pub note: String,
+    /// Matrices observed (intersections × sampling instants).
+    pub observed: usize,
+    /// Of those, all-zero (skipped).
+    pub all_zero: usize,
+    /// all_zero / observed.
+    pub all_zero_share: f64,
+    /// Matrices used (evenly thinned to `--samples` when more were observed).
+    pub used: usize,
+    /// Simulation steps run.
+    pub steps: u64,
+    /// Mean vehicles per used X.
+    pub mean_vehicles: f64,
+    /// Largest vehicles in one X.
+    pub max_vehicles: u64,
+    /// Mean nonzero entries per used X.
+    pub mean_nonzero: f64,
+    /// Share of used X entries equal to 2 or more.
+    pub multi_share: f64,
+    /// Wall seconds of the sampling.
+    pub wall_seconds: f64,
+}
+
+/// One cell of the report: one (z, noise, method).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Cell {
+    /// Rows of A.
+    pub z: u16,
+    /// `none`, `gaussian:S` or `uniform:S`.
+    pub noise: String,
+    /// Decoder (`bpdn`, `fista`, `least_squares`).
+    pub method: Method,
+    /// A setting label (`default`, or the knob for a tuning run).
+    pub setting: String,
+    /// Decisions.
+    pub decisions: usize,
+    /// Share of entries of X_defuzi equal to X.
+    pub entry_exact: f64,
+    /// Share of decisions where the phase on X_defuzi equals the phase on X.
+    pub phase_agree: f64,
+    /// Mean of WV_true(best) − WV_true(chosen), vehicles.
+    pub phase_regret: f64,
+    /// Mean (Σ X_defuzi − Σ X) per decision: negative = counts shrunk.
+    pub count_bias: f64,
+    /// Mean time of one decision (20 columns), ms.
+    pub decision_ms_mean: f64,
+    /// 99th percentile of the decision time, ms.
+    pub decision_ms_p99: f64,
+    /// Recovery counters summed over the decisions.
+    pub stats: RecoveryStats,
+}
+
+/// FuzzyLight's whole decision.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Latency {
+    /// Recovery method.
+    pub method: Method,
+    /// Noise the recovery assumed and the link added.
+    pub noise: String,
+    /// Decisions timed.
+    pub decisions: usize,
+    /// Recovery only: mean, ms.
+    pub recovery_ms_mean: f64,
+    /// Recovery only: p99, ms.
+    pub recovery_ms_p99: f64,
+    /// Phase rule + segment state + actor forward: mean, ms.
+    pub rest_ms_mean: f64,
+    /// Whole decision: mean, ms.
+    pub decision_ms_mean: f64,
+    /// Whole decision: p99, ms.
+    pub decision_ms_p99: f64,
+    /// The paper's figure (Python), ms.
+    pub paper_ms: f64,
+}
+
+/// A target and whether it holds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Check {
+    /// What is checked.
+    pub target: String,
+    /// Whether it holds.
+    pub pass: bool,
+    /// The numbers behind it.
+    pub detail: String,
+}
+
+/// The JSON report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Report {
+    /// How X was sampled.
+    pub samples: SampleSummary,
+    /// All cells with the default settings.
+    pub cells: Vec<Cell>,
+    /// FuzzyLight latency.
+    pub latency: Vec<Latency>,
+    /// The targets.
+    pub checks: Vec<Check>,
+    /// Knob sweep cells (only when a target failed).
+    pub tuning: Vec<Cell>,
+    /// Wall seconds of the whole benchmark.
+    pub wall_seconds: f64,
+}
+
+/// The noise models of the benchmark: Gaussian s ∈ {0, .5, 1, 1.5, 2, 3, 5}, uniform s ∈
+/// {.5, 1, 3, 5, 7}.
+pub fn noise_models() -> Vec<NoiseModel> {
+    let g = [0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 5.0]
+        .into_iter()
+        .map(|scale| NoiseModel::Gaussian { scale });
+    let u = [0.5, 1.0, 3.0, 5.0, 7.0]
+        .into_iter()
+        .map(|scale| NoiseModel::Uniform { scale });
+    g.chain(u).collect()
+}
+
+fn noise_label(n: &NoiseModel) -> String {
+    match n {
+        NoiseModel::Gaussian { scale } if *scale == 0.0 => "none".into(),
+        other => other.to_string(),
+    }
+}
+
+fn method_name(m: Method) -> &'static str {
+    match m {
+        Method::Bpdn => "bpdn",
+        Method::Fista => "fista",
+        Method::LeastSquares => "lsq",
+    }
+}
+
+/// Samples X from JiNan1 (or the embedded default) under MaxPressure.
+pub fn collect_samples(datasets: &Path, wanted: usize) -> Result<(Vec<Sample>, SampleSummary)> {
+    let started = Instant::now();
+    let dir = datasets.join("cityflow").join("jinan_3_4");
+    let (roadnet, flow) = (
+        dir.join("roadnet_3_4.json"),
+        dir.join("anon_3_4_jinan_real.json"),
+    );
+    let options = WorldOptions::default();
+    let (mut world, scenario, note) = if roadnet.is_file() && flow.is_file() {
+        let w = World::from_files(&roadnet, &flow, options).context("loading JiNan1")?;
+        (w, "jinan1".to_owned(), String::new())
+    } else {
+        let note = format!(
+            "NOTE: {} not found (set FUZZYLIGHT_DATASETS or --datasets); using the embedded City1 default",
+            roadnet.display()
+        );
+        println!("{note}");
+        let (r, f) = fuzzylight_sim_world::scenario::city1_default();
+        let w = World::from_json(&r, "city1 roadnet", &f, "city1 flow", options)
+            .context("loading the embedded default scenario")?;
+        (w, "city1-default".to_owned(), note)
+    };
+    let layouts = world
+        .signals()
+        .iter()
+        .map(sensor_layout)
+        .collect::<Result<Vec<SensorLayout>>>()
+        .context("building the intersection layouts")?;
+    let controller = ControllerSpec::Baseline(BaselineKind::MaxPressure);
+    let config = EpisodeConfig::default();
+    let sensor_config = SensorConfig {
+        streams: controller.streams(),
+        ..config.sensor.clone()
+    };
+    let mut sensors = Vec::with_capacity(layouts.len());
+    let mut controllers = Vec::with_capacity(layouts.len());
+    for (i, layout) in layouts.iter().enumerate() {
+        let id = IntersectionId(i as u32);
+        let mut sensor = SensorPipeline::new(id, layout.clone(), sensor_config.clone())?;
+        let mut ctrl =
+            ControllerPipeline::new(id, layout.clone(), config.controller_config(&controller))?;
+        let reply = ctrl.handshake(&sensor.handshake_request())?;
+        sensor.accept_handshake(&reply)?;
+        sensors.push(sensor);
+        controllers.push(ctrl);
+    }
+    let sparse = SparseConfig::default();
+    let mut obs = IntersectionObservation::default();
+    let mut detections = Vec::new();
+    let mut all = Vec::new();
+    let (mut observed, mut all_zero) = (0usize, 0usize);
+    for _ in 0..config.steps {
+        let step = world.step_count();
+        let now = Seconds(world.time());
+        if step.is_multiple_of(SAMPLE_EVERY) {
+            for (i, layout) in layouts.iter().enumerate() {
+                world.observe(i, &mut obs);
+                detections_of(&obs, &mut detections);
+                let (x, _) = build_x(&detections, LANES, &sparse)?;
+                observed += 1;
+                if x.total() == 0 {
+                    all_zero += 1;
+                    continue;
+                }
+                all.push(Sample {
+                    intersection: i as u32,
+                    step,
+                    x,
+                    phase_lanes: layout.phase_lanes.clone(),
+                });
+            }
+        }
+        for (i, (sensor, ctrl)) in sensors.iter_mut().zip(controllers.iter_mut()).enumerate() {
+            let header = Header {
+                intersection: ctrl.id(),
+                seq: step,
+                sim_time: now,
+                epoch: 0,
+            };
+            let status = signal_status(&world, i, header);
+            if !ctrl.due(step, &status) {
+                continue;
+            }
+            world.observe(i, &mut obs);
+            detections_of(&obs, &mut detections);
+            for message in sensor.process(step, now, &detections) {
+                let _ = ctrl.on_message(&message);
+            }
+            if let Some(request) = ctrl.decide_with(step, now, &status, None) {
+                world
+                    .request_phase(i, usize::from(request.phase.0))
+                    .with_context(|| format!("intersection {}", layouts[i].name))?;
+            }
+        }
+        world.step();
+    }
+    // Evenly thin to the wanted count, keeping the spread over the episode.
+    let used: Vec<Sample> = if all.len() > wanted {
+        (0..wanted)
+            .map(|k| all[k * all.len() / wanted].clone())
+            .collect()
+    } else {
+        all
+    };
+    let cells = (LANES * used.first().map_or(0, |s| s.x.cells())).max(1) as f64;
+    let nz: usize = used
+        .iter()
+        .map(|s| s.x.counts().iter().filter(|&&c| c > 0).count())
+        .sum();
+    let multi: usize = used
+        .iter()
+        .map(|s| s.x.counts().iter().filter(|&&c| c > 1).count())
+        .sum();
+    let k = used.len().max(1) as f64;
+    let summary = SampleSummary {
+        scenario,
+        note,
+        observed,
+        all_zero,
+        all_zero_share: all_zero as f64 / observed.max(1) as f64,
+        used: used.len(),
+        steps: config.steps,
+        mean_vehicles: used.iter().map(|s| s.x.total() as f64).sum::<f64>() / k,
+        max_vehicles: used.iter().map(|s| s.x.total()).max().unwrap_or(0),
+        mean_nonzero: nz as f64 / k,
+        multi_share: multi as f64 / (k * cells),
+        wall_seconds: started.elapsed().as_secs_f64(),
+    };
+    Ok((used, summary))
+}
+
+/// The sensing matrix of sample `k` at `z` rows.
+fn matrix_for(k: usize, z: u16) -> Result<SensingMatrix> {
+    let spec = MatrixSpec {
+        z,
+        n: LANES as u16,
+        m: 20,
+        epoch: 1,
+        seed: ((k as u64) << 8) | u64::from(z),
+    };
+    Ok(SensingMatrix::generate(spec)?)
+}
+
+fn to_counts(x: &VehicleMatrix) -> CountMatrix {
+    CountMatrix::from_counts(x.lanes(), x.cells(), x.counts().to_vec()).expect("same shape as X")
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let idx = ((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
+    sorted[idx]
+}
+
+/// One decoder setting to evaluate.
+#[derive(Debug, Clone)]
+struct Setting {
+    label: String,
+    method: Method,
+    bpdn: BpdnConfig,
+    fista: FistaConfig,
+}
+
+impl Setting {
+    fn default_for(method: Method) -> Self {
+        Self {
+            label: "default".into(),
+            method,
+            bpdn: BpdnConfig::default(),
+            fista: FistaConfig::default(),
+        }
+    }
+}
+
+#[derive(Default)]
+struct Acc {
+    exact: u64,
+    entries: u64,
+    agree: u64,
+    regret: f64,
+    bias: f64,
+    times: Vec<f64>,
+    stats: RecoveryStats,
+}
+
+impl Acc {
+    fn finish(mut self, z: u16, noise: &NoiseModel, s: &Setting) -> Cell {
+        self.times.sort_by(f64::total_cmp);
+        let d = self.times.len().max(1) as f64;
+        Cell {
+            z,
+            noise: noise_label(noise),
+            method: s.method,
+            setting: s.label.clone(),
+            decisions: self.times.len(),
+            entry_exact: self.exact as f64 / self.entries.max(1) as f64,
+            phase_agree: self.agree as f64 / d,
+            phase_regret: self.regret / d,
+            count_bias: self.bias / d,
+            decision_ms_mean: self.times.iter().sum::<f64>() / d,
+            decision_ms_p99: percentile(&self.times, 0.99),
+            stats: self.stats,
+        }
+    }
+}
+
+fn add_stats(total: &mut RecoveryStats, s: &RecoveryStats) {
+    total.measurements += s.measurements;
+    total.columns += s.columns;
+    total.bpdn_retries += s.bpdn_retries;
+    total.bpdn_fallbacks += s.bpdn_fallbacks;
+    total.fista_unconverged += s.fista_unconverged;
+}
+
+/// Evaluates `settings` on every sample at `z` under every noise model.
+fn evaluate(
+    samples: &[Sample],
+    z: u16,
+    noises: &[NoiseModel],
+    settings: &[Setting],
+) -> Result<Vec<Cell>> {
+    let mut accs: Vec<Vec<Acc>> = noises
+        .iter()
+        .map(|_| settings.iter().map(|_| Acc::default()).collect())
+        .collect();
+    for (k, sample) in samples.iter().enumerate() {
+        let id = IntersectionId(sample.intersection);
+        let a = matrix_for(k, z)?;
+        let header = Header {
+            intersection: id,
+            seq: k as u64,
+            sim_time: Seconds(sample.step as f64),
+            epoch: a.spec().epoch,
+        };
+        let clean = measurement(header, &a, &sample.x)?;
+        let truth = to_counts(&sample.x);
+        let true_decision = choose_phase(&truth, &sample.phase_lanes)?;
+        let best_wv = true_decision.wv[usize::from(true_decision.phase.0 - 1)];
+        let true_total = sample.x.total() as f64;
+        for (ni, model) in noises.iter().enumerate() {
+            let noise = Noise::new(NoiseConfig {
+                model: *model,
+                ..NoiseConfig::default()
+            })?;
+            let mut msg = clean.clone();
+            noise.corrupt_measurement(&mut msg);
+            for (si, s) in settings.iter().enumerate() {
+                let cfg = RecoveryConfig {
+                    method: s.method,
+                    noise: *model,
+                    bpdn: s.bpdn.clone(),
+                    fista: s.fista.clone(),
+                    ..RecoveryConfig::default()
+                };
+                let mut rec = Recovery::new(id, &a, &cfg)?;
+                let t0 = Instant::now();
+                let out = rec.recover(&msg)?;
+                let ms = t0.elapsed().as_secs_f64() * 1e3;
+                let acc = &mut accs[ni][si];
+                acc.times.push(ms);
+                let got = out.x_defuzi.counts();
+                acc.exact += got
+                    .iter()
+                    .zip(truth.counts())
+                    .filter(|(a, b)| a == b)
+                    .count() as u64;
+                acc.entries += got.len() as u64;
+                let d = choose_phase(&out.x_defuzi, &sample.phase_lanes)?;
+                if d.phase == true_decision.phase {
+                    acc.agree += 1;
+                }
+                acc.regret += f64::from(best_wv - true_decision.wv[usize::from(d.phase.0 - 1)]);
+                acc.bias += got.iter().map(|&c| f64::from(c)).sum::<f64>() - true_total;
+                add_stats(&mut acc.stats, &out.stats);
+            }
+        }
+    }
+    let mut cells = Vec::new();
+    for (ni, row) in accs.into_iter().enumerate() {
+        for (si, acc) in row.into_iter().enumerate() {
+            cells.push(acc.finish(z, &noises[ni], &settings[si]));
+        }
+    }
+    Ok(cells)
+}
+
+/// Times FuzzyLight's whole decision: recovery + phase rule + segment state + actor forward.
+fn latency(samples: &[Sample], method: Method, model: NoiseModel) -> Result<Latency> {
+    let agent = Agent::new(DdpgConfig::default(), 0)?;
+    let noise = Noise::new(NoiseConfig {
+        model,
+        ..NoiseConfig::default()
+    })?;
+    let cfg = RecoveryConfig {
+        method,
+        noise: model,
+        ..RecoveryConfig::default()
+    };
+    let (mut rec_t, mut all_t, mut rest_sum) = (Vec::new(), Vec::new(), 0.0);
+    let mut sink = 0.0f32;
+    for (k, sample) in samples.iter().enumerate() {
+        let id = IntersectionId(sample.intersection);
+        let a = matrix_for(k, 20)?;
+        let header = Header {
+            intersection: id,
+            seq: k as u64,
+            sim_time: Seconds(sample.step as f64),
+            epoch: a.spec().epoch,
+        };
+        let mut msg = measurement(header, &a, &sample.x)?;
+        noise.corrupt_measurement(&mut msg);
+        let mut rec = Recovery::new(id, &a, &cfg)?;
+        let t0 = Instant::now();
+        let out = rec.recover(&msg)?;
+        let t1 = Instant::now();
+        let d = choose_phase(&out.x_defuzi, &sample.phase_lanes)?;
+        let seg = segment_state(&out.x_defuzi, SEGMENTS)?;
+        let state = network_state(&seg)?;
+        let (_, green) = agent.act(&state, usize::from(d.phase.0 - 1), None);
+        let t2 = Instant::now();
+        sink += green;
+        rec_t.push((t1 - t0).as_secs_f64() * 1e3);
+        all_t.push((t2 - t0).as_secs_f64() * 1e3);
+        rest_sum += (t2 - t1).as_secs_f64() * 1e3;
+    }
+    std::hint::black_box(sink);
+    let n = rec_t.len().max(1) as f64;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / n;
+    let (rm, am) = (mean(&rec_t), mean(&all_t));
+    rec_t.sort_by(f64::total_cmp);
+    all_t.sort_by(f64::total_cmp);
+    Ok(Latency {
+        method,
+        noise: noise_label(&model),
+        decisions: rec_t.len(),
+        recovery_ms_mean: rm,
+        recovery_ms_p99: percentile(&rec_t, 0.99),
+        rest_ms_mean: rest_sum / n,
+        decision_ms_mean: am,
+        decision_ms_p99: percentile(&all_t, 0.99),
+        paper_ms: PAPER_DECISION_MS,
+    })
+}
+
+fn find<'a>(cells: &'a [Cell], z: u16, noise: &str, method: Method) -> Option<&'a Cell> {
+    cells
+        .iter()
+        .find(|c| c.z == z && c.noise == noise && c.method == method)
+}
+
+/// Checks the targets at z = 20.
+pub fn checks(cells: &[Cell]) -> Vec<Check> {
+    let mut out = Vec::new();
+    let z20: Vec<&Cell> = cells.iter().filter(|c| c.z == 20).collect();
+    let noisy: Vec<String> = noise_models()
+        .iter()
+        .filter(|n| n.scale() >= 0.5)
+        .map(noise_label)
+        .collect();
+    // 1. clarabel beats least squares on entry_exact at every scale ≥ 0.5.
+    let mut fails = Vec::new();
+    let mut worst = f64::INFINITY;
+    for n in &noisy {
+        if let (Some(b), Some(l)) = (
+            find(cells, 20, n, Method::Bpdn),
+            find(cells, 20, n, Method::LeastSquares),
+        ) {
+            worst = worst.min(b.entry_exact - l.entry_exact);
+            if b.entry_exact <= l.entry_exact {
+                fails.push(format!("{n}: {:.4} vs {:.4}", b.entry_exact, l.entry_exact));
+            }
+        }
+    }
+    out.push(Check {
+        target: "z=20: bpdn entry_exact > lsq at every noise scale >= 0.5 (gaussian, uniform)"
+            .into(),
+        pass: fails.is_empty(),
+        detail: if fails.is_empty() {
+            format!("smallest margin {worst:+.4}")
+        } else {
+            format!("fails at {}", fails.join("; "))
+        },
+    });
+    // 2. FISTA within 0.005 of clarabel on entry_exact.
+    let mut fails = Vec::new();
+    let mut worst = 0.0f64;
+    for b in z20.iter().filter(|c| c.method == Method::Bpdn) {
+        if let Some(f) = find(cells, 20, &b.noise, Method::Fista) {
+            let d = f.entry_exact - b.entry_exact;
+            if d.abs() > worst.abs() {
+                worst = d;
+            }
+            if d.abs() > 0.005 {
+                fails.push(format!(
+                    "{}: fista {:.4} bpdn {:.4} ({d:+.4})",
+                    b.noise, f.entry_exact, b.entry_exact
+                ));
+            }
+        }
+    }
+    out.push(Check {
+        target: "z=20: |fista - bpdn| entry_exact <= 0.005 at every noise".into(),
+        pass: fails.is_empty(),
+        detail: if fails.is_empty() {
+            format!("largest difference {worst:+.4}")
+        } else {
+            format!("fails at {}", fails.join("; "))
+        },
+    });
+    // 3. Gaussian 1: clarabel's phase_agree higher and regret lower than least squares'.
+    if let (Some(b), Some(l)) = (
+        find(cells, 20, "gaussian:1", Method::Bpdn),
+        find(cells, 20, "gaussian:1", Method::LeastSquares),
+    ) {
+        out.push(Check {
+            target: "z=20, gaussian:1: bpdn phase_agree > lsq".into(),
+            pass: b.phase_agree > l.phase_agree,
+            detail: format!("bpdn {:.4} lsq {:.4}", b.phase_agree, l.phase_agree),
+        });
+        out.push(Check {
+            target: "z=20, gaussian:1: bpdn phase_regret < lsq".into(),
+            pass: b.phase_regret < l.phase_regret,
+            detail: format!("bpdn {:.4} lsq {:.4} veh", b.phase_regret, l.phase_regret),
+        });
+    }
+    // 4. FISTA's p99 decision time ≤ 0.2 ms (every noise at z = 20).
+    let fista: Vec<&&Cell> = z20.iter().filter(|c| c.method == Method::Fista).collect();
+    if let Some(w) = fista
+        .iter()
+        .max_by(|a, b| a.decision_ms_p99.total_cmp(&b.decision_ms_p99))
+    {
+        out.push(Check {
+            target: "z=20: fista decision_ms_p99 <= 0.2 ms (worst noise)".into(),
+            pass: w.decision_ms_p99 <= 0.2,
+            detail: format!("worst {:.4} ms at {}", w.decision_ms_p99, w.noise),
+        });
+    }
+    out
+}
+
+fn print_cells(title: &str, cells: &[Cell]) {
+    println!("\n{title}");
+    println!(
+        "{:>3} {:<12} {:<6} {:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>7} {:>6}",
+        "z",
+        "noise",
+        "method",
+        "setting",
+        "n",
+        "exact",
+        "agree",
+        "regret",
+        "bias",
+        "ms mean",
+        "ms p99",
+        "retry",
+        "fallb"
+    );
+    for c in cells {
+        println!(
+            "{:>3} {:<12} {:<6} {:<16} {:>6} {:>8.4} {:>8.4} {:>8.3} {:>8.2} {:>9.4} {:>9.4} {:>7} {:>6}",
+            c.z,
+            c.noise,
+            method_name(c.method),
+            c.setting,
+            c.decisions,
+            c.entry_exact,
+            c.phase_agree,
+            c.phase_regret,
+            c.count_bias,
+            c.decision_ms_mean,
+            c.decision_ms_p99,
+            c.stats.bpdn_retries,
+            c.stats.bpdn_fallbacks
+        );
+    }
+}
+
+/// The knob sweep: BPDN κ and FISTA λ per σ at z = 20, every noise, on `samples`.
+fn tune(samples: &[Sample]) -> Result<Vec<Cell>> {
+    let mut settings = Vec::new();
+    for kappa in [0.5, 0.7, 0.9] {
+        settings.push(Setting {
+            label: format!("kappa={kappa}"),
+            bpdn: BpdnConfig {
+                kappa,
+                ..BpdnConfig::default()
+            },
+            ..Setting::default_for(Method::Bpdn)
+        });
+    }
+    for lambda in [0.3, 0.5, 0.7] {
+        settings.push(Setting {
+            label: format!("lambda={lambda}"),
+            fista: FistaConfig {
+                lambda_per_std: lambda,
+                ..FistaConfig::default()
+            },
+            ..Setting::default_for(Method::Fista)
+        });
+    }
+    evaluate(samples, 20, &noise_models(), &settings)
+}
+
+/// Runs the benchmark, prints the tables and checks, writes the report.
+pub fn run(opts: &BenchOptions) -> Result<Report> {
+    let started = Instant::now();
+    let (samples, summary) = collect_samples(&opts.datasets, opts.samples)?;
+    anyhow::ensure!(!samples.is_empty(), "no nonzero vehicle matrix was sampled");
+    println!(
+        "sampled X from {} under max-pressure: {} observed every {SAMPLE_EVERY} s over {} steps, {} all-zero ({:.1} %, skipped), {} used; mean {:.2} vehicles (max {}), {:.2} nonzero entries, {:.4} of entries >= 2 ({:.1} s)",
+        summary.scenario,
+        summary.observed,
+        summary.steps,
+        summary.all_zero,
+        100.0 * summary.all_zero_share,
+        summary.used,
+        summary.mean_vehicles,
+        summary.max_vehicles,
+        summary.mean_nonzero,
+        summary.multi_share,
+        summary.wall_seconds
+    );
+    let zs: Vec<u16> = if opts.sweep {
+        vec![4, 6, 8, 12, 16, 20]
+    } else {
+        vec![20]
+    };
+    let settings: Vec<Setting> = METHODS.iter().map(|&m| Setting::default_for(m)).collect();
+    let mut cells = Vec::new();
+    for &z in &zs {
+        let t = Instant::now();
+        let c = evaluate(&samples, z, &noise_models(), &settings)?;
+        eprintln!("z = {z}: {:.1} s", t.elapsed().as_secs_f64());
+        cells.extend(c);
+    }
+    print_cells(
+        &format!(
+            "recovery on realistic X ({} decisions per cell; exact = entry_exact, agree = phase_agree, regret = phase_regret in vehicles, bias = mean(sum X_defuzi - sum X))",
+            samples.len()
+        ),
+        &cells,
+    );
+    let mut lat = Vec::new();
+    for method in METHODS {
+        lat.push(latency(
+            &samples,
+            method,
+            NoiseModel::Gaussian { scale: 1.0 },
+        )?);
+    }
+    println!(
+        "\nFuzzyLight per-decision latency (z = 20, gaussian:1; recovery + phase rule + segment state + actor forward), single thread:"
+    );
+    println!(
+        "{:<6} {:>6} {:>12} {:>12} {:>12} {:>13} {:>13} {:>10}",
+        "method",
+        "n",
+        "recov mean",
+        "recov p99",
+        "rest mean",
+        "decision mean",
+        "decision p99",
+        "paper"
+    );
+    for l in &lat {
+        println!(
+            "{:<6} {:>6} {:>9.4} ms {:>9.4} ms {:>9.4} ms {:>10.4} ms {:>10.4} ms {:>7.2} ms",
+            method_name(l.method),
+            l.decisions,
+            l.recovery_ms_mean,
+            l.recovery_ms_p99,
+            l.rest_ms_mean,
+            l.decision_ms_mean,
+            l.decision_ms_p99,
+            l.paper_ms
+        );
+    }
+    let checks = checks(&cells);
+    println!();
+    for c in &checks {
+        println!(
+            "{} {}: {}",
+            if c.pass { "PASS" } else { "FAIL" },
+            c.target,
+            c.detail
+        );
+    }
+    let mut tuning = Vec::new();
+    if checks.iter().any(|c| !c.pass) && opts.tune_samples > 0 {
+        let n = opts.tune_samples.min(samples.len());
+        let subset: Vec<Sample> = (0..n)
+            .map(|k| samples[k * samples.len() / n].clone())
+            .collect();
+        let t = Instant::now();
+        tuning = tune(&subset)?;
+        eprintln!("tuning: {:.1} s", t.elapsed().as_secs_f64());
+        print_cells(
+            &format!("knob sweep at z = 20 on {n} of the samples (a target failed)"),
+            &tuning,
+        );
+    }
+    let report = Report {
+        samples: summary,
+        cells,
+        latency: lat,
+        checks,
+        tuning,
+        wall_seconds: started.elapsed().as_secs_f64(),
+    };
+    if let Some(dir) = opts.out.parent()
+        && !dir.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    std::fs::write(&opts.out, serde_json::to_string_pretty(&report)?)
+        .with_context(|| format!("writing {}", opts.out.display()))?;
+    println!(
+        "\nwrote {} ({:.1} s)",
+        opts.out.display(),
+        report.wall_seconds
+    );
+    Ok(report)
+}
