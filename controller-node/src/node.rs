@@ -718,10 +718,10 @@ async fn realtime_loop(
             }
             s = ports.statuses.recv_async() => {
                 let Ok(s) = s else { bail!("status subscriber closed") };
-                if let Some(status) = decode_status(c, &s.payload().to_bytes()) {
-                    if latest.is_none_or(|l| status.header.seq > l.header.seq) {
-                        latest = Some(status);
-                    }
+                if let Some(status) = decode_status(c, &s.payload().to_bytes())
+                    && latest.is_none_or(|l| status.header.seq > l.header.seq)
+                {
+                    latest = Some(status);
                 }
             }
             _ = decide_timer.tick() => decide_now = true,

@@ -36,6 +36,9 @@ pub enum Command {
     Bench(BenchArgs),
     /// Train FuzzyLight's duration agent by the paper's round protocol.
     Train(TrainArgs),
+    /// Start a whole deployment as separate processes on this machine (world, channel, one
+    /// sensor and one controller per intersection), run the episode, report, shut down.
+    Run(RunArgs),
     /// Time the simulator on the benchmark roadnets and generated grids; writes a report.
     BenchEngine(BenchEngineArgs),
     /// Benchmark the recovery decoders on vehicle matrices sampled from simulation.
@@ -83,6 +86,41 @@ pub struct BenchArgs {
     /// Recovery decoder of FuzzyLight: fista (default), bpdn (clarabel), least-squares.
     #[arg(long)]
     pub recovery: Option<String>,
+}
+
+/// `fuzzylight run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Roadnet JSON; with --flow. Default: the embedded City1 scenario.
+    #[arg(long, requires = "flow")]
+    pub roadnet: Option<PathBuf>,
+    /// Flow JSON; with --roadnet.
+    #[arg(long, requires = "roadnet")]
+    pub flow: Option<PathBuf>,
+    /// Controller (a bench controller the controller nodes support).
+    #[arg(long, default_value = "max-pressure")]
+    pub controller: String,
+    /// Noise on the link.
+    #[arg(long, default_value = "gaussian:1.0")]
+    pub noise: String,
+    /// lockstep (bit-for-bit the in-process run) or realtime.
+    #[arg(long, default_value = "lockstep")]
+    pub mode: String,
+    /// Real-time speed factor.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// Steps.
+    #[arg(long, default_value_t = 3600)]
+    pub steps: u64,
+    /// World seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u32,
+    /// Intersections per sensor and per controller process.
+    #[arg(long, default_value_t = 1)]
+    pub group_size: usize,
+    /// Print exactly one JSON object (the bench keys plus fallback and deadline counts).
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `fuzzylight train`.
@@ -202,6 +240,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Bench(args) => bench(&args),
         Command::Train(args) => train(&args),
+        Command::Run(args) => run_deployment(&args),
         Command::Scenario(ScenarioCommand::Grid(args)) => scenario_grid(&args),
         Command::BenchEngine(args) => {
             let (timings, notes) =
@@ -371,6 +410,36 @@ fn train(args: &TrainArgs) -> Result<ExitCode> {
         "checkpoint, rounds.csv and training_curve.png in {}",
         args.out.display()
     );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_deployment(args: &RunArgs) -> Result<ExitCode> {
+    use crate::launcher::{LaunchMode, LaunchOptions, NodePrograms, print_launch_table};
+    let mut opts = LaunchOptions::new(NodePrograms::beside_current_exe()?);
+    opts.scenario = Scenario::from_args(args.roadnet.as_deref(), args.flow.as_deref())?;
+    opts.controller = args.controller.clone();
+    ControllerSpec::from_name(&opts.controller)?;
+    opts.noise = args.noise.clone();
+    noise_config(&args.noise, 7.0, 0)?;
+    opts.mode = match args.mode.as_str() {
+        "lockstep" => LaunchMode::Lockstep,
+        "realtime" => LaunchMode::Realtime,
+        other => anyhow::bail!("--mode {other:?}: expected lockstep or realtime"),
+    };
+    opts.speed = args.speed;
+    opts.steps = args.steps;
+    opts.seed = args.seed;
+    opts.group_size = args.group_size;
+    opts.progress = !args.json && std::io::IsTerminal::is_terminal(&std::io::stderr());
+    if args.json {
+        opts.in_process = Vec::new();
+    }
+    let result = crate::launcher::run_deployment(opts)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&result.distributed)?);
+    } else {
+        print_launch_table(&result);
+    }
     Ok(ExitCode::SUCCESS)
 }
 

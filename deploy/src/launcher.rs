@@ -424,10 +424,10 @@ impl Deployment {
             std::thread::spawn(move || {
                 for line in BufReader::new(stdout).lines() {
                     let Ok(line) = line else { break };
-                    if let Ok(parsed) = serde_json::from_str::<WorldLine>(&line) {
-                        if tx.send(parsed).is_err() {
-                            break;
-                        }
+                    if let Ok(parsed) = serde_json::from_str::<WorldLine>(&line)
+                        && tx.send(parsed).is_err()
+                    {
+                        break;
                     }
                 }
             });
@@ -501,6 +501,15 @@ impl Deployment {
             ChildRole::Sensor(g) => {
                 set(format!("zenoh.connect=[\"{endpoint}\"]"));
                 set(format!("intersections=[{}]", list(g)));
+                // Only the streams the controller reads, as in the in-process episode.
+                let streams = ControllerSpec::from_name(&o.controller)
+                    .map(|c| match c.streams() {
+                        fuzzylight_sensor_node::Streams::Features => "features",
+                        fuzzylight_sensor_node::Streams::Measurement => "measurement",
+                        fuzzylight_sensor_node::Streams::Both => "both",
+                    })
+                    .unwrap_or("both");
+                set(format!("sensor.streams={streams}"));
             }
             ChildRole::Controller(g) => {
                 set(format!("zenoh.connect=[\"{endpoint}\"]"));
@@ -768,6 +777,14 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
     let in_process_names = options.in_process.clone();
     let scenario = options.scenario.clone();
     let (steps, seed, controller) = (options.steps, options.seed, options.controller.clone());
+    let noise = fuzzylight_channel_sim::NoiseConfig {
+        model: options
+            .noise
+            .parse()
+            .with_context(|| format!("noise {:?}", options.noise))?,
+        seed: options.noise_seed,
+        ..fuzzylight_channel_sim::NoiseConfig::default()
+    };
     let timeout = match options.mode {
         LaunchMode::Lockstep => Duration::from_secs(24 * 3600),
         LaunchMode::Realtime => Duration::from_secs_f64(steps as f64 / options.speed + 120.0),
@@ -782,8 +799,10 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
             seed,
             ..Default::default()
         })?;
+        // The same link noise as the channel node applies (same model, seed and feature σ).
         let config = EpisodeConfig {
             steps,
+            noise,
             ..EpisodeConfig::default()
         };
         in_process.push(run_episode(

@@ -133,6 +133,7 @@ fn same_seed_same_result_and_state_hash() {
         r
     };
     let (a, b) = (run(), run());
-    assert_eq!(a, b);
+    // Debug, not PartialEq: a baseline's mean_green is NaN.
+    assert_eq!(format!("{a:?}"), format!("{b:?}"));
     assert!(a.throughput > 0);
 }

@@ -286,6 +286,9 @@ async fn handshake(
 }
 
 /// Starts the detector source of `id`: frames arrive on the returned channel.
+/// Encoded pipeline outputs of one step: (is a measurement, bytes).
+type Encoded = Vec<(bool, Vec<u8>)>;
+
 async fn detector_source(
     session: &zenoh::Session,
     topics: &Topics,
@@ -415,7 +418,8 @@ async fn serve(
     info!(source = ?config.source, via_channel = config.via_channel, "sensor ready");
     let mut controller = presence.subscribe();
     let mut controller_present = presence.contains(Role::Controller, id.0);
-    let mut cache: Option<(u64, Vec<(bool, Vec<u8>)>)> = None;
+    // The last step's encoded outputs: (is y, bytes), sent again if the step comes again.
+    let mut cache: Option<(u64, Encoded)> = None;
     loop {
         tokio::select! {
             frame = frames.recv() => {
@@ -428,7 +432,7 @@ async fn serve(
                     Some((s, out)) if *s == seq => out.clone(),
                     _ => {
                         let messages = pipeline.process(seq, frame.header.sim_time, &frame.vehicles);
-                        let out: Vec<(bool, Vec<u8>)> = messages
+                        let out: Encoded = messages
                             .iter()
                             .map(|m| (matches!(m, Message::Measurement(_)), fuzzylight_proto::encode(m)))
                             .collect();

@@ -18,19 +18,6 @@ use crate::geometry::{max2, min2};
 use crate::roadnet::RoadNet;
 use crate::vehicle::{Action, NONE, NOT_ON_LINK, Status, Vehicle, no_collision_speed};
 
-/// A cross's notification slot: the nearest relevant vehicle on one of its links, and its
-/// signed distance to the cross.
-#[derive(Clone, Copy)]
-struct Slot {
-    vehicle: u32,
-    dist: f64,
-}
-
-const EMPTY_SLOT: Slot = Slot {
-    vehicle: NONE,
-    dist: 0.0,
-};
-
 /// Mutable simulation state of one run.
 pub struct Engine {
     /// Step length T.
@@ -62,9 +49,16 @@ pub struct Engine {
     waiting_lanes: BitSet,
     /// Vehicle slots whose vehicle is running.
     running_set: BitSet,
+    /// Per vehicle slot: this step's action leaves the drivable (`act.end || act.pos != pos`),
+    /// set with the action, so that `update_location` reads a dense flag per vehicle.
+    moved: Vec<bool>,
     /// Scratch: occupied drivables in increasing order.
     occ_list: Vec<u32>,
-    notify: Vec<[Slot; 2]>,
+    /// Each cross's two notification slots (one per link): the nearest relevant vehicle on
+    /// the link ([`NONE`] if none) and, apart, its signed distance to the cross (read only
+    /// when there is a vehicle, so the empty check touches only the dense vehicle slots).
+    notify_vehicle: Vec<[u32; 2]>,
+    notify_dist: Vec<[f64; 2]>,
     touched: Vec<u32>,
     /// Scratch: the links whose crosses may be notified this step, and their marks.
     notify_links: Vec<u32>,
@@ -180,8 +174,10 @@ impl Engine {
             occupied: BitSet::new(n_drv),
             waiting_lanes: BitSet::new(net.lanes.len()),
             running_set: BitSet::new(0),
+            moved: Vec::new(),
             occ_list: Vec::new(),
-            notify: vec![[EMPTY_SLOT; 2]; net.crosses.len()],
+            notify_vehicle: vec![[NONE; 2]; net.crosses.len()],
+            notify_dist: vec![[0.0; 2]; net.crosses.len()],
             touched: Vec::new(),
             notify_links: Vec::new(),
             notify_mark: vec![false; net.links.len()],
@@ -254,13 +250,25 @@ impl Engine {
         if n == 0 { 0.0 } else { tt / n as f64 }
     }
 
+    /// Entry `idx` of the path at `off` of length `len` ([`NONE`] past its end).
     #[inline]
-    fn next_drivable(&self, v: &Vehicle, i: u32) -> u32 {
-        let idx = v.pos + 1 + i;
-        if idx < v.path_len {
-            self.paths[(v.path_off + idx) as usize]
+    fn path_entry(&self, off: u32, len: u32, idx: u32) -> u32 {
+        if idx < len {
+            self.paths[(off + idx) as usize]
         } else {
             NONE
+        }
+    }
+
+    /// The drivable `i + 1` places after the vehicle's current one ([`NONE`] past the end of
+    /// its path); the first one is the vehicle's cached `next`.
+    #[inline]
+    fn next_drivable(&self, v: &Vehicle, i: u32) -> u32 {
+        debug_assert_eq!(v.next, self.path_entry(v.path_off, v.path_len, v.pos + 1));
+        if i == 0 {
+            v.next
+        } else {
+            self.path_entry(v.path_off, v.path_len, v.pos + 1 + i)
         }
     }
 
@@ -481,11 +489,12 @@ impl Engine {
         self.order = order;
         // Each action reads only committed state, so the running vehicles can be visited in
         // slot order, which streams through the vehicle table.
-        for w in 0..self.running_set.n_words() {
-            for vid in bits_of(w, self.running_set.word(w)) {
-                let act = self.action(net, vid);
-                self.vehicles[vid as usize].act = act;
-            }
+        for idx in 0..self.order.len() {
+            let vid = self.order[idx];
+            let act = self.action(net, vid);
+            let v = &mut self.vehicles[vid as usize];
+            self.moved[vid as usize] = act.end || act.pos != v.pos;
+            v.act = act;
         }
     }
 
@@ -498,8 +507,8 @@ impl Engine {
         let now = self.time();
         for idx in 0..self.order.len() {
             let vid = self.order[idx];
-            let v = &self.vehicles[vid as usize];
-            if v.act.end || v.act.pos != v.pos {
+            if self.moved[vid as usize] {
+                let v = &self.vehicles[vid as usize];
                 let d = v.drivable as usize;
                 if !self.is_dirty[d] {
                     self.is_dirty[d] = true;
@@ -508,7 +517,7 @@ impl Engine {
                 if !v.act.end {
                     self.push.push((vid, v.act.x));
                 } else {
-                    // finished (in action order; the lists are filtered on `act` below, which
+                    // finished (in action order; the lists are filtered on `moved` below, which
                     // releasing leaves alone)
                     self.finished += 1;
                     self.cum_tt += now - v.enter_time;
@@ -521,11 +530,8 @@ impl Engine {
         for k in 0..self.dirty.len() {
             let d = self.dirty[k] as usize;
             self.is_dirty[d] = false;
-            let vehicles = &self.vehicles;
-            self.lists[d].retain(|&vid| {
-                let v = &vehicles[vid as usize];
-                !(v.act.end || v.act.pos != v.pos)
-            });
+            let moved = &self.moved;
+            self.lists[d].retain(|&vid| !moved[vid as usize]);
             if self.lists[d].is_empty() {
                 self.occupied.remove(d as u32);
             }
@@ -559,27 +565,35 @@ impl Engine {
     }
 
     fn commit(&mut self, vid: u32) {
-        {
-            let b = self.vehicles[vid as usize].act.blocker;
-            let blocker = if b != NONE && self.vehicles[b as usize].status == Status::Gone {
-                NONE
-            } else {
-                b
-            };
-            let n_off = self.vehicles[vid as usize].path_off;
-            let v = &mut self.vehicles[vid as usize];
-            if v.v >= 0.1 && v.act.speed < 0.1 {
-                self.stops += 1;
-            }
-            v.x = v.act.x;
-            v.v = v.act.speed;
-            if v.act.pos != v.pos {
-                v.prev_drivable = v.drivable;
-                v.pos = v.act.pos;
-                v.drivable = self.paths[(n_off + v.pos) as usize];
-            }
-            v.blocker = blocker;
+        let b = self.vehicles[vid as usize].act.blocker;
+        let blocker = if b != NONE && self.vehicles[b as usize].status == Status::Gone {
+            NONE
+        } else {
+            b
+        };
+        let v = &self.vehicles[vid as usize];
+        let moved = v.act.pos != v.pos;
+        let (drivable, next) = if moved {
+            (
+                self.paths[(v.path_off + v.act.pos) as usize],
+                self.path_entry(v.path_off, v.path_len, v.act.pos + 1),
+            )
+        } else {
+            (v.drivable, v.next)
+        };
+        let v = &mut self.vehicles[vid as usize];
+        if v.v >= 0.1 && v.act.speed < 0.1 {
+            self.stops += 1;
         }
+        v.x = v.act.x;
+        v.v = v.act.speed;
+        if moved {
+            v.prev_drivable = v.drivable;
+            v.pos = v.act.pos;
+            v.drivable = drivable;
+            v.next = next;
+        }
+        v.blocker = blocker;
     }
 
     /// `updateLeaderAndGap` over every drivable.

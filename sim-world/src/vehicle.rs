@@ -11,8 +11,10 @@ pub const NOT_ON_LINK: u64 = i32::MAX as u64;
 /// CityFlow's `eps`.
 const EPS: f64 = 1e-8;
 
-/// Vehicle parameters, from the flow file plus the two fixed ones.
+/// Vehicle parameters, from the flow file plus the two fixed ones. (`repr(C)`: the fields that
+/// car following reads most, from `len` to `max_speed`, fill one cache line of a [`Vehicle`].)
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C)]
 pub struct VehicleParams {
     /// Length.
     pub len: f64,
@@ -51,6 +53,7 @@ pub enum Status {
 
 /// The buffered result of a step's action (CityFlow's `Vehicle::Buffer`).
 #[derive(Debug, Clone, Copy)]
+#[repr(C)]
 pub struct Action {
     /// Next speed.
     pub speed: f64,
@@ -58,60 +61,70 @@ pub struct Action {
     pub x: f64,
     /// Path index of the new drivable (equal to the current one when unchanged).
     pub pos: u32,
-    /// The vehicle left the network.
-    pub end: bool,
     /// Blocker set this step ([`NONE`] if none).
     pub blocker: u32,
+    /// The vehicle left the network.
+    pub end: bool,
 }
 
 /// A vehicle (one slot of the engine's vehicle table).
+///
+/// `repr(C)`, one slot = four cache lines: the state every pass of a step reads (position,
+/// speed, leader, path) in the first, the parameters car following reads in the second, the
+/// rest of the parameters with the action buffer in the third, and what only the rarer rules
+/// and the bookkeeping read in the fourth. On a large network the vehicle table does not stay
+/// in the near caches, so this keeps the cache lines a step touches per vehicle few.
 #[derive(Debug, Clone)]
+#[repr(C, align(64))]
 pub struct Vehicle {
-    /// Flow index (the `i` in `flow_i_k`).
-    pub flow: u32,
-    /// Sequence number within the flow (the `k`).
-    pub seq: u32,
-    /// Unique serial over the whole run (never reused, unlike the slot).
-    pub serial: u32,
-    /// Random unique priority among live vehicles.
-    pub priority: i32,
-    /// Engine time at creation.
-    pub enter_time: f64,
-    /// Parameters.
-    pub p: VehicleParams,
-    /// `D_app`: look-ahead for intersections and leaders.
-    pub approach_dist: f64,
-    /// Offset of its drivable path in the engine's path arena.
-    pub path_off: u32,
-    /// Length of its drivable path.
-    pub path_len: u32,
-    /// Whether the path reaches the route's last road (false: it stops early on a lane
-    /// that cannot continue).
-    pub path_complete: bool,
-    /// Index in the path of the current drivable.
-    pub pos: u32,
-    /// Life status.
-    pub status: Status,
     /// Distance along the current drivable.
     pub x: f64,
     /// Speed.
     pub v: f64,
-    /// Current drivable.
-    pub drivable: u32,
-    /// Previous drivable ([`NONE`] before the first change).
-    pub prev_drivable: u32,
-    /// Leader ([`NONE`] if none).
-    pub leader: u32,
     /// Gap to the leader.
     pub gap: f64,
+    /// Current drivable.
+    pub drivable: u32,
+    /// Index in the path of the current drivable.
+    pub pos: u32,
+    /// Offset of its drivable path in the engine's path arena.
+    pub path_off: u32,
+    /// Length of its drivable path.
+    pub path_len: u32,
+    /// The drivable after the current one in the path ([`NONE`] at its end): a copy of the
+    /// arena's entry, kept by the engine whenever `pos` or the path changes.
+    pub next: u32,
+    /// Leader ([`NONE`] if none).
+    pub leader: u32,
     /// Committed blocker of the last step ([`NONE`] if none).
     pub blocker: u32,
-    /// Step index at which it entered its current lane link, [`NOT_ON_LINK`] on a lane.
-    pub enter_link_step: u64,
+    /// Previous drivable ([`NONE`] before the first change).
+    pub prev_drivable: u32,
+    /// Unique serial over the whole run (never reused, unlike the slot).
+    pub serial: u32,
+    /// Life status.
+    pub status: Status,
+    /// Whether the path reaches the route's last road (false: it stops early on a lane
+    /// that cannot continue).
+    pub path_complete: bool,
+    /// Parameters.
+    pub p: VehicleParams,
     /// This step's buffered action.
     pub act: Action,
+    /// `D_app`: look-ahead for intersections and leaders.
+    pub approach_dist: f64,
+    /// Step index at which it entered its current lane link, [`NOT_ON_LINK`] on a lane.
+    pub enter_link_step: u64,
+    /// Engine time at creation.
+    pub enter_time: f64,
     /// Step at which it was last seen on an entering lane, and where.
     pub log_seen: (u64, u32),
+    /// Random unique priority among live vehicles.
+    pub priority: i32,
+    /// Flow index (the `i` in `flow_i_k`).
+    pub flow: u32,
+    /// Sequence number within the flow (the `k`).
+    pub seq: u32,
 }
 
 /// `getNoCollisionSpeed`.
@@ -244,6 +257,7 @@ mod tests {
             approach_dist: 0.0,
             path_off: 0,
             path_len: 0,
+            next: NONE,
             path_complete: true,
             pos: 0,
             status: Status::Running,
@@ -259,11 +273,20 @@ mod tests {
                 speed: 0.0,
                 x: 0.0,
                 pos: 0,
-                end: false,
                 blocker: NONE,
+                end: false,
             },
             log_seen: (u64::MAX, NONE),
         }
+    }
+
+    #[test]
+    fn hot_state_fills_the_first_cache_line() {
+        use std::mem::{offset_of, size_of};
+        assert_eq!(size_of::<Vehicle>(), 256);
+        assert!(offset_of!(Vehicle, path_complete) < 64);
+        assert_eq!(offset_of!(Vehicle, p), 64);
+        assert!(offset_of!(Vehicle, act) >= 128 && offset_of!(Vehicle, approach_dist) < 192);
     }
 
     #[test]

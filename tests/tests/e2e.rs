@@ -74,6 +74,38 @@ fn lockstep_run_equals_the_in_process_run_bit_for_bit() {
 }
 
 #[test]
+fn lockstep_run_through_a_noisy_channel_equals_the_in_process_run() {
+    // Must-show 1: `fuzzylight run ... --noise gaussian:1.0` gives the log ATT of `fuzzylight
+    // bench` with the same arguments (bench is `run_episode` with this noise config).
+    let steps = 600;
+    let mut o = options(steps, "max-pressure");
+    o.noise = "gaussian:1.0".into();
+    let result = run_deployment(o).expect("deployment");
+    let mut world = Scenario::Default.load(WorldOptions::default()).unwrap();
+    let config = EpisodeConfig {
+        steps,
+        noise: fuzzylight_channel_sim::NoiseConfig {
+            model: "gaussian:1.0".parse().unwrap(),
+            ..fuzzylight_channel_sim::NoiseConfig::default()
+        },
+        ..EpisodeConfig::default()
+    };
+    let spec = ControllerSpec::from_name("max-pressure").unwrap();
+    let reference = run_episode(&mut world, "city1-default", 0, &spec, &config).unwrap();
+    let (noiseless, _) = in_process(steps, "max-pressure");
+    assert_ne!(
+        reference.log_att, noiseless.log_att,
+        "the noise must matter for this test to mean anything"
+    );
+    assert_eq!(
+        result.distributed.log_att.to_bits(),
+        reference.log_att.to_bits()
+    );
+    assert_eq!(result.distributed.state_hash, world.state_hash());
+    assert_eq!(result.equal_to_in_process, Some(true));
+}
+
+#[test]
 fn grouped_processes_give_the_same_run() {
     let steps = 300;
     let mut o = options(steps, "advanced-mp");

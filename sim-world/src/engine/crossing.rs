@@ -1,17 +1,18 @@
 //! Intersections in the engine: cross notification (`threadNotifyCross`), right of way (`Cross::canPass` with the deadlock override) and the intersection speed limit (`getIntersectionRelatedSpeed`).
 
-use super::{EMPTY_SLOT, Engine, Slot};
+use super::Engine;
 use crate::geometry::min2;
 use crate::roadnet::{CrossRef, RoadNet};
 use crate::vehicle::{NONE, Vehicle};
 
 impl Engine {
     fn notify_one(&mut self, c: &CrossRef, vehicle: u32, dist: f64) {
-        let slots = &mut self.notify[c.cross as usize];
-        if slots[0].vehicle == NONE && slots[1].vehicle == NONE {
+        let slots = &mut self.notify_vehicle[c.cross as usize];
+        if slots[0] == NONE && slots[1] == NONE {
             self.touched.push(c.cross);
         }
-        slots[c.side as usize] = Slot { vehicle, dist };
+        slots[c.side as usize] = vehicle;
+        self.notify_dist[c.cross as usize][c.side as usize] = dist;
     }
 
     /// `threadNotifyCross`.
@@ -24,7 +25,7 @@ impl Engine {
     /// drivables (`occ_list`, fresh), so the pass costs the vehicles, not the network.
     pub(super) fn notify_cross(&mut self, net: &RoadNet) {
         for k in 0..self.touched.len() {
-            self.notify[self.touched[k] as usize] = [EMPTY_SLOT; 2];
+            self.notify_vehicle[self.touched[k] as usize] = [NONE; 2];
         }
         self.touched.clear();
         let n_lanes = self.n_lanes;
@@ -138,19 +139,19 @@ impl Engine {
     /// the link's start.
     fn can_pass(&self, net: &RoadNet, a: &Vehicle, link: u32, c: &CrossRef, sigma: f64) -> bool {
         let i = c.side as usize;
-        let slot = self.notify[c.cross as usize][1 - i];
-        if slot.vehicle == NONE {
+        let slot_vehicle = self.notify_vehicle[c.cross as usize][1 - i];
+        if slot_vehicle == NONE {
             return true;
         }
         let other = net.crosses[c.cross as usize].links[1 - i];
         let t1 = self.link_rank[link as usize];
         let t2 = self.link_rank[other as usize];
         let d1 = c.dist - sigma;
-        let d2 = slot.dist;
+        let d2 = self.notify_dist[c.cross as usize][1 - i];
         if !a.can_yield(d1) {
             return true;
         }
-        let f = &self.vehicles[slot.vehicle as usize];
+        let f = &self.vehicles[slot_vehicle as usize];
         let t = self.interval;
         let mut y = 0i32;
         if !f.can_yield(d2) {
@@ -198,8 +199,8 @@ impl Engine {
         }
         if y == 1 {
             // deadlock override: a cycle in the committed blockers lets A pass
-            let mut fast = slot.vehicle;
-            let mut slow = slot.vehicle;
+            let mut fast = slot_vehicle;
+            let mut slow = slot_vehicle;
             while fast != NONE && self.vehicles[fast as usize].blocker != NONE {
                 slow = self.vehicles[slow as usize].blocker;
                 fast = self.vehicles[self.vehicles[fast as usize].blocker as usize].blocker;
@@ -258,7 +259,7 @@ impl Engine {
                     v,
                     a.stop_before_speed(c.dist - sigma - a.p.yield_distance, t),
                 );
-                *blocker = self.notify[c.cross as usize][1 - c.side as usize].vehicle;
+                *blocker = self.notify_vehicle[c.cross as usize][1 - c.side as usize];
                 break;
             }
         }

@@ -63,6 +63,7 @@ impl Engine {
                 + p.max_speed * self.interval * 2.0,
             path_off: 0,
             path_len: 0,
+            next: NONE,
             path_complete: false,
             pos: 0,
             status: Status::Waiting,
@@ -92,6 +93,7 @@ impl Engine {
             None => {
                 self.vehicles.push(vehicle);
                 self.running_set.grow(self.vehicles.len());
+                self.moved.push(false);
                 (self.vehicles.len() - 1) as u32
             }
         };
@@ -136,11 +138,13 @@ impl Engine {
                     c
                 }
             };
+            let next = self.path_entry(off, len, 1);
             let v = &mut self.vehicles[vid as usize];
             v.path_off = off;
             v.path_len = len;
             v.path_complete = complete;
             v.pos = 0;
+            v.next = next;
             v.drivable = lane;
             v.status = Status::Waiting;
             self.waiting[lane as usize].push_back(vid);

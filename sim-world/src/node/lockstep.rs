@@ -91,11 +91,11 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
                 }
             }
         }
-        for i in 0..n {
+        for (i, cache) in caches.iter_mut().enumerate() {
             if server.signals[i].local_plan {
-                if s % grid == 0 && server.controller_present(i) {
+                if s.is_multiple_of(grid) && server.controller_present(i) {
                     // Probe: a controller that answers again gets its signal back.
-                    server.send_inputs(i, &mut caches[i]).await?;
+                    server.send_inputs(i, cache).await?;
                 }
                 server.run_local_plan(i);
             }

@@ -83,9 +83,9 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
                 server.set_local_plan(i, true, "controller silent");
             }
         }
-        if s % cfg.sample_steps == 0 {
-            for i in 0..n {
-                server.send_inputs(i, &mut caches[i]).await?;
+        if s.is_multiple_of(cfg.sample_steps) {
+            for (i, cache) in caches.iter_mut().enumerate() {
+                server.send_inputs(i, cache).await?;
             }
             server
                 .tick(

@@ -413,7 +413,7 @@ impl Server {
         };
         let timeout = Duration::from_millis(self.config.start.timeout_ms);
         tokio::select! {
-            ok = self.presence.wait_until(timeout, needed.clone()) => {
+            ok = self.presence.wait_until(timeout, needed) => {
                 if !ok {
                     let set = self.presence.members();
                     let mut missing = Vec::new();
@@ -636,7 +636,7 @@ impl Server {
         if side.controller_fallback != Some(fallback) {
             let first = side.controller_fallback.is_none();
             side.controller_fallback = Some(fallback);
-            if !(first && !fallback) {
+            if !first || fallback {
                 if fallback {
                     warn!(
                         intersection = i,
@@ -661,7 +661,7 @@ impl Server {
     pub fn progress(&self) {
         let step = self.world.step_count();
         let every = (self.config.steps / 100).max(1);
-        if step % every == 0 || step == self.config.steps {
+        if step.is_multiple_of(every) || step == self.config.steps {
             emit(&WorldEvent::Progress {
                 step,
                 steps: self.config.steps,
