@@ -29,7 +29,10 @@ fn datasets() -> Option<PathBuf> {
 }
 
 /// (roadnet, flow, [(log, engine) for FixedTime, MaxPressure, Efficient-MP, Advanced-MP])
-const TABLE: [(&str, &str, [(f64, f64); 4]); 4] = [
+/// (log-ATT, engine ATT) for FixedTime, MaxPressure, Efficient-MP, Advanced-MP.
+type Row = (&'static str, &'static str, [(f64, f64); 4]);
+
+const TABLE: [Row; 4] = [
     (
         "jinan_3_4/roadnet_3_4.json",
         "jinan_3_4/anon_3_4_jinan_real.json",

@@ -489,12 +489,13 @@ impl Engine {
         self.order = order;
         // Each action reads only committed state, so the running vehicles can be visited in
         // slot order, which streams through the vehicle table.
-        for idx in 0..self.order.len() {
-            let vid = self.order[idx];
-            let act = self.action(net, vid);
-            let v = &mut self.vehicles[vid as usize];
-            self.moved[vid as usize] = act.end || act.pos != v.pos;
-            v.act = act;
+        for w in 0..self.running_set.n_words() {
+            for vid in bits_of(w, self.running_set.word(w)) {
+                let act = self.action(net, vid);
+                let v = &mut self.vehicles[vid as usize];
+                self.moved[vid as usize] = act.end || act.pos != v.pos;
+                v.act = act;
+            }
         }
     }
 
