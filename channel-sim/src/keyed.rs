@@ -31,6 +31,10 @@ pub enum StreamKind {
     SignalStatus,
     /// Handshake requests and replies.
     Handshake,
+    /// The channel's own gap notices.
+    LinkGap,
+    /// Authenticated messages (keyed by their inner stream once opened).
+    Sealed,
 }
 
 impl StreamKind {
@@ -43,6 +47,8 @@ impl StreamKind {
             Self::PhaseRequest => 4,
             Self::SignalStatus => 5,
             Self::Handshake => 6,
+            Self::LinkGap => 7,
+            Self::Sealed => 8,
         }
     }
 
@@ -55,6 +61,8 @@ impl StreamKind {
             Message::PhaseRequest(_) => Self::PhaseRequest,
             Message::SignalStatus(_) => Self::SignalStatus,
             Message::HandshakeRequest(_) | Message::HandshakeReply(_) => Self::Handshake,
+            Message::LinkGap(_) => Self::LinkGap,
+            Message::Sealed(_) => Self::Sealed,
         }
     }
 }
@@ -83,6 +91,8 @@ impl DrawKey {
             Message::SignalStatus(m) => (m.header.intersection, m.header.seq),
             Message::HandshakeRequest(m) => (m.intersection, 0),
             Message::HandshakeReply(m) => (m.intersection, u64::from(m.epoch)),
+            Message::LinkGap(h) => (h.intersection, h.seq),
+            Message::Sealed(s) => (s.intersection, s.seq),
         };
         Self {
             intersection,

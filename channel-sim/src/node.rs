@@ -1,7 +1,15 @@
 //! The channel-sim process (with the `node` feature): relays each intersection's sensor
-//! streams (`…/y-raw` → `…/y`, `…/features-raw` → `…/features`) and corrupts the payload values
-//! on the way with the keyed [`Noise`], so the same message gets the same noise in any process,
-//! in any order, and when it is sent again.
+//! streams (`…/y-raw` → `…/y`, `…/features-raw` → `…/features`) through the [`Relay`]: keyed
+//! value noise, so the same message gets the same noise in any process, in any order, and
+//! when it is sent again; then the link faults (loss, delay with jitter and so reordering,
+//! duplication, disconnection windows), seeded and keyed the same way.
+//!
+//! Time on the links is simulated time (the messages' own). In lockstep a delayed message goes
+//! out with its stream's first message sent after its due time, and for every message that
+//! does not arrive at once the channel sends a [`Message::LinkGap`] on the same key, so the
+//! controller stops waiting for it without a wall-clock timeout (the run stays reproducible).
+//! In real time the channel keeps a simulated clock (the newest message time plus wall time ×
+//! `speed`) and releases delayed messages on a timer.
 //!
 //! It changes only payload values: a message it cannot decode, or whose key and header
 //! disagree, is dropped and counted, never passed on or panicked on.
@@ -20,7 +28,19 @@ use serde::{Deserialize, Serialize};
 use tracing::{info, warn};
 use zenoh::qos::{CongestionControl, Priority};
 
+use crate::link::LinkConfig;
 use crate::noise::{Noise, NoiseConfig};
+use crate::relay::Relay;
+
+/// How the channel keeps time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ChannelMode {
+    /// Time is the messages' own; gaps are announced.
+    Lockstep,
+    /// A simulated clock from wall time × `speed`; delayed messages go out on a timer.
+    Realtime,
+}
 
 /// The channel node's configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,6 +54,18 @@ pub struct ChannelNodeConfig {
     pub intersections: Vec<u32>,
     /// Value noise (model, feature σ per scale, run seed).
     pub noise: NoiseConfig,
+    /// Link faults (loss, delay, jitter, duplication, disconnection windows in simulated
+    /// seconds, run seed); none by default.
+    pub link: LinkConfig,
+    /// `lockstep` or `realtime`.
+    pub mode: ChannelMode,
+    /// Real time: simulated seconds per wall second.
+    pub speed: f64,
+    /// Real time: how often delayed messages are released, ms.
+    pub release_period_ms: u64,
+    /// Directory of the relayed pairs' pre-shared keys (`<id>.key`; `FUZZYLIGHT_KEY_<id>`
+    /// takes precedence): the channel checks and renews the tags of keyed pairs.
+    pub key_dir: Option<std::path::PathBuf>,
     /// zenoh session (default: a client of `tcp/127.0.0.1:7447`).
     pub zenoh: ZenohConfig,
 }
@@ -45,6 +77,11 @@ impl Default for ChannelNodeConfig {
             id: 0,
             intersections: Vec::new(),
             noise: NoiseConfig::default(),
+            link: LinkConfig::default(),
+            mode: ChannelMode::Lockstep,
+            speed: 1.0,
+            release_period_ms: 20,
+            key_dir: None,
             zenoh: ZenohConfig::loopback(ZenohMode::Client, 7447),
         }
     }
@@ -55,6 +92,13 @@ impl ChannelNodeConfig {
     pub fn validate(&self) -> Result<()> {
         Topics::new(&self.scope).context("scope")?;
         Noise::new(self.noise).context("noise")?;
+        self.link.validate().context("link")?;
+        if !(self.speed.is_finite() && self.speed > 0.0) {
+            bail!("speed = {} must be a positive number", self.speed);
+        }
+        if self.release_period_ms == 0 {
+            bail!("release_period_ms must be positive");
+        }
         Ok(())
     }
 }
@@ -79,6 +123,15 @@ pub struct Cli {
     /// Seed of the noise draws.
     #[arg(long)]
     pub noise_seed: Option<u64>,
+    /// Probability that a message is lost on its link.
+    #[arg(long)]
+    pub loss: Option<f64>,
+    /// Fixed link delay, simulated seconds.
+    #[arg(long)]
+    pub delay: Option<f64>,
+    /// `lockstep` or `realtime`.
+    #[arg(long)]
+    pub mode: Option<String>,
     /// zenoh endpoint to connect to (repeatable).
     #[arg(long)]
     pub connect: Vec<String>,
@@ -98,6 +151,15 @@ impl Cli {
         }
         if let Some(n) = self.noise_seed {
             out.push(Override::flag("noise.seed", n.to_string(), "--noise-seed"));
+        }
+        if let Some(p) = self.loss {
+            out.push(Override::flag("link.loss", format!("{p:?}"), "--loss"));
+        }
+        if let Some(d) = self.delay {
+            out.push(Override::flag("link.delay", format!("{d:?}"), "--delay"));
+        }
+        if let Some(m) = &self.mode {
+            out.push(Override::flag("mode", m.clone(), "--mode"));
         }
         if !self.connect.is_empty() {
             out.push(Override::strings(
@@ -139,6 +201,8 @@ pub struct ChannelStats {
     pub perturbed: u64,
     /// Messages dropped as undecodable or inconsistent.
     pub dropped: u64,
+    /// Gap notices sent (lockstep).
+    pub gaps: u64,
 }
 
 /// Relays on an open session until `shutdown`; returns the counts.
@@ -148,7 +212,7 @@ pub async fn run(
     shutdown: Shutdown,
 ) -> Result<()> {
     let topics = Topics::new(&config.scope)?;
-    let noise = Noise::new(config.noise)?;
+    let mut relay = Relay::new(config.noise, config.link.clone())?;
     let y_in = session
         .declare_subscriber(topics.every_intersection(Stream::YRaw))
         .await
@@ -157,18 +221,44 @@ pub async fn run(
         .declare_subscriber(topics.every_intersection(Stream::FeaturesRaw))
         .await
         .map_err(anyhow::Error::from_boxed)?;
-    let mut publishers: BTreeMap<(IntersectionId, Stream), zenoh::pubsub::Publisher<'static>> =
-        BTreeMap::new();
+    let mut out = Outputs {
+        session: session.clone(),
+        topics: topics.clone(),
+        publishers: BTreeMap::new(),
+    };
     let _token = announce(&session, &topics, Role::Channel, config.id)
         .await
         .map_err(anyhow::Error::from_boxed)?;
-    info!(noise = %config.noise.model, seed = config.noise.seed, "channel ready");
+    info!(
+        noise = %config.noise.model,
+        seed = config.noise.seed,
+        link = ?config.link,
+        mode = ?config.mode,
+        "channel ready"
+    );
     let mut stats = ChannelStats::default();
+    let mut known = std::collections::BTreeSet::new();
     let mut bad = RateLimited::default();
+    let realtime = config.mode == ChannelMode::Realtime && relay.has_faults();
+    let mut release =
+        tokio::time::interval(std::time::Duration::from_millis(config.release_period_ms));
+    release.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    // Real time: (newest message time, when it was seen).
+    let mut clock: Option<(f64, std::time::Instant)> = None;
     loop {
         let sample = tokio::select! {
             s = y_in.recv_async() => s,
             s = f_in.recv_async() => s,
+            _ = release.tick(), if realtime => {
+                if let Some((t, at)) = clock {
+                    let now = t + at.elapsed().as_secs_f64() * config.speed;
+                    for m in relay.release(fuzzylight_proto::Seconds(now)) {
+                        out.send(&m).await?;
+                        stats.relayed += 1;
+                    }
+                }
+                continue;
+            }
             _ = shutdown.wait() => break,
         };
         let Ok(sample) = sample else {
@@ -181,7 +271,7 @@ pub async fn run(
         if !config.intersections.is_empty() && !config.intersections.contains(&id.0) {
             continue;
         }
-        let mut message = match fuzzylight_proto::decode(&sample.payload().to_bytes()) {
+        let message = match fuzzylight_proto::decode(&sample.payload().to_bytes()) {
             Ok(m) => m,
             Err(e) => {
                 stats.dropped += 1;
@@ -191,25 +281,100 @@ pub async fn run(
                 continue;
             }
         };
-        let out_stream = match (&message, stream) {
-            (Message::Measurement(m), Stream::YRaw) if m.header.intersection == id => Stream::Y,
-            (Message::Features(f), Stream::FeaturesRaw) if f.header.intersection == id => {
-                Stream::Features
+        let on_its_key = match (&message, stream) {
+            (Message::Measurement(m), Stream::YRaw) => m.header.intersection == id,
+            (Message::Features(f), Stream::FeaturesRaw) => f.header.intersection == id,
+            (Message::Sealed(s), Stream::YRaw) => s.intersection == id && s.stream == 2,
+            (Message::Sealed(s), Stream::FeaturesRaw) => s.intersection == id && s.stream == 3,
+            _ => false,
+        };
+        if !on_its_key {
+            stats.dropped += 1;
+            if let Some(n) = bad.hit() {
+                warn!(%key, occurrences = n, "message does not belong on its key: dropped");
             }
-            _ => {
+            continue;
+        }
+        let gap_stream = if stream == Stream::YRaw {
+            Stream::Y
+        } else {
+            Stream::Features
+        };
+        if known.insert(id) {
+            match fuzzylight_runtime::keys::load_key(config.key_dir.as_deref(), id) {
+                Ok(Some(k)) => relay.add_key(id, k),
+                Ok(None) => {}
+                Err(e) => warn!("{e}: relaying {id} as an unkeyed pair"),
+            }
+        }
+        let relayed = match relay.relay(message) {
+            Ok(r) => r,
+            Err(e) => {
                 stats.dropped += 1;
                 if let Some(n) = bad.hit() {
-                    warn!(%key, occurrences = n, "message does not belong on its key: dropped");
+                    warn!(%key, occurrences = n, "message not relayed: {e}");
                 }
                 continue;
             }
         };
-        stats.perturbed += noise.corrupt(&mut message) as u64;
-        let publisher = match publishers.entry((id, out_stream)) {
+        if realtime {
+            clock = Some((relayed.header.sim_time.0, std::time::Instant::now()));
+        }
+        for m in &relayed.delivered {
+            out.send(m).await?;
+            stats.relayed += 1;
+        }
+        if !relayed.arrived && config.mode == ChannelMode::Lockstep {
+            out.send_on(id, gap_stream, &relayed.gap).await?;
+            stats.gaps += 1;
+        }
+    }
+    let link = relay.stats();
+    stats.perturbed = link.perturbed;
+    info!(
+        relayed = stats.relayed,
+        perturbed = stats.perturbed,
+        dropped = stats.dropped,
+        gaps = stats.gaps,
+        lost = link.link.lost,
+        duplicated = link.link.duplicated,
+        disconnected = link.link.disconnected,
+        "channel stopped"
+    );
+    Ok(())
+}
+
+/// The channel's publishers, one per (intersection, output stream), declared on first use.
+struct Outputs {
+    session: zenoh::Session,
+    topics: Topics,
+    publishers: BTreeMap<(IntersectionId, Stream), zenoh::pubsub::Publisher<'static>>,
+}
+
+impl Outputs {
+    /// Publishes a relayed sensor message on its controller-side key.
+    async fn send(&mut self, message: &Message) -> Result<()> {
+        let (id, stream) = match message {
+            Message::Measurement(m) => (m.header.intersection, Stream::Y),
+            Message::Features(f) => (f.header.intersection, Stream::Features),
+            Message::Sealed(s) if s.stream == 2 => (s.intersection, Stream::Y),
+            Message::Sealed(s) if s.stream == 3 => (s.intersection, Stream::Features),
+            _ => return Ok(()),
+        };
+        self.send_on(id, stream, message).await
+    }
+
+    async fn send_on(
+        &mut self,
+        id: IntersectionId,
+        stream: Stream,
+        message: &Message,
+    ) -> Result<()> {
+        let publisher = match self.publishers.entry((id, stream)) {
             std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
             std::collections::btree_map::Entry::Vacant(v) => v.insert(
-                session
-                    .declare_publisher(topics.intersection(id, out_stream))
+                self.session
+                    .declare_publisher(self.topics.intersection(id, stream))
                     .priority(Priority::DataHigh)
                     .congestion_control(CongestionControl::Block)
                     .express(true)
@@ -218,16 +383,8 @@ pub async fn run(
             ),
         };
         publisher
-            .put(fuzzylight_proto::encode(&message))
+            .put(fuzzylight_proto::encode(message))
             .await
-            .map_err(anyhow::Error::from_boxed)?;
-        stats.relayed += 1;
+            .map_err(anyhow::Error::from_boxed)
     }
-    info!(
-        relayed = stats.relayed,
-        perturbed = stats.perturbed,
-        dropped = stats.dropped,
-        "channel stopped"
-    );
-    Ok(())
 }

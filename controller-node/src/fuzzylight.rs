@@ -177,6 +177,17 @@ impl FuzzyLight {
         Ok(())
     }
 
+    /// The step of the next event-driven decision (`None` for the `phase` variant, which
+    /// decides on its grid).
+    pub fn next_decision(&self) -> Option<u64> {
+        (self.variant != Variant::Phase).then_some(self.next_decision)
+    }
+
+    /// The decision grid of the `phase` variant (and of a fallback), steps.
+    pub fn decision_steps(&self) -> u64 {
+        self.config.decision_steps.max(1)
+    }
+
     /// True when a decision is due at `step`.
     pub fn due(&self, step: u64) -> bool {
         match self.variant {

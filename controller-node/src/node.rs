@@ -10,6 +10,7 @@
 //! decisions are counted and reported to the world in every answer.
 
 use std::ffi::OsString;
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::Duration;
@@ -31,6 +32,8 @@ use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
 use crate::baselines::{Baseline, BaselineConfig, BaselineKind};
+use crate::duration::{Agent, DdpgConfig, OuNoise};
+use crate::fuzzylight::{DurationContext, FuzzyConfig, Variant};
 use crate::pipeline::{ControllerConfig, ControllerPipeline, MatrixConfig, StrategyConfig};
 
 /// When the controller decides.
@@ -52,6 +55,9 @@ pub struct FallbackConfig {
     pub data_wait_ms: u64,
     /// Real time: data older than this (simulated seconds) counts as stopped.
     pub stale_after_s: f64,
+    /// Lockstep: this many decisions in a row whose data the link did not deliver (the
+    /// channel's gap notices) count as stopped; 0: never.
+    pub gaps_to_fallback: u64,
 }
 
 impl Default for FallbackConfig {
@@ -59,6 +65,7 @@ impl Default for FallbackConfig {
         Self {
             data_wait_ms: 1500,
             stale_after_s: 1.5,
+            gaps_to_fallback: 3,
         }
     }
 }
@@ -82,6 +89,72 @@ impl Default for RealtimeTiming {
     }
 }
 
+/// On-board training of the DDPG agent (METHOD.md: the duration network is trained online).
+///
+/// Off by default: a deployment runs the checkpoint it was given. On, each intersection's
+/// controller stores its own transitions, explores with OU noise seeded from `seed` and the
+/// intersection, runs a training pass (`updates_per_pass` DDPG steps) after every
+/// `train_every` new transitions, and writes its checkpoint to `save_dir/i<id>` after each pass
+/// (atomically per file), so a restart can resume from it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OnlineLearning {
+    /// Train on board.
+    pub enabled: bool,
+    /// Explore with OU noise while training.
+    pub explore: bool,
+    /// Seed of the exploration noise (and of a fresh agent when no model is given).
+    pub seed: u64,
+    /// New transitions between training passes.
+    pub train_every: u64,
+    /// Where to write the checkpoint after each pass (`None`: not written).
+    pub save_dir: Option<PathBuf>,
+}
+
+impl Default for OnlineLearning {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            explore: true,
+            seed: 0,
+            train_every: 60,
+            save_dir: None,
+        }
+    }
+}
+
+/// The strategy a node runs, parsed from its name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NodeStrategy {
+    /// A baseline on the fixed grid.
+    Baseline(BaselineKind),
+    /// FuzzyLight or an ablation.
+    FuzzyLight(Variant),
+}
+
+impl NodeStrategy {
+    /// Parses a strategy name (the bench's controller names).
+    pub fn from_name(name: &str) -> Result<Self> {
+        if let Some(k) = BaselineKind::from_name(name) {
+            return Ok(Self::Baseline(k));
+        }
+        if let Some(v) = Variant::from_name(name) {
+            return Ok(Self::FuzzyLight(v));
+        }
+        let known: Vec<_> = BaselineKind::ALL
+            .iter()
+            .map(|k| k.name())
+            .chain(Variant::ALL.iter().map(|v| v.name()))
+            .collect();
+        bail!("unknown strategy {name:?} (known: {})", known.join(", "))
+    }
+
+    /// True for a FuzzyLight variant whose greens come from the DDPG actor.
+    pub fn needs_agent(self) -> bool {
+        matches!(self, Self::FuzzyLight(v) if v.learns())
+    }
+}
+
 /// The controller node's configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -92,10 +165,22 @@ pub struct ControllerNodeConfig {
     pub intersections: Vec<u32>,
     /// `lockstep` or `realtime`.
     pub mode: ControllerMode,
-    /// Strategy: `fixed-time`, `max-pressure`, `efficient-mp`, `advanced-mp`.
+    /// Strategy: `fixed-time`, `max-pressure`, `efficient-mp`, `advanced-mp`, or FuzzyLight:
+    /// `fuzzylight`, `fuzzylight-cycle`, `fuzzylight-phase`, `fuzzylight-raw`,
+    /// `fuzzylight-no-attention`.
     pub strategy: String,
     /// Tunables of the baselines.
     pub baselines: BaselineConfig,
+    /// FuzzyLight: recovery (decoder, the link noise it assumes), clearance and segments.
+    pub fuzzy: FuzzyConfig,
+    /// FuzzyLight: the DDPG checkpoint directory (`fuzzylight train --out`); required by the
+    /// variants with a learned green unless online learning starts from a fresh agent.
+    pub model: Option<PathBuf>,
+    /// FuzzyLight: on-board training.
+    pub learning: OnlineLearning,
+    /// Directory of the intersections' pre-shared keys (`<id>.key`, mode 600); the variable
+    /// `FUZZYLIGHT_KEY_<id>` takes precedence. Neither: an unkeyed lab setup.
+    pub key_dir: Option<PathBuf>,
     /// The sensing matrix of the handshake.
     pub matrix: MatrixConfig,
     /// Steps between decisions of the fixed-grid strategies; 0: as the world says.
@@ -120,6 +205,10 @@ impl Default for ControllerNodeConfig {
             mode: ControllerMode::Lockstep,
             strategy: "max-pressure".into(),
             baselines: BaselineConfig::default(),
+            fuzzy: FuzzyConfig::default(),
+            model: None,
+            learning: OnlineLearning::default(),
+            key_dir: None,
             matrix: MatrixConfig::default(),
             decision_steps: 0,
             fallback: FallbackConfig::default(),
@@ -138,22 +227,51 @@ impl ControllerNodeConfig {
         if self.intersections.is_empty() {
             bail!("intersections is empty: a controller node serves at least one");
         }
-        self.strategy_kind()?;
+        let strategy = self.strategy_kind()?;
+        if strategy.needs_agent() && self.model.is_none() && !self.learning.enabled {
+            bail!(
+                "strategy {} takes its greens from a DDPG checkpoint: set `model` to a checkpoint \
+                 directory (e.g. deploy/models/city1-gaussian1) or enable learning.enabled to \
+                 train a fresh agent on board",
+                self.strategy
+            );
+        }
+        if self.learning.enabled && self.learning.train_every == 0 {
+            bail!("learning.train_every must be positive");
+        }
         if self.realtime.decision_period_ms == 0 || self.realtime.check_period_ms == 0 {
             bail!("realtime periods must be positive");
         }
         Ok(())
     }
 
-    fn strategy_kind(&self) -> Result<BaselineKind> {
-        BaselineKind::from_name(&self.strategy).with_context(|| {
-            let known: Vec<_> = BaselineKind::ALL.iter().map(|k| k.name()).collect();
-            format!(
-                "unknown strategy {:?} (known: {})",
-                self.strategy,
-                known.join(", ")
-            )
-        })
+    /// The strategy named by `strategy`.
+    pub fn strategy_kind(&self) -> Result<NodeStrategy> {
+        NodeStrategy::from_name(&self.strategy)
+    }
+
+    /// The agent of one intersection: the checkpoint in `model`, else (online learning) a
+    /// fresh agent from `learning.seed`; `None` for strategies without a learned green.
+    pub fn load_agent(&self, id: IntersectionId) -> Result<Option<Agent>> {
+        let strategy = self.strategy_kind()?;
+        if !strategy.needs_agent() {
+            return Ok(None);
+        }
+        let agent = match &self.model {
+            Some(dir) => {
+                Agent::load(dir)
+                    .with_context(|| format!("loading model {}", dir.display()))?
+                    .0
+            }
+            None => {
+                let cfg = DdpgConfig {
+                    no_attention: strategy == NodeStrategy::FuzzyLight(Variant::NoAttention),
+                    ..DdpgConfig::default()
+                };
+                Agent::new(cfg, self.learning.seed.wrapping_add(u64::from(id.0)))?
+            }
+        };
+        Ok(Some(agent))
     }
 }
 
@@ -312,16 +430,21 @@ struct Controller {
     pipeline: ControllerPipeline,
     fixed: Baseline,
     decision_steps: u64,
-    /// Sequence number of the newest accepted features / measurement.
-    features_seq: Option<u64>,
-    y_seq: Option<u64>,
-    newest_features: Option<Features>,
+    /// The newest step whose sensor message the link announced as not delivered.
+    gap_seq: Option<u64>,
+    /// Decisions in a row taken on a gap.
+    gaps_in_a_row: u64,
     in_fallback: bool,
     fallbacks: u64,
     fallback_decisions: u64,
     undecodable: u64,
     duplicates: u64,
     bad: RateLimited,
+    /// FuzzyLight: the on-board agent, its exploration noise and the training schedule.
+    agent: Option<Agent>,
+    explore: Option<OuNoise>,
+    learning: OnlineLearning,
+    transitions_at_pass: u64,
 }
 
 impl Controller {
@@ -341,49 +464,142 @@ impl Controller {
                 return;
             }
         };
-        // A step sent again reaches us again: not an attack, not a rejection.
-        let (seq, newest) = match &message {
-            Message::Features(f) => (f.header.seq, self.features_seq),
-            Message::Measurement(m) => (m.header.seq, self.y_seq),
-            _ => (0, None),
+        let gap_code = fuzzylight_proto::auth::stream_code(&Message::LinkGap(Header {
+            intersection: self.id,
+            seq: 0,
+            sim_time: fuzzylight_proto::Seconds(0.0),
+            epoch: 0,
+        }));
+        let (stream, seq) = match &message {
+            Message::Features(f) => (Some(true), f.header.seq),
+            Message::Measurement(m) => (Some(false), m.header.seq),
+            Message::Sealed(s) if s.stream == 3 => (Some(true), s.seq),
+            Message::Sealed(s) if s.stream == 2 => (Some(false), s.seq),
+            Message::LinkGap(_) => (None, 0),
+            Message::Sealed(s) if s.stream == gap_code => (None, 0),
+            _ => (Some(false), 0),
         };
-        if newest == Some(seq) {
+        let Some(is_features) = stream else {
+            match self.pipeline.link_gap(&message) {
+                Ok(seq) => self.gap_seq = Some(self.gap_seq.map_or(seq, |g| g.max(seq))),
+                Err(r) => {
+                    if let Some(n) = self.bad.hit() {
+                        warn!(occurrences = n, "gap notice rejected: {r}");
+                    }
+                }
+            }
+            return;
+        };
+        // A step sent again (a lockstep retransmission, a duplicate on the link) reaches us
+        // again: not an attack, not a rejection.
+        let newest = if is_features {
+            self.features_seq()
+        } else {
+            self.y_seq()
+        };
+        if newest == Some(seq) && !matches!(message, Message::Sealed(_)) {
             self.duplicates += 1;
             return;
         }
-        match self.pipeline.on_message(&message) {
-            Ok(()) => match message {
-                Message::Features(f) => {
-                    self.features_seq = Some(f.header.seq);
-                    self.newest_features = Some(f);
-                }
-                Message::Measurement(m) => self.y_seq = Some(m.header.seq),
-                _ => {}
-            },
-            Err(r) => {
-                if let Some(n) = self.bad.hit() {
-                    warn!(occurrences = n, "sensor message rejected: {r}");
-                }
+        // A keyed pair's duplicate is indistinguishable from a replay: it is counted as one and
+        // changes nothing.
+        if let Err(r) = self.pipeline.on_message(&message) {
+            if let Some(n) = self.bad.hit() {
+                warn!(occurrences = n, "sensor message rejected: {r}");
             }
         }
     }
 
-    /// True when the data a decision at `step` needs has arrived.
+    fn features_seq(&self) -> Option<u64> {
+        self.pipeline.features().map(|f| f.header.seq)
+    }
+
+    fn y_seq(&self) -> Option<u64> {
+        self.pipeline.measurement().map(|m| m.header.seq)
+    }
+
+    /// True when the data a decision at `step` needs has arrived: the measurement y for
+    /// FuzzyLight, the features for the baselines.
     fn has_data_for(&self, step: u64) -> bool {
-        // The baselines decide on features.
-        self.features_seq == Some(step)
+        if self.pipeline.reads_measurements() {
+            self.y_seq() == Some(step)
+        } else {
+            self.features_seq() == Some(step)
+        }
+    }
+
+    /// Lockstep: whether to wait no longer for step `step`'s data and how to decide: `None`
+    /// while it may still come; `Some(adaptive)` once it is there or announced as not
+    /// delivered (then adaptive on the newest data, until `gaps_to_fallback` gaps in a row).
+    fn ready_for(&mut self, step: u64, gaps_to_fallback: u64) -> Option<bool> {
+        if self.has_data_for(step) {
+            self.gaps_in_a_row = 0;
+            return Some(true);
+        }
+        if self.gap_seq == Some(step) {
+            self.gaps_in_a_row += 1;
+            let stopped = gaps_to_fallback > 0 && self.gaps_in_a_row >= gaps_to_fallback;
+            return Some(!stopped);
+        }
+        None
+    }
+
+    /// The sim time of the newest accepted data the strategy reads.
+    fn newest_data_time(&self) -> Option<f64> {
+        if self.pipeline.reads_measurements() {
+            self.pipeline.measurement().map(|m| m.header.sim_time.0)
+        } else {
+            self.pipeline.features().map(|f| f.header.sim_time.0)
+        }
     }
 
     fn next_grid(&self, step: u64) -> u64 {
         (step / self.decision_steps + 1) * self.decision_steps
     }
 
-    /// The next step after `step` at which the pipeline is due (bounded scan).
-    fn next_due(&self, step: u64, status: &SignalStatus) -> u64 {
-        let limit = step + 10 * self.decision_steps.max(1) + 1;
-        (step + 1..=limit)
-            .find(|&t| self.pipeline.due(t, status))
-            .unwrap_or_else(|| self.next_grid(step))
+    /// An adaptive decision (FuzzyLight with the on-board agent, exploring and storing
+    /// transitions when learning online), then any training pass that is due.
+    fn decide_adaptive(&mut self, step: u64, status: &SignalStatus) -> Option<PhaseRequest> {
+        let sim_time = status.header.sim_time;
+        let learn = self.learning.enabled;
+        let ctx = self.agent.as_mut().map(|agent| DurationContext {
+            agent,
+            explore: if learn { self.explore.as_mut() } else { None },
+            learn,
+        });
+        let request = self.pipeline.decide_with(step, sim_time, status, ctx);
+        if learn {
+            self.train_if_due();
+        }
+        request
+    }
+
+    fn train_if_due(&mut self) {
+        let Some(stats) = self.pipeline.fuzzylight().map(|f| f.stats()) else {
+            return;
+        };
+        if stats.transitions < self.transitions_at_pass + self.learning.train_every {
+            return;
+        }
+        let Some(agent) = self.agent.as_mut() else {
+            return;
+        };
+        self.transitions_at_pass = stats.transitions;
+        let t = agent.train_pass();
+        info!(
+            transitions = stats.transitions,
+            updates = t.steps,
+            critic_loss = t.critic_loss,
+            actor_loss = t.actor_loss,
+            "on-board training pass"
+        );
+        if let Some(dir) = &self.learning.save_dir {
+            let dir = dir.join(format!("i{}", self.id.0));
+            match agent.save(&dir, "online") {
+                Ok(()) => debug!(dir = %dir.display(), "checkpoint written"),
+                Err(e) => warn!(dir = %dir.display(), "could not write the checkpoint: {e}"),
+            }
+        }
     }
 
     /// A decision at `step`: adaptive when `adaptive`, else the fixed plan.
@@ -399,12 +615,15 @@ impl Controller {
                 self.in_fallback = false;
                 info!(step, "sensor data back: adaptive control");
             }
-            let request = self.pipeline.decide(step, sim_time, status);
-            (request, self.next_due(step, status))
+            let request = self.decide_adaptive(step, status);
+            (request, self.pipeline.next_due(step))
         } else {
             if !self.in_fallback {
                 self.in_fallback = true;
                 self.fallbacks += 1;
+                // A green whose successor state is not observed yields no transition, and
+                // adaptive control restarts with a fresh decision.
+                self.pipeline.end_episode();
                 warn!(step, "sensor data stopped: fixed plan");
             }
             self.fallback_decisions += 1;
@@ -463,32 +682,61 @@ async fn control(
     } else {
         layout.decision_steps.max(1)
     };
-    let kind = config.strategy_kind()?;
+    let strategy = match config.strategy_kind()? {
+        NodeStrategy::Baseline(kind) => StrategyConfig::Baseline(kind, config.baselines.clone()),
+        NodeStrategy::FuzzyLight(variant) => StrategyConfig::FuzzyLight(
+            variant,
+            FuzzyConfig {
+                decision_steps,
+                ..config.fuzzy.clone()
+            },
+        ),
+    };
     let pipeline_config = ControllerConfig {
         matrix: config.matrix.clone(),
-        strategy: StrategyConfig::Baseline(kind, config.baselines.clone()),
+        strategy,
         decision_steps,
+    };
+    let agent = config.load_agent(id)?;
+    let explore = match (&agent, config.learning.enabled && config.learning.explore) {
+        (Some(agent), true) => Some(
+            agent.noise(
+                config
+                    .learning
+                    .seed
+                    .wrapping_mul(1_000_003)
+                    .wrapping_add(u64::from(id.0)),
+            ),
+        ),
+        _ => None,
     };
     let fixed = Baseline::new(
         BaselineKind::FixedTime,
         config.baselines.clone(),
         &layout.layout,
     );
-    let pipeline = ControllerPipeline::new(id, layout.layout, pipeline_config)?;
+    let mut pipeline = ControllerPipeline::new(id, layout.layout, pipeline_config)?;
+    if let Some(key) = fuzzylight_runtime::keys::load_key(config.key_dir.as_deref(), id)? {
+        info!("keyed: sealed handshake and data required");
+        pipeline = pipeline.with_key(key);
+    }
     let mut c = Controller {
         id,
         pipeline,
         fixed,
         decision_steps,
-        features_seq: None,
-        y_seq: None,
-        newest_features: None,
+        gap_seq: None,
+        gaps_in_a_row: 0,
         in_fallback: false,
         fallbacks: 0,
         fallback_decisions: 0,
         undecodable: 0,
         duplicates: 0,
         bad: RateLimited::default(),
+        agent,
+        explore,
+        learning: config.learning.clone(),
+        transitions_at_pass: 0,
     };
     let handshakes: zenoh::query::Queryable<Fifo<zenoh::query::Query>> = session
         .declare_queryable(topics.intersection(id, Stream::Handshake))
@@ -553,22 +801,21 @@ fn answer_handshake(c: &mut Controller, query: &zenoh::query::Query) {
         .payload()
         .map(|p| fuzzylight_proto::decode(&p.to_bytes()));
     let reply = match request {
-        Some(Ok(Message::HandshakeRequest(r))) => {
-            c.pipeline.handshake(&r).map_err(|e| e.to_string())
-        }
-        Some(Ok(_)) => Err("not a handshake request".to_owned()),
+        Some(Ok(message)) => c
+            .pipeline
+            .handshake_message(&message)
+            .map_err(|e| e.to_string()),
         Some(Err(e)) => Err(e.to_string()),
         None => Err("empty handshake request".to_owned()),
     };
     let sent = match reply {
         Ok(reply) => {
-            info!(epoch = reply.epoch, "handshake answered: new epoch");
-            query
-                .reply(
-                    key,
-                    fuzzylight_proto::encode(&Message::HandshakeReply(reply)),
-                )
-                .wait()
+            info!(
+                epoch = c.pipeline.epoch(),
+                keyed = c.pipeline.is_keyed(),
+                "handshake answered: new epoch"
+            );
+            query.reply(key, fuzzylight_proto::encode(&reply)).wait()
         }
         Err(why) => {
             c.undecodable += 1;
@@ -655,8 +902,8 @@ async fn lockstep_loop(
         }
         let Some(status) = pending else { continue };
         let step = status.header.seq;
-        let adaptive = if c.has_data_for(step) {
-            Some(true)
+        let adaptive = if let Some(adaptive) = c.ready_for(step, config.fallback.gaps_to_fallback) {
+            Some(adaptive)
         } else if !presence.contains(Role::Sensor, c.id.0) {
             Some(false)
         } else {
@@ -692,11 +939,12 @@ async fn realtime_loop(
     presence: &Presence,
     shutdown: &Shutdown,
 ) -> Result<()> {
-    let mut decide_timer =
-        tokio::time::interval(Duration::from_millis(config.realtime.decision_period_ms));
+    let period = Duration::from_millis(config.realtime.decision_period_ms);
+    // Wall time of one simulated step at this speed (the decision period spans the grid).
+    let step_wall = period / u32::try_from(c.decision_steps.max(1)).unwrap_or(u32::MAX);
+    let mut next_decision_at = Instant::now() + period;
     let mut check_timer =
         tokio::time::interval(Duration::from_millis(config.realtime.check_period_ms));
-    decide_timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     check_timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut latest: Option<SignalStatus> = None;
     let mut decisions = 0u64;
@@ -724,24 +972,35 @@ async fn realtime_loop(
                     latest = Some(status);
                 }
             }
-            _ = decide_timer.tick() => decide_now = true,
+            _ = tokio::time::sleep_until(next_decision_at) => decide_now = true,
             _ = check_timer.tick() => {}
             _ = shutdown.wait() => return Ok(()),
         }
         let Some(status) = latest else { continue };
         let fresh = presence.contains(Role::Sensor, c.id.0)
-            && c.newest_features.as_ref().is_some_and(|f| {
-                status.header.sim_time.0 - f.header.sim_time.0 <= config.fallback.stale_after_s
-            });
+            && c.newest_data_time()
+                .is_some_and(|t| status.header.sim_time.0 - t <= config.fallback.stale_after_s);
         let changed_mode = fresh == c.in_fallback;
         if !decide_now && !changed_mode {
             continue;
         }
         let (request, ack_step) = if decide_now || (changed_mode && !fresh) {
-            // The pipeline decides on its grid: number decisions on it, so each is due.
+            // The fixed-grid strategies decide on their grid: number decisions on it, so each
+            // is due. FuzzyLight decides on the world's steps and says when its green ends.
             decisions += 1;
-            let grid_step = decisions * c.decision_steps;
-            let (request, _) = c.decide(grid_step, &status, fresh);
+            let event_driven = c.pipeline.reads_measurements() && fresh;
+            let pipeline_step = if event_driven {
+                status.header.seq
+            } else {
+                decisions * c.decision_steps
+            };
+            let (request, next_due) = c.decide(pipeline_step, &status, fresh);
+            next_decision_at = if event_driven {
+                let steps = next_due.saturating_sub(pipeline_step).max(1);
+                Instant::now() + step_wall * u32::try_from(steps).unwrap_or(u32::MAX)
+            } else {
+                Instant::now() + period
+            };
             last_decision_step = status.header.seq;
             (
                 request.map(|r| PhaseRequest {

@@ -3,6 +3,7 @@
 //! the newest data into a phase request. The in-process experiments and the controller-node
 //! binary both drive this type, so they decide identically.
 
+use fuzzylight_proto::auth::{self, AuthError, Key, MessageKey, ReplayWindow};
 use fuzzylight_proto::{
     Features, HandshakeReply, HandshakeRequest, Header, IntersectionId, MatrixSpec, Measurement,
     Message, PhaseRequest, Seconds, SensingMatrix, SensorLayout, SignalStatus,
@@ -97,6 +98,50 @@ pub enum Rejection {
     /// A message kind a controller does not take.
     #[error("unexpected message kind")]
     UnexpectedKind,
+    /// A plain message where this keyed controller requires a tag (or a sealed one where it
+    /// has no key).
+    #[error("message without a valid authentication for this controller")]
+    Unauthenticated,
+    /// The authentication tag does not verify (or the sealed fields disagree with the body).
+    #[error("bad authentication tag")]
+    BadTag,
+    /// A sequence number already accepted in this epoch.
+    #[error("sequence number {0} already seen (replay)")]
+    Replayed(u64),
+}
+
+impl Rejection {
+    /// Number of kinds.
+    pub const KINDS: usize = 10;
+
+    /// A short name per kind, in the order of [`ControllerStats::rejected`].
+    pub const NAMES: [&'static str; Self::KINDS] = [
+        "wrong_intersection",
+        "wrong_epoch",
+        "fingerprint_mismatch",
+        "bad_shape",
+        "non_finite",
+        "stale",
+        "unexpected_kind",
+        "unauthenticated",
+        "bad_tag",
+        "replayed",
+    ];
+
+    fn index(&self) -> usize {
+        match self {
+            Rejection::WrongIntersection(_) => 0,
+            Rejection::WrongEpoch { .. } => 1,
+            Rejection::FingerprintMismatch => 2,
+            Rejection::BadShape => 3,
+            Rejection::NonFinite => 4,
+            Rejection::Stale { .. } => 5,
+            Rejection::UnexpectedKind => 6,
+            Rejection::Unauthenticated => 7,
+            Rejection::BadTag => 8,
+            Rejection::Replayed(_) => 9,
+        }
+    }
 }
 
 /// Counters of a controller.
@@ -104,8 +149,8 @@ pub enum Rejection {
 pub struct ControllerStats {
     /// Messages accepted.
     pub accepted: u64,
-    /// Messages rejected, by reason (in the order of [`Rejection`]'s variants).
-    pub rejected: [u64; 7],
+    /// Messages rejected, by reason (in the order of [`Rejection::NAMES`]).
+    pub rejected: [u64; Rejection::KINDS],
     /// Decisions taken.
     pub decisions: u64,
     /// Handshakes answered.
@@ -114,16 +159,15 @@ pub struct ControllerStats {
 
 impl ControllerStats {
     fn count(&mut self, r: &Rejection) {
-        let i = match r {
-            Rejection::WrongIntersection(_) => 0,
-            Rejection::WrongEpoch { .. } => 1,
-            Rejection::FingerprintMismatch => 2,
-            Rejection::BadShape => 3,
-            Rejection::NonFinite => 4,
-            Rejection::Stale { .. } => 5,
-            Rejection::UnexpectedKind => 6,
-        };
-        self.rejected[i] += 1;
+        self.rejected[r.index()] += 1;
+    }
+
+    /// Rejections of one kind.
+    pub fn rejected_of(&self, name: &str) -> u64 {
+        Rejection::NAMES
+            .iter()
+            .position(|n| *n == name)
+            .map_or(0, |i| self.rejected[i])
     }
 
     /// All rejections.
@@ -149,6 +193,11 @@ pub struct ControllerPipeline {
     features: Option<Features>,
     measurement: Option<Measurement>,
     stats: ControllerStats,
+    /// The pre-shared key of a keyed pair, the current epoch's message key, and the replay
+    /// windows of the measurement and feature streams in this epoch.
+    key: Option<Key>,
+    message_key: Option<MessageKey>,
+    windows: [ReplayWindow; 2],
 }
 
 impl ControllerPipeline {
@@ -178,7 +227,28 @@ impl ControllerPipeline {
             features: None,
             measurement: None,
             stats: ControllerStats::default(),
+            key: None,
+            message_key: None,
+            windows: [ReplayWindow::default(); 2],
         })
+    }
+
+    /// Makes this a keyed controller: the handshake derives the seed of A from `key` and the
+    /// nonces (it never travels), handshake messages and sensor data must carry a valid tag,
+    /// and replays are refused.
+    pub fn with_key(mut self, key: Key) -> Self {
+        self.key = Some(key);
+        self
+    }
+
+    /// The current epoch (0 before any handshake).
+    pub fn epoch(&self) -> u32 {
+        self.epoch
+    }
+
+    /// True for a keyed controller.
+    pub fn is_keyed(&self) -> bool {
+        self.key.is_some()
     }
 
     /// The intersection.
@@ -208,6 +278,37 @@ impl ControllerPipeline {
         &mut self,
         request: &HandshakeRequest,
     ) -> Result<HandshakeReply, HandshakeError> {
+        if self.key.is_some() {
+            return Err(HandshakeError::Unauthenticated);
+        }
+        self.open_epoch(request)
+    }
+
+    /// Answers a handshake message as it arrives: a plain request for an unkeyed controller; a
+    /// sealed one for a keyed controller, answered by a reply sealed to the request's nonce and
+    /// carrying no seed.
+    pub fn handshake_message(&mut self, message: &Message) -> Result<Message, HandshakeError> {
+        let Some(key) = self.key.clone() else {
+            return match message {
+                Message::HandshakeRequest(r) => self.open_epoch(r).map(Message::HandshakeReply),
+                _ => Err(HandshakeError::NotARequest),
+            };
+        };
+        let Message::Sealed(sealed) = message else {
+            return Err(HandshakeError::Unauthenticated);
+        };
+        let hk = MessageKey::handshake(&key, self.id);
+        let request = match auth::open(&hk, sealed, b"") {
+            Ok(Message::HandshakeRequest(r)) => r,
+            Ok(_) => return Err(HandshakeError::NotARequest),
+            Err(e) => return Err(HandshakeError::Auth(e)),
+        };
+        let reply = self.open_epoch(&request)?;
+        auth::seal(&hk, &Message::HandshakeReply(reply), &request.sensor_nonce)
+            .ok_or(HandshakeError::NotARequest)
+    }
+
+    fn open_epoch(&mut self, request: &HandshakeRequest) -> Result<HandshakeReply, HandshakeError> {
         if request.intersection != self.id {
             return Err(HandshakeError::WrongIntersection(request.intersection));
         }
@@ -218,7 +319,28 @@ impl ControllerPipeline {
             });
         }
         let epoch = self.epoch + 1;
-        let seed = derive_seed(self.config.matrix.seed, self.id, epoch);
+        let config_seed = derive_seed(self.config.matrix.seed, self.id, epoch);
+        let mut controller_nonce = [0u8; 16];
+        let seed = match &self.key {
+            None => {
+                // Unkeyed lab setup: the seed travels in the reply.
+                controller_nonce.copy_from_slice(&Sha256::digest(config_seed.to_le_bytes())[..16]);
+                config_seed
+            }
+            Some(key) => {
+                let mut h = Sha256::new();
+                h.update(b"fuzzylight-edge/controller-nonce/v1");
+                h.update(config_seed.to_le_bytes());
+                controller_nonce.copy_from_slice(&h.finalize()[..16]);
+                auth::matrix_seed(
+                    key,
+                    self.id,
+                    epoch,
+                    &request.sensor_nonce,
+                    &controller_nonce,
+                )
+            }
+        };
         let spec = MatrixSpec {
             z: self.config.matrix.z,
             n: request.n,
@@ -227,15 +349,13 @@ impl ControllerPipeline {
             seed,
         };
         let a = SensingMatrix::generate(spec).map_err(HandshakeError::Matrix)?;
-        let mut controller_nonce = [0u8; 16];
-        controller_nonce.copy_from_slice(&Sha256::digest(seed.to_le_bytes())[..16]);
         let reply = HandshakeReply {
             intersection: self.id,
             z: spec.z,
             n: spec.n,
             m: spec.m,
             epoch,
-            seed: Some(seed),
+            seed: self.key.is_none().then_some(seed),
             controller_nonce,
             fingerprint: a.fingerprint(),
         };
@@ -246,6 +366,11 @@ impl ControllerPipeline {
         self.epoch = epoch;
         self.matrix = Some(a);
         self.measurement = None;
+        self.message_key = self
+            .key
+            .as_ref()
+            .map(|k| MessageKey::for_epoch(k, self.id, epoch));
+        self.windows = [ReplayWindow::default(); 2];
         self.stats.handshakes += 1;
         Ok(reply)
     }
@@ -261,6 +386,43 @@ impl ControllerPipeline {
     }
 
     fn check_and_store(&mut self, message: &Message) -> Result<(), Rejection> {
+        if self.key.is_none() {
+            return self.check_plain(message);
+        }
+        let Message::Sealed(sealed) = message else {
+            return Err(Rejection::Unauthenticated);
+        };
+        let Some(mk) = &self.message_key else {
+            return Err(Rejection::WrongEpoch {
+                found: sealed.epoch,
+                current: None,
+            });
+        };
+        if sealed.intersection != self.id {
+            return Err(Rejection::WrongIntersection(sealed.intersection));
+        }
+        if sealed.epoch != self.epoch {
+            return Err(Rejection::WrongEpoch {
+                found: sealed.epoch,
+                current: Some(self.epoch),
+            });
+        }
+        let inner = auth::open(mk, sealed, b"").map_err(|_| Rejection::BadTag)?;
+        let w = match inner {
+            Message::Measurement(_) => 0,
+            Message::Features(_) => 1,
+            _ => return Err(Rejection::UnexpectedKind),
+        };
+        self.windows[w].check(sealed.seq).map_err(|e| match e {
+            AuthError::TooOld { seq, newest } => Rejection::Stale { found: seq, newest },
+            _ => Rejection::Replayed(sealed.seq),
+        })?;
+        self.check_plain(&inner)?;
+        self.windows[w].accept(sealed.seq);
+        Ok(())
+    }
+
+    fn check_plain(&mut self, message: &Message) -> Result<(), Rejection> {
         match message {
             Message::Features(f) => {
                 self.check_header(&f.header, self.features.as_ref().map(|f| f.header.seq))?;
@@ -322,6 +484,54 @@ impl ControllerPipeline {
         }
     }
 
+    /// The newest accepted features.
+    pub fn features(&self) -> Option<&Features> {
+        self.features.as_ref()
+    }
+
+    /// The newest accepted measurement.
+    pub fn measurement(&self) -> Option<&Measurement> {
+        self.measurement.as_ref()
+    }
+
+    /// Takes the channel's notice that a step's sensor message was not delivered (lockstep
+    /// test topologies); returns the step. A keyed controller takes only sealed notices of its
+    /// current epoch. Rejections are counted.
+    pub fn link_gap(&mut self, message: &Message) -> Result<u64, Rejection> {
+        let result = self.check_gap(message);
+        if let Err(r) = &result {
+            self.stats.count(r);
+        }
+        result
+    }
+
+    fn check_gap(&self, message: &Message) -> Result<u64, Rejection> {
+        let header = match (&self.message_key, message) {
+            (None, Message::LinkGap(h)) => *h,
+            (Some(mk), Message::Sealed(sealed)) => {
+                if sealed.epoch != self.epoch {
+                    return Err(Rejection::WrongEpoch {
+                        found: sealed.epoch,
+                        current: Some(self.epoch),
+                    });
+                }
+                match auth::open(mk, sealed, b"") {
+                    Ok(Message::LinkGap(h)) => h,
+                    Ok(_) => return Err(Rejection::UnexpectedKind),
+                    Err(_) => return Err(Rejection::BadTag),
+                }
+            }
+            (None, Message::Sealed(_)) | (Some(_), Message::LinkGap(_)) => {
+                return Err(Rejection::Unauthenticated);
+            }
+            _ => return Err(Rejection::UnexpectedKind),
+        };
+        if header.intersection != self.id {
+            return Err(Rejection::WrongIntersection(header.intersection));
+        }
+        Ok(header.seq)
+    }
+
     /// The sequence number of the newest accepted sensor message of any stream.
     pub fn newest_seq(&self) -> Option<u64> {
         let f = self.features.as_ref().map(|f| f.header.seq);
@@ -335,6 +545,26 @@ impl ControllerPipeline {
             Strategy::Baseline(_) => step.is_multiple_of(self.config.decision_steps.max(1)),
             Strategy::FuzzyLight(f, _) => f.due(step),
         }
+    }
+
+    /// The first step after `step` at which a decision is due, as it stands now (after a
+    /// decision at `step`, the step its green ends for FuzzyLight; the next grid step for the
+    /// fixed-grid strategies).
+    pub fn next_due(&self, step: u64) -> u64 {
+        let grid = |g: u64| (step / g.max(1) + 1) * g.max(1);
+        match &self.strategy {
+            Strategy::Baseline(_) => grid(self.config.decision_steps),
+            Strategy::FuzzyLight(f, _) => match f.next_decision() {
+                Some(next) => next.max(step + 1),
+                None => grid(f.decision_steps()),
+            },
+        }
+    }
+
+    /// True when the strategy decides on measurements y (FuzzyLight), false when it decides on
+    /// the per-lane features (the baselines).
+    pub fn reads_measurements(&self) -> bool {
+        matches!(self.strategy, Strategy::FuzzyLight(..))
     }
 
     /// Gives a FuzzyLight controller its own agent (a roadside unit's on-board copy); ignored by
@@ -445,6 +675,15 @@ pub enum HandshakeError {
     /// The decoder cannot be built for this matrix.
     #[error(transparent)]
     Recovery(crate::recovery::RecoveryError),
+    /// A plain handshake to a keyed controller (or the struct API on one).
+    #[error("this controller is keyed: the handshake must be sealed with the pair's key")]
+    Unauthenticated,
+    /// The sealed handshake does not verify.
+    #[error("handshake refused: {0}")]
+    Auth(AuthError),
+    /// Not a handshake request.
+    #[error("not a handshake request")]
+    NotARequest,
 }
 
 /// The seed of A for one epoch: the first 8 bytes of SHA-256 over a domain string, the

@@ -46,6 +46,22 @@ pub enum Command {
     /// Generate scenarios.
     #[command(subcommand)]
     Scenario(ScenarioCommand),
+    /// Generate the pre-shared keys of a deployment's intersections (`<out>/<id>.key`).
+    Keygen(KeygenArgs),
+}
+
+/// `fuzzylight keygen`.
+#[derive(Debug, Args)]
+pub struct KeygenArgs {
+    /// Number of intersections (keys 0..N).
+    #[arg(long)]
+    pub intersections: u32,
+    /// Directory for the key files (created; files are mode 600).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Derive the keys from this seed (reproducible test topologies only).
+    #[arg(long)]
+    pub seed: Option<u64>,
 }
 
 /// `fuzzylight bench`.
@@ -86,6 +102,9 @@ pub struct BenchArgs {
     /// Recovery decoder of FuzzyLight: fista (default), bpdn (clarabel), least-squares.
     #[arg(long)]
     pub recovery: Option<String>,
+    /// Link faults of the channel.
+    #[command(flatten)]
+    pub link: LinkArgs,
 }
 
 /// `fuzzylight run`.
@@ -97,9 +116,14 @@ pub struct RunArgs {
     /// Flow JSON; with --roadnet.
     #[arg(long, requires = "roadnet")]
     pub flow: Option<PathBuf>,
-    /// Controller (a bench controller the controller nodes support).
-    #[arg(long, default_value = "max-pressure")]
+    /// Controller: any bench controller (FuzzyLight runs the shipped checkpoint unless
+    /// --model is given).
+    #[arg(long, default_value = "fuzzylight")]
     pub controller: String,
+    /// DDPG checkpoint directory for the FuzzyLight controllers (default: the shipped
+    /// city1-gaussian1).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// Noise on the link.
     #[arg(long, default_value = "gaussian:1.0")]
     pub noise: String,
@@ -121,6 +145,62 @@ pub struct RunArgs {
     /// Print exactly one JSON object (the bench keys plus fallback and deadline counts).
     #[arg(long)]
     pub json: bool,
+    /// Link faults of the channel.
+    #[command(flatten)]
+    pub link: LinkArgs,
+    /// Pre-shared keys (`fuzzylight keygen --out DIR`): sensors, channel and controllers seal
+    /// and check every message, and the seed of A never travels.
+    #[arg(long)]
+    pub key_dir: Option<PathBuf>,
+}
+
+/// Link faults of the simulated channel (all off by default; seeded by --link-seed).
+#[derive(Debug, Clone, Args)]
+pub struct LinkArgs {
+    /// Probability that a sensor message is lost.
+    #[arg(long, default_value_t = 0.0)]
+    pub loss: f64,
+    /// Fixed link delay, simulated seconds.
+    #[arg(long, default_value_t = 0.0)]
+    pub delay: f64,
+    /// Extra delay uniform in [0, jitter), simulated seconds (reorders messages).
+    #[arg(long, default_value_t = 0.0)]
+    pub jitter: f64,
+    /// Probability that a delivered message is delivered twice.
+    #[arg(long, default_value_t = 0.0)]
+    pub duplicate: f64,
+    /// An outage of every link, `START-END` in simulated seconds (repeatable).
+    #[arg(long, value_name = "START-END")]
+    pub outage: Vec<String>,
+    /// Seed of the link-fault draws.
+    #[arg(long, default_value_t = 0)]
+    pub link_seed: u64,
+}
+
+impl LinkArgs {
+    /// The link configuration, validated.
+    pub fn config(&self) -> Result<fuzzylight_channel_sim::LinkConfig> {
+        let mut disconnections = Vec::new();
+        for w in &self.outage {
+            let parsed = w
+                .split_once('-')
+                .and_then(|(a, b)| Some((a.trim().parse().ok()?, b.trim().parse().ok()?)));
+            let Some((start, end)) = parsed else {
+                anyhow::bail!("--outage {w:?}: expected START-END in seconds, e.g. 600-900");
+            };
+            disconnections.push(fuzzylight_channel_sim::Window { start, end });
+        }
+        let config = fuzzylight_channel_sim::LinkConfig {
+            loss: self.loss,
+            delay: self.delay,
+            jitter: self.jitter,
+            duplicate: self.duplicate,
+            disconnections,
+            seed: self.link_seed,
+        };
+        config.validate()?;
+        Ok(config)
+    }
 }
 
 /// `fuzzylight train`.
@@ -242,6 +322,16 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Train(args) => train(&args),
         Command::Run(args) => run_deployment(&args),
         Command::Scenario(ScenarioCommand::Grid(args)) => scenario_grid(&args),
+        Command::Keygen(args) => {
+            let keys = crate::keys::generate(args.intersections, args.seed)?;
+            let paths = crate::keys::write(&args.out, &keys)?;
+            println!(
+                "wrote {} keys (mode 600) into {}",
+                paths.len(),
+                args.out.display()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
         Command::BenchEngine(args) => {
             let (timings, notes) =
                 crate::engine_bench::run(&crate::engine_bench::datasets_dir(), args.steps)?;
@@ -276,6 +366,7 @@ fn bench(args: &BenchArgs) -> Result<ExitCode> {
         ..EpisodeConfig::default()
     };
     config.noise = noise_config(&args.noise, args.feature_sigma, args.noise_seed)?;
+    config.link = args.link.config()?;
     if let Some(method) = &args.recovery {
         config.fuzzy.recovery.method =
             serde_json::from_value(serde_json::Value::String(method.replace('-', "_")))
@@ -419,8 +510,14 @@ fn run_deployment(args: &RunArgs) -> Result<ExitCode> {
     opts.scenario = Scenario::from_args(args.roadnet.as_deref(), args.flow.as_deref())?;
     opts.controller = args.controller.clone();
     ControllerSpec::from_name(&opts.controller)?;
+    opts.model = args.model.clone();
+    if !opts.in_process.contains(&opts.controller) {
+        opts.in_process.insert(0, opts.controller.clone());
+    }
     opts.noise = args.noise.clone();
     noise_config(&args.noise, 7.0, 0)?;
+    opts.link = args.link.config()?;
+    opts.key_dir = args.key_dir.clone();
     opts.mode = match args.mode.as_str() {
         "lockstep" => LaunchMode::Lockstep,
         "realtime" => LaunchMode::Realtime,

@@ -4,19 +4,16 @@
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use fuzzylight_channel_sim::{Noise, NoiseConfig};
+use fuzzylight_channel_sim::{LinkConfig, NoiseConfig, Relay};
 use fuzzylight_controller_node::duration::{Agent, OuNoise};
 use fuzzylight_controller_node::fuzzylight::{DurationContext, FuzzyConfig, Variant};
 use fuzzylight_controller_node::{
-    BaselineConfig, BaselineKind, ControllerConfig, ControllerPipeline, MatrixConfig,
+    BaselineConfig, BaselineKind, ControllerConfig, ControllerPipeline, MatrixConfig, Rejection,
     StrategyConfig,
 };
-use fuzzylight_proto::{
-    Detection, Header, IntersectionId, LaneGeometry, LaneIndex, PhaseIndex, Seconds, SensorLayout,
-    SignalStatus,
-};
+use fuzzylight_proto::{Header, IntersectionId, Message, Seconds};
 use fuzzylight_sensor_node::{SensorConfig, SensorPipeline, Streams};
-use fuzzylight_sim_world::{IntersectionLayout, IntersectionObservation, World};
+use fuzzylight_sim_world::{IntersectionObservation, World};
 use serde::Serialize;
 
 /// The controller an episode runs at every intersection.
@@ -77,6 +74,12 @@ pub struct EpisodeConfig {
     pub matrix: MatrixConfig,
     /// Value noise on the link.
     pub noise: NoiseConfig,
+    /// Link faults (none by default), as the channel node applies them.
+    pub link: LinkConfig,
+    /// Pre-shared keys by intersection index (empty: an unkeyed lab setup). With keys, the
+    /// handshakes derive A's seed from them and every sensor message is sealed; the channel
+    /// checks and renews the tags.
+    pub keys: Vec<fuzzylight_proto::Key>,
     /// The FuzzyLight strategy (its recovery assumes the link's noise model).
     pub fuzzy: FuzzyConfig,
 }
@@ -112,6 +115,8 @@ impl Default for EpisodeConfig {
             sensor: SensorConfig::default(),
             matrix: MatrixConfig::default(),
             noise: NoiseConfig::default(),
+            link: LinkConfig::default(),
+            keys: Vec::new(),
             fuzzy: FuzzyConfig::default(),
         }
     }
@@ -151,6 +156,9 @@ pub struct EpisodeResult {
     pub transitions: u64,
     /// Sensor messages the controllers rejected (all reasons).
     pub rejected_messages: u64,
+    /// The rejections by reason (only reasons that occurred), e.g. `bad_tag`, `replayed`,
+    /// `wrong_epoch`, `unauthenticated`, `stale`.
+    pub rejections: std::collections::BTreeMap<String, u64>,
     /// The world's state hash at the end (hex), for determinism checks.
     pub state_hash: String,
     /// Wall-clock time of the episode (s).
@@ -176,78 +184,7 @@ pub struct Learning<'a> {
     pub learn: bool,
 }
 
-/// Converts the world's layout of one intersection into the layout sensors and controllers
-/// share; fails when the intersection is not a 4-approach, 3-lane, 4-phase one.
-pub fn sensor_layout(layout: &IntersectionLayout) -> Result<SensorLayout> {
-    let lanes = |infos: &[fuzzylight_sim_world::LaneInfo]| {
-        infos
-            .iter()
-            .map(|l| LaneGeometry {
-                lane_id: l.lane_id.clone(),
-                length: l.length,
-                road_length: l.road_length,
-            })
-            .collect::<Vec<_>>()
-    };
-    let to_u8 = |v: usize| u8::try_from(v).context("lane index out of range");
-    let downstream = layout
-        .downstream
-        .iter()
-        .map(|d| Ok([to_u8(d[0])?, to_u8(d[1])?, to_u8(d[2])?]))
-        .collect::<Result<Vec<_>>>()?;
-    let mut phase_lanes = Vec::new();
-    for phase in 1..=SensorLayout::PHASES {
-        let lanes = layout
-            .phase_lanes
-            .get(phase)
-            .with_context(|| format!("intersection {} has no phase {phase}", layout.id))?;
-        match lanes.as_slice() {
-            &[a, b] => phase_lanes.push([to_u8(a)?, to_u8(b)?]),
-            other => bail!(
-                "intersection {}: phase {phase} serves {} controlled lanes, expected 2",
-                layout.id,
-                other.len()
-            ),
-        }
-    }
-    let out = SensorLayout {
-        name: layout.id.clone(),
-        entering: lanes(&layout.entering),
-        exiting: lanes(&layout.exiting),
-        downstream,
-        phase_lanes,
-    };
-    out.validate()?;
-    Ok(out)
-}
-
-/// The detections a detector at this intersection reports for an observation: every vehicle on
-/// the entering lanes (indices 0..12) and exiting lanes (12..24), front first.
-pub fn detections_of(obs: &IntersectionObservation, out: &mut Vec<Detection>) {
-    out.clear();
-    let lanes = obs.entering.iter().chain(&obs.exiting);
-    for (index, lane) in lanes.enumerate() {
-        for v in &lane.vehicles {
-            out.push(Detection {
-                lane: LaneIndex(index as u8),
-                to_stop_line: v.to_stop_line,
-                speed: v.speed,
-            });
-        }
-    }
-}
-
-/// The signal's status as the controller sees it.
-pub fn signal_status(world: &World, i: usize, header: Header) -> SignalStatus {
-    let s = world.signal_state(i);
-    SignalStatus {
-        header,
-        current_green: PhaseIndex(s.current_green as u8),
-        in_clearance: s.in_clearance,
-        requested: PhaseIndex(s.requested as u8),
-        elapsed_steps: s.elapsed_steps,
-    }
-}
+pub use fuzzylight_sim_world::convert::{detections_of, sensor_layout, signal_status};
 
 /// Runs one episode of `config.steps` steps on `world` (fresh, at step 0): per intersection a
 /// sensor and a controller pipeline, joined by the channel's value noise, exactly as the
@@ -270,7 +207,29 @@ pub fn run_episode_with(
     seed: u32,
     controller: &ControllerSpec,
     config: &EpisodeConfig,
+    learning: Option<Learning<'_>>,
+) -> Result<EpisodeResult> {
+    run_episode_hooked(world, scenario, seed, controller, config, learning, None)
+}
+
+/// A point between the channel and the controllers where extra messages enter: what an
+/// attacker on the controller's side of the link could send, or any other injected traffic.
+pub trait LinkHook {
+    /// Messages to hand intersection `intersection`'s controller after `delivered` (a genuine
+    /// message the channel delivered at `step`).
+    fn inject(&mut self, step: u64, intersection: usize, delivered: &Message) -> Vec<Message>;
+}
+
+/// [`run_episode_with`] with a [`LinkHook`] whose messages reach the controllers after each
+/// genuine delivery (and are rejected or accepted by them like any other).
+pub fn run_episode_hooked(
+    world: &mut World,
+    scenario: &str,
+    seed: u32,
+    controller: &ControllerSpec,
+    config: &EpisodeConfig,
     mut learning: Option<Learning<'_>>,
+    mut hook: Option<&mut dyn LinkHook>,
 ) -> Result<EpisodeResult> {
     let started = Instant::now();
     let layouts = world
@@ -279,7 +238,23 @@ pub fn run_episode_with(
         .map(sensor_layout)
         .collect::<Result<Vec<_>>>()
         .context("building the intersection layouts")?;
-    let noise = Noise::new(config.noise).context("noise configuration")?;
+    if !config.keys.is_empty() && config.keys.len() != layouts.len() {
+        bail!(
+            "{} keys for {} intersections: give one per intersection or none",
+            config.keys.len(),
+            layouts.len()
+        );
+    }
+    let mut relay = Relay::new(config.noise, config.link.clone())
+        .context("channel configuration")?
+        .with_keys(
+            config
+                .keys
+                .iter()
+                .enumerate()
+                .map(|(i, k)| (IntersectionId(i as u32), k.clone()))
+                .collect(),
+        );
     let sensor_config = SensorConfig {
         streams: controller.streams(),
         ..config.sensor.clone()
@@ -293,12 +268,16 @@ pub fn run_episode_with(
         let mut ctrl =
             ControllerPipeline::new(id, layout.clone(), config.controller_config(controller))
                 .with_context(|| format!("controller of {}", layout.name))?;
-        let request = sensor.handshake_request();
+        if let Some(key) = config.keys.get(i) {
+            sensor = sensor.with_key(key.clone());
+            ctrl = ctrl.with_key(key.clone());
+        }
+        let request = sensor.handshake_message();
         let reply = ctrl
-            .handshake(&request)
+            .handshake_message(&request)
             .with_context(|| format!("handshake of {}", layout.name))?;
         sensor
-            .accept_handshake(&reply)
+            .accept_handshake_message(&reply)
             .with_context(|| format!("handshake of {}", layout.name))?;
         sensors.push(sensor);
         controllers.push(ctrl);
@@ -332,10 +311,17 @@ pub fn run_episode_with(
             }
             world.observe(i, &mut obs);
             detections_of(&obs, &mut detections);
-            for mut message in sensor.process(step, now, &detections) {
-                noise.corrupt(&mut message);
-                // A rejection is counted by the controller; the decision uses what it has.
-                let _ = ctrl.on_message(&message);
+            for message in sensor.process(step, now, &detections) {
+                let relayed = relay.relay(message).context("relaying a sensor message")?;
+                for delivered in &relayed.delivered {
+                    // A rejection is counted by the controller; the decision uses what it has.
+                    let _ = ctrl.on_message(delivered);
+                    if let Some(h) = hook.as_deref_mut() {
+                        for extra in h.inject(step, i, delivered) {
+                            let _ = ctrl.on_message(&extra);
+                        }
+                    }
+                }
             }
             let ctx = learning.as_mut().map(|l| DurationContext {
                 agent: &mut *l.agent,
@@ -379,6 +365,17 @@ pub fn run_episode_with(
             .map(|f| f.stats().transitions)
             .sum(),
         rejected_messages: controllers.iter().map(|c| c.stats().rejected_total()).sum(),
+        rejections: {
+            let mut by_reason = std::collections::BTreeMap::new();
+            for c in &controllers {
+                for (name, &n) in Rejection::NAMES.iter().zip(&c.stats().rejected) {
+                    if n > 0 {
+                        *by_reason.entry((*name).to_owned()).or_insert(0) += n;
+                    }
+                }
+            }
+            by_reason
+        },
         state_hash: format!("{:016x}", world.state_hash()),
         wall_seconds: started.elapsed().as_secs_f64(),
     })

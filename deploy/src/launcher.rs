@@ -21,7 +21,11 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, anyhow, bail};
 use serde::{Deserialize, Serialize};
 
-use crate::experiment::{ControllerSpec, EpisodeConfig, EpisodeResult, run_episode};
+use fuzzylight_controller_node::duration::Agent;
+
+use crate::experiment::{
+    ControllerSpec, EpisodeConfig, EpisodeResult, Learning, run_episode, run_episode_with,
+};
 use crate::scenario_source::Scenario;
 
 /// How to start one kind of node: an executable and the arguments that come before the
@@ -103,10 +107,17 @@ pub struct LaunchOptions {
     pub scenario: Scenario,
     /// A bench controller name.
     pub controller: String,
+    /// The DDPG checkpoint of the FuzzyLight controllers (default: the shipped one,
+    /// [`crate::models`], written into the log directory).
+    pub model: Option<PathBuf>,
     /// Channel noise, e.g. `gaussian:1.0` or `none`.
     pub noise: String,
     /// Seed of the channel's noise draws.
     pub noise_seed: u64,
+    /// The channel's link faults (none by default).
+    pub link: fuzzylight_channel_sim::LinkConfig,
+    /// The intersections' pre-shared keys (`fuzzylight keygen`); `None`: unkeyed.
+    pub key_dir: Option<PathBuf>,
     /// Lockstep or real time.
     pub mode: LaunchMode,
     /// Real-time speed factor.
@@ -142,16 +153,23 @@ impl LaunchOptions {
     pub fn new(programs: NodePrograms) -> Self {
         Self {
             scenario: Scenario::Default,
-            controller: "max-pressure".into(),
+            controller: "fuzzylight".into(),
+            model: None,
             noise: "gaussian:1.0".into(),
             noise_seed: 0,
+            link: fuzzylight_channel_sim::LinkConfig::default(),
+            key_dir: None,
             mode: LaunchMode::Lockstep,
             speed: 1.0,
             steps: 3600,
             seed: 0,
             group_size: 1,
             progress: true,
-            in_process: vec!["max-pressure".into()],
+            in_process: vec![
+                "fuzzylight".into(),
+                "max-pressure".into(),
+                "fixed-time".into(),
+            ],
             programs,
             scope: None,
             port: None,
@@ -336,6 +354,16 @@ fn tail(path: &Path, lines: usize) -> String {
     all[all.len().saturating_sub(lines)..].join("\n")
 }
 
+/// A TOML basic string.
+fn toml_string(s: &str) -> String {
+    toml::Value::String(s.to_owned()).to_string()
+}
+
+/// True for a controller whose greens come from a DDPG checkpoint.
+fn needs_agent(spec: &ControllerSpec) -> bool {
+    matches!(spec, ControllerSpec::FuzzyLight(v) if v.learns())
+}
+
 /// Sends SIGTERM to a child.
 fn terminate(child: &Child) {
     // SAFETY: kill(2) on a pid we spawned and have not reaped; at worst it fails with ESRCH.
@@ -353,7 +381,8 @@ impl Deployment {
         })?;
         let n = world.signals().len() as u32;
         drop(world);
-        ControllerSpec::from_name(&options.controller)?;
+        let spec = ControllerSpec::from_name(&options.controller)?;
+        let mut options = options;
         let scope = options.scope.clone().unwrap_or_else(|| {
             let nanos = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
@@ -371,6 +400,11 @@ impl Deployment {
         };
         std::fs::create_dir_all(&log_dir)
             .with_context(|| format!("creating {}", log_dir.display()))?;
+        if needs_agent(&spec) && options.model.is_none() {
+            let dir = log_dir.join(crate::models::DEFAULT_MODEL_NAME);
+            crate::models::write_default_model(&dir)?;
+            options.model = Some(dir);
+        }
         let ids: Vec<u32> = (0..n).collect();
         let size = if options.group_size == 0 {
             ids.len().max(1)
@@ -440,6 +474,11 @@ impl Deployment {
         &self.scope
     }
 
+    /// The DDPG checkpoint the controllers load, if they use one.
+    pub fn model(&self) -> Option<&Path> {
+        self.options.model.as_deref()
+    }
+
     /// The log directory.
     pub fn log_dir(&self) -> &Path {
         &self.log_dir
@@ -497,6 +536,20 @@ impl Deployment {
                 set(format!("zenoh.connect=[\"{endpoint}\"]"));
                 set(format!("noise.model={}", o.noise));
                 set(format!("noise.seed={}", o.noise_seed));
+                set(format!("mode={mode}"));
+                set(format!("speed={:?}", o.speed));
+                let l = &o.link;
+                set(format!("link.loss={:?}", l.loss));
+                set(format!("link.delay={:?}", l.delay));
+                set(format!("link.jitter={:?}", l.jitter));
+                set(format!("link.duplicate={:?}", l.duplicate));
+                set(format!("link.seed={}", l.seed));
+                let windows: Vec<String> = l
+                    .disconnections
+                    .iter()
+                    .map(|w| format!("{{ start = {:?}, end = {:?} }}", w.start, w.end))
+                    .collect();
+                set(format!("link.disconnections=[{}]", windows.join(", ")));
             }
             ChildRole::Sensor(g) => {
                 set(format!("zenoh.connect=[\"{endpoint}\"]"));
@@ -516,9 +569,25 @@ impl Deployment {
                 set(format!("intersections=[{}]", list(g)));
                 set(format!("strategy={}", o.controller));
                 set(format!("mode={mode}"));
+                if let Some(model) = &o.model {
+                    set(format!(
+                        "model={}",
+                        toml_string(&model.display().to_string())
+                    ));
+                }
+                // The recovery assumes the link's noise, as in the in-process episode.
+                set(format!("fuzzy.recovery.noise={}", toml_string(&o.noise)));
                 let period = (15_000.0 / o.speed).round().max(1.0) as u64;
                 set(format!("realtime.decision_period_ms={period}"));
             }
+        }
+        if let (Some(dir), ChildRole::Sensor(_) | ChildRole::Channel | ChildRole::Controller(_)) =
+            (&o.key_dir, role)
+        {
+            set(format!(
+                "key_dir={}",
+                toml_string(&dir.display().to_string())
+            ));
         }
         for kv in o.extra.get(role_key).into_iter().flatten() {
             set(kv.clone());
@@ -777,6 +846,8 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
     let in_process_names = options.in_process.clone();
     let scenario = options.scenario.clone();
     let (steps, seed, controller) = (options.steps, options.seed, options.controller.clone());
+    let link = options.link.clone();
+    let key_dir = options.key_dir.clone();
     let noise = fuzzylight_channel_sim::NoiseConfig {
         model: options
             .noise
@@ -791,6 +862,7 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
     };
     let deployment = Deployment::start(options)?;
     let log_dir = deployment.log_dir().to_owned();
+    let model = deployment.model().map(Path::to_owned);
     let distributed = deployment.finish(timeout)?;
     let mut in_process = Vec::new();
     for name in &in_process_names {
@@ -800,18 +872,50 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
             ..Default::default()
         })?;
         // The same link noise as the channel node applies (same model, seed and feature σ).
+        let keys = match &key_dir {
+            Some(dir) => crate::keys::load(dir, world.signals().len() as u32)?,
+            None => Vec::new(),
+        };
         let config = EpisodeConfig {
             steps,
             noise,
+            link: link.clone(),
+            keys,
             ..EpisodeConfig::default()
         };
-        in_process.push(run_episode(
-            &mut world,
-            &scenario.name(),
-            seed,
-            &spec,
-            &config,
-        )?);
+        let result = if needs_agent(&spec) {
+            // The same checkpoint the controller nodes run (the shipped one by default).
+            let mut agent = match &model {
+                Some(dir) => {
+                    Agent::load(dir)
+                        .with_context(|| format!("loading the model {}", dir.display()))?
+                        .0
+                }
+                None => {
+                    let dir = log_dir.join(crate::models::DEFAULT_MODEL_NAME);
+                    crate::models::write_default_model(&dir)?;
+                    Agent::load(&dir)
+                        .with_context(|| format!("loading the model {}", dir.display()))?
+                        .0
+                }
+            };
+            let learning = Learning {
+                agent: &mut agent,
+                explore_seed: None,
+                learn: false,
+            };
+            run_episode_with(
+                &mut world,
+                &scenario.name(),
+                seed,
+                &spec,
+                &config,
+                Some(learning),
+            )?
+        } else {
+            run_episode(&mut world, &scenario.name(), seed, &spec, &config)?
+        };
+        in_process.push(result);
     }
     let equal_to_in_process = in_process
         .iter()

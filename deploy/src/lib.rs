@@ -1,5 +1,5 @@
 //! The `fuzzylight` CLI and launcher: one-process experiments (`bench`), scenario generation,
-//! and (later) the multi-process deployment. Holds no logic the nodes need.
+//! the multi-process deployment (`run`). Holds no logic the nodes need.
 //!
 //! Terminology:
 //! - **episode**: one run of the world for a number of steps under one controller.
@@ -10,7 +10,9 @@
 pub mod cli;
 pub mod engine_bench;
 pub mod experiment;
+pub mod keys;
 pub mod launcher;
+pub mod models;
 pub mod plot;
 pub mod recovery_bench;
 pub mod scenario_source;

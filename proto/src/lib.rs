@@ -17,6 +17,7 @@
 //! Nothing here does IO. Encoding is postcard behind a one-byte protocol version
 //! ([`codec`]); decoding never panics.
 
+pub mod auth;
 pub mod codec;
 pub mod ids;
 pub mod layout;
@@ -26,6 +27,7 @@ pub mod messages;
 pub mod noise;
 pub mod topics;
 
+pub use auth::{AuthError, Key, MessageKey, ReplayWindow, Sealed};
 pub use codec::{DecodeError, MAX_MESSAGE_BYTES, PROTOCOL_VERSION, decode, encode};
 pub use ids::{IntersectionId, LaneIndex, PhaseIndex, Seconds};
 pub use layout::{LaneGeometry, SensorLayout};

@@ -147,4 +147,11 @@ pub enum Message {
     HandshakeRequest(HandshakeRequest),
     /// Controller → sensor.
     HandshakeReply(HandshakeReply),
+    /// Channel simulator → controller, lockstep test topologies only: the sensor message of
+    /// this header's step was lost or is still in flight on the simulated link, so the
+    /// controller stops waiting for it and decides on what it has (as it would after its wait
+    /// on a real link, without the wall-clock wait). A real link never sends one.
+    LinkGap(Header),
+    /// Any of the above, authenticated ([`crate::auth`]).
+    Sealed(crate::auth::Sealed),
 }

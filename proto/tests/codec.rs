@@ -135,6 +135,25 @@ fn message() -> impl Strategy<Value = Message> {
                     })
                 }
             ),
+        header().prop_map(Message::LinkGap),
+        (
+            any::<u32>(),
+            any::<u32>(),
+            any::<u8>(),
+            any::<u64>(),
+            prop::collection::vec(any::<u8>(), 0..64),
+            any::<[u8; 32]>()
+        )
+            .prop_map(|(i, epoch, stream, seq, body, tag)| Message::Sealed(
+                fuzzylight_proto::Sealed {
+                    intersection: IntersectionId(i),
+                    epoch,
+                    stream,
+                    seq,
+                    body,
+                    tag,
+                }
+            )),
     ]
 }
 
@@ -249,7 +268,7 @@ fn oversized_input_is_rejected_before_parsing() {
 #[test]
 fn unknown_variant_tag_is_a_bad_value() {
     assert!(matches!(
-        decode(&[PROTOCOL_VERSION, 7]),
+        decode(&[PROTOCOL_VERSION, 100]),
         Err(DecodeError::BadValue(_))
     ));
     assert!(matches!(

@@ -215,7 +215,11 @@ fn apply(root: &mut Value, o: &Override) -> Result<(), ConfigError> {
         });
     };
     let value = match t.get(*last) {
-        Some(Value::String(_)) => Value::String(o.raw.clone()),
+        // A string key takes the text as it is, unless it is written as a TOML string.
+        Some(Value::String(_)) => match parse_value(&o.raw) {
+            Value::String(s) if o.raw.trim_start().starts_with(['"', '\'']) => Value::String(s),
+            _ => Value::String(o.raw.clone()),
+        },
         _ => parse_value(&o.raw),
     };
     t.insert(last.to_string(), value);

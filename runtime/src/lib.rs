@@ -19,6 +19,7 @@
 pub mod cli;
 pub mod config;
 pub mod detector;
+pub mod keys;
 pub mod presence;
 pub mod query;
 pub mod session;

@@ -75,6 +75,9 @@ pub struct SensorNodeConfig {
     pub handshake: HandshakeTiming,
     /// The pipeline (sparse matrix, features, streams, nonce seed).
     pub sensor: SensorConfig,
+    /// Directory of the intersections' pre-shared keys (`<id>.key`, mode 600); the variable
+    /// `FUZZYLIGHT_KEY_<id>` takes precedence. Neither: an unkeyed lab setup.
+    pub key_dir: Option<std::path::PathBuf>,
     /// zenoh session (default: a client of `tcp/127.0.0.1:7447`).
     pub zenoh: ZenohConfig,
 }
@@ -88,6 +91,7 @@ impl Default for SensorNodeConfig {
             via_channel: true,
             handshake: HandshakeTiming::default(),
             sensor: SensorConfig::default(),
+            key_dir: None,
             zenoh: ZenohConfig::loopback(ZenohMode::Client, 7447),
         }
     }
@@ -259,9 +263,9 @@ async fn handshake(
     shutdown: &Shutdown,
 ) -> Result<u32> {
     let id = pipeline.id();
-    let request = pipeline.handshake_request();
+    let request = pipeline.handshake_message();
     let key = topics.intersection(id, Stream::Handshake);
-    let payload = fuzzylight_proto::encode(&Message::HandshakeRequest(request));
+    let payload = fuzzylight_proto::encode(&request);
     let epoch = ask_until(
         session,
         &key,
@@ -270,13 +274,14 @@ async fn handshake(
         Duration::from_millis(timing.timeout_ms),
         shutdown,
         |bytes| match fuzzylight_proto::decode(bytes) {
-            Ok(Message::HandshakeReply(reply)) => {
+            Ok(reply) => {
                 pipeline
-                    .accept_handshake(&reply)
+                    .accept_handshake_message(&reply)
                     .map_err(|e| e.to_string())?;
-                Ok(reply.epoch)
+                pipeline
+                    .epoch()
+                    .ok_or_else(|| "no epoch after the handshake".to_owned())
             }
-            Ok(_) => Err("not a handshake reply".into()),
             Err(e) => Err(e.to_string()),
         },
     )
@@ -386,6 +391,10 @@ async fn serve(
 ) -> Result<()> {
     let layout = fetch_layout(&session, &topics, id, &config.handshake, &shutdown).await?;
     let mut pipeline = SensorPipeline::new(id, layout.layout, config.sensor.clone())?;
+    if let Some(key) = fuzzylight_runtime::keys::load_key(config.key_dir.as_deref(), id)? {
+        info!("keyed: sealed handshake and data");
+        pipeline = pipeline.with_key(key);
+    }
     handshake(
         &session,
         &topics,
@@ -434,7 +443,7 @@ async fn serve(
                         let messages = pipeline.process(seq, frame.header.sim_time, &frame.vehicles);
                         let out: Encoded = messages
                             .iter()
-                            .map(|m| (matches!(m, Message::Measurement(_)), fuzzylight_proto::encode(m)))
+                            .map(|m| (matches!(m, Message::Measurement(_)) || matches!(m, Message::Sealed(s) if s.stream == 2), fuzzylight_proto::encode(m)))
                             .collect();
                         cache = Some((seq, out.clone()));
                         out

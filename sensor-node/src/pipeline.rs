@@ -3,6 +3,7 @@
 //! The in-process experiments and the sensor-node binary both drive this type, so they send
 //! exactly the same bytes.
 
+use fuzzylight_proto::auth::{self, AuthError, Key, MessageKey};
 use fuzzylight_proto::{
     Detection, HandshakeReply, HandshakeRequest, Header, IntersectionId, MatrixSpec, Message,
     Seconds, SensingMatrix, SensorLayout,
@@ -84,6 +85,13 @@ pub enum SensorError {
     /// The reply's spec does not make a matrix.
     #[error(transparent)]
     Matrix(#[from] fuzzylight_proto::MatrixError),
+    /// A keyed sensor got a plain reply, or a sealed reply that does not verify against its
+    /// key and its latest request.
+    #[error("handshake reply refused: {0}")]
+    Auth(AuthError),
+    /// Not a handshake reply.
+    #[error("not a handshake reply")]
+    NotAReply,
     /// The matrix generated here does not match the controller's fingerprint.
     #[error(
         "handshake epoch {0}: the fingerprint of A generated here differs from the controller's"
@@ -102,6 +110,8 @@ pub struct SensorStats {
     pub counted: u64,
     /// Detections skipped as unusable (unknown lane, out of range, non-finite).
     pub rejected: u64,
+    /// Messages of a keyed sensor not sent because no handshake had completed.
+    pub unsealed_dropped: u64,
 }
 
 /// One intersection's sensor.
@@ -114,6 +124,10 @@ pub struct SensorPipeline {
     matrix: Option<SensingMatrix>,
     handshakes: u64,
     stats: SensorStats,
+    /// A keyed sensor's key, its latest request's nonce and the epoch's message key.
+    key: Option<Key>,
+    last_nonce: [u8; 16],
+    message_key: Option<MessageKey>,
 }
 
 impl SensorPipeline {
@@ -138,7 +152,17 @@ impl SensorPipeline {
             matrix: None,
             handshakes: 0,
             stats: SensorStats::default(),
+            key: None,
+            last_nonce: [0; 16],
+            message_key: None,
         })
+    }
+
+    /// Makes this a keyed sensor: its handshake is sealed and derives A's seed from the key
+    /// and both nonces, and every message it sends is sealed with the epoch's key.
+    pub fn with_key(mut self, key: Key) -> Self {
+        self.key = Some(key);
+        self
     }
 
     /// The intersection.
@@ -173,6 +197,7 @@ impl SensorPipeline {
         let mut sensor_nonce = [0u8; 16];
         rng.fill_bytes(&mut sensor_nonce);
         self.handshakes += 1;
+        self.last_nonce = sensor_nonce;
         HandshakeRequest {
             intersection: self.id,
             n: SensorLayout::LANES as u16,
@@ -181,9 +206,60 @@ impl SensorPipeline {
         }
     }
 
+    /// The next handshake request as it travels: plain, or sealed by a keyed sensor.
+    pub fn handshake_message(&mut self) -> Message {
+        let request = Message::HandshakeRequest(self.handshake_request());
+        match &self.key {
+            None => request,
+            Some(key) => {
+                let hk = MessageKey::handshake(key, self.id);
+                auth::seal(&hk, &request, b"").unwrap_or(request)
+            }
+        }
+    }
+
+    /// Takes the controller's reply as it arrives: plain for an unkeyed sensor; sealed to the
+    /// latest request's nonce for a keyed one, whose seed of A is derived here.
+    pub fn accept_handshake_message(&mut self, message: &Message) -> Result<(), SensorError> {
+        let Some(key) = self.key.clone() else {
+            return match message {
+                Message::HandshakeReply(r) => self.accept_handshake(r),
+                _ => Err(SensorError::NotAReply),
+            };
+        };
+        let Message::Sealed(sealed) = message else {
+            return Err(SensorError::Auth(AuthError::Unauthenticated));
+        };
+        let hk = MessageKey::handshake(&key, self.id);
+        let reply = match auth::open(&hk, sealed, &self.last_nonce) {
+            Ok(Message::HandshakeReply(r)) => r,
+            Ok(_) => return Err(SensorError::NotAReply),
+            Err(e) => return Err(SensorError::Auth(e)),
+        };
+        let seed = auth::matrix_seed(
+            &key,
+            self.id,
+            reply.epoch,
+            &self.last_nonce,
+            &reply.controller_nonce,
+        );
+        self.accept_reply_with_seed(&reply, seed)?;
+        self.message_key = Some(MessageKey::for_epoch(&key, self.id, reply.epoch));
+        Ok(())
+    }
+
     /// Takes the controller's reply: generates A and checks its fingerprint. On error the
     /// previous matrix (if any) stays in use.
     pub fn accept_handshake(&mut self, reply: &HandshakeReply) -> Result<(), SensorError> {
+        let seed = reply.seed.ok_or(SensorError::NoSeed(reply.epoch))?;
+        self.accept_reply_with_seed(reply, seed)
+    }
+
+    fn accept_reply_with_seed(
+        &mut self,
+        reply: &HandshakeReply,
+        seed: u64,
+    ) -> Result<(), SensorError> {
         let own_n = SensorLayout::LANES as u16;
         if reply.intersection != self.id || reply.n != own_n || reply.m != self.cells {
             return Err(SensorError::ReplyMismatch {
@@ -195,7 +271,6 @@ impl SensorPipeline {
                 own_m: self.cells,
             });
         }
-        let seed = reply.seed.ok_or(SensorError::NoSeed(reply.epoch))?;
         let spec = MatrixSpec {
             z: reply.z,
             n: reply.n,
@@ -254,6 +329,13 @@ impl SensorPipeline {
                     }
                 }
             }
+        }
+        if self.key.is_some() {
+            let Some(mk) = &self.message_key else {
+                self.stats.unsealed_dropped += out.len() as u64;
+                return Vec::new();
+            };
+            return out.iter().filter_map(|m| auth::seal(mk, m, b"")).collect();
         }
         out
     }

@@ -18,6 +18,58 @@ use crate::geometry::{max2, min2};
 use crate::roadnet::RoadNet;
 use crate::vehicle::{Action, NONE, NOT_ON_LINK, Status, Vehicle, no_collision_speed};
 
+/// The parts of a world's step, in order, as [`Engine::step_with`] and
+/// [`crate::World::step_timed`] report them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepPart {
+    /// Signal state machines and the clearance monitor (world).
+    Signals,
+    /// Flows, route planning and insertion from the waiting buffers.
+    Insert,
+    /// Link greens and cross notification.
+    Notify,
+    /// Every running vehicle's action (car following, intersections, right of way).
+    Action,
+    /// Moving vehicles between drivables, finishing.
+    Location,
+    /// Committing the actions.
+    Commit,
+    /// Leaders and gaps, and the built-in timers.
+    Leaders,
+    /// Log-ATT and queue bookkeeping (world).
+    Metrics,
+}
+
+impl StepPart {
+    /// Number of parts.
+    pub const COUNT: usize = 8;
+    /// All parts, in order.
+    pub const ALL: [StepPart; StepPart::COUNT] = [
+        StepPart::Signals,
+        StepPart::Insert,
+        StepPart::Notify,
+        StepPart::Action,
+        StepPart::Location,
+        StepPart::Commit,
+        StepPart::Leaders,
+        StepPart::Metrics,
+    ];
+
+    /// A short lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            StepPart::Signals => "signals",
+            StepPart::Insert => "insert",
+            StepPart::Notify => "notify",
+            StepPart::Action => "action",
+            StepPart::Location => "location",
+            StepPart::Commit => "commit",
+            StepPart::Leaders => "leaders",
+            StepPart::Metrics => "metrics",
+        }
+    }
+}
+
 /// Mutable simulation state of one run.
 pub struct Engine {
     /// Step length T.
@@ -279,15 +331,26 @@ impl Engine {
 
     /// One engine step (§1.4).
     pub fn step(&mut self, net: &RoadNet) {
+        self.step_with(net, &mut |_| {});
+    }
+
+    /// One engine step, calling `done(part)` as each of its parts ends.
+    #[inline]
+    pub fn step_with(&mut self, net: &RoadNet, done: &mut impl FnMut(StepPart)) {
         self.generate();
         self.plan_route(net);
         self.handle_waiting();
+        done(StepPart::Insert);
         self.update_link_green(net);
         self.collect_occupied();
         self.notify_cross(net);
+        done(StepPart::Notify);
         self.get_action(net);
+        done(StepPart::Action);
         self.update_location();
+        done(StepPart::Location);
         self.update_action();
+        done(StepPart::Commit);
         self.update_leaders();
         if self.timer {
             for (i, it) in net.intersections.iter().enumerate() {
@@ -302,6 +365,7 @@ impl Engine {
             }
         }
         self.step += 1;
+        done(StepPart::Leaders);
     }
 
     /// Whether each lane link is green under its intersection's current phase, recomputed
@@ -487,15 +551,13 @@ impl Engine {
             order.extend_from_slice(&self.lists[d as usize]);
         }
         self.order = order;
-        // Each action reads only committed state, so the running vehicles can be visited in
-        // slot order, which streams through the vehicle table.
-        for w in 0..self.running_set.n_words() {
-            for vid in bits_of(w, self.running_set.word(w)) {
-                let act = self.action(net, vid);
-                let v = &mut self.vehicles[vid as usize];
-                self.moved[vid as usize] = act.end || act.pos != v.pos;
-                v.act = act;
-            }
+        // (drivable order: a vehicle's leader and drivable were just visited, so are cached)
+        for idx in 0..self.order.len() {
+            let vid = self.order[idx];
+            let act = self.action(net, vid);
+            let v = &mut self.vehicles[vid as usize];
+            self.moved[vid as usize] = act.end || act.pos != v.pos;
+            v.act = act;
         }
     }
 

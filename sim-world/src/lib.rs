@@ -22,6 +22,7 @@
 //! The static map ([`roadnet::RoadNet`]) is built once; the mutable state lives in
 //! [`engine::Engine`]; [`World`] is the public face.
 pub mod config;
+pub mod convert;
 pub mod cxx;
 pub mod engine;
 pub mod error;
@@ -39,6 +40,7 @@ pub mod signal;
 pub mod vehicle;
 pub mod world;
 
+pub use engine::StepPart;
 pub use error::{LayoutError, LoadError, LoadErrorKind, SignalError};
 pub use layout::{IntersectionLayout, LaneInfo};
 pub use metrics::Metrics;

@@ -9,7 +9,6 @@
 //!
 //! The engine stays IO-free: this module only calls the public [`World`] API.
 
-pub mod convert;
 pub mod fixed_plan;
 pub mod lockstep;
 pub mod realtime;

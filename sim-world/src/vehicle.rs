@@ -69,13 +69,13 @@ pub struct Action {
 
 /// A vehicle (one slot of the engine's vehicle table).
 ///
-/// `repr(C)`, one slot = four cache lines: the state every pass of a step reads (position,
-/// speed, leader, path) in the first, the parameters car following reads in the second, the
-/// rest of the parameters with the action buffer in the third, and what only the rarer rules
-/// and the bookkeeping read in the fourth. On a large network the vehicle table does not stay
-/// in the near caches, so this keeps the cache lines a step touches per vehicle few.
+/// `repr(C)`, in the order of use: first the state every pass of a step reads (position,
+/// speed, leader, path; 62 bytes), then the parameters (car following reads `len` to
+/// `max_speed`, the first 64 bytes), the action buffer, and last what only the rarer rules
+/// and the bookkeeping read. On a large network the vehicle table does not stay in the near
+/// caches, so this keeps the cache lines a step touches per vehicle few.
 #[derive(Debug, Clone)]
-#[repr(C, align(64))]
+#[repr(C)]
 pub struct Vehicle {
     /// Distance along the current drivable.
     pub x: f64,
@@ -281,12 +281,11 @@ mod tests {
     }
 
     #[test]
-    fn hot_state_fills_the_first_cache_line() {
-        use std::mem::{offset_of, size_of};
-        assert_eq!(size_of::<Vehicle>(), 256);
+    fn hot_state_comes_first() {
+        use std::mem::offset_of;
         assert!(offset_of!(Vehicle, path_complete) < 64);
         assert_eq!(offset_of!(Vehicle, p), 64);
-        assert!(offset_of!(Vehicle, act) >= 128 && offset_of!(Vehicle, approach_dist) < 192);
+        assert_eq!(offset_of!(VehicleParams, max_speed), 56);
     }
 
     #[test]

@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use crate::config::parse_config;
-use crate::engine::Engine;
+use crate::engine::{Engine, StepPart};
 use crate::error::{LayoutError, LoadError, LoadErrorKind, SignalError, read_file};
 use crate::flow::parse_flows;
 use crate::layout::{IntersectionLayout, Layout, empty_layout, layout};
@@ -256,6 +256,21 @@ impl World {
 
     /// One step: each signal's state machine, then the engine step (§1.4), then metrics.
     pub fn step(&mut self) {
+        self.step_with(&mut |_| {});
+    }
+
+    /// [`World::step`], adding the wall time of each part to `seconds[part as usize]`.
+    pub fn step_timed(&mut self, seconds: &mut [f64; StepPart::COUNT]) {
+        let mut t = std::time::Instant::now();
+        self.step_with(&mut |part| {
+            let now = std::time::Instant::now();
+            seconds[part as usize] += (now - t).as_secs_f64();
+            t = now;
+        });
+    }
+
+    #[inline]
+    fn step_with(&mut self, done: &mut impl FnMut(StepPart)) {
         for (s, m) in self.machines.iter_mut().enumerate() {
             if m.on
                 && let Some(p) = m.before_step(&self.cfg)
@@ -265,11 +280,13 @@ impl World {
         }
         self.monitor
             .observe(&self.net, self.engine.step, &self.engine.phase);
-        self.engine.step(&self.net);
+        done(StepPart::Signals);
+        self.engine.step_with(&self.net, done);
         for m in &mut self.machines {
             m.after_step();
         }
         self.log.update(&mut self.engine);
+        done(StepPart::Metrics);
     }
 
     /// Engine time `step · T`.

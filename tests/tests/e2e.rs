@@ -272,3 +272,81 @@ fn realtime_run_completes_and_counts() {
     assert_eq!(report.mode, "realtime");
     assert_eq!(report.clearance_violations, 0);
 }
+
+#[test]
+fn fuzzylight_controller_nodes_equal_the_in_process_run_bit_for_bit() {
+    // The controller nodes load the shipped checkpoint and run recovery, the fuzzy phase rule
+    // and the actor on board; the in-process run lends the same checkpoint to every
+    // intersection. Event-driven decisions make the lockstep schedule depend on the greens.
+    let steps = 900;
+    let mut o = options(steps, "fuzzylight");
+    o.noise = "gaussian:1.0".into();
+    let result = run_deployment(o).expect("deployment");
+    let d = &result.distributed;
+    let r = &result.in_process[0];
+    assert_eq!(r.controller, "fuzzylight");
+    assert!(
+        r.mean_green.is_finite() && r.mean_green != 15.0,
+        "greens must come from the actor: {r:?}"
+    );
+    assert!(d.completed, "{d:?}");
+    assert_eq!(
+        d.log_att.to_bits(),
+        r.log_att.to_bits(),
+        "log ATT {} vs {}",
+        d.log_att,
+        r.log_att
+    );
+    assert_eq!(format!("{:016x}", d.state_hash), r.state_hash);
+    assert_eq!(d.decisions, r.decisions);
+    assert_eq!(d.clearance_violations, 0);
+    assert_eq!(d.missed_deadlines, 0);
+    assert_eq!(d.controller_rejected, 0);
+    assert_eq!(result.equal_to_in_process, Some(true));
+    // FuzzyLight does not decide on the 15 s grid: fewer or more decisions than the grid's.
+    let grid_decisions = 4 * steps.div_ceil(15);
+    assert_ne!(d.decisions, grid_decisions);
+}
+
+#[test]
+fn an_outage_on_the_link_makes_controllers_fall_back_and_recover() {
+    // Loss, duplication and an outage of every link from 300 s to 450 s, in lockstep: the
+    // channel announces each undelivered step, so the controllers neither wait nor miss a
+    // deadline; three gaps in a row put them on the fixed plan, and the first delivered step
+    // after the outage brings them back.
+    let mut o = options(900, "max-pressure");
+    o.link = fuzzylight_channel_sim::LinkConfig {
+        loss: 0.05,
+        duplicate: 0.1,
+        disconnections: vec![fuzzylight_channel_sim::Window {
+            start: 300.0,
+            end: 450.0,
+        }],
+        seed: 3,
+        ..Default::default()
+    };
+    let mut d = Deployment::start(o).expect("deployment");
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let down = d
+        .wait_line(deadline, |l| {
+            l.event == "controller_mode" && l.bool("fallback") == Some(true)
+        })
+        .expect("a fallback during the outage");
+    let down_at = down.u64("step").unwrap();
+    assert!((300..450).contains(&down_at), "fell back at {down_at}");
+    let id = down.u64("intersection").unwrap();
+    let up = d
+        .wait_line(deadline, |l| {
+            l.event == "controller_mode"
+                && l.u64("intersection") == Some(id)
+                && l.bool("fallback") == Some(false)
+        })
+        .expect("adaptive control after the outage");
+    let up_at = up.u64("step").unwrap();
+    assert!((450..=480).contains(&up_at), "back at {up_at}");
+    let report = d.finish(Duration::from_secs(120)).unwrap();
+    assert!(report.completed);
+    assert_eq!(report.clearance_violations, 0);
+    assert_eq!(report.missed_deadlines, 0, "{report:?}");
+    assert!(report.controller_fallbacks >= 4, "{report:?}");
+}

@@ -21,7 +21,8 @@ use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
 use super::fixed_plan::FixedPlan;
-use super::{WorldMode, WorldNodeConfig, convert};
+use super::{WorldMode, WorldNodeConfig};
+use crate::convert;
 use crate::{IntersectionObservation, World};
 
 /// What a run of the world node measured: the keys of `fuzzylight bench --json`, plus the

@@ -1,6 +1,6 @@
 //! Conversions from the world's types to the protocol's: intersection layouts, detections and
-//! signal status. They mirror `fuzzylight_deploy::experiment` (the in-process reference), which
-//! the end-to-end equality test checks bit for bit.
+//! signal status. The world node and the in-process episodes (`fuzzylight_deploy::experiment`)
+//! both use these, so both hand the pipelines the same inputs.
 
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::{
