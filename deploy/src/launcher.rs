@@ -469,6 +469,11 @@ impl Deployment {
         Ok(())
     }
 
+    /// The zenoh port of the world's router on 127.0.0.1.
+    pub fn port(&self) -> u16 {
+        self.port
+    }
+
     /// The scope.
     pub fn scope(&self) -> &str {
         &self.scope

@@ -350,3 +350,137 @@ fn an_outage_on_the_link_makes_controllers_fall_back_and_recover() {
     assert_eq!(report.missed_deadlines, 0, "{report:?}");
     assert!(report.controller_fallbacks >= 4, "{report:?}");
 }
+
+/// Keys for the four intersections of City1 in a fresh directory.
+fn key_dir(name: &str) -> std::path::PathBuf {
+    let dir =
+        std::env::temp_dir().join(format!("fuzzylight-e2e-keys-{}-{name}", std::process::id()));
+    let keys = fuzzylight_deploy::keys::generate(4, Some(21)).unwrap();
+    fuzzylight_deploy::keys::write(&dir, &keys).unwrap();
+    dir
+}
+
+#[test]
+fn keyed_deployment_equals_the_keyed_in_process_run() {
+    // Sensors, channel and controllers load their keys from files; the handshakes derive A
+    // from them; every message is sealed, checked by the channel, renewed, checked again.
+    let mut o = options(600, "fuzzylight");
+    o.noise = "gaussian:1.0".into();
+    o.key_dir = Some(key_dir("equal"));
+    let result = run_deployment(o).expect("deployment");
+    let d = &result.distributed;
+    let r = &result.in_process[0];
+    assert!(d.completed);
+    assert_eq!(d.log_att.to_bits(), r.log_att.to_bits());
+    assert_eq!(format!("{:016x}", d.state_hash), r.state_hash);
+    assert_eq!(d.controller_rejected, 0, "{d:?}");
+    assert_eq!(r.rejected_messages, 0);
+    assert_eq!(result.equal_to_in_process, Some(true));
+}
+
+#[test]
+fn a_flood_of_invalid_messages_misses_no_deadline_and_changes_nothing() {
+    // 10 000 invalid messages per second for 10 s on the controllers' input keys (garbage,
+    // forged tags, plain messages to keyed controllers) while they control City1 in lockstep.
+    let steps = 3600;
+    let mut o = options(steps, "fuzzylight");
+    o.noise = "gaussian:1.0".into();
+    o.key_dir = Some(key_dir("flood"));
+    o.min_step_ms = 3.0; // the episode lasts longer than the flood
+    let keys = o.key_dir.clone();
+    let d = Deployment::start(o).expect("deployment");
+    let topics = fuzzylight_proto::topics::Topics::new(d.scope()).unwrap();
+    let port = d.port();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let sent = rt.block_on(async move {
+        let config =
+            fuzzylight_runtime::ZenohConfig::loopback(fuzzylight_runtime::ZenohMode::Client, port);
+        let session = fuzzylight_runtime::open_session(&config).await.unwrap();
+        let forged = fuzzylight_proto::encode(&fuzzylight_proto::Message::Sealed(
+            fuzzylight_proto::Sealed {
+                intersection: fuzzylight_proto::IntersectionId(0),
+                epoch: 1,
+                stream: 2,
+                seq: 1 << 40,
+                body: vec![1; 100],
+                tag: [7; 32],
+            },
+        ));
+        let mut publishers = Vec::new();
+        for i in 0..4 {
+            let key = topics.intersection(
+                fuzzylight_proto::IntersectionId(i),
+                fuzzylight_proto::topics::Stream::Y,
+            );
+            publishers.push(session.declare_publisher(key).await.unwrap());
+        }
+        let mut tick = tokio::time::interval(Duration::from_millis(1));
+        let until = Instant::now() + Duration::from_secs(10);
+        let mut sent = 0u64;
+        while Instant::now() < until {
+            tick.tick().await;
+            // 10 per millisecond: a tenth garbage, the rest forged seals.
+            for k in 0..10u64 {
+                let p = &publishers[(sent % 4) as usize];
+                let payload = if k == 0 {
+                    vec![0xff; 64]
+                } else {
+                    forged.clone()
+                };
+                p.put(payload).await.unwrap();
+                sent += 1;
+            }
+        }
+        let _ = session.close().await;
+        sent
+    });
+    let report = d.finish(Duration::from_secs(300)).unwrap();
+    assert!(sent >= 90_000, "sent {sent}");
+    // The same episode without the flood, in one process, with the same keys.
+    let mut world = Scenario::Default.load(WorldOptions::default()).unwrap();
+    let dir = std::env::temp_dir().join(format!("fuzzylight-e2e-model-{}", std::process::id()));
+    fuzzylight_deploy::models::write_default_model(&dir).unwrap();
+    let mut agent = fuzzylight_controller_node::duration::Agent::load(&dir)
+        .unwrap()
+        .0;
+    let config = EpisodeConfig {
+        steps,
+        noise: fuzzylight_channel_sim::NoiseConfig {
+            model: "gaussian:1.0".parse().unwrap(),
+            ..Default::default()
+        },
+        keys: fuzzylight_deploy::keys::load(keys.as_deref().unwrap(), 4).unwrap(),
+        ..EpisodeConfig::default()
+    };
+    let reference = fuzzylight_deploy::experiment::run_episode_with(
+        &mut world,
+        "city1-default",
+        0,
+        &ControllerSpec::from_name("fuzzylight").unwrap(),
+        &config,
+        Some(fuzzylight_deploy::experiment::Learning {
+            agent: &mut agent,
+            explore_seed: None,
+            learn: false,
+        }),
+    )
+    .unwrap();
+    eprintln!(
+        "flood: sent {sent} invalid messages, controllers rejected {}, missed deadlines {}, \
+         log ATT {} (in one process, no flood: {})",
+        report.controller_rejected, report.missed_deadlines, report.log_att, reference.log_att
+    );
+    assert!(report.completed);
+    assert_eq!(report.missed_deadlines, 0, "{report:?}");
+    assert!(
+        report.controller_rejected >= sent / 2,
+        "the flood must reach the controllers: {} of {sent} rejected",
+        report.controller_rejected
+    );
+    assert_eq!(report.log_att.to_bits(), reference.log_att.to_bits());
+    assert_eq!(format!("{:016x}", report.state_hash), reference.state_hash);
+    assert_eq!(report.clearance_violations, 0);
+}
