@@ -653,10 +653,19 @@ impl Controller {
     }
 
     fn ack(&self, step: u64, request: Option<PhaseRequest>, next_due: u64) -> ControllerAck {
+        let keyed = self.pipeline.is_keyed();
+        let command = match (keyed, request) {
+            (true, Some(r)) => match self.pipeline.command_message(r) {
+                Message::Sealed(sealed) => Some(sealed),
+                _ => None,
+            },
+            _ => None,
+        };
         ControllerAck {
             intersection: self.id,
             step,
-            request,
+            request: if keyed { None } else { request },
+            command,
             next_due,
             fallback: self.in_fallback,
             fallbacks: self.fallbacks,
@@ -1021,7 +1030,7 @@ async fn realtime_loop(
         if let Some(r) = &request {
             ports
                 .command_pub
-                .put(fuzzylight_proto::encode(&Message::PhaseRequest(*r)))
+                .put(fuzzylight_proto::encode(&c.pipeline.command_message(*r)))
                 .await
                 .map_err(anyhow::Error::from_boxed)?;
         }

@@ -246,6 +246,18 @@ impl ControllerPipeline {
         self.epoch
     }
 
+    /// A phase request as it travels to the signal: plain for an unkeyed controller, sealed
+    /// with the pair's command key for a keyed one.
+    pub fn command_message(&self, request: PhaseRequest) -> Message {
+        let plain = Message::PhaseRequest(request);
+        match &self.key {
+            None => plain,
+            Some(key) => {
+                auth::seal(&MessageKey::commands(key, self.id), &plain, b"").unwrap_or(plain)
+            }
+        }
+    }
+
     /// True for a keyed controller.
     pub fn is_keyed(&self) -> bool {
         self.key.is_some()

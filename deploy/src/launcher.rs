@@ -586,9 +586,9 @@ impl Deployment {
                 set(format!("realtime.decision_period_ms={period}"));
             }
         }
-        if let (Some(dir), ChildRole::Sensor(_) | ChildRole::Channel | ChildRole::Controller(_)) =
-            (&o.key_dir, role)
-        {
+        // Every role holds the keys: sensors and controllers of their pairs, the channel of
+        // the pairs it relays, the world of the signals it runs.
+        if let Some(dir) = &o.key_dir {
             set(format!(
                 "key_dir={}",
                 toml_string(&dir.display().to_string())

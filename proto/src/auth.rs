@@ -129,6 +129,9 @@ impl std::fmt::Debug for MessageKey {
 /// The epoch value of handshake keys (epochs of data start at 1).
 pub const HANDSHAKE_EPOCH: u32 = 0;
 
+/// The epoch value of command keys.
+pub const COMMAND_EPOCH: u32 = u32::MAX;
+
 impl MessageKey {
     /// The key of the data and commands of `epoch` (≥ 1) at intersection `id`.
     pub fn for_epoch(key: &Key, id: IntersectionId, epoch: u32) -> Self {
@@ -138,6 +141,18 @@ impl MessageKey {
             &mut bytes,
         );
         Self { id, epoch, bytes }
+    }
+
+    /// The key of the controller's commands to the signal of intersection `id` (one for all
+    /// epochs: a controller commands the signal before any handshake, in its fallback).
+    pub fn commands(key: &Key, id: IntersectionId) -> Self {
+        let mut bytes = [0u8; 32];
+        key.expand(&[b"commands", &id.0.to_le_bytes()], &mut bytes);
+        Self {
+            id,
+            epoch: COMMAND_EPOCH,
+            bytes,
+        }
     }
 
     /// The key of the handshake messages of intersection `id`.
@@ -395,6 +410,38 @@ impl ReplayWindow {
     }
 }
 
+/// The signal's side of a keyed intersection's commands: opens sealed phase requests and
+/// refuses a step already commanded or too old (steps only grow).
+#[derive(Debug, Clone)]
+pub struct CommandGate {
+    key: MessageKey,
+    window: ReplayWindow,
+}
+
+impl CommandGate {
+    /// The gate of intersection `id`.
+    pub fn new(key: &Key, id: IntersectionId) -> Self {
+        Self {
+            key: MessageKey::commands(key, id),
+            window: ReplayWindow::default(),
+        }
+    }
+
+    /// Checks a command as it arrives; a plain request is [`AuthError::Unauthenticated`].
+    pub fn open(&mut self, message: &Message) -> Result<crate::messages::PhaseRequest, AuthError> {
+        let Message::Sealed(sealed) = message else {
+            return Err(AuthError::Unauthenticated);
+        };
+        let request = match open(&self.key, sealed, b"")? {
+            Message::PhaseRequest(r) => r,
+            _ => return Err(AuthError::Mismatch),
+        };
+        self.window.check(sealed.seq)?;
+        self.window.accept(sealed.seq);
+        Ok(request)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -537,6 +584,45 @@ mod tests {
             })
         );
         assert_eq!(w.newest(), Some(200));
+    }
+
+    #[test]
+    fn the_command_gate_takes_each_genuine_command_once() {
+        use crate::ids::PhaseIndex;
+        use crate::messages::PhaseRequest;
+        let id = IntersectionId(2);
+        let k = key(8);
+        let command = |seq: u64, with: &Key| {
+            let m = Message::PhaseRequest(PhaseRequest {
+                header: Header {
+                    intersection: id,
+                    seq,
+                    sim_time: Seconds(seq as f64),
+                    epoch: 1,
+                },
+                phase: PhaseIndex(2),
+                green: None,
+            });
+            let sealed = seal(&MessageKey::commands(with, id), &m, b"").unwrap();
+            (m, sealed)
+        };
+        let mut gate = CommandGate::new(&k, id);
+        let (plain, sealed) = command(15, &k);
+        assert_eq!(gate.open(&plain), Err(AuthError::Unauthenticated));
+        assert!(gate.open(&sealed).is_ok());
+        assert_eq!(gate.open(&sealed), Err(AuthError::Replayed(15)));
+        assert_eq!(gate.open(&command(30, &key(9)).1), Err(AuthError::BadTag));
+        // Data keys do not make commands.
+        let data = seal(&MessageKey::for_epoch(&k, id, 1), &command(45, &k).0, b"").unwrap();
+        assert!(gate.open(&data).is_err());
+        assert!(gate.open(&command(45, &k).1).is_ok());
+        // Out of order but inside the window and not seen: taken.
+        assert!(gate.open(&command(44, &k).1).is_ok());
+        gate.open(&command(500, &k).1).unwrap();
+        assert!(matches!(
+            gate.open(&command(60, &k).1),
+            Err(AuthError::TooOld { .. })
+        ));
     }
 
     proptest! {

@@ -27,7 +27,7 @@ pub mod messages;
 pub mod noise;
 pub mod topics;
 
-pub use auth::{AuthError, Key, MessageKey, ReplayWindow, Sealed};
+pub use auth::{AuthError, CommandGate, Key, MessageKey, ReplayWindow, Sealed};
 pub use codec::{DecodeError, MAX_MESSAGE_BYTES, PROTOCOL_VERSION, decode, encode};
 pub use ids::{IntersectionId, LaneIndex, PhaseIndex, Seconds};
 pub use layout::{LaneGeometry, SensorLayout};

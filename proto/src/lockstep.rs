@@ -47,14 +47,16 @@ pub struct WorldTick {
 }
 
 /// A controller's answer for one step.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ControllerAck {
     /// The intersection.
     pub intersection: IntersectionId,
     /// The step answered.
     pub step: u64,
-    /// The phase request decided at this step, if any.
+    /// The phase request decided at this step, if any (an unkeyed pair).
     pub request: Option<PhaseRequest>,
+    /// The same, sealed with the epoch's key (a keyed pair; then `request` is `None`).
+    pub command: Option<crate::auth::Sealed>,
     /// The next step at which this controller owes a decision (> `step`).
     pub next_due: u64,
     /// True when this decision came from the fixed plan (sensor data missing or stale).
@@ -170,6 +172,7 @@ mod tests {
                     phase: PhaseIndex(3),
                     green: None,
                 }),
+                command: None,
                 next_due: 45,
                 fallback: false,
                 fallbacks: 1,

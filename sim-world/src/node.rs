@@ -187,6 +187,9 @@ pub struct WorldNodeConfig {
     pub signal: SignalTiming,
     /// Also write the final report (JSON) here.
     pub report_file: Option<PathBuf>,
+    /// Directory of the intersections' pre-shared keys (`<id>.key`; `FUZZYLIGHT_KEY_<id>`
+    /// takes precedence): the signal of a keyed intersection takes only sealed commands.
+    pub key_dir: Option<PathBuf>,
     /// zenoh session (default: a router on `tcp/127.0.0.1:7447`).
     pub zenoh: ZenohConfig,
 }
@@ -207,6 +210,7 @@ impl Default for WorldNodeConfig {
             start: StartConfig::default(),
             signal: SignalTiming::default(),
             report_file: None,
+            key_dir: None,
             zenoh: ZenohConfig::loopback(ZenohMode::Router, 7447),
         }
     }

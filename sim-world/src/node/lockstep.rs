@@ -57,15 +57,17 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
                 shutdown,
             )
             .await?;
-            let Some(answers) = answers else {
+            let Some(mut answers) = answers else {
                 return Ok(());
             };
             for &i in &due {
-                match answers[i] {
+                match answers[i].take() {
                     Some(a) => {
                         server.signals[i].misses = 0;
-                        if let Some(request) = &a.request {
-                            server.apply_request(i, request);
+                        if let Some(request) =
+                            server.check_command(i, a.request.as_ref(), a.command.as_ref())
+                        {
+                            server.apply_request(i, &request);
                         }
                         next_due[i] = a.next_due.max(s + 1);
                         if std::mem::take(&mut pokes[i]) {

@@ -44,20 +44,27 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
                 continue;
             }
             let bytes = sample.payload().to_bytes();
-            match fuzzylight_proto::decode(&bytes) {
-                Ok(Message::PhaseRequest(request)) => {
-                    if server.signals[i].local_plan {
-                        if !server.controller_present(i) {
-                            continue;
-                        }
-                        server.set_local_plan(i, false, "controller speaks again");
-                    }
-                    if server.apply_request(i, &request) {
-                        server.signals[i].last_command = Some(now);
-                    }
+            let request = match fuzzylight_proto::decode(&bytes) {
+                Ok(Message::PhaseRequest(r)) => server.check_command(i, Some(&r), None),
+                Ok(Message::Sealed(s)) => server.check_command(i, None, Some(&s)),
+                Ok(_) => {
+                    server.undecodable("command", &"not a phase request");
+                    None
                 }
-                Ok(_) => server.undecodable("command", &"not a phase request"),
-                Err(e) => server.undecodable("command", &e),
+                Err(e) => {
+                    server.undecodable("command", &e);
+                    None
+                }
+            };
+            let Some(request) = request else { continue };
+            if server.signals[i].local_plan {
+                if !server.controller_present(i) {
+                    continue;
+                }
+                server.set_local_plan(i, false, "controller speaks again");
+            }
+            if server.apply_request(i, &request) {
+                server.signals[i].last_command = Some(now);
             }
         }
         while let Ok(Some(sample)) = server.acks.try_recv() {

@@ -194,6 +194,8 @@ pub struct Server {
     pub bad_input: RateLimited,
     /// Lockstep answer latencies, ms.
     pub answer_ms: Vec<f64>,
+    /// The command gates of keyed intersections (`None`: unkeyed).
+    gates: Vec<Option<fuzzylight_proto::CommandGate>>,
     feeds: Vec<Option<DetectorFeed>>,
     status_pubs: Vec<zenoh::pubsub::Publisher<'static>>,
     detection_pubs: Vec<Option<zenoh::pubsub::Publisher<'static>>>,
@@ -367,7 +369,17 @@ impl Server {
             scope: topics.scope().to_owned(),
             intersections: n as u32,
         });
+        let gates = (0..n)
+            .map(|i| {
+                let id = fuzzylight_proto::IntersectionId(i as u32);
+                Ok(
+                    fuzzylight_runtime::keys::load_key(config.key_dir.as_deref(), id)?
+                        .map(|k| fuzzylight_proto::CommandGate::new(&k, id)),
+                )
+            })
+            .collect::<Result<Vec<_>>>()?;
         Ok(Self {
+            gates,
             config,
             world,
             topics,
@@ -563,6 +575,33 @@ impl Server {
             Err(e) => {
                 self.refuse(i, &e.to_string());
                 false
+            }
+        }
+    }
+
+    /// A command as it arrived (plain or sealed), checked against the intersection's key:
+    /// the request to apply, or `None` (refused and counted).
+    pub fn check_command(
+        &mut self,
+        i: usize,
+        plain: Option<&PhaseRequest>,
+        sealed: Option<&fuzzylight_proto::Sealed>,
+    ) -> Option<PhaseRequest> {
+        let gate = self.gates.get_mut(i).and_then(Option::as_mut);
+        let result = match (gate, plain, sealed) {
+            (None, Some(r), None) => Ok(*r),
+            (None, _, Some(_)) => Err("a sealed command for an unkeyed intersection".to_owned()),
+            (Some(g), _, Some(s)) => g
+                .open(&Message::Sealed(s.clone()))
+                .map_err(|e| format!("command refused: {e}")),
+            (Some(_), Some(_), None) => Err("an unauthenticated command".to_owned()),
+            (_, None, None) => return None,
+        };
+        match result {
+            Ok(r) => Some(r),
+            Err(why) => {
+                self.refuse(i, &why);
+                None
             }
         }
     }
