@@ -484,3 +484,41 @@ fn a_flood_of_invalid_messages_misses_no_deadline_and_changes_nothing() {
     assert_eq!(format!("{:016x}", report.state_hash), reference.state_hash);
     assert_eq!(report.clearance_violations, 0);
 }
+
+#[test]
+fn realtime_killed_sensor_falls_back_within_two_seconds_of_wall_time_and_recovers() {
+    // Real time at 1×: the controller checks its data every 200 ms and calls data older than
+    // 1.5 s stopped, so a killed sensor puts it on the fixed plan within 2 s of wall time.
+    let mut o = options(24, "max-pressure");
+    o.mode = LaunchMode::Realtime;
+    o.speed = 1.0;
+    let mut d = Deployment::start(o).expect("deployment");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    d.wait_line(deadline, |l| {
+        l.event == "progress" && l.u64("step").unwrap_or(0) >= 4
+    })
+    .unwrap();
+    let victim = 0u32;
+    let g = group_of(&d, victim);
+    d.kill(ChildRole::Sensor(g)).unwrap();
+    let killed_at = Instant::now();
+    d.wait_line(deadline, |l| {
+        l.event == "controller_mode"
+            && l.u64("intersection") == Some(victim.into())
+            && l.bool("fallback") == Some(true)
+    })
+    .expect("fallback after the kill");
+    let took = killed_at.elapsed();
+    assert!(took <= Duration::from_secs(2), "fell back after {took:?}");
+    d.restart(ChildRole::Sensor(g)).unwrap();
+    d.wait_line(deadline, |l| {
+        l.event == "controller_mode"
+            && l.u64("intersection") == Some(victim.into())
+            && l.bool("fallback") == Some(false)
+    })
+    .expect("adaptive control after the sensor's restart");
+    let report = d.finish(Duration::from_secs(60)).unwrap();
+    assert!(report.completed);
+    assert_eq!(report.clearance_violations, 0);
+    assert!(report.controller_fallbacks >= 1, "{report:?}");
+}
