@@ -48,6 +48,8 @@ pub enum Command {
     Scenario(ScenarioCommand),
     /// Generate the pre-shared keys of a deployment's intersections (`<out>/<id>.key`).
     Keygen(KeygenArgs),
+    /// Generate a CA and per-node certificates for zenoh over mutual TLS (deploy/TLS.md).
+    Certs(crate::certs::CertsArgs),
 }
 
 /// `fuzzylight keygen`.
@@ -330,6 +332,12 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 paths.len(),
                 args.out.display()
             );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Certs(args) => {
+            for path in crate::certs::run(&args)? {
+                println!("{}", path.display());
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::BenchEngine(args) => {

@@ -7,6 +7,7 @@
 //! - **pipeline**: world observation → detections → sensor (features or y) → channel →
 //!   controller → phase request, the same path the distributed nodes take.
 
+pub mod certs;
 pub mod cli;
 pub mod engine_bench;
 pub mod experiment;

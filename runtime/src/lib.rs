@@ -11,6 +11,9 @@
 //!   disappears from it within milliseconds, a hung one after the lease.
 //! - **detector feed**: the iceoryx2 publish–subscribe service through which a detector source
 //!   hands one intersection's detections to its sensor node on the same host ([`detector`]).
+//! - **TLS and access control**: `[zenoh.tls]` puts a node's links under TLS with mutual
+//!   authentication, `[zenoh.access_control]` makes a router let each certificate CN publish
+//!   only its own keys; [`tls::CertAuthority`] makes the certificates ([`tls`]).
 //! - **layered config**: defaults, then a TOML file, then environment, then flags
 //!   ([`config`]); unknown keys are errors.
 //!
@@ -25,6 +28,7 @@ pub mod query;
 pub mod session;
 pub mod shutdown;
 pub mod telemetry;
+pub mod tls;
 pub mod warn;
 
 pub use cli::CommonArgs;

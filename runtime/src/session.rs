@@ -1,7 +1,10 @@
 //! The zenoh session of a node: its typed config (mode, explicit endpoints, multicast scouting
-//! off by default, a short lease so a hung peer is noticed within about a second) and opening.
+//! off by default, a short lease so a hung peer is noticed within about a second), TLS with
+//! mutual authentication and the router's access control ([`crate::tls`]), and opening.
 
 use serde::{Deserialize, Serialize};
+
+use crate::tls::{AccessControl, TlsConfig, TlsError};
 
 /// The zenoh role of a process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -46,8 +49,16 @@ pub struct ZenohConfig {
     pub keep_alive: u32,
     /// How long to keep retrying the connect endpoints at start, ms (-1: forever).
     pub connect_timeout_ms: i64,
-    /// Extra zenoh settings as `path=json5` pairs (e.g. `transport/link/tls/root_ca_certificate=
-    /// "/etc/fuzzylight/ca.pem"`), applied last; for what this struct does not name.
+    /// TLS on the links (`[zenoh.tls]`): CA, this node's certificate and key, mTLS. The
+    /// endpoints must then be `tls/host:port`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tls: Option<TlsConfig>,
+    /// The access control of a router (`[zenoh.access_control]`): a policy generated from the
+    /// scope and intersections, or a zenoh json5 file.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub access_control: Option<AccessControl>,
+    /// Extra zenoh settings as `path=json5` pairs (e.g. `transport/link/tls/so_sndbuf=65536`),
+    /// applied last; for what this struct does not name.
     pub extra: Vec<String>,
 }
 
@@ -62,6 +73,8 @@ impl Default for ZenohConfig {
             lease_ms: 1000,
             keep_alive: 4,
             connect_timeout_ms: 30_000,
+            tls: None,
+            access_control: None,
             extra: Vec::new(),
         }
     }
@@ -80,6 +93,9 @@ pub enum SessionError {
         /// zenoh's message.
         message: String,
     },
+    /// The TLS or access-control section is unusable (a file missing or of the wrong kind, ...).
+    #[error(transparent)]
+    Tls(#[from] TlsError),
     /// An `extra` entry is not `path=json5`.
     #[error("zenoh.extra entry {0:?} is not path=json5")]
     BadExtra(String),
@@ -130,6 +146,18 @@ impl ZenohConfig {
         set("scouting/gossip/enabled", self.gossip.to_string())?;
         set("transport/link/tx/lease", self.lease_ms.to_string())?;
         set("transport/link/tx/keep_alive", self.keep_alive.to_string())?;
+        if let Some(tls) = &self.tls {
+            let endpoints: Vec<String> = self.listen.iter().chain(&self.connect).cloned().collect();
+            if !endpoints.iter().any(|e| e.starts_with("tls/")) {
+                return Err(TlsError::NoTlsEndpoint(endpoints).into());
+            }
+            for (key, value) in tls.zenoh_settings()? {
+                set(&key, value)?;
+            }
+        }
+        if let Some(acl) = &self.access_control {
+            set("access_control", acl.to_json5()?)?;
+        }
         for entry in &self.extra {
             let (key, value) = entry
                 .split_once('=')
@@ -151,6 +179,17 @@ impl ZenohConfig {
             ZenohMode::Router => c.listen = vec![endpoint],
             ZenohMode::Client | ZenohMode::Peer => c.connect = vec![endpoint],
         }
+        c
+    }
+
+    /// [`Self::loopback`] over TLS: `tls/127.0.0.1:<port>` with `tls` (a certificate whose
+    /// SANs hold `127.0.0.1` for the router, [`crate::tls::CertAuthority::issue`]).
+    pub fn loopback_tls(mode: ZenohMode, port: u16, tls: TlsConfig) -> Self {
+        let mut c = Self::loopback(mode, port);
+        for e in c.listen.iter_mut().chain(c.connect.iter_mut()) {
+            *e = format!("tls/127.0.0.1:{port}");
+        }
+        c.tls = Some(tls);
         c
     }
 }

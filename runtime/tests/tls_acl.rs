@@ -1,0 +1,254 @@
+//! zenoh TLS with mutual authentication and the router's generated access control, on
+//! loopback: a peer without a certificate (or with one from another CA) cannot connect, and a
+//! peer with a valid certificate cannot publish, nor announce itself, on keys that are not its
+//! own, while what it may publish still flows on the same link right after.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use fuzzylight_proto::IntersectionId;
+use fuzzylight_proto::topics::{Role, Stream, Topics};
+use fuzzylight_runtime::tls::{AccessControl, CertAuthority, TlsConfig, common_name};
+use fuzzylight_runtime::{ZenohConfig, ZenohMode, open_session};
+use zenoh::sample::{Sample, SampleKind};
+
+const SCOPE: &str = "tls-acl-test";
+/// Bound of every wait for something that must happen.
+const DEADLINE: Duration = Duration::from_secs(15);
+/// How long to keep listening, after the positive control arrived, for a denied message.
+const GRACE: Duration = Duration::from_millis(500);
+
+fn tmp_dir() -> PathBuf {
+    let dir = std::env::temp_dir().join(format!(
+        "fuzzylight-tls-acl-{}-{}",
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn client(port: u16, tls: TlsConfig) -> ZenohConfig {
+    ZenohConfig {
+        connect_timeout_ms: 2_000,
+        ..ZenohConfig::loopback_tls(ZenohMode::Client, port, tls)
+    }
+}
+
+/// Opening must fail (the router refuses the TLS handshake) within the deadline.
+async fn assert_refused(what: &str, config: &ZenohConfig) {
+    match tokio::time::timeout(DEADLINE, open_session(config)).await {
+        Err(_) => panic!("{what}: open neither failed nor succeeded within {DEADLINE:?}"),
+        Ok(Ok(_session)) => panic!("{what}: the router accepted the session"),
+        Ok(Err(e)) => eprintln!("{what}: refused as expected: {e}"),
+    }
+}
+
+/// Receives until a put on `key` carrying `payload` arrives (or the deadline), then for
+/// [`GRACE`] more; returns every key seen.
+async fn collect_until(
+    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<Sample>>,
+    key: &str,
+    payload: &str,
+) -> Vec<String> {
+    let mut seen = Vec::new();
+    let found = tokio::time::timeout(DEADLINE, async {
+        loop {
+            let s = sub.recv_async().await.expect("subscriber closed");
+            let k = s.key_expr().as_str().to_owned();
+            let hit = k == key && s.payload().try_to_string().unwrap() == payload;
+            seen.push(k);
+            if hit {
+                break;
+            }
+        }
+    })
+    .await;
+    assert!(
+        found.is_ok(),
+        "positive control {key} = {payload} not delivered within {DEADLINE:?}; saw {seen:?}"
+    );
+    while let Ok(Ok(s)) = tokio::time::timeout(GRACE, sub.recv_async()).await {
+        seen.push(s.key_expr().as_str().to_owned());
+    }
+    seen
+}
+
+fn write_certs(dir: &Path) {
+    let ca = CertAuthority::new("fuzzylight test CA").unwrap();
+    ca.write(dir).unwrap();
+    let hosts = ["127.0.0.1".to_owned(), "localhost".to_owned()];
+    for name in [
+        common_name(Role::World, 0),
+        common_name(Role::Sensor, 1),
+        common_name(Role::Channel, 0),
+    ] {
+        ca.write_node(dir, &name, &hosts).unwrap();
+    }
+    // An impostor: a well-formed certificate claiming to be sensor-1, from another CA.
+    let rogue_dir = dir.join("rogue");
+    std::fs::create_dir_all(&rogue_dir).unwrap();
+    let rogue = CertAuthority::new("rogue CA").unwrap();
+    rogue.write(&rogue_dir).unwrap();
+    rogue.write_node(&rogue_dir, "sensor-1", &hosts).unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
+    let dir = tmp_dir();
+    write_certs(&dir);
+    let topics = Topics::new(SCOPE).unwrap();
+    let port = free_port();
+
+    // The router: the world in a one-box deployment, with the generated policy for one
+    // intersection (1) and one channel simulator (0).
+    let mut router = ZenohConfig::loopback_tls(
+        ZenohMode::Router,
+        port,
+        TlsConfig::from_dir(&dir, &common_name(Role::World, 0)),
+    );
+    router.access_control = Some(AccessControl {
+        scope: Some(SCOPE.into()),
+        intersections: vec![1],
+        channels: vec![0],
+        ..AccessControl::default()
+    });
+    let router = tokio::time::timeout(DEADLINE, open_session(&router))
+        .await
+        .expect("router open timed out")
+        .expect("router open");
+    // What the world acts on: every key of the scope, as the router's own session sees it.
+    let world_sub = router
+        .declare_subscriber(format!("{}/**", topics.prefix()))
+        .await
+        .unwrap();
+
+    // (a) No certificate: trusts the router's CA but has no identity of its own.
+    let anonymous = TlsConfig {
+        cert: None,
+        key: None,
+        mtls: false,
+        ..TlsConfig::from_dir(&dir, "none")
+    };
+    assert_refused("no certificate", &client(port, anonymous)).await;
+    // A certificate with the right CN from another CA (trusting the real CA, so only the
+    // router's check of the client certificate can refuse it).
+    let rogue = TlsConfig {
+        ca: dir.join("ca.pem"),
+        ..TlsConfig::from_dir(&dir.join("rogue"), "sensor-1")
+    };
+    assert_refused("certificate of another CA", &client(port, rogue)).await;
+    // Plain TCP to the TLS port.
+    let plain = ZenohConfig {
+        connect_timeout_ms: 2_000,
+        ..ZenohConfig::loopback(ZenohMode::Client, port)
+    };
+    assert_refused("plain tcp", &plain).await;
+
+    // (b) Valid certificates: the channel simulator listens, sensor 1 publishes.
+    let open = |name: String| {
+        let config = client(port, TlsConfig::from_dir(&dir, &name));
+        async move {
+            tokio::time::timeout(DEADLINE, open_session(&config))
+                .await
+                .unwrap_or_else(|_| panic!("{name}: open timed out"))
+                .unwrap_or_else(|e| panic!("{name}: {e}"))
+        }
+    };
+    let channel = open(common_name(Role::Channel, 0)).await;
+    let sensor = open(common_name(Role::Sensor, 1)).await;
+    let channel_sub = channel
+        .declare_subscriber(format!("{}/**", topics.prefix()))
+        .await
+        .unwrap();
+    let alive = channel
+        .liveliness()
+        .declare_subscriber(topics.alive_all())
+        .history(true)
+        .await
+        .unwrap();
+
+    let own = topics.intersection(IntersectionId(1), Stream::YRaw);
+    // The link works: repeat an allowed put until the channel's subscription has reached the
+    // router and a copy arrives (each attempt bounded, the whole bounded by DEADLINE).
+    let warm = tokio::time::timeout(DEADLINE, async {
+        for n in 0u32.. {
+            sensor.put(&own, format!("warm-{n}")).await.unwrap();
+            if let Ok(Ok(s)) =
+                tokio::time::timeout(Duration::from_millis(200), channel_sub.recv_async()).await
+                && s.key_expr().as_str() == own
+            {
+                return;
+            }
+        }
+    })
+    .await;
+    assert!(warm.is_ok(), "sensor-1's own y-raw never reached the channel");
+
+    // Forbidden to sensor 1: controller 1's command, sensor 2's measurement, the relayed y
+    // that only the channel publishes, the world's tick.
+    let denied = [
+        topics.intersection(IntersectionId(1), Stream::Command),
+        topics.intersection(IntersectionId(2), Stream::YRaw),
+        topics.intersection(IntersectionId(1), Stream::Y),
+        topics.world_tick(),
+    ];
+    for key in &denied {
+        sensor.put(key, "forged").await.unwrap();
+    }
+    // Then an allowed put on the same link: it must arrive, and the forged ones must not.
+    sensor.put(&own, "after").await.unwrap();
+    for (who, sub) in [("world", &world_sub), ("channel-0", &channel_sub)] {
+        let seen = collect_until(sub, &own, "after").await;
+        for key in &denied {
+            assert!(!seen.contains(key), "{who} received forbidden {key}: {seen:?}");
+        }
+    }
+
+    // Liveliness: sensor 1 may announce itself but not controller 1.
+    let _fake = sensor
+        .liveliness()
+        .declare_token(topics.alive(Role::Controller, 1))
+        .await
+        .unwrap();
+    let _real = sensor
+        .liveliness()
+        .declare_token(topics.alive(Role::Sensor, 1))
+        .await
+        .unwrap();
+    let mut tokens = Vec::new();
+    let got_real = tokio::time::timeout(DEADLINE, async {
+        loop {
+            let s = alive.recv_async().await.expect("liveliness subscriber closed");
+            if s.kind() == SampleKind::Put {
+                tokens.push(s.key_expr().as_str().to_owned());
+            }
+            if tokens.contains(&topics.alive(Role::Sensor, 1)) {
+                break;
+            }
+        }
+    })
+    .await;
+    assert!(got_real.is_ok(), "sensor-1's own token never seen: {tokens:?}");
+    while let Ok(Ok(s)) = tokio::time::timeout(GRACE, alive.recv_async()).await {
+        tokens.push(s.key_expr().as_str().to_owned());
+    }
+    assert!(
+        !tokens.contains(&topics.alive(Role::Controller, 1)),
+        "sensor-1 impersonated controller-1: {tokens:?}"
+    );
+
+    drop((sensor, channel, router));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
