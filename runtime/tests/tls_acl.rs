@@ -9,6 +9,7 @@ use std::time::Duration;
 use fuzzylight_proto::IntersectionId;
 use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_runtime::tls::{AccessControl, CertAuthority, TlsConfig, common_name};
+use fuzzylight_runtime::session::SessionError;
 use fuzzylight_runtime::{ZenohConfig, ZenohMode, open_session};
 use zenoh::sample::{Sample, SampleKind};
 
@@ -46,12 +47,14 @@ fn client(port: u16, tls: TlsConfig) -> ZenohConfig {
     }
 }
 
-/// Opening must fail (the router refuses the TLS handshake) within the deadline.
+/// Opening must fail to connect (the router refuses the TLS handshake) within the deadline;
+/// a config error would not count.
 async fn assert_refused(what: &str, config: &ZenohConfig) {
     match tokio::time::timeout(DEADLINE, open_session(config)).await {
         Err(_) => panic!("{what}: open neither failed nor succeeded within {DEADLINE:?}"),
         Ok(Ok(_session)) => panic!("{what}: the router accepted the session"),
-        Ok(Err(e)) => eprintln!("{what}: refused as expected: {e}"),
+        Ok(Err(e @ SessionError::Open { .. })) => eprintln!("{what}: refused as expected: {e}"),
+        Ok(Err(e)) => panic!("{what}: failed before connecting: {e}"),
     }
 }
 
