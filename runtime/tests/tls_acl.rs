@@ -1,7 +1,7 @@
 //! zenoh TLS with mutual authentication and the router's generated access control, on
 //! loopback: a peer without a certificate (or with one from another CA) cannot connect, and a
-//! peer with a valid certificate cannot publish, nor announce itself, on keys that are not its
-//! own, while what it may publish still flows on the same link right after.
+//! peer with a valid certificate cannot publish, announce itself or serve a queryable on keys
+//! that are not its own, while what it may do still works on the same link right after.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -96,6 +96,7 @@ fn write_certs(dir: &Path) {
         common_name(Role::World, 0),
         common_name(Role::Sensor, 1),
         common_name(Role::Channel, 0),
+        common_name(Role::Controller, 1),
     ] {
         ca.write_node(dir, &name, &hosts).unwrap();
     }
@@ -252,6 +253,54 @@ async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
         "sensor-1 impersonated controller-1: {tokens:?}"
     );
 
-    drop((sensor, channel, router));
+    // Queries: controller 1 serves its handshake; sensor 1 may ask it but not serve it.
+    let controller = open(common_name(Role::Controller, 1)).await;
+    let handshake = topics.intersection(IntersectionId(1), Stream::Handshake);
+    let serve = |session: zenoh::Session, answer: &'static str| {
+        let key = handshake.clone();
+        async move {
+            let queryable = session.declare_queryable(key).await.unwrap();
+            tokio::spawn(async move {
+                while let Ok(q) = queryable.recv_async().await {
+                    let _ = q.reply(q.key_expr().clone(), answer).await;
+                }
+            })
+        }
+    };
+    let impostor = serve(sensor.clone(), "impostor").await;
+    let genuine = serve(controller.clone(), "genuine").await;
+    let mut answers = Vec::new();
+    let served = tokio::time::timeout(DEADLINE, async {
+        loop {
+            let replies = sensor
+                .get(&handshake)
+                .target(zenoh::query::QueryTarget::All)
+                .timeout(Duration::from_millis(500))
+                .await
+                .unwrap();
+            while let Ok(reply) = replies.recv_async().await {
+                if let Ok(sample) = reply.result() {
+                    answers.push(sample.payload().try_to_string().unwrap().into_owned());
+                }
+            }
+            if answers.iter().any(|a| a == "genuine") {
+                break;
+            }
+        }
+    })
+    .await;
+    assert!(served.is_ok(), "controller-1's handshake never answered: {answers:?}");
+    assert!(
+        !answers.iter().any(|a| a == "impostor"),
+        "sensor-1 served controller-1's handshake: {answers:?}"
+    );
+    // And controller 1's own command does reach the world.
+    let command = topics.intersection(IntersectionId(1), Stream::Command);
+    controller.put(&command, "after").await.unwrap();
+    collect_until(&world_sub, &command, "after").await;
+    impostor.abort();
+    genuine.abort();
+
+    drop((sensor, channel, controller, router));
     std::fs::remove_dir_all(&dir).unwrap();
 }
