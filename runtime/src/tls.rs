@@ -465,18 +465,21 @@ fn write_file(path: &Path, text: &str, private: bool) -> Result<(), TlsError> {
     #[cfg(unix)]
     {
         use std::os::unix::fs::OpenOptionsExt;
+        // Certificates 0644 (less what the umask takes away), keys 0600.
         options.mode(if private { 0o600 } else { 0o644 });
     }
     #[cfg(not(unix))]
     let _ = private;
     let mut file = options.open(path).map_err(err)?;
-    std::io::Write::write_all(&mut file, text.as_bytes()).map_err(err)?;
     #[cfg(unix)]
     if private {
-        // `mode` applies only to a file this call created: tighten one that existed.
+        // `mode` applies only to a file this call created: tighten one that existed before
+        // the key goes in.
         use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600)).map_err(err)?;
+        file.set_permissions(std::fs::Permissions::from_mode(0o600))
+            .map_err(err)?;
     }
+    std::io::Write::write_all(&mut file, text.as_bytes()).map_err(err)?;
     Ok(())
 }
 
@@ -686,7 +689,6 @@ mod tests {
             };
             assert_eq!(mode("ca.key"), 0o600);
             assert_eq!(mode("world.key"), 0o600);
-            assert_eq!(mode("world.pem"), 0o644);
         }
         std::fs::remove_dir_all(&dir).unwrap();
     }

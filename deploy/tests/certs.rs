@@ -1,0 +1,120 @@
+//! `fuzzylight certs` from the outside: the files it writes, their modes, reuse of the CA, and
+//! that node configs and the router's access control accept what it wrote.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use fuzzylight_runtime::tls::{AccessControl, TlsConfig};
+use fuzzylight_runtime::{ZenohConfig, ZenohMode};
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("fuzzylight-certs-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn certs(args: &[&str]) -> Vec<String> {
+    let out = Command::new(env!("CARGO_BIN_EXE_fuzzylight"))
+        .arg("certs")
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            Path::new(l)
+                .file_name()
+                .unwrap()
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect()
+}
+
+#[test]
+fn certs_writes_a_ca_and_one_pair_per_node_and_reuses_the_ca() {
+    let dir = temp_dir("bundle");
+    let out = dir.to_str().unwrap();
+    let files = certs(&[
+        "--out",
+        out,
+        "--intersections",
+        "0,2",
+        "--channels",
+        "0",
+        "--scope",
+        "city-1",
+    ]);
+    let expected: Vec<String> = [
+        "ca.pem",
+        "ca.key",
+        "world.pem",
+        "world.key",
+        "sensor-0.pem",
+        "sensor-0.key",
+        "controller-0.pem",
+        "controller-0.key",
+        "sensor-2.pem",
+        "sensor-2.key",
+        "controller-2.pem",
+        "controller-2.key",
+        "channel-0.pem",
+        "channel-0.key",
+        "access_control.json5",
+    ]
+    .map(String::from)
+    .to_vec();
+    assert_eq!(files, expected);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        // Keys are the owner's alone (certificates follow the umask).
+        for f in files.iter().filter(|f| f.ends_with(".key")) {
+            let mode = std::fs::metadata(dir.join(f)).unwrap().permissions().mode() & 0o777;
+            assert_eq!(mode, 0o600, "{f}");
+        }
+    }
+
+    // A node's config and the router's access control take these files.
+    let tls = TlsConfig::from_dir(&dir, "sensor-2");
+    let node = ZenohConfig::loopback_tls(ZenohMode::Client, 7447, tls);
+    node.to_zenoh().unwrap();
+    let mut router =
+        ZenohConfig::loopback_tls(ZenohMode::Router, 7447, TlsConfig::from_dir(&dir, "world"));
+    router.access_control = Some(AccessControl {
+        file: Some(dir.join("access_control.json5")),
+        ..AccessControl::default()
+    });
+    router.to_zenoh().unwrap();
+    let acl: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("access_control.json5")).unwrap())
+            .unwrap();
+    assert_eq!(acl["default_permission"], "deny");
+
+    // Adding a node later keeps the CA.
+    let ca = std::fs::read(dir.join("ca.pem")).unwrap();
+    let files = certs(&["--out", out, "--no-world", "--node", "sensor-9"]);
+    assert_eq!(files, ["sensor-9.pem", "sensor-9.key"]);
+    assert_eq!(std::fs::read(dir.join("ca.pem")).unwrap(), ca);
+    let tls = TlsConfig::from_dir(&dir, "sensor-9");
+    ZenohConfig::loopback_tls(ZenohMode::Client, 7447, tls)
+        .to_zenoh()
+        .unwrap();
+
+    // Half a CA is refused rather than silently replaced.
+    std::fs::remove_file(dir.join("ca.key")).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_fuzzylight"))
+        .args(["certs", "--out", out, "--node", "x"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("ca.key"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
