@@ -112,11 +112,7 @@ pub struct TlsConfig {
     pub verify_name: bool,
 }
 
-fn check_pem(
-    field: &'static str,
-    path: &Path,
-    expected: &'static str,
-) -> Result<String, TlsError> {
+fn check_pem(field: &'static str, path: &Path, expected: &'static str) -> Result<String, TlsError> {
     let text = std::fs::read_to_string(path).map_err(|source| TlsError::Read {
         field,
         path: path.to_owned(),
@@ -545,11 +541,7 @@ impl CertAuthority {
         for host in hosts {
             let san = match host.parse::<IpAddr>() {
                 Ok(ip) => rcgen::SanType::IpAddress(ip),
-                Err(_) => rcgen::SanType::DnsName(
-                    host.clone()
-                        .try_into()
-                        .map_err(cert_err(name))?,
-                ),
+                Err(_) => rcgen::SanType::DnsName(host.clone().try_into().map_err(cert_err(name))?),
             };
             params.subject_alt_names.push(san);
         }
@@ -622,7 +614,10 @@ mod tests {
         let sensor3 = rules.iter().find(|r| r["id"] == "sensor-3/put").unwrap();
         assert_eq!(
             sensor3["key_exprs"],
-            json!(["fuzzylight/city-1/i/3/y-raw", "fuzzylight/city-1/i/3/features-raw"])
+            json!([
+                "fuzzylight/city-1/i/3/y-raw",
+                "fuzzylight/city-1/i/3/features-raw"
+            ])
         );
         let direct = acl_policy(&topics, &[3], &[]);
         let rules = direct["rules"].as_array().unwrap();
@@ -647,7 +642,10 @@ mod tests {
             ..good.clone()
         };
         let err = missing.zenoh_settings().unwrap_err().to_string();
-        assert!(err.contains("zenoh.tls.cert") && err.contains("nope.pem"), "{err}");
+        assert!(
+            err.contains("zenoh.tls.cert") && err.contains("nope.pem"),
+            "{err}"
+        );
 
         // A certificate given as the key.
         let swapped = TlsConfig {
@@ -655,7 +653,10 @@ mod tests {
             ..good.clone()
         };
         let err = swapped.zenoh_settings().unwrap_err().to_string();
-        assert!(err.contains("zenoh.tls.key") && err.contains("PRIVATE KEY"), "{err}");
+        assert!(
+            err.contains("zenoh.tls.key") && err.contains("PRIVATE KEY"),
+            "{err}"
+        );
 
         let anonymous = TlsConfig {
             cert: None,
@@ -684,9 +685,8 @@ mod tests {
         #[cfg(unix)]
         {
             use std::os::unix::fs::PermissionsExt;
-            let mode = |f: &str| {
-                std::fs::metadata(dir.join(f)).unwrap().permissions().mode() & 0o777
-            };
+            let mode =
+                |f: &str| std::fs::metadata(dir.join(f)).unwrap().permissions().mode() & 0o777;
             assert_eq!(mode("ca.key"), 0o600);
             assert_eq!(mode("world.key"), 0o600);
         }

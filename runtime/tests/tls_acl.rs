@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use fuzzylight_proto::IntersectionId;
 use fuzzylight_proto::topics::{Role, Stream, Topics};
-use fuzzylight_runtime::tls::{AccessControl, CertAuthority, TlsConfig, common_name};
 use fuzzylight_runtime::session::SessionError;
+use fuzzylight_runtime::tls::{AccessControl, CertAuthority, TlsConfig, common_name};
 use fuzzylight_runtime::{ZenohConfig, ZenohMode, open_session};
 use zenoh::sample::{Sample, SampleKind};
 
@@ -198,7 +198,10 @@ async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
         }
     })
     .await;
-    assert!(warm.is_ok(), "sensor-1's own y-raw never reached the channel");
+    assert!(
+        warm.is_ok(),
+        "sensor-1's own y-raw never reached the channel"
+    );
 
     // Forbidden to sensor 1: controller 1's command, sensor 2's measurement, the relayed y
     // that only the channel publishes, the world's tick.
@@ -216,7 +219,10 @@ async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
     for (who, sub) in [("world", &world_sub), ("channel-0", &channel_sub)] {
         let seen = collect_until(sub, &own, "after").await;
         for key in &denied {
-            assert!(!seen.contains(key), "{who} received forbidden {key}: {seen:?}");
+            assert!(
+                !seen.contains(key),
+                "{who} received forbidden {key}: {seen:?}"
+            );
         }
     }
 
@@ -234,7 +240,10 @@ async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
     let mut tokens = Vec::new();
     let got_real = tokio::time::timeout(DEADLINE, async {
         loop {
-            let s = alive.recv_async().await.expect("liveliness subscriber closed");
+            let s = alive
+                .recv_async()
+                .await
+                .expect("liveliness subscriber closed");
             if s.kind() == SampleKind::Put {
                 tokens.push(s.key_expr().as_str().to_owned());
             }
@@ -244,7 +253,10 @@ async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
         }
     })
     .await;
-    assert!(got_real.is_ok(), "sensor-1's own token never seen: {tokens:?}");
+    assert!(
+        got_real.is_ok(),
+        "sensor-1's own token never seen: {tokens:?}"
+    );
     while let Ok(Ok(s)) = tokio::time::timeout(GRACE, alive.recv_async()).await {
         tokens.push(s.key_expr().as_str().to_owned());
     }
@@ -289,7 +301,10 @@ async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
         }
     })
     .await;
-    assert!(served.is_ok(), "controller-1's handshake never answered: {answers:?}");
+    assert!(
+        served.is_ok(),
+        "controller-1's handshake never answered: {answers:?}"
+    );
     assert!(
         !answers.iter().any(|a| a == "impostor"),
         "sensor-1 served controller-1's handshake: {answers:?}"
