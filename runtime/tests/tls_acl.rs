@@ -162,7 +162,12 @@ async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
 
     // (b) Valid certificates: the channel simulator listens, sensor 1 publishes.
     let open = |name: String| {
-        let config = client(port, TlsConfig::from_dir(&dir, &name));
+        // A longer connect timeout than the refused ones get: a loaded machine must not
+        // turn a slow handshake into a failure.
+        let config = ZenohConfig {
+            connect_timeout_ms: 10_000,
+            ..client(port, TlsConfig::from_dir(&dir, &name))
+        };
         async move {
             tokio::time::timeout(DEADLINE, open_session(&config))
                 .await
