@@ -273,19 +273,24 @@ async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
     // Queries: controller 1 serves its handshake; sensor 1 may ask it but not serve it.
     let controller = open(common_name(Role::Controller, 1)).await;
     let handshake = topics.intersection(IntersectionId(1), Stream::Handshake);
-    let serve = |session: zenoh::Session, answer: &'static str| {
-        let key = handshake.clone();
-        async move {
-            let queryable = session.declare_queryable(key).await.unwrap();
-            tokio::spawn(async move {
-                while let Ok(q) = queryable.recv_async().await {
-                    let _ = q.reply(q.key_expr().clone(), answer).await;
-                }
-            })
-        }
+    let serve = |queryable: zenoh::query::Queryable<
+        zenoh::handlers::FifoChannelHandler<zenoh::query::Query>,
+    >,
+                 answer: &'static str| {
+        tokio::spawn(async move {
+            while let Ok(q) = queryable.recv_async().await {
+                let _ = q.reply(q.key_expr().clone(), answer).await;
+            }
+        })
     };
-    let impostor = serve(sensor.clone(), "impostor").await;
-    let genuine = serve(controller.clone(), "genuine").await;
+    let impostor = serve(
+        sensor.declare_queryable(&handshake).await.unwrap(),
+        "impostor",
+    );
+    let genuine = serve(
+        controller.declare_queryable(&handshake).await.unwrap(),
+        "genuine",
+    );
     let mut answers = Vec::new();
     let served = tokio::time::timeout(DEADLINE, async {
         loop {
