@@ -231,4 +231,28 @@ mod tests {
         };
         assert!(matches!(c.to_zenoh(), Err(SessionError::BadExtra(_))));
     }
+
+    #[test]
+    fn tls_without_a_tls_endpoint_is_refused_before_any_file_is_read() {
+        let c = ZenohConfig {
+            tls: Some(TlsConfig::from_dir(
+                std::path::Path::new("/nonexistent"),
+                "sensor-0",
+            )),
+            ..ZenohConfig::loopback(ZenohMode::Client, 7447)
+        };
+        let err = c.to_zenoh().unwrap_err();
+        assert!(
+            matches!(err, SessionError::Tls(TlsError::NoTlsEndpoint(_))),
+            "{err}"
+        );
+        // Over tls/ the missing files are the error, named.
+        let c = ZenohConfig::loopback_tls(
+            ZenohMode::Client,
+            7447,
+            TlsConfig::from_dir(std::path::Path::new("/nonexistent"), "sensor-0"),
+        );
+        let err = c.to_zenoh().unwrap_err().to_string();
+        assert!(err.contains("/nonexistent/ca.pem"), "{err}");
+    }
 }
