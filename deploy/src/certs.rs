@@ -19,12 +19,14 @@ pub struct CertsArgs {
     /// Directory to write into (created if missing).
     #[arg(long)]
     pub out: PathBuf,
-    /// Intersections: a `sensor-<i>` and a `controller-<i>` certificate each (`0,1,2`).
-    #[arg(long, value_delimiter = ',')]
-    pub intersections: Vec<u32>,
-    /// Channel simulators: a `channel-<c>` certificate each (test topologies).
-    #[arg(long, value_delimiter = ',')]
-    pub channels: Vec<u32>,
+    /// Number of intersections: a `sensor-<i>` and a `controller-<i>` certificate for each i
+    /// in 0..N (as `fuzzylight keygen --intersections N`).
+    #[arg(long, default_value_t = 0)]
+    pub intersections: u32,
+    /// Number of channel simulators: a `channel-<c>` certificate for each c in 0..N (test
+    /// topologies).
+    #[arg(long, default_value_t = 0)]
+    pub channels: u32,
     /// More certificates by CN.
     #[arg(long = "node")]
     pub nodes: Vec<String>,
@@ -48,11 +50,11 @@ pub fn node_names(args: &CertsArgs) -> Vec<String> {
     if !args.no_world {
         names.push(common_name(Role::World, 0));
     }
-    for &i in &args.intersections {
+    for i in 0..args.intersections {
         names.push(common_name(Role::Sensor, i));
         names.push(common_name(Role::Controller, i));
     }
-    names.extend(args.channels.iter().map(|&c| common_name(Role::Channel, c)));
+    names.extend((0..args.channels).map(|c| common_name(Role::Channel, c)));
     names.extend(args.nodes.iter().cloned());
     names
 }
@@ -81,7 +83,9 @@ pub fn run(args: &CertsArgs) -> Result<Vec<PathBuf>> {
         .as_deref()
         .map(|scope| -> Result<_> {
             let topics = Topics::new(scope).context("--scope")?;
-            Ok(acl_policy(&topics, &args.intersections, &args.channels))
+            let intersections: Vec<u32> = (0..args.intersections).collect();
+            let channels: Vec<u32> = (0..args.channels).collect();
+            Ok(acl_policy(&topics, &intersections, &channels))
         })
         .transpose()?;
     std::fs::create_dir_all(&args.out)

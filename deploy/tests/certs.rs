@@ -45,9 +45,9 @@ fn certs_writes_a_ca_and_one_pair_per_node_and_reuses_the_ca() {
         "--out",
         out,
         "--intersections",
-        "0,2",
+        "2",
         "--channels",
-        "0",
+        "1",
         "--scope",
         "city-1",
     ]);
@@ -60,10 +60,10 @@ fn certs_writes_a_ca_and_one_pair_per_node_and_reuses_the_ca() {
         "sensor-0.key",
         "controller-0.pem",
         "controller-0.key",
-        "sensor-2.pem",
-        "sensor-2.key",
-        "controller-2.pem",
-        "controller-2.key",
+        "sensor-1.pem",
+        "sensor-1.key",
+        "controller-1.pem",
+        "controller-1.key",
         "channel-0.pem",
         "channel-0.key",
         "access_control.json5",
@@ -82,7 +82,7 @@ fn certs_writes_a_ca_and_one_pair_per_node_and_reuses_the_ca() {
     }
 
     // A node's config and the router's access control take these files.
-    let tls = TlsConfig::from_dir(&dir, "sensor-2");
+    let tls = TlsConfig::from_dir(&dir, "sensor-1");
     let node = ZenohConfig::loopback_tls(ZenohMode::Client, 7447, tls);
     node.to_zenoh().unwrap();
     let mut router =
