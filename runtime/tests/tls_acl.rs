@@ -291,10 +291,13 @@ async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
         controller.declare_queryable(&handshake).await.unwrap(),
         "genuine",
     );
+    // The sensor asks from a second session (same certificate): a session's own queryables
+    // answer its queries locally, without the router, so the impostor must be another session.
+    let asker = open(common_name(Role::Sensor, 1)).await;
     let mut answers = Vec::new();
     let served = tokio::time::timeout(DEADLINE, async {
         loop {
-            let replies = sensor
+            let replies = asker
                 .get(&handshake)
                 .target(zenoh::query::QueryTarget::All)
                 .timeout(Duration::from_millis(500))
@@ -326,6 +329,6 @@ async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
     impostor.abort();
     genuine.abort();
 
-    drop((sensor, channel, controller, router));
+    drop((sensor, asker, channel, controller, router));
     std::fs::remove_dir_all(&dir).unwrap();
 }
