@@ -567,14 +567,15 @@ impl Controller {
             explore: if learn { self.explore.as_mut() } else { None },
             learn,
         });
-        let request = self.pipeline.decide_with(step, sim_time, status, ctx);
-        if learn {
-            self.train_if_due();
-        }
-        request
+        self.pipeline.decide_with(step, sim_time, status, ctx)
     }
 
+    /// After an answer is sent: a training pass when one is due (learning online), so the
+    /// pass never delays a decision.
     fn train_if_due(&mut self) {
+        if !self.learning.enabled {
+            return;
+        }
         let Some(stats) = self.pipeline.fuzzylight().map(|f| f.stats()) else {
             return;
         };
@@ -935,6 +936,7 @@ async fn lockstep_loop(
             .await
             .map_err(anyhow::Error::from_boxed)?;
         debug!(step, adaptive, next_due, "answered");
+        c.train_if_due();
         last_ack = Some((step, bytes));
         pending = None;
         wait_until = None;
@@ -1034,6 +1036,7 @@ async fn realtime_loop(
                 .await
                 .map_err(anyhow::Error::from_boxed)?;
         }
+        c.train_if_due();
         // Tell the world how we decide (it records mode changes and counts).
         let ack = c.ack(ack_step, None, 0);
         ports

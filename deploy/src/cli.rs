@@ -154,6 +154,10 @@ pub struct RunArgs {
     /// and check every message, and the seed of A never travels.
     #[arg(long)]
     pub key_dir: Option<PathBuf>,
+    /// zenoh over TLS with mutual authentication and the world router's access control (a
+    /// CA and per-node certificates made for the run; deploy/TLS.md).
+    #[arg(long)]
+    pub tls: bool,
 }
 
 /// Link faults of the simulated channel (all off by default; seeded by --link-seed).
@@ -526,6 +530,7 @@ fn run_deployment(args: &RunArgs) -> Result<ExitCode> {
     noise_config(&args.noise, 7.0, 0)?;
     opts.link = args.link.config()?;
     opts.key_dir = args.key_dir.clone();
+    opts.tls = args.tls;
     opts.mode = match args.mode.as_str() {
         "lockstep" => LaunchMode::Lockstep,
         "realtime" => LaunchMode::Realtime,

@@ -118,6 +118,9 @@ pub struct LaunchOptions {
     pub link: fuzzylight_channel_sim::LinkConfig,
     /// The intersections' pre-shared keys (`fuzzylight keygen`); `None`: unkeyed.
     pub key_dir: Option<PathBuf>,
+    /// zenoh over TLS with mutual authentication and the router's access control: a CA and a
+    /// certificate per node are made in the log directory (one process per intersection).
+    pub tls: bool,
     /// Lockstep or real time.
     pub mode: LaunchMode,
     /// Real-time speed factor.
@@ -159,6 +162,7 @@ impl LaunchOptions {
             noise_seed: 0,
             link: fuzzylight_channel_sim::LinkConfig::default(),
             key_dir: None,
+            tls: false,
             mode: LaunchMode::Lockstep,
             speed: 1.0,
             steps: 3600,
@@ -324,6 +328,7 @@ pub struct Deployment {
     children: BTreeMap<ChildRole, ChildProc>,
     lines: mpsc::Receiver<WorldLine>,
     seen: Vec<WorldLine>,
+    intersections: u32,
 }
 
 /// A free port below Linux's ephemeral range (32768–60999), so the outgoing connections of
@@ -412,6 +417,12 @@ impl Deployment {
             options.group_size
         };
         let groups: Vec<Vec<u32>> = ids.chunks(size).map(<[u32]>::to_vec).collect();
+        if options.tls && groups.iter().any(|g| g.len() > 1) {
+            bail!(
+                "--tls needs one sensor and one controller process per intersection \
+                 (--group-size 1): a certificate names one node to the access control"
+            );
+        }
         let (_, lines) = mpsc::channel();
         let fixed_port = options.port.is_some();
         let mut d = Self {
@@ -423,7 +434,11 @@ impl Deployment {
             children: BTreeMap::new(),
             lines,
             seen: Vec::new(),
+            intersections: n,
         };
+        if d.options.tls {
+            d.make_certificates()?;
+        }
         let deadline = Instant::now() + d.options.startup_timeout;
         // The port was free when chosen; should something take it before the world binds it,
         // choose another (a bounded number of times) unless the caller fixed it.
@@ -496,12 +511,33 @@ impl Deployment {
 
     fn args_for(&self, role: ChildRole) -> Vec<OsString> {
         let o = &self.options;
-        let endpoint = format!("tcp/127.0.0.1:{}", self.port);
+        let proto = if o.tls { "tls" } else { "tcp" };
+        let endpoint = format!("{proto}/127.0.0.1:{}", self.port);
         let mut a: Vec<String> = vec!["--scope".into(), self.scope.clone()];
         let mut set = |kv: String| {
             a.push("--set".into());
             a.push(kv);
         };
+        if o.tls {
+            let dir = self.log_dir.join("tls");
+            let name = self.cert_name(role);
+            let path = |file: String| toml_string(&dir.join(file).display().to_string());
+            set(format!("zenoh.tls.ca={}", path("ca.pem".into())));
+            set(format!("zenoh.tls.cert={}", path(format!("{name}.pem"))));
+            set(format!("zenoh.tls.key={}", path(format!("{name}.key"))));
+            if role == ChildRole::World {
+                let ids: Vec<String> = (0..self.intersections).map(|i| i.to_string()).collect();
+                set(format!(
+                    "zenoh.access_control.scope={}",
+                    toml_string(&self.scope)
+                ));
+                set(format!(
+                    "zenoh.access_control.intersections=[{}]",
+                    ids.join(",")
+                ));
+                set("zenoh.access_control.channels=[0]".into());
+            }
+        }
         let role_key = match role {
             ChildRole::World => "world",
             ChildRole::Channel => "channel",
@@ -598,6 +634,37 @@ impl Deployment {
             set(kv.clone());
         }
         a.into_iter().map(OsString::from).collect()
+    }
+
+    /// The certificate name of a child (its identity to the router's access control).
+    fn cert_name(&self, role: ChildRole) -> String {
+        use fuzzylight_proto::topics::Role;
+        let first = |g: usize| self.groups[g].first().copied().unwrap_or(0);
+        match role {
+            ChildRole::World => fuzzylight_runtime::tls::common_name(Role::World, 0),
+            ChildRole::Channel => fuzzylight_runtime::tls::common_name(Role::Channel, 0),
+            ChildRole::Sensor(g) => fuzzylight_runtime::tls::common_name(Role::Sensor, first(g)),
+            ChildRole::Controller(g) => {
+                fuzzylight_runtime::tls::common_name(Role::Controller, first(g))
+            }
+        }
+    }
+
+    /// Makes the CA and every child's certificate in `<log_dir>/tls`.
+    fn make_certificates(&self) -> Result<()> {
+        let dir = self.log_dir.join("tls");
+        let ca = fuzzylight_runtime::tls::CertAuthority::new("fuzzylight run CA")?;
+        ca.write(&dir)?;
+        let hosts = vec!["localhost".to_owned(), "127.0.0.1".to_owned()];
+        let mut roles = vec![ChildRole::World, ChildRole::Channel];
+        for g in 0..self.groups.len() {
+            roles.push(ChildRole::Sensor(g));
+            roles.push(ChildRole::Controller(g));
+        }
+        for role in roles {
+            ca.write_node(&dir, &self.cert_name(role), &hosts)?;
+        }
+        Ok(())
     }
 
     fn program(&self, role: ChildRole) -> NodeProgram {

@@ -522,3 +522,60 @@ fn realtime_killed_sensor_falls_back_within_two_seconds_of_wall_time_and_recover
     assert_eq!(report.clearance_violations, 0);
     assert!(report.controller_fallbacks >= 1, "{report:?}");
 }
+
+#[test]
+fn controller_nodes_train_on_board_and_write_their_checkpoints() {
+    // Online learning: each controller explores, stores its own transitions, runs a training
+    // pass every 10 of them and writes its checkpoint after each pass.
+    let save = std::env::temp_dir().join(format!("fuzzylight-e2e-online-{}", std::process::id()));
+    let mut o = options(900, "fuzzylight");
+    o.in_process = Vec::new();
+    o.extra.insert(
+        "controller".into(),
+        vec![
+            "learning.enabled=true".into(),
+            "learning.train_every=10".into(),
+            format!("learning.save_dir=\"{}\"", save.display()),
+        ],
+    );
+    let d = Deployment::start(o).expect("deployment");
+    let report = d.finish(Duration::from_secs(300)).unwrap();
+    assert!(report.completed);
+    assert_eq!(report.clearance_violations, 0);
+    let shipped = std::env::temp_dir().join(format!("fuzzylight-e2e-shipped-{}", std::process::id()));
+    fuzzylight_deploy::models::write_default_model(&shipped).unwrap();
+    let (_, before) = fuzzylight_controller_node::duration::Agent::load(&shipped).unwrap();
+    for i in 0..4 {
+        let dir = save.join(format!("i{i}"));
+        let (_, meta) = fuzzylight_controller_node::duration::Agent::load(&dir)
+            .unwrap_or_else(|e| panic!("checkpoint of intersection {i}: {e}"));
+        assert!(
+            meta.rounds_trained > before.rounds_trained,
+            "intersection {i}: {} passes after {}",
+            meta.rounds_trained,
+            before.rounds_trained
+        );
+    }
+    let _ = std::fs::remove_dir_all(&save);
+    let _ = std::fs::remove_dir_all(&shipped);
+}
+
+#[test]
+fn tls_deployment_with_access_control_equals_the_in_process_run() {
+    // Every node talks to the world's router over TLS with its own certificate, and the
+    // router's access control lets each publish only its own keys: the run is unchanged.
+    let mut o = options(600, "fuzzylight");
+    o.noise = "gaussian:1.0".into();
+    o.tls = true;
+    o.key_dir = Some(key_dir("tls"));
+    let result = run_deployment(o).expect("deployment");
+    let d = &result.distributed;
+    assert!(d.completed);
+    assert_eq!(d.missed_deadlines, 0, "{d:?}");
+    assert_eq!(d.controller_rejected, 0, "{d:?}");
+    assert_eq!(result.equal_to_in_process, Some(true), "{d:?}");
+    assert!(
+        std::fs::read_dir(result.log_dir.join("tls")).unwrap().count() >= 2 + 2 * 10,
+        "a CA and a certificate and key per node"
+    );
+}
