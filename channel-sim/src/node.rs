@@ -236,6 +236,7 @@ pub async fn run(
         mode = ?config.mode,
         "channel ready"
     );
+    fuzzylight_runtime::notify::ready("channel relaying");
     let mut stats = ChannelStats::default();
     let mut known = std::collections::BTreeSet::new();
     let mut bad = RateLimited::default();

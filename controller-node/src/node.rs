@@ -22,6 +22,7 @@ use fuzzylight_proto::{
     Features, Header, IntersectionId, Message, PhaseRequest, SensorLayout, SignalStatus,
 };
 use fuzzylight_runtime::config::Override;
+use fuzzylight_runtime::notify::ReadyGate;
 use fuzzylight_runtime::presence::{Presence, announce};
 use fuzzylight_runtime::query::ask_until;
 use fuzzylight_runtime::{CommonArgs, RateLimited, Shutdown, ZenohConfig, ZenohMode};
@@ -369,19 +370,27 @@ pub async fn run(
             .await
             .map_err(anyhow::Error::from_boxed)?,
     );
+    let gate = Arc::new(ReadyGate::new(
+        config.intersections.len(),
+        format!(
+            "controller serving intersections {:?}",
+            config.intersections
+        ),
+    ));
     let mut tasks = tokio::task::JoinSet::new();
     for &id in &config.intersections {
         let id = IntersectionId(id);
-        let (session, topics, config, shutdown, presence) = (
+        let (session, topics, config, shutdown, presence, gate) = (
             session.clone(),
             topics.clone(),
             config.clone(),
             shutdown.clone(),
             presence.clone(),
+            gate.clone(),
         );
         tasks.spawn(
             async move {
-                control(session, topics, config, id, presence, shutdown)
+                control(session, topics, config, id, presence, gate, shutdown)
                     .await
                     .with_context(|| format!("controller of {id}"))
             }
@@ -683,6 +692,7 @@ async fn control(
     config: ControllerNodeConfig,
     id: IntersectionId,
     presence: Arc<Presence>,
+    gate: Arc<ReadyGate>,
     shutdown: Shutdown,
 ) -> Result<()> {
     let layout = fetch_layout(&session, &topics, &config, id, &shutdown).await?;
@@ -777,6 +787,7 @@ async fn control(
         .await
         .map_err(anyhow::Error::from_boxed)?;
     info!(strategy = %config.strategy, decision_steps, mode = ?config.mode, "controller ready");
+    gate.arrive();
     let ports = Ports {
         handshakes,
         features,

@@ -24,6 +24,10 @@ pub struct CommonArgs {
     /// Log JSON lines (journald, containers) instead of plain text.
     #[arg(long, env = "FUZZYLIGHT_LOG_JSON")]
     pub log_json: bool,
+    /// Exit 0 if the node running beside this one (same `FUZZYLIGHT_HEALTH_FILE`) is ready and
+    /// its heartbeat is fresh, else 1 (a container healthcheck).
+    #[arg(long)]
+    pub healthcheck: bool,
 }
 
 impl CommonArgs {
@@ -52,9 +56,11 @@ pub const EXIT_BAD_CONFIG: u8 = 2;
 /// Exit code for a failure while running.
 pub const EXIT_FAILURE: u8 = 1;
 
-/// The body of every node binary after argument parsing: tracing, the layered config (exit 2
-/// when it is refused), `--print-config`, then `body` on a multi-threaded tokio runtime with a
-/// SIGTERM/SIGINT [`Shutdown`](crate::Shutdown) (exit 1 with the whole error chain on failure).
+/// The body of every node binary after argument parsing: `--healthcheck`, tracing, the layered
+/// config (exit 2 when it is refused), `--print-config`, then `body` on a multi-threaded tokio
+/// runtime with a SIGTERM/SIGINT [`Shutdown`](crate::Shutdown) (exit 1 with the whole error
+/// chain on failure), with the systemd watchdog pings and STOPPING=1 on shutdown
+/// ([`crate::notify`]; the node itself says READY when it serves).
 pub fn run_node<T, F, Fut>(
     common: &CommonArgs,
     env_prefix: &str,
@@ -68,6 +74,15 @@ where
     Fut: std::future::Future<Output = anyhow::Result<()>>,
 {
     use std::process::ExitCode;
+    if common.healthcheck {
+        return match crate::notify::check_health() {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("unhealthy: {e}");
+                ExitCode::from(EXIT_FAILURE)
+            }
+        };
+    }
     crate::telemetry::init_tracing(common.log_json);
     let config: T = match common.load(env_prefix, flags) {
         Ok(c) => c,
@@ -97,7 +112,19 @@ where
     let result = rt.block_on(async move {
         let shutdown = crate::Shutdown::on_signals()
             .map_err(|e| anyhow::anyhow!("installing signal handlers: {e}"))?;
-        body(config, shutdown).await
+        crate::notify::start_watchdog(&shutdown);
+        let watch = shutdown.clone();
+        let stopping = tokio::spawn(async move {
+            watch.wait().await;
+            crate::notify::stopping();
+        });
+        let result = body(config, shutdown).await;
+        if !stopping.is_finished() {
+            // The body ended by itself (episode over, or a failure).
+            stopping.abort();
+            crate::notify::stopping();
+        }
+        result
     });
     // zenoh's runtime threads must not outlive a failed run by long.
     rt.shutdown_timeout(std::time::Duration::from_secs(2));

@@ -11,6 +11,8 @@
 //!   disappears from it within milliseconds, a hung one after the lease.
 //! - **detector feed**: the iceoryx2 publish–subscribe service through which a detector source
 //!   hands one intersection's detections to its sensor node on the same host ([`detector`]).
+//! - **readiness**: READY/WATCHDOG/STOPPING to systemd and a heartbeat file for container
+//!   healthchecks ([`notify`]).
 //! - **layered config**: defaults, then a TOML file, then environment, then flags
 //!   ([`config`]); unknown keys are errors.
 //!
@@ -20,6 +22,7 @@ pub mod cli;
 pub mod config;
 pub mod detector;
 pub mod keys;
+pub mod notify;
 pub mod presence;
 pub mod query;
 pub mod session;

@@ -19,6 +19,7 @@ use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_proto::{Detections, IntersectionId, Message};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::detector::DetectorReader;
+use fuzzylight_runtime::notify::ReadyGate;
 use fuzzylight_runtime::presence::{Presence, announce};
 use fuzzylight_runtime::query::ask_until;
 use fuzzylight_runtime::{CommonArgs, RateLimited, Shutdown, ZenohConfig, ZenohMode};
@@ -197,19 +198,24 @@ pub async fn run(
             .await
             .map_err(anyhow::Error::from_boxed)?,
     );
+    let gate = Arc::new(ReadyGate::new(
+        config.intersections.len(),
+        format!("sensor serving intersections {:?}", config.intersections),
+    ));
     let mut tasks = tokio::task::JoinSet::new();
     for &id in &config.intersections {
         let id = IntersectionId(id);
-        let (session, topics, config, shutdown, presence) = (
+        let (session, topics, config, shutdown, presence, gate) = (
             session.clone(),
             topics.clone(),
             config.clone(),
             shutdown.clone(),
             presence.clone(),
+            gate.clone(),
         );
         tasks.spawn(
             async move {
-                serve(session, topics, config, id, presence, shutdown)
+                serve(session, topics, config, id, presence, gate, shutdown)
                     .await
                     .with_context(|| format!("sensor of {id}"))
             }
@@ -387,6 +393,7 @@ async fn serve(
     config: SensorNodeConfig,
     id: IntersectionId,
     presence: Arc<Presence>,
+    gate: Arc<ReadyGate>,
     shutdown: Shutdown,
 ) -> Result<()> {
     let layout = fetch_layout(&session, &topics, id, &config.handshake, &shutdown).await?;
@@ -425,6 +432,7 @@ async fn serve(
         .await
         .map_err(anyhow::Error::from_boxed)?;
     info!(source = ?config.source, via_channel = config.via_channel, "sensor ready");
+    gate.arrive();
     let mut controller = presence.subscribe();
     let mut controller_present = presence.contains(Role::Controller, id.0);
     // The last step's encoded outputs: (is y, bytes), sent again if the step comes again.

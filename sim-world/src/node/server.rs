@@ -378,6 +378,7 @@ impl Server {
                 )
             })
             .collect::<Result<Vec<_>>>()?;
+        fuzzylight_runtime::notify::ready(&format!("world serving {n} intersections"));
         Ok(Self {
             gates,
             config,
