@@ -1,0 +1,157 @@
+# FuzzyLight multi-node test topology on the embedded City1 scenario (2 x 2 intersections):
+# sim-world (zenoh router, signals, detector source), channel-sim, and one sensor-node and one
+# controller-node container per intersection, on a private network with no way out.
+#
+#   deploy/compose/build-images.sh                 # once per build: image fuzzylight-edge:local
+#   docker-compose -f deploy/compose/compose.yaml up   # the whole topology
+#
+# Per run (environment of docker-compose): FL_STEPS (3600), FL_MIN_STEP_MS (0: as fast as the
+# answers come; e.g. 20 to pace a run so faults land mid-episode), FL_IMAGE.
+# deploy/compose/test.sh builds, runs, breaks and heals it.
+
+x-node: &node
+  image: ${FL_IMAGE:-fuzzylight-edge:local}
+  networks: [fuzzylight]
+  volumes:
+    - ./config:/etc/fuzzylight:ro
+  # iceoryx2 keeps detector frames in /dev/shm; Docker's default of 64 MB is too tight for a
+  # host that runs a detector source beside its sensor (source = "iceoryx2"). Here detections
+  # come over zenoh from the world's container, but the size is set as a deployment would.
+  shm_size: 256m
+  read_only: true
+  tmpfs:
+    - /tmp
+  cap_drop: [ALL]
+  security_opt: ["no-new-privileges:true"]
+  restart: "no"
+  stop_grace_period: 5s
+
+x-health: &health
+  interval: 2s
+  timeout: 3s
+  retries: 3
+  start_period: 120s
+
+services:
+  world:
+    <<: *node
+    entrypoint: ["/usr/local/bin/sim-world"]
+    environment:
+      FUZZYLIGHT_WORLD_CONFIG: /etc/fuzzylight/sim-world.toml
+      FUZZYLIGHT_WORLD__STEPS: ${FL_STEPS:-3600}
+      FUZZYLIGHT_WORLD__LOCKSTEP__MIN_STEP_MS: ${FL_MIN_STEP_MS:-0}
+    healthcheck:
+      <<: *health
+      test: ["CMD", "/usr/local/bin/sim-world", "--healthcheck"]
+
+  channel:
+    <<: *node
+    entrypoint: ["/usr/local/bin/channel-sim"]
+    environment:
+      FUZZYLIGHT_CHANNEL_CONFIG: /etc/fuzzylight/channel-sim.toml
+    depends_on:
+      world: {condition: service_healthy}
+    healthcheck:
+      <<: *health
+      test: ["CMD", "/usr/local/bin/channel-sim", "--healthcheck"]
+
+  controller-0:
+    <<: *node
+    entrypoint: ["/usr/local/bin/controller-node"]
+    environment:
+      FUZZYLIGHT_CONTROLLER_CONFIG: /etc/fuzzylight/controller-node.toml
+      FUZZYLIGHT_CONTROLLER__INTERSECTIONS: "[0]"
+    depends_on:
+      world: {condition: service_healthy}
+    healthcheck:
+      <<: *health
+      test: ["CMD", "/usr/local/bin/controller-node", "--healthcheck"]
+
+  sensor-0:
+    <<: *node
+    entrypoint: ["/usr/local/bin/sensor-node"]
+    environment:
+      FUZZYLIGHT_SENSOR_CONFIG: /etc/fuzzylight/sensor-node.toml
+      FUZZYLIGHT_SENSOR__INTERSECTIONS: "[0]"
+    depends_on:
+      world: {condition: service_healthy}
+    healthcheck:
+      <<: *health
+      test: ["CMD", "/usr/local/bin/sensor-node", "--healthcheck"]
+
+  controller-1:
+    <<: *node
+    entrypoint: ["/usr/local/bin/controller-node"]
+    environment:
+      FUZZYLIGHT_CONTROLLER_CONFIG: /etc/fuzzylight/controller-node.toml
+      FUZZYLIGHT_CONTROLLER__INTERSECTIONS: "[1]"
+    depends_on:
+      world: {condition: service_healthy}
+    healthcheck:
+      <<: *health
+      test: ["CMD", "/usr/local/bin/controller-node", "--healthcheck"]
+
+  sensor-1:
+    <<: *node
+    entrypoint: ["/usr/local/bin/sensor-node"]
+    environment:
+      FUZZYLIGHT_SENSOR_CONFIG: /etc/fuzzylight/sensor-node.toml
+      FUZZYLIGHT_SENSOR__INTERSECTIONS: "[1]"
+    depends_on:
+      world: {condition: service_healthy}
+    healthcheck:
+      <<: *health
+      test: ["CMD", "/usr/local/bin/sensor-node", "--healthcheck"]
+
+  controller-2:
+    <<: *node
+    entrypoint: ["/usr/local/bin/controller-node"]
+    environment:
+      FUZZYLIGHT_CONTROLLER_CONFIG: /etc/fuzzylight/controller-node.toml
+      FUZZYLIGHT_CONTROLLER__INTERSECTIONS: "[2]"
+    depends_on:
+      world: {condition: service_healthy}
+    healthcheck:
+      <<: *health
+      test: ["CMD", "/usr/local/bin/controller-node", "--healthcheck"]
+
+  sensor-2:
+    <<: *node
+    entrypoint: ["/usr/local/bin/sensor-node"]
+    environment:
+      FUZZYLIGHT_SENSOR_CONFIG: /etc/fuzzylight/sensor-node.toml
+      FUZZYLIGHT_SENSOR__INTERSECTIONS: "[2]"
+    depends_on:
+      world: {condition: service_healthy}
+    healthcheck:
+      <<: *health
+      test: ["CMD", "/usr/local/bin/sensor-node", "--healthcheck"]
+
+  controller-3:
+    <<: *node
+    entrypoint: ["/usr/local/bin/controller-node"]
+    environment:
+      FUZZYLIGHT_CONTROLLER_CONFIG: /etc/fuzzylight/controller-node.toml
+      FUZZYLIGHT_CONTROLLER__INTERSECTIONS: "[3]"
+    depends_on:
+      world: {condition: service_healthy}
+    healthcheck:
+      <<: *health
+      test: ["CMD", "/usr/local/bin/controller-node", "--healthcheck"]
+
+  sensor-3:
+    <<: *node
+    entrypoint: ["/usr/local/bin/sensor-node"]
+    environment:
+      FUZZYLIGHT_SENSOR_CONFIG: /etc/fuzzylight/sensor-node.toml
+      FUZZYLIGHT_SENSOR__INTERSECTIONS: "[3]"
+    depends_on:
+      world: {condition: service_healthy}
+    healthcheck:
+      <<: *health
+      test: ["CMD", "/usr/local/bin/sensor-node", "--healthcheck"]
+
+networks:
+  fuzzylight:
+    # Private: the containers reach each other and nothing else.
+    internal: true
