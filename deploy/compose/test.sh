@@ -80,9 +80,9 @@ wait_event() {
   local p=$1 t=$2 re=$3 what=$4 world
   world="$(cid "$p" world)"
   [ -n "$world" ] || fail "no world container in $p"
-  set +o pipefail
-  line="$(timeout "$t" docker logs -f "$world" 2> /dev/null | grep -m 1 -E "$re")"
-  set -o pipefail
+  # grep reads a process substitution, so the wait ends at the match, not when the follower
+  # (stopped by the timeout, or at its next write) ends.
+  line="$(grep -m 1 -E "$re" < <(timeout "$t" docker logs -f "$world" 2> /dev/null))" || true
   [ -n "$line" ] || fail "no $what within $t s"
   log "world: $what: $line"
 }

@@ -35,16 +35,24 @@ done
 install -m 0644 "$here"/*.service "$here"/fuzzylight.target "$root/etc/systemd/system/"
 install -m 0644 "$here/fuzzylight.sysusers" "$root/usr/lib/sysusers.d/fuzzylight.conf"
 install -m 0644 "$here/README.md" "$root/usr/local/share/doc/fuzzylight/systemd/README.md"
+if [ "$root" = / ] && command -v systemd-sysusers >/dev/null; then
+  systemd-sysusers fuzzylight.conf
+fi
+# The configuration is readable by the nodes' group only (it may name keys), where the group
+# exists in the target root.
+if grep -q '^fuzzylight:' "$root/etc/group" 2>/dev/null; then
+  owner=(-o root -g fuzzylight)
+  chown root:fuzzylight "$root/etc/fuzzylight" && chmod 0750 "$root/etc/fuzzylight"
+else
+  owner=()
+fi
 for f in "$config_dir"/*.toml "$config_dir"/*.env; do
   [ -e "$f" ] || continue
   dest="$root/etc/fuzzylight/$(basename "$f")"
   if [ -e "$dest" ]; then
     echo "keeping existing $dest"
   else
-    install -m 0640 "$f" "$dest"
+    install -m 0640 "${owner[@]}" "$f" "$dest"
   fi
 done
-if [ "$root" = / ] && command -v systemd-sysusers >/dev/null; then
-  systemd-sysusers fuzzylight.conf
-fi
 echo "installed into $root"

@@ -89,14 +89,20 @@ fn every_example_config_in_deploy_parses_and_validates() {
     let mut checked = Vec::new();
     for path in &files {
         let name = path.file_name().unwrap().to_string_lossy().into_owned();
-        let shown = path.strip_prefix(deploy_dir()).unwrap().display().to_string();
+        let shown = path
+            .strip_prefix(deploy_dir())
+            .unwrap()
+            .display()
+            .to_string();
         if name.ends_with(".toml") && name != "Cargo.toml" {
             // Which node reads it: the file name starts with the node's name.
             let (_, _, check) = roles()
                 .into_iter()
                 .find(|(role, _, _)| name.starts_with(role))
                 .unwrap_or_else(|| {
-                    panic!("{shown}: no node reads it (name it after the node: sim-world*.toml, ...)")
+                    panic!(
+                        "{shown}: no node reads it (name it after the node: sim-world*.toml, ...)"
+                    )
                 });
             check(Some(path), &[]).unwrap_or_else(|e| panic!("{shown}: {e}"));
             checked.push(shown);
@@ -258,7 +264,10 @@ fn systemd_accepts_the_units_with_the_binaries_installed() {
         "fuzzylight.target",
     ];
     let (ok, text) = verify(&root, &units).unwrap();
-    println!("systemd-analyze verify --root={} {units:?}:\n{text}", root.display());
+    println!(
+        "systemd-analyze verify --root={} {units:?}:\n{text}",
+        root.display()
+    );
     assert!(ok, "systemd-analyze verify failed:\n{text}");
     assert!(
         text.trim().is_empty(),
@@ -282,7 +291,10 @@ fn systemd_accepts_the_units_with_the_binaries_installed() {
         .and_then(|s| s.split_whitespace().next())
         .and_then(|s| s.parse().ok())
         .unwrap_or_else(|| panic!("unreadable: {overall}"));
-    assert!(level <= 2.5, "the sandboxing is weaker than intended: {overall}");
+    assert!(
+        level <= 2.5,
+        "the sandboxing is weaker than intended: {overall}"
+    );
 
     // The check can fail: without the binary a unit is refused, and a typo is reported.
     std::fs::remove_file(&sensor).unwrap();
@@ -290,8 +302,15 @@ fn systemd_accepts_the_units_with_the_binaries_installed() {
     assert!(!ok && text.contains("/usr/local/bin/sensor-node"), "{text}");
     let unit = root.join("etc/systemd/system/channel-sim.service");
     let original = std::fs::read_to_string(&unit).unwrap();
-    std::fs::write(&unit, original.replace("WatchdogSec=10s", "WatchdogSec=ten")).unwrap();
+    std::fs::write(
+        &unit,
+        original.replace("WatchdogSec=10s", "WatchdogSec=ten"),
+    )
+    .unwrap();
     let (_, text) = verify(&root, &["channel-sim.service"]).unwrap();
-    assert!(text.contains("WatchdogSec") || text.contains("ten"), "{text}");
+    assert!(
+        text.contains("WatchdogSec") || text.contains("ten"),
+        "{text}"
+    );
     let _ = std::fs::remove_dir_all(&tmp);
 }
