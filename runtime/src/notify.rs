@@ -63,8 +63,9 @@ pub fn ready(status: &str) {
         return;
     }
     info!(status, "ready");
-    send(&[NotifyState::Ready, NotifyState::Status(status)]);
+    // The heartbeat first, so that whoever hears READY finds the node healthy.
     beat();
+    send(&[NotifyState::Ready, NotifyState::Status(status)]);
 }
 
 /// True once [`ready`] was called in this process.
