@@ -2,8 +2,10 @@
 # sim-world (zenoh router, signals, detector source), channel-sim, and one sensor-node and one
 # controller-node container per intersection, on a private network with no way out.
 #
-#   deploy/compose/build-images.sh                 # once per build: image fuzzylight-edge:local
-#   docker-compose -f deploy/compose/compose.yaml up   # the whole topology
+#   deploy/compose/build-images.sh      # once per build: the image fuzzylight-edge:local
+#   docker-compose -f deploy/compose/compose.yaml up --abort-on-container-exit --exit-code-from world
+#                                       # one episode; the world prints its report and exits
+#   docker-compose -f deploy/compose/compose.yaml down
 #
 # Per run (environment of docker-compose): FL_STEPS (3600), FL_MIN_STEP_MS (0: as fast as the
 # answers come; e.g. 20 to pace a run so faults land mid-episode), FL_IMAGE.
