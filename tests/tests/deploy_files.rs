@@ -110,6 +110,7 @@ fn every_example_config_in_deploy_parses_and_validates() {
             let vars = parse_env_file(path);
             for (key, _) in &vars {
                 let known = OTHER_VARIABLES.contains(&key.as_str())
+                    || key.starts_with("FUZZYLIGHT_KEY_")
                     || roles()
                         .iter()
                         .any(|(_, prefix, _)| key.starts_with(&format!("{prefix}__")));
