@@ -512,10 +512,10 @@ impl Controller {
         }
         // A keyed pair's duplicate is indistinguishable from a replay: it is counted as one and
         // changes nothing.
-        if let Err(r) = self.pipeline.on_message(&message) {
-            if let Some(n) = self.bad.hit() {
-                warn!(occurrences = n, "sensor message rejected: {r}");
-            }
+        if let Err(r) = self.pipeline.on_message(&message)
+            && let Some(n) = self.bad.hit()
+        {
+            warn!(occurrences = n, "sensor message rejected: {r}");
         }
     }
 
