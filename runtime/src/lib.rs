@@ -14,6 +14,8 @@
 //! - **TLS and access control**: `[zenoh.tls]` puts a node's links under TLS with mutual
 //!   authentication, `[zenoh.access_control]` makes a router let each certificate CN publish
 //!   only its own keys; [`tls::CertAuthority`] makes the certificates ([`tls`]).
+//! - **readiness**: READY/WATCHDOG/STOPPING to systemd and a heartbeat file for container
+//!   healthchecks ([`notify`]).
 //! - **layered config**: defaults, then a TOML file, then environment, then flags
 //!   ([`config`]); unknown keys are errors.
 //!
@@ -23,6 +25,7 @@ pub mod cli;
 pub mod config;
 pub mod detector;
 pub mod keys;
+pub mod notify;
 pub mod presence;
 pub mod query;
 pub mod session;
