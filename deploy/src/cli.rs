@@ -9,11 +9,13 @@ use fuzzylight_sim_world::WorldOptions;
 use fuzzylight_sim_world::scenario::{DemandProfile, GridSpec};
 
 use fuzzylight_channel_sim::{Noise, NoiseConfig, NoiseModel};
-use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
-use fuzzylight_controller_node::fuzzylight::Variant;
 
 use crate::experiment::{
-    ControllerSpec, EpisodeConfig, EpisodeResult, Learning, run_episode, run_episode_with,
+    ControllerSpec, EpisodeConfig, EpisodeResult, EpisodeTap, Learning, run_episode_tapped,
+};
+use crate::recording::{
+    AgentSource, BenchRecorder, Pace, RecordedSetup, ReplayError, ReplayFrom, ReplayOptions,
+    agent_for,
 };
 use crate::scenario_source::Scenario;
 
@@ -50,6 +52,9 @@ pub enum Command {
     Keygen(KeygenArgs),
     /// Generate a CA and per-node certificates for zenoh over mutual TLS (deploy/TLS.md).
     Certs(crate::certs::CertsArgs),
+    /// Replay a recording through fresh controllers and print (or compare) their decisions.
+    /// Exit code: 0 identical, 1 a decision differs, 2 could not replay, 3 stopped at damage.
+    Replay(ReplayArgs),
 }
 
 /// `fuzzylight keygen`.
@@ -107,6 +112,38 @@ pub struct BenchArgs {
     /// Link faults of the channel.
     #[command(flatten)]
     pub link: LinkArgs,
+    /// Record the episode (detections, messages as received, statuses, decisions) to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+}
+
+/// `fuzzylight replay`.
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The recording (from `bench --record` or `run --record`).
+    pub file: PathBuf,
+    /// Simulated seconds per wall second (1: as recorded).
+    #[arg(long, default_value_t = 1.0, conflicts_with = "as_fast_as_possible")]
+    pub speed: f64,
+    /// No pacing.
+    #[arg(long)]
+    pub as_fast_as_possible: bool,
+    /// Check every decision against the recorded one; exit 1 at a difference.
+    #[arg(long)]
+    pub compare: bool,
+    /// Replay only this intersection (its index).
+    #[arg(long)]
+    pub intersection: Option<u32>,
+    /// Replay with this checkpoint instead of the recorded one.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// What to feed the controllers: `received` (the messages as received: y and features
+    /// after the link) or `detections` (through a fresh sensor and the recorded link noise).
+    #[arg(long, default_value = "received")]
+    pub from: String,
+    /// Print only the summary, not every decision.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// `fuzzylight run`.
@@ -154,6 +191,10 @@ pub struct RunArgs {
     /// and check every message, and the seed of A never travels.
     #[arg(long)]
     pub key_dir: Option<PathBuf>,
+    /// Record the run (y and features as the controllers receive them, detections, statuses,
+    /// decisions) to FILE; lockstep only.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
 }
 
 /// Link faults of the simulated channel (all off by default; seeded by --link-seed).
@@ -306,7 +347,7 @@ pub struct GridArgs {
 /// Installs the tracing subscriber (stderr; plain text or JSON), filtered by `RUST_LOG`.
 pub fn init_tracing(json: bool) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr);
@@ -340,6 +381,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Replay(args) => replay(&args),
         Command::BenchEngine(args) => {
             let (timings, notes) =
                 crate::engine_bench::run(&crate::engine_bench::datasets_dir(), args.steps)?;
@@ -382,44 +424,32 @@ fn bench(args: &BenchArgs) -> Result<ExitCode> {
                     format!("--recovery {method:?}: expected fista, bpdn or least-squares")
                 })?;
     }
-    let result = match &controller {
-        ControllerSpec::FuzzyLight(variant) if variant.learns() => {
-            let mut agent = match &args.model {
-                Some(dir) => {
-                    Agent::load(dir)
-                        .with_context(|| format!("loading --model {}", dir.display()))?
-                        .0
-                }
-                None => {
-                    let cfg = DdpgConfig {
-                        no_attention: *variant == Variant::NoAttention,
-                        ..DdpgConfig::default()
-                    };
-                    Agent::new(cfg, u64::from(args.seed))?
-                }
-            };
-            let learning = Learning {
-                agent: &mut agent,
-                explore_seed: None,
-                learn: false,
-            };
-            run_episode_with(
-                &mut world,
-                &scenario.name(),
-                args.seed,
-                &controller,
-                &config,
-                Some(learning),
-            )?
-        }
-        _ => run_episode(
-            &mut world,
-            &scenario.name(),
-            args.seed,
-            &controller,
-            &config,
-        )?,
-    };
+    let mut agent = agent_for(&controller, args.model.as_deref(), u64::from(args.seed))?;
+    let mut recorder = args.record.as_deref().map(|path| {
+        let source = agent
+            .as_ref()
+            .map_or(AgentSource::None, |(_, source)| source.clone());
+        let setup = RecordedSetup::of_episode(&controller, args.seed, &config, source);
+        BenchRecorder::new(path, setup, &scenario.name(), args.steps)
+    });
+    let learning = agent.as_mut().map(|(agent, _)| Learning {
+        agent,
+        explore_seed: None,
+        learn: false,
+    });
+    let result = run_episode_tapped(
+        &mut world,
+        &scenario.name(),
+        args.seed,
+        &controller,
+        &config,
+        learning,
+        recorder.as_mut().map(|r| r as &mut dyn EpisodeTap),
+    )?;
+    if let (Some(recorder), Some(path)) = (recorder, &args.record) {
+        let records = recorder.finish()?;
+        eprintln!("recorded {records} records to {}", path.display());
+    }
     if args.json {
         println!("{}", serde_json::to_string(&result)?);
     } else {
@@ -535,6 +565,14 @@ fn run_deployment(args: &RunArgs) -> Result<ExitCode> {
     opts.steps = args.steps;
     opts.seed = args.seed;
     opts.group_size = args.group_size;
+    opts.record = args.record.clone();
+    if opts.record.is_some() && opts.mode != LaunchMode::Lockstep {
+        anyhow::bail!(
+            "--record records lockstep runs only: in real time, when a controller's timer fired \
+             relative to its messages is not visible to a recorder, so a replay could not \
+             reproduce its decisions"
+        );
+    }
     opts.progress = !args.json && std::io::IsTerminal::is_terminal(&std::io::stderr());
     if args.json {
         opts.in_process = Vec::new();
@@ -582,4 +620,46 @@ fn scenario_grid(args: &GridArgs) -> Result<ExitCode> {
 
 fn write(path: &Path, text: &str) -> Result<()> {
     std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+fn replay(args: &ReplayArgs) -> Result<ExitCode> {
+    let pace = if args.as_fast_as_possible {
+        Pace::AsFastAsPossible
+    } else if args.speed.is_finite() && args.speed > 0.0 {
+        Pace::Speed(args.speed)
+    } else {
+        anyhow::bail!("--speed {}: expected a positive factor", args.speed)
+    };
+    let from = match args.from.as_str() {
+        "received" => ReplayFrom::Received,
+        "detections" => ReplayFrom::Detections,
+        other => anyhow::bail!("--from {other:?}: expected received or detections"),
+    };
+    let options = ReplayOptions {
+        path: args.file.clone(),
+        pace,
+        compare: args.compare,
+        intersection: args.intersection,
+        model: args.model.clone(),
+        from,
+        print: !args.quiet,
+    };
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    match crate::recording::replay(&options, &mut out) {
+        Ok(report) => {
+            use std::io::Write;
+            let _ = out.flush();
+            crate::recording::summarise(&report, &options, &mut std::io::stderr());
+            Ok(ExitCode::from(crate::recording::exit_code(&report)))
+        }
+        Err(e) => {
+            let what = match &e {
+                ReplayError::Io { .. } | ReplayError::Open { .. } => "cannot read the recording",
+                ReplayError::Setup(_) => "cannot replay the recording",
+            };
+            eprintln!("error: {what}: {e}");
+            Ok(ExitCode::from(2))
+        }
+    }
 }

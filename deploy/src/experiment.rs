@@ -11,7 +11,10 @@ use fuzzylight_controller_node::{
     BaselineConfig, BaselineKind, ControllerConfig, ControllerPipeline, MatrixConfig, Rejection,
     StrategyConfig,
 };
-use fuzzylight_proto::{Header, IntersectionId, Message, Seconds};
+use fuzzylight_proto::{
+    Detections, HandshakeReply, Header, IntersectionId, Message, PhaseRequest, Seconds,
+    SensorLayout, SignalStatus,
+};
 use fuzzylight_sensor_node::{SensorConfig, SensorPipeline, Streams};
 use fuzzylight_sim_world::{IntersectionObservation, World};
 use serde::Serialize;
@@ -212,6 +215,38 @@ pub fn run_episode_with(
     run_episode_hooked(world, scenario, seed, controller, config, learning, None)
 }
 
+/// What an observer of an episode (a recorder) is shown, in the order it happens.
+pub trait EpisodeTap {
+    /// After the handshakes, before the first step: each intersection's layout and the spec of
+    /// its epoch (seed and nonces left out: they may be secrets of a keyed pair).
+    fn start(&mut self, layouts: &[SensorLayout], handshakes: &[HandshakeReply]) -> Result<()>;
+    /// The detections a due controller's sensor processes.
+    fn detections(&mut self, step: u64, now: Seconds, detections: &Detections) -> Result<()>;
+    /// A message as the controller receives it (after the link).
+    fn received(&mut self, step: u64, now: Seconds, message: &Message) -> Result<()>;
+    /// A decision and the signal status it was taken on.
+    fn decision(
+        &mut self,
+        step: u64,
+        now: Seconds,
+        status: &SignalStatus,
+        request: Option<&PhaseRequest>,
+    ) -> Result<()>;
+}
+
+/// [`run_episode_with`] shown to a tap (e.g. `bench --record`).
+pub fn run_episode_tapped(
+    world: &mut World,
+    scenario: &str,
+    seed: u32,
+    controller: &ControllerSpec,
+    config: &EpisodeConfig,
+    learning: Option<Learning<'_>>,
+    tap: Option<&mut dyn EpisodeTap>,
+) -> Result<EpisodeResult> {
+    run_episode_full(world, scenario, seed, controller, config, learning, None, tap)
+}
+
 /// A point between the channel and the controllers where extra messages enter: what an
 /// attacker on the controller's side of the link could send, or any other injected traffic.
 pub trait LinkHook {
@@ -228,8 +263,22 @@ pub fn run_episode_hooked(
     seed: u32,
     controller: &ControllerSpec,
     config: &EpisodeConfig,
+    learning: Option<Learning<'_>>,
+    hook: Option<&mut dyn LinkHook>,
+) -> Result<EpisodeResult> {
+    run_episode_full(world, scenario, seed, controller, config, learning, hook, None)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_episode_full(
+    world: &mut World,
+    scenario: &str,
+    seed: u32,
+    controller: &ControllerSpec,
+    config: &EpisodeConfig,
     mut learning: Option<Learning<'_>>,
     mut hook: Option<&mut dyn LinkHook>,
+    mut tap: Option<&mut dyn EpisodeTap>,
 ) -> Result<EpisodeResult> {
     let started = Instant::now();
     let layouts = world
@@ -282,6 +331,26 @@ pub fn run_episode_hooked(
         sensors.push(sensor);
         controllers.push(ctrl);
     }
+    if let Some(tap) = tap.as_deref_mut() {
+        let specs = controllers
+            .iter()
+            .filter_map(|c| {
+                let a = c.matrix()?;
+                let spec = a.spec();
+                Some(HandshakeReply {
+                    intersection: c.id(),
+                    z: spec.z,
+                    n: spec.n,
+                    m: spec.m,
+                    epoch: spec.epoch,
+                    seed: None,
+                    controller_nonce: [0; 16],
+                    fingerprint: a.fingerprint(),
+                })
+            })
+            .collect::<Vec<_>>();
+        tap.start(&layouts, &specs)?;
+    }
     let mut obs = IntersectionObservation::default();
     let mut detections = Vec::new();
     let mut noises: Vec<OuNoise> = match &learning {
@@ -311,9 +380,16 @@ pub fn run_episode_hooked(
             }
             world.observe(i, &mut obs);
             detections_of(&obs, &mut detections);
+            if let Some(tap) = tap.as_deref_mut() {
+                let vehicles = detections.clone();
+                tap.detections(step, now, &Detections { header, vehicles })?;
+            }
             for message in sensor.process(step, now, &detections) {
                 let relayed = relay.relay(message).context("relaying a sensor message")?;
                 for delivered in &relayed.delivered {
+                    if let Some(tap) = tap.as_deref_mut() {
+                        tap.received(step, now, delivered)?;
+                    }
                     // A rejection is counted by the controller; the decision uses what it has.
                     let _ = ctrl.on_message(delivered);
                     if let Some(h) = hook.as_deref_mut() {
@@ -328,7 +404,11 @@ pub fn run_episode_hooked(
                 explore: noises.get_mut(i),
                 learn: l.learn,
             });
-            if let Some(request) = ctrl.decide_with(step, now, &status, ctx) {
+            let decided = ctrl.decide_with(step, now, &status, ctx);
+            if let Some(tap) = tap.as_deref_mut() {
+                tap.decision(step, now, &status, decided.as_ref())?;
+            }
+            if let Some(request) = decided {
                 if let Some(g) = request.green {
                     green_sum += g.0;
                     greens += 1;

@@ -146,6 +146,8 @@ pub struct LaunchOptions {
     pub min_step_ms: f64,
     /// Extra `--set key=value` per role, e.g. for tests.
     pub extra: BTreeMap<String, Vec<String>>,
+    /// Record the run to this file (lockstep only; see [`crate::run_recorder`]).
+    pub record: Option<PathBuf>,
 }
 
 impl LaunchOptions {
@@ -177,6 +179,7 @@ impl LaunchOptions {
             startup_timeout: Duration::from_secs(60),
             min_step_ms: 0.0,
             extra: BTreeMap::new(),
+            record: None,
         }
     }
 }
@@ -324,6 +327,7 @@ pub struct Deployment {
     children: BTreeMap<ChildRole, ChildProc>,
     lines: mpsc::Receiver<WorldLine>,
     seen: Vec<WorldLine>,
+    recorder: Option<crate::run_recorder::RunRecorder>,
 }
 
 /// A free port below Linux's ephemeral range (32768–60999), so the outgoing connections of
@@ -423,6 +427,7 @@ impl Deployment {
             children: BTreeMap::new(),
             lines,
             seen: Vec::new(),
+            recorder: None,
         };
         let deadline = Instant::now() + d.options.startup_timeout;
         // The port was free when chosen; should something take it before the world binds it,
@@ -440,6 +445,12 @@ impl Deployment {
                 }
                 Err(e) => return Err(e.context("waiting for sim-world to serve")),
             }
+        }
+        if let Some(path) = d.options.record.clone() {
+            let header = crate::run_recorder::run_header(&d.options)?;
+            let recorder =
+                crate::run_recorder::RunRecorder::start(&path, d.port, &d.scope, &header);
+            d.recorder = Some(recorder.inspect_err(|_| d.stop_all())?);
         }
         d.spawn(ChildRole::Channel, false)?;
         for g in 0..d.groups.len() {
@@ -535,6 +546,10 @@ impl Deployment {
                 if let Scenario::Files { roadnet, flow } = &o.scenario {
                     set(format!("roadnet={}", roadnet.display()));
                     set(format!("flow={}", flow.display()));
+                }
+                if o.record.is_some() {
+                    // The recorder takes the detections from zenoh.
+                    set("feed.zenoh=true".into());
                 }
             }
             ChildRole::Channel => {
@@ -813,6 +828,10 @@ impl Deployment {
             serde_json::from_value(serde_json::Value::Object(line.fields))
                 .context("reading the world's report")?;
         report.controller = self.options.controller.clone();
+        if let Some(recorder) = self.recorder.take() {
+            let records = recorder.finish(report.decisions, Duration::from_secs(10))?;
+            tracing::info!(records, "recording finished");
+        }
         // The world exits by itself after its report; give it a moment, then stop the rest.
         if let Some(w) = self.children.get_mut(&ChildRole::World) {
             let until = Instant::now() + Duration::from_secs(10);

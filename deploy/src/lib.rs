@@ -15,6 +15,8 @@ pub mod keys;
 pub mod launcher;
 pub mod models;
 pub mod plot;
+pub mod recording;
 pub mod recovery_bench;
+pub mod run_recorder;
 pub mod scenario_source;
 pub mod train;

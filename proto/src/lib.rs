@@ -14,6 +14,9 @@
 //! - **features**: the per-lane values the non-learning baselines read (waiting and running
 //!   counts, pressures), computed by the sensor and sent over the same link as y.
 //!
+//! - **recording**: a versioned, append-only file of detections, sensor messages as received,
+//!   statuses and decisions ([`recording`]: the byte format only; files are written above).
+//!
 //! Nothing here does IO. Encoding is postcard behind a one-byte protocol version
 //! ([`codec`]); decoding never panics.
 
@@ -25,6 +28,7 @@ pub mod lockstep;
 pub mod matrix;
 pub mod messages;
 pub mod noise;
+pub mod recording;
 pub mod topics;
 
 pub use auth::{AuthError, CommandGate, Key, MessageKey, ReplayWindow, Sealed};

@@ -1,0 +1,1045 @@
+//! Recording and replaying what reached the controllers (the format is
+//! `fuzzylight_proto::recording`, described in `docs/RECORDING.md`).
+//!
+//! - [`RecordWriter`] appends whole frames to a file, one `write` each, so a recorder killed
+//!   mid-write loses at most the record it was writing; it syncs the file to disk every second
+//!   and at the end.
+//! - [`BenchRecorder`] is the [`EpisodeTap`] of `fuzzylight bench --record`: detections, every
+//!   sensor message as the controller received it (after the link), and every decision with the
+//!   signal status it was taken on.
+//! - [`replay`] is `fuzzylight replay`: it rebuilds the recorded controllers from the header,
+//!   opens a fresh handshake with each (a new sensor–controller session), feeds the recorded
+//!   stream open loop — the received messages straight into the controllers (the default), or
+//!   the detections through a fresh sensor and the same keyed link noise — and decides at every
+//!   recorded decision on the recorded signal status; with `--compare` it checks each decision
+//!   against the recorded one.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use fuzzylight_channel_sim::{LinkConfig, NoiseConfig, Relay};
+use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
+use fuzzylight_controller_node::fuzzylight::{DurationContext, FuzzyConfig, Variant};
+use fuzzylight_controller_node::{
+    Baseline, BaselineConfig, BaselineKind, ControllerPipeline, MatrixConfig,
+};
+use fuzzylight_proto::recording::{
+    Damage, Decision, OpenError, Reader, ReceivedStream, Record, RecordBody, RecordedIntersection,
+    RecordingHeader, encode_header, encode_record,
+};
+use fuzzylight_proto::{
+    Detections, Features, HandshakeReply, Header, IntersectionId, Message, PhaseRequest, Seconds,
+    SensorLayout, SignalStatus,
+};
+use fuzzylight_sensor_node::{SensorConfig, SensorPipeline};
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::experiment::{ControllerSpec, EpisodeConfig, EpisodeTap};
+
+/// Where a FuzzyLight controller's duration agent came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum AgentSource {
+    /// No agent (baselines, the `phase` variant).
+    None,
+    /// A fresh agent initialised from a seed.
+    Untrained {
+        /// The seed.
+        seed: u64,
+        /// The no-attention network variant.
+        no_attention: bool,
+    },
+    /// A checkpoint directory, with the SHA-256 of the files the agent is loaded from.
+    Checkpoint {
+        /// The directory (absolute when recorded).
+        dir: String,
+        /// [`model_digest`] of the directory.
+        digest: [u8; 32],
+    },
+}
+
+/// What a replay needs to rebuild the recorded sensors and controllers exactly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RecordedSetup {
+    /// The controller name (as `--controller`).
+    pub controller: String,
+    /// World seed.
+    pub world_seed: u32,
+    /// Steps between decisions of the fixed-grid controllers.
+    pub decision_steps: u64,
+    /// Tunables of the baselines.
+    pub baselines: BaselineConfig,
+    /// The sensors.
+    pub sensor: SensorConfig,
+    /// The controllers' side of the handshake.
+    pub matrix: MatrixConfig,
+    /// The link's value noise.
+    pub noise: NoiseConfig,
+    /// The link's faults (loss, delay, duplication, outages), for a replay from detections.
+    pub link: LinkConfig,
+    /// The FuzzyLight strategy.
+    pub fuzzy: FuzzyConfig,
+    /// The duration agent.
+    pub agent: AgentSource,
+    /// Node settings (`--set key=value`) of a distributed run, which a replay does not apply.
+    pub node_overrides: Vec<String>,
+}
+
+impl RecordedSetup {
+    /// The setup of an episode.
+    pub fn of_episode(
+        controller: &ControllerSpec,
+        world_seed: u32,
+        config: &EpisodeConfig,
+        agent: AgentSource,
+    ) -> Self {
+        Self {
+            controller: controller.name(),
+            world_seed,
+            decision_steps: config.decision_steps,
+            baselines: config.baselines.clone(),
+            sensor: config.sensor.clone(),
+            matrix: config.matrix.clone(),
+            noise: config.noise,
+            link: config.link.clone(),
+            fuzzy: config.fuzzy.clone(),
+            agent,
+            node_overrides: Vec::new(),
+        }
+    }
+
+    /// The episode configuration it describes (steps as given).
+    pub fn episode_config(&self, steps: u64) -> EpisodeConfig {
+        EpisodeConfig {
+            steps,
+            decision_steps: self.decision_steps,
+            baselines: self.baselines.clone(),
+            sensor: self.sensor.clone(),
+            matrix: self.matrix.clone(),
+            noise: self.noise,
+            link: self.link.clone(),
+            fuzzy: self.fuzzy.clone(),
+            ..EpisodeConfig::default()
+        }
+    }
+
+    /// The header of a recording of this setup.
+    pub fn header(
+        &self,
+        source: &str,
+        scenario: &str,
+        steps: u64,
+        intersections: Vec<RecordedIntersection>,
+    ) -> Result<RecordingHeader> {
+        let config = postcard::to_allocvec(self).context("encoding the recorded setup")?;
+        Ok(RecordingHeader {
+            protocol_version: fuzzylight_proto::PROTOCOL_VERSION,
+            source: source.to_owned(),
+            recorder: format!("fuzzylight {}", env!("CARGO_PKG_VERSION")),
+            scenario: scenario.to_owned(),
+            steps,
+            intersections,
+            config_digest: RecordingHeader::digest(&config),
+            config_text: serde_json::to_string(self).context("describing the recorded setup")?,
+            config,
+        })
+    }
+}
+
+/// SHA-256 over the files an agent is loaded from (`meta.json` and every `*.safetensors`, in
+/// name order, each as its name, its length and its bytes).
+pub fn model_digest(dir: &Path) -> Result<[u8; 32]> {
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
+        let name = entry?.file_name().to_string_lossy().into_owned();
+        if name == "meta.json" || name.ends_with(".safetensors") {
+            names.push(name);
+        }
+    }
+    names.sort();
+    let mut h = Sha256::new();
+    for name in names {
+        let bytes = std::fs::read(dir.join(&name))
+            .with_context(|| format!("reading {}", dir.join(&name).display()))?;
+        h.update(name.as_bytes());
+        h.update((bytes.len() as u64).to_le_bytes());
+        h.update(&bytes);
+    }
+    Ok(h.finalize().into())
+}
+
+/// The agent of a bench or replay run: loaded from a checkpoint, or fresh from a seed.
+pub fn agent_for(
+    controller: &ControllerSpec,
+    model: Option<&Path>,
+    seed: u64,
+) -> Result<Option<(Agent, AgentSource)>> {
+    let ControllerSpec::FuzzyLight(variant) = controller else {
+        return Ok(None);
+    };
+    if !variant.learns() {
+        return Ok(None);
+    }
+    Ok(Some(match model {
+        Some(dir) => {
+            let agent = Agent::load(dir)
+                .with_context(|| format!("loading --model {}", dir.display()))?
+                .0;
+            let abs = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_owned());
+            let source = AgentSource::Checkpoint {
+                dir: abs.display().to_string(),
+                digest: model_digest(dir)?,
+            };
+            (agent, source)
+        }
+        None => {
+            let no_attention = *variant == Variant::NoAttention;
+            let cfg = DdpgConfig {
+                no_attention,
+                ..DdpgConfig::default()
+            };
+            (
+                Agent::new(cfg, seed)?,
+                AgentSource::Untrained { seed, no_attention },
+            )
+        }
+    }))
+}
+
+/// Appends records to a recording file.
+pub struct RecordWriter {
+    file: std::fs::File,
+    path: PathBuf,
+    records: u64,
+    started: Instant,
+    synced: Instant,
+    last: (u64, Seconds),
+}
+
+impl RecordWriter {
+    /// Creates (or replaces) the file and writes the header, synced to disk.
+    pub fn create(path: &Path, header: &RecordingHeader) -> Result<Self> {
+        let mut file = std::fs::File::create(path)
+            .with_context(|| format!("creating the recording {}", path.display()))?;
+        file.write_all(&encode_header(header))
+            .and_then(|()| file.sync_data())
+            .with_context(|| format!("writing the recording {}", path.display()))?;
+        Ok(Self {
+            file,
+            path: path.to_owned(),
+            records: 0,
+            started: Instant::now(),
+            synced: Instant::now(),
+            last: (0, Seconds(0.0)),
+        })
+    }
+
+    /// Appends one record (one `write` of the whole frame).
+    pub fn append(&mut self, step: u64, sim_time: Seconds, body: RecordBody) -> Result<()> {
+        let record = Record {
+            step,
+            sim_time,
+            wall_micros: self.started.elapsed().as_micros() as u64,
+            body,
+        };
+        self.file
+            .write_all(&encode_record(&record))
+            .with_context(|| format!("writing the recording {}", self.path.display()))?;
+        self.records += 1;
+        self.last = (step, sim_time);
+        if self.synced.elapsed() >= Duration::from_secs(1) {
+            self.file
+                .sync_data()
+                .with_context(|| format!("syncing the recording {}", self.path.display()))?;
+            self.synced = Instant::now();
+        }
+        Ok(())
+    }
+
+    /// Records written so far.
+    pub fn records(&self) -> u64 {
+        self.records
+    }
+
+    /// Appends the end record and syncs; returns the records written before it.
+    pub fn finish(mut self) -> Result<u64> {
+        let (step, sim_time) = self.last;
+        let records = self.records;
+        self.append(step, sim_time, RecordBody::End { records })?;
+        self.file
+            .sync_all()
+            .with_context(|| format!("syncing the recording {}", self.path.display()))?;
+        Ok(records)
+    }
+}
+
+/// `bench --record`: records an in-process episode.
+pub struct BenchRecorder {
+    path: PathBuf,
+    setup: RecordedSetup,
+    scenario: String,
+    steps: u64,
+    writer: Option<RecordWriter>,
+}
+
+impl BenchRecorder {
+    /// A recorder that creates `path` when the episode starts.
+    pub fn new(path: &Path, setup: RecordedSetup, scenario: &str, steps: u64) -> Self {
+        Self {
+            path: path.to_owned(),
+            setup,
+            scenario: scenario.to_owned(),
+            steps,
+            writer: None,
+        }
+    }
+
+    fn writer(&mut self) -> Result<&mut RecordWriter> {
+        self.writer.as_mut().context("the recorder was not started")
+    }
+
+    /// Ends the recording; returns the records written.
+    pub fn finish(self) -> Result<u64> {
+        match self.writer {
+            Some(w) => w.finish(),
+            None => Ok(0),
+        }
+    }
+}
+
+impl EpisodeTap for BenchRecorder {
+    fn start(&mut self, layouts: &[SensorLayout], handshakes: &[HandshakeReply]) -> Result<()> {
+        let intersections = layouts
+            .iter()
+            .zip(handshakes)
+            .enumerate()
+            .map(|(i, (layout, reply))| RecordedIntersection {
+                id: IntersectionId(i as u32),
+                layout: layout.clone(),
+                handshake: Some(*reply),
+            })
+            .collect();
+        let header = self
+            .setup
+            .header("bench", &self.scenario, self.steps, intersections)?;
+        self.writer = Some(RecordWriter::create(&self.path, &header)?);
+        Ok(())
+    }
+
+    fn detections(&mut self, step: u64, now: Seconds, detections: &Detections) -> Result<()> {
+        self.writer()?
+            .append(step, now, RecordBody::Detections(detections.clone()))
+    }
+
+    fn received(&mut self, step: u64, now: Seconds, message: &Message) -> Result<()> {
+        let (intersection, stream) = match message {
+            Message::Measurement(m) => (m.header.intersection, ReceivedStream::Y),
+            Message::Features(f) => (f.header.intersection, ReceivedStream::Features),
+            Message::LinkGap(h) => (h.intersection, ReceivedStream::Other),
+            Message::Sealed(s) => (s.intersection, ReceivedStream::Other),
+            _ => return Ok(()),
+        };
+        let bytes = fuzzylight_proto::encode(message);
+        self.writer()?.append(
+            step,
+            now,
+            RecordBody::Received {
+                intersection,
+                stream,
+                bytes,
+            },
+        )
+    }
+
+    fn decision(
+        &mut self,
+        step: u64,
+        now: Seconds,
+        status: &SignalStatus,
+        request: Option<&PhaseRequest>,
+    ) -> Result<()> {
+        let decision = Decision {
+            intersection: status.header.intersection,
+            status: *status,
+            request: request.copied(),
+            fallback: false,
+        };
+        self.writer()?
+            .append(step, now, RecordBody::Decision(decision))
+    }
+}
+
+/// How fast a replay runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pace {
+    /// As fast as possible.
+    AsFastAsPossible,
+    /// Simulated seconds per wall second (1: as recorded).
+    Speed(f64),
+}
+
+/// What a replay feeds the controllers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReplayFrom {
+    /// The sensor messages as the controllers received them (y and features after the link).
+    Received,
+    /// The detections, through a fresh sensor and the recorded link's keyed noise.
+    Detections,
+}
+
+/// `fuzzylight replay` options.
+#[derive(Debug, Clone)]
+pub struct ReplayOptions {
+    /// The recording.
+    pub path: PathBuf,
+    /// Pace.
+    pub pace: Pace,
+    /// Compare every decision with the recorded one.
+    pub compare: bool,
+    /// Replay only this intersection.
+    pub intersection: Option<u32>,
+    /// Use this checkpoint instead of the recorded one.
+    pub model: Option<PathBuf>,
+    /// What to feed.
+    pub from: ReplayFrom,
+    /// Print every decision on stdout.
+    pub print: bool,
+}
+
+/// The first decision that differs from the recording.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Difference {
+    /// Step.
+    pub step: u64,
+    /// Intersection.
+    pub intersection: IntersectionId,
+    /// Byte offset of the recorded decision.
+    pub offset: u64,
+    /// What differs.
+    pub what: String,
+}
+
+/// What a replay did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReplayReport {
+    /// Source of the recording (`bench`, `run`).
+    pub source: String,
+    /// The recorded controller.
+    pub controller: String,
+    /// Records read (all intersections).
+    pub records: u64,
+    /// Decisions replayed.
+    pub decisions: u64,
+    /// Decisions compared and found equal.
+    pub equal: u64,
+    /// The first difference (with `--compare`).
+    pub first_difference: Option<Difference>,
+    /// Where reading stopped early, if it did.
+    pub damage: Option<Damage>,
+    /// The recording ends with its end record.
+    pub clean_end: bool,
+    /// Messages the replayed controllers rejected.
+    pub rejected: u64,
+    /// Received bytes that did not decode.
+    pub undecodable: u64,
+    /// Wall time of the replay, seconds.
+    pub wall_seconds: f64,
+}
+
+/// Why a replay could not run at all.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Not a readable recording.
+    #[error("{path}: {source}")]
+    Open {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: OpenError,
+    },
+    /// The recording cannot be replayed by this build (configuration, model, matrix).
+    #[error("{0:#}")]
+    Setup(anyhow::Error),
+}
+
+struct Replayed {
+    id: IntersectionId,
+    ctrl: ControllerPipeline,
+    sensor: Option<SensorPipeline>,
+    fixed: Baseline,
+    /// Epoch and fingerprint of the recorded y, and those of the fresh handshake.
+    recorded: Option<(u32, [u8; 32])>,
+    fresh: (u32, [u8; 32]),
+    /// Step of the previous decision, when it was adaptive (for the between-decisions check).
+    adaptive_since: Option<u64>,
+}
+
+fn setup_error(e: anyhow::Error) -> ReplayError {
+    ReplayError::Setup(e)
+}
+
+/// Replays a recording (see the module docs). Prints decisions when asked; returns the report.
+pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayReport, ReplayError> {
+    let started = Instant::now();
+    let bytes = std::fs::read(&options.path).map_err(|source| ReplayError::Io {
+        path: options.path.clone(),
+        source,
+    })?;
+    let reader = Reader::open(&bytes).map_err(|source| ReplayError::Open {
+        path: options.path.clone(),
+        source,
+    })?;
+    let header = reader.header().clone();
+    let setup: RecordedSetup = postcard::from_bytes(&header.config)
+        .context("the recorded setup does not decode (written by another version?)")
+        .map_err(setup_error)?;
+    if header.protocol_version != fuzzylight_proto::PROTOCOL_VERSION {
+        return Err(setup_error(anyhow::anyhow!(
+            "the recording's messages are of protocol version {}, this build speaks {}",
+            header.protocol_version,
+            fuzzylight_proto::PROTOCOL_VERSION
+        )));
+    }
+    let controller = ControllerSpec::from_name(&setup.controller).map_err(setup_error)?;
+    let config = setup.episode_config(header.steps);
+    if let Some(id) = options.intersection
+        && !header.intersections.iter().any(|r| r.id.0 == id)
+    {
+        return Err(setup_error(anyhow::anyhow!(
+            "--intersection {id}: the recording has intersections 0..{}",
+            header.intersections.len()
+        )));
+    }
+    // Read every whole record; stop at the first damage.
+    let mut records = Vec::new();
+    let mut damage = None;
+    let mut reader = reader;
+    for item in reader.by_ref() {
+        match item {
+            Ok(r) => records.push(r),
+            Err(d) => damage = Some(d),
+        }
+    }
+    let clean_end = reader.ended_cleanly();
+    if options.from == ReplayFrom::Detections
+        && !records
+            .iter()
+            .any(|(_, r)| matches!(r.body, RecordBody::Detections(_)))
+    {
+        return Err(setup_error(anyhow::anyhow!(
+            "the recording holds no detections (a {} recording): replay the received messages",
+            header.source
+        )));
+    }
+    let mut agent = agent_for_replay(&setup.agent, options.model.as_deref())?;
+    let mut relay = Relay::new(setup.noise, setup.link.clone())
+        .context("recorded link configuration")
+        .map_err(setup_error)?;
+    let mut nodes = build_controllers(&header, &controller, &config, options)?;
+    check_matrices(&mut nodes, &records, options.from)?;
+
+    // Group by step, then intersection, then kind (detections, messages, decision): the order
+    // an in-process episode has, and the order a lockstep controller sees (a decision at step s
+    // is taken on the messages of step s and before).
+    let rank = |b: &RecordBody| match b {
+        RecordBody::Detections(_) => 0,
+        RecordBody::Received { .. } => 1,
+        RecordBody::Decision(_) => 2,
+        RecordBody::End { .. } => 3,
+    };
+    let intersection_of = |b: &RecordBody| match b {
+        RecordBody::Detections(d) => Some(d.header.intersection),
+        RecordBody::Received { intersection, .. } => Some(*intersection),
+        RecordBody::Decision(d) => Some(d.intersection),
+        RecordBody::End { .. } => None,
+    };
+    let total_records = records.len() as u64;
+    let mut events: Vec<(u64, u64, u8, usize)> = records
+        .iter()
+        .enumerate()
+        .filter_map(|(k, (_, r))| {
+            let id = intersection_of(&r.body)?;
+            Some((r.step, u64::from(id.0), rank(&r.body), k))
+        })
+        .collect();
+    events.sort_by_key(|&(step, id, rank, k)| (step, id, rank, k));
+    let mut report = ReplayReport {
+        source: header.source.clone(),
+        controller: setup.controller.clone(),
+        records: total_records,
+        decisions: 0,
+        equal: 0,
+        first_difference: None,
+        damage: damage.clone(),
+        clean_end,
+        rejected: 0,
+        undecodable: 0,
+        wall_seconds: 0.0,
+    };
+    let pace_start = Instant::now();
+    let sim_start = events
+        .first()
+        .map(|&(_, _, _, k)| records[k].1.sim_time.0)
+        .unwrap_or(0.0);
+    for &(_, id, _, k) in &events {
+        let Some(node) = nodes.get_mut(id as usize).and_then(Option::as_mut) else {
+            continue;
+        };
+        let (offset, record) = &records[k];
+        if let Pace::Speed(speed) = options.pace {
+            let due = (record.sim_time.0 - sim_start) / speed;
+            let now = pace_start.elapsed().as_secs_f64();
+            // A damaged time (NaN, huge) must not make the replay wait forever or panic.
+            if due > now
+                && let Ok(wait) = Duration::try_from_secs_f64((due - now).min(3600.0))
+            {
+                std::thread::sleep(wait);
+            }
+        }
+        match &record.body {
+            RecordBody::Detections(d) => {
+                if options.from != ReplayFrom::Detections {
+                    continue;
+                }
+                let Some(sensor) = node.sensor.as_mut() else {
+                    continue;
+                };
+                for message in sensor.process(record.step, record.sim_time, &d.vehicles) {
+                    let Ok(relayed) = relay.relay(message) else {
+                        report.rejected += 1;
+                        continue;
+                    };
+                    for delivered in &relayed.delivered {
+                        if node.ctrl.on_message(delivered).is_err() {
+                            report.rejected += 1;
+                        }
+                    }
+                }
+            }
+            RecordBody::Received { bytes, .. } => {
+                if options.from != ReplayFrom::Received {
+                    continue;
+                }
+                match fuzzylight_proto::decode(bytes) {
+                    Ok(mut message) => {
+                        rewrap(node, &mut message);
+                        if node.ctrl.on_message(&message).is_err() {
+                            report.rejected += 1;
+                        }
+                    }
+                    Err(_) => report.undecodable += 1,
+                }
+            }
+            RecordBody::Decision(d) => {
+                let replayed = decide(node, d, agent.as_mut(), &mut report, options, *offset);
+                report.decisions += 1;
+                if options.print {
+                    let _ = writeln!(
+                        out,
+                        "{}",
+                        describe(record.step, d, replayed.as_ref(), options.compare)
+                    );
+                }
+                if options.compare && report.first_difference.is_none() {
+                    match compare(record.step, d, replayed.as_ref()) {
+                        None => report.equal += 1,
+                        Some(what) => {
+                            report.first_difference = Some(Difference {
+                                step: record.step,
+                                intersection: d.intersection,
+                                offset: *offset,
+                                what,
+                            });
+                        }
+                    }
+                }
+            }
+            RecordBody::End { .. } => {}
+        }
+    }
+    report.wall_seconds = started.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+fn agent_for_replay(
+    source: &AgentSource,
+    model: Option<&Path>,
+) -> Result<Option<Agent>, ReplayError> {
+    let err = |e: anyhow::Error| ReplayError::Setup(e);
+    match source {
+        AgentSource::None => Ok(None),
+        AgentSource::Untrained { seed, no_attention } => {
+            if let Some(dir) = model {
+                let agent = Agent::load(dir)
+                    .with_context(|| format!("loading --model {}", dir.display()))
+                    .map_err(err)?
+                    .0;
+                eprintln!(
+                    "note: replaying with the model {} instead of the recorded untrained agent \
+                     (seed {seed}): decisions are expected to differ",
+                    dir.display()
+                );
+                return Ok(Some(agent));
+            }
+            let cfg = DdpgConfig {
+                no_attention: *no_attention,
+                ..DdpgConfig::default()
+            };
+            Ok(Some(Agent::new(cfg, *seed).map_err(|e| err(e.into()))?))
+        }
+        AgentSource::Checkpoint { dir, digest } => {
+            let (path, chosen) = match model {
+                Some(m) => (m.to_owned(), true),
+                None => (PathBuf::from(dir), false),
+            };
+            let found = model_digest(&path)
+                .with_context(|| {
+                    if chosen {
+                        format!("--model {}", path.display())
+                    } else {
+                        format!(
+                            "the recording was made with the model {dir}; pass --model DIR if \
+                             it has moved"
+                        )
+                    }
+                })
+                .map_err(err)?;
+            if found != *digest {
+                if !chosen {
+                    return Err(err(anyhow::anyhow!(
+                        "the model in {dir} is not the one the recording was made with \
+                         (digest {} recorded, {} found): pass --model with the recorded model",
+                        hex(&digest[..8]),
+                        hex(&found[..8])
+                    )));
+                }
+                eprintln!(
+                    "note: --model {} is not the recorded model (digest {} recorded, {} \
+                     found): decisions are expected to differ",
+                    path.display(),
+                    hex(&digest[..8]),
+                    hex(&found[..8])
+                );
+            }
+            let agent = Agent::load(&path)
+                .with_context(|| format!("loading the model {}", path.display()))
+                .map_err(err)?
+                .0;
+            Ok(Some(agent))
+        }
+    }
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+fn build_controllers(
+    header: &RecordingHeader,
+    controller: &ControllerSpec,
+    config: &EpisodeConfig,
+    options: &ReplayOptions,
+) -> Result<Vec<Option<Replayed>>, ReplayError> {
+    let sensor_config = SensorConfig {
+        streams: controller.streams(),
+        ..config.sensor.clone()
+    };
+    let mut nodes = Vec::new();
+    for (i, rec) in header.intersections.iter().enumerate() {
+        if rec.id.index() != i {
+            return Err(setup_error(anyhow::anyhow!(
+                "the recording's intersections are not numbered 0.. in order"
+            )));
+        }
+        if options.intersection.is_some_and(|only| only != rec.id.0) {
+            nodes.push(None);
+            continue;
+        }
+        let name = &rec.layout.name;
+        let mut ctrl = ControllerPipeline::new(
+            rec.id,
+            rec.layout.clone(),
+            config.controller_config(controller),
+        )
+        .with_context(|| format!("controller of {name}"))
+        .map_err(setup_error)?;
+        let mut sensor = SensorPipeline::new(rec.id, rec.layout.clone(), sensor_config.clone())
+            .with_context(|| format!("sensor of {name}"))
+            .map_err(setup_error)?;
+        // A fresh handshake: a new session of this sensor–controller pair. Its A is the
+        // recorded one when the configuration is; a controller that had rotated its epoch
+        // before the recording is followed by rotating as often.
+        let target = rec.handshake.map_or(1, |h| h.epoch).clamp(1, 1000);
+        let mut reply;
+        loop {
+            let request = sensor.handshake_request();
+            reply = ctrl
+                .handshake(&request)
+                .with_context(|| format!("fresh handshake of {name}"))
+                .map_err(setup_error)?;
+            if reply.epoch >= target {
+                break;
+            }
+        }
+        sensor
+            .accept_handshake(&reply)
+            .with_context(|| format!("fresh handshake of {name}"))
+            .map_err(setup_error)?;
+        let fixed = Baseline::new(
+            BaselineKind::FixedTime,
+            config.baselines.clone(),
+            &rec.layout,
+        );
+        nodes.push(Some(Replayed {
+            id: rec.id,
+            ctrl,
+            sensor: Some(sensor),
+            fixed,
+            recorded: rec.handshake.map(|h| (h.epoch, h.fingerprint)),
+            fresh: (reply.epoch, reply.fingerprint),
+            adaptive_since: None,
+        }));
+    }
+    Ok(nodes)
+}
+
+/// The recorded y must have been made with the A the fresh handshake regenerates; otherwise the
+/// recorded values cannot be interpreted and the replay refuses to run.
+fn check_matrices(
+    nodes: &mut [Option<Replayed>],
+    records: &[(u64, Record)],
+    from: ReplayFrom,
+) -> Result<(), ReplayError> {
+    if from != ReplayFrom::Received {
+        return Ok(());
+    }
+    for node in nodes.iter_mut().flatten() {
+        let first = records.iter().find_map(|(_, r)| match &r.body {
+            RecordBody::Received {
+                intersection,
+                stream: ReceivedStream::Y,
+                bytes,
+            } if *intersection == node.id => match fuzzylight_proto::decode(bytes) {
+                Ok(Message::Measurement(m)) => Some((m.header.epoch, m.fingerprint)),
+                _ => None,
+            },
+            _ => None,
+        });
+        let recorded = match (node.recorded, first) {
+            (Some(h), _) => h,
+            (None, Some(m)) => m,
+            (None, None) => continue,
+        };
+        if recorded.1 != node.fresh.1 {
+            return Err(setup_error(anyhow::anyhow!(
+                "{}: the recorded y was measured with a sensing matrix (fingerprint {}, epoch \
+                 {}) that the fresh handshake does not regenerate (fingerprint {}): the \
+                 recorded configuration differs from this build's",
+                node.id,
+                hex(&recorded.1[..8]),
+                recorded.0,
+                hex(&node.fresh.1[..8])
+            )));
+        }
+        node.recorded = Some(recorded);
+    }
+    Ok(())
+}
+
+/// Re-sends a recorded measurement under the fresh handshake: y of the recorded epoch and
+/// matrix gets the fresh epoch and fingerprint (the same A, see [`check_matrices`]); anything
+/// else stays as it was, so what the recorded controller rejected is rejected again.
+fn rewrap(node: &Replayed, message: &mut Message) {
+    if let (Message::Measurement(m), Some((epoch, fingerprint))) = (message, node.recorded)
+        && m.header.epoch == epoch
+        && m.fingerprint == fingerprint
+    {
+        m.header.epoch = node.fresh.0;
+        m.fingerprint = node.fresh.1;
+    }
+}
+
+/// Longest gap between two decisions the between-decisions check scans (a day of steps).
+const MAX_GAP: u64 = 86_400;
+
+fn decide(
+    node: &mut Replayed,
+    d: &Decision,
+    agent: Option<&mut Agent>,
+    report: &mut ReplayReport,
+    options: &ReplayOptions,
+    offset: u64,
+) -> Option<PhaseRequest> {
+    let step = d.status.header.seq;
+    let sim_time = d.status.header.sim_time;
+    // Between two adaptive decisions the replayed controller must not have wanted to decide.
+    if options.compare
+        && report.first_difference.is_none()
+        && let Some(prev) = node.adaptive_since
+        && let Some(t) = (prev.saturating_add(1)..step.min(prev.saturating_add(MAX_GAP)))
+            .find(|&t| node.ctrl.due(t, &d.status))
+    {
+        report.first_difference = Some(Difference {
+            step: t,
+            intersection: d.intersection,
+            offset,
+            what: format!(
+                "the replay decides at step {t}; the recording's next decision is at step {step}"
+            ),
+        });
+    }
+    if d.fallback {
+        // The node's fixed plan, as its controller runs it when sensor data stops.
+        node.adaptive_since = None;
+        let header = Header {
+            intersection: node.id,
+            seq: step,
+            sim_time,
+            epoch: 0,
+        };
+        let empty = Features {
+            header,
+            waiting: vec![0.0; SensorLayout::LANES],
+            running: vec![0.0; SensorLayout::LANES],
+            pressure: vec![0.0; SensorLayout::LANES],
+            efficient_pressure: vec![0.0; SensorLayout::LANES],
+        };
+        let phase = node.fixed.decide(&empty, &d.status);
+        return Some(PhaseRequest {
+            header,
+            phase,
+            green: None,
+        });
+    }
+    node.adaptive_since = Some(step);
+    let ctx = agent.map(|agent| DurationContext {
+        agent,
+        explore: None,
+        learn: false,
+    });
+    node.ctrl.decide_with(step, sim_time, &d.status, ctx)
+}
+
+fn fmt_request(r: Option<&PhaseRequest>) -> String {
+    match r {
+        None => "no request".into(),
+        Some(r) => match r.green {
+            Some(g) => format!("phase {} green {} s", r.phase.0, g.0),
+            None => format!("phase {}", r.phase.0),
+        },
+    }
+}
+
+fn describe(step: u64, d: &Decision, replayed: Option<&PhaseRequest>, compare: bool) -> String {
+    let mut line = format!(
+        "step {step:>5} #{:<3} {}{}",
+        d.intersection.0,
+        fmt_request(replayed),
+        if d.fallback { " (fixed plan)" } else { "" }
+    );
+    if compare {
+        match compare_requests(d.request.as_ref(), replayed) {
+            true => line.push_str("  = recorded"),
+            false => {
+                line.push_str("  DIFFERS from recorded ");
+                line.push_str(&fmt_request(d.request.as_ref()));
+            }
+        }
+    }
+    line
+}
+
+fn compare_requests(recorded: Option<&PhaseRequest>, replayed: Option<&PhaseRequest>) -> bool {
+    match (recorded, replayed) {
+        (None, None) => true,
+        (Some(a), Some(b)) => {
+            a.phase == b.phase
+                && a.green.map(|g| g.0.to_bits()) == b.green.map(|g| g.0.to_bits())
+                && a.header.seq == b.header.seq
+                && a.header.intersection == b.header.intersection
+        }
+        _ => false,
+    }
+}
+
+fn compare(step: u64, d: &Decision, replayed: Option<&PhaseRequest>) -> Option<String> {
+    if compare_requests(d.request.as_ref(), replayed) {
+        return None;
+    }
+    Some(format!(
+        "at step {step} {} the recording has {}, the replay {}",
+        d.intersection,
+        fmt_request(d.request.as_ref()),
+        fmt_request(replayed)
+    ))
+}
+
+/// Exit code of a replay: 0 identical (or replayed without comparing) to the end, 1 a decision
+/// differs, 3 stopped at damage (every decision before it identical).
+pub fn exit_code(report: &ReplayReport) -> u8 {
+    if report.first_difference.is_some() {
+        1
+    } else if report.damage.is_some() {
+        3
+    } else {
+        0
+    }
+}
+
+/// Prints the replay's summary (stderr) in words.
+pub fn summarise(report: &ReplayReport, options: &ReplayOptions, err: &mut dyn Write) {
+    let _ = writeln!(
+        err,
+        "replayed {} decisions of a {} recording of {} from {} records in {:.3} s \
+         ({} messages rejected, {} undecodable)",
+        report.decisions,
+        report.source,
+        report.controller,
+        report.records,
+        report.wall_seconds,
+        report.rejected,
+        report.undecodable
+    );
+    if let Some(d) = &report.damage {
+        let _ = writeln!(
+            err,
+            "replay stopped early: {d}; every record before byte {} was replayed",
+            d.offset()
+        );
+    } else if !report.clean_end {
+        let _ = writeln!(
+            err,
+            "note: the recording has no end record (its recorder stopped before finishing); \
+             every record in it was replayed"
+        );
+    }
+    if options.compare {
+        match &report.first_difference {
+            None => {
+                let _ = writeln!(
+                    err,
+                    "identical: all {} decisions equal the recorded ones",
+                    report.equal
+                );
+            }
+            Some(diff) => {
+                let _ = writeln!(
+                    err,
+                    "DIFFERS: first difference {} (recorded decision at byte {}); {} decisions \
+                     equal before it",
+                    diff.what, diff.offset, report.equal
+                );
+            }
+        }
+    }
+}

@@ -1,0 +1,347 @@
+//! `fuzzylight run --record FILE`: a recorder in the launcher process. It joins the
+//! deployment's zenoh network as a client of the world's router and subscribes to what the
+//! controllers subscribe to — y and features as the channel delivers them (after noise, loss,
+//! reordering), the signal statuses — plus the detections the world publishes for remote
+//! detector sources and the controllers' lockstep answers, which carry each decision. A
+//! decision is recorded once per intersection and step, with the status of that step.
+//!
+//! Records are written in arrival order; the replay groups them by step (a lockstep controller
+//! decides at step s on the newest message of step ≤ s, and the world does not run step s + 1
+//! before every answer for s is in), so the recording replays to the same decisions. In
+//! real-time mode the recorder sees the same streams, but when exactly a controller's timer
+//! fired relative to a message's arrival is not visible from outside, so such a replay is
+//! approximate.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use fuzzylight_proto::lockstep::{self, Coordination};
+use fuzzylight_proto::recording::{Decision, ReceivedStream, RecordBody, RecordingHeader};
+use fuzzylight_proto::topics::{Stream, Topics};
+use fuzzylight_proto::{IntersectionId, Message, Seconds, SignalStatus};
+use fuzzylight_runtime::{ZenohConfig, ZenohMode};
+use zenoh::Wait;
+
+use crate::experiment::{ControllerSpec, EpisodeConfig, sensor_layout};
+use crate::launcher::{LaunchMode, LaunchOptions};
+use crate::recording::{AgentSource, RecordWriter, RecordedSetup};
+
+/// The header of a recording of this deployment: the scenario's layouts, and the
+/// configuration the nodes run with (the launcher's defaults; `--set` overrides are listed).
+pub fn run_header(options: &LaunchOptions) -> Result<RecordingHeader> {
+    if options.mode != LaunchMode::Lockstep {
+        anyhow::bail!(
+            "--record records lockstep runs: in real time, when a controller's timer fired \
+             relative to its messages is not visible to a recorder"
+        );
+    }
+    let world = options.scenario.load(fuzzylight_sim_world::WorldOptions {
+        seed: options.seed,
+        ..Default::default()
+    })?;
+    let layouts = world
+        .signals()
+        .iter()
+        .map(sensor_layout)
+        .collect::<Result<Vec<_>>>()?;
+    let controller = ControllerSpec::from_name(&options.controller)?;
+    let mut config = EpisodeConfig {
+        steps: options.steps,
+        ..EpisodeConfig::default()
+    };
+    config.noise.model = options
+        .noise
+        .parse()
+        .with_context(|| format!("noise {:?}", options.noise))?;
+    config.noise.seed = options.noise_seed;
+    let mut setup =
+        RecordedSetup::of_episode(&controller, options.seed, &config, AgentSource::None);
+    setup.node_overrides = options
+        .extra
+        .iter()
+        .flat_map(|(role, kvs)| kvs.iter().map(move |kv| format!("{role}: {kv}")))
+        .collect();
+    let intersections = layouts
+        .into_iter()
+        .enumerate()
+        .map(
+            |(i, layout)| fuzzylight_proto::recording::RecordedIntersection {
+                id: IntersectionId(i as u32),
+                layout,
+                handshake: None,
+            },
+        )
+        .collect();
+    setup.header(
+        "run",
+        &options.scenario.name(),
+        options.steps,
+        intersections,
+    )
+}
+
+enum Sample {
+    Intersection(IntersectionId, Stream, Vec<u8>),
+    Ack(Vec<u8>),
+    Stop,
+}
+
+/// A running recorder.
+pub struct RunRecorder {
+    tx: mpsc::Sender<Sample>,
+    writer: Option<JoinHandle<Result<u64>>>,
+    session: zenoh::Session,
+    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    path: PathBuf,
+    requests: Arc<AtomicU64>,
+    last_sample: Arc<AtomicU64>,
+    started: Instant,
+}
+
+impl RunRecorder {
+    /// Connects to the router on `127.0.0.1:port`, creates the file with `header`, and
+    /// subscribes; returns once the subscriptions are declared.
+    pub fn start(path: &Path, port: u16, scope: &str, header: &RecordingHeader) -> Result<Self> {
+        let topics = Topics::new(scope).context("recorder scope")?;
+        let writer = RecordWriter::create(path, header)?;
+        let config = ZenohConfig::loopback(ZenohMode::Client, port)
+            .to_zenoh()
+            .context("recorder's zenoh config")?;
+        let session = zenoh::open(config)
+            .wait()
+            .map_err(anyhow::Error::from_boxed)
+            .context("recorder: opening a zenoh session to the world's router")?;
+        let (tx, rx) = mpsc::channel();
+        let requests = Arc::new(AtomicU64::new(0));
+        let last_sample = Arc::new(AtomicU64::new(0));
+        let started = Instant::now();
+        let mut subscribers = Vec::new();
+        for stream in [
+            Stream::Detections,
+            Stream::Y,
+            Stream::Features,
+            Stream::Status,
+        ] {
+            let tx = tx.clone();
+            let topics2 = topics.clone();
+            let sub = session
+                .declare_subscriber(topics.every_intersection(stream))
+                .callback(move |sample| {
+                    if let Some((id, s)) = topics2.parse_intersection(sample.key_expr().as_str()) {
+                        let _ = tx.send(Sample::Intersection(
+                            id,
+                            s,
+                            sample.payload().to_bytes().into_owned(),
+                        ));
+                    }
+                })
+                .wait()
+                .map_err(anyhow::Error::from_boxed)
+                .context("recorder: subscribing")?;
+            subscribers.push(sub);
+        }
+        let ack_tx = tx.clone();
+        subscribers.push(
+            session
+                .declare_subscriber(topics.world_ack())
+                .callback(move |sample| {
+                    let _ = ack_tx.send(Sample::Ack(sample.payload().to_bytes().into_owned()));
+                })
+                .wait()
+                .map_err(anyhow::Error::from_boxed)
+                .context("recorder: subscribing")?,
+        );
+        let (req, last) = (requests.clone(), last_sample.clone());
+        let handle = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || write_loop(writer, rx, req, last, started))
+            .context("starting the recorder thread")?;
+        Ok(Self {
+            tx,
+            writer: Some(handle),
+            session,
+            _subscribers: subscribers,
+            path: path.to_owned(),
+            requests,
+            last_sample,
+            started,
+        })
+    }
+
+    /// Stops recording once it holds `requests` phase requests (the world's count of applied
+    /// decisions: the last answers reach the world and the recorder by separate routes) and no
+    /// sample has come for 100 ms, or after `timeout`; closes the session, writes what is queued
+    /// and the end record. Returns the records written.
+    pub fn finish(mut self, requests: u64, timeout: Duration) -> Result<u64> {
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            let idle_ms = (self.started.elapsed().as_millis() as u64)
+                .saturating_sub(self.last_sample.load(Ordering::Relaxed));
+            if self.requests.load(Ordering::Relaxed) >= requests && idle_ms >= 100 {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        if self.requests.load(Ordering::Relaxed) < requests {
+            tracing::warn!(
+                recorded = self.requests.load(Ordering::Relaxed),
+                applied = requests,
+                "recorder: some decisions the world applied did not reach the recorder in time"
+            );
+        }
+        self._subscribers.clear();
+        let _ = self.session.close().wait();
+        let _ = self.tx.send(Sample::Stop);
+        let handle = self.writer.take().context("recorder already finished")?;
+        handle
+            .join()
+            .map_err(|_| anyhow::anyhow!("the recorder thread panicked"))?
+            .with_context(|| format!("recording to {}", self.path.display()))
+    }
+}
+
+struct State {
+    writer: RecordWriter,
+    /// Status of each intersection per step, until its decision is recorded.
+    statuses: BTreeMap<(u32, u64), SignalStatus>,
+    /// Answers that came before their status.
+    waiting: BTreeMap<(u32, u64), fuzzylight_proto::lockstep::ControllerAck>,
+    /// Newest step seen per intersection (for messages that do not decode).
+    newest: BTreeMap<u32, (u64, Seconds)>,
+    /// Steps already decided per intersection (the world may send a step again).
+    decided: BTreeMap<u32, u64>,
+    /// Phase requests recorded.
+    requests: Arc<AtomicU64>,
+}
+
+impl State {
+    fn at(&self, id: IntersectionId) -> (u64, Seconds) {
+        self.newest.get(&id.0).copied().unwrap_or((0, Seconds(0.0)))
+    }
+
+    fn seen(&mut self, id: IntersectionId, step: u64, t: Seconds) {
+        let e = self.newest.entry(id.0).or_insert((step, t));
+        if step > e.0 {
+            *e = (step, t);
+        }
+    }
+
+    fn decision(&mut self, ack: fuzzylight_proto::lockstep::ControllerAck) -> Result<()> {
+        let id = ack.intersection;
+        if self.decided.get(&id.0).is_some_and(|&d| d >= ack.step) {
+            return Ok(());
+        }
+        let Some(status) = self.statuses.remove(&(id.0, ack.step)) else {
+            self.waiting.insert((id.0, ack.step), ack);
+            return Ok(());
+        };
+        self.decided.insert(id.0, ack.step);
+        self.statuses.retain(|&(i, s), _| i != id.0 || s > ack.step);
+        let sim_time = status.header.sim_time;
+        if ack.request.is_some() {
+            self.requests.fetch_add(1, Ordering::Relaxed);
+        }
+        self.writer.append(
+            ack.step,
+            sim_time,
+            RecordBody::Decision(Decision {
+                intersection: id,
+                status,
+                request: ack.request,
+                fallback: ack.fallback,
+            }),
+        )
+    }
+
+    fn on(&mut self, sample: Sample) -> Result<()> {
+        match sample {
+            Sample::Intersection(id, stream, bytes) => {
+                let decoded = fuzzylight_proto::decode(&bytes);
+                match stream {
+                    Stream::Status => {
+                        if let Ok(Message::SignalStatus(s)) = decoded {
+                            let (step, t) = (s.header.seq, s.header.sim_time);
+                            self.seen(id, step, t);
+                            self.statuses.entry((id.0, step)).or_insert(s);
+                            if let Some(ack) = self.waiting.remove(&(id.0, step)) {
+                                self.decision(ack)?;
+                            }
+                        }
+                        Ok(())
+                    }
+                    Stream::Detections => match decoded {
+                        Ok(Message::Detections(d)) => {
+                            let (step, t) = (d.header.seq, d.header.sim_time);
+                            self.writer.append(step, t, RecordBody::Detections(d))
+                        }
+                        _ => Ok(()),
+                    },
+                    Stream::Y | Stream::Features => {
+                        let (step, t) = match &decoded {
+                            Ok(Message::Measurement(m)) => (m.header.seq, m.header.sim_time),
+                            Ok(Message::Features(f)) => (f.header.seq, f.header.sim_time),
+                            _ => self.at(id),
+                        };
+                        let stream = if stream == Stream::Y {
+                            ReceivedStream::Y
+                        } else {
+                            ReceivedStream::Features
+                        };
+                        self.writer.append(
+                            step,
+                            t,
+                            RecordBody::Received {
+                                intersection: id,
+                                stream,
+                                bytes,
+                            },
+                        )
+                    }
+                    _ => Ok(()),
+                }
+            }
+            Sample::Ack(bytes) => match lockstep::decode(&bytes) {
+                Ok(Coordination::Ack(ack)) => self.decision(ack),
+                _ => Ok(()),
+            },
+            Sample::Stop => Ok(()),
+        }
+    }
+}
+
+fn write_loop(
+    writer: RecordWriter,
+    rx: mpsc::Receiver<Sample>,
+    requests: Arc<AtomicU64>,
+    last_sample: Arc<AtomicU64>,
+    started: Instant,
+) -> Result<u64> {
+    let mut state = State {
+        writer,
+        statuses: BTreeMap::new(),
+        waiting: BTreeMap::new(),
+        newest: BTreeMap::new(),
+        decided: BTreeMap::new(),
+        requests,
+    };
+    while let Ok(sample) = rx.recv() {
+        if matches!(sample, Sample::Stop) {
+            break;
+        }
+        last_sample.store(started.elapsed().as_millis() as u64, Ordering::Relaxed);
+        state.on(sample)?;
+    }
+    if !state.waiting.is_empty() {
+        tracing::warn!(
+            answers = state.waiting.len(),
+            "recorder: answers without their status at the end were not recorded"
+        );
+    }
+    state.writer.finish()
+}

@@ -1,0 +1,464 @@
+//! `bench --record` and `fuzzylight replay` from the outside: a recording replays to identical
+//! decisions; damaged, newer and foreign files give clear errors and partial replays, never a
+//! panic; a recorder killed mid-run leaves a file that replays up to its last whole record.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use fuzzylight_proto::PhaseIndex;
+use fuzzylight_proto::recording::{Damage, Reader, RecordBody, encode_record};
+
+const MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/models/city1-gaussian1");
+
+fn fuzzylight() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_fuzzylight"))
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("fuzzylight-rec-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn run(cmd: &mut Command) -> Output {
+    cmd.env("RAYON_NUM_THREADS", "1").output().unwrap()
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn record_bench(path: &Path, controller: &str, steps: u32) -> serde_json::Value {
+    let mut cmd = fuzzylight();
+    cmd.args(["bench", "--controller", controller, "--noise", "gaussian:1"])
+        .args(["--steps", &steps.to_string(), "--json", "--record"])
+        .arg(path);
+    if controller.starts_with("fuzzylight") {
+        cmd.args(["--model", MODEL]);
+    }
+    let out = run(&mut cmd);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn replay(path: &Path, extra: &[&str]) -> Output {
+    run(fuzzylight()
+        .arg("replay")
+        .arg(path)
+        .args(["--as-fast-as-possible", "--compare"])
+        .args(extra))
+}
+
+/// Lines of replayed decisions that equal the recorded ones, and lines that differ.
+fn decision_lines(out: &Output) -> (usize, usize) {
+    let stdout = text(&out.stdout);
+    let equal = stdout.lines().filter(|l| l.ends_with("= recorded")).count();
+    let differ = stdout.lines().filter(|l| l.contains("DIFFERS")).count();
+    (equal, differ)
+}
+
+fn assert_no_panic(out: &Output) {
+    let stderr = text(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_ne!(out.status.code(), Some(101), "{stderr}");
+    assert!(out.status.code().is_some(), "killed by a signal: {stderr}");
+}
+
+#[test]
+fn a_fuzzylight_bench_recording_replays_to_identical_decisions() {
+    let dir = temp_dir("fl");
+    let file = dir.join("fl.rec");
+    let bench = record_bench(&file, "fuzzylight", 900);
+    let decisions = bench["decisions"].as_u64().unwrap() as usize;
+    assert!(decisions > 50, "{bench}");
+    // The recorded y, straight into fresh controllers.
+    let out = replay(&file, &[]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    assert_eq!(decision_lines(&out), (decisions, 0));
+    assert!(
+        text(&out.stderr).contains("identical"),
+        "{}",
+        text(&out.stderr)
+    );
+    // The recorded detections, through a fresh sensor and the same keyed link noise.
+    let out = replay(&file, &["--from", "detections"]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    assert_eq!(decision_lines(&out), (decisions, 0));
+    // One intersection alone decides as it did among the others.
+    let out = replay(&file, &["--intersection", "2"]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let (equal, differ) = decision_lines(&out);
+    assert!(
+        equal > 10 && equal < decisions && differ == 0,
+        "{equal} {differ}"
+    );
+    assert!(text(&out.stdout).lines().all(|l| l.contains(" #2 ")));
+}
+
+#[test]
+fn a_baseline_bench_recording_replays_to_identical_decisions() {
+    let dir = temp_dir("mp");
+    let file = dir.join("mp.rec");
+    let bench = record_bench(&file, "max-pressure", 900);
+    let decisions = bench["decisions"].as_u64().unwrap() as usize;
+    let out = replay(&file, &[]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    assert_eq!(decision_lines(&out), (decisions, 0));
+}
+
+#[test]
+fn a_changed_decision_is_reported_as_the_first_difference_with_exit_1() {
+    let dir = temp_dir("diff");
+    let file = dir.join("mp.rec");
+    record_bench(&file, "max-pressure", 600);
+    let bytes = std::fs::read(&file).unwrap();
+    // Rewrite the 20th decision that requests a phase, with another phase (a valid frame).
+    let items: Vec<_> = Reader::open(&bytes).unwrap().map(Result::unwrap).collect();
+    let (k, step) = items
+        .iter()
+        .enumerate()
+        .filter_map(|(k, (_, r))| match &r.body {
+            RecordBody::Decision(d) if d.request.is_some() => Some((k, r.step)),
+            _ => None,
+        })
+        .nth(20)
+        .unwrap();
+    let (offset, record) = &items[k];
+    let next = items[k + 1].0;
+    let mut changed = record.clone();
+    if let RecordBody::Decision(d) = &mut changed.body {
+        let r = d.request.as_mut().unwrap();
+        r.phase = PhaseIndex(r.phase.0 % 4 + 1);
+    }
+    let mut damaged = bytes[..*offset as usize].to_vec();
+    damaged.extend(encode_record(&changed));
+    damaged.extend(&bytes[next as usize..]);
+    let changed_file = dir.join("changed.rec");
+    std::fs::write(&changed_file, &damaged).unwrap();
+    let out = replay(&changed_file, &["--quiet"]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("DIFFERS"), "{stderr}");
+    assert!(stderr.contains(&format!("at step {step} ")), "{stderr}");
+    assert!(stderr.contains(&format!("byte {offset}")), "{stderr}");
+    // Without --compare the replay just prints its decisions.
+    let out = run(fuzzylight()
+        .arg("replay")
+        .arg(&changed_file)
+        .arg("--as-fast-as-possible"));
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+}
+
+#[test]
+fn truncated_files_replay_up_to_the_cut_and_say_where() {
+    let dir = temp_dir("trunc");
+    let file = dir.join("fl.rec");
+    let bench = record_bench(&file, "fuzzylight", 600);
+    let decisions = bench["decisions"].as_u64().unwrap() as usize;
+    let bytes = std::fs::read(&file).unwrap();
+    let frames: Vec<u64> = Reader::open(&bytes)
+        .unwrap()
+        .map(|r| r.unwrap().0)
+        .collect();
+    let header_end = frames[0] as usize;
+    // Cuts inside the header: could not replay (exit 2), saying so.
+    for cut in [0, 5, 9, header_end / 2, header_end - 1] {
+        let f = dir.join(format!("h{cut}.rec"));
+        std::fs::write(&f, &bytes[..cut]).unwrap();
+        let out = replay(&f, &["--quiet"]);
+        assert_no_panic(&out);
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "cut {cut}: {}",
+            text(&out.stderr)
+        );
+        let stderr = text(&out.stderr);
+        assert!(stderr.contains("truncated"), "cut {cut}: {stderr}");
+    }
+    // Cuts inside records: the whole records before replay identically, then exit 3 with the
+    // offset of the cut frame; cuts at frame boundaries replay cleanly (no end record).
+    let mut seen_partial = 0;
+    for i in (1..frames.len()).step_by(frames.len() / 25) {
+        for cut in [
+            frames[i] as usize,
+            frames[i] as usize + 7,
+            frames[i] as usize + 20,
+        ] {
+            let f = dir.join(format!("c{cut}.rec"));
+            std::fs::write(&f, &bytes[..cut]).unwrap();
+            let out = replay(&f, &[]);
+            assert_no_panic(&out);
+            let stderr = text(&out.stderr);
+            let (equal, differ) = decision_lines(&out);
+            assert_eq!(differ, 0, "cut {cut}: {stderr}");
+            assert!(equal < decisions);
+            if cut == frames[i] as usize {
+                assert_eq!(out.status.code(), Some(0), "cut {cut}: {stderr}");
+                assert!(stderr.contains("no end record"), "cut {cut}: {stderr}");
+            } else {
+                seen_partial += 1;
+                assert_eq!(out.status.code(), Some(3), "cut {cut}: {stderr}");
+                assert!(stderr.contains("truncated"), "cut {cut}: {stderr}");
+                assert!(
+                    stderr.contains(&format!("byte {}", frames[i])),
+                    "cut {cut}: {stderr}"
+                );
+                if i > frames.len() / 2 {
+                    assert!(equal > 0, "cut {cut}: nothing replayed");
+                }
+            }
+        }
+    }
+    assert!(seen_partial >= 40);
+}
+
+#[test]
+fn a_flipped_byte_stops_the_replay_at_the_damaged_record() {
+    let dir = temp_dir("flip");
+    let file = dir.join("mp.rec");
+    let bench = record_bench(&file, "max-pressure", 900);
+    let decisions = bench["decisions"].as_u64().unwrap() as usize;
+    let bytes = std::fs::read(&file).unwrap();
+    let frames: Vec<u64> = Reader::open(&bytes)
+        .unwrap()
+        .map(|r| r.unwrap().0)
+        .collect();
+    let mid = frames.len() / 2;
+    for at in [
+        frames[mid],
+        frames[mid] + 3,
+        frames[mid] + 5,
+        frames[mid] + 9,
+        frames[mid] + 15,
+    ] {
+        let mut b = bytes.clone();
+        b[at as usize] ^= 0x01;
+        let f = dir.join(format!("f{at}.rec"));
+        std::fs::write(&f, &b).unwrap();
+        let out = replay(&f, &[]);
+        assert_no_panic(&out);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(3), "flip at {at}: {stderr}");
+        assert!(stderr.contains("corrupt"), "flip at {at}: {stderr}");
+        assert!(
+            stderr.contains(&format!("byte {}", frames[mid])),
+            "flip at {at}: {stderr}"
+        );
+        let (equal, differ) = decision_lines(&out);
+        assert_eq!(differ, 0);
+        assert!(equal > 0 && equal < decisions, "{equal} of {decisions}");
+    }
+    // A flipped byte in the header: could not replay.
+    let mut b = bytes.clone();
+    b[frames[0] as usize - 3] ^= 0x01;
+    let f = dir.join("fh.rec");
+    std::fs::write(&f, &b).unwrap();
+    let out = replay(&f, &[]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("corrupt"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
+fn newer_versions_and_foreign_files_are_refused_clearly() {
+    let dir = temp_dir("version");
+    let file = dir.join("mp.rec");
+    record_bench(&file, "max-pressure", 300);
+    let mut bytes = std::fs::read(&file).unwrap();
+    bytes[8..10].copy_from_slice(&7u16.to_le_bytes());
+    let newer = dir.join("newer.rec");
+    std::fs::write(&newer, &bytes).unwrap();
+    let out = replay(&newer, &[]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("version 7 is newer"), "{stderr}");
+    assert!(out.stdout.is_empty());
+
+    let foreign = dir.join("foreign.rec");
+    std::fs::write(&foreign, b"{\"not\": \"a recording\"}").unwrap();
+    let out = replay(&foreign, &[]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("not a FuzzyLight recording"));
+
+    let out = replay(&dir.join("missing.rec"), &[]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("cannot read"));
+}
+
+#[test]
+fn a_recorder_killed_mid_run_loses_at_most_the_record_it_was_writing() {
+    let dir = temp_dir("kill");
+    let file = dir.join("killed.rec");
+    // BPDN makes the episode take seconds, so the kill lands mid-run.
+    let mut child = fuzzylight()
+        .args(["bench", "--controller", "fuzzylight", "--model", MODEL])
+        .args([
+            "--recovery",
+            "bpdn",
+            "--noise",
+            "gaussian:1",
+            "--steps",
+            "3600",
+        ])
+        .arg("--record")
+        .arg(&file)
+        .env("RAYON_NUM_THREADS", "1")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let len = std::fs::metadata(&file).map(|m| m.len()).unwrap_or(0);
+        if len > 200_000 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the recording did not grow");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "bench ended before the kill"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap(); // SIGKILL
+    let status = child.wait().unwrap();
+    assert!(
+        !status.success(),
+        "the recorder finished before it was killed"
+    );
+    let out = replay(&file, &[]);
+    assert_no_panic(&out);
+    let stderr = text(&out.stderr);
+    let (equal, differ) = decision_lines(&out);
+    assert_eq!(differ, 0, "{stderr}");
+    assert!(equal > 20, "{stderr}");
+    // Either the kill fell between two writes (every record whole, no end record) or inside
+    // one (that record cut: truncated, at the offset of the last frame).
+    match out.status.code() {
+        Some(0) => assert!(stderr.contains("no end record"), "{stderr}"),
+        Some(3) => assert!(stderr.contains("truncated"), "{stderr}"),
+        other => panic!("exit {other:?}: {stderr}"),
+    }
+    let bytes = std::fs::read(&file).unwrap();
+    let items: Vec<_> = Reader::open(&bytes).unwrap().collect();
+    let whole: Vec<_> = items.iter().filter_map(|r| r.as_ref().ok()).collect();
+    let last_end = whole
+        .last()
+        .map(|(o, r)| *o as usize + encode_record(r).len())
+        .unwrap();
+    match items.last() {
+        Some(Err(Damage::Truncated {
+            offset, need, have, ..
+        })) => {
+            // One partial frame after the last whole record, nothing else.
+            assert_eq!(*offset as usize, last_end);
+            assert!(have < need);
+            assert_eq!(bytes.len(), last_end + *have as usize);
+        }
+        Some(Err(other)) => panic!("a killed recorder left damage other than a cut: {other}"),
+        _ => assert_eq!(bytes.len(), last_end),
+    }
+}
+
+/// A short recording shared by the property test.
+fn small_recording() -> &'static (PathBuf, Vec<u8>) {
+    static FILE: std::sync::OnceLock<(PathBuf, Vec<u8>)> = std::sync::OnceLock::new();
+    FILE.get_or_init(|| {
+        let dir = temp_dir("prop");
+        let file = dir.join("fl.rec");
+        record_bench(&file, "fuzzylight", 150);
+        let bytes = std::fs::read(&file).unwrap();
+        (dir, bytes)
+    })
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+
+    /// Records that pass their checksums but carry arbitrary values (a buggy or hostile writer)
+    /// make the replay differ or refuse, never panic.
+    #[test]
+    fn checksum_valid_records_with_arbitrary_values_never_panic_the_replay(
+        pick in 0usize..1000,
+        flips in proptest::collection::vec((0usize..4096, 1u8..=255), 1..6),
+    ) {
+        use fuzzylight_deploy::recording::{Pace, ReplayFrom, ReplayOptions, replay};
+        let (dir, bytes) = small_recording();
+        let items: Vec<_> = Reader::open(bytes).unwrap().map(Result::unwrap).collect();
+        let k = pick % (items.len() - 1);
+        let (start, end) = (items[k].0 as usize, items[k + 1].0 as usize);
+        let mut payload = bytes[start + 12..end].to_vec();
+        for (at, x) in &flips {
+            let i = at % payload.len();
+            payload[i] ^= x;
+        }
+        // Only a payload that still decodes can be framed as a valid record.
+        let Ok(record) = postcard::from_bytes::<fuzzylight_proto::recording::Record>(&payload)
+        else {
+            return Ok(());
+        };
+        let mut damaged = bytes[..start].to_vec();
+        damaged.extend(encode_record(&record));
+        damaged.extend(&bytes[end..]);
+        let file = dir.join(format!("p{pick}-{}.rec", flips.len()));
+        std::fs::write(&file, &damaged).unwrap();
+        for from in [ReplayFrom::Received, ReplayFrom::Detections] {
+            let options = ReplayOptions {
+                path: file.clone(),
+                pace: Pace::Speed(1e9),
+                compare: true,
+                intersection: None,
+                model: None,
+                from,
+                print: true,
+            };
+            let _ = replay(&options, &mut Vec::new());
+        }
+    }
+}
+
+#[test]
+fn speed_paces_the_replay_by_simulated_time() {
+    let dir = temp_dir("speed");
+    let file = dir.join("mp.rec");
+    record_bench(&file, "max-pressure", 300);
+    // The decisions span steps 0..=285: at 1000 simulated seconds per second that is at least
+    // 0.285 s of wall time; as fast as possible it is not paced at all.
+    let started = Instant::now();
+    let out = run(fuzzylight().arg("replay").arg(&file).args([
+        "--speed",
+        "1000",
+        "--compare",
+        "--quiet",
+    ]));
+    let paced = started.elapsed();
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    assert!(paced >= Duration::from_millis(285), "{paced:?}");
+    let out = run(fuzzylight().arg("replay").arg(&file).args(["--speed", "0"]));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("--speed"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
+fn run_refuses_to_record_a_realtime_run() {
+    let out = run(fuzzylight().args(["run", "--mode", "realtime", "--record", "/tmp/never.rec"]));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("lockstep runs only"),
+        "{}",
+        text(&out.stderr)
+    );
+}
