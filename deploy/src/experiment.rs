@@ -244,7 +244,9 @@ pub fn run_episode_tapped(
     learning: Option<Learning<'_>>,
     tap: Option<&mut dyn EpisodeTap>,
 ) -> Result<EpisodeResult> {
-    run_episode_full(world, scenario, seed, controller, config, learning, None, tap)
+    run_episode_full(
+        world, scenario, seed, controller, config, learning, None, tap,
+    )
 }
 
 /// A point between the channel and the controllers where extra messages enter: what an
@@ -266,7 +268,9 @@ pub fn run_episode_hooked(
     learning: Option<Learning<'_>>,
     hook: Option<&mut dyn LinkHook>,
 ) -> Result<EpisodeResult> {
-    run_episode_full(world, scenario, seed, controller, config, learning, hook, None)
+    run_episode_full(
+        world, scenario, seed, controller, config, learning, hook, None,
+    )
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -50,6 +50,12 @@ pub fn run_header(options: &LaunchOptions) -> Result<RecordingHeader> {
         .iter()
         .map(sensor_layout)
         .collect::<Result<Vec<_>>>()?;
+    if options.key_dir.is_some() {
+        anyhow::bail!(
+            "--record does not record keyed runs yet: a replay would need the pairs' keys to \
+             open the sealed messages, and a recording must not hold them"
+        );
+    }
     let controller = ControllerSpec::from_name(&options.controller)?;
     let mut config = EpisodeConfig {
         steps: options.steps,
@@ -60,8 +66,18 @@ pub fn run_header(options: &LaunchOptions) -> Result<RecordingHeader> {
         .parse()
         .with_context(|| format!("noise {:?}", options.noise))?;
     config.noise.seed = options.noise_seed;
-    let mut setup =
-        RecordedSetup::of_episode(&controller, options.seed, &config, AgentSource::None);
+    config.link = options.link.clone();
+    let agent = match (&options.model, &controller) {
+        (Some(dir), ControllerSpec::FuzzyLight(v)) if v.learns() => {
+            let abs = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.clone());
+            AgentSource::Checkpoint {
+                dir: abs.display().to_string(),
+                digest: crate::recording::model_digest(dir)?,
+            }
+        }
+        _ => AgentSource::None,
+    };
+    let mut setup = RecordedSetup::of_episode(&controller, options.seed, &config, agent);
     setup.node_overrides = options
         .extra
         .iter()

@@ -414,7 +414,7 @@ proptest::proptest! {
         for from in [ReplayFrom::Received, ReplayFrom::Detections] {
             let options = ReplayOptions {
                 path: file.clone(),
-                pace: Pace::Speed(1e9),
+                pace: Pace::AsFastAsPossible,
                 compare: true,
                 intersection: None,
                 model: None,
