@@ -74,3 +74,39 @@ fn a_recorded_lockstep_run_replays_to_identical_decisions() {
         assert!(text.lines().all(|l| l.ends_with("= recorded")), "{text}");
     }
 }
+
+#[test]
+fn a_recorded_fuzzylight_run_replays_to_identical_decisions() {
+    let dir = std::env::temp_dir().join(format!("fuzzylight-e2e-recfl-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("run.rec");
+    let mut o = LaunchOptions::new(NodePrograms::multi_call(std::path::Path::new(NODE)));
+    o.steps = 300;
+    o.controller = "fuzzylight".into();
+    o.noise = "gaussian:1.0".into();
+    o.progress = false;
+    o.in_process = Vec::new();
+    o.startup_timeout = Duration::from_secs(60);
+    o.record = Some(file.clone());
+    let result = run_deployment(o).expect("deployment");
+    let d = &result.distributed;
+    assert!(d.completed, "{d:?}");
+    let options = ReplayOptions {
+        path: file.clone(),
+        pace: Pace::AsFastAsPossible,
+        compare: true,
+        intersection: None,
+        model: None,
+        from: ReplayFrom::Received,
+        print: false,
+    };
+    let report = replay(&options, &mut Vec::new()).expect("replay");
+    assert_eq!(report.first_difference, None);
+    assert!(report.clean_end);
+    assert!(
+        report.decisions >= d.decisions && d.decisions > 20,
+        "{report:?} {d:?}"
+    );
+    assert_eq!(report.equal, report.decisions);
+}
