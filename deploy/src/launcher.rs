@@ -149,6 +149,8 @@ pub struct LaunchOptions {
     pub min_step_ms: f64,
     /// Extra `--set key=value` per role, e.g. for tests.
     pub extra: BTreeMap<String, Vec<String>>,
+    /// Record the run to this file (lockstep only; see [`crate::run_recorder`]).
+    pub record: Option<PathBuf>,
 }
 
 impl LaunchOptions {
@@ -181,6 +183,7 @@ impl LaunchOptions {
             startup_timeout: Duration::from_secs(60),
             min_step_ms: 0.0,
             extra: BTreeMap::new(),
+            record: None,
         }
     }
 }
@@ -329,6 +332,7 @@ pub struct Deployment {
     lines: mpsc::Receiver<WorldLine>,
     seen: Vec<WorldLine>,
     intersections: u32,
+    recorder: Option<crate::run_recorder::RunRecorder>,
 }
 
 /// A free port below Linux's ephemeral range (32768–60999), so the outgoing connections of
@@ -435,6 +439,7 @@ impl Deployment {
             lines,
             seen: Vec::new(),
             intersections: n,
+            recorder: None,
         };
         if d.options.tls {
             d.make_certificates()?;
@@ -455,6 +460,12 @@ impl Deployment {
                 }
                 Err(e) => return Err(e.context("waiting for sim-world to serve")),
             }
+        }
+        if let Some(path) = d.options.record.clone() {
+            let header = crate::run_recorder::run_header(&d.options)?;
+            let recorder =
+                crate::run_recorder::RunRecorder::start(&path, d.port, &d.scope, &header);
+            d.recorder = Some(recorder.inspect_err(|_| d.stop_all())?);
         }
         d.spawn(ChildRole::Channel, false)?;
         for g in 0..d.groups.len() {
@@ -571,6 +582,10 @@ impl Deployment {
                 if let Scenario::Files { roadnet, flow } = &o.scenario {
                     set(format!("roadnet={}", roadnet.display()));
                     set(format!("flow={}", flow.display()));
+                }
+                if o.record.is_some() {
+                    // The recorder takes the detections from zenoh.
+                    set("feed.zenoh=true".into());
                 }
             }
             ChildRole::Channel => {
@@ -880,6 +895,10 @@ impl Deployment {
             serde_json::from_value(serde_json::Value::Object(line.fields))
                 .context("reading the world's report")?;
         report.controller = self.options.controller.clone();
+        if let Some(recorder) = self.recorder.take() {
+            let records = recorder.finish(report.decisions, Duration::from_secs(10))?;
+            tracing::info!(records, "recording finished");
+        }
         // The world exits by itself after its report; give it a moment, then stop the rest.
         if let Some(w) = self.children.get_mut(&ChildRole::World) {
             let until = Instant::now() + Duration::from_secs(10);

@@ -542,7 +542,8 @@ fn controller_nodes_train_on_board_and_write_their_checkpoints() {
     let report = d.finish(Duration::from_secs(300)).unwrap();
     assert!(report.completed);
     assert_eq!(report.clearance_violations, 0);
-    let shipped = std::env::temp_dir().join(format!("fuzzylight-e2e-shipped-{}", std::process::id()));
+    let shipped =
+        std::env::temp_dir().join(format!("fuzzylight-e2e-shipped-{}", std::process::id()));
     fuzzylight_deploy::models::write_default_model(&shipped).unwrap();
     let (_, before) = fuzzylight_controller_node::duration::Agent::load(&shipped).unwrap();
     for i in 0..4 {
@@ -575,7 +576,10 @@ fn tls_deployment_with_access_control_equals_the_in_process_run() {
     assert_eq!(d.controller_rejected, 0, "{d:?}");
     assert_eq!(result.equal_to_in_process, Some(true), "{d:?}");
     assert!(
-        std::fs::read_dir(result.log_dir.join("tls")).unwrap().count() >= 2 + 2 * 10,
+        std::fs::read_dir(result.log_dir.join("tls"))
+            .unwrap()
+            .count()
+            >= 2 + 2 * 10,
         "a CA and a certificate and key per node"
     );
 }
