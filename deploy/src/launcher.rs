@@ -668,6 +668,7 @@ impl Deployment {
     /// Makes the CA and every child's certificate in `<log_dir>/tls`.
     fn make_certificates(&self) -> Result<()> {
         let dir = self.log_dir.join("tls");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
         let ca = fuzzylight_runtime::tls::CertAuthority::new("fuzzylight run CA")?;
         ca.write(&dir)?;
         let hosts = vec!["localhost".to_owned(), "127.0.0.1".to_owned()];
