@@ -443,6 +443,8 @@ struct Controller {
     gap_seq: Option<u64>,
     /// Decisions in a row taken on a gap.
     gaps_in_a_row: u64,
+    /// The sensor's liveliness token has been seen at least once.
+    sensor_seen: bool,
     in_fallback: bool,
     fallbacks: u64,
     fallback_decisions: u64,
@@ -747,6 +749,7 @@ async fn control(
         decision_steps,
         gap_seq: None,
         gaps_in_a_row: 0,
+        sensor_seen: false,
         in_fallback: false,
         fallbacks: 0,
         fallback_decisions: 0,
@@ -921,11 +924,16 @@ async fn lockstep_loop(
             _ = tokio::time::sleep_until(sleep_to) => {}
             _ = shutdown.wait() => return Ok(()),
         }
+        c.sensor_seen |= presence.contains(Role::Sensor, c.id.0);
         let Some(status) = pending else { continue };
         let step = status.header.seq;
         let adaptive = if let Some(adaptive) = c.ready_for(step, config.fallback.gaps_to_fallback) {
             Some(adaptive)
-        } else if !presence.contains(Role::Sensor, c.id.0) {
+        } else if !presence.contains(Role::Sensor, c.id.0)
+            && (c.sensor_seen || c.pipeline.newest_seq().is_some())
+        {
+            // A sensor that was there and left: no wait. One not seen yet (its token may
+            // still be on the way at the start) is waited for like a late message.
             Some(false)
         } else {
             match wait_until {

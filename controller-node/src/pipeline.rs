@@ -198,6 +198,8 @@ pub struct ControllerPipeline {
     key: Option<Key>,
     message_key: Option<MessageKey>,
     windows: [ReplayWindow; 2],
+    /// The latest handshake's sensor nonce and reply.
+    last_handshake: Option<([u8; 16], HandshakeReply)>,
 }
 
 impl ControllerPipeline {
@@ -230,6 +232,7 @@ impl ControllerPipeline {
             key: None,
             message_key: None,
             windows: [ReplayWindow::default(); 2],
+            last_handshake: None,
         })
     }
 
@@ -321,6 +324,14 @@ impl ControllerPipeline {
     }
 
     fn open_epoch(&mut self, request: &HandshakeRequest) -> Result<HandshakeReply, HandshakeError> {
+        // The same request again (a retry whose first answer was late, or a sensor restarted
+        // with the same nonce) gets the same answer: the epoch is not rotated under it.
+        if let Some((nonce, reply)) = &self.last_handshake
+            && *nonce == request.sensor_nonce
+            && request.intersection == self.id
+        {
+            return Ok(*reply);
+        }
         if request.intersection != self.id {
             return Err(HandshakeError::WrongIntersection(request.intersection));
         }
@@ -383,6 +394,7 @@ impl ControllerPipeline {
             .as_ref()
             .map(|k| MessageKey::for_epoch(k, self.id, epoch));
         self.windows = [ReplayWindow::default(); 2];
+        self.last_handshake = Some((request.sensor_nonce, reply));
         self.stats.handshakes += 1;
         Ok(reply)
     }

@@ -434,7 +434,10 @@ async fn serve(
     info!(source = ?config.source, via_channel = config.via_channel, "sensor ready");
     gate.arrive();
     let mut controller = presence.subscribe();
-    let mut controller_present = presence.contains(Role::Controller, id.0);
+    // The controller just answered the handshake, so it is up, whether or not its liveliness
+    // token has reached us yet: only a return after it was seen gone opens a new epoch (else
+    // a token seen late would rotate the epoch under a fresh handshake, and runs would differ).
+    let mut controller_present = true;
     // The last step's encoded outputs: (is y, bytes), sent again if the step comes again.
     let mut cache: Option<(u64, Encoded)> = None;
     loop {
