@@ -125,36 +125,7 @@ impl Default for OnlineLearning {
 }
 
 /// The strategy a node runs, parsed from its name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum NodeStrategy {
-    /// A baseline on the fixed grid.
-    Baseline(BaselineKind),
-    /// FuzzyLight or an ablation.
-    FuzzyLight(Variant),
-}
-
-impl NodeStrategy {
-    /// Parses a strategy name (the bench's controller names).
-    pub fn from_name(name: &str) -> Result<Self> {
-        if let Some(k) = BaselineKind::from_name(name) {
-            return Ok(Self::Baseline(k));
-        }
-        if let Some(v) = Variant::from_name(name) {
-            return Ok(Self::FuzzyLight(v));
-        }
-        let known: Vec<_> = BaselineKind::ALL
-            .iter()
-            .map(|k| k.name())
-            .chain(Variant::ALL.iter().map(|v| v.name()))
-            .collect();
-        bail!("unknown strategy {name:?} (known: {})", known.join(", "))
-    }
-
-    /// True for a FuzzyLight variant whose greens come from the DDPG actor.
-    pub fn needs_agent(self) -> bool {
-        matches!(self, Self::FuzzyLight(v) if v.learns())
-    }
-}
+pub use crate::pipeline::NamedStrategy as NodeStrategy;
 
 /// The controller node's configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -248,7 +219,7 @@ impl ControllerNodeConfig {
 
     /// The strategy named by `strategy`.
     pub fn strategy_kind(&self) -> Result<NodeStrategy> {
-        NodeStrategy::from_name(&self.strategy)
+        Ok(NodeStrategy::from_name(&self.strategy)?)
     }
 
     /// The agent of one intersection: the checkpoint in `model`, else (online learning) a

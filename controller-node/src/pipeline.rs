@@ -15,6 +15,52 @@ use crate::baselines::{Baseline, BaselineConfig, BaselineKind};
 use crate::duration::Agent;
 use crate::fuzzylight::{DurationContext, FuzzyConfig, FuzzyLight, Variant};
 
+/// A strategy by its command-line name (`max-pressure`, `fuzzylight`, ...), as the bench, the
+/// launcher and the controller node name them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NamedStrategy {
+    /// A baseline on the fixed grid.
+    Baseline(BaselineKind),
+    /// FuzzyLight or an ablation.
+    FuzzyLight(Variant),
+}
+
+/// A name that is no strategy.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown strategy {name:?} (known: {known})")]
+pub struct UnknownStrategy {
+    /// The name given.
+    pub name: String,
+    /// The known names, comma-separated.
+    pub known: String,
+}
+
+impl NamedStrategy {
+    /// Parses a strategy name.
+    pub fn from_name(name: &str) -> Result<Self, UnknownStrategy> {
+        if let Some(k) = BaselineKind::from_name(name) {
+            return Ok(Self::Baseline(k));
+        }
+        if let Some(v) = Variant::from_name(name) {
+            return Ok(Self::FuzzyLight(v));
+        }
+        let known: Vec<_> = BaselineKind::ALL
+            .iter()
+            .map(|k| k.name())
+            .chain(Variant::ALL.iter().map(|v| v.name()))
+            .collect();
+        Err(UnknownStrategy {
+            name: name.to_owned(),
+            known: known.join(", "),
+        })
+    }
+
+    /// True for a FuzzyLight variant whose greens come from the DDPG actor.
+    pub fn needs_agent(self) -> bool {
+        matches!(self, Self::FuzzyLight(v) if v.learns())
+    }
+}
+
 /// How the controller's side of the handshake makes the sensing matrix.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -7,6 +7,7 @@ use anyhow::{Context, Result, bail};
 use fuzzylight_channel_sim::{LinkConfig, NoiseConfig, Relay};
 use fuzzylight_controller_node::duration::{Agent, OuNoise};
 use fuzzylight_controller_node::fuzzylight::{DurationContext, FuzzyConfig, Variant};
+use fuzzylight_controller_node::pipeline::NamedStrategy;
 use fuzzylight_controller_node::{
     BaselineConfig, BaselineKind, ControllerConfig, ControllerPipeline, MatrixConfig, Rejection,
     StrategyConfig,
@@ -47,18 +48,11 @@ impl ControllerSpec {
 
     /// Parses a command-line name.
     pub fn from_name(name: &str) -> Result<Self> {
-        if let Some(kind) = BaselineKind::from_name(name) {
-            return Ok(Self::Baseline(kind));
+        match NamedStrategy::from_name(name) {
+            Ok(NamedStrategy::Baseline(kind)) => Ok(Self::Baseline(kind)),
+            Ok(NamedStrategy::FuzzyLight(v)) => Ok(Self::FuzzyLight(v)),
+            Err(e) => bail!("unknown controller {:?} (known: {})", e.name, e.known),
         }
-        if let Some(v) = Variant::from_name(name) {
-            return Ok(Self::FuzzyLight(v));
-        }
-        let known: Vec<_> = BaselineKind::ALL
-            .iter()
-            .map(|k| k.name())
-            .chain(Variant::ALL.iter().map(|v| v.name()))
-            .collect();
-        bail!("unknown controller {name:?} (known: {})", known.join(", "))
     }
 }
 
