@@ -90,6 +90,7 @@ impl Default for ChannelNodeConfig {
 impl ChannelNodeConfig {
     /// Checks what the types cannot.
     pub fn validate(&self) -> Result<()> {
+        self.zenoh.check().context("zenoh")?;
         Topics::new(&self.scope).context("scope")?;
         Noise::new(self.noise).context("noise")?;
         self.link.validate().context("link")?;

@@ -2,7 +2,7 @@
 //! (CITYFLOW_MODEL.md, "Reference protocol"): FixedTime, MaxPressure, Efficient-MP and
 //! Advanced-MP. Pure decision code: features and the signal's status in, a phase request out.
 
-use fuzzylight_proto::{Features, PhaseIndex, SensorLayout, SignalStatus};
+use fuzzylight_proto::{Features, Header, PhaseIndex, PhaseRequest, SensorLayout, SignalStatus};
 use serde::{Deserialize, Serialize};
 
 /// Which baseline.
@@ -57,6 +57,40 @@ impl Default for BaselineConfig {
     fn default() -> Self {
         Self {
             fixed_time_steps: 15,
+        }
+    }
+}
+
+/// The fixed plan a controller runs while its sensor data is gone: FixedTime, which reads
+/// only the signal's status.
+#[derive(Debug, Clone)]
+pub struct FallbackPlan(Baseline);
+
+impl FallbackPlan {
+    /// The plan of an intersection with `layout`.
+    pub fn new(config: BaselineConfig, layout: &SensorLayout) -> Self {
+        Self(Baseline::new(BaselineKind::FixedTime, config, layout))
+    }
+
+    /// The request at `step` on `status` (its intersection and time).
+    pub fn request(&mut self, step: u64, status: &SignalStatus) -> PhaseRequest {
+        let header = Header {
+            intersection: status.header.intersection,
+            seq: step,
+            sim_time: status.header.sim_time,
+            epoch: 0,
+        };
+        let no_data = Features {
+            header,
+            waiting: vec![0.0; SensorLayout::LANES],
+            running: vec![0.0; SensorLayout::LANES],
+            pressure: vec![0.0; SensorLayout::LANES],
+            efficient_pressure: vec![0.0; SensorLayout::LANES],
+        };
+        PhaseRequest {
+            header,
+            phase: self.0.decide(&no_data, status),
+            green: None,
         }
     }
 }

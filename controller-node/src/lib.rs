@@ -16,7 +16,7 @@ pub mod phase_rule;
 pub mod pipeline;
 pub mod recovery;
 
-pub use baselines::{Baseline, BaselineConfig, BaselineKind};
+pub use baselines::{Baseline, BaselineConfig, BaselineKind, FallbackPlan};
 pub use pipeline::{
     ControllerConfig, ControllerPipeline, ControllerStats, HandshakeError, MatrixConfig, Rejection,
     StrategyConfig,

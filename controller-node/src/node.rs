@@ -18,9 +18,7 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::lockstep::{self, ControllerAck, Coordination, LayoutReply};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
-use fuzzylight_proto::{
-    Features, Header, IntersectionId, Message, PhaseRequest, SensorLayout, SignalStatus,
-};
+use fuzzylight_proto::{Header, IntersectionId, Message, PhaseRequest, SignalStatus};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::notify::ReadyGate;
 use fuzzylight_runtime::presence::{Presence, announce};
@@ -32,7 +30,7 @@ use tracing::{Instrument, debug, info, info_span, warn};
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
-use crate::baselines::{Baseline, BaselineConfig, BaselineKind};
+use crate::baselines::{BaselineConfig, FallbackPlan};
 use crate::duration::{Agent, DdpgConfig, OuNoise};
 use crate::fuzzylight::{DurationContext, FuzzyConfig, Variant};
 use crate::pipeline::{ControllerConfig, ControllerPipeline, MatrixConfig, StrategyConfig};
@@ -195,6 +193,7 @@ impl Default for ControllerNodeConfig {
 impl ControllerNodeConfig {
     /// Checks what the types cannot.
     pub fn validate(&self) -> Result<()> {
+        self.zenoh.check().context("zenoh")?;
         Topics::new(&self.scope).context("scope")?;
         if self.intersections.is_empty() {
             bail!("intersections is empty: a controller node serves at least one");
@@ -408,7 +407,7 @@ async fn fetch_layout(
 struct Controller {
     id: IntersectionId,
     pipeline: ControllerPipeline,
-    fixed: Baseline,
+    fixed: FallbackPlan,
     decision_steps: u64,
     /// The newest step whose sensor message the link announced as not delivered.
     gap_seq: Option<u64>,
@@ -592,7 +591,6 @@ impl Controller {
         status: &SignalStatus,
         adaptive: bool,
     ) -> (Option<PhaseRequest>, u64) {
-        let sim_time = status.header.sim_time;
         if adaptive {
             if self.in_fallback {
                 self.in_fallback = false;
@@ -610,28 +608,7 @@ impl Controller {
                 warn!(step, "sensor data stopped: fixed plan");
             }
             self.fallback_decisions += 1;
-            let header = Header {
-                intersection: self.id,
-                seq: step,
-                sim_time,
-                epoch: 0,
-            };
-            let empty = Features {
-                header,
-                waiting: vec![0.0; SensorLayout::LANES],
-                running: vec![0.0; SensorLayout::LANES],
-                pressure: vec![0.0; SensorLayout::LANES],
-                efficient_pressure: vec![0.0; SensorLayout::LANES],
-            };
-            let phase = self.fixed.decide(&empty, status);
-            (
-                Some(PhaseRequest {
-                    header,
-                    phase,
-                    green: None,
-                }),
-                self.next_grid(step),
-            )
+            (Some(self.fixed.request(step, status)), self.next_grid(step))
         }
     }
 
@@ -703,11 +680,7 @@ async fn control(
         ),
         _ => None,
     };
-    let fixed = Baseline::new(
-        BaselineKind::FixedTime,
-        config.baselines.clone(),
-        &layout.layout,
-    );
+    let fixed = FallbackPlan::new(config.baselines.clone(), &layout.layout);
     let mut pipeline = ControllerPipeline::new(id, layout.layout, pipeline_config)?;
     if let Some(key) = fuzzylight_runtime::keys::load_key(config.key_dir.as_deref(), id)? {
         info!("keyed: sealed handshake and data required");
@@ -826,16 +799,21 @@ fn answer_handshake(c: &mut Controller, query: &zenoh::query::Query) {
 }
 
 fn decode_status(c: &mut Controller, bytes: &[u8]) -> Option<SignalStatus> {
-    match fuzzylight_proto::decode(bytes) {
-        Ok(Message::SignalStatus(s)) if s.header.intersection == c.id => Some(s),
-        Ok(_) => {
-            c.undecodable += 1;
-            None
-        }
+    let opened = match fuzzylight_proto::decode(bytes) {
+        Ok(message) => c
+            .pipeline
+            .open_status(&message)
+            .map_err(|r| format!("status rejected: {r}")),
         Err(e) => {
             c.undecodable += 1;
+            Err(format!("undecodable status: {e}"))
+        }
+    };
+    match opened {
+        Ok(status) => Some(status),
+        Err(why) => {
             if let Some(n) = c.bad.hit() {
-                warn!(occurrences = n, "undecodable status: {e}");
+                warn!(occurrences = n, "{why}");
             }
             None
         }

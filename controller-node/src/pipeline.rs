@@ -3,7 +3,7 @@
 //! the newest data into a phase request. The in-process experiments and the controller-node
 //! binary both drive this type, so they decide identically.
 
-use fuzzylight_proto::auth::{self, AuthError, Key, MessageKey, ReplayWindow};
+use fuzzylight_proto::auth::{self, AuthError, Gate, Key, MessageKey, ReplayWindow};
 use fuzzylight_proto::{
     Features, HandshakeReply, HandshakeRequest, Header, IntersectionId, MatrixSpec, Measurement,
     Message, PhaseRequest, Seconds, SensingMatrix, SensorLayout, SignalStatus,
@@ -246,6 +246,8 @@ pub struct ControllerPipeline {
     windows: [ReplayWindow; 2],
     /// The latest handshake's sensor nonce and reply.
     last_handshake: Option<([u8; 16], HandshakeReply)>,
+    /// A keyed controller's gate for the signal status the world publishes.
+    status_gate: Option<Gate>,
 }
 
 impl ControllerPipeline {
@@ -279,6 +281,7 @@ impl ControllerPipeline {
             message_key: None,
             windows: [ReplayWindow::default(); 2],
             last_handshake: None,
+            status_gate: None,
         })
     }
 
@@ -286,8 +289,50 @@ impl ControllerPipeline {
     /// nonces (it never travels), handshake messages and sensor data must carry a valid tag,
     /// and replays are refused.
     pub fn with_key(mut self, key: Key) -> Self {
+        self.status_gate = Some(Gate::world(&key, self.id));
         self.key = Some(key);
         self
+    }
+
+    /// The signal's status as the world sent it: plain to an unkeyed controller, sealed with
+    /// the world's key to a keyed one (a retransmitted step passes again, an older one is a
+    /// replay). Rejections are counted.
+    pub fn open_status(&mut self, message: &Message) -> Result<SignalStatus, Rejection> {
+        let result = self.check_status(message);
+        if let Err(r) = &result {
+            self.stats.count(r);
+        }
+        result
+    }
+
+    fn check_status(&mut self, message: &Message) -> Result<SignalStatus, Rejection> {
+        let opened;
+        let message = match &mut self.status_gate {
+            None if matches!(message, Message::Sealed(_)) => {
+                return Err(Rejection::Unauthenticated);
+            }
+            None => message,
+            Some(gate) => {
+                opened = gate.admit(message).map_err(|e| match e {
+                    AuthError::Unauthenticated => Rejection::Unauthenticated,
+                    AuthError::Replayed(seq) => Rejection::Replayed(seq),
+                    AuthError::TooOld { seq, newest } => Rejection::Stale { found: seq, newest },
+                    AuthError::WrongKey { found_id, .. } if found_id != self.id => {
+                        Rejection::WrongIntersection(found_id)
+                    }
+                    AuthError::WrongKey { .. }
+                    | AuthError::BadTag
+                    | AuthError::Body(_)
+                    | AuthError::Mismatch => Rejection::BadTag,
+                })?;
+                opened.message()
+            }
+        };
+        match message {
+            Message::SignalStatus(s) if s.header.intersection == self.id => Ok(s.clone()),
+            Message::SignalStatus(s) => Err(Rejection::WrongIntersection(s.header.intersection)),
+            _ => Err(Rejection::UnexpectedKind),
+        }
     }
 
     /// The current epoch (0 before any handshake).

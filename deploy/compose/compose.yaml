@@ -7,15 +7,27 @@
 #                                       # one episode; the world prints its report and exits
 #   docker-compose -f deploy/compose/compose.yaml down
 #
+# Every link is zenoh over TLS with mutual authentication, and the world's router lets each node
+# publish only its own keys; every message about an intersection (handshake, detections, y,
+# features, status, commands) is sealed with that intersection's pre-shared key. Make the
+# secrets once, before the first `up`:
+#
+#   deploy/compose/provision.sh         # into deploy/compose/secrets (or FL_SECRETS)
+#
+# Each container gets only its own: the CA certificate, its certificate and key (as
+# /run/secrets/tls/node.pem, node.key) and its intersection's key (the world and the channel
+# get every intersection's key). The files must be readable by the containers' user:
+# provision.sh gives them to 10001 (the image's user) when run as root; otherwise set
+# FL_UID/FL_GID to the owner of the files.
+#
 # Per run (environment of docker-compose): FL_STEPS (3600), FL_MIN_STEP_MS (0: as fast as the
-# answers come; e.g. 20 to pace a run so faults land mid-episode), FL_IMAGE.
-# deploy/compose/test.sh builds, runs, breaks and heals it.
+# answers come; e.g. 20 to pace a run so faults land mid-episode), FL_IMAGE, FL_SECRETS.
+# deploy/compose/test.sh builds, provisions, runs, breaks and heals it.
 
 x-node: &node
   image: ${FL_IMAGE:-fuzzylight-edge:local}
+  user: "${FL_UID:-10001}:${FL_GID:-10001}"
   networks: [fuzzylight]
-  volumes:
-    - ./config:/etc/fuzzylight:ro
   # iceoryx2 keeps detector frames in /dev/shm; Docker's default of 64 MB is too tight for a
   # host that runs a detector source beside its sensor (source = "iceoryx2"). Here detections
   # come over zenoh from the world's container, but the size is set as a deployment would.
@@ -37,6 +49,12 @@ x-health: &health
 services:
   world:
     <<: *node
+    volumes:
+      - ./config:/etc/fuzzylight:ro
+      - ${FL_SECRETS:-./secrets}/tls/ca.pem:/run/secrets/tls/ca.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/world.pem:/run/secrets/tls/node.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/world.key:/run/secrets/tls/node.key:ro
+      - ${FL_SECRETS:-./secrets}/keys:/run/secrets/keys:ro
     entrypoint: ["/usr/local/bin/sim-world"]
     environment:
       FUZZYLIGHT_WORLD_CONFIG: /etc/fuzzylight/sim-world.toml
@@ -48,6 +66,12 @@ services:
 
   channel:
     <<: *node
+    volumes:
+      - ./config:/etc/fuzzylight:ro
+      - ${FL_SECRETS:-./secrets}/tls/ca.pem:/run/secrets/tls/ca.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/channel-0.pem:/run/secrets/tls/node.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/channel-0.key:/run/secrets/tls/node.key:ro
+      - ${FL_SECRETS:-./secrets}/keys:/run/secrets/keys:ro
     entrypoint: ["/usr/local/bin/channel-sim"]
     environment:
       FUZZYLIGHT_CHANNEL_CONFIG: /etc/fuzzylight/channel-sim.toml
@@ -59,6 +83,12 @@ services:
 
   controller-0:
     <<: *node
+    volumes:
+      - ./config:/etc/fuzzylight:ro
+      - ${FL_SECRETS:-./secrets}/tls/ca.pem:/run/secrets/tls/ca.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/controller-0.pem:/run/secrets/tls/node.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/controller-0.key:/run/secrets/tls/node.key:ro
+      - ${FL_SECRETS:-./secrets}/keys/0.key:/run/secrets/keys/0.key:ro
     entrypoint: ["/usr/local/bin/controller-node"]
     environment:
       FUZZYLIGHT_CONTROLLER_CONFIG: /etc/fuzzylight/controller-node.toml
@@ -71,6 +101,12 @@ services:
 
   sensor-0:
     <<: *node
+    volumes:
+      - ./config:/etc/fuzzylight:ro
+      - ${FL_SECRETS:-./secrets}/tls/ca.pem:/run/secrets/tls/ca.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/sensor-0.pem:/run/secrets/tls/node.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/sensor-0.key:/run/secrets/tls/node.key:ro
+      - ${FL_SECRETS:-./secrets}/keys/0.key:/run/secrets/keys/0.key:ro
     entrypoint: ["/usr/local/bin/sensor-node"]
     environment:
       FUZZYLIGHT_SENSOR_CONFIG: /etc/fuzzylight/sensor-node.toml
@@ -83,6 +119,12 @@ services:
 
   controller-1:
     <<: *node
+    volumes:
+      - ./config:/etc/fuzzylight:ro
+      - ${FL_SECRETS:-./secrets}/tls/ca.pem:/run/secrets/tls/ca.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/controller-1.pem:/run/secrets/tls/node.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/controller-1.key:/run/secrets/tls/node.key:ro
+      - ${FL_SECRETS:-./secrets}/keys/1.key:/run/secrets/keys/1.key:ro
     entrypoint: ["/usr/local/bin/controller-node"]
     environment:
       FUZZYLIGHT_CONTROLLER_CONFIG: /etc/fuzzylight/controller-node.toml
@@ -95,6 +137,12 @@ services:
 
   sensor-1:
     <<: *node
+    volumes:
+      - ./config:/etc/fuzzylight:ro
+      - ${FL_SECRETS:-./secrets}/tls/ca.pem:/run/secrets/tls/ca.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/sensor-1.pem:/run/secrets/tls/node.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/sensor-1.key:/run/secrets/tls/node.key:ro
+      - ${FL_SECRETS:-./secrets}/keys/1.key:/run/secrets/keys/1.key:ro
     entrypoint: ["/usr/local/bin/sensor-node"]
     environment:
       FUZZYLIGHT_SENSOR_CONFIG: /etc/fuzzylight/sensor-node.toml
@@ -107,6 +155,12 @@ services:
 
   controller-2:
     <<: *node
+    volumes:
+      - ./config:/etc/fuzzylight:ro
+      - ${FL_SECRETS:-./secrets}/tls/ca.pem:/run/secrets/tls/ca.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/controller-2.pem:/run/secrets/tls/node.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/controller-2.key:/run/secrets/tls/node.key:ro
+      - ${FL_SECRETS:-./secrets}/keys/2.key:/run/secrets/keys/2.key:ro
     entrypoint: ["/usr/local/bin/controller-node"]
     environment:
       FUZZYLIGHT_CONTROLLER_CONFIG: /etc/fuzzylight/controller-node.toml
@@ -119,6 +173,12 @@ services:
 
   sensor-2:
     <<: *node
+    volumes:
+      - ./config:/etc/fuzzylight:ro
+      - ${FL_SECRETS:-./secrets}/tls/ca.pem:/run/secrets/tls/ca.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/sensor-2.pem:/run/secrets/tls/node.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/sensor-2.key:/run/secrets/tls/node.key:ro
+      - ${FL_SECRETS:-./secrets}/keys/2.key:/run/secrets/keys/2.key:ro
     entrypoint: ["/usr/local/bin/sensor-node"]
     environment:
       FUZZYLIGHT_SENSOR_CONFIG: /etc/fuzzylight/sensor-node.toml
@@ -131,6 +191,12 @@ services:
 
   controller-3:
     <<: *node
+    volumes:
+      - ./config:/etc/fuzzylight:ro
+      - ${FL_SECRETS:-./secrets}/tls/ca.pem:/run/secrets/tls/ca.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/controller-3.pem:/run/secrets/tls/node.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/controller-3.key:/run/secrets/tls/node.key:ro
+      - ${FL_SECRETS:-./secrets}/keys/3.key:/run/secrets/keys/3.key:ro
     entrypoint: ["/usr/local/bin/controller-node"]
     environment:
       FUZZYLIGHT_CONTROLLER_CONFIG: /etc/fuzzylight/controller-node.toml
@@ -143,6 +209,12 @@ services:
 
   sensor-3:
     <<: *node
+    volumes:
+      - ./config:/etc/fuzzylight:ro
+      - ${FL_SECRETS:-./secrets}/tls/ca.pem:/run/secrets/tls/ca.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/sensor-3.pem:/run/secrets/tls/node.pem:ro
+      - ${FL_SECRETS:-./secrets}/tls/sensor-3.key:/run/secrets/tls/node.key:ro
+      - ${FL_SECRETS:-./secrets}/keys/3.key:/run/secrets/keys/3.key:ro
     entrypoint: ["/usr/local/bin/sensor-node"]
     environment:
       FUZZYLIGHT_SENSOR_CONFIG: /etc/fuzzylight/sensor-node.toml

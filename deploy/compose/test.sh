@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # The compose test (run by .ci/run): builds the node image, brings the City1 topology of
 # compose.yaml up, and checks
-#   1. a whole episode (3600 steps, lockstep, Gaussian noise s = 1 on the channel) completes
-#      with exactly the results of `fuzzylight bench` in one process, no clearance violation,
-#      no missed deadline, no fallback;
-#   2. on a fresh, paced topology: `docker kill` of controller 2 puts signal 2 on its own fixed
+#   1. a whole episode (3600 steps, lockstep, Gaussian noise s = 1 on the channel; every link
+#      TLS with mutual authentication and the router's access control, every message sealed
+#      with its intersection's key) completes with exactly the results of the keyed
+#      `fuzzylight bench` in one process, no clearance violation, no missed deadline, no
+#      fallback, no refused command;
+#   2. on a fresh, paced topology: a container without a certificate cannot join; `docker kill` of controller 2 puts signal 2 on its own fixed
 #      plan; `docker network disconnect` of sensor 1 puts controller 1 on its fixed plan;
 #      `docker network connect` brings adaptive control back; the episode still completes
 #      with no clearance violation and the fallbacks counted.
@@ -46,6 +48,11 @@ FUZZYLIGHT_IMAGE="$FL_IMAGE" "$here/build-images.sh" "$bin_dir" 2>&1 | grep -v -
 
 log_dir="${FL_COMPOSE_LOG_DIR:-${TMPDIR:-/tmp}/fuzzylight-compose-test-$$}"
 mkdir -p "$log_dir"
+export FL_SECRETS="$log_dir/secrets"
+log "provisioning certificates and keys into $FL_SECRETS"
+rm -rf "$FL_SECRETS"
+FUZZYLIGHT_BIN="$bin_dir/fuzzylight" "$here/provision.sh" "$FL_SECRETS" | sed 's/^/    /'
+if [ "$(id -u)" != 0 ]; then export FL_UID="$(id -u)" FL_GID="$(id -g)"; fi
 projects=()
 compose() { local p=$1; shift; "${compose_cmd[@]}" -f "$here/compose.yaml" -p "$p" "$@"; }
 teardown() {
@@ -121,7 +128,7 @@ FL_STEPS=$steps FL_MIN_STEP_MS=0 compose "$p1" up -d 2>&1 | sed 's/^/    /'
 wait_event "$p1" 180 '"event":"started"' "every node present"
 wait_event "$p1" 300 '"event":"report"' "report"
 report=$line
-reference="$("$bin_dir/fuzzylight" bench --controller max-pressure --steps $steps --noise gaussian:1 --json)"
+reference="$("$bin_dir/fuzzylight" bench --controller max-pressure --steps $steps --noise gaussian:1 --key-dir "$FL_SECRETS/keys" --json)"
 log "in-process reference: $reference"
 expect "completed" "$(field "$report" completed)" = true
 expect "sim_steps" "$(field "$report" sim_steps)" = $steps
@@ -129,6 +136,8 @@ expect "clearance_violations" "$(field "$report" clearance_violations)" = 0
 expect "missed_deadlines" "$(field "$report" missed_deadlines)" = 0
 expect "signal_fallbacks" "$(field "$report" signal_fallbacks)" = 0
 expect "controller_fallbacks" "$(field "$report" controller_fallbacks)" = 0
+expect "rejected_requests" "$(field "$report" rejected_requests)" = 0
+expect "controller_rejected" "$(field "$report" controller_rejected)" = 0
 for k in log_att engine_att throughput vehicles stops_per_vehicle mean_queue decisions; do
   expect "$k (compose = in-process)" "$(field "$report" $k)" = "$(field "$reference" $k)"
 done
@@ -144,6 +153,17 @@ log "topology 2 ($p2): $steps steps paced at 20 ms per step; kill, partition, he
 FL_STEPS=$steps FL_MIN_STEP_MS=20 compose "$p2" up -d 2>&1 | sed 's/^/    /'
 wait_event "$p2" 180 '"event":"started"' "every node present"
 wait_healthy "$p2" 60 10
+net="$(docker inspect -f '{{range $k, $v := .NetworkSettings.Networks}}{{$k}} {{end}}' "$(cid "$p2" sensor-1)" | awk '{print $1}')"
+
+log "ATTACK: a container with the CA but no certificate of its own dials tls/world:7447"
+if rogue="$(timeout 60 docker run --rm --network "$net" --user "${FL_UID:-10001}:${FL_GID:-10001}" \
+    -v "$FL_SECRETS/tls/ca.pem:/run/secrets/tls/ca.pem:ro" --entrypoint /usr/local/bin/sensor-node "$FL_IMAGE" \
+    --intersections 1 --set scope=compose --set 'zenoh.connect=["tls/world:7447"]' \
+    --set zenoh.connect_timeout_ms=5000 --set zenoh.tls.ca=/run/secrets/tls/ca.pem \
+    --set zenoh.tls.mtls=false 2>&1)"; then
+  fail "a node without a certificate joined: $(tail -n 3 <<< "$rogue")"
+fi
+log "ok: it could not open a session: $(grep -v '^\s*$' <<< "$rogue" | tail -n 1 | cut -c1-200)"
 wait_event "$p2" 60 '"event":"progress","step":([3-9][0-9]{2}|[0-9]{4,})[,}]' "step 300 reached"
 
 victim="$(cid "$p2" controller-2)"
@@ -153,7 +173,6 @@ wait_event "$p2" 30 '"event":"presence","role":"controller","id":2,"present":fal
 wait_event "$p2" 30 '"event":"signal_plan","intersection":2,"step":[0-9]+,"local":true' "signal 2 on its own fixed plan"
 expect "reason" "$(field "$line" reason)" = "controller gone"
 
-net="$(docker inspect -f '{{range $k, $v := .NetworkSettings.Networks}}{{$k}} {{end}}' "$(cid "$p2" sensor-1)" | awk '{print $1}')"
 sensor="$(cid "$p2" sensor-1)"
 log "FAULT: docker network disconnect $net sensor-1 ($sensor)"
 docker network disconnect "$net" "$sensor"

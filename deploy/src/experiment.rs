@@ -206,76 +206,51 @@ pub fn run_episode_with(
     config: &EpisodeConfig,
     learning: Option<Learning<'_>>,
 ) -> Result<EpisodeResult> {
-    run_episode_hooked(world, scenario, seed, controller, config, learning, None)
+    run_episode_tapped(world, scenario, seed, controller, config, learning, None)
 }
 
-/// What an observer of an episode (a recorder) is shown, in the order it happens.
+/// What an observer of an episode is shown, in the order it happens (a recorder), and the
+/// point between the channel and the controllers where extra messages enter (what an attacker
+/// on the controller's side of the link could send). Every method does nothing by default.
 pub trait EpisodeTap {
     /// After the handshakes, before the first step: each intersection's layout and the spec of
     /// its epoch (seed and nonces left out: they may be secrets of a keyed pair).
-    fn start(&mut self, layouts: &[SensorLayout], handshakes: &[HandshakeReply]) -> Result<()>;
+    fn start(&mut self, _layouts: &[SensorLayout], _handshakes: &[HandshakeReply]) -> Result<()> {
+        Ok(())
+    }
     /// The detections a due controller's sensor processes.
-    fn detections(&mut self, step: u64, now: Seconds, detections: &Detections) -> Result<()>;
+    fn detections(&mut self, _step: u64, _now: Seconds, _detections: &Detections) -> Result<()> {
+        Ok(())
+    }
     /// A message as the controller receives it (after the link).
-    fn received(&mut self, step: u64, now: Seconds, message: &Message) -> Result<()>;
+    fn received(&mut self, _step: u64, _now: Seconds, _message: &Message) -> Result<()> {
+        Ok(())
+    }
+    /// Messages to hand intersection `intersection`'s controller after `delivered` (a genuine
+    /// message the channel delivered at `step`); they are rejected or accepted like any other.
+    fn inject(&mut self, _step: u64, _intersection: usize, _delivered: &Message) -> Vec<Message> {
+        Vec::new()
+    }
     /// A decision and the signal status it was taken on.
     fn decision(
         &mut self,
-        step: u64,
-        now: Seconds,
-        status: &SignalStatus,
-        request: Option<&PhaseRequest>,
-    ) -> Result<()>;
+        _step: u64,
+        _now: Seconds,
+        _status: &SignalStatus,
+        _request: Option<&PhaseRequest>,
+    ) -> Result<()> {
+        Ok(())
+    }
 }
 
-/// [`run_episode_with`] shown to a tap (e.g. `bench --record`).
+/// [`run_episode_with`] shown to a tap (e.g. `bench --record`, or an attacker in the tests).
 pub fn run_episode_tapped(
     world: &mut World,
     scenario: &str,
     seed: u32,
     controller: &ControllerSpec,
     config: &EpisodeConfig,
-    learning: Option<Learning<'_>>,
-    tap: Option<&mut dyn EpisodeTap>,
-) -> Result<EpisodeResult> {
-    run_episode_full(
-        world, scenario, seed, controller, config, learning, None, tap,
-    )
-}
-
-/// A point between the channel and the controllers where extra messages enter: what an
-/// attacker on the controller's side of the link could send, or any other injected traffic.
-pub trait LinkHook {
-    /// Messages to hand intersection `intersection`'s controller after `delivered` (a genuine
-    /// message the channel delivered at `step`).
-    fn inject(&mut self, step: u64, intersection: usize, delivered: &Message) -> Vec<Message>;
-}
-
-/// [`run_episode_with`] with a [`LinkHook`] whose messages reach the controllers after each
-/// genuine delivery (and are rejected or accepted by them like any other).
-pub fn run_episode_hooked(
-    world: &mut World,
-    scenario: &str,
-    seed: u32,
-    controller: &ControllerSpec,
-    config: &EpisodeConfig,
-    learning: Option<Learning<'_>>,
-    hook: Option<&mut dyn LinkHook>,
-) -> Result<EpisodeResult> {
-    run_episode_full(
-        world, scenario, seed, controller, config, learning, hook, None,
-    )
-}
-
-#[allow(clippy::too_many_arguments)]
-fn run_episode_full(
-    world: &mut World,
-    scenario: &str,
-    seed: u32,
-    controller: &ControllerSpec,
-    config: &EpisodeConfig,
     mut learning: Option<Learning<'_>>,
-    mut hook: Option<&mut dyn LinkHook>,
     mut tap: Option<&mut dyn EpisodeTap>,
 ) -> Result<EpisodeResult> {
     let started = Instant::now();
@@ -390,8 +365,8 @@ fn run_episode_full(
                     }
                     // A rejection is counted by the controller; the decision uses what it has.
                     let _ = ctrl.on_message(delivered);
-                    if let Some(h) = hook.as_deref_mut() {
-                        for extra in h.inject(step, i, delivered) {
+                    if let Some(tap) = tap.as_deref_mut() {
+                        for extra in tap.inject(step, i, delivered) {
                             let _ = ctrl.on_message(&extra);
                         }
                     }

@@ -22,16 +22,14 @@ use anyhow::{Context, Result};
 use fuzzylight_channel_sim::{LinkConfig, NoiseConfig, Relay};
 use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
 use fuzzylight_controller_node::fuzzylight::{DurationContext, FuzzyConfig, Variant};
-use fuzzylight_controller_node::{
-    Baseline, BaselineConfig, BaselineKind, ControllerPipeline, MatrixConfig,
-};
+use fuzzylight_controller_node::{BaselineConfig, ControllerPipeline, FallbackPlan, MatrixConfig};
 use fuzzylight_proto::recording::{
     Damage, Decision, OpenError, Reader, ReceivedStream, Record, RecordBody, RecordedIntersection,
     RecordingHeader, encode_header, encode_record,
 };
 use fuzzylight_proto::{
-    Detections, Features, HandshakeReply, Header, IntersectionId, Message, PhaseRequest, Seconds,
-    SensorLayout, SignalStatus,
+    Detections, HandshakeReply, IntersectionId, Message, PhaseRequest, Seconds, SensorLayout,
+    SignalStatus,
 };
 use fuzzylight_sensor_node::{SensorConfig, SensorPipeline};
 use serde::{Deserialize, Serialize};
@@ -476,7 +474,7 @@ struct Replayed {
     id: IntersectionId,
     ctrl: ControllerPipeline,
     sensor: Option<SensorPipeline>,
-    fixed: Baseline,
+    fixed: FallbackPlan,
     /// Epoch and fingerprint of the recorded y, and those of the fresh handshake.
     recorded: Option<(u32, [u8; 32])>,
     fresh: (u32, [u8; 32]),
@@ -795,11 +793,7 @@ fn build_controllers(
             .accept_handshake(&reply)
             .with_context(|| format!("fresh handshake of {name}"))
             .map_err(setup_error)?;
-        let fixed = Baseline::new(
-            BaselineKind::FixedTime,
-            config.baselines.clone(),
-            &rec.layout,
-        );
+        let fixed = FallbackPlan::new(config.baselines.clone(), &rec.layout);
         nodes.push(Some(Replayed {
             id: rec.id,
             ctrl,
@@ -901,25 +895,7 @@ fn decide(
     if d.fallback {
         // The node's fixed plan, as its controller runs it when sensor data stops.
         node.adaptive_since = None;
-        let header = Header {
-            intersection: node.id,
-            seq: step,
-            sim_time,
-            epoch: 0,
-        };
-        let empty = Features {
-            header,
-            waiting: vec![0.0; SensorLayout::LANES],
-            running: vec![0.0; SensorLayout::LANES],
-            pressure: vec![0.0; SensorLayout::LANES],
-            efficient_pressure: vec![0.0; SensorLayout::LANES],
-        };
-        let phase = node.fixed.decide(&empty, &d.status);
-        return Some(PhaseRequest {
-            header,
-            phase,
-            green: None,
-        });
+        return Some(node.fixed.request(step, &d.status));
     }
     node.adaptive_since = Some(step);
     let ctx = agent.map(|agent| DurationContext {

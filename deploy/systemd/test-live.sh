@@ -4,7 +4,10 @@
 # install.sh puts the release node binaries, the units and deploy/systemd/test-config/ in
 # place; the test then starts sim-world and a sensor-node@ and controller-node@ per City1
 # intersection and checks that
-#   - every unit becomes active through READY=1 (Type=notify) with its STATUS= text;
+#   - every unit becomes active through READY=1 (Type=notify) with its STATUS= text, with its
+#     certificate and key for zenoh over mutual TLS and its intersection's pre-shared key as
+#     systemd credentials (provision.sh made them), the router's access control on;
+#   - a process without a certificate cannot join the deployment;
 #   - SIGKILL of controller-node@2 puts signal 2 on its own fixed plan, systemd restarts the
 #     controller (Restart=on-failure) and the signal returns to it;
 #   - SIGSTOP of sensor-node@1 (a hung process: no more watchdog pings) puts controller 1 on
@@ -32,7 +35,7 @@ command -v docker >/dev/null || skip "no docker client"
 docker info >/dev/null 2>&1 || skip "no Docker engine answers"
 [ -x /lib/systemd/systemd ] || skip "this host has no systemd to boot (apt-get install systemd)"
 bin_dir="${CARGO_TARGET_DIR:-$repo/target}/release"
-for n in sim-world sensor-node channel-sim controller-node; do
+for n in sim-world sensor-node channel-sim controller-node fuzzylight; do
   [ -x "$bin_dir/$n" ] || fail "missing $bin_dir/$n (cargo build --release --workspace --bins)"
 done
 
@@ -82,6 +85,7 @@ log "systemd in the container: $state"
 
 ct bash /src/deploy/systemd/install.sh --bin-dir /bin-in --config-dir /src/deploy/systemd/test-config | sed 's/^/    /'
 ct systemctl daemon-reload
+ct bash /src/deploy/systemd/provision.sh --intersections 4 --scope systemd-test --fuzzylight /bin-in/fuzzylight | sed 's/^/    /'
 
 # wait_journal SECONDS REGEX WHAT [UNIT]: a journal line of UNIT (default sim-world) matching
 # REGEX, in $line.
@@ -108,6 +112,16 @@ for u in sim-world "${nodes[@]}"; do
   log "ok: $u active, status \"$status\", watchdog $(show "$u" WatchdogUSec)"
 done
 wait_journal 60 '"event":"started"' "every node present"
+wait_journal 10 'keyed: sealed handshake and data' "keyed sensor" sensor-node@0
+wait_journal 10 'keyed: sealed handshake and data required' "keyed controller" controller-node@0
+log "ATTACK: a process with the CA but no certificate of its own dials tls/127.0.0.1:7447"
+if rogue="$(ct timeout 60 setpriv --reuid=fuzzylight --regid=fuzzylight --clear-groups \
+    /usr/local/bin/sensor-node --intersections 0 --set scope=systemd-test \
+    --set 'zenoh.connect=["tls/127.0.0.1:7447"]' --set zenoh.connect_timeout_ms=5000 \
+    --set zenoh.tls.ca=/etc/fuzzylight/tls/ca.pem --set zenoh.tls.mtls=false 2>&1)"; then
+  fail "a node without a certificate joined: $(tail -n 3 <<< "$rogue")"
+fi
+log "ok: it could not open a session: $(grep -v '^\s*$' <<< "$rogue" | tail -n 1 | cut -c1-200)"
 wait_journal 60 '"event":"progress","step":([3-9][0-9]{2}|[0-9]{4,})[,}]' "step 300 reached"
 
 pid="$(show controller-node@2 MainPID)"
@@ -128,7 +142,7 @@ wait_journal 60 '"event":"controller_mode","intersection":1,"step":[0-9]+,"fallb
 log "ok: systemd restarted sensor-node@1 after the watchdog timeout"
 
 wait_journal 120 '"event":"report"' "report"
-for kv in '"completed":true' '"clearance_violations":0,' '"sim_steps":3000,'; do
+for kv in '"completed":true' '"clearance_violations":0,' '"sim_steps":3000,' '"rejected_requests":0,'; do
   grep -q "$kv" <<< "$line" || fail "report lacks $kv"
   log "ok: report has $kv"
 done

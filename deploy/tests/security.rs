@@ -4,8 +4,8 @@
 //! without the attack.
 
 use fuzzylight_deploy::experiment::{
-    ControllerSpec, EpisodeConfig, EpisodeResult, Learning, LinkHook, run_episode,
-    run_episode_hooked,
+    ControllerSpec, EpisodeConfig, EpisodeResult, EpisodeTap, Learning, run_episode,
+    run_episode_tapped,
 };
 use fuzzylight_deploy::scenario_source::Scenario;
 use fuzzylight_proto::{Message, auth};
@@ -32,7 +32,7 @@ struct Attacker {
     injected: std::collections::BTreeMap<&'static str, u64>,
 }
 
-impl LinkHook for Attacker {
+impl EpisodeTap for Attacker {
     fn inject(&mut self, _step: u64, i: usize, delivered: &Message) -> Vec<Message> {
         let Message::Sealed(s) = delivered else {
             return Vec::new();
@@ -74,8 +74,8 @@ fn run(controller: &str, config: &EpisodeConfig, attack: Option<&mut Attacker>) 
         explore_seed: None,
         learn: false,
     });
-    let hook = attack.map(|a| a as &mut dyn LinkHook);
-    let r = run_episode_hooked(
+    let hook = attack.map(|a| a as &mut dyn EpisodeTap);
+    let r = run_episode_tapped(
         &mut world,
         &scenario.name(),
         0,

@@ -132,6 +132,9 @@ pub const HANDSHAKE_EPOCH: u32 = 0;
 /// The epoch value of command keys.
 pub const COMMAND_EPOCH: u32 = u32::MAX;
 
+/// The epoch value of the world's keys (detections and signal status).
+pub const WORLD_EPOCH: u32 = u32::MAX - 1;
+
 impl MessageKey {
     /// The key of the data and commands of `epoch` (≥ 1) at intersection `id`.
     pub fn for_epoch(key: &Key, id: IntersectionId, epoch: u32) -> Self {
@@ -151,6 +154,19 @@ impl MessageKey {
         Self {
             id,
             epoch: COMMAND_EPOCH,
+            bytes,
+        }
+    }
+
+    /// The key of what the world publishes about intersection `id` (its detections, to a
+    /// sensor on another host, and its signal's status, to the controller); one for all
+    /// epochs, like the commands.
+    pub fn world(key: &Key, id: IntersectionId) -> Self {
+        let mut bytes = [0u8; 32];
+        key.expand(&[b"world", &id.0.to_le_bytes()], &mut bytes);
+        Self {
+            id,
+            epoch: WORLD_EPOCH,
             bytes,
         }
     }
@@ -192,14 +208,21 @@ impl MessageKey {
     }
 }
 
+/// [`stream_code`] of detections.
+pub const STREAM_DETECTIONS: u8 = 1;
+/// [`stream_code`] of phase requests.
+pub const STREAM_PHASE_REQUEST: u8 = 4;
+/// [`stream_code`] of signal status.
+pub const STREAM_SIGNAL_STATUS: u8 = 5;
+
 /// The stream of a message, as sealed: one replay window per stream.
 pub fn stream_code(message: &Message) -> u8 {
     match message {
-        Message::Detections(_) => 1,
+        Message::Detections(_) => STREAM_DETECTIONS,
         Message::Measurement(_) => 2,
         Message::Features(_) => 3,
-        Message::PhaseRequest(_) => 4,
-        Message::SignalStatus(_) => 5,
+        Message::PhaseRequest(_) => STREAM_PHASE_REQUEST,
+        Message::SignalStatus(_) => STREAM_SIGNAL_STATUS,
         Message::HandshakeRequest(_) => 6,
         Message::HandshakeReply(_) => 7,
         Message::LinkGap(_) => 8,
@@ -410,35 +433,100 @@ impl ReplayWindow {
     }
 }
 
-/// The signal's side of a keyed intersection's commands: opens sealed phase requests and
-/// refuses a step already commanded or too old (steps only grow).
-#[derive(Debug, Clone)]
-pub struct CommandGate {
-    key: MessageKey,
-    window: ReplayWindow,
+/// What a [`Gate`] let through.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Admitted {
+    /// A message not seen before.
+    Fresh(Message),
+    /// The newest message of its stream, arriving again (a retransmission): authentic, but
+    /// it must change nothing (a receiver may answer it again, identically).
+    Repeat(Message),
 }
 
-impl CommandGate {
-    /// The gate of intersection `id`.
-    pub fn new(key: &Key, id: IntersectionId) -> Self {
+impl Admitted {
+    /// The message.
+    pub fn message(&self) -> &Message {
+        match self {
+            Admitted::Fresh(m) | Admitted::Repeat(m) => m,
+        }
+    }
+}
+
+/// The receiving side of a keyed intersection's fixed-key streams: the signal's commands
+/// ([`Gate::commands`]), or the world's detections and signal status ([`Gate::world`]).
+/// It opens sealed messages of the streams it is made for, with one replay window per stream
+/// (sequence numbers are steps: they only grow).
+#[derive(Debug, Clone)]
+pub struct Gate {
+    key: MessageKey,
+    /// The streams taken, with their windows.
+    windows: Vec<(u8, ReplayWindow)>,
+}
+
+impl Gate {
+    fn new(key: MessageKey, streams: &[u8]) -> Self {
         Self {
-            key: MessageKey::commands(key, id),
-            window: ReplayWindow::default(),
+            key,
+            windows: streams
+                .iter()
+                .map(|s| (*s, ReplayWindow::default()))
+                .collect(),
         }
     }
 
-    /// Checks a command as it arrives; a plain request is [`AuthError::Unauthenticated`].
-    pub fn open(&mut self, message: &Message) -> Result<crate::messages::PhaseRequest, AuthError> {
+    /// The signal's gate for intersection `id`'s phase requests.
+    pub fn commands(key: &Key, id: IntersectionId) -> Self {
+        Self::new(MessageKey::commands(key, id), &[STREAM_PHASE_REQUEST])
+    }
+
+    /// A sensor's or controller's gate for what the world publishes about intersection `id`:
+    /// detections (to a sensor on another host) and the signal's status (to its controller).
+    pub fn world(key: &Key, id: IntersectionId) -> Self {
+        Self::new(
+            MessageKey::world(key, id),
+            &[STREAM_DETECTIONS, STREAM_SIGNAL_STATUS],
+        )
+    }
+
+    /// Opens `message`: a plain message is [`AuthError::Unauthenticated`], a stream this
+    /// gate is not for is [`AuthError::Mismatch`], the newest of its stream again is
+    /// [`Admitted::Repeat`], an older one seen or out of the window is refused.
+    pub fn admit(&mut self, message: &Message) -> Result<Admitted, AuthError> {
         let Message::Sealed(sealed) = message else {
             return Err(AuthError::Unauthenticated);
         };
-        let request = match open(&self.key, sealed, b"")? {
-            Message::PhaseRequest(r) => r,
-            _ => return Err(AuthError::Mismatch),
+        let Some(window) = self
+            .windows
+            .iter_mut()
+            .find_map(|(s, w)| (*s == sealed.stream).then_some(w))
+        else {
+            return Err(AuthError::Mismatch);
         };
-        self.window.check(sealed.seq)?;
-        self.window.accept(sealed.seq);
-        Ok(request)
+        let inner = open(&self.key, sealed, b"")?;
+        if window.newest() == Some(sealed.seq) {
+            return Ok(Admitted::Repeat(inner));
+        }
+        window.check(sealed.seq)?;
+        window.accept(sealed.seq);
+        Ok(Admitted::Fresh(inner))
+    }
+
+    /// Opens a phase request, each at most once (a repeat is [`AuthError::Replayed`]).
+    pub fn open_command(
+        &mut self,
+        message: &Message,
+    ) -> Result<crate::messages::PhaseRequest, AuthError> {
+        match self.admit(message)? {
+            Admitted::Fresh(Message::PhaseRequest(r)) => Ok(r),
+            Admitted::Repeat(_) => {
+                let seq = match message {
+                    Message::Sealed(s) => s.seq,
+                    _ => 0,
+                };
+                Err(AuthError::Replayed(seq))
+            }
+            Admitted::Fresh(_) => Err(AuthError::Mismatch),
+        }
     }
 }
 
@@ -606,23 +694,68 @@ mod tests {
             let sealed = seal(&MessageKey::commands(with, id), &m, b"").unwrap();
             (m, sealed)
         };
-        let mut gate = CommandGate::new(&k, id);
+        let mut gate = Gate::commands(&k, id);
         let (plain, sealed) = command(15, &k);
-        assert_eq!(gate.open(&plain), Err(AuthError::Unauthenticated));
-        assert!(gate.open(&sealed).is_ok());
-        assert_eq!(gate.open(&sealed), Err(AuthError::Replayed(15)));
-        assert_eq!(gate.open(&command(30, &key(9)).1), Err(AuthError::BadTag));
+        assert_eq!(gate.open_command(&plain), Err(AuthError::Unauthenticated));
+        assert!(gate.open_command(&sealed).is_ok());
+        assert_eq!(gate.open_command(&sealed), Err(AuthError::Replayed(15)));
+        assert_eq!(
+            gate.open_command(&command(30, &key(9)).1),
+            Err(AuthError::BadTag)
+        );
         // Data keys do not make commands.
         let data = seal(&MessageKey::for_epoch(&k, id, 1), &command(45, &k).0, b"").unwrap();
-        assert!(gate.open(&data).is_err());
-        assert!(gate.open(&command(45, &k).1).is_ok());
+        assert!(gate.open_command(&data).is_err());
+        assert!(gate.open_command(&command(45, &k).1).is_ok());
         // Out of order but inside the window and not seen: taken.
-        assert!(gate.open(&command(44, &k).1).is_ok());
-        gate.open(&command(500, &k).1).unwrap();
+        assert!(gate.open_command(&command(44, &k).1).is_ok());
+        gate.open_command(&command(500, &k).1).unwrap();
         assert!(matches!(
-            gate.open(&command(60, &k).1),
+            gate.open_command(&command(60, &k).1),
             Err(AuthError::TooOld { .. })
         ));
+    }
+
+    #[test]
+    fn the_world_gate_takes_detections_and_status_and_names_repeats() {
+        use crate::messages::{Detection, Detections};
+        let id = IntersectionId(1);
+        let k = key(3);
+        let header = |seq: u64| Header {
+            intersection: id,
+            seq,
+            sim_time: Seconds(seq as f64),
+            epoch: 0,
+        };
+        let detections = |seq: u64| {
+            Message::Detections(Detections {
+                header: header(seq),
+                vehicles: vec![Detection {
+                    lane: crate::ids::LaneIndex(2),
+                    to_stop_line: 10.5,
+                    speed: 3.0,
+                }],
+            })
+        };
+        let world = MessageKey::world(&k, id);
+        let mut gate = Gate::world(&k, id);
+        let d5 = seal(&world, &detections(5), b"").unwrap();
+        assert_eq!(gate.admit(&detections(5)), Err(AuthError::Unauthenticated));
+        assert_eq!(gate.admit(&d5), Ok(Admitted::Fresh(detections(5))));
+        // A retransmission of the newest step is authentic but changes nothing.
+        assert_eq!(gate.admit(&d5), Ok(Admitted::Repeat(detections(5))));
+        let d6 = seal(&world, &detections(6), b"").unwrap();
+        assert!(matches!(gate.admit(&d6), Ok(Admitted::Fresh(_))));
+        // An older step again is a replay.
+        assert_eq!(gate.admit(&d5), Err(AuthError::Replayed(5)));
+        // Commands' and data keys do not make world messages; another key's tag is bad.
+        let by_commands = seal(&MessageKey::commands(&k, id), &detections(7), b"").unwrap();
+        assert!(gate.admit(&by_commands).is_err());
+        let by_other = seal(&MessageKey::world(&key(4), id), &detections(7), b"").unwrap();
+        assert_eq!(gate.admit(&by_other), Err(AuthError::BadTag));
+        // The world's gate takes no phase requests, the commands' gate no detections.
+        let mut commands = Gate::commands(&k, id);
+        assert_eq!(commands.admit(&d6), Err(AuthError::Mismatch));
     }
 
     proptest! {

@@ -31,7 +31,7 @@ pub mod noise;
 pub mod recording;
 pub mod topics;
 
-pub use auth::{AuthError, CommandGate, Key, MessageKey, ReplayWindow, Sealed};
+pub use auth::{Admitted, AuthError, Gate, Key, MessageKey, ReplayWindow, Sealed};
 pub use codec::{DecodeError, MAX_MESSAGE_BYTES, PROTOCOL_VERSION, decode, encode};
 pub use ids::{IntersectionId, LaneIndex, PhaseIndex, Seconds};
 pub use layout::{LaneGeometry, SensorLayout};

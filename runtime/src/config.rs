@@ -145,14 +145,31 @@ pub fn load_config<T>(file: Option<&Path>, overrides: &[Override]) -> Result<T, 
 where
     T: Default + Serialize + DeserializeOwned,
 {
+    let text = match file {
+        Some(path) => Some(
+            std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+                path: path.to_owned(),
+                source,
+            })?,
+        ),
+        None => None,
+    };
+    config_from_text(text.as_deref().zip(file), overrides)
+}
+
+/// Builds a config: defaults, then `file` (its text and the path it came from, for errors),
+/// then `overrides` in order. [`load_config`] once the file is read; fuzzed on its own.
+pub fn config_from_text<T>(
+    file: Option<(&str, &Path)>,
+    overrides: &[Override],
+) -> Result<T, ConfigError>
+where
+    T: Default + Serialize + DeserializeOwned,
+{
     let mut value =
         Value::try_from(T::default()).map_err(|e| ConfigError::Defaults(e.to_string()))?;
-    if let Some(path) = file {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-            path: path.to_owned(),
-            source,
-        })?;
-        let table: Table = toml::from_str(&text).map_err(|source| ConfigError::Parse {
+    if let Some((text, path)) = file {
+        let table: Table = toml::from_str(text).map_err(|source| ConfigError::Parse {
             path: path.to_owned(),
             source: Box::new(source),
         })?;

@@ -120,8 +120,21 @@ fn json_strings(values: &[String]) -> String {
 }
 
 impl ZenohConfig {
+    /// Checks what needs no file: with `tls`, some endpoint must be `tls/...` (nodes call this
+    /// when their config is loaded, so a mismatch is a refused configuration).
+    pub fn check(&self) -> Result<(), SessionError> {
+        if self.tls.is_some() {
+            let endpoints: Vec<String> = self.listen.iter().chain(&self.connect).cloned().collect();
+            if !endpoints.iter().any(|e| e.starts_with("tls/")) {
+                return Err(TlsError::NoTlsEndpoint(endpoints).into());
+            }
+        }
+        Ok(())
+    }
+
     /// The zenoh configuration this describes.
     pub fn to_zenoh(&self) -> Result<zenoh::Config, SessionError> {
+        self.check()?;
         let mut c = zenoh::Config::default();
         let mut set = |key: &str, value: String| {
             c.insert_json5(key, &value)
@@ -147,10 +160,6 @@ impl ZenohConfig {
         set("transport/link/tx/lease", self.lease_ms.to_string())?;
         set("transport/link/tx/keep_alive", self.keep_alive.to_string())?;
         if let Some(tls) = &self.tls {
-            let endpoints: Vec<String> = self.listen.iter().chain(&self.connect).cloned().collect();
-            if !endpoints.iter().any(|e| e.starts_with("tls/")) {
-                return Err(TlsError::NoTlsEndpoint(endpoints).into());
-            }
             for (key, value) in tls.zenoh_settings()? {
                 set(&key, value)?;
             }

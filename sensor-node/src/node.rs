@@ -16,7 +16,7 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::lockstep::{self, Coordination, LayoutReply};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
-use fuzzylight_proto::{Detections, IntersectionId, Message};
+use fuzzylight_proto::{Detections, IntersectionId, Key, Message};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::detector::DetectorReader;
 use fuzzylight_runtime::notify::ReadyGate;
@@ -101,6 +101,7 @@ impl Default for SensorNodeConfig {
 impl SensorNodeConfig {
     /// Checks what the types cannot.
     pub fn validate(&self) -> Result<()> {
+        self.zenoh.check().context("zenoh")?;
         Topics::new(&self.scope).context("scope")?;
         if self.intersections.is_empty() {
             bail!("intersections is empty: a sensor node serves at least one");
@@ -300,11 +301,74 @@ async fn handshake(
 /// Encoded pipeline outputs of one step: (is a measurement, bytes).
 type Encoded = Vec<(bool, Vec<u8>)>;
 
+/// The zenoh detector feed of one intersection: decodes what arrives and, when the
+/// intersection is keyed, takes only the world's sealed detections (a retransmitted step
+/// passes, so its outputs go out again; a replayed older one does not). What is refused is
+/// counted and logged at WARN, rate-limited.
+pub struct DetectionInlet {
+    id: IntersectionId,
+    gate: Option<fuzzylight_proto::Gate>,
+    bad: RateLimited,
+    /// Frames refused so far.
+    pub refused: u64,
+}
+
+impl DetectionInlet {
+    /// The inlet of `id`, keyed or not.
+    pub fn new(id: IntersectionId, key: Option<Key>) -> Self {
+        Self {
+            id,
+            gate: key.map(|k| fuzzylight_proto::Gate::world(&k, id)),
+            bad: RateLimited::default(),
+            refused: 0,
+        }
+    }
+
+    /// The detections in `bytes`, or `None` (refused, counted and logged).
+    pub fn take(&mut self, bytes: &[u8]) -> Option<Detections> {
+        match self.check(bytes) {
+            Ok(d) => Some(d),
+            Err(why) => {
+                self.refused += 1;
+                if let Some(n) = self.bad.hit() {
+                    warn!(
+                        occurrences = n,
+                        refused = self.refused,
+                        "detections refused: {why}"
+                    );
+                }
+                None
+            }
+        }
+    }
+
+    fn check(&mut self, bytes: &[u8]) -> std::result::Result<Detections, String> {
+        let message = fuzzylight_proto::decode(bytes).map_err(|e| format!("undecodable: {e}"))?;
+        let message = match &mut self.gate {
+            None => message,
+            Some(gate) => gate
+                .admit(&message)
+                .map_err(|e| format!("unauthenticated: {e}"))?
+                .message()
+                .clone(),
+        };
+        match message {
+            Message::Detections(d) if d.header.intersection == self.id => Ok(d),
+            Message::Detections(d) => Err(format!(
+                "detections of {} on the key of {}",
+                d.header.intersection, self.id
+            )),
+            _ => Err("not detections".into()),
+        }
+    }
+}
+
 async fn detector_source(
     session: &zenoh::Session,
     topics: &Topics,
     config: &SensorNodeConfig,
     id: IntersectionId,
+    key: Option<Key>,
     shutdown: &Shutdown,
 ) -> Result<(
     mpsc::Receiver<Detections>,
@@ -360,24 +424,13 @@ async fn detector_source(
             Ok((rx, None))
         }
         DetectorSource::Zenoh => {
-            let bad = std::sync::Mutex::new(RateLimited::default());
+            let inlet = std::sync::Mutex::new(DetectionInlet::new(id, key));
             let sub = session
                 .declare_subscriber(topics.intersection(id, Stream::Detections))
                 .callback(move |sample| {
-                    match fuzzylight_proto::decode(&sample.payload().to_bytes()) {
-                        Ok(Message::Detections(d)) if d.header.intersection == id => {
-                            let _ = tx.try_send(d);
-                        }
-                        Ok(_) => {
-                            if let Some(n) = bad.lock().ok().and_then(|mut b| b.hit()) {
-                                warn!(occurrences = n, "unexpected message on the detections key");
-                            }
-                        }
-                        Err(e) => {
-                            if let Some(n) = bad.lock().ok().and_then(|mut b| b.hit()) {
-                                warn!(occurrences = n, "undecodable detections: {e}");
-                            }
-                        }
+                    let Ok(mut inlet) = inlet.lock() else { return };
+                    if let Some(d) = inlet.take(&sample.payload().to_bytes()) {
+                        let _ = tx.try_send(d);
                     }
                 })
                 .await
@@ -398,9 +451,10 @@ async fn serve(
 ) -> Result<()> {
     let layout = fetch_layout(&session, &topics, id, &config.handshake, &shutdown).await?;
     let mut pipeline = SensorPipeline::new(id, layout.layout, config.sensor.clone())?;
-    if let Some(key) = fuzzylight_runtime::keys::load_key(config.key_dir.as_deref(), id)? {
+    let key = fuzzylight_runtime::keys::load_key(config.key_dir.as_deref(), id)?;
+    if let Some(key) = &key {
         info!("keyed: sealed handshake and data");
-        pipeline = pipeline.with_key(key);
+        pipeline = pipeline.with_key(key.clone());
     }
     handshake(
         &session,
@@ -427,7 +481,7 @@ async fn serve(
         .map_err(anyhow::Error::from_boxed)?;
     let y_pub = declare(y_key).await.map_err(anyhow::Error::from_boxed)?;
     let (mut frames, _zenoh_source) =
-        detector_source(&session, &topics, &config, id, &shutdown).await?;
+        detector_source(&session, &topics, &config, id, key, &shutdown).await?;
     let _token = announce(&session, &topics, Role::Sensor, id.0)
         .await
         .map_err(anyhow::Error::from_boxed)?;
@@ -481,5 +535,65 @@ async fn serve(
             }
             _ = shutdown.wait() => return Ok(()),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fuzzylight_proto::auth::{MessageKey, seal};
+    use fuzzylight_proto::{Detection, Header, LaneIndex, Seconds, encode};
+
+    fn detections(id: u32, seq: u64) -> Message {
+        Message::Detections(Detections {
+            header: Header {
+                intersection: IntersectionId(id),
+                seq,
+                sim_time: Seconds(seq as f64),
+                epoch: 0,
+            },
+            vehicles: vec![Detection {
+                lane: LaneIndex(1),
+                to_stop_line: 42.0,
+                speed: 5.5,
+            }],
+        })
+    }
+
+    #[test]
+    fn a_keyed_inlet_takes_only_the_worlds_sealed_detections() {
+        let key = Key::from_bytes([5; 32]);
+        let id = IntersectionId(2);
+        let world = MessageKey::world(&key, id);
+        let sealed = |m: &Message| encode(&seal(&world, m, b"").unwrap());
+        let mut inlet = DetectionInlet::new(id, Some(key.clone()));
+        // Plain, forged, garbage and another intersection's frames are refused and counted.
+        assert!(inlet.take(&encode(&detections(2, 1))).is_none());
+        let forged = seal(
+            &MessageKey::world(&Key::from_bytes([6; 32]), id),
+            &detections(2, 1),
+            b"",
+        )
+        .unwrap();
+        assert!(inlet.take(&encode(&forged)).is_none());
+        assert!(inlet.take(&[0xff, 0x00, 0x13]).is_none());
+        assert!(inlet.take(&encode(&detections(3, 1))).is_none());
+        assert_eq!(inlet.refused, 4);
+        // The genuine frame passes, and again as a retransmission (its outputs go out again).
+        let one = sealed(&detections(2, 1));
+        assert_eq!(inlet.take(&one).map(|d| d.header.seq), Some(1));
+        assert_eq!(inlet.take(&one).map(|d| d.header.seq), Some(1));
+        assert!(inlet.take(&sealed(&detections(2, 2))).is_some());
+        // An older step replayed is refused.
+        assert!(inlet.take(&one).is_none());
+        assert_eq!(inlet.refused, 5);
+    }
+
+    #[test]
+    fn an_unkeyed_inlet_takes_plain_detections_of_its_intersection() {
+        let mut inlet = DetectionInlet::new(IntersectionId(0), None);
+        assert!(inlet.take(&encode(&detections(0, 7))).is_some());
+        assert!(inlet.take(&encode(&detections(1, 7))).is_none());
+        assert_eq!(inlet.refused, 1);
     }
 }

@@ -219,6 +219,7 @@ impl Default for WorldNodeConfig {
 impl WorldNodeConfig {
     /// Checks what the types cannot.
     pub fn validate(&self) -> Result<()> {
+        self.zenoh.check().context("zenoh")?;
         fuzzylight_proto::topics::Topics::new(&self.scope).context("scope")?;
         if self.roadnet.is_some() != self.flow.is_some() {
             bail!("roadnet and flow go together (give both or neither)");

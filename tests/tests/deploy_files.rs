@@ -145,6 +145,76 @@ fn every_example_config_in_deploy_parses_and_validates() {
     }
 }
 
+/// The `Environment=<PREFIX>__...` settings of a node's unit, as the unit gives them to the
+/// node (`%d` the credentials directory, `%i` an intersection).
+fn unit_settings(role: &str, prefix: &str) -> Vec<(String, String)> {
+    let dir = deploy_dir().join("systemd");
+    let unit = [format!("{role}.service"), format!("{role}@.service")]
+        .into_iter()
+        .map(|n| dir.join(n))
+        .find(|p| p.exists())
+        .unwrap_or_else(|| panic!("no unit for {role} in {}", dir.display()));
+    std::fs::read_to_string(&unit)
+        .unwrap()
+        .lines()
+        .filter_map(|l| l.strip_prefix("Environment="))
+        .filter_map(|kv| kv.split_once('='))
+        .filter(|(k, _)| k.starts_with(&format!("{prefix}__")))
+        .map(|(k, v)| {
+            let v = v
+                .replace("%d", &format!("/run/credentials/{role}.service"))
+                .replace("%i", "0");
+            (k.to_owned(), v)
+        })
+        .collect()
+}
+
+#[test]
+fn the_configs_systemd_installs_validate_with_their_units_settings() {
+    // The units give TLS files and the key directory (credentials): the TOML files an operator
+    // installs beside them must fit (tls/ endpoints), or the node refuses to start.
+    let mut checked = 0;
+    for dir in ["examples/rsu", "examples/city", "systemd/test-config"] {
+        let mut files = Vec::new();
+        files_under(&deploy_dir().join(dir), &mut files);
+        for path in files
+            .iter()
+            .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        {
+            let name = path.file_name().unwrap().to_string_lossy().into_owned();
+            let (role, prefix, check) = roles()
+                .into_iter()
+                .find(|(role, _, _)| name.starts_with(role))
+                .unwrap();
+            let settings = unit_settings(role, prefix);
+            assert!(
+                settings
+                    .iter()
+                    .any(|(k, _)| k.ends_with("__ZENOH__TLS__CERT")),
+                "{role}'s unit gives no certificate: {settings:?}"
+            );
+            let overrides = env_overrides(prefix, settings);
+            check(Some(path), &overrides)
+                .unwrap_or_else(|e| panic!("{dir}/{name} under its unit: {e}"));
+            checked += 1;
+        }
+    }
+    assert!(checked >= 8, "only {checked} files");
+    // And the check can fail: a plain tcp/ endpoint under a unit that gives TLS files.
+    let (role, prefix, check) = roles()[1];
+    let dir = std::env::temp_dir().join(format!("fl-deploy-tls-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let plain = dir.join("sensor-node.toml");
+    std::fs::write(&plain, "[zenoh]\nconnect = [\"tcp/10.0.0.1:7447\"]\n").unwrap();
+    let e = check(
+        Some(&plain),
+        &env_overrides(prefix, unit_settings(role, prefix)),
+    )
+    .unwrap_err();
+    assert!(e.contains("tls/"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn a_broken_example_config_is_caught() {
     // The check above must be able to fail: a typo'd key and a bad value are both refused.

@@ -565,10 +565,14 @@ fn controller_nodes_train_on_board_and_write_their_checkpoints() {
 fn tls_deployment_with_access_control_equals_the_in_process_run() {
     // Every node talks to the world's router over TLS with its own certificate, and the
     // router's access control lets each publish only its own keys: the run is unchanged.
+    // The sensors take their detections over zenoh, as on another host: sealed by the world.
     let mut o = options(600, "fuzzylight");
     o.noise = "gaussian:1.0".into();
     o.tls = true;
     o.key_dir = Some(key_dir("tls"));
+    o.extra
+        .insert("world".into(), vec!["feed.zenoh=true".into()]);
+    o.extra.insert("sensor".into(), vec!["source=zenoh".into()]);
     let result = run_deployment(o).expect("deployment");
     let d = &result.distributed;
     assert!(d.completed);

@@ -5,6 +5,7 @@ use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
+use fuzzylight_proto::auth::{self, MessageKey};
 use fuzzylight_proto::lockstep::{
     self, Coordination, EpisodeEnd, LayoutReply, TimeMode, WorldTick,
 };
@@ -195,7 +196,9 @@ pub struct Server {
     /// Lockstep answer latencies, ms.
     pub answer_ms: Vec<f64>,
     /// The command gates of keyed intersections (`None`: unkeyed).
-    gates: Vec<Option<fuzzylight_proto::CommandGate>>,
+    gates: Vec<Option<fuzzylight_proto::Gate>>,
+    /// Keyed intersections' keys of what the world publishes (status; detections on zenoh).
+    world_keys: Vec<Option<MessageKey>>,
     feeds: Vec<Option<DetectorFeed>>,
     status_pubs: Vec<zenoh::pubsub::Publisher<'static>>,
     detection_pubs: Vec<Option<zenoh::pubsub::Publisher<'static>>>,
@@ -369,18 +372,30 @@ impl Server {
             scope: topics.scope().to_owned(),
             intersections: n as u32,
         });
-        let gates = (0..n)
+        let keys = (0..n)
             .map(|i| {
                 let id = fuzzylight_proto::IntersectionId(i as u32);
                 Ok(
                     fuzzylight_runtime::keys::load_key(config.key_dir.as_deref(), id)?
-                        .map(|k| fuzzylight_proto::CommandGate::new(&k, id)),
+                        .map(|k| (k, id)),
                 )
             })
             .collect::<Result<Vec<_>>>()?;
+        let gates = keys
+            .iter()
+            .map(|k| {
+                k.as_ref()
+                    .map(|(k, id)| fuzzylight_proto::Gate::commands(k, *id))
+            })
+            .collect();
+        let world_keys = keys
+            .iter()
+            .map(|k| k.as_ref().map(|(k, id)| MessageKey::world(k, *id)))
+            .collect();
         fuzzylight_runtime::notify::ready(&format!("world serving {n} intersections"));
         Ok(Self {
             gates,
+            world_keys,
             config,
             world,
             topics,
@@ -494,6 +509,14 @@ impl Server {
         self.seen.contains(&(Role::Controller, i as u32))
     }
 
+    /// `message` as intersection `i` sends it over zenoh: sealed if `i` is keyed.
+    fn sealed(&self, i: usize, message: Message) -> Message {
+        match &self.world_keys[i] {
+            Some(key) => auth::seal(key, &message, b"").unwrap_or(message),
+            None => message,
+        }
+    }
+
     /// Writes intersection `i`'s detections and status for the current step (seq = step).
     pub async fn send_inputs(
         &mut self,
@@ -512,7 +535,7 @@ impl Server {
             let mut vehicles = Vec::new();
             convert::detections_of(&self.obs, &mut vehicles);
             let status = Message::SignalStatus(convert::signal_status(&self.world, i, header));
-            *cache = Some((Detections { header, vehicles }, status));
+            *cache = Some((Detections { header, vehicles }, self.sealed(i, status)));
         }
         let Some((detections, status)) = cache.as_ref() else {
             return Ok(());
@@ -535,7 +558,8 @@ impl Server {
             }
         }
         if let Some(publisher) = &self.detection_pubs[i] {
-            let bytes = fuzzylight_proto::encode(&Message::Detections(detections.clone()));
+            let message = self.sealed(i, Message::Detections(detections.clone()));
+            let bytes = fuzzylight_proto::encode(&message);
             publisher
                 .put(bytes)
                 .await
@@ -593,7 +617,7 @@ impl Server {
             (None, Some(r), None) => Ok(*r),
             (None, _, Some(_)) => Err("a sealed command for an unkeyed intersection".to_owned()),
             (Some(g), _, Some(s)) => g
-                .open(&Message::Sealed(s.clone()))
+                .open_command(&Message::Sealed(s.clone()))
                 .map_err(|e| format!("command refused: {e}")),
             (Some(_), Some(_), None) => Err("an unauthenticated command".to_owned()),
             (_, None, None) => return None,
