@@ -2,7 +2,7 @@
 # Makes the secrets of the compose topology (compose.yaml), in OUT (default
 # deploy/compose/secrets, which git ignores):
 #   OUT/tls/   a CA and a certificate and key per node for zenoh over mutual TLS (the name
-#              "world" in every certificate: the nodes dial tls/world:7447), and the router's
+#              "world" in every certificate: the nodes dial quic/world:7447), and the router's
 #              access control for scope "compose" (`fuzzylight certs`, deploy/TLS.md);
 #   OUT/keys/  the pre-shared key of each intersection, mode 600 (`fuzzylight keygen`).
 # The CA's private key stays in OUT/tls/ca.key: no container mounts it.

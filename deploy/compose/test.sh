@@ -155,10 +155,10 @@ wait_event "$p2" 180 '"event":"started"' "every node present"
 wait_healthy "$p2" 60 10
 net="$(docker inspect -f '{{range $k, $v := .NetworkSettings.Networks}}{{$k}} {{end}}' "$(cid "$p2" sensor-1)" | awk '{print $1}')"
 
-log "ATTACK: a container with the CA but no certificate of its own dials tls/world:7447"
+log "ATTACK: a container with the CA but no certificate of its own dials quic/world:7447"
 if rogue="$(timeout 60 docker run --rm --network "$net" --user "${FL_UID:-10001}:${FL_GID:-10001}" \
     -v "$FL_SECRETS/tls/ca.pem:/run/secrets/tls/ca.pem:ro" --entrypoint /usr/local/bin/sensor-node "$FL_IMAGE" \
-    --intersections 1 --set scope=compose --set 'zenoh.connect=["tls/world:7447"]' \
+    --intersections 1 --set scope=compose --set 'zenoh.connect=["quic/world:7447"]' \
     --set zenoh.connect_timeout_ms=5000 --set zenoh.tls.ca=/run/secrets/tls/ca.pem \
     --set zenoh.tls.mtls=false 2>&1)"; then
   fail "a node without a certificate joined: $(tail -n 3 <<< "$rogue")"

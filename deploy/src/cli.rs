@@ -113,8 +113,13 @@ pub struct BenchArgs {
     #[command(flatten)]
     pub link: LinkArgs,
     /// Record the episode (detections, messages as received, statuses, decisions) to FILE.
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", conflicts_with = "key_dir")]
     pub record: Option<PathBuf>,
+    /// Pre-shared keys (`fuzzylight keygen --out DIR`), one per intersection: sensors, channel
+    /// and controllers seal and check every message, and A's seed comes from the key (the
+    /// in-process twin of a keyed deployment).
+    #[arg(long)]
+    pub key_dir: Option<PathBuf>,
 }
 
 /// `fuzzylight replay`.
@@ -421,6 +426,9 @@ fn bench(args: &BenchArgs) -> Result<ExitCode> {
     };
     config.noise = noise_config(&args.noise, args.feature_sigma, args.noise_seed)?;
     config.link = args.link.config()?;
+    if let Some(dir) = &args.key_dir {
+        config.keys = crate::keys::load(dir, world.signals().len() as u32)?;
+    }
     if let Some(method) = &args.recovery {
         config.fuzzy.recovery.method =
             serde_json::from_value(serde_json::Value::String(method.replace('-', "_")))

@@ -345,7 +345,10 @@ fn free_port(attempt: u32) -> Result<u16> {
     let mut candidate =
         20_000 + ((std::process::id() ^ nanos ^ attempt.wrapping_mul(7919)) % 12_000) as u16;
     for _ in 0..12_000 {
-        if std::net::TcpListener::bind(("127.0.0.1", candidate)).is_ok() {
+        // TCP for tcp/ endpoints, UDP for quic/ (the --tls runs).
+        if std::net::TcpListener::bind(("127.0.0.1", candidate)).is_ok()
+            && std::net::UdpSocket::bind(("127.0.0.1", candidate)).is_ok()
+        {
             return Ok(candidate);
         }
         candidate = if candidate >= 31_999 {
@@ -522,7 +525,8 @@ impl Deployment {
 
     fn args_for(&self, role: ChildRole) -> Vec<OsString> {
         let o = &self.options;
-        let proto = if o.tls { "tls" } else { "tcp" };
+        // TLS 1.3 in QUIC: zenoh's tls/ link is unsound under load (deploy/TLS.md).
+        let proto = if o.tls { "quic" } else { "tcp" };
         let endpoint = format!("{proto}/127.0.0.1:{}", self.port);
         let mut a: Vec<String> = vec!["--scope".into(), self.scope.clone()];
         let mut set = |kv: String| {

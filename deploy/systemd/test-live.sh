@@ -114,10 +114,10 @@ done
 wait_journal 60 '"event":"started"' "every node present"
 wait_journal 10 'keyed: sealed handshake and data' "keyed sensor" sensor-node@0
 wait_journal 10 'keyed: sealed handshake and data required' "keyed controller" controller-node@0
-log "ATTACK: a process with the CA but no certificate of its own dials tls/127.0.0.1:7447"
+log "ATTACK: a process with the CA but no certificate of its own dials quic/127.0.0.1:7447"
 if rogue="$(ct timeout 60 setpriv --reuid=fuzzylight --regid=fuzzylight --clear-groups \
     /usr/local/bin/sensor-node --intersections 0 --set scope=systemd-test \
-    --set 'zenoh.connect=["tls/127.0.0.1:7447"]' --set zenoh.connect_timeout_ms=5000 \
+    --set 'zenoh.connect=["quic/127.0.0.1:7447"]' --set zenoh.connect_timeout_ms=5000 \
     --set zenoh.tls.ca=/etc/fuzzylight/tls/ca.pem --set zenoh.tls.mtls=false 2>&1)"; then
   fail "a node without a certificate joined: $(tail -n 3 <<< "$rogue")"
 fi

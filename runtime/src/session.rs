@@ -120,12 +120,13 @@ fn json_strings(values: &[String]) -> String {
 }
 
 impl ZenohConfig {
-    /// Checks what needs no file: with `tls`, some endpoint must be `tls/...` (nodes call this
-    /// when their config is loaded, so a mismatch is a refused configuration).
+    /// Checks what needs no file: with `tls`, some endpoint must be secured by it, `quic/...`
+    /// (preferred) or `tls/...` (nodes call this when their config is loaded, so a mismatch is
+    /// a refused configuration).
     pub fn check(&self) -> Result<(), SessionError> {
         if self.tls.is_some() {
             let endpoints: Vec<String> = self.listen.iter().chain(&self.connect).cloned().collect();
-            if !endpoints.iter().any(|e| e.starts_with("tls/")) {
+            if !endpoints.iter().any(|e| is_secured(e)) {
                 return Err(TlsError::NoTlsEndpoint(endpoints).into());
             }
         }
@@ -191,21 +192,40 @@ impl ZenohConfig {
         c
     }
 
-    /// [`Self::loopback`] over TLS: `tls/127.0.0.1:<port>` with `tls` (a certificate whose
-    /// SANs hold `127.0.0.1` for the router, [`crate::tls::CertAuthority::issue`]).
+    /// [`Self::loopback`] over TLS: `quic/127.0.0.1:<port>` (UDP) with `tls` (a certificate
+    /// whose SANs hold `127.0.0.1` for the router, [`crate::tls::CertAuthority::issue`]).
     pub fn loopback_tls(mode: ZenohMode, port: u16, tls: TlsConfig) -> Self {
         let mut c = Self::loopback(mode, port);
         for e in c.listen.iter_mut().chain(c.connect.iter_mut()) {
-            *e = format!("tls/127.0.0.1:{port}");
+            *e = format!("quic/127.0.0.1:{port}");
         }
         c.tls = Some(tls);
         c
     }
 }
 
+/// True for an endpoint TLS secures: `quic/` (TLS 1.3 inside QUIC) or `tls/` (over TCP).
+pub fn is_secured(endpoint: &str) -> bool {
+    endpoint.starts_with("quic/") || endpoint.starts_with("tls/")
+}
+
 /// Opens a session (call inside a multi-threaded tokio runtime).
 pub async fn open_session(config: &ZenohConfig) -> Result<zenoh::Session, SessionError> {
     let z = config.to_zenoh()?;
+    let tls_over_tcp: Vec<&String> = config
+        .listen
+        .iter()
+        .chain(&config.connect)
+        .filter(|e| e.starts_with("tls/"))
+        .collect();
+    if !tls_over_tcp.is_empty() {
+        // zenoh-link-tls 1.10 reads and writes one rustls stream from two tasks at once
+        // (eclipse-zenoh/zenoh#2557): under load a node can abort. quic/ has no such flaw.
+        tracing::warn!(
+            endpoints = ?tls_over_tcp,
+            "tls/ links of zenoh 1.10 can crash under load (eclipse-zenoh/zenoh#2557): use quic/ endpoints"
+        );
+    }
     zenoh::open(z).await.map_err(|e| SessionError::Open {
         mode: config.mode.as_str(),
         connect: config.connect.clone(),

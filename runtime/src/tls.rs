@@ -51,7 +51,7 @@ pub enum TlsError {
     #[error("zenoh.tls: mtls is on but {0} is not set (a node needs its own cert and key)")]
     MissingIdentity(&'static str),
     /// `tls` is set but no endpoint uses it: the node would talk in the clear.
-    #[error("zenoh.tls is set but no listen/connect endpoint is tls/...: {0:?}")]
+    #[error("zenoh.tls is set but no listen/connect endpoint is quic/... (or tls/...): {0:?}")]
     NoTlsEndpoint(Vec<String>),
     /// The access-control file is missing or unreadable.
     #[error("zenoh.access_control.file: cannot read {path}: {source}")]

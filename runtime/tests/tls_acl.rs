@@ -32,8 +32,9 @@ fn tmp_dir() -> PathBuf {
     dir
 }
 
+/// A UDP port free now (the router listens on quic/, UDP).
 fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
+    std::net::UdpSocket::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
         .unwrap()

@@ -172,7 +172,7 @@ fn unit_settings(role: &str, prefix: &str) -> Vec<(String, String)> {
 #[test]
 fn the_configs_systemd_installs_validate_with_their_units_settings() {
     // The units give TLS files and the key directory (credentials): the TOML files an operator
-    // installs beside them must fit (tls/ endpoints), or the node refuses to start.
+    // installs beside them must fit (quic/ endpoints), or the node refuses to start.
     let mut checked = 0;
     for dir in ["examples/rsu", "examples/city", "systemd/test-config"] {
         let mut files = Vec::new();
@@ -211,7 +211,7 @@ fn the_configs_systemd_installs_validate_with_their_units_settings() {
         &env_overrides(prefix, unit_settings(role, prefix)),
     )
     .unwrap_err();
-    assert!(e.contains("tls/"), "{e}");
+    assert!(e.contains("quic/"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
