@@ -4,9 +4,9 @@
 # install.sh puts the release node binaries, the units and deploy/systemd/test-config/ in
 # place; the test then starts sim-world and a sensor-node@ and controller-node@ per City1
 # intersection and checks that
-#   - every unit becomes active through READY=1 (Type=notify) with its STATUS= text, with its
-#     certificate and key for zenoh over mutual TLS and its intersection's pre-shared key as
-#     systemd credentials (provision.sh made them), the router's access control on;
+#   - every unit becomes active through READY=1 (Type=notify) with its STATUS= text, on zenoh
+#     over mutual TLS (QUIC) with its own certificate, the router's access control on, and
+#     sealing with its intersection's pre-shared key (provision.sh made the files);
 #   - a process without a certificate cannot join the deployment;
 #   - SIGKILL of controller-node@2 puts signal 2 on its own fixed plan, systemd restarts the
 #     controller (Restart=on-failure) and the signal returns to it;
@@ -48,7 +48,7 @@ cleanup() {
     docker exec "$name" journalctl --no-pager -o short-precise -u 'sim-world' -u 'sensor-node@*' \
       -u 'controller-node@*' 2>/dev/null | grep -v '"event":"progress"' | tail -n 60 || true
   fi
-  docker rm -f "$name" >/dev/null 2>&1 || true
+  [ -n "${FL_KEEP_CONTAINER:-}" ] || docker rm -f "$name" >/dev/null 2>&1 || true
   docker image rm "$image" >/dev/null 2>&1 || true
   if [ "$rc" -eq 0 ]; then log "PASSED in $((SECONDS - started)) s"; else log "FAILED (exit $rc)"; fi
 }
