@@ -257,6 +257,7 @@ impl Server {
                         .declare_publisher(topics.intersection(id, Stream::Detections))
                         .priority(Priority::DataHigh)
                         .congestion_control(CongestionControl::Block)
+                        .express(true)
                         .await
                         .map_err(anyhow::Error::from_boxed)?,
                 )
