@@ -329,7 +329,7 @@ impl ControllerPipeline {
             }
         };
         match message {
-            Message::SignalStatus(s) if s.header.intersection == self.id => Ok(s.clone()),
+            Message::SignalStatus(s) if s.header.intersection == self.id => Ok(*s),
             Message::SignalStatus(s) => Err(Rejection::WrongIntersection(s.header.intersection)),
             _ => Err(Rejection::UnexpectedKind),
         }
