@@ -304,36 +304,53 @@ type Encoded = Vec<(bool, Vec<u8>)>;
 /// The zenoh detector feed of one intersection: decodes what arrives and, when the
 /// intersection is keyed, takes only the world's sealed detections (a retransmitted step
 /// passes, so its outputs go out again; a replayed older one does not). What is refused is
-/// counted and logged at WARN, rate-limited.
+/// counted by reason and logged at WARN, rate-limited.
 pub struct DetectionInlet {
     id: IntersectionId,
     gate: Option<fuzzylight_proto::Gate>,
     bad: RateLimited,
-    /// Frames refused so far.
-    pub refused: u64,
+    /// Frames refused so far, by reason ([`DetectionInlet::REASONS`]).
+    pub refused: std::collections::BTreeMap<&'static str, u64>,
 }
 
 impl DetectionInlet {
+    /// The reasons a frame is refused for.
+    pub const REASONS: [&'static str; 7] = [
+        "undecodable",
+        "unauthenticated",
+        "bad_tag",
+        "replayed",
+        "stale",
+        "wrong_intersection",
+        "unexpected_kind",
+    ];
+
     /// The inlet of `id`, keyed or not.
     pub fn new(id: IntersectionId, key: Option<Key>) -> Self {
         Self {
             id,
             gate: key.map(|k| fuzzylight_proto::Gate::world(&k, id)),
             bad: RateLimited::default(),
-            refused: 0,
+            refused: Default::default(),
         }
+    }
+
+    /// Frames refused so far, all reasons.
+    pub fn refused_total(&self) -> u64 {
+        self.refused.values().sum()
     }
 
     /// The detections in `bytes`, or `None` (refused, counted and logged).
     pub fn take(&mut self, bytes: &[u8]) -> Option<Detections> {
         match self.check(bytes) {
             Ok(d) => Some(d),
-            Err(why) => {
-                self.refused += 1;
+            Err((reason, why)) => {
+                *self.refused.entry(reason).or_insert(0) += 1;
                 if let Some(n) = self.bad.hit() {
                     warn!(
                         occurrences = n,
-                        refused = self.refused,
+                        reason,
+                        refused = self.refused_total(),
                         "detections refused: {why}"
                     );
                 }
@@ -342,23 +359,47 @@ impl DetectionInlet {
         }
     }
 
-    fn check(&mut self, bytes: &[u8]) -> std::result::Result<Detections, String> {
-        let message = fuzzylight_proto::decode(bytes).map_err(|e| format!("undecodable: {e}"))?;
+    fn check(&mut self, bytes: &[u8]) -> std::result::Result<Detections, (&'static str, String)> {
+        use fuzzylight_proto::AuthError;
+        let message =
+            fuzzylight_proto::decode(bytes).map_err(|e| ("undecodable", e.to_string()))?;
         let message = match &mut self.gate {
+            None if matches!(message, Message::Sealed(_)) => {
+                return Err((
+                    "unauthenticated",
+                    "a sealed frame to an unkeyed sensor".into(),
+                ));
+            }
             None => message,
-            Some(gate) => gate
-                .admit(&message)
-                .map_err(|e| format!("unauthenticated: {e}"))?
-                .message()
-                .clone(),
+            Some(gate) => {
+                let reason = |e: &AuthError| match e {
+                    AuthError::Unauthenticated => "unauthenticated",
+                    AuthError::Replayed(_) => "replayed",
+                    AuthError::TooOld { .. } => "stale",
+                    AuthError::WrongKey { found_id, .. } if *found_id != self.id => {
+                        "wrong_intersection"
+                    }
+                    AuthError::Mismatch => "unexpected_kind",
+                    AuthError::WrongKey { .. } | AuthError::BadTag | AuthError::Body(_) => {
+                        "bad_tag"
+                    }
+                };
+                gate.admit(&message)
+                    .map_err(|e| (reason(&e), e.to_string()))?
+                    .message()
+                    .clone()
+            }
         };
         match message {
             Message::Detections(d) if d.header.intersection == self.id => Ok(d),
-            Message::Detections(d) => Err(format!(
-                "detections of {} on the key of {}",
-                d.header.intersection, self.id
+            Message::Detections(d) => Err((
+                "wrong_intersection",
+                format!(
+                    "detections of {} on the key of {}",
+                    d.header.intersection, self.id
+                ),
             )),
-            _ => Err("not detections".into()),
+            _ => Err(("unexpected_kind", "not detections".into())),
         }
     }
 }
@@ -578,7 +619,15 @@ mod tests {
         assert!(inlet.take(&encode(&forged)).is_none());
         assert!(inlet.take(&[0xff, 0x00, 0x13]).is_none());
         assert!(inlet.take(&encode(&detections(3, 1))).is_none());
-        assert_eq!(inlet.refused, 4);
+        assert_eq!(inlet.refused_total(), 4);
+        assert_eq!(
+            inlet.refused.get("unauthenticated"),
+            Some(&2),
+            "{:?}",
+            inlet.refused
+        );
+        assert_eq!(inlet.refused.get("bad_tag"), Some(&1));
+        assert_eq!(inlet.refused.get("undecodable"), Some(&1));
         // The genuine frame passes, and again as a retransmission (its outputs go out again).
         let one = sealed(&detections(2, 1));
         assert_eq!(inlet.take(&one).map(|d| d.header.seq), Some(1));
@@ -586,7 +635,14 @@ mod tests {
         assert!(inlet.take(&sealed(&detections(2, 2))).is_some());
         // An older step replayed is refused.
         assert!(inlet.take(&one).is_none());
-        assert_eq!(inlet.refused, 5);
+        assert_eq!(inlet.refused.get("replayed"), Some(&1));
+        assert_eq!(inlet.refused_total(), 5);
+        assert!(
+            inlet
+                .refused
+                .keys()
+                .all(|r| DetectionInlet::REASONS.contains(r))
+        );
     }
 
     #[test]
@@ -594,6 +650,6 @@ mod tests {
         let mut inlet = DetectionInlet::new(IntersectionId(0), None);
         assert!(inlet.take(&encode(&detections(0, 7))).is_some());
         assert!(inlet.take(&encode(&detections(1, 7))).is_none());
-        assert_eq!(inlet.refused, 1);
+        assert_eq!(inlet.refused.get("wrong_intersection"), Some(&1));
     }
 }
