@@ -718,7 +718,7 @@ async fn control(
         .await
         .map_err(anyhow::Error::from_boxed)?;
     let ack_pub = session
-        .declare_publisher(topics.world_ack())
+        .declare_publisher(topics.intersection(id, Stream::Ack))
         .priority(Priority::RealTime)
         .congestion_control(CongestionControl::Block)
         .express(true)

@@ -165,7 +165,7 @@ impl RunRecorder {
         let ack_tx = tx.clone();
         subscribers.push(
             session
-                .declare_subscriber(topics.world_ack())
+                .declare_subscriber(topics.every_intersection(Stream::Ack))
                 .callback(move |sample| {
                     let _ = ack_tx.send(Sample::Ack(sample.payload().to_bytes().into_owned()));
                 })

@@ -14,8 +14,8 @@
 //! | `fuzzylight/<scope>/i/<id>/status` | signal → controller: signal status |
 //! | `fuzzylight/<scope>/i/<id>/handshake` | the controller's queryable: handshake request → reply |
 //! | `fuzzylight/<scope>/i/<id>/layout` | the world's queryable: the intersection's [`crate::SensorLayout`] |
+//! | `fuzzylight/<scope>/i/<id>/ack` | controller → world: lockstep answers (the world takes an answer only for the intersection of its key, which only that controller may write) |
 //! | `fuzzylight/<scope>/world/tick` | world → everyone: lockstep ticks ([`crate::lockstep`]) |
-//! | `fuzzylight/<scope>/world/ack` | controllers → world: lockstep answers |
 //! | `fuzzylight/<scope>/alive/<role>/<id>` | liveliness tokens (presence) |
 //!
 //! The iceoryx2 service of the detector path on one host is [`Topics::detector_service`]
@@ -50,11 +50,13 @@ pub enum Stream {
     Handshake,
     /// The world's layout queryable.
     Layout,
+    /// Controller → world: lockstep answers.
+    Ack,
 }
 
 impl Stream {
     /// Every stream, in table order.
-    pub const ALL: [Stream; 9] = [
+    pub const ALL: [Stream; 10] = [
         Self::Detections,
         Self::YRaw,
         Self::Y,
@@ -64,6 +66,7 @@ impl Stream {
         Self::Status,
         Self::Handshake,
         Self::Layout,
+        Self::Ack,
     ];
 
     /// The last chunk of the key.
@@ -78,6 +81,7 @@ impl Stream {
             Self::Status => "status",
             Self::Handshake => "handshake",
             Self::Layout => "layout",
+            Self::Ack => "ack",
         }
     }
 
@@ -202,11 +206,6 @@ impl Topics {
         format!("{ROOT}/{}/world/tick", self.scope)
     }
 
-    /// `fuzzylight/<scope>/world/ack`.
-    pub fn world_ack(&self) -> String {
-        format!("{ROOT}/{}/world/ack", self.scope)
-    }
-
     /// `fuzzylight/<scope>/alive/<role>/<id>`.
     pub fn alive(&self, role: Role, id: u32) -> String {
         format!("{ROOT}/{}/alive/{}/{id}", self.scope, role.chunk())
@@ -268,7 +267,10 @@ mod tests {
             "fuzzylight/city-1/i/*/features"
         );
         assert_eq!(t.world_tick(), "fuzzylight/city-1/world/tick");
-        assert_eq!(t.world_ack(), "fuzzylight/city-1/world/ack");
+        assert_eq!(
+            t.intersection(IntersectionId(2), Stream::Ack),
+            "fuzzylight/city-1/i/2/ack"
+        );
         assert_eq!(t.alive(Role::Sensor, 2), "fuzzylight/city-1/alive/sensor/2");
         assert_eq!(
             t.detector_service(IntersectionId(0)),

@@ -274,7 +274,7 @@ fn rule(id: &str, flow: &str, messages: &[&str], key_exprs: &[String]) -> Value 
 /// | CN | may publish (put) | may also |
 /// |---|---|---|
 /// | `sensor-<i>` | i's `y-raw`, `features-raw` (with channels) or `y`, `features` (without) | query i's `layout`, `handshake`; token `alive/sensor/<i>` |
-/// | `controller-<i>` | i's `command`, `world/ack` | serve and reply on i's `handshake`; query i's `layout`; token `alive/controller/<i>` |
+/// | `controller-<i>` | i's `command`, `ack` | serve and reply on i's `handshake`; query i's `layout`; token `alive/controller/<i>` |
 /// | `channel-<c>` | `y`, `features` of every intersection | token `alive/channel/<c>` |
 /// | `world` | every `status`, `detections`, `world/tick` | serve and reply on every `layout`; token `alive/world/*` |
 ///
@@ -341,7 +341,7 @@ pub fn acl_policy(topics: &Topics, intersections: &[u32], channels: &[u32]) -> V
                 &format!("{name}/put"),
                 "ingress",
                 &["put"],
-                &[key(i, Stream::Command), topics.world_ack()],
+                &[key(i, Stream::Command), key(i, Stream::Ack)],
             ),
             rule(
                 &format!("{name}/serve"),

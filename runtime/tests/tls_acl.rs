@@ -323,6 +323,17 @@ async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
         !answers.iter().any(|a| a == "impostor"),
         "sensor-1 served controller-1's handshake: {answers:?}"
     );
+    // Controller 1 answers the world for intersection 1 only: its answer on intersection 2's
+    // key is dropped, its own arrives.
+    let other_ack = topics.intersection(IntersectionId(2), Stream::Ack);
+    let own_ack = topics.intersection(IntersectionId(1), Stream::Ack);
+    controller.put(&other_ack, "forged").await.unwrap();
+    controller.put(&own_ack, "after").await.unwrap();
+    let seen = collect_until(&world_sub, &own_ack, "after").await;
+    assert!(
+        !seen.contains(&other_ack),
+        "the world received controller-1's answer for intersection 2: {seen:?}"
+    );
     // And controller 1's own command does reach the world.
     let command = topics.intersection(IntersectionId(1), Stream::Command);
     controller.put(&command, "after").await.unwrap();

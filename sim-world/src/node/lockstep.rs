@@ -11,7 +11,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail};
-use fuzzylight_proto::lockstep::{self, ControllerAck, Coordination, TimeMode};
+use fuzzylight_proto::lockstep::{ControllerAck, TimeMode};
 use fuzzylight_proto::topics::Role;
 use fuzzylight_proto::{Detections, IntersectionId, Message};
 use fuzzylight_runtime::Shutdown;
@@ -145,20 +145,12 @@ fn apply_presence(server: &mut Server, pokes: &mut [bool]) {
 /// Answers that arrive while a signal runs its own plan bring the controller back.
 fn drain_late_answers(server: &mut Server, next_due: &mut [u64], s: u64) {
     while let Ok(Some(sample)) = server.acks.try_recv() {
-        let bytes = sample.payload().to_bytes();
-        match lockstep::decode(&bytes) {
-            Ok(Coordination::Ack(a)) => {
-                let i = a.intersection.index();
-                if i < next_due.len()
-                    && server.signals[i].local_plan
-                    && server.controller_present(i)
-                {
-                    server.set_local_plan(i, false, "controller answers again");
-                    next_due[i] = s;
-                }
+        if let Some(a) = server.answer_of(&sample) {
+            let i = a.intersection.index();
+            if i < next_due.len() && server.signals[i].local_plan && server.controller_present(i) {
+                server.set_local_plan(i, false, "controller answers again");
+                next_due[i] = s;
             }
-            Ok(_) => {}
-            Err(e) => server.undecodable("answer", &e),
         }
     }
 }
@@ -192,24 +184,18 @@ async fn collect_answers(
             _ = shutdown.wait() => return Ok(None),
         };
         match received {
-            Ok(Ok(sample)) => {
-                let bytes = sample.payload().to_bytes();
-                match lockstep::decode(&bytes) {
-                    Ok(Coordination::Ack(a)) if a.step == s => {
-                        let i = a.intersection.index();
-                        if let Some(k) = waiting.iter().position(|&w| w == i) {
-                            waiting.swap_remove(k);
-                            answers[i] = Some(a);
-                            server.answer_ms.push(sent.elapsed().as_secs_f64() * 1e3);
-                        }
+            Ok(Ok(sample)) => match server.answer_of(&sample) {
+                Some(a) if a.step == s => {
+                    let i = a.intersection.index();
+                    if let Some(k) = waiting.iter().position(|&w| w == i) {
+                        waiting.swap_remove(k);
+                        answers[i] = Some(a);
+                        server.answer_ms.push(sent.elapsed().as_secs_f64() * 1e3);
                     }
-                    Ok(Coordination::Ack(a)) => {
-                        debug!(step = a.step, now = s, "stale answer ignored")
-                    }
-                    Ok(_) => {}
-                    Err(e) => server.undecodable("answer", &e),
                 }
-            }
+                Some(a) => debug!(step = a.step, now = s, "stale answer ignored"),
+                None => {}
+            },
             Ok(Err(e)) => bail!("the answer subscriber closed: {e}"),
             Err(_) => {
                 let now = Instant::now();

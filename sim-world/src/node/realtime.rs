@@ -68,18 +68,12 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
             }
         }
         while let Ok(Some(sample)) = server.acks.try_recv() {
-            match fuzzylight_proto::lockstep::decode(&sample.payload().to_bytes()) {
-                Ok(fuzzylight_proto::lockstep::Coordination::Ack(a))
-                    if a.intersection.index() < n =>
-                {
-                    server.note_controller(
-                        a.intersection.index(),
-                        a.fallback,
-                        (a.fallbacks, a.fallback_decisions, a.rejected),
-                    );
-                }
-                Ok(_) => {}
-                Err(e) => server.undecodable("answer", &e),
+            if let Some(a) = server.answer_of(&sample) {
+                server.note_controller(
+                    a.intersection.index(),
+                    a.fallback,
+                    (a.fallbacks, a.fallback_decisions, a.rejected),
+                );
             }
         }
         for i in 0..n {

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::auth::{self, MessageKey};
 use fuzzylight_proto::lockstep::{
-    self, Coordination, EpisodeEnd, LayoutReply, TimeMode, WorldTick,
+    self, ControllerAck, Coordination, EpisodeEnd, LayoutReply, TimeMode, WorldTick,
 };
 use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_proto::{
@@ -272,7 +272,7 @@ impl Server {
             .await
             .map_err(anyhow::Error::from_boxed)?;
         let acks = session
-            .declare_subscriber(topics.world_ack())
+            .declare_subscriber(topics.every_intersection(Stream::Ack))
             .await
             .map_err(anyhow::Error::from_boxed)?;
         let commands = session
@@ -640,6 +640,32 @@ impl Server {
                 occurrences = n,
                 "phase request refused: {why}"
             );
+        }
+    }
+
+    /// The answer in `sample`: decoded, and naming the intersection of the key it came on
+    /// (only that intersection's controller may write the key). Anything else is counted
+    /// and `None`.
+    pub fn answer_of(&mut self, sample: &zenoh::sample::Sample) -> Option<ControllerAck> {
+        let bytes = sample.payload().to_bytes();
+        match lockstep::decode(&bytes) {
+            Ok(Coordination::Ack(a)) => {
+                let on = self
+                    .topics
+                    .parse_intersection(sample.key_expr().as_str())
+                    .map(|(id, _)| id);
+                let i = a.intersection.index();
+                if on != Some(a.intersection) || i >= self.intersections() {
+                    self.refuse(i, "an answer for another intersection than its key's");
+                    return None;
+                }
+                Some(a)
+            }
+            Ok(_) => None,
+            Err(e) => {
+                self.undecodable("answer", &e);
+                None
+            }
         }
     }
 
