@@ -74,7 +74,7 @@ pub struct WorldReport {
     pub controller_fallback_decisions: u64,
     /// Phase requests the world refused (bad phase, wrong intersection) or could not decode.
     pub rejected_requests: u64,
-    /// Sensor messages the controllers rejected, as they report.
+    /// Messages the controllers rejected (sensor data and, keyed, signal status), as they report.
     pub controller_rejected: u64,
     /// Detections left out of full iceoryx2 frames.
     pub truncated_detections: u64,
