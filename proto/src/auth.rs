@@ -516,15 +516,12 @@ impl Gate {
         &mut self,
         message: &Message,
     ) -> Result<crate::messages::PhaseRequest, AuthError> {
+        let Message::Sealed(sealed) = message else {
+            return Err(AuthError::Unauthenticated);
+        };
         match self.admit(message)? {
             Admitted::Fresh(Message::PhaseRequest(r)) => Ok(r),
-            Admitted::Repeat(_) => {
-                let seq = match message {
-                    Message::Sealed(s) => s.seq,
-                    _ => 0,
-                };
-                Err(AuthError::Replayed(seq))
-            }
+            Admitted::Repeat(_) => Err(AuthError::Replayed(sealed.seq)),
             Admitted::Fresh(_) => Err(AuthError::Mismatch),
         }
     }
