@@ -587,3 +587,30 @@ fn tls_deployment_with_access_control_equals_the_in_process_run() {
         "a CA and a certificate and key per node"
     );
 }
+
+#[test]
+fn the_main_job_reproduces_its_golden_values() {
+    // `fuzzylight run` with no arguments: City1, FuzzyLight with the shipped checkpoint in
+    // every controller node, lockstep, Gaussian s = 1 (deploy/tests/golden.rs has the rest).
+    let golden: serde_json::Value =
+        serde_json::from_str(include_str!("../../deploy/tests/golden/golden.json")).unwrap();
+    let cell = golden
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == "main-job/distributed")
+        .expect("the main job's golden cell");
+    let mut o = LaunchOptions::new(programs());
+    o.progress = false;
+    o.in_process = Vec::new();
+    let d = run_deployment(o).expect("deployment").distributed;
+    assert!(d.completed, "{d:?}");
+    assert_eq!(serde_json::json!(d.log_att), cell["log_att"], "{d:?}");
+    assert_eq!(serde_json::json!(d.engine_att), cell["engine_att"], "{d:?}");
+    assert_eq!(serde_json::json!(d.decisions), cell["decisions"], "{d:?}");
+    assert_eq!(
+        serde_json::json!(format!("{:016x}", d.state_hash)),
+        cell["state_hash"],
+        "{d:?}"
+    );
+}

@@ -1,0 +1,104 @@
+//! Golden values recorded at a1d7df2, before the redesign of issue 13 ("one home per concept"),
+//! by `deploy/tests/golden/record.sh`: the four baselines on the five benchmark datasets, the
+//! shipped checkpoint on City1 clean and under Gaussian s = 1, and the main job's in-process
+//! table. Every later tree must reproduce them to the bit: log ATT, engine ATT, decisions,
+//! throughput, vehicles, clearance violations and the state hash. The distributed run of the
+//! main job is checked against the same file by `tests/tests/e2e.rs`.
+//!
+//! Each cell runs the built `fuzzylight` binary, so the whole CLI path is covered.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+
+const BIN: &str = env!("CARGO_BIN_EXE_fuzzylight");
+const GOLDEN: &str = include_str!("golden/golden.json");
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The datasets directory: `FUZZYLIGHT_DATASETS`, else the repository's `data/`, else the
+/// shared folder beside the clone.
+fn datasets() -> PathBuf {
+    if let Some(dir) = std::env::var_os("FUZZYLIGHT_DATASETS") {
+        return PathBuf::from(dir);
+    }
+    let data = workspace().join("data");
+    if data.join("cityflow").is_dir() {
+        data
+    } else {
+        workspace().join("../shared/datasets")
+    }
+}
+
+/// A golden argument with `{datasets}` resolved; a dataset file is taken as `.json` or
+/// `.json.gz`, whichever exists.
+fn resolve(arg: &str, datasets: &Path) -> String {
+    if !arg.contains("{datasets}") {
+        return arg.to_owned();
+    }
+    let path = arg.replace("{datasets}", &datasets.display().to_string());
+    let gz = format!("{path}.gz");
+    if !Path::new(&path).exists() && Path::new(&gz).exists() {
+        gz
+    } else {
+        path
+    }
+}
+
+#[test]
+fn every_golden_cell_is_reproduced_exactly() {
+    let cells: Vec<Value> = serde_json::from_str(GOLDEN).expect("golden.json");
+    let datasets = datasets();
+    assert!(
+        datasets.join("cityflow").is_dir(),
+        "the benchmark datasets are not at {} (set FUZZYLIGHT_DATASETS)",
+        datasets.display()
+    );
+    let mut failures = Vec::new();
+    let mut checked = 0;
+    for cell in cells.iter().filter(|c| c["command"] == "bench") {
+        let name = cell["name"].as_str().unwrap();
+        let args: Vec<String> = cell["args"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| resolve(a.as_str().unwrap(), &datasets))
+            .collect();
+        let out = Command::new(BIN)
+            .current_dir(workspace())
+            .arg("bench")
+            .args(&args)
+            .arg("--json")
+            .output()
+            .expect("running fuzzylight");
+        assert!(
+            out.status.success(),
+            "{name}: fuzzylight bench {args:?} failed:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let got: Value = serde_json::from_slice(&out.stdout).expect("bench --json output");
+        for key in [
+            "log_att",
+            "engine_att",
+            "decisions",
+            "throughput",
+            "vehicles",
+            "clearance_violations",
+            "state_hash",
+        ] {
+            if got[key] != cell[key] {
+                failures.push(format!("{name}: {key} {} (golden {})", got[key], cell[key]));
+            }
+        }
+        checked += 1;
+    }
+    assert_eq!(checked, 24, "golden bench cells");
+    assert!(
+        failures.is_empty(),
+        "golden values changed:\n{}",
+        failures.join("\n")
+    );
+}
