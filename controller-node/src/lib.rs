@@ -8,6 +8,7 @@
 //! - **baseline**: FixedTime, MaxPressure, Efficient-MP, Advanced-MP (15 s protocol).
 
 pub mod baselines;
+pub mod control;
 pub mod duration;
 pub mod fuzzylight;
 #[cfg(feature = "node")]
@@ -17,6 +18,7 @@ pub mod pipeline;
 pub mod recovery;
 
 pub use baselines::{Baseline, BaselineConfig, BaselineKind, FallbackPlan};
+pub use control::{Control, FallbackConfig};
 pub use pipeline::{
     ControllerConfig, ControllerPipeline, ControllerStats, HandshakeError, MatrixConfig, Rejection,
     StrategyConfig,

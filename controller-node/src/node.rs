@@ -18,7 +18,7 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::lockstep::{self, ControllerAck, Coordination, LayoutReply};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
-use fuzzylight_proto::{Header, IntersectionId, Message, PhaseRequest, SignalStatus};
+use fuzzylight_proto::{Header, IntersectionId, PhaseRequest, SignalStatus};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::notify::ReadyGate;
 use fuzzylight_runtime::presence::{Presence, announce};
@@ -31,8 +31,9 @@ use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
 use crate::baselines::{BaselineConfig, FallbackPlan};
-use crate::duration::{Agent, DdpgConfig, OuNoise};
-use crate::fuzzylight::{DurationContext, FuzzyConfig, Variant};
+use crate::control::{Control, Handled, Input, Poll, SensorView, TrainSchedule};
+use crate::duration::{Agent, DdpgConfig};
+use crate::fuzzylight::{FuzzyConfig, Variant};
 use crate::pipeline::{ControllerConfig, ControllerPipeline, MatrixConfig, StrategyConfig};
 
 /// When the controller decides.
@@ -45,29 +46,7 @@ pub enum ControllerMode {
     Realtime,
 }
 
-/// Fallback tunables.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct FallbackConfig {
-    /// Lockstep: how long to wait for a due step's sensor data while the sensor is present,
-    /// ms of wall time (keep it below the world's step deadline).
-    pub data_wait_ms: u64,
-    /// Real time: data older than this (simulated seconds) counts as stopped.
-    pub stale_after_s: f64,
-    /// Lockstep: this many decisions in a row whose data the link did not deliver (the
-    /// channel's gap notices) count as stopped; 0: never.
-    pub gaps_to_fallback: u64,
-}
-
-impl Default for FallbackConfig {
-    fn default() -> Self {
-        Self {
-            data_wait_ms: 1500,
-            stale_after_s: 1.5,
-            gaps_to_fallback: 3,
-        }
-    }
-}
+pub use crate::control::FallbackConfig;
 
 /// Real-time tunables.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -403,239 +382,60 @@ async fn fetch_layout(
     .await?)
 }
 
-/// One intersection's decision state in the node.
-struct Controller {
-    id: IntersectionId,
-    pipeline: ControllerPipeline,
-    fixed: FallbackPlan,
-    decision_steps: u64,
-    /// The newest step whose sensor message the link announced as not delivered.
-    gap_seq: Option<u64>,
-    /// Decisions in a row taken on a gap.
-    gaps_in_a_row: u64,
-    /// The sensor's liveliness token has been seen at least once.
-    sensor_seen: bool,
-    in_fallback: bool,
-    fallbacks: u64,
-    fallback_decisions: u64,
-    undecodable: u64,
-    duplicates: u64,
-    bad: RateLimited,
-    /// FuzzyLight: the on-board agent, its exploration noise and the training schedule.
-    agent: Option<Agent>,
-    explore: Option<OuNoise>,
-    learning: OnlineLearning,
-    transitions_at_pass: u64,
-}
-
-impl Controller {
-    fn rejected(&self) -> u64 {
-        self.pipeline.stats().rejected_total() + self.undecodable
-    }
-
-    /// Takes a sensor message (through the channel).
-    fn on_sensor_bytes(&mut self, bytes: &[u8]) {
-        let message = match fuzzylight_proto::decode(bytes) {
-            Ok(m) => m,
-            Err(e) => {
-                self.undecodable += 1;
-                if let Some(n) = self.bad.hit() {
-                    warn!(occurrences = n, "undecodable sensor message: {e}");
-                }
-                return;
-            }
-        };
-        let gap_code = fuzzylight_proto::auth::stream_code(&Message::LinkGap(Header {
-            intersection: self.id,
-            seq: 0,
-            sim_time: fuzzylight_proto::Seconds(0.0),
-            epoch: 0,
-        }));
-        let (stream, seq) = match &message {
-            Message::Features(f) => (Some(true), f.header.seq),
-            Message::Measurement(m) => (Some(false), m.header.seq),
-            Message::Sealed(s) if s.stream == 3 => (Some(true), s.seq),
-            Message::Sealed(s) if s.stream == 2 => (Some(false), s.seq),
-            Message::LinkGap(_) => (None, 0),
-            Message::Sealed(s) if s.stream == gap_code => (None, 0),
-            _ => (Some(false), 0),
-        };
-        let Some(is_features) = stream else {
-            match self.pipeline.link_gap(&message) {
-                Ok(seq) => self.gap_seq = Some(self.gap_seq.map_or(seq, |g| g.max(seq))),
-                Err(r) => {
-                    if let Some(n) = self.bad.hit() {
-                        warn!(occurrences = n, "gap notice rejected: {r}");
-                    }
-                }
-            }
-            return;
-        };
-        // A step sent again (a lockstep retransmission, a duplicate on the link) reaches us
-        // again: not an attack, not a rejection.
-        let newest = if is_features {
-            self.features_seq()
-        } else {
-            self.y_seq()
-        };
-        if newest == Some(seq) && !matches!(message, Message::Sealed(_)) {
-            self.duplicates += 1;
-            return;
-        }
-        // A keyed pair's duplicate is indistinguishable from a replay: it is counted as one and
-        // changes nothing.
-        if let Err(r) = self.pipeline.on_message(&message)
-            && let Some(n) = self.bad.hit()
-        {
-            warn!(occurrences = n, "sensor message rejected: {r}");
-        }
-    }
-
-    fn features_seq(&self) -> Option<u64> {
-        self.pipeline.features().map(|f| f.header.seq)
-    }
-
-    fn y_seq(&self) -> Option<u64> {
-        self.pipeline.measurement().map(|m| m.header.seq)
-    }
-
-    /// True when the data a decision at `step` needs has arrived: the measurement y for
-    /// FuzzyLight, the features for the baselines.
-    fn has_data_for(&self, step: u64) -> bool {
-        if self.pipeline.reads_measurements() {
-            self.y_seq() == Some(step)
-        } else {
-            self.features_seq() == Some(step)
-        }
-    }
-
-    /// Lockstep: whether to wait no longer for step `step`'s data and how to decide: `None`
-    /// while it may still come; `Some(adaptive)` once it is there or announced as not
-    /// delivered (then adaptive on the newest data, until `gaps_to_fallback` gaps in a row).
-    fn ready_for(&mut self, step: u64, gaps_to_fallback: u64) -> Option<bool> {
-        if self.has_data_for(step) {
-            self.gaps_in_a_row = 0;
-            return Some(true);
-        }
-        if self.gap_seq == Some(step) {
-            self.gaps_in_a_row += 1;
-            let stopped = gaps_to_fallback > 0 && self.gaps_in_a_row >= gaps_to_fallback;
-            return Some(!stopped);
-        }
-        None
-    }
-
-    /// The sim time of the newest accepted data the strategy reads.
-    fn newest_data_time(&self) -> Option<f64> {
-        if self.pipeline.reads_measurements() {
-            self.pipeline.measurement().map(|m| m.header.sim_time.0)
-        } else {
-            self.pipeline.features().map(|f| f.header.sim_time.0)
-        }
-    }
-
-    fn next_grid(&self, step: u64) -> u64 {
-        (step / self.decision_steps + 1) * self.decision_steps
-    }
-
-    /// An adaptive decision (FuzzyLight with the on-board agent, exploring and storing
-    /// transitions when learning online), then any training pass that is due.
-    fn decide_adaptive(&mut self, step: u64, status: &SignalStatus) -> Option<PhaseRequest> {
-        let sim_time = status.header.sim_time;
-        let learn = self.learning.enabled;
-        let ctx = self.agent.as_mut().map(|agent| DurationContext {
-            agent,
-            explore: if learn { self.explore.as_mut() } else { None },
-            learn,
-        });
-        self.pipeline.decide_with(step, sim_time, status, ctx)
-    }
-
-    /// After an answer is sent: a training pass when one is due (learning online), so the
-    /// pass never delays a decision.
-    fn train_if_due(&mut self) {
-        if !self.learning.enabled {
-            return;
-        }
-        let Some(stats) = self.pipeline.fuzzylight().map(|f| f.stats()) else {
-            return;
-        };
-        if stats.transitions < self.transitions_at_pass + self.learning.train_every {
-            return;
-        }
-        let Some(agent) = self.agent.as_mut() else {
-            return;
-        };
-        self.transitions_at_pass = stats.transitions;
-        let t = agent.train_pass();
-        info!(
-            transitions = stats.transitions,
-            updates = t.steps,
-            critic_loss = t.critic_loss,
-            actor_loss = t.actor_loss,
-            "on-board training pass"
-        );
-        if let Some(dir) = &self.learning.save_dir {
-            let dir = dir.join(format!("i{}", self.id.0));
-            match agent.save(&dir, "online") {
-                Ok(()) => debug!(dir = %dir.display(), "checkpoint written"),
-                Err(e) => warn!(dir = %dir.display(), "could not write the checkpoint: {e}"),
-            }
-        }
-    }
-
-    /// A decision at `step`: adaptive when `adaptive`, else the fixed plan.
-    fn decide(
-        &mut self,
-        step: u64,
-        status: &SignalStatus,
-        adaptive: bool,
-    ) -> (Option<PhaseRequest>, u64) {
-        if adaptive {
-            if self.in_fallback {
-                self.in_fallback = false;
-                info!(step, "sensor data back: adaptive control");
-            }
-            let request = self.decide_adaptive(step, status);
-            (request, self.pipeline.next_due(step))
-        } else {
-            if !self.in_fallback {
-                self.in_fallback = true;
-                self.fallbacks += 1;
-                // A green whose successor state is not observed yields no transition, and
-                // adaptive control restarts with a fresh decision.
-                self.pipeline.end_episode();
-                warn!(step, "sensor data stopped: fixed plan");
-            }
-            self.fallback_decisions += 1;
-            (Some(self.fixed.request(step, status)), self.next_grid(step))
-        }
-    }
-
-    fn ack(&self, step: u64, request: Option<PhaseRequest>, next_due: u64) -> ControllerAck {
-        let keyed = self.pipeline.is_keyed();
-        let command = match (keyed, request) {
-            (true, Some(r)) => match self.pipeline.command_message(r) {
-                Message::Sealed(sealed) => Some(sealed),
-                _ => None,
-            },
-            _ => None,
-        };
-        ControllerAck {
-            intersection: self.id,
-            step,
-            request: if keyed { None } else { request },
-            command,
-            next_due,
-            fallback: self.in_fallback,
-            fallbacks: self.fallbacks,
-            fallback_decisions: self.fallback_decisions,
-            rejected: self.rejected(),
-        }
-    }
-}
-
 type Fifo<T> = zenoh::handlers::FifoChannelHandler<T>;
+
+/// One intersection's ports.
+struct Ports {
+    handshakes: zenoh::query::Queryable<Fifo<zenoh::query::Query>>,
+    features: zenoh::pubsub::Subscriber<Fifo<zenoh::sample::Sample>>,
+    ys: zenoh::pubsub::Subscriber<Fifo<zenoh::sample::Sample>>,
+    statuses: zenoh::pubsub::Subscriber<Fifo<zenoh::sample::Sample>>,
+    ack_pub: zenoh::pubsub::Publisher<'static>,
+    command_pub: zenoh::pubsub::Publisher<'static>,
+}
+
+impl Ports {
+    async fn declare(
+        session: &zenoh::Session,
+        topics: &Topics,
+        id: IntersectionId,
+    ) -> Result<Self> {
+        let sub = |stream| session.declare_subscriber(topics.intersection(id, stream));
+        let publisher = |stream| {
+            session
+                .declare_publisher(topics.intersection(id, stream))
+                .priority(Priority::RealTime)
+                .congestion_control(CongestionControl::Block)
+                .express(true)
+        };
+        Ok(Self {
+            handshakes: session
+                .declare_queryable(topics.intersection(id, Stream::Handshake))
+                .await
+                .map_err(anyhow::Error::from_boxed)?,
+            features: sub(Stream::Features)
+                .await
+                .map_err(anyhow::Error::from_boxed)?,
+            ys: sub(Stream::Y).await.map_err(anyhow::Error::from_boxed)?,
+            statuses: sub(Stream::Status)
+                .await
+                .map_err(anyhow::Error::from_boxed)?,
+            ack_pub: publisher(Stream::Ack)
+                .await
+                .map_err(anyhow::Error::from_boxed)?,
+            command_pub: publisher(Stream::Command)
+                .await
+                .map_err(anyhow::Error::from_boxed)?,
+        })
+    }
+
+    async fn put_ack(&self, ack: &ControllerAck) -> Result<()> {
+        self.ack_pub
+            .put(lockstep::encode(&Coordination::Ack(ack.clone())))
+            .await
+            .map_err(anyhow::Error::from_boxed)
+    }
+}
 
 async fn control(
     session: zenoh::Session,
@@ -686,301 +486,238 @@ async fn control(
         info!("keyed: sealed handshake and data required");
         pipeline = pipeline.with_key(key);
     }
-    let mut c = Controller {
-        id,
-        pipeline,
-        fixed,
-        decision_steps,
-        gap_seq: None,
-        gaps_in_a_row: 0,
-        sensor_seen: false,
-        in_fallback: false,
-        fallbacks: 0,
-        fallback_decisions: 0,
-        undecodable: 0,
-        duplicates: 0,
-        bad: RateLimited::default(),
-        agent,
-        explore,
-        learning: config.learning.clone(),
-        transitions_at_pass: 0,
+    let schedule = TrainSchedule {
+        enabled: config.learning.enabled,
+        train_every: config.learning.train_every,
     };
-    let handshakes: zenoh::query::Queryable<Fifo<zenoh::query::Query>> = session
-        .declare_queryable(topics.intersection(id, Stream::Handshake))
-        .await
-        .map_err(anyhow::Error::from_boxed)?;
-    let sub = |stream| session.declare_subscriber(topics.intersection(id, stream));
-    let features = sub(Stream::Features)
-        .await
-        .map_err(anyhow::Error::from_boxed)?;
-    let ys = sub(Stream::Y).await.map_err(anyhow::Error::from_boxed)?;
-    let statuses = sub(Stream::Status)
-        .await
-        .map_err(anyhow::Error::from_boxed)?;
-    let ack_pub = session
-        .declare_publisher(topics.intersection(id, Stream::Ack))
-        .priority(Priority::RealTime)
-        .congestion_control(CongestionControl::Block)
-        .express(true)
-        .await
-        .map_err(anyhow::Error::from_boxed)?;
-    let command_pub = session
-        .declare_publisher(topics.intersection(id, Stream::Command))
-        .priority(Priority::RealTime)
-        .congestion_control(CongestionControl::Block)
-        .express(true)
-        .await
-        .map_err(anyhow::Error::from_boxed)?;
+    let mut c = Control::new(pipeline, fixed, decision_steps, config.fallback.clone())
+        .with_agent(agent, explore, schedule);
+    let ports = Ports::declare(&session, &topics, id).await?;
     let _token = announce(&session, &topics, Role::Controller, id.0)
         .await
         .map_err(anyhow::Error::from_boxed)?;
     info!(strategy = %config.strategy, decision_steps, mode = ?config.mode, "controller ready");
     gate.arrive();
-    let ports = Ports {
-        handshakes,
-        features,
-        ys,
-        statuses,
-        ack_pub,
-        command_pub,
+    let mut node = Node {
+        c: &mut c,
+        ports: &ports,
+        config: &config,
+        presence: &presence,
+        shutdown: &shutdown,
+        bad: RateLimited::default(),
     };
-    match config.mode {
-        ControllerMode::Lockstep => {
-            lockstep_loop(&mut c, &ports, &config, &presence, &shutdown).await
-        }
-        ControllerMode::Realtime => {
-            realtime_loop(&mut c, &ports, &config, &presence, &shutdown).await
+    let mode = match config.mode {
+        ControllerMode::Lockstep => Mode::Lockstep { wait_until: None },
+        ControllerMode::Realtime => Mode::Realtime(RealtimeClock::new(&config, decision_steps)),
+    };
+    node.serve(mode).await
+}
+
+/// What woke the loop.
+enum Event {
+    Handshake(zenoh::query::Query),
+    Sensor(Vec<u8>),
+    Status(Vec<u8>),
+    /// A presence change, a timer: nothing to feed, only to look again.
+    Look,
+    /// Real time: the decision timer fired.
+    DecisionTimer,
+    Shutdown,
+}
+
+/// How the node decides: on the world's due steps, or on its own clock.
+enum Mode {
+    /// Lockstep: the deadline of the wait for the pending step's data.
+    Lockstep { wait_until: Option<Instant> },
+    /// Real time.
+    Realtime(RealtimeClock),
+}
+
+/// Real time: when the next decision is due, the newest status, the decision count.
+struct RealtimeClock {
+    period: Duration,
+    /// Wall time of one simulated step (the decision period spans the grid).
+    step_wall: Duration,
+    next_decision_at: Instant,
+    check: tokio::time::Interval,
+    latest: Option<SignalStatus>,
+    decisions: u64,
+    last_decision_step: u64,
+}
+
+impl RealtimeClock {
+    fn new(config: &ControllerNodeConfig, decision_steps: u64) -> Self {
+        let period = Duration::from_millis(config.realtime.decision_period_ms);
+        let mut check =
+            tokio::time::interval(Duration::from_millis(config.realtime.check_period_ms));
+        check.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        Self {
+            period,
+            step_wall: period / u32::try_from(decision_steps.max(1)).unwrap_or(u32::MAX),
+            next_decision_at: Instant::now() + period,
+            check,
+            latest: None,
+            decisions: 0,
+            last_decision_step: 0,
         }
     }
 }
 
-struct Ports {
-    handshakes: zenoh::query::Queryable<Fifo<zenoh::query::Query>>,
-    features: zenoh::pubsub::Subscriber<Fifo<zenoh::sample::Sample>>,
-    ys: zenoh::pubsub::Subscriber<Fifo<zenoh::sample::Sample>>,
-    statuses: zenoh::pubsub::Subscriber<Fifo<zenoh::sample::Sample>>,
-    ack_pub: zenoh::pubsub::Publisher<'static>,
-    command_pub: zenoh::pubsub::Publisher<'static>,
+/// One intersection's loop: decode, feed the [`Control`], send what it answers.
+struct Node<'a> {
+    c: &'a mut Control,
+    ports: &'a Ports,
+    config: &'a ControllerNodeConfig,
+    presence: &'a Presence,
+    shutdown: &'a Shutdown,
+    bad: RateLimited,
 }
 
-fn answer_handshake(c: &mut Controller, query: &zenoh::query::Query) {
-    let key = query.key_expr().as_str().to_owned();
-    let request = query
-        .payload()
-        .map(|p| fuzzylight_proto::decode(&p.to_bytes()));
-    let reply = match request {
-        Some(Ok(message)) => c
-            .pipeline
-            .handshake_message(&message)
-            .map_err(|e| e.to_string()),
-        Some(Err(e)) => Err(e.to_string()),
-        None => Err("empty handshake request".to_owned()),
-    };
-    let sent = match reply {
-        Ok(reply) => {
-            info!(
-                epoch = c.pipeline.epoch(),
-                keyed = c.pipeline.is_keyed(),
-                "handshake answered: new epoch"
-            );
-            query.reply(key, fuzzylight_proto::encode(&reply)).wait()
-        }
-        Err(why) => {
-            c.undecodable += 1;
-            if let Some(n) = c.bad.hit() {
-                warn!(occurrences = n, "handshake refused: {why}");
-            }
-            query.reply_err(why).wait()
-        }
-    };
-    if let Err(e) = sent {
-        warn!("could not answer a handshake: {e}");
-    }
-}
-
-fn decode_status(c: &mut Controller, bytes: &[u8]) -> Option<SignalStatus> {
-    let opened = match fuzzylight_proto::decode(bytes) {
-        Ok(message) => c
-            .pipeline
-            .open_status(&message)
-            .map_err(|r| format!("status rejected: {r}")),
-        Err(e) => {
-            c.undecodable += 1;
-            Err(format!("undecodable status: {e}"))
-        }
-    };
-    match opened {
-        Ok(status) => Some(status),
-        Err(why) => {
-            if let Some(n) = c.bad.hit() {
-                warn!(occurrences = n, "{why}");
-            }
-            None
-        }
-    }
-}
-
-async fn lockstep_loop(
-    c: &mut Controller,
-    ports: &Ports,
-    config: &ControllerNodeConfig,
-    presence: &Presence,
-    shutdown: &Shutdown,
-) -> Result<()> {
-    let data_wait = Duration::from_millis(config.fallback.data_wait_ms);
-    let mut presence_rx = presence.subscribe();
-    let mut pending: Option<SignalStatus> = None;
-    let mut wait_until: Option<Instant> = None;
-    let mut last_ack: Option<(u64, Vec<u8>)> = None;
-    loop {
-        let sleep_to = wait_until.unwrap_or_else(|| Instant::now() + Duration::from_secs(3600));
-        tokio::select! {
-            q = ports.handshakes.recv_async() => {
-                let Ok(q) = q else { bail!("handshake queryable closed") };
-                answer_handshake(c, &q);
-            }
-            s = ports.features.recv_async() => {
-                let Ok(s) = s else { bail!("features subscriber closed") };
-                c.on_sensor_bytes(&s.payload().to_bytes());
-            }
-            s = ports.ys.recv_async() => {
-                let Ok(s) = s else { bail!("y subscriber closed") };
-                c.on_sensor_bytes(&s.payload().to_bytes());
-            }
-            s = ports.statuses.recv_async() => {
-                let Ok(s) = s else { bail!("status subscriber closed") };
-                let Some(status) = decode_status(c, &s.payload().to_bytes()) else { continue };
-                let step = status.header.seq;
-                match &last_ack {
-                    Some((done, bytes)) if *done == step => {
-                        // The world sent the step again: answer again, identically.
-                        ports.ack_pub.put(bytes.clone()).await.map_err(anyhow::Error::from_boxed)?;
-                        continue;
+impl Node<'_> {
+    async fn serve(&mut self, mut mode: Mode) -> Result<()> {
+        let mut presence_rx = self.presence.subscribe();
+        loop {
+            let far = Instant::now() + Duration::from_secs(3600);
+            let ports = self.ports;
+            let event = match &mut mode {
+                Mode::Lockstep { wait_until } => {
+                    let wake = wait_until.unwrap_or(far);
+                    tokio::select! {
+                        e = next_input(ports) => e?,
+                        changed = presence_rx.changed() => {
+                            if changed.is_err() {
+                                bail!("presence tracking ended");
+                            }
+                            Event::Look
+                        }
+                        _ = tokio::time::sleep_until(wake) => Event::Look,
+                        _ = self.shutdown.wait() => Event::Shutdown,
                     }
-                    Some((done, _)) if *done > step => continue,
-                    _ => {}
                 }
-                if pending.as_ref().is_none_or(|p| p.header.seq != step) {
-                    pending = Some(status);
-                    wait_until = None;
+                Mode::Realtime(clock) => {
+                    let decide_at = clock.next_decision_at;
+                    tokio::select! {
+                        e = next_input(ports) => e?,
+                        _ = tokio::time::sleep_until(decide_at) => Event::DecisionTimer,
+                        _ = clock.check.tick() => Event::Look,
+                        _ = self.shutdown.wait() => Event::Shutdown,
+                    }
                 }
+            };
+            let decide_now = match event {
+                Event::Shutdown => return Ok(()),
+                Event::Handshake(q) => {
+                    self.answer_handshake(&q);
+                    false
+                }
+                Event::Sensor(bytes) => {
+                    self.on_sensor_bytes(&bytes);
+                    false
+                }
+                Event::Status(bytes) => {
+                    let Some(status) = self.open_status(&bytes) else {
+                        continue;
+                    };
+                    match &mut mode {
+                        Mode::Lockstep { wait_until } => {
+                            let before = self.c.pending_step();
+                            match self.c.handle(Input::Status(status)) {
+                                Handled::AnswerAgain(ack) => {
+                                    // The world sent the step again: answer again, identically.
+                                    self.ports.put_ack(&ack).await?;
+                                    continue;
+                                }
+                                Handled::Stale => continue,
+                                _ if self.c.pending_step() != before => *wait_until = None,
+                                _ => {}
+                            }
+                        }
+                        Mode::Realtime(clock) => {
+                            if clock
+                                .latest
+                                .is_none_or(|l| status.header.seq > l.header.seq)
+                            {
+                                clock.latest = Some(status);
+                            }
+                        }
+                    }
+                    false
+                }
+                Event::Look => false,
+                Event::DecisionTimer => true,
+            };
+            match &mut mode {
+                Mode::Lockstep { wait_until } => self.lockstep_step(wait_until).await?,
+                Mode::Realtime(clock) => self.realtime_step(clock, decide_now).await?,
             }
-            changed = presence_rx.changed() => {
-                if changed.is_err() {
-                    bail!("presence tracking ended");
-                }
-            }
-            _ = tokio::time::sleep_until(sleep_to) => {}
-            _ = shutdown.wait() => return Ok(()),
         }
-        c.sensor_seen |= presence.contains(Role::Sensor, c.id.0);
-        let Some(status) = pending else { continue };
-        let step = status.header.seq;
-        let adaptive = if let Some(adaptive) = c.ready_for(step, config.fallback.gaps_to_fallback) {
-            Some(adaptive)
-        } else if !presence.contains(Role::Sensor, c.id.0)
-            && (c.sensor_seen || c.pipeline.newest_seq().is_some())
-        {
-            // A sensor that was there and left: no wait. One not seen yet (its token may
-            // still be on the way at the start) is waited for like a late message.
-            Some(false)
-        } else {
-            match wait_until {
-                None => {
-                    wait_until = Some(Instant::now() + data_wait);
-                    None
-                }
-                Some(t) if Instant::now() >= t => Some(false),
-                Some(_) => None,
-            }
-        };
-        let Some(adaptive) = adaptive else { continue };
-        let (request, next_due) = c.decide(step, &status, adaptive);
-        let ack = c.ack(step, request, next_due);
-        let bytes = lockstep::encode(&Coordination::Ack(ack));
-        ports
-            .ack_pub
-            .put(bytes.clone())
-            .await
-            .map_err(anyhow::Error::from_boxed)?;
-        debug!(step, adaptive, next_due, "answered");
-        c.train_if_due();
-        last_ack = Some((step, bytes));
-        pending = None;
-        wait_until = None;
     }
-}
 
-async fn realtime_loop(
-    c: &mut Controller,
-    ports: &Ports,
-    config: &ControllerNodeConfig,
-    presence: &Presence,
-    shutdown: &Shutdown,
-) -> Result<()> {
-    let period = Duration::from_millis(config.realtime.decision_period_ms);
-    // Wall time of one simulated step at this speed (the decision period spans the grid).
-    let step_wall = period / u32::try_from(c.decision_steps.max(1)).unwrap_or(u32::MAX);
-    let mut next_decision_at = Instant::now() + period;
-    let mut check_timer =
-        tokio::time::interval(Duration::from_millis(config.realtime.check_period_ms));
-    check_timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let mut latest: Option<SignalStatus> = None;
-    let mut decisions = 0u64;
-    let mut last_decision_step = 0u64;
-    loop {
-        let mut decide_now = false;
-        tokio::select! {
-            q = ports.handshakes.recv_async() => {
-                let Ok(q) = q else { bail!("handshake queryable closed") };
-                answer_handshake(c, &q);
-            }
-            s = ports.features.recv_async() => {
-                let Ok(s) = s else { bail!("features subscriber closed") };
-                c.on_sensor_bytes(&s.payload().to_bytes());
-            }
-            s = ports.ys.recv_async() => {
-                let Ok(s) = s else { bail!("y subscriber closed") };
-                c.on_sensor_bytes(&s.payload().to_bytes());
-            }
-            s = ports.statuses.recv_async() => {
-                let Ok(s) = s else { bail!("status subscriber closed") };
-                if let Some(status) = decode_status(c, &s.payload().to_bytes())
-                    && latest.is_none_or(|l| status.header.seq > l.header.seq)
-                {
-                    latest = Some(status);
+    /// Lockstep: answers the pending step once it can be answered.
+    async fn lockstep_step(&mut self, wait_until: &mut Option<Instant>) -> Result<()> {
+        let view = SensorView {
+            present: self.presence.contains(Role::Sensor, self.c.id().0),
+            wait_over: wait_until.is_some_and(|t| Instant::now() >= t),
+        };
+        match self.c.poll(view, None) {
+            Poll::Idle => {}
+            Poll::Wait => {
+                if wait_until.is_none() {
+                    *wait_until = Some(
+                        Instant::now() + Duration::from_millis(self.config.fallback.data_wait_ms),
+                    );
                 }
             }
-            _ = tokio::time::sleep_until(next_decision_at) => decide_now = true,
-            _ = check_timer.tick() => {}
-            _ = shutdown.wait() => return Ok(()),
+            Poll::Answer(decision) => {
+                *wait_until = None;
+                let step = decision.ack.step;
+                log_mode_change(step, decision.mode_change);
+                self.ports.put_ack(&decision.ack).await?;
+                debug!(
+                    step,
+                    adaptive = decision.adaptive,
+                    next_due = decision.ack.next_due,
+                    "answered"
+                );
+                self.train_if_due();
+            }
         }
-        let Some(status) = latest else { continue };
-        let fresh = presence.contains(Role::Sensor, c.id.0)
-            && c.newest_data_time()
-                .is_some_and(|t| status.header.sim_time.0 - t <= config.fallback.stale_after_s);
-        let changed_mode = fresh == c.in_fallback;
+        Ok(())
+    }
+
+    /// Real time: decides when the timer fires, and at once when the data stops; leaves the
+    /// fallback when data returns between decisions.
+    async fn realtime_step(&mut self, clock: &mut RealtimeClock, decide_now: bool) -> Result<()> {
+        let Some(status) = clock.latest else {
+            return Ok(());
+        };
+        let fresh = self.presence.contains(Role::Sensor, self.c.id().0)
+            && self.c.newest_data_time().is_some_and(|t| {
+                status.header.sim_time.0 - t <= self.config.fallback.stale_after_s
+            });
+        let changed_mode = fresh == self.c.in_fallback();
         if !decide_now && !changed_mode {
-            continue;
+            return Ok(());
         }
         let (request, ack_step) = if decide_now || (changed_mode && !fresh) {
             // The fixed-grid strategies decide on their grid: number decisions on it, so each
             // is due. FuzzyLight decides on the world's steps and says when its green ends.
-            decisions += 1;
-            let event_driven = c.pipeline.reads_measurements() && fresh;
+            clock.decisions += 1;
+            let event_driven = self.c.pipeline().reads_measurements() && fresh;
             let pipeline_step = if event_driven {
                 status.header.seq
             } else {
-                decisions * c.decision_steps
+                clock.decisions * self.c.decision_steps()
             };
-            let (request, next_due) = c.decide(pipeline_step, &status, fresh);
-            next_decision_at = if event_driven {
+            let (request, next_due, change) = self.c.decide(pipeline_step, &status, fresh, None);
+            log_mode_change(status.header.seq, change);
+            clock.next_decision_at = if event_driven {
                 let steps = next_due.saturating_sub(pipeline_step).max(1);
-                Instant::now() + step_wall * u32::try_from(steps).unwrap_or(u32::MAX)
+                Instant::now() + clock.step_wall * u32::try_from(steps).unwrap_or(u32::MAX)
             } else {
-                Instant::now() + period
+                Instant::now() + clock.period
             };
-            last_decision_step = status.header.seq;
+            clock.last_decision_step = status.header.seq;
             (
                 request.map(|r| PhaseRequest {
                     header: Header {
@@ -992,25 +729,150 @@ async fn realtime_loop(
                 status.header.seq,
             )
         } else {
-            // Data came back between decisions: adaptive from the next decision on.
-            c.in_fallback = false;
+            self.c.leave_fallback();
             info!("sensor data back: adaptive control from the next decision");
-            (None, last_decision_step)
+            (None, clock.last_decision_step)
         };
-        if let Some(r) = &request {
-            ports
+        if let Some(r) = request {
+            self.ports
                 .command_pub
-                .put(fuzzylight_proto::encode(&c.pipeline.command_message(*r)))
+                .put(fuzzylight_proto::encode(&self.c.command_message(r)))
                 .await
                 .map_err(anyhow::Error::from_boxed)?;
         }
-        c.train_if_due();
+        self.train_if_due();
         // Tell the world how we decide (it records mode changes and counts).
-        let ack = c.ack(ack_step, None, 0);
-        ports
-            .ack_pub
-            .put(lockstep::encode(&Coordination::Ack(ack)))
-            .await
-            .map_err(anyhow::Error::from_boxed)?;
+        self.ports.put_ack(&self.c.ack(ack_step, None, 0)).await
+    }
+
+    fn answer_handshake(&mut self, query: &zenoh::query::Query) {
+        let key = query.key_expr().as_str().to_owned();
+        let request = query
+            .payload()
+            .and_then(|p| fuzzylight_proto::decode(&p.to_bytes()).ok());
+        let sent = match self.c.handshake(request.as_ref()) {
+            Ok(reply) => {
+                info!(
+                    epoch = self.c.pipeline().epoch(),
+                    keyed = self.c.pipeline().is_keyed(),
+                    "handshake answered: new epoch"
+                );
+                query.reply(key, fuzzylight_proto::encode(&reply)).wait()
+            }
+            Err(why) => {
+                if let Some(n) = self.bad.hit() {
+                    warn!(occurrences = n, "handshake refused: {why}");
+                }
+                query.reply_err(why).wait()
+            }
+        };
+        if let Err(e) = sent {
+            warn!("could not answer a handshake: {e}");
+        }
+    }
+
+    fn on_sensor_bytes(&mut self, bytes: &[u8]) {
+        let handled = match fuzzylight_proto::decode(bytes) {
+            Ok(message) => self.c.handle(Input::Sensor(&message)),
+            Err(e) => {
+                self.c.handle(Input::Undecodable);
+                if let Some(n) = self.bad.hit() {
+                    warn!(occurrences = n, "undecodable sensor message: {e}");
+                }
+                return;
+            }
+        };
+        if let Handled::Rejected(r) = handled
+            && let Some(n) = self.bad.hit()
+        {
+            warn!(occurrences = n, "sensor message rejected: {r}");
+        }
+    }
+
+    fn open_status(&mut self, bytes: &[u8]) -> Option<SignalStatus> {
+        let opened = match fuzzylight_proto::decode(bytes) {
+            Ok(message) => self
+                .c
+                .open_status(&message)
+                .map_err(|r| format!("status rejected: {r}")),
+            Err(e) => {
+                self.c.handle(Input::Undecodable);
+                Err(format!("undecodable status: {e}"))
+            }
+        };
+        match opened {
+            Ok(status) => Some(status),
+            Err(why) => {
+                if let Some(n) = self.bad.hit() {
+                    warn!(occurrences = n, "{why}");
+                }
+                None
+            }
+        }
+    }
+
+    /// After an answer: a training pass when one is due (learning online), so the pass never
+    /// delays a decision; cut short when the node is told to stop, and saved either way.
+    fn train_if_due(&mut self) {
+        let shutdown = self.shutdown.clone();
+        let Some(pass) = self.c.train_if_due_until(&|| shutdown.is_triggered()) else {
+            return;
+        };
+        let cut_short = pass.stats.steps < pass.planned;
+        if cut_short {
+            warn!(
+                transitions = pass.transitions,
+                updates = pass.stats.steps,
+                planned = pass.planned,
+                "on-board training pass cut short by shutdown"
+            );
+        } else {
+            info!(
+                transitions = pass.transitions,
+                updates = pass.stats.steps,
+                critic_loss = pass.stats.critic_loss,
+                actor_loss = pass.stats.actor_loss,
+                "on-board training pass"
+            );
+        }
+        if let (Some(dir), Some(agent)) = (&self.config.learning.save_dir, self.c.agent()) {
+            let dir = dir.join(format!("i{}", self.c.id().0));
+            match agent.save(&dir, "online") {
+                Ok(()) => {
+                    info!(dir = %dir.display(), rounds = agent.rounds_trained(), cut_short, "checkpoint written")
+                }
+                Err(e) => warn!(dir = %dir.display(), "could not write the checkpoint: {e}"),
+            }
+        }
+    }
+}
+
+/// The next input on the intersection's ports.
+async fn next_input(ports: &Ports) -> Result<Event> {
+    tokio::select! {
+        q = ports.handshakes.recv_async() => {
+            let Ok(q) = q else { bail!("handshake queryable closed") };
+            Ok(Event::Handshake(q))
+        }
+        s = ports.features.recv_async() => {
+            let Ok(s) = s else { bail!("features subscriber closed") };
+            Ok(Event::Sensor(s.payload().to_bytes().into_owned()))
+        }
+        s = ports.ys.recv_async() => {
+            let Ok(s) = s else { bail!("y subscriber closed") };
+            Ok(Event::Sensor(s.payload().to_bytes().into_owned()))
+        }
+        s = ports.statuses.recv_async() => {
+            let Ok(s) = s else { bail!("status subscriber closed") };
+            Ok(Event::Status(s.payload().to_bytes().into_owned()))
+        }
+    }
+}
+
+fn log_mode_change(step: u64, change: Option<bool>) {
+    match change {
+        Some(true) => warn!(step, "sensor data stopped: fixed plan"),
+        Some(false) => info!(step, "sensor data back: adaptive control"),
+        None => {}
     }
 }

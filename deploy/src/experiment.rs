@@ -5,12 +5,13 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use fuzzylight_channel_sim::{LinkConfig, NoiseConfig, Relay};
+use fuzzylight_controller_node::control::{Input, Poll, SensorView};
 use fuzzylight_controller_node::duration::{Agent, OuNoise};
 use fuzzylight_controller_node::fuzzylight::{DurationContext, FuzzyConfig, Variant};
 use fuzzylight_controller_node::pipeline::NamedStrategy;
 use fuzzylight_controller_node::{
-    BaselineConfig, BaselineKind, ControllerConfig, ControllerPipeline, MatrixConfig, Rejection,
-    StrategyConfig,
+    BaselineConfig, BaselineKind, Control, ControllerConfig, ControllerPipeline, FallbackConfig,
+    FallbackPlan, MatrixConfig, Rejection, StrategyConfig,
 };
 use fuzzylight_proto::{
     Detections, HandshakeReply, Header, IntersectionId, Message, PhaseRequest, Seconds,
@@ -79,6 +80,8 @@ pub struct EpisodeConfig {
     pub keys: Vec<fuzzylight_proto::Key>,
     /// The FuzzyLight strategy (its recovery assumes the link's noise model).
     pub fuzzy: FuzzyConfig,
+    /// The controllers' fallback rules (as the controller nodes run them).
+    pub fallback: FallbackConfig,
 }
 
 impl EpisodeConfig {
@@ -115,6 +118,7 @@ impl Default for EpisodeConfig {
             link: LinkConfig::default(),
             keys: Vec::new(),
             fuzzy: FuzzyConfig::default(),
+            fallback: FallbackConfig::default(),
         }
     }
 }
@@ -231,13 +235,15 @@ pub trait EpisodeTap {
     fn inject(&mut self, _step: u64, _intersection: usize, _delivered: &Message) -> Vec<Message> {
         Vec::new()
     }
-    /// A decision and the signal status it was taken on.
+    /// A decision and the signal status it was taken on; `fallback`: by the fixed plan (the
+    /// sensor's data stopped).
     fn decision(
         &mut self,
         _step: u64,
         _now: Seconds,
         _status: &SignalStatus,
         _request: Option<&PhaseRequest>,
+        _fallback: bool,
     ) -> Result<()> {
         Ok(())
     }
@@ -282,7 +288,7 @@ pub fn run_episode_tapped(
         ..config.sensor.clone()
     };
     let mut sensors = Vec::with_capacity(layouts.len());
-    let mut controllers = Vec::with_capacity(layouts.len());
+    let mut controls = Vec::with_capacity(layouts.len());
     for (i, layout) in layouts.iter().enumerate() {
         let id = IntersectionId(i as u32);
         let mut sensor = SensorPipeline::new(id, layout.clone(), sensor_config.clone())
@@ -302,13 +308,19 @@ pub fn run_episode_tapped(
             .accept_handshake_message(&reply)
             .with_context(|| format!("handshake of {}", layout.name))?;
         sensors.push(sensor);
-        controllers.push(ctrl);
+        let fixed = FallbackPlan::new(config.baselines.clone(), layout);
+        controls.push(Control::new(
+            ctrl,
+            fixed,
+            config.decision_steps,
+            config.fallback.clone(),
+        ));
     }
     if let Some(tap) = tap.as_deref_mut() {
-        let specs = controllers
+        let specs = controls
             .iter()
             .filter_map(|c| {
-                let a = c.matrix()?;
+                let a = c.pipeline().matrix()?;
                 let spec = a.spec();
                 Some(HandshakeReply {
                     intersection: c.id(),
@@ -337,20 +349,24 @@ pub fn run_episode_tapped(
         _ => Vec::new(),
     };
     let (mut green_sum, mut greens) = (0.0f64, 0u64);
+    // The world's side of lockstep: the step each controller next owes a decision at.
+    let mut next_due = vec![0u64; layouts.len()];
+    let mut decisions = 0u64;
     for _ in 0..config.steps {
         let step = world.step_count();
         let now = Seconds(world.time());
-        for (i, (sensor, ctrl)) in sensors.iter_mut().zip(controllers.iter_mut()).enumerate() {
+        for (i, (sensor, control)) in sensors.iter_mut().zip(controls.iter_mut()).enumerate() {
+            if next_due[i] > step {
+                continue;
+            }
             let header = Header {
-                intersection: ctrl.id(),
+                intersection: control.id(),
                 seq: step,
                 sim_time: now,
                 epoch: 0,
             };
             let status = signal_status(world, i, header);
-            if !ctrl.due(step, &status) {
-                continue;
-            }
+            control.handle(Input::Status(status));
             world.observe(i, &mut obs);
             detections_of(&obs, &mut detections);
             if let Some(tap) = tap.as_deref_mut() {
@@ -364,24 +380,44 @@ pub fn run_episode_tapped(
                         tap.received(step, now, delivered)?;
                     }
                     // A rejection is counted by the controller; the decision uses what it has.
-                    let _ = ctrl.on_message(delivered);
+                    control.handle(Input::Sensor(delivered));
                     if let Some(tap) = tap.as_deref_mut() {
                         for extra in tap.inject(step, i, delivered) {
-                            let _ = ctrl.on_message(&extra);
+                            control.handle(Input::Sensor(&extra));
                         }
                     }
                 }
+                // In lockstep the channel announces a message it did not deliver.
+                if !relayed.arrived {
+                    control.handle(Input::Sensor(&relayed.gap));
+                }
             }
-            let ctx = learning.as_mut().map(|l| DurationContext {
+            let lent = learning.as_mut().map(|l| DurationContext {
                 agent: &mut *l.agent,
                 explore: noises.get_mut(i),
                 learn: l.learn,
             });
-            let decided = ctrl.decide_with(step, now, &status, ctx);
+            // Everything the channel delivers for this step is here: nothing more to wait for.
+            let sensor_view = SensorView {
+                present: true,
+                wait_over: true,
+            };
+            let Poll::Answer(decision) = control.poll(sensor_view, lent) else {
+                bail!(
+                    "intersection {}: no answer for step {step}",
+                    layouts[i].name
+                );
+            };
             if let Some(tap) = tap.as_deref_mut() {
-                tap.decision(step, now, &status, decided.as_ref())?;
+                tap.decision(
+                    step,
+                    now,
+                    &status,
+                    decision.request.as_ref(),
+                    !decision.adaptive,
+                )?;
             }
-            if let Some(request) = decided {
+            if let Some(request) = decision.request {
                 if let Some(g) = request.green {
                     green_sum += g.0;
                     greens += 1;
@@ -389,7 +425,9 @@ pub fn run_episode_tapped(
                 world
                     .request_phase(i, usize::from(request.phase.0))
                     .with_context(|| format!("intersection {}", layouts[i].name))?;
+                decisions += 1;
             }
+            next_due[i] = decision.ack.next_due.max(step + 1);
         }
         world.step();
     }
@@ -406,22 +444,22 @@ pub fn run_episode_tapped(
         mean_queue: m.mean_queue,
         clearance_violations: m.clearance_violations,
         sim_steps: m.sim_steps,
-        decisions: controllers.iter().map(|c| c.stats().decisions).sum(),
+        decisions,
         mean_green: if greens > 0 {
             green_sum / greens as f64
         } else {
             f64::NAN
         },
-        transitions: controllers
+        transitions: controls
             .iter()
-            .filter_map(|c| c.fuzzylight())
+            .filter_map(|c| c.pipeline().fuzzylight())
             .map(|f| f.stats().transitions)
             .sum(),
-        rejected_messages: controllers.iter().map(|c| c.stats().rejected_total()).sum(),
+        rejected_messages: controls.iter().map(Control::rejected).sum(),
         rejections: {
             let mut by_reason = std::collections::BTreeMap::new();
-            for c in &controllers {
-                for (name, &n) in Rejection::NAMES.iter().zip(&c.stats().rejected) {
+            for c in &controls {
+                for (name, &n) in Rejection::NAMES.iter().zip(&c.pipeline().stats().rejected) {
                     if n > 0 {
                         *by_reason.entry((*name).to_owned()).or_insert(0) += n;
                     }

@@ -1025,6 +1025,8 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
                 && r.mean_queue == distributed.mean_queue
                 && r.clearance_violations == distributed.clearance_violations
                 && r.sim_steps == distributed.sim_steps
+                && r.decisions == distributed.decisions
+                && r.state_hash == format!("{:016x}", distributed.state_hash)
         });
     Ok(LaunchResult {
         distributed,

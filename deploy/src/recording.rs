@@ -357,12 +357,13 @@ impl EpisodeTap for BenchRecorder {
         now: Seconds,
         status: &SignalStatus,
         request: Option<&PhaseRequest>,
+        fallback: bool,
     ) -> Result<()> {
         let decision = Decision {
             intersection: status.header.intersection,
             status: *status,
             request: request.copied(),
-            fallback: false,
+            fallback,
         };
         self.writer()?
             .append(step, now, RecordBody::Decision(decision))

@@ -614,3 +614,35 @@ fn the_main_job_reproduces_its_golden_values() {
         "{d:?}"
     );
 }
+
+#[test]
+fn link_faults_have_the_same_effect_in_one_process_and_across_processes() {
+    // Issue 13: the controller's link-gap fallback is one state machine, driven by the node and
+    // by the in-process episode alike, so a lossy, duplicating link with an outage gives the
+    // same run through `bench` and through `run`.
+    let mut o = options(3600, "fuzzylight");
+    o.noise = "gaussian:1.0".into();
+    o.link = fuzzylight_channel_sim::LinkConfig {
+        loss: 0.1,
+        duplicate: 0.05,
+        disconnections: vec![fuzzylight_channel_sim::Window {
+            start: 300.0,
+            end: 450.0,
+        }],
+        ..fuzzylight_channel_sim::LinkConfig::default()
+    };
+    let result = run_deployment(o).expect("deployment");
+    let d = &result.distributed;
+    let bench = &result.in_process[0];
+    assert!(d.completed, "{d:?}");
+    assert!(
+        d.controller_fallbacks >= 1,
+        "the outage makes every controller fall back: {d:?}"
+    );
+    assert_eq!(
+        (d.log_att, d.decisions, format!("{:016x}", d.state_hash)),
+        (bench.log_att, bench.decisions, bench.state_hash.clone()),
+        "run vs bench"
+    );
+    assert_eq!(result.equal_to_in_process, Some(true));
+}

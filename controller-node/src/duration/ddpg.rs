@@ -290,6 +290,13 @@ impl Agent {
     /// each followed by the soft target updates. Does nothing (`steps == 0`) while the buffer
     /// holds fewer than `batch_size` transitions.
     pub fn train_pass(&mut self) -> TrainStats {
+        self.train_pass_until(&|| false)
+    }
+
+    /// [`Self::train_pass`], cut short before the next update once `stop()` says so (a node
+    /// shutting down mid-pass): the updates done so far stay, `steps` says how many, and a pass
+    /// with at least one update counts as trained.
+    pub fn train_pass_until(&mut self, stop: &dyn Fn() -> bool) -> TrainStats {
         let batch_size = self.config.batch_size;
         if self.replay.len() < batch_size || self.config.updates_per_pass == 0 {
             return TrainStats {
@@ -299,19 +306,21 @@ impl Agent {
             };
         }
         let (mut critic_sum, mut actor_sum) = (0.0f64, 0.0f64);
-        for _ in 0..self.config.updates_per_pass {
+        let mut steps = 0;
+        while steps < self.config.updates_per_pass && (steps == 0 || !stop()) {
             let (c, a) = self
                 .update_step()
                 .unwrap_or_else(|e| internal("DDPG update", e));
             critic_sum += f64::from(c);
             actor_sum += f64::from(a);
+            steps += 1;
         }
         self.rounds_trained += 1;
-        let n = self.config.updates_per_pass as f64;
+        let n = steps as f64;
         TrainStats {
             critic_loss: (critic_sum / n) as f32,
             actor_loss: (actor_sum / n) as f32,
-            steps: self.config.updates_per_pass,
+            steps,
         }
     }
 
