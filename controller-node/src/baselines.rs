@@ -38,11 +38,6 @@ impl BaselineKind {
             Self::AdvancedMp => "advanced-mp",
         }
     }
-
-    /// Parses a command-line name.
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|k| k.name() == name)
-    }
 }
 
 /// Tunables of the baselines (defaults: the reference protocol).

@@ -307,12 +307,12 @@ impl Control {
         } else {
             self.pipeline.measurement().map(|m| m.header.seq)
         };
-        if newest == Some(seq) && !matches!(message, Message::Sealed(_)) {
+        // A keyed pair's duplicate is indistinguishable from a replay: it is counted as one and
+        // changes nothing (and a plain message there is unauthenticated, whatever its step).
+        if !self.pipeline.is_keyed() && newest == Some(seq) {
             self.duplicates += 1;
             return Handled::Duplicate;
         }
-        // A keyed pair's duplicate is indistinguishable from a replay: it is counted as one and
-        // changes nothing.
         match self.pipeline.on_message(message) {
             Ok(()) => Handled::Accepted,
             Err(r) => Handled::Rejected(r),

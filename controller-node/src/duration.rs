@@ -106,9 +106,9 @@ mod tests {
     #[test]
     fn network_state_from_the_phase_rule() {
         use crate::phase_rule::segment_state;
-        use crate::recovery::CountMatrix;
+        use crate::recovery::VehicleMatrix;
         let counts: Vec<u32> = (0..12 * 20).map(|i| (i % 3) as u32).collect();
-        let x = CountMatrix::from_counts(12, 20, counts.clone()).unwrap();
+        let x = VehicleMatrix::from_counts(12, 20, counts.clone()).unwrap();
         let s = network_state(&segment_state(&x, 4).unwrap()).unwrap();
         for lane in 0..12 {
             for seg in 0..4 {
@@ -118,7 +118,7 @@ mod tests {
                 assert_eq!(s[lane][seg], want as f32, "lane {lane} segment {seg}");
             }
         }
-        let x = CountMatrix::from_counts(12, 20, counts).unwrap();
+        let x = VehicleMatrix::from_counts(12, 20, counts).unwrap();
         assert_eq!(
             network_state(&segment_state(&x, 5).unwrap()),
             Err(StateShapeError {

@@ -51,11 +51,6 @@ impl Variant {
         Self::NoAttention,
     ];
 
-    /// Parses a controller name.
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|v| v.name() == name)
-    }
-
     /// True when the variant learns green durations.
     pub fn learns(self) -> bool {
         !matches!(self, Self::Phase)

@@ -4,7 +4,7 @@
 
 use fuzzylight_proto::{PhaseIndex, SensorLayout};
 
-use crate::recovery::CountMatrix;
+use crate::recovery::VehicleMatrix;
 
 /// Segments per lane in the Stage 2 state (4 segments of 5 cells = 40 m on the benchmarks).
 pub const SEGMENTS: usize = 4;
@@ -48,7 +48,7 @@ pub struct PhaseDecision {
 /// the lower phase number. `phase_lanes[p − 1]` are phase p's lanes (a layout's
 /// `phase_lanes`, or [`SensorLayout::BENCHMARK_PHASE_LANES`]).
 pub fn choose_phase(
-    x: &CountMatrix,
+    x: &VehicleMatrix,
     phase_lanes: &[[u8; 2]],
 ) -> Result<PhaseDecision, PhaseRuleError> {
     if phase_lanes.is_empty() || phase_lanes.len() > usize::from(u8::MAX) {
@@ -82,12 +82,12 @@ pub fn choose_phase(
 }
 
 /// [`choose_phase`] with the benchmark phase pairs.
-pub fn choose_benchmark_phase(x: &CountMatrix) -> Result<PhaseDecision, PhaseRuleError> {
+pub fn choose_benchmark_phase(x: &VehicleMatrix) -> Result<PhaseDecision, PhaseRuleError> {
     choose_phase(x, &SensorLayout::BENCHMARK_PHASE_LANES)
 }
 
 /// Queue per lane `q(l) = Σ_j X[l, j]` (the reward is `−Σ_l q(l)`, scaled by configuration).
-pub fn queue_per_lane(x: &CountMatrix) -> Vec<u32> {
+pub fn queue_per_lane(x: &VehicleMatrix) -> Vec<u32> {
     (0..x.lanes())
         .map(|l| {
             x.lane(l)
@@ -134,7 +134,7 @@ impl SegmentState {
 
 /// Groups each lane's m cells into `segments` consecutive segments of m / segments cells
 /// (segment 0 nearest the stop line); m must be a multiple of `segments`.
-pub fn segment_state(x: &CountMatrix, segments: usize) -> Result<SegmentState, PhaseRuleError> {
+pub fn segment_state(x: &VehicleMatrix, segments: usize) -> Result<SegmentState, PhaseRuleError> {
     let cells = x.cells();
     if segments == 0 || cells == 0 || !cells.is_multiple_of(segments) {
         return Err(PhaseRuleError::Segments { cells, segments });
@@ -158,12 +158,12 @@ pub fn segment_state(x: &CountMatrix, segments: usize) -> Result<SegmentState, P
 mod tests {
     use super::*;
 
-    fn x_with(entries: &[(usize, usize, u32)]) -> CountMatrix {
+    fn x_with(entries: &[(usize, usize, u32)]) -> VehicleMatrix {
         let mut counts = vec![0; 12 * 20];
         for &(l, j, c) in entries {
             counts[l * 20 + j] = c;
         }
-        CountMatrix::from_counts(12, 20, counts).unwrap()
+        VehicleMatrix::from_counts(12, 20, counts).unwrap()
     }
 
     #[test]

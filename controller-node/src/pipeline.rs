@@ -15,8 +15,9 @@ use crate::baselines::{Baseline, BaselineConfig, BaselineKind};
 use crate::duration::Agent;
 use crate::fuzzylight::{DurationContext, FuzzyConfig, FuzzyLight, Variant};
 
-/// A strategy by its command-line name (`max-pressure`, `fuzzylight`, ...), as the bench, the
-/// launcher and the controller node name them.
+/// A strategy by its command-line name (`max-pressure`, `fuzzylight`, ...): the one home of the
+/// names the bench, the launcher, the controller node and its config files use. Parsed once
+/// (`FromStr`, serde as the name, clap's `ValueEnum` with the `cli` feature).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum NamedStrategy {
     /// A baseline on the fixed grid.
@@ -36,28 +37,83 @@ pub struct UnknownStrategy {
 }
 
 impl NamedStrategy {
+    /// Every strategy: the baselines, then FuzzyLight and its ablations.
+    pub const ALL: [Self; 9] = [
+        Self::Baseline(BaselineKind::FixedTime),
+        Self::Baseline(BaselineKind::MaxPressure),
+        Self::Baseline(BaselineKind::EfficientMp),
+        Self::Baseline(BaselineKind::AdvancedMp),
+        Self::FuzzyLight(Variant::Full),
+        Self::FuzzyLight(Variant::Cycle),
+        Self::FuzzyLight(Variant::Phase),
+        Self::FuzzyLight(Variant::Raw),
+        Self::FuzzyLight(Variant::NoAttention),
+    ];
+
     /// Parses a strategy name.
     pub fn from_name(name: &str) -> Result<Self, UnknownStrategy> {
-        if let Some(k) = BaselineKind::from_name(name) {
-            return Ok(Self::Baseline(k));
+        Self::ALL
+            .into_iter()
+            .find(|s| s.name() == name)
+            .ok_or_else(|| UnknownStrategy {
+                name: name.to_owned(),
+                known: Self::ALL.map(Self::name).join(", "),
+            })
+    }
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Baseline(kind) => kind.name(),
+            Self::FuzzyLight(v) => v.name(),
         }
-        if let Some(v) = Variant::from_name(name) {
-            return Ok(Self::FuzzyLight(v));
-        }
-        let known: Vec<_> = BaselineKind::ALL
-            .iter()
-            .map(|k| k.name())
-            .chain(Variant::ALL.iter().map(|v| v.name()))
-            .collect();
-        Err(UnknownStrategy {
-            name: name.to_owned(),
-            known: known.join(", "),
-        })
     }
 
     /// True for a FuzzyLight variant whose greens come from the DDPG actor.
     pub fn needs_agent(self) -> bool {
         matches!(self, Self::FuzzyLight(v) if v.learns())
+    }
+
+    /// True when the strategy decides on the measurements y (FuzzyLight), false when on the
+    /// per-lane features (the baselines): what its sensor must send.
+    pub fn reads_measurements(self) -> bool {
+        matches!(self, Self::FuzzyLight(_))
+    }
+}
+
+impl std::fmt::Display for NamedStrategy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for NamedStrategy {
+    type Err = UnknownStrategy;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::from_name(s)
+    }
+}
+
+impl Serialize for NamedStrategy {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for NamedStrategy {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        Self::from_name(&name).map_err(serde::de::Error::custom)
+    }
+}
+
+#[cfg(feature = "cli")]
+impl clap::ValueEnum for NamedStrategy {
+    fn value_variants<'a>() -> &'a [Self] {
+        &Self::ALL
+    }
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        Some(clap::builder::PossibleValue::new(self.name()))
     }
 }
 

@@ -37,6 +37,7 @@ pub use least_squares::LeastSquares;
 /// Which decoder to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum Method {
     /// BPDN with clarabel (the reference).
     Bpdn,
@@ -198,12 +199,12 @@ impl RecoveredMatrix {
     }
 
     /// `X_defuzi = round(max(X̂, 0))` (half away from zero; saturating at `u32::MAX`).
-    pub fn defuzzify(&self) -> CountMatrix {
-        CountMatrix {
-            lanes: self.lanes,
-            cells: self.cells,
-            counts: self.values.iter().map(|&v| defuzzify_value(v)).collect(),
+    pub fn defuzzify(&self) -> VehicleMatrix {
+        let mut x = VehicleMatrix::zeros(self.lanes, self.cells);
+        for (count, &v) in x.counts_mut().iter_mut().zip(&self.values) {
+            *count = defuzzify_value(v);
         }
+        x
     }
 }
 
@@ -213,50 +214,9 @@ pub fn defuzzify_value(v: f64) -> u32 {
     v.max(0.0).round() as u32
 }
 
-/// The defuzzified vehicle matrix X_defuzi: lanes × cells counts, row-major. This is what the
-/// phase rule, the Stage 2 state and the reward read.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct CountMatrix {
-    lanes: usize,
-    cells: usize,
-    counts: Vec<u32>,
-}
-
-impl CountMatrix {
-    /// A matrix from row-major counts; `None` if the length does not match.
-    pub fn from_counts(lanes: usize, cells: usize, counts: Vec<u32>) -> Option<Self> {
-        (lanes.checked_mul(cells) == Some(counts.len())).then_some(Self {
-            lanes,
-            cells,
-            counts,
-        })
-    }
-
-    /// Rows (n lanes).
-    pub fn lanes(&self) -> usize {
-        self.lanes
-    }
-
-    /// Columns (m cells).
-    pub fn cells(&self) -> usize {
-        self.cells
-    }
-
-    /// `X[lane, cell]`.
-    pub fn get(&self, lane: usize, cell: usize) -> Option<u32> {
-        (lane < self.lanes && cell < self.cells).then(|| self.counts[lane * self.cells + cell])
-    }
-
-    /// Row `lane`.
-    pub fn lane(&self, lane: usize) -> Option<&[u32]> {
-        self.counts.get(lane * self.cells..(lane + 1) * self.cells)
-    }
-
-    /// All counts, row-major.
-    pub fn counts(&self) -> &[u32] {
-        &self.counts
-    }
-}
+/// The defuzzified vehicle matrix X_defuzi (lanes × cells counts, row-major): what the phase
+/// rule, the Stage 2 state and the reward read. The same type as the sensor's X.
+pub use fuzzylight_proto::VehicleMatrix;
 
 /// What happened while recovering one measurement.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -289,7 +249,7 @@ pub struct Recovered {
     /// X̂.
     pub x_hat: RecoveredMatrix,
     /// X_defuzi = round(max(X̂, 0)).
-    pub x_defuzi: CountMatrix,
+    pub x_defuzi: VehicleMatrix,
     /// What this recovery needed (retries, fallbacks).
     pub stats: RecoveryStats,
 }

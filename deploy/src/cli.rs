@@ -10,8 +10,12 @@ use fuzzylight_sim_world::scenario::{DemandProfile, GridSpec};
 
 use fuzzylight_channel_sim::{Noise, NoiseConfig, NoiseModel};
 
+use fuzzylight_controller_node::BaselineKind;
+use fuzzylight_controller_node::fuzzylight::Variant;
+use fuzzylight_controller_node::recovery::Method as RecoveryMethod;
+
 use crate::experiment::{
-    ControllerSpec, EpisodeConfig, EpisodeResult, EpisodeTap, Learning, run_episode_tapped,
+    EpisodeConfig, EpisodeResult, EpisodeTap, Learning, NamedStrategy, run_episode_tapped,
 };
 use crate::recording::{
     AgentSource, BenchRecorder, Pace, RecordedSetup, ReplayError, ReplayFrom, ReplayOptions,
@@ -80,9 +84,9 @@ pub struct BenchArgs {
     /// Flow JSON (CityFlow format); with --roadnet.
     #[arg(long, requires = "roadnet")]
     pub flow: Option<PathBuf>,
-    /// Controller: fixed-time, max-pressure, efficient-mp, advanced-mp.
-    #[arg(long, default_value = "max-pressure")]
-    pub controller: String,
+    /// Controller: a baseline or FuzzyLight (or one of its ablations).
+    #[arg(long, value_enum, default_value_t = NamedStrategy::Baseline(BaselineKind::MaxPressure))]
+    pub controller: NamedStrategy,
     /// Engine steps (seconds at the 1 s interval).
     #[arg(long, default_value_t = 3600)]
     pub steps: u64,
@@ -95,7 +99,7 @@ pub struct BenchArgs {
     /// Noise on the link: `none`, `gaussian:S` or `uniform:S` (S = 1 is the paper's max scale).
     /// FuzzyLight's y gets scale S·1; a baseline's features get σ_b = S · --feature-sigma.
     #[arg(long, default_value = "none")]
-    pub noise: String,
+    pub noise: NoiseModel,
     /// σ_b per unit of noise scale on the baselines' features (METHOD.md: 7).
     #[arg(long, default_value_t = 7.0)]
     pub feature_sigma: f64,
@@ -107,8 +111,8 @@ pub struct BenchArgs {
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Recovery decoder of FuzzyLight: fista (default), bpdn (clarabel), least-squares.
-    #[arg(long)]
-    pub recovery: Option<String>,
+    #[arg(long, value_enum)]
+    pub recovery: Option<RecoveryMethod>,
     /// Link faults of the channel.
     #[command(flatten)]
     pub link: LinkArgs,
@@ -144,8 +148,8 @@ pub struct ReplayArgs {
     pub model: Option<PathBuf>,
     /// What to feed the controllers: `received` (the messages as received: y and features
     /// after the link) or `detections` (through a fresh sensor and the recorded link noise).
-    #[arg(long, default_value = "received")]
-    pub from: String,
+    #[arg(long, value_enum, default_value_t = ReplayFrom::Received)]
+    pub from: ReplayFrom,
     /// Print only the summary, not every decision.
     #[arg(long)]
     pub quiet: bool,
@@ -162,15 +166,15 @@ pub struct RunArgs {
     pub flow: Option<PathBuf>,
     /// Controller: any bench controller (FuzzyLight runs the shipped checkpoint unless
     /// --model is given).
-    #[arg(long, default_value = "fuzzylight")]
-    pub controller: String,
+    #[arg(long, value_enum, default_value_t = NamedStrategy::FuzzyLight(Variant::Full))]
+    pub controller: NamedStrategy,
     /// DDPG checkpoint directory for the FuzzyLight controllers (default: the shipped
     /// city1-gaussian1).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Noise on the link.
     #[arg(long, default_value = "gaussian:1.0")]
-    pub noise: String,
+    pub noise: NoiseModel,
     /// lockstep (bit-for-bit the in-process run) or realtime.
     #[arg(long, default_value = "lockstep")]
     pub mode: String,
@@ -268,11 +272,11 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 50)]
     pub rounds: u32,
     /// Variant: fuzzylight, fuzzylight-cycle, fuzzylight-raw, fuzzylight-no-attention.
-    #[arg(long, default_value = "fuzzylight")]
-    pub controller: String,
+    #[arg(long, value_enum, default_value_t = NamedStrategy::FuzzyLight(Variant::Full))]
+    pub controller: NamedStrategy,
     /// Noise on the link (as for bench).
     #[arg(long, default_value = "none")]
-    pub noise: String,
+    pub noise: NoiseModel,
     /// Seed of the agent, the exploration, the world and the noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -414,7 +418,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
 
 fn bench(args: &BenchArgs) -> Result<ExitCode> {
     let scenario = Scenario::from_args(args.roadnet.as_deref(), args.flow.as_deref())?;
-    let controller = ControllerSpec::from_name(&args.controller)?;
+    let controller = args.controller;
     let options = WorldOptions {
         seed: args.seed,
         ..WorldOptions::default()
@@ -424,17 +428,13 @@ fn bench(args: &BenchArgs) -> Result<ExitCode> {
         steps: args.steps,
         ..EpisodeConfig::default()
     };
-    config.noise = noise_config(&args.noise, args.feature_sigma, args.noise_seed)?;
+    config.noise = noise_config(args.noise, args.feature_sigma, args.noise_seed)?;
     config.link = args.link.config()?;
     if let Some(dir) = &args.key_dir {
         config.keys = crate::keys::load(dir, world.signals().len() as u32)?;
     }
-    if let Some(method) = &args.recovery {
-        config.fuzzy.recovery.method =
-            serde_json::from_value(serde_json::Value::String(method.replace('-', "_")))
-                .with_context(|| {
-                    format!("--recovery {method:?}: expected fista, bpdn or least-squares")
-                })?;
+    if let Some(method) = args.recovery {
+        config.fuzzy.recovery.method = method;
     }
     let mut agent = agent_for(&controller, args.model.as_deref(), u64::from(args.seed))?;
     let mut recorder = args.record.as_deref().map(|path| {
@@ -503,23 +503,21 @@ pub fn print_table(results: &[EpisodeResult]) {
 }
 
 /// The link's value noise from `--noise` and σ_b per scale.
-pub fn noise_config(noise: &str, feature_sigma: f64, seed: u64) -> Result<NoiseConfig> {
-    let model: NoiseModel = noise
-        .parse()
-        .with_context(|| format!("--noise {noise:?}"))?;
+pub fn noise_config(model: NoiseModel, feature_sigma: f64, seed: u64) -> Result<NoiseConfig> {
     let config = NoiseConfig {
         model,
         feature_sigma_per_scale: feature_sigma,
         seed,
     };
-    Noise::new(config).with_context(|| format!("--noise {noise:?}"))?;
+    Noise::new(config)
+        .with_context(|| format!("--noise {model} --feature-sigma {feature_sigma}"))?;
     Ok(config)
 }
 
 fn train(args: &TrainArgs) -> Result<ExitCode> {
     let scenario = Scenario::from_args(args.roadnet.as_deref(), args.flow.as_deref())?;
-    let variant = match ControllerSpec::from_name(&args.controller)? {
-        ControllerSpec::FuzzyLight(v) if v.learns() => v,
+    let variant = match args.controller {
+        NamedStrategy::FuzzyLight(v) if v.learns() => v,
         other => anyhow::bail!(
             "--controller {}: only FuzzyLight variants with a learned duration train",
             other.name()
@@ -529,7 +527,7 @@ fn train(args: &TrainArgs) -> Result<ExitCode> {
         steps: args.steps,
         ..EpisodeConfig::default()
     };
-    episode.noise = noise_config(&args.noise, 7.0, args.seed)?;
+    episode.noise = noise_config(args.noise, 7.0, args.seed)?;
     let opts = crate::train::TrainOptions {
         scenario,
         rounds: args.rounds,
@@ -558,14 +556,12 @@ fn run_deployment(args: &RunArgs) -> Result<ExitCode> {
     use crate::launcher::{LaunchMode, LaunchOptions, NodePrograms, print_launch_table};
     let mut opts = LaunchOptions::new(NodePrograms::beside_current_exe()?);
     opts.scenario = Scenario::from_args(args.roadnet.as_deref(), args.flow.as_deref())?;
-    opts.controller = args.controller.clone();
-    ControllerSpec::from_name(&opts.controller)?;
+    opts.controller = args.controller;
     opts.model = args.model.clone();
     if !opts.in_process.contains(&opts.controller) {
-        opts.in_process.insert(0, opts.controller.clone());
+        opts.in_process.insert(0, opts.controller);
     }
-    opts.noise = args.noise.clone();
-    noise_config(&args.noise, 7.0, 0)?;
+    opts.noise = noise_config(args.noise, 7.0, 0)?.model;
     opts.link = args.link.config()?;
     opts.key_dir = args.key_dir.clone();
     opts.tls = args.tls;
@@ -643,11 +639,7 @@ fn replay(args: &ReplayArgs) -> Result<ExitCode> {
     } else {
         anyhow::bail!("--speed {}: expected a positive factor", args.speed)
     };
-    let from = match args.from.as_str() {
-        "received" => ReplayFrom::Received,
-        "detections" => ReplayFrom::Detections,
-        other => anyhow::bail!("--from {other:?}: expected received or detections"),
-    };
+    let from = args.from;
     let options = ReplayOptions {
         path: args.file.clone(),
         pace,

@@ -7,11 +7,10 @@ use anyhow::{Context, Result, bail};
 use fuzzylight_channel_sim::{LinkConfig, NoiseConfig, Relay};
 use fuzzylight_controller_node::control::{Input, Poll, SensorView};
 use fuzzylight_controller_node::duration::{Agent, OuNoise};
-use fuzzylight_controller_node::fuzzylight::{DurationContext, FuzzyConfig, Variant};
-use fuzzylight_controller_node::pipeline::NamedStrategy;
+use fuzzylight_controller_node::fuzzylight::{DurationContext, FuzzyConfig};
 use fuzzylight_controller_node::{
-    BaselineConfig, BaselineKind, Control, ControllerConfig, ControllerPipeline, FallbackConfig,
-    FallbackPlan, MatrixConfig, Rejection, StrategyConfig,
+    BaselineConfig, Control, ControllerConfig, ControllerPipeline, FallbackConfig, FallbackPlan,
+    MatrixConfig, Rejection, StrategyConfig,
 };
 use fuzzylight_proto::{
     Detections, HandshakeReply, Header, IntersectionId, Message, PhaseRequest, Seconds,
@@ -21,39 +20,14 @@ use fuzzylight_sensor_node::{SensorConfig, SensorPipeline, Streams};
 use fuzzylight_sim_world::{IntersectionObservation, World};
 use serde::Serialize;
 
-/// The controller an episode runs at every intersection.
-#[derive(Debug, Clone, PartialEq)]
-pub enum ControllerSpec {
-    /// A non-learning baseline on the 15 s protocol.
-    Baseline(BaselineKind),
-    /// FuzzyLight or one of its ablations.
-    FuzzyLight(Variant),
-}
+pub use fuzzylight_controller_node::pipeline::NamedStrategy;
 
-impl ControllerSpec {
-    /// The command-line name.
-    pub fn name(&self) -> String {
-        match self {
-            Self::Baseline(kind) => kind.name().to_owned(),
-            Self::FuzzyLight(v) => v.name().to_owned(),
-        }
-    }
-
-    /// The streams its sensor must send.
-    pub fn streams(&self) -> Streams {
-        match self {
-            Self::Baseline(_) => Streams::Features,
-            Self::FuzzyLight(_) => Streams::Measurement,
-        }
-    }
-
-    /// Parses a command-line name.
-    pub fn from_name(name: &str) -> Result<Self> {
-        match NamedStrategy::from_name(name) {
-            Ok(NamedStrategy::Baseline(kind)) => Ok(Self::Baseline(kind)),
-            Ok(NamedStrategy::FuzzyLight(v)) => Ok(Self::FuzzyLight(v)),
-            Err(e) => bail!("unknown controller {:?} (known: {})", e.name, e.known),
-        }
+/// The streams a strategy's sensor must send: y for FuzzyLight, the features for the baselines.
+pub fn sensor_streams(strategy: NamedStrategy) -> Streams {
+    if strategy.reads_measurements() {
+        Streams::Measurement
+    } else {
+        Streams::Features
     }
 }
 
@@ -86,12 +60,12 @@ pub struct EpisodeConfig {
 
 impl EpisodeConfig {
     /// The controller configuration for a controller spec.
-    pub fn controller_config(&self, controller: &ControllerSpec) -> ControllerConfig {
+    pub fn controller_config(&self, controller: &NamedStrategy) -> ControllerConfig {
         let strategy = match controller {
-            ControllerSpec::Baseline(kind) => {
+            NamedStrategy::Baseline(kind) => {
                 StrategyConfig::Baseline(*kind, self.baselines.clone())
             }
-            ControllerSpec::FuzzyLight(v) => {
+            NamedStrategy::FuzzyLight(v) => {
                 let mut fuzzy = self.fuzzy.clone();
                 fuzzy.recovery.noise = self.noise.model;
                 fuzzy.decision_steps = self.decision_steps;
@@ -194,7 +168,7 @@ pub fn run_episode(
     world: &mut World,
     scenario: &str,
     seed: u32,
-    controller: &ControllerSpec,
+    controller: &NamedStrategy,
     config: &EpisodeConfig,
 ) -> Result<EpisodeResult> {
     run_episode_with(world, scenario, seed, controller, config, None)
@@ -206,7 +180,7 @@ pub fn run_episode_with(
     world: &mut World,
     scenario: &str,
     seed: u32,
-    controller: &ControllerSpec,
+    controller: &NamedStrategy,
     config: &EpisodeConfig,
     learning: Option<Learning<'_>>,
 ) -> Result<EpisodeResult> {
@@ -254,7 +228,7 @@ pub fn run_episode_tapped(
     world: &mut World,
     scenario: &str,
     seed: u32,
-    controller: &ControllerSpec,
+    controller: &NamedStrategy,
     config: &EpisodeConfig,
     mut learning: Option<Learning<'_>>,
     mut tap: Option<&mut dyn EpisodeTap>,
@@ -284,7 +258,7 @@ pub fn run_episode_tapped(
                 .collect(),
         );
     let sensor_config = SensorConfig {
-        streams: controller.streams(),
+        streams: sensor_streams(*controller),
         ..config.sensor.clone()
     };
     let mut sensors = Vec::with_capacity(layouts.len());
@@ -434,7 +408,7 @@ pub fn run_episode_tapped(
     let m = world.metrics();
     Ok(EpisodeResult {
         scenario: scenario.to_owned(),
-        controller: controller.name(),
+        controller: controller.name().to_owned(),
         seed,
         log_att: m.log_att,
         engine_att: m.engine_att,

@@ -21,10 +21,13 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, anyhow, bail};
 use serde::{Deserialize, Serialize};
 
+use fuzzylight_channel_sim::NoiseModel;
+use fuzzylight_controller_node::BaselineKind;
 use fuzzylight_controller_node::duration::Agent;
+use fuzzylight_controller_node::fuzzylight::Variant;
 
 use crate::experiment::{
-    ControllerSpec, EpisodeConfig, EpisodeResult, Learning, run_episode, run_episode_with,
+    EpisodeConfig, EpisodeResult, Learning, NamedStrategy, run_episode, run_episode_with,
 };
 use crate::scenario_source::Scenario;
 
@@ -105,13 +108,13 @@ pub enum LaunchMode {
 pub struct LaunchOptions {
     /// The scenario (default: the embedded City1).
     pub scenario: Scenario,
-    /// A bench controller name.
-    pub controller: String,
+    /// The controller strategy.
+    pub controller: NamedStrategy,
     /// The DDPG checkpoint of the FuzzyLight controllers (default: the shipped one,
     /// [`crate::models`], written into the log directory).
     pub model: Option<PathBuf>,
-    /// Channel noise, e.g. `gaussian:1.0` or `none`.
-    pub noise: String,
+    /// Channel noise.
+    pub noise: NoiseModel,
     /// Seed of the channel's noise draws.
     pub noise_seed: u64,
     /// The channel's link faults (none by default).
@@ -134,7 +137,7 @@ pub struct LaunchOptions {
     /// Show a progress bar on stderr.
     pub progress: bool,
     /// Also run these bench controllers in one process and report them beside.
-    pub in_process: Vec<String>,
+    pub in_process: Vec<NamedStrategy>,
     /// The node programs.
     pub programs: NodePrograms,
     /// Scope (default: unique per run).
@@ -158,9 +161,9 @@ impl LaunchOptions {
     pub fn new(programs: NodePrograms) -> Self {
         Self {
             scenario: Scenario::Default,
-            controller: "fuzzylight".into(),
+            controller: NamedStrategy::FuzzyLight(Variant::Full),
             model: None,
-            noise: "gaussian:1.0".into(),
+            noise: NoiseModel::Gaussian { scale: 1.0 },
             noise_seed: 0,
             link: fuzzylight_channel_sim::LinkConfig::default(),
             key_dir: None,
@@ -172,9 +175,9 @@ impl LaunchOptions {
             group_size: 1,
             progress: true,
             in_process: vec![
-                "fuzzylight".into(),
-                "max-pressure".into(),
-                "fixed-time".into(),
+                NamedStrategy::FuzzyLight(Variant::Full),
+                NamedStrategy::Baseline(BaselineKind::MaxPressure),
+                NamedStrategy::Baseline(BaselineKind::FixedTime),
             ],
             programs,
             scope: None,
@@ -372,8 +375,8 @@ fn toml_string(s: &str) -> String {
 }
 
 /// True for a controller whose greens come from a DDPG checkpoint.
-fn needs_agent(spec: &ControllerSpec) -> bool {
-    matches!(spec, ControllerSpec::FuzzyLight(v) if v.learns())
+fn needs_agent(spec: &NamedStrategy) -> bool {
+    matches!(spec, NamedStrategy::FuzzyLight(v) if v.learns())
 }
 
 /// Sends SIGTERM to a child.
@@ -393,7 +396,7 @@ impl Deployment {
         })?;
         let n = world.signals().len() as u32;
         drop(world);
-        let spec = ControllerSpec::from_name(&options.controller)?;
+        let spec = options.controller;
         let mut options = options;
         let scope = options.scope.clone().unwrap_or_else(|| {
             let nanos = std::time::SystemTime::now()
@@ -615,13 +618,11 @@ impl Deployment {
                 set(format!("zenoh.connect=[\"{endpoint}\"]"));
                 set(format!("intersections=[{}]", list(g)));
                 // Only the streams the controller reads, as in the in-process episode.
-                let streams = ControllerSpec::from_name(&o.controller)
-                    .map(|c| match c.streams() {
-                        fuzzylight_sensor_node::Streams::Features => "features",
-                        fuzzylight_sensor_node::Streams::Measurement => "measurement",
-                        fuzzylight_sensor_node::Streams::Both => "both",
-                    })
-                    .unwrap_or("both");
+                let streams = match crate::experiment::sensor_streams(o.controller) {
+                    fuzzylight_sensor_node::Streams::Features => "features",
+                    fuzzylight_sensor_node::Streams::Measurement => "measurement",
+                    fuzzylight_sensor_node::Streams::Both => "both",
+                };
                 set(format!("sensor.streams={streams}"));
             }
             ChildRole::Controller(g) => {
@@ -636,7 +637,10 @@ impl Deployment {
                     ));
                 }
                 // The recovery assumes the link's noise, as in the in-process episode.
-                set(format!("fuzzy.recovery.noise={}", toml_string(&o.noise)));
+                set(format!(
+                    "fuzzy.recovery.noise={}",
+                    toml_string(&o.noise.to_string())
+                ));
                 let period = (15_000.0 / o.speed).round().max(1.0) as u64;
                 set(format!("realtime.decision_period_ms={period}"));
             }
@@ -899,7 +903,7 @@ impl Deployment {
         let mut report: DeploymentReport =
             serde_json::from_value(serde_json::Value::Object(line.fields))
                 .context("reading the world's report")?;
-        report.controller = self.options.controller.clone();
+        report.controller = self.options.controller.name().to_owned();
         if let Some(recorder) = self.recorder.take() {
             let records = recorder.finish(report.decisions, Duration::from_secs(10))?;
             tracing::info!(records, "recording finished");
@@ -941,14 +945,11 @@ impl Drop for Deployment {
 pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
     let in_process_names = options.in_process.clone();
     let scenario = options.scenario.clone();
-    let (steps, seed, controller) = (options.steps, options.seed, options.controller.clone());
+    let (steps, seed, controller) = (options.steps, options.seed, options.controller);
     let link = options.link.clone();
     let key_dir = options.key_dir.clone();
     let noise = fuzzylight_channel_sim::NoiseConfig {
-        model: options
-            .noise
-            .parse()
-            .with_context(|| format!("noise {:?}", options.noise))?,
+        model: options.noise,
         seed: options.noise_seed,
         ..fuzzylight_channel_sim::NoiseConfig::default()
     };
@@ -961,8 +962,7 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
     let model = deployment.model().map(Path::to_owned);
     let distributed = deployment.finish(timeout)?;
     let mut in_process = Vec::new();
-    for name in &in_process_names {
-        let spec = ControllerSpec::from_name(name)?;
+    for &spec in &in_process_names {
         let mut world = scenario.load(fuzzylight_sim_world::WorldOptions {
             seed,
             ..Default::default()
@@ -1015,7 +1015,7 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
     }
     let equal_to_in_process = in_process
         .iter()
-        .find(|r| r.controller == controller)
+        .find(|r| r.controller == controller.name())
         .map(|r| {
             r.log_att == distributed.log_att
                 && r.engine_att == distributed.engine_att

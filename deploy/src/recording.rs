@@ -35,7 +35,7 @@ use fuzzylight_sensor_node::{SensorConfig, SensorPipeline};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::experiment::{ControllerSpec, EpisodeConfig, EpisodeTap};
+use crate::experiment::{EpisodeConfig, EpisodeTap, NamedStrategy};
 
 /// Where a FuzzyLight controller's duration agent came from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -88,13 +88,13 @@ pub struct RecordedSetup {
 impl RecordedSetup {
     /// The setup of an episode.
     pub fn of_episode(
-        controller: &ControllerSpec,
+        controller: &NamedStrategy,
         world_seed: u32,
         config: &EpisodeConfig,
         agent: AgentSource,
     ) -> Self {
         Self {
-            controller: controller.name(),
+            controller: controller.name().to_owned(),
             world_seed,
             decision_steps: config.decision_steps,
             baselines: config.baselines.clone(),
@@ -170,11 +170,11 @@ pub fn model_digest(dir: &Path) -> Result<[u8; 32]> {
 
 /// The agent of a bench or replay run: loaded from a checkpoint, or fresh from a seed.
 pub fn agent_for(
-    controller: &ControllerSpec,
+    controller: &NamedStrategy,
     model: Option<&Path>,
     seed: u64,
 ) -> Result<Option<(Agent, AgentSource)>> {
-    let ControllerSpec::FuzzyLight(variant) = controller else {
+    let NamedStrategy::FuzzyLight(variant) = controller else {
         return Ok(None);
     };
     if !variant.learns() {
@@ -380,7 +380,7 @@ pub enum Pace {
 }
 
 /// What a replay feeds the controllers.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum ReplayFrom {
     /// The sensor messages as the controllers received them (y and features after the link).
     Received,
@@ -509,7 +509,8 @@ pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayRepo
             fuzzylight_proto::PROTOCOL_VERSION
         )));
     }
-    let controller = ControllerSpec::from_name(&setup.controller).map_err(setup_error)?;
+    let controller =
+        NamedStrategy::from_name(&setup.controller).map_err(|e| setup_error(e.into()))?;
     let config = setup.episode_config(header.steps);
     if let Some(id) = options.intersection
         && !header.intersections.iter().any(|r| r.id.0 == id)
@@ -745,12 +746,12 @@ fn hex(bytes: &[u8]) -> String {
 
 fn build_controllers(
     header: &RecordingHeader,
-    controller: &ControllerSpec,
+    controller: &NamedStrategy,
     config: &EpisodeConfig,
     options: &ReplayOptions,
 ) -> Result<Vec<Option<Replayed>>, ReplayError> {
     let sensor_config = SensorConfig {
-        streams: controller.streams(),
+        streams: crate::experiment::sensor_streams(*controller),
         ..config.sensor.clone()
     };
     let mut nodes = Vec::new();

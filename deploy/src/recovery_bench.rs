@@ -26,7 +26,7 @@ use fuzzylight_channel_sim::{Noise, NoiseConfig};
 use fuzzylight_controller_node::duration::{Agent, DdpgConfig, network_state};
 use fuzzylight_controller_node::phase_rule::{SEGMENTS, choose_phase, segment_state};
 use fuzzylight_controller_node::recovery::{
-    BpdnConfig, CountMatrix, FistaConfig, Method, Recovery, RecoveryConfig, RecoveryStats,
+    BpdnConfig, FistaConfig, Method, Recovery, RecoveryConfig, RecoveryStats,
 };
 use fuzzylight_controller_node::{BaselineKind, ControllerPipeline};
 use fuzzylight_proto::{
@@ -38,7 +38,7 @@ use fuzzylight_sim_world::{IntersectionObservation, World, WorldOptions};
 use serde::Serialize;
 
 use crate::experiment::{
-    ControllerSpec, EpisodeConfig, detections_of, sensor_layout, signal_status,
+    EpisodeConfig, NamedStrategy, detections_of, sensor_layout, signal_status,
 };
 
 /// Lanes of X (the benchmark intersections).
@@ -243,10 +243,10 @@ pub fn collect_samples(datasets: &Path, wanted: usize) -> Result<(Vec<Sample>, S
         .map(sensor_layout)
         .collect::<Result<Vec<SensorLayout>>>()
         .context("building the intersection layouts")?;
-    let controller = ControllerSpec::Baseline(BaselineKind::MaxPressure);
+    let controller = NamedStrategy::Baseline(BaselineKind::MaxPressure);
     let config = EpisodeConfig::default();
     let sensor_config = SensorConfig {
-        streams: controller.streams(),
+        streams: crate::experiment::sensor_streams(controller),
         ..config.sensor.clone()
     };
     let mut sensors = Vec::with_capacity(layouts.len());
@@ -358,10 +358,6 @@ fn matrix_for(k: usize, z: u16) -> Result<SensingMatrix> {
     Ok(SensingMatrix::generate(spec)?)
 }
 
-fn to_counts(x: &VehicleMatrix) -> CountMatrix {
-    CountMatrix::from_counts(x.lanes(), x.cells(), x.counts().to_vec()).expect("same shape as X")
-}
-
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
@@ -451,7 +447,7 @@ fn evaluate(
             epoch: a.spec().epoch,
         };
         let clean = measurement(header, &a, &sample.x)?;
-        let truth = to_counts(&sample.x);
+        let truth = sample.x.clone();
         let true_decision = choose_phase(&truth, &sample.phase_lanes)?;
         let best_wv = true_decision.wv[usize::from(true_decision.phase.0 - 1)];
         let true_total = sample.x.total() as f64;

@@ -28,7 +28,7 @@ use fuzzylight_proto::{IntersectionId, Message, Seconds, SignalStatus};
 use fuzzylight_runtime::{ZenohConfig, ZenohMode};
 use zenoh::Wait;
 
-use crate::experiment::{ControllerSpec, EpisodeConfig, sensor_layout};
+use crate::experiment::{EpisodeConfig, NamedStrategy, sensor_layout};
 use crate::launcher::{LaunchMode, LaunchOptions};
 use crate::recording::{AgentSource, RecordWriter, RecordedSetup};
 
@@ -56,19 +56,16 @@ pub fn run_header(options: &LaunchOptions) -> Result<RecordingHeader> {
              open the sealed messages, and a recording must not hold them"
         );
     }
-    let controller = ControllerSpec::from_name(&options.controller)?;
+    let controller = options.controller;
     let mut config = EpisodeConfig {
         steps: options.steps,
         ..EpisodeConfig::default()
     };
-    config.noise.model = options
-        .noise
-        .parse()
-        .with_context(|| format!("noise {:?}", options.noise))?;
+    config.noise.model = options.noise;
     config.noise.seed = options.noise_seed;
     config.link = options.link.clone();
     let agent = match (&options.model, &controller) {
-        (Some(dir), ControllerSpec::FuzzyLight(v)) if v.learns() => {
+        (Some(dir), NamedStrategy::FuzzyLight(v)) if v.learns() => {
             let abs = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.clone());
             AgentSource::Checkpoint {
                 dir: abs.display().to_string(),

@@ -12,7 +12,7 @@ use fuzzylight_sim_world::WorldOptions;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
-use crate::experiment::{ControllerSpec, EpisodeConfig, EpisodeResult, Learning, run_episode_with};
+use crate::experiment::{EpisodeConfig, EpisodeResult, Learning, NamedStrategy, run_episode_with};
 use crate::scenario_source::Scenario;
 
 /// A training run.
@@ -79,7 +79,7 @@ pub fn train(opts: &TrainOptions) -> Result<Vec<RoundRecord>> {
     };
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;
-    let spec = ControllerSpec::FuzzyLight(opts.variant);
+    let spec = NamedStrategy::FuzzyLight(opts.variant);
     let name = opts.scenario.name();
     let bar = if opts.progress {
         ProgressBar::new(u64::from(opts.rounds))

@@ -182,10 +182,12 @@ fn unknown_controller_is_a_clear_error() {
         .args(["bench", "--controller", "magic"])
         .output()
         .unwrap();
-    assert!(!out.status.success());
+    assert_eq!(out.status.code(), Some(2), "a usage error exits 2");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
-        stderr.contains("unknown controller") && stderr.contains("max-pressure"),
+        stderr.contains("invalid value 'magic' for '--controller")
+            && stderr.contains("max-pressure")
+            && stderr.contains("fuzzylight-no-attention"),
         "{stderr}"
     );
 }

@@ -5,7 +5,7 @@ use fuzzylight_channel_sim::NoiseModel;
 use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
 use fuzzylight_controller_node::fuzzylight::Variant;
 use fuzzylight_deploy::experiment::{
-    ControllerSpec, EpisodeConfig, EpisodeResult, Learning, run_episode_with,
+    EpisodeConfig, EpisodeResult, Learning, NamedStrategy, run_episode_with,
 };
 use fuzzylight_deploy::scenario_source::Scenario;
 use fuzzylight_deploy::train::{TrainOptions, train};
@@ -27,7 +27,7 @@ fn episode(variant: Variant, noise: NoiseModel, steps: u64, agent: &mut Agent) -
         &mut world,
         "city1",
         0,
-        &ControllerSpec::FuzzyLight(variant),
+        &NamedStrategy::FuzzyLight(variant),
         &config,
         Some(learning),
     )
@@ -87,7 +87,7 @@ fn fuzzylight_beats_max_pressure_under_noise_on_the_default_scenario() {
         &mut world,
         "city1",
         0,
-        &ControllerSpec::Baseline(fuzzylight_controller_node::BaselineKind::MaxPressure),
+        &NamedStrategy::Baseline(fuzzylight_controller_node::BaselineKind::MaxPressure),
         &config,
     )
     .unwrap();
@@ -153,7 +153,7 @@ fn training_writes_checkpoint_csv_and_curve_and_resumes() {
         &mut world,
         "city1",
         3,
-        &ControllerSpec::FuzzyLight(Variant::Full),
+        &NamedStrategy::FuzzyLight(Variant::Full),
         &opts.episode,
         Some(learning),
     )

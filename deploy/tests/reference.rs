@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use fuzzylight_controller_node::BaselineKind;
-use fuzzylight_deploy::experiment::{ControllerSpec, EpisodeConfig, run_episode};
+use fuzzylight_deploy::experiment::{EpisodeConfig, NamedStrategy, run_episode};
 use fuzzylight_sim_world::{World, WorldOptions};
 
 fn datasets() -> Option<PathBuf> {
@@ -88,7 +88,7 @@ fn baselines_reproduce_the_cityflow_reference_table() {
                 &mut world,
                 flow.to_str().unwrap(),
                 0,
-                &ControllerSpec::Baseline(kind),
+                &NamedStrategy::Baseline(kind),
                 &EpisodeConfig::default(),
             )
             .unwrap();
@@ -126,7 +126,7 @@ fn same_seed_same_result_and_state_hash() {
     let flow = dir.join("cityflow/hangzhou_4_4/anon_4_4_hangzhou_real.json");
     let run = || {
         let mut world = World::from_files(&roadnet, &flow, WorldOptions::default()).unwrap();
-        let spec = ControllerSpec::Baseline(BaselineKind::AdvancedMp);
+        let spec = NamedStrategy::Baseline(BaselineKind::AdvancedMp);
         let config = EpisodeConfig {
             steps: 1200,
             ..EpisodeConfig::default()

@@ -4,7 +4,7 @@
 //! without the attack.
 
 use fuzzylight_deploy::experiment::{
-    ControllerSpec, EpisodeConfig, EpisodeResult, EpisodeTap, Learning, run_episode,
+    EpisodeConfig, EpisodeResult, EpisodeTap, Learning, NamedStrategy, run_episode,
     run_episode_tapped,
 };
 use fuzzylight_deploy::scenario_source::Scenario;
@@ -60,7 +60,7 @@ impl EpisodeTap for Attacker {
 fn run(controller: &str, config: &EpisodeConfig, attack: Option<&mut Attacker>) -> EpisodeResult {
     let scenario = Scenario::Default;
     let mut world = scenario.load(WorldOptions::default()).unwrap();
-    let spec = ControllerSpec::from_name(controller).unwrap();
+    let spec = NamedStrategy::from_name(controller).unwrap();
     let dir = std::env::temp_dir().join(format!(
         "fuzzylight-security-model-{}-{controller}",
         std::process::id()
@@ -69,7 +69,7 @@ fn run(controller: &str, config: &EpisodeConfig, attack: Option<&mut Attacker>) 
     let mut agent = fuzzylight_controller_node::duration::Agent::load(&dir)
         .unwrap()
         .0;
-    let learning = matches!(spec, ControllerSpec::FuzzyLight(_)).then_some(Learning {
+    let learning = matches!(spec, NamedStrategy::FuzzyLight(_)).then_some(Learning {
         agent: &mut agent,
         explore_seed: None,
         learn: false,
@@ -130,7 +130,7 @@ fn keys_change_only_the_matrix_never_the_values() {
         ..keyed.clone()
     };
     let scenario = Scenario::Default;
-    let spec = ControllerSpec::from_name("max-pressure").unwrap();
+    let spec = NamedStrategy::from_name("max-pressure").unwrap();
     let mut w1 = scenario.load(WorldOptions::default()).unwrap();
     let mut w2 = scenario.load(WorldOptions::default()).unwrap();
     let a = run_episode(&mut w1, "city1", 0, &spec, &keyed).unwrap();

@@ -30,6 +30,7 @@ pub mod messages;
 pub mod noise;
 pub mod recording;
 pub mod topics;
+pub mod vehicles;
 
 pub use auth::{Admitted, AuthError, Gate, Key, MessageKey, ReplayWindow, Sealed};
 pub use codec::{DecodeError, MAX_MESSAGE_BYTES, PROTOCOL_VERSION, decode, encode};
@@ -41,3 +42,4 @@ pub use messages::{
     Message, PhaseRequest, SignalStatus,
 };
 pub use noise::{NoiseModel, NoiseParseError};
+pub use vehicles::VehicleMatrix;

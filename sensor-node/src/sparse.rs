@@ -95,70 +95,7 @@ impl SparseConfig {
     }
 }
 
-/// The sparse vehicle matrix X: `lanes × cells` counts, row-major (`counts[lane * cells +
-/// cell]`). Row `l` is entering lane `l`; column `j` is the cell `[j·cell, (j+1)·cell)` from
-/// the stop line.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct VehicleMatrix {
-    lanes: usize,
-    cells: usize,
-    counts: Vec<u32>,
-}
-
-impl VehicleMatrix {
-    /// An all-zero `lanes × cells` matrix.
-    pub fn zeros(lanes: usize, cells: usize) -> Self {
-        Self {
-            lanes,
-            cells,
-            counts: vec![0; lanes * cells],
-        }
-    }
-
-    /// A matrix from row-major counts; `None` if `counts.len() != lanes * cells`.
-    pub fn from_counts(lanes: usize, cells: usize, counts: Vec<u32>) -> Option<Self> {
-        (lanes.checked_mul(cells) == Some(counts.len())).then_some(Self {
-            lanes,
-            cells,
-            counts,
-        })
-    }
-
-    /// Rows: entering lanes (n).
-    pub fn lanes(&self) -> usize {
-        self.lanes
-    }
-
-    /// Columns: cells per lane (m).
-    pub fn cells(&self) -> usize {
-        self.cells
-    }
-
-    /// `X[lane, cell]`; `None` outside the matrix.
-    pub fn get(&self, lane: usize, cell: usize) -> Option<u32> {
-        (lane < self.lanes && cell < self.cells).then(|| self.counts[lane * self.cells + cell])
-    }
-
-    /// Row `lane` (m counts); `None` outside the matrix.
-    pub fn lane(&self, lane: usize) -> Option<&[u32]> {
-        self.counts.get(lane * self.cells..(lane + 1) * self.cells)
-    }
-
-    /// All counts, row-major.
-    pub fn counts(&self) -> &[u32] {
-        &self.counts
-    }
-
-    /// Total waiting vehicles in the matrix.
-    pub fn total(&self) -> u64 {
-        self.counts.iter().map(|&c| u64::from(c)).sum()
-    }
-
-    fn bump(&mut self, lane: usize, cell: usize) {
-        let c = &mut self.counts[lane * self.cells + cell];
-        *c = c.saturating_add(1);
-    }
-}
+pub use fuzzylight_proto::VehicleMatrix;
 
 /// What [`build_x`] did with each detection. Every detection lands in exactly one field.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -230,7 +167,7 @@ pub fn build_x(
             stats.moving += 1;
             continue;
         }
-        x.bump(lane, j as usize);
+        x.increment(lane, j as usize);
         stats.counted += 1;
     }
     Ok((x, stats))
@@ -524,7 +461,7 @@ mod tests {
         let mut x = VehicleMatrix::zeros(12, 20);
         for l in 0..12 {
             for j in 0..(l % 5) {
-                x.bump(l, j);
+                x.increment(l, j);
             }
         }
         let y = measure(&a, &x).unwrap();

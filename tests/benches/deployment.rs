@@ -8,7 +8,7 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use fuzzylight_deploy::experiment::{ControllerSpec, EpisodeConfig, run_episode};
+use fuzzylight_deploy::experiment::{EpisodeConfig, NamedStrategy, run_episode};
 use fuzzylight_deploy::launcher::{LaunchOptions, NodePrograms, run_deployment};
 use fuzzylight_deploy::scenario_source::Scenario;
 use fuzzylight_sim_world::WorldOptions;
@@ -49,7 +49,7 @@ fn main() -> anyhow::Result<()> {
     let scenario = scenario();
     eprintln!("scenario {}, {steps} steps, {controller}", scenario.name());
 
-    let spec = ControllerSpec::from_name(&controller)?;
+    let spec = NamedStrategy::from_name(&controller)?;
     let mut world = scenario.load(WorldOptions::default())?;
     let started = Instant::now();
     let reference = run_episode(
@@ -67,8 +67,8 @@ fn main() -> anyhow::Result<()> {
     let node = PathBuf::from(env!("CARGO_BIN_EXE_fuzzylight-e2e-node"));
     let mut o = LaunchOptions::new(NodePrograms::multi_call(&node));
     o.scenario = scenario.clone();
-    o.controller = controller.clone();
-    o.noise = "none".into();
+    o.controller = spec;
+    o.noise = "none".parse()?;
     o.steps = steps;
     o.progress = false;
     o.in_process = Vec::new();

@@ -5,7 +5,7 @@
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use fuzzylight_deploy::experiment::{ControllerSpec, EpisodeConfig, run_episode};
+use fuzzylight_deploy::experiment::{EpisodeConfig, NamedStrategy, run_episode};
 use fuzzylight_deploy::launcher::{
     ChildRole, Deployment, LaunchMode, LaunchOptions, NodePrograms, run_deployment,
 };
@@ -21,10 +21,10 @@ fn programs() -> NodePrograms {
 fn options(steps: u64, controller: &str) -> LaunchOptions {
     let mut o = LaunchOptions::new(programs());
     o.steps = steps;
-    o.controller = controller.into();
-    o.noise = "none".into();
+    o.controller = controller.parse().unwrap();
+    o.noise = "none".parse().unwrap();
     o.progress = false;
-    o.in_process = vec![controller.into()];
+    o.in_process = vec![o.controller];
     o.startup_timeout = Duration::from_secs(60);
     o
 }
@@ -33,7 +33,7 @@ fn options(steps: u64, controller: &str) -> LaunchOptions {
 fn in_process(steps: u64, controller: &str) -> (fuzzylight_deploy::experiment::EpisodeResult, u64) {
     let scenario = Scenario::Default;
     let mut world = scenario.load(WorldOptions::default()).unwrap();
-    let spec = ControllerSpec::from_name(controller).unwrap();
+    let spec = NamedStrategy::from_name(controller).unwrap();
     let config = EpisodeConfig {
         steps,
         ..EpisodeConfig::default()
@@ -79,7 +79,7 @@ fn lockstep_run_through_a_noisy_channel_equals_the_in_process_run() {
     // bench` with the same arguments (bench is `run_episode` with this noise config).
     let steps = 600;
     let mut o = options(steps, "max-pressure");
-    o.noise = "gaussian:1.0".into();
+    o.noise = "gaussian:1.0".parse().unwrap();
     let result = run_deployment(o).expect("deployment");
     let mut world = Scenario::Default.load(WorldOptions::default()).unwrap();
     let config = EpisodeConfig {
@@ -90,7 +90,7 @@ fn lockstep_run_through_a_noisy_channel_equals_the_in_process_run() {
         },
         ..EpisodeConfig::default()
     };
-    let spec = ControllerSpec::from_name("max-pressure").unwrap();
+    let spec = NamedStrategy::from_name("max-pressure").unwrap();
     let reference = run_episode(&mut world, "city1-default", 0, &spec, &config).unwrap();
     let (noiseless, _) = in_process(steps, "max-pressure");
     assert_ne!(
@@ -280,7 +280,7 @@ fn fuzzylight_controller_nodes_equal_the_in_process_run_bit_for_bit() {
     // intersection. Event-driven decisions make the lockstep schedule depend on the greens.
     let steps = 900;
     let mut o = options(steps, "fuzzylight");
-    o.noise = "gaussian:1.0".into();
+    o.noise = "gaussian:1.0".parse().unwrap();
     let result = run_deployment(o).expect("deployment");
     let d = &result.distributed;
     let r = &result.in_process[0];
@@ -365,7 +365,7 @@ fn keyed_deployment_equals_the_keyed_in_process_run() {
     // Sensors, channel and controllers load their keys from files; the handshakes derive A
     // from them; every message is sealed, checked by the channel, renewed, checked again.
     let mut o = options(600, "fuzzylight");
-    o.noise = "gaussian:1.0".into();
+    o.noise = "gaussian:1.0".parse().unwrap();
     o.key_dir = Some(key_dir("equal"));
     let result = run_deployment(o).expect("deployment");
     let d = &result.distributed;
@@ -384,7 +384,7 @@ fn a_flood_of_invalid_messages_misses_no_deadline_and_changes_nothing() {
     // forged tags, plain messages to keyed controllers) while they control City1 in lockstep.
     let steps = 3600;
     let mut o = options(steps, "fuzzylight");
-    o.noise = "gaussian:1.0".into();
+    o.noise = "gaussian:1.0".parse().unwrap();
     o.key_dir = Some(key_dir("flood"));
     o.min_step_ms = 3.0; // the episode lasts longer than the flood
     let keys = o.key_dir.clone();
@@ -459,7 +459,7 @@ fn a_flood_of_invalid_messages_misses_no_deadline_and_changes_nothing() {
         &mut world,
         "city1-default",
         0,
-        &ControllerSpec::from_name("fuzzylight").unwrap(),
+        &NamedStrategy::from_name("fuzzylight").unwrap(),
         &config,
         Some(fuzzylight_deploy::experiment::Learning {
             agent: &mut agent,
@@ -567,7 +567,7 @@ fn tls_deployment_with_access_control_equals_the_in_process_run() {
     // router's access control lets each publish only its own keys: the run is unchanged.
     // The sensors take their detections over zenoh, as on another host: sealed by the world.
     let mut o = options(600, "fuzzylight");
-    o.noise = "gaussian:1.0".into();
+    o.noise = "gaussian:1.0".parse().unwrap();
     o.tls = true;
     o.key_dir = Some(key_dir("tls"));
     o.extra
@@ -621,7 +621,7 @@ fn link_faults_have_the_same_effect_in_one_process_and_across_processes() {
     // by the in-process episode alike, so a lossy, duplicating link with an outage gives the
     // same run through `bench` and through `run`.
     let mut o = options(3600, "fuzzylight");
-    o.noise = "gaussian:1.0".into();
+    o.noise = "gaussian:1.0".parse().unwrap();
     o.link = fuzzylight_channel_sim::LinkConfig {
         loss: 0.1,
         duplicate: 0.05,

@@ -18,8 +18,8 @@ fn a_recorded_lockstep_run_replays_to_identical_decisions() {
     let file = dir.join("run.rec");
     let mut o = LaunchOptions::new(NodePrograms::multi_call(std::path::Path::new(NODE)));
     o.steps = 450;
-    o.controller = "max-pressure".into();
-    o.noise = "gaussian:1.0".into();
+    o.controller = "max-pressure".parse().unwrap();
+    o.noise = "gaussian:1.0".parse().unwrap();
     o.progress = false;
     o.in_process = Vec::new();
     o.startup_timeout = Duration::from_secs(60);
@@ -83,8 +83,8 @@ fn a_recorded_fuzzylight_run_replays_to_identical_decisions() {
     let file = dir.join("run.rec");
     let mut o = LaunchOptions::new(NodePrograms::multi_call(std::path::Path::new(NODE)));
     o.steps = 300;
-    o.controller = "fuzzylight".into();
-    o.noise = "gaussian:1.0".into();
+    o.controller = "fuzzylight".parse().unwrap();
+    o.noise = "gaussian:1.0".parse().unwrap();
     o.progress = false;
     o.in_process = Vec::new();
     o.startup_timeout = Duration::from_secs(60);

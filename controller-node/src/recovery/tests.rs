@@ -75,8 +75,8 @@ fn add_noise(y: &mut [f32], noise: NoiseModel, rng: &mut ChaCha8Rng) {
     }
 }
 
-fn truth(x: &[u32]) -> CountMatrix {
-    CountMatrix::from_counts(N, M, x.to_vec()).unwrap()
+fn truth(x: &[u32]) -> VehicleMatrix {
+    VehicleMatrix::from_counts(N, M, x.to_vec()).unwrap()
 }
 
 fn config(method: Method, noise: NoiseModel) -> RecoveryConfig {
