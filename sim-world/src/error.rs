@@ -22,6 +22,12 @@ pub enum LoadErrorKind {
     /// The file could not be read.
     #[error("cannot read the file: {0}")]
     Io(#[source] std::io::Error),
+    /// A `.gz` file that is not valid gzip (a bad header, a corrupt or truncated stream).
+    #[error("not valid gzip: {0}")]
+    Gzip(#[source] std::io::Error),
+    /// The file's bytes (after decompression) are not UTF-8 text.
+    #[error("not UTF-8 text: {0}")]
+    NotUtf8(#[source] std::str::Utf8Error),
     /// Not valid JSON, or a value of the wrong type or a missing field.
     #[error("{0}")]
     Json(#[source] serde_json::Error),
@@ -104,12 +110,6 @@ pub(crate) fn parse_json<T: serde::de::DeserializeOwned>(
     de.end()
         .map_err(|e| LoadError::new(file, "", LoadErrorKind::Json(e)))?;
     Ok(value)
-}
-
-/// Reads a file to a string, as a [`LoadError`] naming it on failure.
-pub(crate) fn read_file(path: &std::path::Path) -> Result<String, LoadError> {
-    std::fs::read_to_string(path)
-        .map_err(|e| LoadError::new(&path.display().to_string(), "", LoadErrorKind::Io(e)))
 }
 
 /// A controller's phase request that the signal refuses.

@@ -26,6 +26,7 @@ pub mod convert;
 pub mod cxx;
 pub mod engine;
 pub mod error;
+pub mod files;
 pub mod flow;
 pub mod geometry;
 pub mod layout;
@@ -42,6 +43,7 @@ pub mod world;
 
 pub use engine::StepPart;
 pub use error::{LayoutError, LoadError, LoadErrorKind, SignalError};
+pub use files::read_text;
 pub use layout::{IntersectionLayout, LaneInfo};
 pub use metrics::Metrics;
 pub use observation::{IntersectionObservation, LaneObservation, VehicleObservation};

@@ -4,7 +4,8 @@ use std::path::Path;
 
 use crate::config::parse_config;
 use crate::engine::{Engine, StepPart};
-use crate::error::{LayoutError, LoadError, LoadErrorKind, SignalError, read_file};
+use crate::error::{LayoutError, LoadError, LoadErrorKind, SignalError};
+use crate::files::read_text;
 use crate::flow::parse_flows;
 use crate::layout::{IntersectionLayout, Layout, empty_layout, layout};
 use crate::metrics::{LogTracker, Metrics};
@@ -215,10 +216,11 @@ impl World {
         })
     }
 
-    /// Builds a world from a roadnet file and a flow file.
+    /// Builds a world from a roadnet file and a flow file, each plain JSON or, when its name
+    /// ends in `.gz`, gzip-compressed JSON ([`crate::read_text`]).
     pub fn from_files(roadnet: &Path, flow: &Path, opts: WorldOptions) -> Result<World, LoadError> {
-        let r = read_file(roadnet)?;
-        let f = read_file(flow)?;
+        let r = read_text(roadnet)?;
+        let f = read_text(flow)?;
         Self::from_json(
             &r,
             &roadnet.display().to_string(),
@@ -231,14 +233,15 @@ impl World {
     /// Builds a world from a CityFlow `config.json`: honours `interval`, `seed`, `dir`,
     /// `roadnetFile`, `flowFile` and `rlTrafficLight` (false: the built-in timer cycles through
     /// all phases from phase 0 and the signal state machines are off, so read the shown phase
-    /// with [`World::engine_phase`]); `laneChange` must be false.
+    /// with [`World::engine_phase`]); `laneChange` must be false. Each of the three files may be
+    /// gzip-compressed (a name ending in `.gz`).
     pub fn from_cityflow_config(config_json: &Path) -> Result<World, LoadError> {
-        let text = read_file(config_json)?;
+        let text = read_text(config_json)?;
         let c = parse_config(&text, &config_json.display().to_string())?;
         let rp = Path::new(&c.roadnet_path);
         let fp = Path::new(&c.flow_path);
-        let r = read_file(rp)?;
-        let f = read_file(fp)?;
+        let r = read_text(rp)?;
+        let f = read_text(fp)?;
         let opts = WorldOptions {
             interval: c.interval,
             seed: c.seed,
