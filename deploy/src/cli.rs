@@ -301,8 +301,8 @@ pub struct BenchEngineArgs {
 /// `fuzzylight bench-recovery`.
 #[derive(Debug, Args)]
 pub struct BenchRecoveryArgs {
-    /// Datasets directory (with `cityflow/jinan_3_4/`); default `FUZZYLIGHT_DATASETS`, else
-    /// `../shared/datasets`. Without JiNan1 the embedded City1 scenario is used.
+    /// Datasets directory (with `cityflow/jinan_3_4/`); default `FUZZYLIGHT_DATASETS`, else the
+    /// repository's `data/`. Without JiNan1 the embedded City1 scenario is used.
     #[arg(long)]
     pub datasets: Option<PathBuf>,
     /// Vehicle matrices to sample.
@@ -393,7 +393,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Replay(args) => replay(&args),
         Command::BenchEngine(args) => {
             let (timings, notes) =
-                crate::engine_bench::run(&crate::engine_bench::datasets_dir(), args.steps)?;
+                crate::engine_bench::run(&fuzzylight_sim_world::data::datasets_dir(), args.steps)?;
             crate::engine_bench::report(&timings, &notes, &args.out)?;
             Ok(ExitCode::SUCCESS)
         }
@@ -401,7 +401,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             crate::recovery_bench::run(&crate::recovery_bench::BenchOptions {
                 datasets: args
                     .datasets
-                    .unwrap_or_else(crate::engine_bench::datasets_dir),
+                    .unwrap_or_else(fuzzylight_sim_world::data::datasets_dir),
                 samples: args.samples,
                 sweep: args.sweep,
                 tune_samples: args.tune_samples,

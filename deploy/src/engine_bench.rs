@@ -7,10 +7,11 @@
 //! networks at similar densities), the CPU time of the steps (steadier than wall time on a
 //! shared machine) and the cost per vehicle-step of each part of a step ([`StepPart`]).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use fuzzylight_sim_world::data::Dataset;
 use fuzzylight_sim_world::scenario::{DemandProfile, GridSpec, generate_flows, generate_roadnet};
 use fuzzylight_sim_world::{StepPart, World, WorldOptions};
 use serde::Serialize;
@@ -143,26 +144,15 @@ pub fn run(datasets: &Path, steps: u64) -> Result<(Vec<EngineTiming>, Vec<String
     let mut out = Vec::new();
     let mut notes = Vec::new();
     let options = WorldOptions::default();
-    for (name, roadnet, flow) in [
-        (
-            "jinan1",
-            "jinan_3_4/roadnet_3_4.json",
-            "jinan_3_4/anon_3_4_jinan_real.json",
-        ),
-        (
-            "hangzhou1",
-            "hangzhou_4_4/roadnet_4_4.json",
-            "hangzhou_4_4/anon_4_4_hangzhou_real.json",
-        ),
+    for (name, dataset) in [
+        ("jinan1", Dataset::JiNan1),
+        ("hangzhou1", Dataset::HangZhou1),
     ] {
-        let (r, f) = (
-            datasets.join("cityflow").join(roadnet),
-            datasets.join("cityflow").join(flow),
-        );
-        if !r.is_file() || !f.is_file() {
+        let (r, f) = (dataset.roadnet_in(datasets), dataset.flow_in(datasets));
+        if let Some(missing) = [&r, &f].into_iter().find(|p| !p.is_file()) {
             notes.push(format!(
                 "SKIPPED {name}: {} not found (set FUZZYLIGHT_DATASETS)",
-                r.display()
+                missing.display()
             ));
             continue;
         }
@@ -271,11 +261,4 @@ pub fn report(timings: &[EngineTiming], notes: &[String], out: &Path) -> Result<
         .with_context(|| format!("writing {}", out.display()))?;
     println!("report written to {}", out.display());
     Ok(())
-}
-
-/// The datasets directory: `FUZZYLIGHT_DATASETS`, else `../shared/datasets`.
-pub fn datasets_dir() -> PathBuf {
-    std::env::var_os("FUZZYLIGHT_DATASETS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("../shared/datasets"))
 }

@@ -34,6 +34,7 @@ use fuzzylight_proto::{
 };
 use fuzzylight_sensor_node::sparse::{SparseConfig, VehicleMatrix, build_x, measurement};
 use fuzzylight_sensor_node::{SensorConfig, SensorPipeline};
+use fuzzylight_sim_world::data::Dataset;
 use fuzzylight_sim_world::{IntersectionObservation, World, WorldOptions};
 use serde::Serialize;
 
@@ -217,10 +218,9 @@ fn method_name(m: Method) -> &'static str {
 /// Samples X from JiNan1 (or the embedded default) under MaxPressure.
 pub fn collect_samples(datasets: &Path, wanted: usize) -> Result<(Vec<Sample>, SampleSummary)> {
     let started = Instant::now();
-    let dir = datasets.join("cityflow").join("jinan_3_4");
     let (roadnet, flow) = (
-        dir.join("roadnet_3_4.json"),
-        dir.join("anon_3_4_jinan_real.json"),
+        Dataset::JiNan1.roadnet_in(datasets),
+        Dataset::JiNan1.flow_in(datasets),
     );
     let options = WorldOptions::default();
     let (mut world, scenario, note) = if roadnet.is_file() && flow.is_file() {

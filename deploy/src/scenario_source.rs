@@ -34,14 +34,19 @@ impl Scenario {
         }
     }
 
-    /// A short name for reports: the flow file's stem, or `city1-default`.
+    /// A short name for reports: the flow file's name without `.gz` and `.json`, or
+    /// `city1-default`.
     pub fn name(&self) -> String {
         match self {
             Self::Default => "city1-default".into(),
-            Self::Files { flow, .. } => flow
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|| flow.display().to_string()),
+            Self::Files { flow, .. } => match flow.file_name() {
+                Some(name) => {
+                    let name = name.to_string_lossy();
+                    let name = name.strip_suffix(".gz").unwrap_or(&name);
+                    name.strip_suffix(".json").unwrap_or(name).to_owned()
+                }
+                None => flow.display().to_string(),
+            },
         }
     }
 
@@ -62,5 +67,27 @@ impl Scenario {
             Self::Files { roadnet, flow } => World::from_files(roadnet, flow, options)
                 .with_context(|| format!("loading {} and {}", roadnet.display(), flow.display())),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_files_scenario_is_named_by_its_flow_without_json_and_gz() {
+        let files = |flow: &str| Scenario::Files {
+            roadnet: "r.json".into(),
+            flow: flow.into(),
+        };
+        assert_eq!(
+            files("data/x/anon_3_4_jinan_real.json.gz").name(),
+            "anon_3_4_jinan_real"
+        );
+        assert_eq!(
+            files("../shared/anon_3_4_jinan_real.json").name(),
+            "anon_3_4_jinan_real"
+        );
+        assert_eq!(Scenario::Default.name(), "city1-default");
     }
 }

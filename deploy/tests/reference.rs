@@ -2,40 +2,17 @@
 //! CITYFLOW_MODEL.md (real CityFlow, lane change off, the 15 s protocol): log-ATT and engine ATT
 //! within 0.1 % (the issue asks for 1 %; the port reproduces the table to its printed digits).
 
-use std::path::PathBuf;
-
 use fuzzylight_controller_node::BaselineKind;
 use fuzzylight_deploy::experiment::{ControllerSpec, EpisodeConfig, run_episode};
+use fuzzylight_sim_world::data::Dataset;
 use fuzzylight_sim_world::{World, WorldOptions};
 
-fn datasets() -> Option<PathBuf> {
-    let dir = std::env::var_os("FUZZYLIGHT_DATASETS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/../../shared/datasets"
-            ))
-        });
-    if dir.join("cityflow").is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "SKIPPED: benchmark datasets not found at {} (set FUZZYLIGHT_DATASETS)",
-            dir.display()
-        );
-        None
-    }
-}
-
-/// (roadnet, flow, [(log, engine) for FixedTime, MaxPressure, Efficient-MP, Advanced-MP])
-/// (log-ATT, engine ATT) for FixedTime, MaxPressure, Efficient-MP, Advanced-MP.
-type Row = (&'static str, &'static str, [(f64, f64); 4]);
+/// (dataset, [(log-ATT, engine ATT) for FixedTime, MaxPressure, Efficient-MP, Advanced-MP]).
+type Row = (Dataset, [(f64, f64); 4]);
 
 const TABLE: [Row; 4] = [
     (
-        "jinan_3_4/roadnet_3_4.json",
-        "jinan_3_4/anon_3_4_jinan_real.json",
+        Dataset::JiNan1,
         [
             (429.31, 499.90),
             (276.15, 321.13),
@@ -44,8 +21,7 @@ const TABLE: [Row; 4] = [
         ],
     ),
     (
-        "jinan_3_4/roadnet_3_4.json",
-        "jinan_3_4/anon_3_4_jinan_real_2000.json",
+        Dataset::JiNan2,
         [
             (370.32, 412.64),
             (246.86, 293.52),
@@ -54,8 +30,7 @@ const TABLE: [Row; 4] = [
         ],
     ),
     (
-        "jinan_3_4/roadnet_3_4.json",
-        "jinan_3_4/anon_3_4_jinan_real_2500.json",
+        Dataset::JiNan3,
         [
             (385.14, 445.70),
             (244.20, 290.81),
@@ -64,8 +39,7 @@ const TABLE: [Row; 4] = [
         ],
     ),
     (
-        "hangzhou_4_4/roadnet_4_4.json",
-        "hangzhou_4_4/anon_4_4_hangzhou_real.json",
+        Dataset::HangZhou1,
         [
             (497.98, 567.49),
             (289.98, 334.22),
@@ -77,16 +51,16 @@ const TABLE: [Row; 4] = [
 
 #[test]
 fn baselines_reproduce_the_cityflow_reference_table() {
-    let Some(dir) = datasets() else { return };
     let mut failures = Vec::new();
-    for (roadnet, flow, expected) in TABLE {
+    for (dataset, expected) in TABLE {
+        let Some((roadnet, flow)) = dataset.require() else {
+            return;
+        };
         for (kind, (log, engine)) in BaselineKind::ALL.into_iter().zip(expected) {
-            let roadnet = dir.join("cityflow").join(roadnet);
-            let flow = dir.join("cityflow").join(flow);
             let mut world = World::from_files(&roadnet, &flow, WorldOptions::default()).unwrap();
             let r = run_episode(
                 &mut world,
-                flow.to_str().unwrap(),
+                dataset.name(),
                 0,
                 &ControllerSpec::Baseline(kind),
                 &EpisodeConfig::default(),
@@ -94,8 +68,8 @@ fn baselines_reproduce_the_cityflow_reference_table() {
             .unwrap();
             let rel = |got: f64, want: f64| (got - want).abs() / want;
             let line = format!(
-                "{:<40} {:<13} log {:>7.2} (ref {:>7.2})  engine {:>7.2} (ref {:>7.2})  violations {}",
-                flow.file_name().unwrap().to_string_lossy(),
+                "{:<10} {:<13} log {:>7.2} (ref {:>7.2})  engine {:>7.2} (ref {:>7.2})  violations {}",
+                dataset.name(),
                 kind.name(),
                 r.log_att,
                 log,
@@ -121,9 +95,9 @@ fn baselines_reproduce_the_cityflow_reference_table() {
 
 #[test]
 fn same_seed_same_result_and_state_hash() {
-    let Some(dir) = datasets() else { return };
-    let roadnet = dir.join("cityflow/hangzhou_4_4/roadnet_4_4.json");
-    let flow = dir.join("cityflow/hangzhou_4_4/anon_4_4_hangzhou_real.json");
+    let Some((roadnet, flow)) = Dataset::HangZhou1.require() else {
+        return;
+    };
     let run = || {
         let mut world = World::from_files(&roadnet, &flow, WorldOptions::default()).unwrap();
         let spec = ControllerSpec::Baseline(BaselineKind::AdvancedMp);

@@ -1,10 +1,11 @@
-//! Times JiNan1 (or a given roadnet/flow pair) for 3600 steps under the fixed 30 s + 5 s plan, all metrics on.
+//! Times JiNan1 (from the repository's `data/`, or a given roadnet/flow pair) for 3600 steps under the fixed 30 s + 5 s plan, all metrics on.
 //!
 //! `cargo run --release -p fuzzylight-sim-world --example bench_fixed_plan [roadnet flow]`
 
 use std::path::PathBuf;
 use std::time::Instant;
 
+use fuzzylight_sim_world::data::Dataset;
 use fuzzylight_sim_world::{IntersectionObservation, World, WorldOptions};
 
 /// CPU time of this process (Linux `/proc/self/schedstat`), if available.
@@ -16,15 +17,10 @@ fn cpu_seconds() -> Option<f64> {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let base =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/datasets/cityflow/jinan_3_4");
     let (roadnet, flow) = if args.len() == 3 {
         (PathBuf::from(&args[1]), PathBuf::from(&args[2]))
     } else {
-        (
-            base.join("roadnet_3_4.json"),
-            base.join("anon_3_4_jinan_real.json"),
-        )
+        (Dataset::JiNan1.roadnet(), Dataset::JiNan1.flow())
     };
     let load = Instant::now();
     let mut world = match World::from_files(&roadnet, &flow, WorldOptions::default()) {

@@ -24,6 +24,7 @@
 pub mod config;
 pub mod convert;
 pub mod cxx;
+pub mod data;
 pub mod engine;
 pub mod error;
 pub mod files;

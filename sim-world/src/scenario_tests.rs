@@ -1,7 +1,7 @@
 //! Tests of the grid scenario generator (`scenario.rs`), including a comparison with the benchmark roadnets.
 
 use std::collections::{HashMap, HashSet};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use serde_json::Value;
@@ -9,24 +9,11 @@ use serde_json::Value;
 use super::*;
 
 fn dataset(rel: &str) -> Option<PathBuf> {
-    let root = std::env::var("FUZZYLIGHT_DATASETS").unwrap_or_else(|_| {
-        concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/datasets").to_string()
-    });
-    let path = PathBuf::from(root).join(rel);
-    if path.is_file() {
-        Some(path)
-    } else {
-        eprintln!(
-            "SKIPPED: benchmark file {} not found (set FUZZYLIGHT_DATASETS)",
-            path.display()
-        );
-        None
-    }
+    crate::data::require(crate::data::dataset_file(rel), "benchmark file")
 }
 
-fn load(path: &PathBuf) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(path).expect("read dataset"))
-        .expect("dataset JSON")
+fn load(path: &Path) -> Value {
+    serde_json::from_str(&crate::read_text(path).expect("read dataset")).expect("dataset JSON")
 }
 
 #[derive(Default)]
@@ -232,7 +219,7 @@ fn benchmark_routes_are_drivable_on_generated_roadnet() {
         ew_length: 400.0,
         ns_length: 800.0,
     };
-    let bench = std::fs::read_to_string(path).unwrap();
+    let bench = crate::read_text(&path).unwrap();
     // Benchmark flows are not sorted by time, and about 1% of its (recorded) routes end inside the grid.
     let mut flows: Vec<Value> = serde_json::from_str(&bench).unwrap();
     flows.sort_by_key(|f| f["startTime"].as_u64());

@@ -1,7 +1,8 @@
 //! Benchmark: one lockstep episode across processes against the same episode in one process
 //! (wall-time ratio), and the world → detector feed → sensor → channel → controller → world
-//! answer latency (p50, p99) on loopback. JiNan1 when the datasets are there
-//! (`FUZZYLIGHT_DATASETS`, default `../shared/datasets`), the embedded City1 otherwise.
+//! answer latency (p50, p99) on loopback. JiNan1 (the repository's `data/`, or
+//! `FUZZYLIGHT_DATASETS`); the embedded City1 where it is missing (a missing JiNan1 fails under
+//! `CI=true`).
 //!
 //! `cargo bench -p fuzzylight-tests --bench deployment [-- --steps N --controller NAME]`
 
@@ -12,6 +13,7 @@ use fuzzylight_deploy::experiment::{ControllerSpec, EpisodeConfig, run_episode};
 use fuzzylight_deploy::launcher::{LaunchOptions, NodePrograms, run_deployment};
 use fuzzylight_deploy::scenario_source::Scenario;
 use fuzzylight_sim_world::WorldOptions;
+use fuzzylight_sim_world::data::Dataset;
 
 fn arg(name: &str) -> Option<String> {
     let args: Vec<String> = std::env::args().collect();
@@ -21,18 +23,9 @@ fn arg(name: &str) -> Option<String> {
 }
 
 fn scenario() -> Scenario {
-    let base = std::env::var_os("FUZZYLIGHT_DATASETS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/datasets"));
-    let dir = base.join("cityflow/jinan_3_4");
-    let (roadnet, flow) = (
-        dir.join("roadnet_3_4.json"),
-        dir.join("anon_3_4_jinan_real.json"),
-    );
-    if roadnet.exists() && flow.exists() {
-        Scenario::Files { roadnet, flow }
-    } else {
-        Scenario::Default
+    match Dataset::JiNan1.require() {
+        Some((roadnet, flow)) => Scenario::Files { roadnet, flow },
+        None => Scenario::Default,
     }
 }
 

@@ -2,6 +2,7 @@
 
 use super::common;
 
+use fuzzylight_sim_world::data::Dataset;
 use fuzzylight_sim_world::{IntersectionObservation, Metrics, World, WorldOptions};
 
 /// Runs 3600 steps, asking `decide(world, signal, obs)` for a phase every 15 s.
@@ -59,7 +60,7 @@ fn max_pressure(world: &World, i: usize, obs: &IntersectionObservation) -> usize
 }
 
 fn jinan1() -> Option<World> {
-    let (r, f) = common::jinan("anon_3_4_jinan_real.json")?;
+    let (r, f) = common::dataset(Dataset::JiNan1)?;
     Some(World::from_files(&r, &f, WorldOptions::default()).unwrap())
 }
 
@@ -127,32 +128,28 @@ fn advanced_mp(world: &World, i: usize, obs: &IntersectionObservation) -> usize 
     if d >= best.1 { cur } else { best.0 }
 }
 
-/// (city, flow file, log/engine ATT of FixedTime, MaxPressure, Efficient-MP, Advanced-MP).
-const REFERENCE: [(&str, &str, [f64; 8]); 4] = [
+/// (dataset, log/engine ATT of FixedTime, MaxPressure, Efficient-MP, Advanced-MP).
+const REFERENCE: [(Dataset, [f64; 8]); 4] = [
     (
-        "jinan",
-        "anon_3_4_jinan_real.json",
+        Dataset::JiNan1,
         [
             429.31, 499.90, 276.15, 321.13, 270.29, 315.60, 256.59, 302.35,
         ],
     ),
     (
-        "jinan",
-        "anon_3_4_jinan_real_2000.json",
+        Dataset::JiNan2,
         [
             370.32, 412.64, 246.86, 293.52, 240.67, 287.84, 242.71, 289.13,
         ],
     ),
     (
-        "jinan",
-        "anon_3_4_jinan_real_2500.json",
+        Dataset::JiNan3,
         [
             385.14, 445.70, 244.20, 290.81, 239.75, 286.70, 238.84, 284.52,
         ],
     ),
     (
-        "hangzhou",
-        "anon_4_4_hangzhou_real.json",
+        Dataset::HangZhou1,
         [
             497.98, 567.49, 289.98, 334.22, 286.36, 331.30, 284.70, 328.90,
         ],
@@ -169,27 +166,24 @@ fn baselines_reproduce_reference_on_every_dataset() {
         ("Advanced-MP", advanced_mp),
     ];
     let mut bad = Vec::new();
-    for (city, flow, want) in REFERENCE {
-        let files = if city == "jinan" {
-            common::jinan(flow)
-        } else {
-            common::hangzhou(flow)
+    for (dataset, want) in REFERENCE {
+        let Some((r, f)) = common::dataset(dataset) else {
+            return;
         };
-        let Some((r, f)) = files else { return };
         for (k, (name, rule)) in rules.iter().enumerate() {
             let mut w = World::from_files(&r, &f, WorldOptions::default()).unwrap();
             let m = run(&mut w, rule);
             let (log, eng) = (want[2 * k], want[2 * k + 1]);
             let ok = (m.log_att - log).abs() < 0.01 && (m.engine_att - eng).abs() < 0.01;
             eprintln!(
-                "{name} {flow}: log {:.3} / engine {:.3}, reference {log} / {eng} {}",
+                "{name} {dataset}: log {:.3} / engine {:.3}, reference {log} / {eng} {}",
                 m.log_att,
                 m.engine_att,
                 if ok { "ok" } else { "DIFFERS" }
             );
             assert_eq!(m.clearance_violations, 0);
             if !ok {
-                bad.push(format!("{name} {flow}"));
+                bad.push(format!("{name} {dataset}"));
             }
         }
     }

@@ -4,46 +4,17 @@
 
 use std::path::PathBuf;
 
-/// `FUZZYLIGHT_DATASETS`, default `<workspace>/../shared/datasets`.
-pub fn datasets() -> PathBuf {
-    std::env::var_os("FUZZYLIGHT_DATASETS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/datasets"))
+use fuzzylight_sim_world::data::{self, Dataset};
+
+/// A conformance file (`rel` names the plain file, e.g. `cityflow/series_jinan1_fixed30y5.csv`)
+/// through [`data::require`]: `None` (SKIPPED) when missing, a panic under `CI=true`.
+pub fn conformance(rel: &str, what: &str) -> Option<PathBuf> {
+    data::require(data::conformance_file(rel), what)
 }
 
-/// `FUZZYLIGHT_CONFORMANCE`, default `<workspace>/../shared/conformance`.
-pub fn conformance() -> PathBuf {
-    std::env::var_os("FUZZYLIGHT_CONFORMANCE")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/conformance")
-        })
-}
-
-/// The path if it exists; otherwise prints a loud SKIPPED line and returns `None`.
-pub fn require(path: PathBuf, what: &str) -> Option<PathBuf> {
-    if path.exists() {
-        Some(path)
-    } else {
-        eprintln!("SKIPPED: {what} not found at {}", path.display());
-        None
-    }
-}
-
-/// The JiNan roadnet and a JiNan flow file.
-pub fn jinan(flow: &str) -> Option<(PathBuf, PathBuf)> {
-    let d = datasets().join("cityflow/jinan_3_4");
-    let r = require(d.join("roadnet_3_4.json"), "JiNan roadnet")?;
-    let f = require(d.join(flow), "JiNan flow")?;
-    Some((r, f))
-}
-
-/// The HangZhou roadnet and a HangZhou flow file.
-pub fn hangzhou(flow: &str) -> Option<(PathBuf, PathBuf)> {
-    let d = datasets().join("cityflow/hangzhou_4_4");
-    let r = require(d.join("roadnet_4_4.json"), "HangZhou roadnet")?;
-    let f = require(d.join(flow), "HangZhou flow")?;
-    Some((r, f))
+/// A benchmark dataset's roadnet and flow files through [`data::require`].
+pub fn dataset(d: Dataset) -> Option<(PathBuf, PathBuf)> {
+    d.require()
 }
 
 /// The conformance plan: k = s mod 140, phase 1 + ⌊k/35⌋ if k mod 35 < 30, else 0.

@@ -5,7 +5,8 @@ use super::common;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use fuzzylight_sim_world::{World, WorldOptions};
+use fuzzylight_sim_world::data::Dataset;
+use fuzzylight_sim_world::{World, WorldOptions, read_text};
 
 struct RefLink {
     rank: u8,
@@ -79,7 +80,7 @@ fn crosses_match(ours: &[(f64, String, f64)], theirs: &[(f64, String, f64)]) -> 
 
 fn check_geometry(roadnet: &Path, flow: &Path, reference: &Path) {
     let world = World::from_files(roadnet, flow, WorldOptions::default()).unwrap();
-    let (ref_lanes, ref_links) = parse_geometry(&std::fs::read_to_string(reference).unwrap());
+    let (ref_lanes, ref_links) = parse_geometry(&read_text(reference).unwrap());
     let g = world.geometry();
     assert_eq!(g.lanes.len(), ref_lanes.len());
     for l in &g.lanes {
@@ -122,13 +123,10 @@ fn check_geometry(roadnet: &Path, flow: &Path, reference: &Path) {
 
 #[test]
 fn geometry_matches_cityflow_jinan() {
-    let Some((r, f)) = common::jinan("anon_3_4_jinan_real.json") else {
+    let Some((r, f)) = common::dataset(Dataset::JiNan1) else {
         return;
     };
-    let Some(g) = common::require(
-        common::conformance().join("cityflow/geom_jinan_full.txt"),
-        "geometry dump",
-    ) else {
+    let Some(g) = common::conformance("cityflow/geom_jinan_full.txt", "geometry dump") else {
         return;
     };
     check_geometry(&r, &f, &g);
@@ -136,20 +134,17 @@ fn geometry_matches_cityflow_jinan() {
 
 #[test]
 fn geometry_matches_cityflow_hangzhou() {
-    let Some((r, f)) = common::hangzhou("anon_4_4_hangzhou_real.json") else {
+    let Some((r, f)) = common::dataset(Dataset::HangZhou1) else {
         return;
     };
-    let Some(g) = common::require(
-        common::conformance().join("cityflow/geom_hangzhou_full.txt"),
-        "geometry dump",
-    ) else {
+    let Some(g) = common::conformance("cityflow/geom_hangzhou_full.txt", "geometry dump") else {
         return;
     };
     check_geometry(&r, &f, &g);
 }
 
 fn fixed_plan_world() -> Option<World> {
-    let (r, f) = common::jinan("anon_3_4_jinan_real.json")?;
+    let (r, f) = common::dataset(Dataset::JiNan1)?;
     Some(World::from_files(&r, &f, WorldOptions::default()).unwrap())
 }
 
@@ -162,16 +157,14 @@ fn apply_plan(world: &mut World) {
 
 #[test]
 fn trace_matches_cityflow_first_ten_vehicles() {
-    let Some(trace) = common::require(
-        common::conformance().join("cityflow/trace_jinan1_fixed30y5_first10.csv"),
-        "trace",
-    ) else {
+    let Some(trace) = common::conformance("cityflow/trace_jinan1_fixed30y5_first10.csv", "trace")
+    else {
         return;
     };
     let Some(mut world) = fixed_plan_world() else {
         return;
     };
-    let text = std::fs::read_to_string(trace).unwrap();
+    let text = read_text(&trace).unwrap();
     // time -> vehicle -> (drivable, distance, speed)
     let mut expected: BTreeMap<u64, BTreeMap<String, (String, f64, f64)>> = BTreeMap::new();
     for line in text.lines().skip(1) {
@@ -215,16 +208,13 @@ fn trace_matches_cityflow_first_ten_vehicles() {
 
 #[test]
 fn series_matches_cityflow_fixed_plan() {
-    let Some(series) = common::require(
-        common::conformance().join("cityflow/series_jinan1_fixed30y5.csv"),
-        "series",
-    ) else {
+    let Some(series) = common::conformance("cityflow/series_jinan1_fixed30y5.csv", "series") else {
         return;
     };
     let Some(mut world) = fixed_plan_world() else {
         return;
     };
-    let text = std::fs::read_to_string(series).unwrap();
+    let text = read_text(&series).unwrap();
     let mut rows = BTreeMap::new();
     for line in text.lines().skip(1) {
         let w: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();

@@ -2,6 +2,7 @@
 
 mod benchmark;
 mod common;
+mod compressed;
 mod conformance;
 mod errors;
 mod scenarios;

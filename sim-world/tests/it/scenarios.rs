@@ -5,6 +5,7 @@ use serde_json::{Value, json};
 use fuzzylight_sim_world::{World, WorldOptions};
 
 use super::common;
+use fuzzylight_sim_world::data::Dataset;
 
 /// A one-way corridor along the x axis: intersection k at `xs[k]`, road k from k to k+1,
 /// `lanes` lanes each; intersection k is signalised when `signalised[k]` (width 10, one
@@ -214,7 +215,7 @@ fn same_seed_same_run_and_the_seed_matters_with_lane_choice() {
 
 #[test]
 fn same_seed_same_benchmark_run() {
-    let Some((r, f)) = common::jinan("anon_3_4_jinan_real_2000.json") else {
+    let Some((r, f)) = common::dataset(Dataset::JiNan2) else {
         return;
     };
     let run = || {

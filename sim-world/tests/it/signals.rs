@@ -3,9 +3,10 @@
 use fuzzylight_sim_world::{SignalConfig, SignalError, World, WorldOptions};
 
 use super::common;
+use fuzzylight_sim_world::data::Dataset;
 
 fn jinan(signal: SignalConfig) -> Option<World> {
-    let (r, f) = common::jinan("anon_3_4_jinan_real.json")?;
+    let (r, f) = common::dataset(Dataset::JiNan1)?;
     Some(
         World::from_files(
             &r,
