@@ -11,7 +11,7 @@
 #      `docker network connect` brings adaptive control back; the episode still completes
 #      with no clearance violation and the fallbacks counted.
 # Every wait has a deadline; the topologies are torn down on exit, failure included.
-# Without a Docker engine (or compose) it says SKIPPED and exits 0.
+# Without a Docker engine (or compose) it says SKIPPED and exits 0, or, under CI=true, fails.
 #
 #   deploy/compose/test.sh          # uses $CARGO_TARGET_DIR/release (else target/release)
 set -euo pipefail
@@ -20,8 +20,16 @@ repo="$(cd "$here/../.." && pwd)"
 started=$SECONDS
 
 log() { printf '[compose-test %s +%3ds] %s\n' "$(date -u +%H:%M:%S)" "$((SECONDS - started))" "$*"; }
+# Outside CI a test that cannot run says SKIPPED and exits 0; under CI=true it fails.
 skip() {
   echo "=================================================================="
+  case "${CI:-}" in
+    [Tt][Rr][Uu][Ee] | 1)
+      echo "FAILED: compose test could not run, and CI=true allows no skip: $*"
+      echo "=================================================================="
+      exit 1
+      ;;
+  esac
   echo "SKIPPED: compose test: $*"
   echo "=================================================================="
   exit 0

@@ -15,7 +15,8 @@
 #     adaptive control resumes;
 #   - the episode completes with no clearance violation.
 # Every wait has a deadline; the container and its image are removed on exit. Where Docker or
-# the host's systemd is missing, or the engine cannot run systemd, it says SKIPPED.
+# the host's systemd is missing, the engine cannot run systemd or systemd never boots in the
+# container, it says SKIPPED, or, under CI=true, fails.
 #
 #   deploy/systemd/test-live.sh       # uses $CARGO_TARGET_DIR/release (else target/release)
 set -euo pipefail
@@ -23,8 +24,16 @@ here="$(cd "$(dirname "$0")" && pwd)"
 repo="$(cd "$here/../.." && pwd)"
 started=$SECONDS
 log() { printf '[systemd-test %s +%3ds] %s\n' "$(date -u +%H:%M:%S)" "$((SECONDS - started))" "$*"; }
+# Outside CI a test that cannot run says SKIPPED and exits 0; under CI=true it fails.
 skip() {
   echo "=================================================================="
+  case "${CI:-}" in
+    [Tt][Rr][Uu][Ee] | 1)
+      echo "FAILED: live systemd test could not run, and CI=true allows no skip: $*"
+      echo "=================================================================="
+      exit 1
+      ;;
+  esac
   echo "SKIPPED: live systemd test: $*"
   echo "=================================================================="
   exit 0

@@ -273,6 +273,11 @@ fn systemd_accepts_the_units_with_the_binaries_installed() {
         .output()
         .is_err()
     {
+        assert!(
+            !fuzzylight_sim_world::data::in_ci(),
+            "CI=true and systemd-analyze is not installed: the units cannot be verified \
+             (apt-get install systemd; .ci/run installs it)"
+        );
         println!("==================================================================");
         println!("SKIPPED: systemd-analyze is not installed: the units were NOT verified");
         println!("(apt-get install systemd; .ci/run installs it)");
