@@ -8,6 +8,8 @@
 //! Each cell runs the built `fuzzylight` binary, so the whole CLI path is covered.
 
 use std::path::{Path, PathBuf};
+
+use fuzzylight_sim_world::data;
 use std::process::Command;
 
 use serde_json::Value;
@@ -19,44 +21,18 @@ fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-/// The datasets directory: `FUZZYLIGHT_DATASETS`, else the repository's `data/`, else the
-/// shared folder beside the clone.
-fn datasets() -> PathBuf {
-    if let Some(dir) = std::env::var_os("FUZZYLIGHT_DATASETS") {
-        return PathBuf::from(dir);
-    }
-    let data = workspace().join("data");
-    if data.join("cityflow").is_dir() {
-        data
-    } else {
-        workspace().join("../shared/datasets")
-    }
-}
-
-/// A golden argument with `{datasets}` resolved; a dataset file is taken as `.json` or
-/// `.json.gz`, whichever exists.
-fn resolve(arg: &str, datasets: &Path) -> String {
-    if !arg.contains("{datasets}") {
-        return arg.to_owned();
-    }
-    let path = arg.replace("{datasets}", &datasets.display().to_string());
-    let gz = format!("{path}.gz");
-    if !Path::new(&path).exists() && Path::new(&gz).exists() {
-        gz
-    } else {
-        path
+/// A golden argument with `{datasets}/REL` resolved through the one home of the data paths
+/// (`.json` or `.json.gz`, whichever the datasets directory holds).
+fn resolve(arg: &str) -> String {
+    match arg.strip_prefix("{datasets}/") {
+        Some(rel) => data::dataset_file(rel).display().to_string(),
+        None => arg.to_owned(),
     }
 }
 
 #[test]
 fn every_golden_cell_is_reproduced_exactly() {
     let cells: Vec<Value> = serde_json::from_str(GOLDEN).expect("golden.json");
-    let datasets = datasets();
-    assert!(
-        datasets.join("cityflow").is_dir(),
-        "the benchmark datasets are not at {} (set FUZZYLIGHT_DATASETS)",
-        datasets.display()
-    );
     let mut failures = Vec::new();
     let mut checked = 0;
     for cell in cells.iter().filter(|c| c["command"] == "bench") {
@@ -65,8 +41,12 @@ fn every_golden_cell_is_reproduced_exactly() {
             .as_array()
             .unwrap()
             .iter()
-            .map(|a| resolve(a.as_str().unwrap(), &datasets))
+            .map(|a| resolve(a.as_str().unwrap()))
             .collect();
+        for path in args.iter().filter(|a| a.ends_with(".gz") || a.ends_with(".json")) {
+            // The golden cells never skip: the data is in the repository.
+            assert!(Path::new(path).is_file(), "{name}: {path} is missing");
+        }
         let out = Command::new(BIN)
             .current_dir(workspace())
             .arg("bench")
