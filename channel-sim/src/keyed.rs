@@ -3,11 +3,12 @@
 //!
 //! The 32-byte ChaCha8 seed is `SHA-256(DOMAIN ‖ purpose ‖ seed ‖ intersection ‖ stream ‖
 //! seq)` (purpose as one length byte then its bytes, the rest little-endian at their declared
-//! widths, the stream as its [`StreamKind::code`]). Uniforms and normals are built from raw
+//! widths, the stream as its code in proto's one table, [`StreamKind::code`]: the channel
+//! draws for measurements, 2, and features, 3, only). Uniforms and normals are built from raw
 //! `next_u64()` words with `libm`, never from a library distribution whose algorithm might
 //! change, so the bits are fixed by this file alone.
 
-use fuzzylight_proto::{IntersectionId, Message};
+use fuzzylight_proto::{IntersectionId, Message, StreamKind};
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -15,57 +16,6 @@ use sha2::{Digest, Sha256};
 
 /// Domain-separation prefix of every keyed stream of the channel.
 pub const DOMAIN: &[u8] = b"fuzzylight-edge/channel/v1";
-
-/// Which stream of an intersection a message belongs to (its sequence numbers are per stream).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-pub enum StreamKind {
-    /// Detector → sensor detections.
-    Detections,
-    /// Sensor → controller measurements y.
-    Measurement,
-    /// Sensor → baseline controller features.
-    Features,
-    /// Controller → signal phase requests.
-    PhaseRequest,
-    /// Signal → controller status.
-    SignalStatus,
-    /// Handshake requests and replies.
-    Handshake,
-    /// The channel's own gap notices.
-    LinkGap,
-    /// Authenticated messages (keyed by their inner stream once opened).
-    Sealed,
-}
-
-impl StreamKind {
-    /// The stable byte that enters the key hash (never renumber).
-    pub fn code(self) -> u8 {
-        match self {
-            Self::Detections => 1,
-            Self::Measurement => 2,
-            Self::Features => 3,
-            Self::PhaseRequest => 4,
-            Self::SignalStatus => 5,
-            Self::Handshake => 6,
-            Self::LinkGap => 7,
-            Self::Sealed => 8,
-        }
-    }
-
-    /// The stream a message travels on.
-    pub fn of(message: &Message) -> Self {
-        match message {
-            Message::Detections(_) => Self::Detections,
-            Message::Measurement(_) => Self::Measurement,
-            Message::Features(_) => Self::Features,
-            Message::PhaseRequest(_) => Self::PhaseRequest,
-            Message::SignalStatus(_) => Self::SignalStatus,
-            Message::HandshakeRequest(_) | Message::HandshakeReply(_) => Self::Handshake,
-            Message::LinkGap(_) => Self::LinkGap,
-            Message::Sealed(_) => Self::Sealed,
-        }
-    }
-}
 
 /// What identifies one message for its random draws (the run seed is held by the user).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -80,7 +30,8 @@ pub struct DrawKey {
 
 impl DrawKey {
     /// The key of a message: from its header for stream messages. Handshake messages have no
-    /// sequence number and use `seq = epoch` for replies, `0` for requests.
+    /// sequence number and use `seq = epoch` for replies, `0` for requests. A sealed message
+    /// is keyed as [`StreamKind::Sealed`]; the relay keys the message it opens.
     pub fn of(message: &Message) -> Self {
         let stream = StreamKind::of(message);
         let (intersection, seq) = match message {
@@ -201,6 +152,13 @@ mod tests {
             ..key(5)
         };
         assert_ne!(a, keyed_rng(1, other, Purpose::Noise).next_u64());
+    }
+
+    #[test]
+    fn the_stream_bytes_of_the_draws_never_change() {
+        // The only streams the channel draws for; their codes are in every seed.
+        assert_eq!(StreamKind::Measurement.code(), 2);
+        assert_eq!(StreamKind::Features.code(), 3);
     }
 
     #[test]

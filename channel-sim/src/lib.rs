@@ -22,7 +22,7 @@ pub mod noise;
 pub mod relay;
 
 pub use fuzzylight_proto::noise::{A0, NoiseModel, NoiseParseError, SIGMA0};
-pub use keyed::{DrawKey, StreamKind};
+pub use keyed::DrawKey;
 pub use link::{Fate, Link, LinkConfig, LinkError, LinkStats, Window};
 pub use noise::{FEATURE_SIGMA_PER_SCALE, Noise, NoiseConfig, NoiseConfigError};
 pub use relay::{Relay, RelayError, RelayStats, Relayed};

@@ -306,8 +306,8 @@ impl<T: Clone> Link<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::keyed::StreamKind;
     use fuzzylight_proto::IntersectionId;
+    use fuzzylight_proto::StreamKind;
     use proptest::prelude::*;
 
     fn key(seq: u64) -> DrawKey {

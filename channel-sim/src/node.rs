@@ -20,7 +20,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
-use fuzzylight_proto::{IntersectionId, Message};
+use fuzzylight_proto::{IntersectionId, Message, StreamKind};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::presence::announce;
 use fuzzylight_runtime::{CommonArgs, RateLimited, Shutdown, ZenohConfig, ZenohMode};
@@ -283,13 +283,15 @@ pub async fn run(
                 continue;
             }
         };
-        let on_its_key = match (&message, stream) {
-            (Message::Measurement(m), Stream::YRaw) => m.header.intersection == id,
-            (Message::Features(f), Stream::FeaturesRaw) => f.header.intersection == id,
-            (Message::Sealed(s), Stream::YRaw) => s.intersection == id && s.stream == 2,
-            (Message::Sealed(s), Stream::FeaturesRaw) => s.intersection == id && s.stream == 3,
-            _ => false,
+        let about = match &message {
+            Message::Measurement(m) => Some(m.header.intersection),
+            Message::Features(f) => Some(f.header.intersection),
+            Message::Sealed(s) => Some(s.intersection),
+            _ => None,
         };
+        let on_its_key = matches!(stream, Stream::YRaw | Stream::FeaturesRaw)
+            && about == Some(id)
+            && stream.carries() == Some(StreamKind::inner(&message));
         if !on_its_key {
             stats.dropped += 1;
             if let Some(n) = bad.hit() {
@@ -356,11 +358,15 @@ struct Outputs {
 impl Outputs {
     /// Publishes a relayed sensor message on its controller-side key.
     async fn send(&mut self, message: &Message) -> Result<()> {
-        let (id, stream) = match message {
-            Message::Measurement(m) => (m.header.intersection, Stream::Y),
-            Message::Features(f) => (f.header.intersection, Stream::Features),
-            Message::Sealed(s) if s.stream == 2 => (s.intersection, Stream::Y),
-            Message::Sealed(s) if s.stream == 3 => (s.intersection, Stream::Features),
+        let id = match message {
+            Message::Measurement(m) => m.header.intersection,
+            Message::Features(f) => f.header.intersection,
+            Message::Sealed(s) => s.intersection,
+            _ => return Ok(()),
+        };
+        let stream = match StreamKind::inner(message) {
+            StreamKind::Measurement => Stream::Y,
+            StreamKind::Features => Stream::Features,
             _ => return Ok(()),
         };
         self.send_on(id, stream, message).await

@@ -15,10 +15,10 @@
 //! any process and any order. y values are corrupted as `(v as f64 + η) as f32`, feature values (f64) as `v + η`.
 
 use fuzzylight_proto::noise::{A0, NoiseModel, SIGMA0};
-use fuzzylight_proto::{Features, Measurement, Message};
+use fuzzylight_proto::{Features, Measurement, Message, StreamKind};
 use serde::{Deserialize, Serialize};
 
-use crate::keyed::{DrawKey, Normals, Purpose, StreamKind, keyed_rng, unit};
+use crate::keyed::{DrawKey, Normals, Purpose, keyed_rng, unit};
 
 /// Default feature-noise σ (or half-width) per unit of scale (METHOD.md: σ_b = S · 7).
 pub const FEATURE_SIGMA_PER_SCALE: f64 = 7.0;

@@ -15,9 +15,9 @@
 use std::collections::BTreeMap;
 
 use fuzzylight_proto::auth::{self, AuthError, Key, MessageKey};
-use fuzzylight_proto::{Header, IntersectionId, Message, Seconds};
+use fuzzylight_proto::{Header, IntersectionId, Message, Seconds, StreamKind};
 
-use crate::keyed::{DrawKey, StreamKind};
+use crate::keyed::DrawKey;
 use crate::link::{Fate, Link, LinkConfig, LinkError, LinkStats};
 use crate::noise::{Noise, NoiseConfig, NoiseConfigError};
 

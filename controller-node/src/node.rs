@@ -18,7 +18,7 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::lockstep::{self, ControllerAck, Coordination, LayoutReply};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
-use fuzzylight_proto::{Header, IntersectionId, Message, PhaseRequest, SignalStatus};
+use fuzzylight_proto::{Header, IntersectionId, Message, PhaseRequest, SignalStatus, StreamKind};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::notify::ReadyGate;
 use fuzzylight_runtime::presence::{Presence, announce};
@@ -445,19 +445,13 @@ impl Controller {
                 return;
             }
         };
-        let gap_code = fuzzylight_proto::auth::stream_code(&Message::LinkGap(Header {
-            intersection: self.id,
-            seq: 0,
-            sim_time: fuzzylight_proto::Seconds(0.0),
-            epoch: 0,
-        }));
         let (stream, seq) = match &message {
             Message::Features(f) => (Some(true), f.header.seq),
             Message::Measurement(m) => (Some(false), m.header.seq),
-            Message::Sealed(s) if s.stream == 3 => (Some(true), s.seq),
-            Message::Sealed(s) if s.stream == 2 => (Some(false), s.seq),
+            Message::Sealed(s) if s.stream == StreamKind::Features => (Some(true), s.seq),
+            Message::Sealed(s) if s.stream == StreamKind::Measurement => (Some(false), s.seq),
             Message::LinkGap(_) => (None, 0),
-            Message::Sealed(s) if s.stream == gap_code => (None, 0),
+            Message::Sealed(s) if s.stream == StreamKind::LinkGap => (None, 0),
             _ => (Some(false), 0),
         };
         let Some(is_features) = stream else {

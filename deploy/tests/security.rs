@@ -28,7 +28,7 @@ fn keyed_config(steps: u64) -> EpisodeConfig {
 /// the inner message without its seal.
 #[derive(Default)]
 struct Attacker {
-    previous: std::collections::BTreeMap<(usize, u8), Message>,
+    previous: std::collections::BTreeMap<(usize, fuzzylight_proto::StreamKind), Message>,
     injected: std::collections::BTreeMap<&'static str, u64>,
 }
 

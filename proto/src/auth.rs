@@ -24,6 +24,7 @@ use sha2::Sha256;
 use crate::codec::{DecodeError, decode, encode};
 use crate::ids::IntersectionId;
 use crate::messages::Message;
+use crate::stream::StreamKind;
 
 /// Bytes of a key.
 pub const KEY_BYTES: usize = 32;
@@ -198,35 +199,13 @@ impl MessageKey {
         mac.update(b"fuzzylight-edge/sealed/v1");
         mac.update(&sealed.intersection.0.to_le_bytes());
         mac.update(&sealed.epoch.to_le_bytes());
-        mac.update(&[sealed.stream]);
+        mac.update(&[sealed.stream.code()]);
         mac.update(&sealed.seq.to_le_bytes());
         mac.update(&(aad.len() as u64).to_le_bytes());
         mac.update(aad);
         mac.update(&(sealed.body.len() as u64).to_le_bytes());
         mac.update(sealed.body);
         mac
-    }
-}
-
-/// [`stream_code`] of detections.
-pub const STREAM_DETECTIONS: u8 = 1;
-/// [`stream_code`] of phase requests.
-pub const STREAM_PHASE_REQUEST: u8 = 4;
-/// [`stream_code`] of signal status.
-pub const STREAM_SIGNAL_STATUS: u8 = 5;
-
-/// The stream of a message, as sealed: one replay window per stream.
-pub fn stream_code(message: &Message) -> u8 {
-    match message {
-        Message::Detections(_) => STREAM_DETECTIONS,
-        Message::Measurement(_) => 2,
-        Message::Features(_) => 3,
-        Message::PhaseRequest(_) => STREAM_PHASE_REQUEST,
-        Message::SignalStatus(_) => STREAM_SIGNAL_STATUS,
-        Message::HandshakeRequest(_) => 6,
-        Message::HandshakeReply(_) => 7,
-        Message::LinkGap(_) => 8,
-        Message::Sealed(_) => 9,
     }
 }
 
@@ -237,8 +216,8 @@ pub struct Sealed {
     pub intersection: IntersectionId,
     /// The epoch (selects the message key; [`HANDSHAKE_EPOCH`] for handshakes).
     pub epoch: u32,
-    /// The inner message's stream ([`stream_code`]).
-    pub stream: u8,
+    /// The inner message's stream.
+    pub stream: StreamKind,
     /// The inner message's sequence number.
     pub seq: u64,
     /// The inner message, encoded ([`encode`]).
@@ -250,7 +229,7 @@ pub struct Sealed {
 struct SealedFields<'a> {
     intersection: IntersectionId,
     epoch: u32,
-    stream: u8,
+    stream: StreamKind,
     seq: u64,
     body: &'a [u8],
 }
@@ -321,7 +300,7 @@ pub fn seal(key: &MessageKey, message: &Message, aad: &[u8]) -> Option<Message> 
     let fields = SealedFields {
         intersection: id,
         epoch: key.epoch,
-        stream: stream_code(message),
+        stream: StreamKind::of(message),
         seq,
         body: &body,
     };
@@ -362,7 +341,7 @@ pub fn open(key: &MessageKey, sealed: &Sealed, aad: &[u8]) -> Result<Message, Au
         Some((id, seq))
             if id == sealed.intersection
                 && seq == sealed.seq
-                && stream_code(&inner) == sealed.stream =>
+                && StreamKind::of(&inner) == sealed.stream =>
         {
             Ok(inner)
         }
@@ -460,11 +439,11 @@ impl Admitted {
 pub struct Gate {
     key: MessageKey,
     /// The streams taken, with their windows.
-    windows: Vec<(u8, ReplayWindow)>,
+    windows: Vec<(StreamKind, ReplayWindow)>,
 }
 
 impl Gate {
-    fn new(key: MessageKey, streams: &[u8]) -> Self {
+    fn new(key: MessageKey, streams: &[StreamKind]) -> Self {
         Self {
             key,
             windows: streams
@@ -476,7 +455,7 @@ impl Gate {
 
     /// The signal's gate for intersection `id`'s phase requests.
     pub fn commands(key: &Key, id: IntersectionId) -> Self {
-        Self::new(MessageKey::commands(key, id), &[STREAM_PHASE_REQUEST])
+        Self::new(MessageKey::commands(key, id), &[StreamKind::PhaseRequest])
     }
 
     /// A sensor's or controller's gate for what the world publishes about intersection `id`:
@@ -484,7 +463,7 @@ impl Gate {
     pub fn world(key: &Key, id: IntersectionId) -> Self {
         Self::new(
             MessageKey::world(key, id),
-            &[STREAM_DETECTIONS, STREAM_SIGNAL_STATUS],
+            &[StreamKind::Detections, StreamKind::SignalStatus],
         )
     }
 
@@ -614,7 +593,7 @@ mod tests {
         t.seq = 31;
         assert_eq!(open(&k, &t, b""), Err(AuthError::BadTag));
         let mut t = s.clone();
-        t.stream = 3;
+        t.stream = StreamKind::Features;
         assert_eq!(open(&k, &t, b""), Err(AuthError::BadTag));
         let mut t = s.clone();
         let last = t.body.len() - 1;
@@ -633,7 +612,7 @@ mod tests {
         let fields = SealedFields {
             intersection: IntersectionId(1),
             epoch: 2,
-            stream: 2,
+            stream: StreamKind::Measurement,
             seq: 30,
             body: &body,
         };
@@ -641,7 +620,7 @@ mod tests {
         let s = Sealed {
             intersection: IntersectionId(1),
             epoch: 2,
-            stream: 2,
+            stream: StreamKind::Measurement,
             seq: 30,
             body,
             tag,
@@ -777,7 +756,7 @@ mod tests {
             body in prop::collection::vec(any::<u8>(), 0..200),
             tag in any::<[u8; 32]>(),
             seq in any::<u64>(),
-            stream in any::<u8>(),
+            stream in prop::sample::select(StreamKind::ALL.to_vec()),
         ) {
             let k = MessageKey::for_epoch(&key(1), IntersectionId(0), 1);
             let s = Sealed { intersection: IntersectionId(0), epoch: 1, stream, seq, body, tag };

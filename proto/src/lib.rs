@@ -29,6 +29,7 @@ pub mod matrix;
 pub mod messages;
 pub mod noise;
 pub mod recording;
+pub mod stream;
 pub mod topics;
 
 pub use auth::{Admitted, AuthError, Gate, Key, MessageKey, ReplayWindow, Sealed};
@@ -41,3 +42,4 @@ pub use messages::{
     Message, PhaseRequest, SignalStatus,
 };
 pub use noise::{NoiseModel, NoiseParseError};
+pub use stream::{StreamKind, UnknownStream};

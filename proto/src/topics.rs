@@ -22,6 +22,7 @@
 //! (`fuzzylight/<scope>/detector/<id>`), the same naming under another transport.
 
 use crate::ids::IntersectionId;
+use crate::stream::StreamKind;
 
 /// First chunk of every key.
 pub const ROOT: &str = "fuzzylight";
@@ -88,6 +89,20 @@ impl Stream {
     /// Parses a last chunk.
     pub fn from_chunk(chunk: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|s| s.chunk() == chunk)
+    }
+
+    /// The stream of the messages this key carries, sealed or plain ([`StreamKind`]; the
+    /// channel's gap notices travel on `…/y` and `…/features` too). `None` for the
+    /// queryables and the lockstep answers, which carry no stream message.
+    pub fn carries(self) -> Option<StreamKind> {
+        match self {
+            Self::Detections => Some(StreamKind::Detections),
+            Self::YRaw | Self::Y => Some(StreamKind::Measurement),
+            Self::FeaturesRaw | Self::Features => Some(StreamKind::Features),
+            Self::Command => Some(StreamKind::PhaseRequest),
+            Self::Status => Some(StreamKind::SignalStatus),
+            Self::Handshake | Self::Layout | Self::Ack => None,
+        }
     }
 }
 

@@ -139,7 +139,7 @@ fn message() -> impl Strategy<Value = Message> {
         (
             any::<u32>(),
             any::<u32>(),
-            any::<u8>(),
+            prop::sample::select(fuzzylight_proto::StreamKind::ALL.to_vec()),
             any::<u64>(),
             prop::collection::vec(any::<u8>(), 0..64),
             any::<[u8; 32]>()

@@ -16,7 +16,7 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::lockstep::{self, Coordination, LayoutReply};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
-use fuzzylight_proto::{Detections, IntersectionId, Key, Message};
+use fuzzylight_proto::{Detections, IntersectionId, Key, Message, StreamKind};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::detector::DetectorReader;
 use fuzzylight_runtime::notify::ReadyGate;
@@ -549,7 +549,7 @@ async fn serve(
                         let messages = pipeline.process(seq, frame.header.sim_time, &frame.vehicles);
                         let out: Encoded = messages
                             .iter()
-                            .map(|m| (matches!(m, Message::Measurement(_)) || matches!(m, Message::Sealed(s) if s.stream == 2), fuzzylight_proto::encode(m)))
+                            .map(|m| (StreamKind::inner(m) == StreamKind::Measurement, fuzzylight_proto::encode(m)))
                             .collect();
                         cache = Some((seq, out.clone()));
                         out

@@ -403,7 +403,7 @@ fn a_flood_of_invalid_messages_misses_no_deadline_and_changes_nothing() {
             fuzzylight_proto::Sealed {
                 intersection: fuzzylight_proto::IntersectionId(0),
                 epoch: 1,
-                stream: 2,
+                stream: fuzzylight_proto::StreamKind::Measurement,
                 seq: 1 << 40,
                 body: vec![1; 100],
                 tag: [7; 32],
