@@ -20,7 +20,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
-use fuzzylight_proto::{IntersectionId, Message, StreamKind};
+use fuzzylight_proto::{IntersectionId, Message, StreamKind, TimeMode};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::presence::announce;
 use fuzzylight_runtime::{CommonArgs, RateLimited, Shutdown, ZenohConfig, ZenohMode};
@@ -31,16 +31,6 @@ use zenoh::qos::{CongestionControl, Priority};
 use crate::link::LinkConfig;
 use crate::noise::{Noise, NoiseConfig};
 use crate::relay::Relay;
-
-/// How the channel keeps time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ChannelMode {
-    /// Time is the messages' own; gaps are announced.
-    Lockstep,
-    /// A simulated clock from wall time × `speed`; delayed messages go out on a timer.
-    Realtime,
-}
 
 /// The channel node's configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -58,7 +48,7 @@ pub struct ChannelNodeConfig {
     /// seconds, run seed); none by default.
     pub link: LinkConfig,
     /// `lockstep` or `realtime`.
-    pub mode: ChannelMode,
+    pub mode: TimeMode,
     /// Real time: simulated seconds per wall second.
     pub speed: f64,
     /// Real time: how often delayed messages are released, ms.
@@ -78,7 +68,7 @@ impl Default for ChannelNodeConfig {
             intersections: Vec::new(),
             noise: NoiseConfig::default(),
             link: LinkConfig::default(),
-            mode: ChannelMode::Lockstep,
+            mode: TimeMode::Lockstep,
             speed: 1.0,
             release_period_ms: 20,
             key_dir: None,
@@ -132,7 +122,7 @@ pub struct Cli {
     pub delay: Option<f64>,
     /// `lockstep` or `realtime`.
     #[arg(long)]
-    pub mode: Option<String>,
+    pub mode: Option<TimeMode>,
     /// zenoh endpoint to connect to (repeatable).
     #[arg(long)]
     pub connect: Vec<String>,
@@ -159,8 +149,8 @@ impl Cli {
         if let Some(d) = self.delay {
             out.push(Override::flag("link.delay", format!("{d:?}"), "--delay"));
         }
-        if let Some(m) = &self.mode {
-            out.push(Override::flag("mode", m.clone(), "--mode"));
+        if let Some(m) = self.mode {
+            out.push(Override::flag("mode", m.to_string(), "--mode"));
         }
         if !self.connect.is_empty() {
             out.push(Override::strings(
@@ -241,7 +231,7 @@ pub async fn run(
     let mut stats = ChannelStats::default();
     let mut known = std::collections::BTreeSet::new();
     let mut bad = RateLimited::default();
-    let realtime = config.mode == ChannelMode::Realtime && relay.has_faults();
+    let realtime = config.mode == TimeMode::Realtime && relay.has_faults();
     let mut release =
         tokio::time::interval(std::time::Duration::from_millis(config.release_period_ms));
     release.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -328,7 +318,7 @@ pub async fn run(
             out.send(m).await?;
             stats.relayed += 1;
         }
-        if !relayed.arrived && config.mode == ChannelMode::Lockstep {
+        if !relayed.arrived && config.mode == TimeMode::Lockstep {
             out.send_on(id, gap_stream, &relayed.gap).await?;
             stats.gaps += 1;
         }

@@ -18,7 +18,9 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::lockstep::{self, ControllerAck, Coordination, LayoutReply};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
-use fuzzylight_proto::{Header, IntersectionId, Message, PhaseRequest, SignalStatus, StreamKind};
+use fuzzylight_proto::{
+    Header, IntersectionId, Message, PhaseRequest, SignalStatus, StreamKind, TimeMode,
+};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::notify::ReadyGate;
 use fuzzylight_runtime::presence::{Presence, announce};
@@ -34,16 +36,6 @@ use crate::baselines::{BaselineConfig, FallbackPlan};
 use crate::duration::{Agent, DdpgConfig, OuNoise};
 use crate::fuzzylight::{DurationContext, FuzzyConfig, Variant};
 use crate::pipeline::{ControllerConfig, ControllerPipeline, MatrixConfig, StrategyConfig};
-
-/// When the controller decides.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ControllerMode {
-    /// When the world's status for a due step arrives.
-    Lockstep,
-    /// On its own timer.
-    Realtime,
-}
 
 /// Fallback tunables.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -134,7 +126,7 @@ pub struct ControllerNodeConfig {
     /// The intersections this process controls.
     pub intersections: Vec<u32>,
     /// `lockstep` or `realtime`.
-    pub mode: ControllerMode,
+    pub mode: TimeMode,
     /// Strategy: `fixed-time`, `max-pressure`, `efficient-mp`, `advanced-mp`, or FuzzyLight:
     /// `fuzzylight`, `fuzzylight-cycle`, `fuzzylight-phase`, `fuzzylight-raw`,
     /// `fuzzylight-no-attention`.
@@ -172,7 +164,7 @@ impl Default for ControllerNodeConfig {
         Self {
             scope: "default".into(),
             intersections: vec![0],
-            mode: ControllerMode::Lockstep,
+            mode: TimeMode::Lockstep,
             strategy: "max-pressure".into(),
             baselines: BaselineConfig::default(),
             fuzzy: FuzzyConfig::default(),
@@ -268,7 +260,7 @@ pub struct Cli {
     pub strategy: Option<String>,
     /// `lockstep` or `realtime`.
     #[arg(long)]
-    pub mode: Option<String>,
+    pub mode: Option<TimeMode>,
     /// zenoh endpoint to connect to (repeatable).
     #[arg(long)]
     pub connect: Vec<String>,
@@ -294,8 +286,8 @@ impl Cli {
         if let Some(s) = &self.strategy {
             out.push(Override::flag("strategy", s.clone(), "--strategy"));
         }
-        if let Some(m) = &self.mode {
-            out.push(Override::flag("mode", m.clone(), "--mode"));
+        if let Some(m) = self.mode {
+            out.push(Override::flag("mode", m.to_string(), "--mode"));
         }
         if !self.connect.is_empty() {
             out.push(Override::strings(
@@ -739,12 +731,8 @@ async fn control(
         command_pub,
     };
     match config.mode {
-        ControllerMode::Lockstep => {
-            lockstep_loop(&mut c, &ports, &config, &presence, &shutdown).await
-        }
-        ControllerMode::Realtime => {
-            realtime_loop(&mut c, &ports, &config, &presence, &shutdown).await
-        }
+        TimeMode::Lockstep => lockstep_loop(&mut c, &ports, &config, &presence, &shutdown).await,
+        TimeMode::Realtime => realtime_loop(&mut c, &ports, &config, &presence, &shutdown).await,
     }
 }
 

@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
+use fuzzylight_proto::TimeMode;
 use fuzzylight_sim_world::WorldOptions;
 use fuzzylight_sim_world::scenario::{DemandProfile, GridSpec};
 
@@ -173,7 +174,7 @@ pub struct RunArgs {
     pub noise: String,
     /// lockstep (bit-for-bit the in-process run) or realtime.
     #[arg(long, default_value = "lockstep")]
-    pub mode: String,
+    pub mode: TimeMode,
     /// Real-time speed factor.
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
@@ -490,13 +491,13 @@ pub fn print_table(results: &[EpisodeResult]) {
             "{:<16} {:<20} {:>9.2} {:>10.2} {:>10} {:>8} {:>7.2} {:>7.2} {:>6} {:>8.3}",
             r.scenario,
             r.controller,
-            r.log_att,
-            r.engine_att,
-            r.throughput,
-            r.vehicles,
-            r.stops_per_vehicle,
-            r.mean_queue,
-            r.clearance_violations,
+            r.metrics.log_att,
+            r.metrics.engine_att,
+            r.metrics.throughput,
+            r.metrics.vehicles,
+            r.metrics.stops_per_vehicle,
+            r.metrics.mean_queue,
+            r.metrics.clearance_violations,
             r.wall_seconds
         );
     }
@@ -555,7 +556,7 @@ fn train(args: &TrainArgs) -> Result<ExitCode> {
 }
 
 fn run_deployment(args: &RunArgs) -> Result<ExitCode> {
-    use crate::launcher::{LaunchMode, LaunchOptions, NodePrograms, print_launch_table};
+    use crate::launcher::{LaunchOptions, NodePrograms, print_launch_table};
     let mut opts = LaunchOptions::new(NodePrograms::beside_current_exe()?);
     opts.scenario = Scenario::from_args(args.roadnet.as_deref(), args.flow.as_deref())?;
     opts.controller = args.controller.clone();
@@ -569,17 +570,13 @@ fn run_deployment(args: &RunArgs) -> Result<ExitCode> {
     opts.link = args.link.config()?;
     opts.key_dir = args.key_dir.clone();
     opts.tls = args.tls;
-    opts.mode = match args.mode.as_str() {
-        "lockstep" => LaunchMode::Lockstep,
-        "realtime" => LaunchMode::Realtime,
-        other => anyhow::bail!("--mode {other:?}: expected lockstep or realtime"),
-    };
+    opts.mode = args.mode;
     opts.speed = args.speed;
     opts.steps = args.steps;
     opts.seed = args.seed;
     opts.group_size = args.group_size;
     opts.record = args.record.clone();
-    if opts.record.is_some() && opts.mode != LaunchMode::Lockstep {
+    if opts.record.is_some() && opts.mode != TimeMode::Lockstep {
         anyhow::bail!(
             "--record records lockstep runs only: in real time, when a controller's timer fired \
              relative to its messages is not visible to a recorder, so a replay could not \

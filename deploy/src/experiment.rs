@@ -17,7 +17,7 @@ use fuzzylight_proto::{
     SensorLayout, SignalStatus,
 };
 use fuzzylight_sensor_node::{SensorConfig, SensorPipeline, Streams};
-use fuzzylight_sim_world::{IntersectionObservation, World};
+use fuzzylight_sim_world::{IntersectionObservation, Metrics, World};
 use serde::Serialize;
 
 /// The controller an episode runs at every intersection.
@@ -128,22 +128,9 @@ pub struct EpisodeResult {
     pub controller: String,
     /// World seed.
     pub seed: u32,
-    /// The benchmark's per-lane log ATT (s).
-    pub log_att: f64,
-    /// CityFlow's engine ATT (s).
-    pub engine_att: f64,
-    /// Vehicles that finished their route.
-    pub throughput: u64,
-    /// Vehicles generated.
-    pub vehicles: u64,
-    /// Stops per vehicle that entered the network.
-    pub stops_per_vehicle: f64,
-    /// Waiting vehicles on the entering lanes, averaged over steps and intersections.
-    pub mean_queue: f64,
-    /// Conflicting greens started without a full clearance (must be 0).
-    pub clearance_violations: u64,
-    /// Engine steps run.
-    pub sim_steps: u64,
+    /// The world's metrics at the end (log ATT, engine ATT, ..., the state hash).
+    #[serde(flatten)]
+    pub metrics: Metrics,
     /// Controller decisions taken (all intersections).
     pub decisions: u64,
     /// Mean green duration of the decisions that set one (FuzzyLight), seconds; NaN otherwise.
@@ -156,8 +143,6 @@ pub struct EpisodeResult {
     /// The rejections by reason (only reasons that occurred), e.g. `bad_tag`, `replayed`,
     /// `wrong_epoch`, `unauthenticated`, `stale`.
     pub rejections: std::collections::BTreeMap<String, u64>,
-    /// The world's state hash at the end (hex), for determinism checks.
-    pub state_hash: String,
     /// Wall-clock time of the episode (s).
     pub wall_seconds: f64,
 }
@@ -393,19 +378,11 @@ pub fn run_episode_tapped(
         }
         world.step();
     }
-    let m = world.metrics();
     Ok(EpisodeResult {
         scenario: scenario.to_owned(),
         controller: controller.name(),
         seed,
-        log_att: m.log_att,
-        engine_att: m.engine_att,
-        throughput: m.throughput,
-        vehicles: m.vehicles,
-        stops_per_vehicle: m.stops_per_vehicle,
-        mean_queue: m.mean_queue,
-        clearance_violations: m.clearance_violations,
-        sim_steps: m.sim_steps,
+        metrics: world.metrics(),
         decisions: controllers.iter().map(|c| c.stats().decisions).sum(),
         mean_green: if greens > 0 {
             green_sum / greens as f64
@@ -429,7 +406,6 @@ pub fn run_episode_tapped(
             }
             by_reason
         },
-        state_hash: format!("{:016x}", world.state_hash()),
         wall_seconds: started.elapsed().as_secs_f64(),
     })
 }

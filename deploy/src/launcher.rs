@@ -19,6 +19,8 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail};
+use fuzzylight_proto::TimeMode;
+use fuzzylight_sim_world::WorldReport;
 use serde::{Deserialize, Serialize};
 
 use fuzzylight_controller_node::duration::Agent;
@@ -90,16 +92,6 @@ impl NodePrograms {
     }
 }
 
-/// How the world advances time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum LaunchMode {
-    /// Bit-for-bit equal to the in-process episode.
-    Lockstep,
-    /// Wall-clock speed × `speed`.
-    Realtime,
-}
-
 /// What to launch.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LaunchOptions {
@@ -122,7 +114,7 @@ pub struct LaunchOptions {
     /// certificate per node are made in the log directory (one process per intersection).
     pub tls: bool,
     /// Lockstep or real time.
-    pub mode: LaunchMode,
+    pub mode: TimeMode,
     /// Real-time speed factor.
     pub speed: f64,
     /// Steps to run.
@@ -165,7 +157,7 @@ impl LaunchOptions {
             link: fuzzylight_channel_sim::LinkConfig::default(),
             key_dir: None,
             tls: false,
-            mode: LaunchMode::Lockstep,
+            mode: TimeMode::Lockstep,
             speed: 1.0,
             steps: 3600,
             seed: 0,
@@ -188,65 +180,16 @@ impl LaunchOptions {
     }
 }
 
-/// The world's final report, as `sim-world` prints it (the bench's keys plus the deployment's
-/// counts).
+/// The world's final report, as `sim-world` prints it (the bench's metric keys plus the
+/// deployment's counts), with the controller the launcher ran.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DeploymentReport {
-    /// Scenario name.
-    pub scenario: String,
     /// Controller name (filled in by the launcher).
     #[serde(default)]
     pub controller: String,
-    /// World seed.
-    pub seed: u32,
-    /// The benchmark's per-lane log ATT (s).
-    pub log_att: f64,
-    /// CityFlow's engine ATT (s).
-    pub engine_att: f64,
-    /// Vehicles that finished.
-    pub throughput: u64,
-    /// Vehicles generated.
-    pub vehicles: u64,
-    /// Stops per vehicle.
-    pub stops_per_vehicle: f64,
-    /// Mean queue.
-    pub mean_queue: f64,
-    /// Conflicting greens without clearance (must be 0).
-    pub clearance_violations: u64,
-    /// Steps run.
-    pub sim_steps: u64,
-    /// Phase requests applied.
-    pub decisions: u64,
-    /// Wall time of the episode (s).
-    pub wall_seconds: f64,
-    /// `lockstep` or `realtime`.
-    pub mode: String,
-    /// The episode ran to its last step.
-    pub completed: bool,
-    /// The world's state hash at the end.
-    pub state_hash: u64,
-    /// Lockstep answers missing at their deadline.
-    pub missed_deadlines: u64,
-    /// Step inputs sent again.
-    pub retransmissions: u64,
-    /// Signals that ran their own fixed plan (times).
-    pub signal_fallbacks: u64,
-    /// Requests of the signals' own fixed plan.
-    pub signal_fallback_decisions: u64,
-    /// Controller fallbacks (times).
-    pub controller_fallbacks: u64,
-    /// Controller fixed-plan decisions.
-    pub controller_fallback_decisions: u64,
-    /// Requests the world refused.
-    pub rejected_requests: u64,
-    /// Sensor messages controllers rejected.
-    pub controller_rejected: u64,
-    /// Detections left out of full frames.
-    pub truncated_detections: u64,
-    /// Lockstep: median wall time from a due step's detections to its controller's answer, ms.
-    pub answer_p50_ms: f64,
-    /// Lockstep: 99th percentile of the same, ms.
-    pub answer_p99_ms: f64,
+    /// What the world reported.
+    #[serde(flatten)]
+    pub world: WorldReport,
 }
 
 /// What a run produced.
@@ -256,8 +199,9 @@ pub struct LaunchResult {
     pub distributed: DeploymentReport,
     /// The in-process runs asked for.
     pub in_process: Vec<EpisodeResult>,
-    /// True when the in-process run of the same controller gave the same log ATT, throughput,
-    /// vehicles, stops, queue and violations (`None` when it was not run).
+    /// True when the in-process run of the same controller gave the same metrics (log ATT,
+    /// engine ATT, throughput, vehicles, stops, queue, violations, steps and state hash;
+    /// `None` when it was not run).
     pub equal_to_in_process: Option<bool>,
     /// Where the children's logs are.
     pub log_dir: PathBuf,
@@ -566,10 +510,7 @@ impl Deployment {
                 .collect::<Vec<_>>()
                 .join(",")
         };
-        let mode = match o.mode {
-            LaunchMode::Lockstep => "lockstep",
-            LaunchMode::Realtime => "realtime",
-        };
+        let mode = o.mode;
         match role {
             ChildRole::World => {
                 set(format!("zenoh.listen=[\"{endpoint}\"]"));
@@ -901,7 +842,7 @@ impl Deployment {
                 .context("reading the world's report")?;
         report.controller = self.options.controller.clone();
         if let Some(recorder) = self.recorder.take() {
-            let records = recorder.finish(report.decisions, Duration::from_secs(10))?;
+            let records = recorder.finish(report.world.decisions, Duration::from_secs(10))?;
             tracing::info!(records, "recording finished");
         }
         // The world exits by itself after its report; give it a moment, then stop the rest.
@@ -953,8 +894,8 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
         ..fuzzylight_channel_sim::NoiseConfig::default()
     };
     let timeout = match options.mode {
-        LaunchMode::Lockstep => Duration::from_secs(24 * 3600),
-        LaunchMode::Realtime => Duration::from_secs_f64(steps as f64 / options.speed + 120.0),
+        TimeMode::Lockstep => Duration::from_secs(24 * 3600),
+        TimeMode::Realtime => Duration::from_secs_f64(steps as f64 / options.speed + 120.0),
     };
     let deployment = Deployment::start(options)?;
     let log_dir = deployment.log_dir().to_owned();
@@ -1016,16 +957,7 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
     let equal_to_in_process = in_process
         .iter()
         .find(|r| r.controller == controller)
-        .map(|r| {
-            r.log_att == distributed.log_att
-                && r.engine_att == distributed.engine_att
-                && r.throughput == distributed.throughput
-                && r.vehicles == distributed.vehicles
-                && r.stops_per_vehicle == distributed.stops_per_vehicle
-                && r.mean_queue == distributed.mean_queue
-                && r.clearance_violations == distributed.clearance_violations
-                && r.sim_steps == distributed.sim_steps
-        });
+        .map(|r| r.metrics == distributed.world.metrics);
     Ok(LaunchResult {
         distributed,
         in_process,
@@ -1050,16 +982,16 @@ pub fn print_launch_table(result: &LaunchResult) {
         "sig.fallb",
         "wall s"
     );
-    let d = &result.distributed;
+    let (d, m) = (&result.distributed.world, &result.distributed.world.metrics);
     println!(
         "{:<14} {:<16} {:>9.3} {:>10.3} {:>10} {:>8} {:>6} {:>7} {:>6} {:>9} {:>9.2}",
         format!("{} (procs)", d.mode),
-        d.controller,
-        d.log_att,
-        d.engine_att,
-        d.throughput,
-        d.vehicles,
-        d.clearance_violations,
+        result.distributed.controller,
+        m.log_att,
+        m.engine_att,
+        m.throughput,
+        m.vehicles,
+        m.clearance_violations,
         d.missed_deadlines,
         d.controller_fallbacks,
         d.signal_fallbacks,
@@ -1070,11 +1002,11 @@ pub fn print_launch_table(result: &LaunchResult) {
             "{:<14} {:<16} {:>9.3} {:>10.3} {:>10} {:>8} {:>6} {:>7} {:>6} {:>9} {:>9.2}",
             "in-process",
             r.controller,
-            r.log_att,
-            r.engine_att,
-            r.throughput,
-            r.vehicles,
-            r.clearance_violations,
+            r.metrics.log_att,
+            r.metrics.engine_att,
+            r.metrics.throughput,
+            r.metrics.vehicles,
+            r.metrics.clearance_violations,
             "-",
             "-",
             "-",
@@ -1084,11 +1016,11 @@ pub fn print_launch_table(result: &LaunchResult) {
     match result.equal_to_in_process {
         Some(true) => println!(
             "distributed run equals the in-process run of {}",
-            d.controller
+            result.distributed.controller
         ),
         Some(false) => println!(
             "distributed run DIFFERS from the in-process run of {}",
-            d.controller
+            result.distributed.controller
         ),
         None => {}
     }

@@ -29,13 +29,13 @@ use fuzzylight_runtime::{ZenohConfig, ZenohMode};
 use zenoh::Wait;
 
 use crate::experiment::{ControllerSpec, EpisodeConfig, sensor_layout};
-use crate::launcher::{LaunchMode, LaunchOptions};
+use crate::launcher::LaunchOptions;
 use crate::recording::{AgentSource, RecordWriter, RecordedSetup};
 
 /// The header of a recording of this deployment: the scenario's layouts, and the
 /// configuration the nodes run with (the launcher's defaults; `--set` overrides are listed).
 pub fn run_header(options: &LaunchOptions) -> Result<RecordingHeader> {
-    if options.mode != LaunchMode::Lockstep {
+    if options.mode != fuzzylight_proto::TimeMode::Lockstep {
         anyhow::bail!(
             "--record records lockstep runs: in real time, when a controller's timer fired \
              relative to its messages is not visible to a recorder"

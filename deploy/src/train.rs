@@ -129,9 +129,9 @@ pub fn train(opts: &TrainOptions) -> Result<Vec<RoundRecord>> {
             .with_context(|| format!("round {round}: evaluation episode"))?;
         let record = RoundRecord {
             round,
-            train_att: explored.log_att,
-            eval_att: eval.log_att,
-            eval_engine_att: eval.engine_att,
+            train_att: explored.metrics.log_att,
+            eval_att: eval.metrics.log_att,
+            eval_engine_att: eval.metrics.engine_att,
             mean_duration: eval.mean_green,
             critic_loss: stats.critic_loss,
             actor_loss: stats.actor_loss,

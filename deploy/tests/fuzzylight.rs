@@ -56,8 +56,11 @@ fn every_variant_runs_safely_and_deterministically() {
             format!("{rb:?}"),
             "{variant:?} is not deterministic"
         );
-        assert_eq!(ra.clearance_violations, 0, "{variant:?}");
-        assert!(ra.throughput > 0 && ra.decisions > 0, "{variant:?}: {ra:?}");
+        assert_eq!(ra.metrics.clearance_violations, 0, "{variant:?}");
+        assert!(
+            ra.metrics.throughput > 0 && ra.decisions > 0,
+            "{variant:?}: {ra:?}"
+        );
         assert_eq!(ra.rejected_messages, 0, "{variant:?}");
         if variant.learns() {
             // event-driven greens inside the safe bounds
@@ -93,13 +96,13 @@ fn fuzzylight_beats_max_pressure_under_noise_on_the_default_scenario() {
     .unwrap();
     eprintln!(
         "fuzzylight {:.2} / max-pressure {:.2} (log ATT, gaussian:1)",
-        fuzzy.log_att, mp.log_att
+        fuzzy.metrics.log_att, mp.metrics.log_att
     );
     assert!(
-        fuzzy.log_att < mp.log_att,
+        fuzzy.metrics.log_att < mp.metrics.log_att,
         "fuzzylight {} vs max-pressure {}",
-        fuzzy.log_att,
-        mp.log_att
+        fuzzy.metrics.log_att,
+        mp.metrics.log_att
     );
 }
 
@@ -158,7 +161,7 @@ fn training_writes_checkpoint_csv_and_curve_and_resumes() {
         Some(learning),
     )
     .unwrap();
-    assert_eq!(r.log_att, records[1].eval_att);
+    assert_eq!(r.metrics.log_att, records[1].eval_att);
     // Resuming continues the round count.
     let resumed = train(&TrainOptions {
         rounds: 1,

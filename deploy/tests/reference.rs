@@ -97,16 +97,16 @@ fn baselines_reproduce_the_cityflow_reference_table() {
                 "{:<40} {:<13} log {:>7.2} (ref {:>7.2})  engine {:>7.2} (ref {:>7.2})  violations {}",
                 flow.file_name().unwrap().to_string_lossy(),
                 kind.name(),
-                r.log_att,
+                r.metrics.log_att,
                 log,
-                r.engine_att,
+                r.metrics.engine_att,
                 engine,
-                r.clearance_violations
+                r.metrics.clearance_violations
             );
             eprintln!("{line}");
-            if rel(r.log_att, log) > 1e-3
-                || rel(r.engine_att, engine) > 1e-3
-                || r.clearance_violations != 0
+            if rel(r.metrics.log_att, log) > 1e-3
+                || rel(r.metrics.engine_att, engine) > 1e-3
+                || r.metrics.clearance_violations != 0
             {
                 failures.push(line);
             }
@@ -138,5 +138,5 @@ fn same_seed_same_result_and_state_hash() {
     let (a, b) = (run(), run());
     // Debug, not PartialEq: a baseline's mean_green is NaN.
     assert_eq!(format!("{a:?}"), format!("{b:?}"));
-    assert!(a.throughput > 0);
+    assert!(a.metrics.throughput > 0);
 }

@@ -90,10 +90,14 @@ fn run(controller: &str, config: &EpisodeConfig, attack: Option<&mut Attacker>) 
 }
 
 fn assert_same_run(a: &EpisodeResult, b: &EpisodeResult) {
-    assert_eq!(a.log_att.to_bits(), b.log_att.to_bits(), "{a:?}\n{b:?}");
-    assert_eq!(a.state_hash, b.state_hash);
+    assert_eq!(
+        a.metrics.log_att.to_bits(),
+        b.metrics.log_att.to_bits(),
+        "{a:?}\n{b:?}"
+    );
+    assert_eq!(a.metrics.state_hash, b.metrics.state_hash);
     assert_eq!(a.decisions, b.decisions);
-    assert_eq!(a.throughput, b.throughput);
+    assert_eq!(a.metrics.throughput, b.metrics.throughput);
 }
 
 #[test]
@@ -140,7 +144,10 @@ fn keys_change_only_the_matrix_never_the_values() {
     let f2 = run("fuzzylight", &keyed, None);
     assert_same_run(&f1, &f2);
     let f3 = run("fuzzylight", &plain, None);
-    assert_ne!(f1.state_hash, f3.state_hash, "A must come from the key");
+    assert_ne!(
+        f1.metrics.state_hash, f3.metrics.state_hash,
+        "A must come from the key"
+    );
 }
 
 #[test]

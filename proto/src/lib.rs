@@ -30,6 +30,7 @@ pub mod messages;
 pub mod noise;
 pub mod recording;
 pub mod stream;
+pub mod time_mode;
 pub mod topics;
 
 pub use auth::{Admitted, AuthError, Gate, Key, MessageKey, ReplayWindow, Sealed};
@@ -43,3 +44,4 @@ pub use messages::{
 };
 pub use noise::{NoiseModel, NoiseParseError};
 pub use stream::{StreamKind, UnknownStream};
+pub use time_mode::{TimeMode, UnknownTimeMode};

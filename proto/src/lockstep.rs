@@ -20,18 +20,10 @@ use crate::codec::{DecodeError, MAX_MESSAGE_BYTES};
 use crate::ids::{IntersectionId, Seconds};
 use crate::layout::SensorLayout;
 use crate::messages::PhaseRequest;
+use crate::time_mode::TimeMode;
 
 /// Version byte of the coordination encoding.
 pub const COORDINATION_VERSION: u8 = 1;
-
-/// How the world advances time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum TimeMode {
-    /// A step only when every due controller answered (or its deadline passed).
-    Lockstep,
-    /// Wall-clock speed × a factor; controllers act on their own timers.
-    RealTime,
-}
 
 /// The world at one step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

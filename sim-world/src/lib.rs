@@ -33,6 +33,7 @@ pub mod metrics;
 #[cfg(feature = "node")]
 pub mod node;
 pub mod observation;
+pub mod report;
 pub mod roadnet;
 pub mod route;
 pub mod scenario;
@@ -43,7 +44,8 @@ pub mod world;
 pub use engine::StepPart;
 pub use error::{LayoutError, LoadError, LoadErrorKind, SignalError};
 pub use layout::{IntersectionLayout, LaneInfo};
-pub use metrics::Metrics;
+pub use metrics::{BadStateHash, Metrics, StateHash};
 pub use observation::{IntersectionObservation, LaneObservation, VehicleObservation};
+pub use report::WorldReport;
 pub use signal::{SignalConfig, SignalState};
 pub use world::{GeometryReport, LaneGeometry, LinkGeometry, VehicleSnapshot, World, WorldOptions};

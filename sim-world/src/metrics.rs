@@ -3,11 +3,14 @@
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 
+use serde::{Deserialize, Serialize};
+
 use crate::engine::{BitSet, Engine, bits_of};
 use crate::vehicle::{NONE, Status};
 
-/// Summary of a run so far.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// Summary of a run so far: the metric keys every run report carries (`fuzzylight bench
+/// --json`, `fuzzylight run --json`, the world node's report), flattened into each.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Metrics {
     /// Benchmark log-ATT: mean over vehicles seen on entering lanes of their summed time there.
     pub log_att: f64,
@@ -26,6 +29,56 @@ pub struct Metrics {
     pub clearance_violations: u64,
     /// Steps simulated.
     pub sim_steps: u64,
+    /// [`crate::World::state_hash`] now, for determinism checks.
+    pub state_hash: StateHash,
+}
+
+/// A hash of the world's state ([`crate::World::state_hash`]), shown and serialised as 16
+/// lower-case hex digits (a string: JSON readers lose integers above 2⁵³).
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Default, PartialOrd, Ord)]
+pub struct StateHash(pub u64);
+
+/// Text that is not 16 hex digits.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("state hash {0:?}: expected 16 hex digits")]
+pub struct BadStateHash(pub String);
+
+impl std::fmt::Display for StateHash {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:016x}", self.0)
+    }
+}
+
+impl std::fmt::Debug for StateHash {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "StateHash({self})")
+    }
+}
+
+impl std::str::FromStr for StateHash {
+    type Err = BadStateHash;
+
+    fn from_str(s: &str) -> Result<Self, BadStateHash> {
+        if s.len() != 16 || !s.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(BadStateHash(s.to_owned()));
+        }
+        u64::from_str_radix(s, 16)
+            .map(StateHash)
+            .map_err(|_| BadStateHash(s.to_owned()))
+    }
+}
+
+impl Serialize for StateHash {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for StateHash {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let text = String::deserialize(d)?;
+        text.parse().map_err(serde::de::Error::custom)
+    }
 }
 
 #[derive(Debug, Clone, Copy)]

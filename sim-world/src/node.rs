@@ -19,23 +19,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
+use fuzzylight_proto::TimeMode;
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::{CommonArgs, Shutdown, ZenohConfig, ZenohMode};
 use serde::{Deserialize, Serialize};
 
-use crate::{SignalConfig, World, WorldOptions};
-
-pub use server::WorldReport;
-
-/// How the world advances time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum WorldMode {
-    /// A step only when every due controller has answered or its deadline passed.
-    Lockstep,
-    /// Wall-clock speed × `realtime.speed`.
-    Realtime,
-}
+use crate::{SignalConfig, World, WorldOptions, WorldReport};
 
 /// Lockstep tunables.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -164,7 +153,7 @@ pub struct WorldNodeConfig {
     /// Deployment scope (first chunk of every key after `fuzzylight/`).
     pub scope: String,
     /// `lockstep` or `realtime`.
-    pub mode: WorldMode,
+    pub mode: TimeMode,
     /// Roadnet JSON; with `flow`. Neither: the embedded City1 default.
     pub roadnet: Option<PathBuf>,
     /// Flow JSON; with `roadnet`.
@@ -198,7 +187,7 @@ impl Default for WorldNodeConfig {
     fn default() -> Self {
         Self {
             scope: "default".into(),
-            mode: WorldMode::Lockstep,
+            mode: TimeMode::Lockstep,
             roadnet: None,
             flow: None,
             seed: 0,
@@ -294,7 +283,7 @@ pub struct Cli {
     pub scope: Option<String>,
     /// `lockstep` or `realtime`.
     #[arg(long)]
-    pub mode: Option<String>,
+    pub mode: Option<TimeMode>,
     /// Roadnet JSON (with --flow).
     #[arg(long)]
     pub roadnet: Option<PathBuf>,
@@ -327,7 +316,7 @@ impl Cli {
             }
         };
         text("scope", self.scope.clone(), "--scope");
-        text("mode", self.mode.clone(), "--mode");
+        text("mode", self.mode.map(|m| m.to_string()), "--mode");
         text(
             "roadnet",
             self.roadnet.as_ref().map(|p| p.display().to_string()),
@@ -402,8 +391,8 @@ pub async fn run(
     let mut server = server::Server::start(session, config, world).await?;
     server.wait_for_nodes(&shutdown).await?;
     match server.config.mode {
-        WorldMode::Lockstep => lockstep::run(&mut server, &shutdown).await?,
-        WorldMode::Realtime => realtime::run(&mut server, &shutdown).await?,
+        TimeMode::Lockstep => lockstep::run(&mut server, &shutdown).await?,
+        TimeMode::Realtime => realtime::run(&mut server, &shutdown).await?,
     }
     server.finish().await
 }

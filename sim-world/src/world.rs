@@ -7,7 +7,7 @@ use crate::engine::{Engine, StepPart};
 use crate::error::{LayoutError, LoadError, LoadErrorKind, SignalError, read_file};
 use crate::flow::parse_flows;
 use crate::layout::{IntersectionLayout, Layout, empty_layout, layout};
-use crate::metrics::{LogTracker, Metrics};
+use crate::metrics::{LogTracker, Metrics, StateHash};
 use crate::observation::{IntersectionObservation, LaneObservation, VehicleObservation};
 use crate::roadnet::RoadNet;
 use crate::signal::{Monitor, SignalConfig, SignalMachine, SignalState};
@@ -430,11 +430,16 @@ impl World {
             mean_queue: self.log.mean_queue(),
             clearance_violations: self.monitor.violations,
             sim_steps: e.step,
+            state_hash: self.state_hash(),
         }
     }
 
     /// A stable hash of the simulation state (vehicles, signals, counters).
-    pub fn state_hash(&self) -> u64 {
+    pub fn state_hash(&self) -> StateHash {
+        StateHash(self.state_hash_u64())
+    }
+
+    fn state_hash_u64(&self) -> u64 {
         let mut h = self.engine.state_hash();
         for m in &self.machines {
             let s = m.state;

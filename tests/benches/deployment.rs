@@ -77,7 +77,7 @@ fn main() -> anyhow::Result<()> {
     let result = run_deployment(o)?;
     let total_s = started.elapsed().as_secs_f64();
     let d = &result.distributed;
-    let ratio = d.wall_seconds / in_process_s;
+    let ratio = d.world.wall_seconds / in_process_s;
     println!(
         "{}",
         serde_json::json!({
@@ -85,14 +85,14 @@ fn main() -> anyhow::Result<()> {
             "controller": controller,
             "steps": steps,
             "in_process_s": in_process_s,
-            "distributed_episode_s": d.wall_seconds,
+            "distributed_episode_s": d.world.wall_seconds,
             "distributed_with_startup_s": total_s,
             "ratio": ratio,
-            "answer_p50_ms": d.answer_p50_ms,
-            "answer_p99_ms": d.answer_p99_ms,
-            "equal_log_att": d.log_att == reference.log_att,
-            "log_att": d.log_att,
-            "missed_deadlines": d.missed_deadlines,
+            "answer_p50_ms": d.world.answer_p50_ms,
+            "answer_p99_ms": d.world.answer_p99_ms,
+            "equal_log_att": d.world.metrics.log_att == reference.metrics.log_att,
+            "log_att": d.world.metrics.log_att,
+            "missed_deadlines": d.world.missed_deadlines,
         })
     );
     Ok(())

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use fuzzylight_deploy::experiment::{ControllerSpec, EpisodeConfig, run_episode};
 use fuzzylight_deploy::launcher::{
-    ChildRole, Deployment, LaunchMode, LaunchOptions, NodePrograms, run_deployment,
+    ChildRole, Deployment, LaunchOptions, NodePrograms, run_deployment,
 };
 use fuzzylight_deploy::scenario_source::Scenario;
 use fuzzylight_sim_world::WorldOptions;
@@ -30,7 +30,13 @@ fn options(steps: u64, controller: &str) -> LaunchOptions {
 }
 
 /// The in-process episode and the final state hash of its world.
-fn in_process(steps: u64, controller: &str) -> (fuzzylight_deploy::experiment::EpisodeResult, u64) {
+fn in_process(
+    steps: u64,
+    controller: &str,
+) -> (
+    fuzzylight_deploy::experiment::EpisodeResult,
+    fuzzylight_sim_world::StateHash,
+) {
     let scenario = Scenario::Default;
     let mut world = scenario.load(WorldOptions::default()).unwrap();
     let spec = ControllerSpec::from_name(controller).unwrap();
@@ -48,28 +54,37 @@ fn lockstep_run_equals_the_in_process_run_bit_for_bit() {
     let result = run_deployment(options(steps, "max-pressure")).expect("deployment");
     let d = &result.distributed;
     let (reference, hash) = in_process(steps, "max-pressure");
-    assert!(d.completed, "{d:?}");
-    assert_eq!(d.sim_steps, steps);
+    assert!(d.world.completed, "{d:?}");
+    assert_eq!(d.world.metrics.sim_steps, steps);
     assert_eq!(
-        d.log_att.to_bits(),
-        reference.log_att.to_bits(),
+        d.world.metrics.log_att.to_bits(),
+        reference.metrics.log_att.to_bits(),
         "log ATT {} vs {}",
-        d.log_att,
-        reference.log_att
+        d.world.metrics.log_att,
+        reference.metrics.log_att
     );
-    assert_eq!(d.engine_att.to_bits(), reference.engine_att.to_bits());
-    assert_eq!(d.throughput, reference.throughput);
-    assert_eq!(d.vehicles, reference.vehicles);
     assert_eq!(
-        d.stops_per_vehicle.to_bits(),
-        reference.stops_per_vehicle.to_bits()
+        d.world.metrics.engine_att.to_bits(),
+        reference.metrics.engine_att.to_bits()
     );
-    assert_eq!(d.mean_queue.to_bits(), reference.mean_queue.to_bits());
-    assert_eq!(d.decisions, reference.decisions);
-    assert_eq!(d.state_hash, hash, "final world state differs");
-    assert_eq!(d.clearance_violations, 0);
-    assert_eq!(d.missed_deadlines, 0);
-    assert_eq!(d.signal_fallbacks + d.controller_fallbacks, 0);
+    assert_eq!(d.world.metrics.throughput, reference.metrics.throughput);
+    assert_eq!(d.world.metrics.vehicles, reference.metrics.vehicles);
+    assert_eq!(
+        d.world.metrics.stops_per_vehicle.to_bits(),
+        reference.metrics.stops_per_vehicle.to_bits()
+    );
+    assert_eq!(
+        d.world.metrics.mean_queue.to_bits(),
+        reference.metrics.mean_queue.to_bits()
+    );
+    assert_eq!(d.world.decisions, reference.decisions);
+    assert_eq!(
+        d.world.metrics.state_hash, hash,
+        "final world state differs"
+    );
+    assert_eq!(d.world.metrics.clearance_violations, 0);
+    assert_eq!(d.world.missed_deadlines, 0);
+    assert_eq!(d.world.signal_fallbacks + d.world.controller_fallbacks, 0);
     assert_eq!(result.equal_to_in_process, Some(true));
 }
 
@@ -94,14 +109,17 @@ fn lockstep_run_through_a_noisy_channel_equals_the_in_process_run() {
     let reference = run_episode(&mut world, "city1-default", 0, &spec, &config).unwrap();
     let (noiseless, _) = in_process(steps, "max-pressure");
     assert_ne!(
-        reference.log_att, noiseless.log_att,
+        reference.metrics.log_att, noiseless.metrics.log_att,
         "the noise must matter for this test to mean anything"
     );
     assert_eq!(
-        result.distributed.log_att.to_bits(),
-        reference.log_att.to_bits()
+        result.distributed.world.metrics.log_att.to_bits(),
+        reference.metrics.log_att.to_bits()
     );
-    assert_eq!(result.distributed.state_hash, world.state_hash());
+    assert_eq!(
+        result.distributed.world.metrics.state_hash,
+        world.state_hash()
+    );
     assert_eq!(result.equal_to_in_process, Some(true));
 }
 
@@ -113,10 +131,10 @@ fn grouped_processes_give_the_same_run() {
     let result = run_deployment(o).expect("deployment");
     let (reference, hash) = in_process(steps, "advanced-mp");
     assert_eq!(
-        result.distributed.log_att.to_bits(),
-        reference.log_att.to_bits()
+        result.distributed.world.metrics.log_att.to_bits(),
+        reference.metrics.log_att.to_bits()
     );
-    assert_eq!(result.distributed.state_hash, hash);
+    assert_eq!(result.distributed.world.metrics.state_hash, hash);
 }
 
 /// Finds the sensor/controller group serving `intersection`.
@@ -169,10 +187,10 @@ fn killed_sensor_falls_back_within_two_seconds_and_recovers_after_restart() {
     })
     .expect("adaptive control after the sensor's restart");
     let report = d.finish(Duration::from_secs(120)).unwrap();
-    assert!(report.completed);
-    assert_eq!(report.clearance_violations, 0);
+    assert!(report.world.completed);
+    assert_eq!(report.world.metrics.clearance_violations, 0);
     assert!(
-        report.controller_fallbacks >= 1 && report.controller_fallback_decisions >= 1,
+        report.world.controller_fallbacks >= 1 && report.world.controller_fallback_decisions >= 1,
         "{report:?}"
     );
 }
@@ -199,10 +217,13 @@ fn killed_controller_leaves_its_signal_on_the_fixed_plan() {
         .unwrap();
     assert_eq!(switched.str("reason"), Some("controller gone"));
     let report = d.finish(Duration::from_secs(120)).unwrap();
-    assert!(report.completed, "the run goes on without the controller");
-    assert_eq!(report.clearance_violations, 0);
     assert!(
-        report.signal_fallbacks >= 1 && report.signal_fallback_decisions >= 1,
+        report.world.completed,
+        "the run goes on without the controller"
+    );
+    assert_eq!(report.world.metrics.clearance_violations, 0);
+    assert!(
+        report.world.signal_fallbacks >= 1 && report.world.signal_fallback_decisions >= 1,
         "{report:?}"
     );
 }
@@ -264,13 +285,13 @@ fn print_config_shows_the_effective_layers() {
 #[test]
 fn realtime_run_completes_and_counts() {
     let mut o = options(20, "max-pressure");
-    o.mode = LaunchMode::Realtime;
+    o.mode = fuzzylight_proto::TimeMode::Realtime;
     o.speed = 10.0;
     let d = Deployment::start(o).expect("deployment");
     let report = d.finish(Duration::from_secs(60)).unwrap();
-    assert!(report.completed);
-    assert_eq!(report.mode, "realtime");
-    assert_eq!(report.clearance_violations, 0);
+    assert!(report.world.completed);
+    assert_eq!(report.world.mode, fuzzylight_proto::TimeMode::Realtime);
+    assert_eq!(report.world.metrics.clearance_violations, 0);
 }
 
 #[test]
@@ -289,23 +310,23 @@ fn fuzzylight_controller_nodes_equal_the_in_process_run_bit_for_bit() {
         r.mean_green.is_finite() && r.mean_green != 15.0,
         "greens must come from the actor: {r:?}"
     );
-    assert!(d.completed, "{d:?}");
+    assert!(d.world.completed, "{d:?}");
     assert_eq!(
-        d.log_att.to_bits(),
-        r.log_att.to_bits(),
+        d.world.metrics.log_att.to_bits(),
+        r.metrics.log_att.to_bits(),
         "log ATT {} vs {}",
-        d.log_att,
-        r.log_att
+        d.world.metrics.log_att,
+        r.metrics.log_att
     );
-    assert_eq!(format!("{:016x}", d.state_hash), r.state_hash);
-    assert_eq!(d.decisions, r.decisions);
-    assert_eq!(d.clearance_violations, 0);
-    assert_eq!(d.missed_deadlines, 0);
-    assert_eq!(d.controller_rejected, 0);
+    assert_eq!(d.world.metrics.state_hash, r.metrics.state_hash);
+    assert_eq!(d.world.decisions, r.decisions);
+    assert_eq!(d.world.metrics.clearance_violations, 0);
+    assert_eq!(d.world.missed_deadlines, 0);
+    assert_eq!(d.world.controller_rejected, 0);
     assert_eq!(result.equal_to_in_process, Some(true));
     // FuzzyLight does not decide on the 15 s grid: fewer or more decisions than the grid's.
     let grid_decisions = 4 * steps.div_ceil(15);
-    assert_ne!(d.decisions, grid_decisions);
+    assert_ne!(d.world.decisions, grid_decisions);
 }
 
 #[test]
@@ -345,10 +366,10 @@ fn an_outage_on_the_link_makes_controllers_fall_back_and_recover() {
     let up_at = up.u64("step").unwrap();
     assert!((450..=480).contains(&up_at), "back at {up_at}");
     let report = d.finish(Duration::from_secs(120)).unwrap();
-    assert!(report.completed);
-    assert_eq!(report.clearance_violations, 0);
-    assert_eq!(report.missed_deadlines, 0, "{report:?}");
-    assert!(report.controller_fallbacks >= 4, "{report:?}");
+    assert!(report.world.completed);
+    assert_eq!(report.world.metrics.clearance_violations, 0);
+    assert_eq!(report.world.missed_deadlines, 0, "{report:?}");
+    assert!(report.world.controller_fallbacks >= 4, "{report:?}");
 }
 
 /// Keys for the four intersections of City1 in a fresh directory.
@@ -370,10 +391,13 @@ fn keyed_deployment_equals_the_keyed_in_process_run() {
     let result = run_deployment(o).expect("deployment");
     let d = &result.distributed;
     let r = &result.in_process[0];
-    assert!(d.completed);
-    assert_eq!(d.log_att.to_bits(), r.log_att.to_bits());
-    assert_eq!(format!("{:016x}", d.state_hash), r.state_hash);
-    assert_eq!(d.controller_rejected, 0, "{d:?}");
+    assert!(d.world.completed);
+    assert_eq!(
+        d.world.metrics.log_att.to_bits(),
+        r.metrics.log_att.to_bits()
+    );
+    assert_eq!(d.world.metrics.state_hash, r.metrics.state_hash);
+    assert_eq!(d.world.controller_rejected, 0, "{d:?}");
     assert_eq!(r.rejected_messages, 0);
     assert_eq!(result.equal_to_in_process, Some(true));
 }
@@ -471,18 +495,27 @@ fn a_flood_of_invalid_messages_misses_no_deadline_and_changes_nothing() {
     eprintln!(
         "flood: sent {sent} invalid messages, controllers rejected {}, missed deadlines {}, \
          log ATT {} (in one process, no flood: {})",
-        report.controller_rejected, report.missed_deadlines, report.log_att, reference.log_att
+        report.world.controller_rejected,
+        report.world.missed_deadlines,
+        report.world.metrics.log_att,
+        reference.metrics.log_att
     );
-    assert!(report.completed);
-    assert_eq!(report.missed_deadlines, 0, "{report:?}");
+    assert!(report.world.completed);
+    assert_eq!(report.world.missed_deadlines, 0, "{report:?}");
     assert!(
-        report.controller_rejected >= sent / 2,
+        report.world.controller_rejected >= sent / 2,
         "the flood must reach the controllers: {} of {sent} rejected",
-        report.controller_rejected
+        report.world.controller_rejected
     );
-    assert_eq!(report.log_att.to_bits(), reference.log_att.to_bits());
-    assert_eq!(format!("{:016x}", report.state_hash), reference.state_hash);
-    assert_eq!(report.clearance_violations, 0);
+    assert_eq!(
+        report.world.metrics.log_att.to_bits(),
+        reference.metrics.log_att.to_bits()
+    );
+    assert_eq!(
+        report.world.metrics.state_hash,
+        reference.metrics.state_hash
+    );
+    assert_eq!(report.world.metrics.clearance_violations, 0);
 }
 
 #[test]
@@ -490,7 +523,7 @@ fn realtime_killed_sensor_falls_back_within_two_seconds_of_wall_time_and_recover
     // Real time at 1×: the controller checks its data every 200 ms and calls data older than
     // 1.5 s stopped, so a killed sensor puts it on the fixed plan within 2 s of wall time.
     let mut o = options(24, "max-pressure");
-    o.mode = LaunchMode::Realtime;
+    o.mode = fuzzylight_proto::TimeMode::Realtime;
     o.speed = 1.0;
     let mut d = Deployment::start(o).expect("deployment");
     let deadline = Instant::now() + Duration::from_secs(30);
@@ -518,9 +551,9 @@ fn realtime_killed_sensor_falls_back_within_two_seconds_of_wall_time_and_recover
     })
     .expect("adaptive control after the sensor's restart");
     let report = d.finish(Duration::from_secs(60)).unwrap();
-    assert!(report.completed);
-    assert_eq!(report.clearance_violations, 0);
-    assert!(report.controller_fallbacks >= 1, "{report:?}");
+    assert!(report.world.completed);
+    assert_eq!(report.world.metrics.clearance_violations, 0);
+    assert!(report.world.controller_fallbacks >= 1, "{report:?}");
 }
 
 #[test]
@@ -540,8 +573,8 @@ fn controller_nodes_train_on_board_and_write_their_checkpoints() {
     );
     let d = Deployment::start(o).expect("deployment");
     let report = d.finish(Duration::from_secs(300)).unwrap();
-    assert!(report.completed);
-    assert_eq!(report.clearance_violations, 0);
+    assert!(report.world.completed);
+    assert_eq!(report.world.metrics.clearance_violations, 0);
     let shipped =
         std::env::temp_dir().join(format!("fuzzylight-e2e-shipped-{}", std::process::id()));
     fuzzylight_deploy::models::write_default_model(&shipped).unwrap();
@@ -575,9 +608,9 @@ fn tls_deployment_with_access_control_equals_the_in_process_run() {
     o.extra.insert("sensor".into(), vec!["source=zenoh".into()]);
     let result = run_deployment(o).expect("deployment");
     let d = &result.distributed;
-    assert!(d.completed);
-    assert_eq!(d.missed_deadlines, 0, "{d:?}");
-    assert_eq!(d.controller_rejected, 0, "{d:?}");
+    assert!(d.world.completed);
+    assert_eq!(d.world.missed_deadlines, 0, "{d:?}");
+    assert_eq!(d.world.controller_rejected, 0, "{d:?}");
     assert_eq!(result.equal_to_in_process, Some(true), "{d:?}");
     assert!(
         std::fs::read_dir(result.log_dir.join("tls"))

@@ -26,8 +26,8 @@ fn a_recorded_lockstep_run_replays_to_identical_decisions() {
     o.record = Some(file.clone());
     let result = run_deployment(o).expect("deployment");
     let d = &result.distributed;
-    assert!(d.completed, "{d:?}");
-    assert_eq!(d.missed_deadlines, 0, "{d:?}");
+    assert!(d.world.completed, "{d:?}");
+    assert_eq!(d.world.missed_deadlines, 0, "{d:?}");
 
     // Every decision the world applied is in the recording, with its status and the features
     // the controller decided on.
@@ -38,11 +38,11 @@ fn a_recorded_lockstep_run_replays_to_identical_decisions() {
     let records: Vec<_> = reader.map(|r| r.unwrap().1).collect();
     let count = |f: fn(&RecordBody) -> bool| records.iter().filter(|r| f(&r.body)).count();
     let decisions = count(|b| matches!(b, RecordBody::Decision(d) if d.request.is_some()));
-    assert_eq!(decisions as u64, d.decisions);
+    assert_eq!(decisions as u64, d.world.decisions);
     // Decisions taken by the fixed plan (a controller whose first data was late) are recorded
     // as such and replayed by the same plan.
     let fallbacks = count(|b| matches!(b, RecordBody::Decision(d) if d.fallback));
-    assert_eq!(fallbacks as u64, d.controller_fallback_decisions);
+    assert_eq!(fallbacks as u64, d.world.controller_fallback_decisions);
     let received = count(|b| matches!(b, RecordBody::Received { .. }));
     assert!(received + fallbacks >= decisions, "{received} {decisions}");
     assert_eq!(count(|b| matches!(b, RecordBody::Detections(_))), decisions);
@@ -66,11 +66,11 @@ fn a_recorded_lockstep_run_replays_to_identical_decisions() {
         assert_eq!(report.first_difference, None, "{from:?}");
         assert_eq!(report.damage, None);
         assert!(report.clean_end);
-        assert_eq!(report.decisions, d.decisions);
-        assert_eq!(report.equal, d.decisions);
+        assert_eq!(report.decisions, d.world.decisions);
+        assert_eq!(report.equal, d.world.decisions);
         assert_eq!(report.rejected, 0);
         let text = String::from_utf8(out).unwrap();
-        assert_eq!(text.lines().count() as u64, d.decisions);
+        assert_eq!(text.lines().count() as u64, d.world.decisions);
         assert!(text.lines().all(|l| l.ends_with("= recorded")), "{text}");
     }
 }
@@ -91,7 +91,7 @@ fn a_recorded_fuzzylight_run_replays_to_identical_decisions() {
     o.record = Some(file.clone());
     let result = run_deployment(o).expect("deployment");
     let d = &result.distributed;
-    assert!(d.completed, "{d:?}");
+    assert!(d.world.completed, "{d:?}");
     let options = ReplayOptions {
         path: file.clone(),
         pace: Pace::AsFastAsPossible,
@@ -105,7 +105,7 @@ fn a_recorded_fuzzylight_run_replays_to_identical_decisions() {
     assert_eq!(report.first_difference, None);
     assert!(report.clean_end);
     assert!(
-        report.decisions >= d.decisions && d.decisions > 20,
+        report.decisions >= d.world.decisions && d.world.decisions > 20,
         "{report:?} {d:?}"
     );
     assert_eq!(report.equal, report.decisions);

@@ -11,7 +11,8 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail};
-use fuzzylight_proto::lockstep::{ControllerAck, TimeMode};
+use fuzzylight_proto::TimeMode;
+use fuzzylight_proto::lockstep::ControllerAck;
 use fuzzylight_proto::topics::Role;
 use fuzzylight_proto::{Detections, IntersectionId, Message};
 use fuzzylight_runtime::Shutdown;

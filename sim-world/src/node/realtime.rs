@@ -7,7 +7,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
-use fuzzylight_proto::lockstep::TimeMode;
+use fuzzylight_proto::TimeMode;
 use fuzzylight_proto::topics::{Role, Stream};
 use fuzzylight_proto::{Detections, IntersectionId, Message};
 use fuzzylight_runtime::Shutdown;
@@ -90,7 +90,7 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
             }
             server
                 .tick(
-                    TimeMode::RealTime,
+                    TimeMode::Realtime,
                     (0..n).map(|i| IntersectionId(i as u32)).collect(),
                 )
                 .await?;

@@ -5,9 +5,10 @@ use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
+use fuzzylight_proto::TimeMode;
 use fuzzylight_proto::auth::{self, MessageKey};
 use fuzzylight_proto::lockstep::{
-    self, ControllerAck, Coordination, EpisodeEnd, LayoutReply, TimeMode, WorldTick,
+    self, ControllerAck, Coordination, EpisodeEnd, LayoutReply, WorldTick,
 };
 use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_proto::{
@@ -21,69 +22,10 @@ use tracing::{info, warn};
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
+use super::WorldNodeConfig;
 use super::fixed_plan::FixedPlan;
-use super::{WorldMode, WorldNodeConfig};
 use crate::convert;
-use crate::{IntersectionObservation, World};
-
-/// What a run of the world node measured: the keys of `fuzzylight bench --json`, plus the
-/// deployment's own counts.
-#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
-pub struct WorldReport {
-    /// Scenario name (`city1-default` or the flow file's stem).
-    pub scenario: String,
-    /// World seed.
-    pub seed: u32,
-    /// The benchmark's per-lane log ATT (s).
-    pub log_att: f64,
-    /// CityFlow's engine ATT (s).
-    pub engine_att: f64,
-    /// Vehicles that finished their route.
-    pub throughput: u64,
-    /// Vehicles generated.
-    pub vehicles: u64,
-    /// Stops per vehicle that entered the network.
-    pub stops_per_vehicle: f64,
-    /// Waiting vehicles on entering lanes, averaged over steps and intersections.
-    pub mean_queue: f64,
-    /// Conflicting greens started without a full clearance (must be 0).
-    pub clearance_violations: u64,
-    /// Engine steps run.
-    pub sim_steps: u64,
-    /// Phase requests applied (controllers' and the signals' own fixed plan).
-    pub decisions: u64,
-    /// Wall-clock time of the episode (s), from step 0.
-    pub wall_seconds: f64,
-    /// `lockstep` or `realtime`.
-    pub mode: String,
-    /// False when the run was stopped before its last step.
-    pub completed: bool,
-    /// [`World::state_hash`] at the end.
-    pub state_hash: u64,
-    /// Lockstep: due answers that did not arrive before the step deadline.
-    pub missed_deadlines: u64,
-    /// Lockstep: times a step's inputs were sent again while an answer was missing.
-    pub retransmissions: u64,
-    /// Times a signal switched to its own fixed plan (controller gone or silent).
-    pub signal_fallbacks: u64,
-    /// Phase requests the signals' own fixed plan made.
-    pub signal_fallback_decisions: u64,
-    /// Times controllers entered their fallback (sensor data gone or stale), as they report.
-    pub controller_fallbacks: u64,
-    /// Decisions controllers took by their fixed plan, as they report.
-    pub controller_fallback_decisions: u64,
-    /// Phase requests the world refused (bad phase, wrong intersection) or could not decode.
-    pub rejected_requests: u64,
-    /// Messages the controllers rejected (sensor data and, keyed, signal status), as they report.
-    pub controller_rejected: u64,
-    /// Detections left out of full iceoryx2 frames.
-    pub truncated_detections: u64,
-    /// Lockstep: median wall time from writing a due step's detections to receiving its
-    /// controller's answer (detector feed → sensor → channel → controller → world), ms.
-    pub answer_p50_ms: f64,
-    /// Lockstep: 99th percentile of the same, ms.
-    pub answer_p99_ms: f64,
-}
+use crate::{IntersectionObservation, World, WorldReport};
 
 /// One line of the world's stdout (JSON, `event` names the kind).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -337,37 +279,7 @@ impl Server {
                 .unwrap_or_default(),
             None => "city1-default".into(),
         };
-        let report = WorldReport {
-            scenario,
-            seed: config.seed,
-            log_att: 0.0,
-            engine_att: 0.0,
-            throughput: 0,
-            vehicles: 0,
-            stops_per_vehicle: 0.0,
-            mean_queue: 0.0,
-            clearance_violations: 0,
-            sim_steps: 0,
-            decisions: 0,
-            wall_seconds: 0.0,
-            mode: match config.mode {
-                WorldMode::Lockstep => "lockstep".into(),
-                WorldMode::Realtime => "realtime".into(),
-            },
-            completed: false,
-            state_hash: 0,
-            missed_deadlines: 0,
-            retransmissions: 0,
-            signal_fallbacks: 0,
-            signal_fallback_decisions: 0,
-            controller_fallbacks: 0,
-            controller_fallback_decisions: 0,
-            rejected_requests: 0,
-            controller_rejected: 0,
-            truncated_detections: 0,
-            answer_p50_ms: 0.0,
-            answer_p99_ms: 0.0,
-        };
+        let report = WorldReport::new(scenario, config.seed, config.mode);
         info!(scope = %topics.scope(), intersections = n, mode = %report.mode, "world node up");
         emit(&WorldEvent::Serving {
             scope: topics.scope().to_owned(),
@@ -763,19 +675,10 @@ impl Server {
 
     /// Ends the episode: tells the nodes, fills the report, prints it.
     pub async fn finish(mut self) -> Result<WorldReport> {
-        let m = self.world.metrics();
         let r = &mut self.report;
-        r.log_att = m.log_att;
-        r.engine_att = m.engine_att;
-        r.throughput = m.throughput;
-        r.vehicles = m.vehicles;
-        r.stops_per_vehicle = m.stops_per_vehicle;
-        r.mean_queue = m.mean_queue;
-        r.clearance_violations = m.clearance_violations;
-        r.sim_steps = m.sim_steps;
+        r.metrics = self.world.metrics();
         r.wall_seconds = self.started.elapsed().as_secs_f64();
         r.completed = self.world.step_count() >= self.config.steps;
-        r.state_hash = self.world.state_hash();
         r.controller_fallbacks = self.signals.iter().map(|s| s.reported.0).sum();
         r.controller_fallback_decisions = self.signals.iter().map(|s| s.reported.1).sum();
         r.controller_rejected = self.signals.iter().map(|s| s.reported.2).sum();
@@ -802,8 +705,8 @@ impl Server {
             warn!("could not announce the end: {e}");
         }
         info!(
-            steps = r.sim_steps,
-            log_att = r.log_att,
+            steps = r.metrics.sim_steps,
+            log_att = r.metrics.log_att,
             missed_deadlines = r.missed_deadlines,
             signal_fallbacks = r.signal_fallbacks,
             controller_fallbacks = r.controller_fallbacks,
