@@ -14,7 +14,7 @@
 //! and reported in every answer.
 
 use fuzzylight_proto::lockstep::ControllerAck;
-use fuzzylight_proto::{IntersectionId, Message, PhaseRequest, SignalStatus};
+use fuzzylight_proto::{IntersectionId, Message, PhaseRequest, SignalStatus, StreamKind};
 use serde::{Deserialize, Serialize};
 
 use crate::baselines::FallbackPlan;
@@ -294,11 +294,11 @@ impl Control {
             Message::Features(f) => (true, f.header.seq),
             Message::Measurement(m) => (false, m.header.seq),
             Message::LinkGap(_) => return self.on_gap(message),
-            Message::Sealed(s) => match SealedStream::of(s.stream) {
-                Some(SealedStream::Features) => (true, s.seq),
-                Some(SealedStream::Measurement) => (false, s.seq),
-                Some(SealedStream::LinkGap) => return self.on_gap(message),
-                None => (false, 0),
+            Message::Sealed(s) => match s.stream {
+                StreamKind::Features => (true, s.seq),
+                StreamKind::Measurement => (false, s.seq),
+                StreamKind::LinkGap => return self.on_gap(message),
+                _ => (false, 0),
             },
             _ => (false, 0),
         };
@@ -521,33 +521,5 @@ impl Control {
             planned: agent.config().updates_per_pass,
             stats,
         })
-    }
-}
-
-/// The data streams a sealed message can carry, by the stream code it is sealed under.
-enum SealedStream {
-    Measurement,
-    Features,
-    LinkGap,
-}
-
-impl SealedStream {
-    fn of(code: u8) -> Option<Self> {
-        let code_of = |m: &Message| fuzzylight_proto::auth::stream_code(m);
-        let header = fuzzylight_proto::Header {
-            intersection: IntersectionId(0),
-            seq: 0,
-            sim_time: fuzzylight_proto::Seconds(0.0),
-            epoch: 0,
-        };
-        if code == code_of(&Message::LinkGap(header)) {
-            Some(Self::LinkGap)
-        } else if code == 2 {
-            Some(Self::Measurement)
-        } else if code == 3 {
-            Some(Self::Features)
-        } else {
-            None
-        }
     }
 }

@@ -18,7 +18,7 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::lockstep::{self, ControllerAck, Coordination, LayoutReply};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
-use fuzzylight_proto::{Header, IntersectionId, PhaseRequest, SignalStatus};
+use fuzzylight_proto::{Header, IntersectionId, PhaseRequest, SignalStatus, TimeMode};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::notify::ReadyGate;
 use fuzzylight_runtime::presence::{Presence, announce};
@@ -35,16 +35,6 @@ use crate::control::{Control, Handled, Input, Poll, SensorView, TrainSchedule};
 use crate::duration::{Agent, DdpgConfig};
 use crate::fuzzylight::{FuzzyConfig, Variant};
 use crate::pipeline::{ControllerConfig, ControllerPipeline, MatrixConfig, StrategyConfig};
-
-/// When the controller decides.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ControllerMode {
-    /// When the world's status for a due step arrives.
-    Lockstep,
-    /// On its own timer.
-    Realtime,
-}
 
 pub use crate::control::FallbackConfig;
 
@@ -113,7 +103,7 @@ pub struct ControllerNodeConfig {
     /// The intersections this process controls.
     pub intersections: Vec<u32>,
     /// `lockstep` or `realtime`.
-    pub mode: ControllerMode,
+    pub mode: TimeMode,
     /// Strategy: `fixed-time`, `max-pressure`, `efficient-mp`, `advanced-mp`, or FuzzyLight:
     /// `fuzzylight`, `fuzzylight-cycle`, `fuzzylight-phase`, `fuzzylight-raw`,
     /// `fuzzylight-no-attention`.
@@ -151,7 +141,7 @@ impl Default for ControllerNodeConfig {
         Self {
             scope: "default".into(),
             intersections: vec![0],
-            mode: ControllerMode::Lockstep,
+            mode: TimeMode::Lockstep,
             strategy: "max-pressure".into(),
             baselines: BaselineConfig::default(),
             fuzzy: FuzzyConfig::default(),
@@ -247,7 +237,7 @@ pub struct Cli {
     pub strategy: Option<String>,
     /// `lockstep` or `realtime`.
     #[arg(long)]
-    pub mode: Option<String>,
+    pub mode: Option<TimeMode>,
     /// zenoh endpoint to connect to (repeatable).
     #[arg(long)]
     pub connect: Vec<String>,
@@ -273,8 +263,8 @@ impl Cli {
         if let Some(s) = &self.strategy {
             out.push(Override::flag("strategy", s.clone(), "--strategy"));
         }
-        if let Some(m) = &self.mode {
-            out.push(Override::flag("mode", m.clone(), "--mode"));
+        if let Some(m) = self.mode {
+            out.push(Override::flag("mode", m.to_string(), "--mode"));
         }
         if !self.connect.is_empty() {
             out.push(Override::strings(
@@ -507,8 +497,8 @@ async fn control(
         bad: RateLimited::default(),
     };
     let mode = match config.mode {
-        ControllerMode::Lockstep => Mode::Lockstep { wait_until: None },
-        ControllerMode::Realtime => Mode::Realtime(RealtimeClock::new(&config, decision_steps)),
+        TimeMode::Lockstep => Mode::Lockstep { wait_until: None },
+        TimeMode::Realtime => Mode::Realtime(RealtimeClock::new(&config, decision_steps)),
     };
     node.serve(mode).await
 }

@@ -43,7 +43,10 @@ fn every_golden_cell_is_reproduced_exactly() {
             .iter()
             .map(|a| resolve(a.as_str().unwrap()))
             .collect();
-        for path in args.iter().filter(|a| a.ends_with(".gz") || a.ends_with(".json")) {
+        for path in args
+            .iter()
+            .filter(|a| a.ends_with(".gz") || a.ends_with(".json"))
+        {
             // The golden cells never skip: the data is in the repository.
             assert!(Path::new(path).is_file(), "{name}: {path} is missing");
         }

@@ -29,6 +29,8 @@ pub mod matrix;
 pub mod messages;
 pub mod noise;
 pub mod recording;
+pub mod stream;
+pub mod time_mode;
 pub mod topics;
 pub mod vehicles;
 
@@ -42,4 +44,6 @@ pub use messages::{
     Message, PhaseRequest, SignalStatus,
 };
 pub use noise::{NoiseModel, NoiseParseError};
+pub use stream::{StreamKind, UnknownStream};
+pub use time_mode::{TimeMode, UnknownTimeMode};
 pub use vehicles::VehicleMatrix;

@@ -16,7 +16,7 @@ fn temp_dir(name: &str) -> PathBuf {
 }
 
 /// Steps `world` `n` times under the conformance plan, then its state hash and metrics.
-fn run(mut world: World, n: usize) -> (u64, String) {
+fn run(mut world: World, n: usize) -> (fuzzylight_sim_world::StateHash, String) {
     for _ in 0..n {
         let p = common::plan(world.step_count());
         for i in 0..world.signals().len() {
