@@ -94,8 +94,8 @@ pub enum Poll {
     /// The pending step's data may still come: wait (at most `data_wait_ms`), then poll again
     /// with `wait_over`.
     Wait,
-    /// Answer the world.
-    Answer(Decision),
+    /// Answer the world (boxed: a decision carries the sealed answer).
+    Answer(Box<Decision>),
 }
 
 /// A decision and its answer.
@@ -392,12 +392,12 @@ impl Control {
         let ack = self.ack(step, decision.0, decision.1);
         self.pending = None;
         self.last_answer = Some(ack.clone());
-        Poll::Answer(Decision {
+        Poll::Answer(Box::new(Decision {
             request: decision.0,
             adaptive,
             mode_change: decision.2,
             ack,
-        })
+        }))
     }
 
     /// A decision at `step`: adaptive when `adaptive`, else the fixed plan. Returns the
