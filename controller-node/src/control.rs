@@ -222,11 +222,6 @@ impl Control {
         self.agent.as_ref()
     }
 
-    /// The fallback tunables.
-    pub fn fallback_config(&self) -> &FallbackConfig {
-        &self.fallback
-    }
-
     /// Steps between decisions of the fixed grid.
     pub fn decision_steps(&self) -> u64 {
         self.decision_steps
@@ -235,16 +230,6 @@ impl Control {
     /// Messages rejected so far, undecodable ones included.
     pub fn rejected(&self) -> u64 {
         self.pipeline.stats().rejected_total() + self.undecodable
-    }
-
-    /// Duplicates of the newest step seen so far.
-    pub fn duplicates(&self) -> u64 {
-        self.duplicates
-    }
-
-    /// Fallback entries and fixed-plan decisions so far.
-    pub fn fallback_counts(&self) -> (u64, u64) {
-        (self.fallbacks, self.fallback_decisions)
     }
 
     /// Lockstep: the step waiting for an answer.
