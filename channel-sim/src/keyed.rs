@@ -30,21 +30,11 @@ pub struct DrawKey {
 
 impl DrawKey {
     /// The key of a message: from its header for stream messages. Handshake messages have no
-    /// sequence number and use `seq = epoch` for replies, `0` for requests. A sealed message
-    /// is keyed as [`StreamKind::Sealed`]; the relay keys the message it opens.
+    /// sequence number and use `seq = epoch` for replies, `0` for requests. The relay keys a
+    /// sealed message by the message it opens.
     pub fn of(message: &Message) -> Self {
         let stream = StreamKind::of(message);
-        let (intersection, seq) = match message {
-            Message::Detections(m) => (m.header.intersection, m.header.seq),
-            Message::Measurement(m) => (m.header.intersection, m.header.seq),
-            Message::Features(m) => (m.header.intersection, m.header.seq),
-            Message::PhaseRequest(m) => (m.header.intersection, m.header.seq),
-            Message::SignalStatus(m) => (m.header.intersection, m.header.seq),
-            Message::HandshakeRequest(m) => (m.intersection, 0),
-            Message::HandshakeReply(m) => (m.intersection, u64::from(m.epoch)),
-            Message::LinkGap(h) => (h.intersection, h.seq),
-            Message::Sealed(s) => (s.intersection, s.seq),
-        };
+        let (intersection, seq) = message.claims();
         Self {
             intersection,
             stream,

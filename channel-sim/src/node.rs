@@ -6,7 +6,7 @@
 //!
 //! Time on the links is simulated time (the messages' own). In lockstep a delayed message goes
 //! out with its stream's first message sent after its due time, and for every message that
-//! does not arrive at once the channel sends a [`Message::LinkGap`] on the same key, so the
+//! does not arrive at once the channel sends a [`fuzzylight_proto::Message::LinkGap`] on the same key, so the
 //! controller stops waiting for it without a wall-clock timeout (the run stays reproducible).
 //! In real time the channel keeps a simulated clock (the newest message time plus wall time ×
 //! `speed`) and releases delayed messages on a timer.
@@ -20,7 +20,8 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
-use fuzzylight_proto::{IntersectionId, Message, StreamKind, TimeMode};
+use fuzzylight_proto::{Envelope, IntersectionId, StreamKind, TimeMode};
+use fuzzylight_runtime::cli::{Flags, NodeCli, NodeConfig};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::presence::announce;
 use fuzzylight_runtime::{CommonArgs, RateLimited, Shutdown, ZenohConfig, ZenohMode};
@@ -131,56 +132,39 @@ pub struct Cli {
 /// The environment prefix of this node's settings.
 pub const ENV_PREFIX: &str = "FUZZYLIGHT_CHANNEL";
 
-impl Cli {
+impl NodeCli for Cli {
+    fn common(&self) -> &CommonArgs {
+        &self.common
+    }
+
     fn flags(&self) -> Vec<Override> {
-        let mut out = Vec::new();
-        if let Some(s) = &self.scope {
-            out.push(Override::flag("scope", s.clone(), "--scope"));
-        }
-        if let Some(n) = &self.noise {
-            out.push(Override::flag("noise.model", n.clone(), "--noise"));
-        }
-        if let Some(n) = self.noise_seed {
-            out.push(Override::flag("noise.seed", n.to_string(), "--noise-seed"));
-        }
-        if let Some(p) = self.loss {
-            out.push(Override::flag("link.loss", format!("{p:?}"), "--loss"));
-        }
-        if let Some(d) = self.delay {
-            out.push(Override::flag("link.delay", format!("{d:?}"), "--delay"));
-        }
-        if let Some(m) = self.mode {
-            out.push(Override::flag("mode", m.to_string(), "--mode"));
-        }
-        if !self.connect.is_empty() {
-            out.push(Override::strings(
-                "zenoh.connect",
-                &self.connect,
-                "--connect",
-            ));
-        }
-        out
+        Flags::default()
+            .value("scope", self.scope.as_ref(), "--scope")
+            .value("noise.model", self.noise.as_ref(), "--noise")
+            .value("noise.seed", self.noise_seed, "--noise-seed")
+            .float("link.loss", self.loss, "--loss")
+            .float("link.delay", self.delay, "--delay")
+            .value("mode", self.mode, "--mode")
+            .strings("zenoh.connect", &self.connect, "--connect")
+            .build()
+    }
+}
+
+impl NodeConfig for ChannelNodeConfig {
+    const ENV_PREFIX: &'static str = ENV_PREFIX;
+
+    fn zenoh(&self) -> &ZenohConfig {
+        &self.zenoh
+    }
+
+    fn validate(&self) -> Result<()> {
+        ChannelNodeConfig::validate(self)
     }
 }
 
 /// The whole binary.
 pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {
-    let cli: Cli = match fuzzylight_runtime::cli::parse_args(args) {
-        Ok(cli) => cli,
-        Err(code) => return code,
-    };
-    fuzzylight_runtime::cli::run_node(
-        &cli.common,
-        ENV_PREFIX,
-        cli.flags(),
-        ChannelNodeConfig::validate,
-        |config, shutdown| async move {
-            let session = fuzzylight_runtime::open_session(&config.zenoh).await?;
-            let result = run(session.clone(), config, shutdown).await;
-            let _ = session.close().await;
-            result
-        },
-    )
+    fuzzylight_runtime::cli::node_main::<Cli, ChannelNodeConfig, _, _>(args, run)
 }
 
 /// What the channel did.
@@ -273,15 +257,9 @@ pub async fn run(
                 continue;
             }
         };
-        let about = match &message {
-            Message::Measurement(m) => Some(m.header.intersection),
-            Message::Features(f) => Some(f.header.intersection),
-            Message::Sealed(s) => Some(s.intersection),
-            _ => None,
-        };
         let on_its_key = matches!(stream, Stream::YRaw | Stream::FeaturesRaw)
-            && about == Some(id)
-            && stream.carries() == Some(StreamKind::inner(&message));
+            && message.claims().0 == id
+            && stream.carries() == Some(message.stream());
         if !on_its_key {
             stats.dropped += 1;
             if let Some(n) = bad.hit() {
@@ -347,14 +325,9 @@ struct Outputs {
 
 impl Outputs {
     /// Publishes a relayed sensor message on its controller-side key.
-    async fn send(&mut self, message: &Message) -> Result<()> {
-        let id = match message {
-            Message::Measurement(m) => m.header.intersection,
-            Message::Features(f) => f.header.intersection,
-            Message::Sealed(s) => s.intersection,
-            _ => return Ok(()),
-        };
-        let stream = match StreamKind::inner(message) {
+    async fn send(&mut self, message: &Envelope) -> Result<()> {
+        let (id, _) = message.claims();
+        let stream = match message.stream() {
             StreamKind::Measurement => Stream::Y,
             StreamKind::Features => Stream::Features,
             _ => return Ok(()),
@@ -366,7 +339,7 @@ impl Outputs {
         &mut self,
         id: IntersectionId,
         stream: Stream,
-        message: &Message,
+        message: &Envelope,
     ) -> Result<()> {
         let publisher = match self.publishers.entry((id, stream)) {
             std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),

@@ -15,7 +15,7 @@
 use std::collections::BTreeMap;
 
 use fuzzylight_proto::auth::{self, AuthError, Key, MessageKey};
-use fuzzylight_proto::{Header, IntersectionId, Message, Seconds, StreamKind};
+use fuzzylight_proto::{Envelope, Header, IntersectionId, Message, Seconds, StreamKind};
 
 use crate::keyed::DrawKey;
 use crate::link::{Fate, Link, LinkConfig, LinkError, LinkStats};
@@ -46,13 +46,13 @@ pub struct Relayed {
     pub fate: Fate,
     /// Everything its stream delivers now (it, if it is due at once, after any earlier
     /// messages that became due), in delivery order.
-    pub delivered: Vec<Message>,
+    pub delivered: Vec<Envelope>,
     /// True when the message itself is among `delivered`.
     pub arrived: bool,
     /// The relayed message's header (as sent, before the noise).
     pub header: Header,
     /// The gap notice to send when it did not arrive (sealed for a keyed pair).
-    pub gap: Message,
+    pub gap: Envelope,
 }
 
 /// Counters of the whole channel.
@@ -69,7 +69,7 @@ pub struct RelayStats {
 pub struct Relay {
     noise: Noise,
     link: LinkConfig,
-    links: BTreeMap<(IntersectionId, StreamKind), Link<Message>>,
+    links: BTreeMap<(IntersectionId, StreamKind), Link<Envelope>>,
     perturbed: u64,
     keys: BTreeMap<IntersectionId, Key>,
 }
@@ -83,14 +83,6 @@ fn plain_header(message: &Message) -> Option<Header> {
         Message::Measurement(m) => Some(m.header),
         Message::Features(f) => Some(f.header),
         _ => None,
-    }
-}
-
-/// The intersection and sequence number of a relayed message, sealed or plain.
-fn seq_of_relayed(message: &Message) -> Option<(IntersectionId, u64)> {
-    match message {
-        Message::Sealed(s) => Some((s.intersection, s.seq)),
-        other => header_of(other).map(|(id, seq, _)| (id, seq)),
     }
 }
 
@@ -120,9 +112,9 @@ impl Relay {
 
     /// Opens a sealed message of a keyed pair (the tag checked), or passes a plain message of
     /// an unkeyed one; returns the plain message and the key to seal it again with.
-    fn unseal(&self, message: Message) -> Result<(Message, Option<MessageKey>), RelayError> {
+    fn unseal(&self, message: Envelope) -> Result<(Message, Option<MessageKey>), RelayError> {
         match message {
-            Message::Sealed(s) => {
+            Envelope::Sealed(s) => {
                 let Some(key) = self.keys.get(&s.intersection) else {
                     return Err(RelayError::Auth(s.intersection, AuthError::Unauthenticated));
                 };
@@ -131,7 +123,7 @@ impl Relay {
                     auth::open(&mk, &s, b"").map_err(|e| RelayError::Auth(s.intersection, e))?;
                 Ok((inner, Some(mk)))
             }
-            plain => {
+            Envelope::Plain(plain) => {
                 if let Some((id, _, _)) = header_of(&plain)
                     && self.keys.contains_key(&id)
                 {
@@ -158,7 +150,7 @@ impl Relay {
     }
 
     /// Corrupts `message`'s values and sends it across its stream's link at its own time.
-    pub fn relay(&mut self, message: Message) -> Result<Relayed, RelayError> {
+    pub fn relay(&mut self, message: Envelope) -> Result<Relayed, RelayError> {
         let (mut message, reseal) = self.unseal(message)?;
         let key = DrawKey::of(&message);
         let Some(header) = plain_header(&message) else {
@@ -166,11 +158,14 @@ impl Relay {
         };
         let (id, seq, now) = (header.intersection, header.seq, header.sim_time);
         self.perturbed += self.noise.corrupt(&mut message) as u64;
-        let mut gap = Message::LinkGap(header);
-        if let Some(mk) = &reseal {
-            message = auth::seal(mk, &message, b"").ok_or(RelayError::NotRelayed(key.stream))?;
-            gap = auth::seal(mk, &gap, b"").ok_or(RelayError::NotRelayed(key.stream))?;
-        }
+        let gap = Message::LinkGap(header);
+        let (message, gap) = match &reseal {
+            Some(mk) => (
+                Envelope::Sealed(auth::seal(mk, &message, b"")),
+                Envelope::Sealed(auth::seal(mk, &gap, b"")),
+            ),
+            None => (Envelope::Plain(message), Envelope::Plain(gap)),
+        };
         let link = match self.links.entry((id, key.stream)) {
             std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
             std::collections::btree_map::Entry::Vacant(v) => {
@@ -179,9 +174,7 @@ impl Relay {
         };
         let fate = link.push(now, key, message)?;
         let delivered = link.pop_ready(now);
-        let arrived = delivered
-            .iter()
-            .any(|m| seq_of_relayed(m).is_some_and(|(_, s)| s == seq));
+        let arrived = delivered.iter().any(|m| m.claims().1 == seq);
         Ok(Relayed {
             fate,
             delivered,
@@ -193,7 +186,7 @@ impl Relay {
 
     /// Everything due at or before `now` on every link (a runtime with a clock calls this
     /// between messages), by link then delivery order.
-    pub fn release(&mut self, now: Seconds) -> Vec<Message> {
+    pub fn release(&mut self, now: Seconds) -> Vec<Envelope> {
         self.links
             .values_mut()
             .flat_map(|l| l.pop_ready(now))
@@ -224,7 +217,11 @@ mod tests {
     use crate::link::Window;
     use fuzzylight_proto::{Features, Header, NoiseModel};
 
-    fn features(id: u32, seq: u64) -> Message {
+    fn features(id: u32, seq: u64) -> Envelope {
+        Envelope::Plain(features_message(id, seq))
+    }
+
+    fn features_message(id: u32, seq: u64) -> Message {
         let header = Header {
             intersection: IntersectionId(id),
             seq,
@@ -241,8 +238,8 @@ mod tests {
         })
     }
 
-    fn seq_of(m: &Message) -> u64 {
-        header_of(m).unwrap().1
+    fn seq_of(m: &Envelope) -> u64 {
+        m.claims().1
     }
 
     #[test]
@@ -257,9 +254,9 @@ mod tests {
         for seq in [0, 15, 30] {
             let out = relay.relay(features(3, seq)).unwrap();
             assert!(out.arrived);
-            let mut expected = features(3, seq);
+            let mut expected = features_message(3, seq);
             plain.corrupt(&mut expected);
-            assert_eq!(out.delivered, vec![expected]);
+            assert_eq!(out.delivered, vec![Envelope::Plain(expected)]);
         }
         assert_eq!(relay.stats().link.delivered, 3);
         assert!(relay.stats().perturbed > 0);
@@ -330,7 +327,7 @@ mod tests {
             epoch: 0,
         });
         assert!(matches!(
-            relay.relay(gap),
+            relay.relay(Envelope::Plain(gap)),
             Err(RelayError::NotRelayed(StreamKind::LinkGap))
         ));
     }

@@ -14,7 +14,7 @@
 //! and reported in every answer.
 
 use fuzzylight_proto::lockstep::ControllerAck;
-use fuzzylight_proto::{IntersectionId, Message, PhaseRequest, SignalStatus, StreamKind};
+use fuzzylight_proto::{Envelope, IntersectionId, PhaseRequest, SignalStatus, StreamKind};
 use serde::{Deserialize, Serialize};
 
 use crate::baselines::FallbackPlan;
@@ -50,7 +50,7 @@ impl Default for FallbackConfig {
 #[derive(Debug, Clone, Copy)]
 pub enum Input<'a> {
     /// A message on its data streams: y, features, or the channel's gap notice.
-    Sensor(&'a Message),
+    Sensor(&'a Envelope),
     /// Bytes on a data stream or a status that did not decode.
     Undecodable,
     /// Lockstep: the world's signal status of a step it waits on (already opened).
@@ -243,7 +243,7 @@ impl Control {
     }
 
     /// Answers a handshake request (a new epoch).
-    pub fn handshake(&mut self, request: Option<&Message>) -> Result<Message, String> {
+    pub fn handshake(&mut self, request: Option<&Envelope>) -> Result<Envelope, String> {
         let reply = match request {
             Some(message) => self
                 .pipeline
@@ -258,7 +258,7 @@ impl Control {
     }
 
     /// Opens a status as it arrived (plain, or sealed by the world for a keyed pair).
-    pub fn open_status(&mut self, message: &Message) -> Result<SignalStatus, Rejection> {
+    pub fn open_status(&mut self, message: &Envelope) -> Result<SignalStatus, Rejection> {
         self.pipeline.open_status(message)
     }
 
@@ -274,17 +274,11 @@ impl Control {
         }
     }
 
-    fn on_sensor(&mut self, message: &Message) -> Handled {
-        let (is_features, seq) = match message {
-            Message::Features(f) => (true, f.header.seq),
-            Message::Measurement(m) => (false, m.header.seq),
-            Message::LinkGap(_) => return self.on_gap(message),
-            Message::Sealed(s) => match s.stream {
-                StreamKind::Features => (true, s.seq),
-                StreamKind::Measurement => (false, s.seq),
-                StreamKind::LinkGap => return self.on_gap(message),
-                _ => (false, 0),
-            },
+    fn on_sensor(&mut self, message: &Envelope) -> Handled {
+        let (is_features, seq) = match message.stream() {
+            StreamKind::Features => (true, message.claims().1),
+            StreamKind::Measurement => (false, message.claims().1),
+            StreamKind::LinkGap => return self.on_gap(message),
             _ => (false, 0),
         };
         let newest = if is_features {
@@ -304,7 +298,7 @@ impl Control {
         }
     }
 
-    fn on_gap(&mut self, message: &Message) -> Handled {
+    fn on_gap(&mut self, message: &Envelope) -> Handled {
         match self.pipeline.link_gap(message) {
             Ok(seq) => {
                 self.gap_seq = Some(self.gap_seq.map_or(seq, |g| g.max(seq)));
@@ -453,10 +447,7 @@ impl Control {
     pub fn ack(&self, step: u64, request: Option<PhaseRequest>, next_due: u64) -> ControllerAck {
         let keyed = self.pipeline.is_keyed();
         let command = match (keyed, request) {
-            (true, Some(r)) => match self.pipeline.command_message(r) {
-                Message::Sealed(sealed) => Some(sealed),
-                _ => None,
-            },
+            (true, Some(r)) => self.pipeline.command_message(r).sealed().cloned(),
             _ => None,
         };
         ControllerAck {
@@ -473,7 +464,7 @@ impl Control {
     }
 
     /// The command message of a request (sealed for a keyed pair), for real time.
-    pub fn command_message(&self, request: PhaseRequest) -> Message {
+    pub fn command_message(&self, request: PhaseRequest) -> Envelope {
         self.pipeline.command_message(request)
     }
 

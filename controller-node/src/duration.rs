@@ -40,9 +40,9 @@ mod replay;
 mod ddpg_tests;
 
 pub use checkpoint::{CHECKPOINT_FORMAT_VERSION, CheckpointError, CheckpointMeta};
+pub use config::PhaseLanes;
 pub use config::{ConfigError, DdpgConfig, OuConfig};
 pub use ddpg::{Agent, TrainStats};
-pub use nnfm::PhaseLanes;
 pub use ou_noise::OuNoise;
 pub use replay::Transition;
 

@@ -12,21 +12,20 @@
 use std::ffi::OsString;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use fuzzylight_proto::lockstep::{self, ControllerAck, Coordination, LayoutReply};
+use fuzzylight_proto::lockstep::{self, ControllerAck, Coordination};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_proto::{Header, IntersectionId, PhaseRequest, SignalStatus, TimeMode};
+use fuzzylight_runtime::cli::{Flags, NodeCli, NodeConfig};
 use fuzzylight_runtime::config::Override;
-use fuzzylight_runtime::notify::ReadyGate;
 use fuzzylight_runtime::presence::{Presence, announce};
-use fuzzylight_runtime::query::ask_until;
+use fuzzylight_runtime::serve::{Shared, fetch_layout};
 use fuzzylight_runtime::{CommonArgs, RateLimited, Shutdown, ZenohConfig, ZenohMode};
 use serde::{Deserialize, Serialize};
 use tokio::time::Instant;
-use tracing::{Instrument, debug, info, info_span, warn};
+use tracing::{debug, info, warn};
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
@@ -246,55 +245,37 @@ pub struct Cli {
 /// The environment prefix of this node's settings.
 pub const ENV_PREFIX: &str = "FUZZYLIGHT_CONTROLLER";
 
-impl Cli {
+impl NodeCli for Cli {
+    fn common(&self) -> &CommonArgs {
+        &self.common
+    }
+
     fn flags(&self) -> Vec<Override> {
-        let mut out = Vec::new();
-        if let Some(s) = &self.scope {
-            out.push(Override::flag("scope", s.clone(), "--scope"));
-        }
-        if !self.intersections.is_empty() {
-            let list: Vec<String> = self.intersections.iter().map(u32::to_string).collect();
-            out.push(Override::flag(
-                "intersections",
-                format!("[{}]", list.join(",")),
-                "--intersections",
-            ));
-        }
-        if let Some(s) = &self.strategy {
-            out.push(Override::flag("strategy", s.clone(), "--strategy"));
-        }
-        if let Some(m) = self.mode {
-            out.push(Override::flag("mode", m.to_string(), "--mode"));
-        }
-        if !self.connect.is_empty() {
-            out.push(Override::strings(
-                "zenoh.connect",
-                &self.connect,
-                "--connect",
-            ));
-        }
-        out
+        Flags::default()
+            .value("scope", self.scope.as_ref(), "--scope")
+            .ids("intersections", &self.intersections, "--intersections")
+            .value("strategy", self.strategy.as_ref(), "--strategy")
+            .value("mode", self.mode, "--mode")
+            .strings("zenoh.connect", &self.connect, "--connect")
+            .build()
+    }
+}
+
+impl NodeConfig for ControllerNodeConfig {
+    const ENV_PREFIX: &'static str = ENV_PREFIX;
+
+    fn zenoh(&self) -> &ZenohConfig {
+        &self.zenoh
+    }
+
+    fn validate(&self) -> Result<()> {
+        ControllerNodeConfig::validate(self)
     }
 }
 
 /// The whole binary.
 pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {
-    let cli: Cli = match fuzzylight_runtime::cli::parse_args(args) {
-        Ok(cli) => cli,
-        Err(code) => return code,
-    };
-    fuzzylight_runtime::cli::run_node(
-        &cli.common,
-        ENV_PREFIX,
-        cli.flags(),
-        ControllerNodeConfig::validate,
-        |config, shutdown| async move {
-            let session = fuzzylight_runtime::open_session(&config.zenoh).await?;
-            let result = run(session.clone(), config, shutdown).await;
-            let _ = session.close().await;
-            result
-        },
-    )
+    fuzzylight_runtime::cli::node_main::<Cli, ControllerNodeConfig, _, _>(args, run)
 }
 
 /// Controls the configured intersections on an open session until `shutdown`.
@@ -304,72 +285,25 @@ pub async fn run(
     shutdown: Shutdown,
 ) -> Result<()> {
     let topics = Topics::new(&config.scope)?;
-    let presence = Arc::new(
-        Presence::follow(&session, &topics)
-            .await
-            .map_err(anyhow::Error::from_boxed)?,
-    );
-    let gate = Arc::new(ReadyGate::new(
-        config.intersections.len(),
-        format!(
-            "controller serving intersections {:?}",
-            config.intersections
-        ),
-    ));
-    let mut tasks = tokio::task::JoinSet::new();
-    for &id in &config.intersections {
-        let id = IntersectionId(id);
-        let (session, topics, config, shutdown, presence, gate) = (
-            session.clone(),
-            topics.clone(),
-            config.clone(),
-            shutdown.clone(),
-            presence.clone(),
-            gate.clone(),
-        );
-        tasks.spawn(
-            async move {
-                control(session, topics, config, id, presence, gate, shutdown)
-                    .await
-                    .with_context(|| format!("controller of {id}"))
-            }
-            .instrument(info_span!("controller", intersection = id.0)),
-        );
-    }
-    let mut result = Ok(());
-    while let Some(joined) = tasks.join_next().await {
-        if let Err(e) = joined.map_err(anyhow::Error::from).and_then(|r| r) {
-            shutdown.trigger();
-            if result.is_ok() {
-                result = Err(e);
-            }
-        }
-    }
-    result
-}
-
-async fn fetch_layout(
-    session: &zenoh::Session,
-    topics: &Topics,
-    config: &ControllerNodeConfig,
-    id: IntersectionId,
-    shutdown: &Shutdown,
-) -> Result<LayoutReply> {
-    let key = topics.intersection(id, Stream::Layout);
-    Ok(ask_until(
-        session,
-        &key,
-        None,
-        Duration::from_millis(config.layout_retry_ms),
-        Duration::from_millis(config.layout_timeout_ms),
-        shutdown,
-        |bytes| match lockstep::decode(bytes) {
-            Ok(Coordination::Layout(l)) if l.intersection == id => Ok(l),
-            Ok(_) => Err("not a layout of this intersection".into()),
-            Err(e) => Err(e.to_string()),
+    let ids = config.intersections.clone();
+    fuzzylight_runtime::serve::serve_each(
+        &session,
+        &topics,
+        "controller",
+        &ids,
+        &shutdown,
+        |id, shared| {
+            control(
+                session.clone(),
+                topics.clone(),
+                config.clone(),
+                id,
+                shared,
+                shutdown.clone(),
+            )
         },
     )
-    .await?)
+    .await
 }
 
 type Fifo<T> = zenoh::handlers::FifoChannelHandler<T>;
@@ -432,11 +366,19 @@ async fn control(
     topics: Topics,
     config: ControllerNodeConfig,
     id: IntersectionId,
-    presence: Arc<Presence>,
-    gate: Arc<ReadyGate>,
+    shared: Shared,
     shutdown: Shutdown,
 ) -> Result<()> {
-    let layout = fetch_layout(&session, &topics, &config, id, &shutdown).await?;
+    let Shared { presence, gate } = shared;
+    let layout = fetch_layout(
+        &session,
+        &topics,
+        id,
+        Duration::from_millis(config.layout_retry_ms),
+        Duration::from_millis(config.layout_timeout_ms),
+        &shutdown,
+    )
+    .await?;
     let decision_steps = if config.decision_steps > 0 {
         config.decision_steps
     } else {

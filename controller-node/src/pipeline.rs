@@ -5,8 +5,8 @@
 
 use fuzzylight_proto::auth::{self, AuthError, Gate, Key, MessageKey, ReplayWindow};
 use fuzzylight_proto::{
-    Features, HandshakeReply, HandshakeRequest, Header, IntersectionId, MatrixSpec, Measurement,
-    Message, PhaseRequest, Seconds, SensingMatrix, SensorLayout, SignalStatus,
+    Envelope, Features, HandshakeReply, HandshakeRequest, Header, IntersectionId, MatrixSpec,
+    Measurement, Message, PhaseRequest, Seconds, SensingMatrix, SensorLayout, SignalStatus,
 };
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -353,7 +353,7 @@ impl ControllerPipeline {
     /// The signal's status as the world sent it: plain to an unkeyed controller, sealed with
     /// the world's key to a keyed one (a retransmitted step passes again, an older one is a
     /// replay). Rejections are counted.
-    pub fn open_status(&mut self, message: &Message) -> Result<SignalStatus, Rejection> {
+    pub fn open_status(&mut self, message: &Envelope) -> Result<SignalStatus, Rejection> {
         let result = self.check_status(message);
         if let Err(r) = &result {
             self.stats.count(r);
@@ -361,14 +361,14 @@ impl ControllerPipeline {
         result
     }
 
-    fn check_status(&mut self, message: &Message) -> Result<SignalStatus, Rejection> {
+    fn check_status(&mut self, message: &Envelope) -> Result<SignalStatus, Rejection> {
         let opened;
-        let message = match &mut self.status_gate {
-            None if matches!(message, Message::Sealed(_)) => {
+        let message = match (&mut self.status_gate, message) {
+            (None, Envelope::Sealed(_)) => {
                 return Err(Rejection::Unauthenticated);
             }
-            None => message,
-            Some(gate) => {
+            (None, Envelope::Plain(message)) => message,
+            (Some(gate), message) => {
                 opened = gate.admit(message).map_err(|e| match e {
                     AuthError::Unauthenticated => Rejection::Unauthenticated,
                     AuthError::Replayed(seq) => Rejection::Replayed(seq),
@@ -398,12 +398,12 @@ impl ControllerPipeline {
 
     /// A phase request as it travels to the signal: plain for an unkeyed controller, sealed
     /// with the pair's command key for a keyed one.
-    pub fn command_message(&self, request: PhaseRequest) -> Message {
+    pub fn command_message(&self, request: PhaseRequest) -> Envelope {
         let plain = Message::PhaseRequest(request);
         match &self.key {
-            None => plain,
+            None => Envelope::Plain(plain),
             Some(key) => {
-                auth::seal(&MessageKey::commands(key, self.id), &plain, b"").unwrap_or(plain)
+                Envelope::Sealed(auth::seal(&MessageKey::commands(key, self.id), &plain, b""))
             }
         }
     }
@@ -449,14 +449,16 @@ impl ControllerPipeline {
     /// Answers a handshake message as it arrives: a plain request for an unkeyed controller; a
     /// sealed one for a keyed controller, answered by a reply sealed to the request's nonce and
     /// carrying no seed.
-    pub fn handshake_message(&mut self, message: &Message) -> Result<Message, HandshakeError> {
+    pub fn handshake_message(&mut self, message: &Envelope) -> Result<Envelope, HandshakeError> {
         let Some(key) = self.key.clone() else {
             return match message {
-                Message::HandshakeRequest(r) => self.open_epoch(r).map(Message::HandshakeReply),
+                Envelope::Plain(Message::HandshakeRequest(r)) => self
+                    .open_epoch(r)
+                    .map(|reply| Envelope::Plain(Message::HandshakeReply(reply))),
                 _ => Err(HandshakeError::NotARequest),
             };
         };
-        let Message::Sealed(sealed) = message else {
+        let Envelope::Sealed(sealed) = message else {
             return Err(HandshakeError::Unauthenticated);
         };
         let hk = MessageKey::handshake(&key, self.id);
@@ -466,8 +468,11 @@ impl ControllerPipeline {
             Err(e) => return Err(HandshakeError::Auth(e)),
         };
         let reply = self.open_epoch(&request)?;
-        auth::seal(&hk, &Message::HandshakeReply(reply), &request.sensor_nonce)
-            .ok_or(HandshakeError::NotARequest)
+        Ok(Envelope::Sealed(auth::seal(
+            &hk,
+            &Message::HandshakeReply(reply),
+            &request.sensor_nonce,
+        )))
     }
 
     fn open_epoch(&mut self, request: &HandshakeRequest) -> Result<HandshakeReply, HandshakeError> {
@@ -547,7 +552,7 @@ impl ControllerPipeline {
     }
 
     /// Takes one message from the sensor (through the channel). Rejections are counted.
-    pub fn on_message(&mut self, message: &Message) -> Result<(), Rejection> {
+    pub fn on_message(&mut self, message: &Envelope) -> Result<(), Rejection> {
         let result = self.check_and_store(message);
         match &result {
             Ok(()) => self.stats.accepted += 1,
@@ -556,12 +561,12 @@ impl ControllerPipeline {
         result
     }
 
-    fn check_and_store(&mut self, message: &Message) -> Result<(), Rejection> {
-        if self.key.is_none() {
-            return self.check_plain(message);
-        }
-        let Message::Sealed(sealed) = message else {
-            return Err(Rejection::Unauthenticated);
+    fn check_and_store(&mut self, message: &Envelope) -> Result<(), Rejection> {
+        let sealed = match (&self.key, message) {
+            (None, Envelope::Plain(plain)) => return self.check_plain(plain),
+            (None, Envelope::Sealed(_)) => return Err(Rejection::UnexpectedKind),
+            (Some(_), Envelope::Plain(_)) => return Err(Rejection::Unauthenticated),
+            (Some(_), Envelope::Sealed(sealed)) => sealed,
         };
         let Some(mk) = &self.message_key else {
             return Err(Rejection::WrongEpoch {
@@ -668,7 +673,7 @@ impl ControllerPipeline {
     /// Takes the channel's notice that a step's sensor message was not delivered (lockstep
     /// test topologies); returns the step. A keyed controller takes only sealed notices of its
     /// current epoch. Rejections are counted.
-    pub fn link_gap(&mut self, message: &Message) -> Result<u64, Rejection> {
+    pub fn link_gap(&mut self, message: &Envelope) -> Result<u64, Rejection> {
         let result = self.check_gap(message);
         if let Err(r) = &result {
             self.stats.count(r);
@@ -676,10 +681,10 @@ impl ControllerPipeline {
         result
     }
 
-    fn check_gap(&self, message: &Message) -> Result<u64, Rejection> {
+    fn check_gap(&self, message: &Envelope) -> Result<u64, Rejection> {
         let header = match (&self.message_key, message) {
-            (None, Message::LinkGap(h)) => *h,
-            (Some(mk), Message::Sealed(sealed)) => {
+            (None, Envelope::Plain(Message::LinkGap(h))) => *h,
+            (Some(mk), Envelope::Sealed(sealed)) => {
                 if sealed.epoch != self.epoch {
                     return Err(Rejection::WrongEpoch {
                         found: sealed.epoch,
@@ -692,7 +697,7 @@ impl ControllerPipeline {
                     Err(_) => return Err(Rejection::BadTag),
                 }
             }
-            (None, Message::Sealed(_)) | (Some(_), Message::LinkGap(_)) => {
+            (None, Envelope::Sealed(_)) | (Some(_), Envelope::Plain(Message::LinkGap(_))) => {
                 return Err(Rejection::Unauthenticated);
             }
             _ => return Err(Rejection::UnexpectedKind),

@@ -6,8 +6,8 @@
 use fuzzylight_controller_node::fuzzylight::{FuzzyConfig, Variant};
 use fuzzylight_controller_node::{ControllerConfig, ControllerPipeline, StrategyConfig};
 use fuzzylight_proto::{
-    HandshakeRequest, Header, IntersectionId, LaneGeometry, Measurement, Message, PhaseIndex,
-    Seconds, SensorLayout, SignalStatus,
+    Envelope, HandshakeRequest, Header, IntersectionId, LaneGeometry, Measurement, Message,
+    PhaseIndex, Seconds, SensorLayout, SignalStatus,
 };
 use proptest::prelude::*;
 
@@ -131,19 +131,19 @@ fn spoiled(valid: &Measurement, s: &Spoil) -> Vec<u8> {
     let mut m = valid.clone();
     match s {
         Spoil::Truncate(n) => {
-            let bytes = fuzzylight_proto::encode(&Message::Measurement(m));
+            let bytes = fuzzylight_proto::encode_plain(&Message::Measurement(m));
             return bytes[..(*n).min(bytes.len().saturating_sub(1))].to_vec();
         }
         Spoil::Oversize => {
             m.values = vec![1.0; fuzzylight_proto::MAX_MESSAGE_BYTES / 4 + 10];
         }
         Spoil::WrongVersion(v) => {
-            let mut bytes = fuzzylight_proto::encode(&Message::Measurement(m));
+            let mut bytes = fuzzylight_proto::encode_plain(&Message::Measurement(m));
             bytes[0] = *v;
             return bytes;
         }
         Spoil::FlipByte(i, x) => {
-            let mut bytes = fuzzylight_proto::encode(&Message::Measurement(m));
+            let mut bytes = fuzzylight_proto::encode_plain(&Message::Measurement(m));
             let k = i % bytes.len();
             bytes[k] ^= x;
             return bytes;
@@ -162,7 +162,7 @@ fn spoiled(valid: &Measurement, s: &Spoil) -> Vec<u8> {
         Spoil::Older => m.header.seq -= 15,
         Spoil::Garbage(bytes) => return bytes.clone(),
     }
-    fuzzylight_proto::encode(&Message::Measurement(m))
+    fuzzylight_proto::encode_plain(&Message::Measurement(m))
 }
 
 proptest! {
@@ -175,7 +175,7 @@ proptest! {
     ) {
         let mut reference = controller();
         let valid = measurement(&reference, 15, &queue);
-        reference.on_message(&Message::Measurement(valid.clone())).unwrap();
+        reference.on_message(&Envelope::Plain(Message::Measurement(valid.clone()))).unwrap();
         let expected = reference.decide(15, Seconds(15.0), &status());
 
         let mut c = controller();
@@ -186,11 +186,11 @@ proptest! {
                 let _ = c.on_message(&m);
             }
         }
-        let first_valid = c.on_message(&Message::Measurement(valid.clone()));
+        let first_valid = c.on_message(&Envelope::Plain(Message::Measurement(valid.clone())));
         let mut accepted_other = false;
         for s in after {
             if let Ok(m) = fuzzylight_proto::decode(&spoiled(&valid, s)) {
-                accepted_other |= c.on_message(&m).is_ok() && m != Message::Measurement(valid.clone());
+                accepted_other |= c.on_message(&m).is_ok() && m != Envelope::Plain(Message::Measurement(valid.clone()));
             }
         }
         let got = c.decide(15, Seconds(15.0), &status());

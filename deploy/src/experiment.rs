@@ -13,11 +13,13 @@ use fuzzylight_controller_node::{
     MatrixConfig, Rejection, StrategyConfig,
 };
 use fuzzylight_proto::{
-    Detections, HandshakeReply, Header, IntersectionId, Message, PhaseRequest, Seconds,
+    Detections, Envelope, HandshakeReply, Header, IntersectionId, PhaseRequest, Seconds,
     SensorLayout, SignalStatus,
 };
 use fuzzylight_sensor_node::{SensorConfig, SensorPipeline, Streams};
-use fuzzylight_sim_world::{IntersectionObservation, Metrics, World};
+use fuzzylight_sim_world::{
+    IntersectionObservation, Metrics, SignalEvent, SignalSideConfig, SignalSides, World,
+};
 use serde::Serialize;
 
 pub use fuzzylight_controller_node::pipeline::NamedStrategy;
@@ -186,12 +188,12 @@ pub trait EpisodeTap {
         Ok(())
     }
     /// A message as the controller receives it (after the link).
-    fn received(&mut self, _step: u64, _now: Seconds, _message: &Message) -> Result<()> {
+    fn received(&mut self, _step: u64, _now: Seconds, _message: &Envelope) -> Result<()> {
         Ok(())
     }
     /// Messages to hand intersection `intersection`'s controller after `delivered` (a genuine
     /// message the channel delivered at `step`); they are rejected or accepted like any other.
-    fn inject(&mut self, _step: u64, _intersection: usize, _delivered: &Message) -> Vec<Message> {
+    fn inject(&mut self, _step: u64, _intersection: usize, _delivered: &Envelope) -> Vec<Envelope> {
         Vec::new()
     }
     /// A decision and the signal status it was taken on; `fallback`: by the fixed plan (the
@@ -308,16 +310,20 @@ pub fn run_episode_tapped(
         _ => Vec::new(),
     };
     let (mut green_sum, mut greens) = (0.0f64, 0u64);
-    // The world's side of lockstep: the step each controller next owes a decision at.
-    let mut next_due = vec![0u64; layouts.len()];
-    let mut decisions = 0u64;
+    // The signals' side, as the world node runs it: the step each controller next owes a
+    // decision at, and the checks of its commands.
+    let keys: Vec<Option<fuzzylight_proto::Key>> = config.keys.iter().cloned().map(Some).collect();
+    let side_config = SignalSideConfig {
+        decision_steps: config.decision_steps,
+        ..SignalSideConfig::default()
+    };
+    let mut signals = SignalSides::new(world, side_config, &keys);
     for _ in 0..config.steps {
         let step = world.step_count();
         let now = Seconds(world.time());
-        for (i, (sensor, control)) in sensors.iter_mut().zip(controls.iter_mut()).enumerate() {
-            if next_due[i] > step {
-                continue;
-            }
+        signals.begin_step(step);
+        for i in signals.due(step) {
+            let (sensor, control) = (&mut sensors[i], &mut controls[i]);
             let header = Header {
                 intersection: control.id(),
                 seq: step,
@@ -376,20 +382,25 @@ pub fn run_episode_tapped(
                     !decision.adaptive,
                 )?;
             }
-            if let Some(request) = decision.request {
-                if let Some(g) = request.green {
-                    green_sum += g.0;
-                    greens += 1;
-                }
-                world
-                    .request_phase(i, usize::from(request.phase.0))
-                    .with_context(|| format!("intersection {}", layouts[i].name))?;
-                decisions += 1;
+            if let Some(g) = decision.request.and_then(|r| r.green) {
+                green_sum += g.0;
+                greens += 1;
             }
-            next_due[i] = decision.ack.next_due.max(step + 1);
+            signals.answer(world, i, &decision.ack);
+            if let Some(refused) = signals.take_events().into_iter().find_map(|e| match e {
+                SignalEvent::Refused { reason, .. } => Some(reason),
+                _ => None,
+            }) {
+                bail!(
+                    "intersection {}: command refused: {refused}",
+                    layouts[i].name
+                );
+            }
         }
+        signals.run_local_plans(world);
         world.step();
     }
+    let decisions = signals.counts().decisions;
     Ok(EpisodeResult {
         scenario: scenario.to_owned(),
         controller: controller.name().to_owned(),

@@ -28,8 +28,8 @@ use fuzzylight_proto::recording::{
     RecordingHeader, encode_header, encode_record,
 };
 use fuzzylight_proto::{
-    Detections, HandshakeReply, IntersectionId, Message, PhaseRequest, Seconds, SensorLayout,
-    SignalStatus,
+    Detections, Envelope, HandshakeReply, IntersectionId, Message, PhaseRequest, Seconds,
+    SensorLayout, SignalStatus,
 };
 use fuzzylight_sensor_node::{SensorConfig, SensorPipeline};
 use serde::{Deserialize, Serialize};
@@ -331,14 +331,14 @@ impl EpisodeTap for BenchRecorder {
             .append(step, now, RecordBody::Detections(detections.clone()))
     }
 
-    fn received(&mut self, step: u64, now: Seconds, message: &Message) -> Result<()> {
-        let (intersection, stream) = match message {
-            Message::Measurement(m) => (m.header.intersection, ReceivedStream::Y),
-            Message::Features(f) => (f.header.intersection, ReceivedStream::Features),
-            Message::LinkGap(h) => (h.intersection, ReceivedStream::Other),
-            Message::Sealed(s) => (s.intersection, ReceivedStream::Other),
-            _ => return Ok(()),
+    fn received(&mut self, step: u64, now: Seconds, message: &Envelope) -> Result<()> {
+        let stream = match message {
+            Envelope::Plain(Message::Measurement(_)) => ReceivedStream::Y,
+            Envelope::Plain(Message::Features(_)) => ReceivedStream::Features,
+            Envelope::Plain(Message::LinkGap(_)) | Envelope::Sealed(_) => ReceivedStream::Other,
+            Envelope::Plain(_) => return Ok(()),
         };
+        let (intersection, _) = message.claims();
         let bytes = fuzzylight_proto::encode(message);
         self.writer()?.append(
             step,
@@ -826,7 +826,9 @@ fn check_matrices(
                 stream: ReceivedStream::Y,
                 bytes,
             } if *intersection == node.id => match fuzzylight_proto::decode(bytes) {
-                Ok(Message::Measurement(m)) => Some((m.header.epoch, m.fingerprint)),
+                Ok(Envelope::Plain(Message::Measurement(m))) => {
+                    Some((m.header.epoch, m.fingerprint))
+                }
                 _ => None,
             },
             _ => None,
@@ -855,8 +857,9 @@ fn check_matrices(
 /// Re-sends a recorded measurement under the fresh handshake: y of the recorded epoch and
 /// matrix gets the fresh epoch and fingerprint (the same A, see [`check_matrices`]); anything
 /// else stays as it was, so what the recorded controller rejected is rejected again.
-fn rewrap(node: &Replayed, message: &mut Message) {
-    if let (Message::Measurement(m), Some((epoch, fingerprint))) = (message, node.recorded)
+fn rewrap(node: &Replayed, message: &mut Envelope) {
+    if let (Envelope::Plain(Message::Measurement(m)), Some((epoch, fingerprint))) =
+        (message, node.recorded)
         && m.header.epoch == epoch
         && m.fingerprint == fingerprint
     {

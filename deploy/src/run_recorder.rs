@@ -24,7 +24,7 @@ use anyhow::{Context, Result};
 use fuzzylight_proto::lockstep::{self, Coordination};
 use fuzzylight_proto::recording::{Decision, ReceivedStream, RecordBody, RecordingHeader};
 use fuzzylight_proto::topics::{Stream, Topics};
-use fuzzylight_proto::{IntersectionId, Message, Seconds, SignalStatus};
+use fuzzylight_proto::{Envelope, IntersectionId, Message, Seconds, SignalStatus};
 use fuzzylight_runtime::{ZenohConfig, ZenohMode};
 use zenoh::Wait;
 
@@ -278,7 +278,7 @@ impl State {
                 let decoded = fuzzylight_proto::decode(&bytes);
                 match stream {
                     Stream::Status => {
-                        if let Ok(Message::SignalStatus(s)) = decoded {
+                        if let Ok(Envelope::Plain(Message::SignalStatus(s))) = decoded {
                             let (step, t) = (s.header.seq, s.header.sim_time);
                             self.seen(id, step, t);
                             self.statuses.entry((id.0, step)).or_insert(s);
@@ -289,7 +289,7 @@ impl State {
                         Ok(())
                     }
                     Stream::Detections => match decoded {
-                        Ok(Message::Detections(d)) => {
+                        Ok(Envelope::Plain(Message::Detections(d))) => {
                             let (step, t) = (d.header.seq, d.header.sim_time);
                             self.writer.append(step, t, RecordBody::Detections(d))
                         }
@@ -297,8 +297,12 @@ impl State {
                     },
                     Stream::Y | Stream::Features => {
                         let (step, t) = match &decoded {
-                            Ok(Message::Measurement(m)) => (m.header.seq, m.header.sim_time),
-                            Ok(Message::Features(f)) => (f.header.seq, f.header.sim_time),
+                            Ok(Envelope::Plain(Message::Measurement(m))) => {
+                                (m.header.seq, m.header.sim_time)
+                            }
+                            Ok(Envelope::Plain(Message::Features(f))) => {
+                                (f.header.seq, f.header.sim_time)
+                            }
                             _ => self.at(id),
                         };
                         let stream = if stream == Stream::Y {

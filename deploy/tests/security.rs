@@ -8,7 +8,7 @@ use fuzzylight_deploy::experiment::{
     run_episode_tapped,
 };
 use fuzzylight_deploy::scenario_source::Scenario;
-use fuzzylight_proto::{Message, auth};
+use fuzzylight_proto::{Envelope, Message, auth};
 use fuzzylight_sim_world::WorldOptions;
 
 fn keyed_config(steps: u64) -> EpisodeConfig {
@@ -28,28 +28,28 @@ fn keyed_config(steps: u64) -> EpisodeConfig {
 /// the inner message without its seal.
 #[derive(Default)]
 struct Attacker {
-    previous: std::collections::BTreeMap<(usize, fuzzylight_proto::StreamKind), Message>,
+    previous: std::collections::BTreeMap<(usize, fuzzylight_proto::StreamKind), Envelope>,
     injected: std::collections::BTreeMap<&'static str, u64>,
 }
 
 impl EpisodeTap for Attacker {
-    fn inject(&mut self, _step: u64, i: usize, delivered: &Message) -> Vec<Message> {
-        let Message::Sealed(s) = delivered else {
+    fn inject(&mut self, _step: u64, i: usize, delivered: &Envelope) -> Vec<Envelope> {
+        let Envelope::Sealed(s) = delivered else {
             return Vec::new();
         };
         let mut out = Vec::new();
         let mut forged = s.clone();
         forged.tag[5] ^= 0x20;
-        out.push(("bad_tag", Message::Sealed(forged)));
+        out.push(("bad_tag", Envelope::Sealed(forged)));
         out.push(("replayed", delivered.clone()));
         if let Some(prev) = self.previous.insert((i, s.stream), delivered.clone()) {
             out.push(("replayed", prev));
         }
         let mut stale = s.clone();
         stale.epoch -= 1;
-        out.push(("wrong_epoch", Message::Sealed(stale)));
-        let inner = fuzzylight_proto::decode(&s.body).unwrap();
-        out.push(("unauthenticated", inner));
+        out.push(("wrong_epoch", Envelope::Sealed(stale)));
+        let inner = fuzzylight_proto::decode_message(&s.body).unwrap();
+        out.push(("unauthenticated", Envelope::Plain(inner)));
         for (reason, _) in &out {
             *self.injected.entry(reason).or_insert(0) += 1;
         }
@@ -182,10 +182,10 @@ fn a_keyed_controller_refuses_a_plain_handshake_and_the_seed_never_travels() {
     );
     // The genuine exchange: the reply carries no seed, and both ends build the same A.
     let reply = ctrl.handshake_message(&sensor.handshake_message()).unwrap();
-    let Message::Sealed(s) = &reply else {
+    let Envelope::Sealed(s) = &reply else {
         panic!("reply not sealed: {reply:?}")
     };
-    match fuzzylight_proto::decode(&s.body) {
+    match fuzzylight_proto::decode_message(&s.body) {
         Ok(Message::HandshakeReply(r)) => assert_eq!(r.seed, None, "the seed must not travel"),
         other => panic!("not a reply: {other:?}"),
     }

@@ -18,10 +18,10 @@
 
 use hkdf::Hkdf;
 use hmac::{Hmac, Mac};
-use serde::{Deserialize, Serialize};
 use sha2::Sha256;
 
-use crate::codec::{DecodeError, decode, encode};
+use crate::codec::{DecodeError, decode_message, encode_message};
+use crate::envelope::{Envelope, Sealed};
 use crate::ids::IntersectionId;
 use crate::messages::Message;
 use crate::stream::StreamKind;
@@ -209,23 +209,6 @@ impl MessageKey {
     }
 }
 
-/// An authenticated message.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Sealed {
-    /// The intersection (selects the key).
-    pub intersection: IntersectionId,
-    /// The epoch (selects the message key; [`HANDSHAKE_EPOCH`] for handshakes).
-    pub epoch: u32,
-    /// The inner message's stream.
-    pub stream: StreamKind,
-    /// The inner message's sequence number.
-    pub seq: u64,
-    /// The inner message, encoded ([`encode`]).
-    pub body: Vec<u8>,
-    /// HMAC-SHA256 over all of the above (and the associated data).
-    pub tag: [u8; 32],
-}
-
 struct SealedFields<'a> {
     intersection: IntersectionId,
     epoch: u32,
@@ -274,45 +257,28 @@ pub enum AuthError {
     },
 }
 
-/// The intersection and sequence number an inner message claims (`None`: not sealable).
-fn claims(message: &Message) -> Option<(IntersectionId, u64)> {
-    Some(match message {
-        Message::Detections(m) => (m.header.intersection, m.header.seq),
-        Message::Measurement(m) => (m.header.intersection, m.header.seq),
-        Message::Features(m) => (m.header.intersection, m.header.seq),
-        Message::PhaseRequest(m) => (m.header.intersection, m.header.seq),
-        Message::SignalStatus(m) => (m.header.intersection, m.header.seq),
-        Message::HandshakeRequest(m) => (m.intersection, 0),
-        Message::HandshakeReply(m) => (m.intersection, u64::from(m.epoch)),
-        Message::LinkGap(h) => (h.intersection, h.seq),
-        Message::Sealed(_) => return None,
-    })
-}
-
 /// Seals `message` with `key` and the associated data `aad` (empty but for the handshake
-/// reply). `None` when the message is itself sealed or about another intersection.
-pub fn seal(key: &MessageKey, message: &Message, aad: &[u8]) -> Option<Message> {
-    let (id, seq) = claims(message)?;
-    if id != key.id {
-        return None;
-    }
-    let body = encode(message);
+/// reply). The sealed fields name the key's intersection and epoch; a message about another
+/// intersection is sealed all the same, and [`open`] refuses it ([`AuthError::Mismatch`]).
+pub fn seal(key: &MessageKey, message: &Message, aad: &[u8]) -> Sealed {
+    let (_, seq) = message.claims();
+    let body = encode_message(message);
     let fields = SealedFields {
-        intersection: id,
+        intersection: key.id,
         epoch: key.epoch,
         stream: StreamKind::of(message),
         seq,
         body: &body,
     };
     let tag: [u8; 32] = key.mac(&fields, aad).finalize().into_bytes().into();
-    Some(Message::Sealed(Sealed {
-        intersection: id,
+    Sealed {
+        intersection: key.id,
         epoch: key.epoch,
         stream: fields.stream,
         seq,
         body,
         tag,
-    }))
+    }
 }
 
 /// Checks a sealed message's tag (constant time) and returns the inner message, whose
@@ -336,16 +302,12 @@ pub fn open(key: &MessageKey, sealed: &Sealed, aad: &[u8]) -> Result<Message, Au
     key.mac(&fields, aad)
         .verify_slice(&sealed.tag)
         .map_err(|_| AuthError::BadTag)?;
-    let inner = decode(&sealed.body).map_err(AuthError::Body)?;
-    match claims(&inner) {
-        Some((id, seq))
-            if id == sealed.intersection
-                && seq == sealed.seq
-                && StreamKind::of(&inner) == sealed.stream =>
-        {
-            Ok(inner)
-        }
-        _ => Err(AuthError::Mismatch),
+    let inner = decode_message(&sealed.body).map_err(AuthError::Body)?;
+    let (id, seq) = inner.claims();
+    if id == sealed.intersection && seq == sealed.seq && StreamKind::of(&inner) == sealed.stream {
+        Ok(inner)
+    } else {
+        Err(AuthError::Mismatch)
     }
 }
 
@@ -470,10 +432,15 @@ impl Gate {
     /// Opens `message`: a plain message is [`AuthError::Unauthenticated`], a stream this
     /// gate is not for is [`AuthError::Mismatch`], the newest of its stream again is
     /// [`Admitted::Repeat`], an older one seen or out of the window is refused.
-    pub fn admit(&mut self, message: &Message) -> Result<Admitted, AuthError> {
-        let Message::Sealed(sealed) = message else {
+    pub fn admit(&mut self, envelope: &Envelope) -> Result<Admitted, AuthError> {
+        let Envelope::Sealed(sealed) = envelope else {
             return Err(AuthError::Unauthenticated);
         };
+        self.admit_sealed(sealed)
+    }
+
+    /// [`Gate::admit`] for a sealed message.
+    pub fn admit_sealed(&mut self, sealed: &Sealed) -> Result<Admitted, AuthError> {
         let Some(window) = self
             .windows
             .iter_mut()
@@ -493,12 +460,9 @@ impl Gate {
     /// Opens a phase request, each at most once (a repeat is [`AuthError::Replayed`]).
     pub fn open_command(
         &mut self,
-        message: &Message,
+        sealed: &Sealed,
     ) -> Result<crate::messages::PhaseRequest, AuthError> {
-        let Message::Sealed(sealed) = message else {
-            return Err(AuthError::Unauthenticated);
-        };
-        match self.admit(message)? {
+        match self.admit_sealed(sealed)? {
             Admitted::Fresh(Message::PhaseRequest(r)) => Ok(r),
             Admitted::Repeat(_) => Err(AuthError::Replayed(sealed.seq)),
             Admitted::Fresh(_) => Err(AuthError::Mismatch),
@@ -533,10 +497,11 @@ mod tests {
     }
 
     fn sealed(m: &Message, k: &MessageKey) -> Sealed {
-        match seal(k, m, b"") {
-            Some(Message::Sealed(s)) => s,
-            other => panic!("not sealed: {other:?}"),
-        }
+        seal(k, m, b"")
+    }
+
+    fn envelope(s: Sealed) -> Envelope {
+        Envelope::Sealed(s)
     }
 
     #[test]
@@ -581,8 +546,13 @@ mod tests {
         ));
         // Associated data is bound.
         assert_eq!(open(&k, &s, b"x"), Err(AuthError::BadTag));
-        // A message of another intersection is not sealed with this key.
-        assert_eq!(seal(&k, &measurement(2, 0, 2), b""), None);
+        // A message of another intersection sealed with this key does not open.
+        let other = seal(&k, &measurement(2, 0, 2), b"");
+        assert_eq!(
+            other.intersection, id,
+            "sealed under the key's intersection"
+        );
+        assert_eq!(open(&k, &other, b""), Err(AuthError::Mismatch));
     }
 
     #[test]
@@ -608,7 +578,7 @@ mod tests {
     fn a_body_that_disagrees_with_its_seal_is_refused() {
         // A key holder that seals seq 30 over a body claiming seq 31 is caught too.
         let k = MessageKey::for_epoch(&key(5), IntersectionId(1), 2);
-        let body = encode(&measurement(1, 31, 2));
+        let body = encode_message(&measurement(1, 31, 2));
         let fields = SealedFields {
             intersection: IntersectionId(1),
             epoch: 2,
@@ -667,12 +637,15 @@ mod tests {
                 phase: PhaseIndex(2),
                 green: None,
             });
-            let sealed = seal(&MessageKey::commands(with, id), &m, b"").unwrap();
+            let sealed = seal(&MessageKey::commands(with, id), &m, b"");
             (m, sealed)
         };
         let mut gate = Gate::commands(&k, id);
         let (plain, sealed) = command(15, &k);
-        assert_eq!(gate.open_command(&plain), Err(AuthError::Unauthenticated));
+        assert_eq!(
+            gate.admit(&Envelope::Plain(plain)),
+            Err(AuthError::Unauthenticated)
+        );
         assert!(gate.open_command(&sealed).is_ok());
         assert_eq!(gate.open_command(&sealed), Err(AuthError::Replayed(15)));
         assert_eq!(
@@ -680,7 +653,7 @@ mod tests {
             Err(AuthError::BadTag)
         );
         // Data keys do not make commands.
-        let data = seal(&MessageKey::for_epoch(&k, id, 1), &command(45, &k).0, b"").unwrap();
+        let data = seal(&MessageKey::for_epoch(&k, id, 1), &command(45, &k).0, b"");
         assert!(gate.open_command(&data).is_err());
         assert!(gate.open_command(&command(45, &k).1).is_ok());
         // Out of order but inside the window and not seen: taken.
@@ -715,19 +688,22 @@ mod tests {
         };
         let world = MessageKey::world(&k, id);
         let mut gate = Gate::world(&k, id);
-        let d5 = seal(&world, &detections(5), b"").unwrap();
-        assert_eq!(gate.admit(&detections(5)), Err(AuthError::Unauthenticated));
+        let d5 = envelope(seal(&world, &detections(5), b""));
+        assert_eq!(
+            gate.admit(&Envelope::Plain(detections(5))),
+            Err(AuthError::Unauthenticated)
+        );
         assert_eq!(gate.admit(&d5), Ok(Admitted::Fresh(detections(5))));
         // A retransmission of the newest step is authentic but changes nothing.
         assert_eq!(gate.admit(&d5), Ok(Admitted::Repeat(detections(5))));
-        let d6 = seal(&world, &detections(6), b"").unwrap();
+        let d6 = envelope(seal(&world, &detections(6), b""));
         assert!(matches!(gate.admit(&d6), Ok(Admitted::Fresh(_))));
         // An older step again is a replay.
         assert_eq!(gate.admit(&d5), Err(AuthError::Replayed(5)));
         // Commands' and data keys do not make world messages; another key's tag is bad.
-        let by_commands = seal(&MessageKey::commands(&k, id), &detections(7), b"").unwrap();
+        let by_commands = envelope(seal(&MessageKey::commands(&k, id), &detections(7), b""));
         assert!(gate.admit(&by_commands).is_err());
-        let by_other = seal(&MessageKey::world(&key(4), id), &detections(7), b"").unwrap();
+        let by_other = envelope(seal(&MessageKey::world(&key(4), id), &detections(7), b""));
         assert_eq!(gate.admit(&by_other), Err(AuthError::BadTag));
         // The world's gate takes no phase requests, the commands' gate no detections.
         let mut commands = Gate::commands(&k, id);

@@ -22,6 +22,7 @@
 
 pub mod auth;
 pub mod codec;
+pub mod envelope;
 pub mod ids;
 pub mod layout;
 pub mod lockstep;
@@ -34,8 +35,12 @@ pub mod time_mode;
 pub mod topics;
 pub mod vehicles;
 
-pub use auth::{Admitted, AuthError, Gate, Key, MessageKey, ReplayWindow, Sealed};
-pub use codec::{DecodeError, MAX_MESSAGE_BYTES, PROTOCOL_VERSION, decode, encode};
+pub use auth::{Admitted, AuthError, Gate, Key, MessageKey, ReplayWindow};
+pub use codec::{
+    DecodeError, MAX_MESSAGE_BYTES, PROTOCOL_VERSION, decode, decode_message, encode,
+    encode_message, encode_plain,
+};
+pub use envelope::{Envelope, Sealed};
 pub use ids::{IntersectionId, LaneIndex, PhaseIndex, Seconds};
 pub use layout::{LaneGeometry, SensorLayout};
 pub use matrix::{MatrixError, MatrixSpec, SensingMatrix};

@@ -48,7 +48,7 @@ pub struct ControllerAck {
     /// The phase request decided at this step, if any (an unkeyed pair).
     pub request: Option<PhaseRequest>,
     /// The same, sealed with the epoch's key (a keyed pair; then `request` is `None`).
-    pub command: Option<crate::auth::Sealed>,
+    pub command: Option<crate::envelope::Sealed>,
     /// The next step at which this controller owes a decision (> `step`).
     pub next_due: u64,
     /// True when this decision came from the fixed plan (sensor data missing or stale).

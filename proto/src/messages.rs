@@ -1,5 +1,6 @@
 //! The messages of the protocol: detections, measurements, baseline features, handshake,
-//! phase requests and signal status. Their encoding lives in [`crate::codec`].
+//! phase requests and signal status. They travel in an [`crate::envelope::Envelope`], plain or
+//! sealed; the encoding lives in [`crate::codec`].
 
 use serde::{Deserialize, Serialize};
 
@@ -152,6 +153,21 @@ pub enum Message {
     /// controller stops waiting for it and decides on what it has (as it would after its wait
     /// on a real link, without the wall-clock wait). A real link never sends one.
     LinkGap(Header),
-    /// Any of the above, authenticated ([`crate::auth`]).
-    Sealed(crate::auth::Sealed),
+}
+
+impl Message {
+    /// The intersection it is about and its sequence number in its stream (a handshake
+    /// request: 0; a handshake reply: its epoch).
+    pub fn claims(&self) -> (IntersectionId, u64) {
+        match self {
+            Message::Detections(m) => (m.header.intersection, m.header.seq),
+            Message::Measurement(m) => (m.header.intersection, m.header.seq),
+            Message::Features(m) => (m.header.intersection, m.header.seq),
+            Message::PhaseRequest(m) => (m.header.intersection, m.header.seq),
+            Message::SignalStatus(m) => (m.header.intersection, m.header.seq),
+            Message::HandshakeRequest(m) => (m.intersection, 0),
+            Message::HandshakeReply(m) => (m.intersection, u64::from(m.epoch)),
+            Message::LinkGap(h) => (h.intersection, h.seq),
+        }
+    }
 }

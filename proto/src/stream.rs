@@ -15,10 +15,11 @@
 //! | [`StreamKind::HandshakeRequest`] | 6 |
 //! | [`StreamKind::HandshakeReply`] | 7 |
 //! | [`StreamKind::LinkGap`] | 8 |
-//! | [`StreamKind::Sealed`] | 9 |
 //!
 //! The codes never change: they are on the wire, under every tag, and in the seed of every
-//! noise and link draw (the channel draws for measurements, 2, and features, 3).
+//! noise and link draw (the channel draws for measurements, 2, and features, 3). Code 9 named
+//! the sealed envelope itself in protocol version 1; a sealed message is now an
+//! [`crate::envelope::Envelope`] and names its inner stream, so 9 stays unused.
 
 use serde::{Deserialize, Serialize};
 
@@ -46,8 +47,6 @@ pub enum StreamKind {
     HandshakeReply = 7,
     /// The channel's gap notices (lockstep test topologies).
     LinkGap = 8,
-    /// Authenticated messages; the envelope names its inner message's stream.
-    Sealed = 9,
 }
 
 /// A byte that is not a stream code.
@@ -57,7 +56,7 @@ pub struct UnknownStream(pub u8);
 
 impl StreamKind {
     /// Every stream, in code order.
-    pub const ALL: [StreamKind; 9] = [
+    pub const ALL: [StreamKind; 8] = [
         Self::Detections,
         Self::Measurement,
         Self::Features,
@@ -66,7 +65,6 @@ impl StreamKind {
         Self::HandshakeRequest,
         Self::HandshakeReply,
         Self::LinkGap,
-        Self::Sealed,
     ];
 
     /// The stable byte of the stream (never renumber).
@@ -79,7 +77,7 @@ impl StreamKind {
         Self::ALL.into_iter().find(|s| s.code() == code)
     }
 
-    /// The stream a message travels on (a sealed message: [`StreamKind::Sealed`]).
+    /// The stream a message travels on (sealed or not: [`crate::Envelope::stream`]).
     pub fn of(message: &Message) -> Self {
         match message {
             Message::Detections(_) => Self::Detections,
@@ -90,16 +88,6 @@ impl StreamKind {
             Message::HandshakeRequest(_) => Self::HandshakeRequest,
             Message::HandshakeReply(_) => Self::HandshakeReply,
             Message::LinkGap(_) => Self::LinkGap,
-            Message::Sealed(_) => Self::Sealed,
-        }
-    }
-
-    /// The stream of what a message carries: a sealed message's inner stream, as its
-    /// envelope names it (checked only when it is opened), any other message's own.
-    pub fn inner(message: &Message) -> Self {
-        match message {
-            Message::Sealed(s) => s.stream,
-            other => Self::of(other),
         }
     }
 }
@@ -125,7 +113,7 @@ mod tests {
     #[test]
     fn the_codes_are_the_table() {
         let codes: Vec<u8> = StreamKind::ALL.iter().map(|s| s.code()).collect();
-        assert_eq!(codes, (1..=9).collect::<Vec<u8>>());
+        assert_eq!(codes, (1..=8).collect::<Vec<u8>>());
         // The two codes the channel's keyed draws hash.
         assert_eq!(StreamKind::Measurement.code(), 2);
         assert_eq!(StreamKind::Features.code(), 3);
@@ -134,6 +122,11 @@ mod tests {
             assert_eq!(StreamKind::try_from(s.code()), Ok(s));
         }
         assert_eq!(StreamKind::from_code(0), None);
+        assert_eq!(
+            StreamKind::from_code(9),
+            None,
+            "9 was the envelope in protocol 1"
+        );
         assert_eq!(StreamKind::try_from(10), Err(UnknownStream(10)));
     }
 

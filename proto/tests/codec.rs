@@ -2,11 +2,12 @@
 //! malformed input (truncated, oversized, wrong version, random bytes, huge length prefixes)
 //! that must be rejected with an error and never a panic, and golden bytes per message kind.
 
+use fuzzylight_proto::Envelope;
 use fuzzylight_proto::messages::{HandshakeReply, HandshakeRequest};
 use fuzzylight_proto::{
     DecodeError, Detection, Detections, Features, Header, IntersectionId, LaneIndex,
     MAX_MESSAGE_BYTES, Measurement, Message, PROTOCOL_VERSION, PhaseIndex, PhaseRequest, Seconds,
-    SignalStatus, decode, encode,
+    SignalStatus, decode, encode, encode_plain,
 };
 use proptest::prelude::*;
 
@@ -51,7 +52,7 @@ fn vec64(max: usize) -> impl Strategy<Value = Vec<f64>> {
     prop::collection::vec(finite(), 0..max)
 }
 
-fn message() -> impl Strategy<Value = Message> {
+fn plain_message() -> impl Strategy<Value = Message> {
     prop_oneof![
         (header(), prop::collection::vec(detection(), 0..40))
             .prop_map(|(header, vehicles)| Message::Detections(Detections { header, vehicles })),
@@ -136,6 +137,13 @@ fn message() -> impl Strategy<Value = Message> {
                 }
             ),
         header().prop_map(Message::LinkGap),
+    ]
+}
+
+/// Any envelope: a plain message, or a sealed one with arbitrary fields.
+fn message() -> impl Strategy<Value = Envelope> {
+    prop_oneof![
+        plain_message().prop_map(Envelope::Plain),
         (
             any::<u32>(),
             any::<u32>(),
@@ -144,7 +152,7 @@ fn message() -> impl Strategy<Value = Message> {
             prop::collection::vec(any::<u8>(), 0..64),
             any::<[u8; 32]>()
         )
-            .prop_map(|(i, epoch, stream, seq, body, tag)| Message::Sealed(
+            .prop_map(|(i, epoch, stream, seq, body, tag)| Envelope::Sealed(
                 fuzzylight_proto::Sealed {
                     intersection: IntersectionId(i),
                     epoch,
@@ -173,13 +181,13 @@ proptest! {
     #[test]
     fn float_bits_survive(bits in any::<u64>(), bits32 in prop::collection::vec(any::<u32>(), 0..8)) {
         let h = Header { intersection: IntersectionId(1), seq: 2, sim_time: Seconds(f64::from_bits(bits)), epoch: 3 };
-        let msg = Message::Measurement(Measurement {
+        let msg = Envelope::Plain(Message::Measurement(Measurement {
             header: h,
             fingerprint: [7; 32],
             z: 1,
             m: bits32.len() as u16,
             values: bits32.iter().map(|&b| f32::from_bits(b)).collect(),
-        });
+        }));
         let bytes = encode(&msg);
         let back = decode(&bytes).expect("decodes");
         prop_assert_eq!(encode(&back), bytes);
@@ -294,7 +302,7 @@ fn huge_length_prefixes_are_rejected() {
         m: 0,
         values: vec![],
     });
-    let bytes = encode(&small);
+    let bytes = encode_plain(&small);
     // The empty Vec's length (varint 0) is the last byte.
     assert_eq!(*bytes.last().unwrap(), 0);
     let prefix = &bytes[..bytes.len() - 1];
@@ -313,7 +321,7 @@ fn huge_length_prefixes_are_rejected() {
         assert!(decode(&b).is_err(), "{v:x?}");
     }
     // The same on a Detections vector and on the Features' first vector.
-    let det = encode(&Message::Detections(Detections {
+    let det = encode_plain(&Message::Detections(Detections {
         header,
         vehicles: vec![],
     }));
@@ -353,7 +361,7 @@ fn golden_messages() -> Vec<(&'static str, Message, &'static str)> {
                     },
                 ],
             }),
-            "010003ac0200000000000029400702010000000000000c4000000000000000000d00000000000059400000000000802640",
+            "02000003ac0200000000000029400702010000000000000c4000000000000000000d00000000000059400000000000802640",
         ),
         (
             "measurement",
@@ -364,7 +372,7 @@ fn golden_messages() -> Vec<(&'static str, Message, &'static str)> {
                 m: 2,
                 values: vec![1.0, -2.5, 0.0, 1e-3],
             }),
-            "010103ac02000000000000294007abababababababababababababababababababababababababababababababab0202040000803f000020c0000000006f12833a",
+            "02000103ac02000000000000294007abababababababababababababababababababababababababababababababab0202040000803f000020c0000000006f12833a",
         ),
         (
             "features",
@@ -375,7 +383,7 @@ fn golden_messages() -> Vec<(&'static str, Message, &'static str)> {
                 pressure: vec![-3.0],
                 efficient_pressure: vec![],
             }),
-            "010203ac0200000000000029400702000000000000f03f000000000000004001000000000000e03f0100000000000008c000",
+            "02000203ac0200000000000029400702000000000000f03f000000000000004001000000000000e03f0100000000000008c000",
         ),
         (
             "phase_request",
@@ -384,7 +392,7 @@ fn golden_messages() -> Vec<(&'static str, Message, &'static str)> {
                 phase: PhaseIndex(2),
                 green: Some(Seconds(17.0)),
             }),
-            "010303ac0200000000000029400702010000000000003140",
+            "02000303ac0200000000000029400702010000000000003140",
         ),
         (
             "signal_status",
@@ -395,7 +403,7 @@ fn golden_messages() -> Vec<(&'static str, Message, &'static str)> {
                 requested: PhaseIndex(4),
                 elapsed_steps: 129,
             }),
-            "010403ac020000000000002940070101048101",
+            "02000403ac020000000000002940070101048101",
         ),
         (
             "handshake_request",
@@ -405,7 +413,7 @@ fn golden_messages() -> Vec<(&'static str, Message, &'static str)> {
                 m: 20,
                 sensor_nonce: [0x11; 16],
             }),
-            "0105030c1411111111111111111111111111111111",
+            "020005030c1411111111111111111111111111111111",
         ),
         (
             "handshake_reply",
@@ -419,7 +427,7 @@ fn golden_messages() -> Vec<(&'static str, Message, &'static str)> {
                 controller_nonce: [0x22; 16],
                 fingerprint: [0xcd; 32],
             }),
-            "010603140c140701888e98a8c0e080810122222222222222222222222222222222cdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcd",
+            "02000603140c140701888e98a8c0e080810122222222222222222222222222222222cdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcd",
         ),
     ]
 }
@@ -431,11 +439,11 @@ fn golden_messages() -> Vec<(&'static str, Message, &'static str)> {
 fn golden_bytes() {
     let mut failures = Vec::new();
     for (name, msg, want) in golden_messages() {
-        let got = hex(&encode(&msg));
+        let got = hex(&encode_plain(&msg));
         if got != want {
             failures.push(format!("{name}: {got}"));
         }
-        assert_eq!(decode(&encode(&msg)), Ok(msg));
+        assert_eq!(decode(&encode_plain(&msg)), Ok(Envelope::Plain(msg)));
     }
     assert!(
         failures.is_empty(),

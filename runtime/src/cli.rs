@@ -151,3 +151,104 @@ pub fn parse_args<P: clap::Parser>(
         }
     })
 }
+
+/// A node binary's typed configuration: where its settings come from and what it checks.
+pub trait NodeConfig: Default + Serialize + DeserializeOwned + Send + 'static {
+    /// The environment prefix of its settings (`<PREFIX>__KEY=value`, `<PREFIX>_CONFIG`).
+    const ENV_PREFIX: &'static str;
+    /// Its zenoh session settings.
+    fn zenoh(&self) -> &crate::ZenohConfig;
+    /// Checks what the types cannot (a refusal exits 2).
+    fn validate(&self) -> anyhow::Result<()>;
+}
+
+/// A node binary's command line: the shared flags and its own named flags as overrides.
+pub trait NodeCli: clap::Parser {
+    /// The flags every node shares.
+    fn common(&self) -> &CommonArgs;
+    /// The node's own flags, as config overrides ([`Flags`]).
+    fn flags(&self) -> Vec<Override>;
+}
+
+/// The whole of a node binary: parse `args` as `C`, load and check the config `T`
+/// ([`run_node`]), open the zenoh session, `serve` on it until it ends or shutdown, close it.
+pub fn node_main<C, T, F, Fut>(
+    args: impl IntoIterator<Item = std::ffi::OsString>,
+    serve: F,
+) -> std::process::ExitCode
+where
+    C: NodeCli,
+    T: NodeConfig,
+    F: FnOnce(zenoh::Session, T, crate::Shutdown) -> Fut,
+    Fut: std::future::Future<Output = anyhow::Result<()>>,
+{
+    let cli: C = match parse_args(args) {
+        Ok(cli) => cli,
+        Err(code) => return code,
+    };
+    run_node(
+        cli.common(),
+        T::ENV_PREFIX,
+        cli.flags(),
+        T::validate,
+        |config: T, shutdown| async move {
+            let session = crate::open_session(config.zenoh()).await?;
+            let result = serve(session.clone(), config, shutdown).await;
+            let _ = session.close().await;
+            result
+        },
+    )
+}
+
+/// A node's named flags as config overrides, in the order given (each names its flag in
+/// errors): `Flags::default().value("scope", self.scope.as_ref(), "--scope")…`.
+#[derive(Debug, Default)]
+pub struct Flags(Vec<Override>);
+
+impl Flags {
+    /// `key = value` (written as TOML would read it back: a number, a bool or a bare word
+    /// stay as they are, like `--set`) when the flag was given.
+    pub fn value(mut self, key: &str, value: Option<impl std::fmt::Display>, flag: &str) -> Self {
+        if let Some(v) = value {
+            self.0.push(Override::flag(key, v.to_string(), flag));
+        }
+        self
+    }
+
+    /// A float, written so that it stays a float (`1.0`, not `1`).
+    pub fn float(mut self, key: &str, value: Option<f64>, flag: &str) -> Self {
+        if let Some(v) = value {
+            self.0.push(Override::flag(key, format!("{v:?}"), flag));
+        }
+        self
+    }
+
+    /// A path, as a string.
+    pub fn path(self, key: &str, value: Option<&std::path::Path>, flag: &str) -> Self {
+        let value = value.map(|p| p.display().to_string());
+        self.value(key, value, flag)
+    }
+
+    /// A list of ids (`[0,1]`) when any was given.
+    pub fn ids(mut self, key: &str, ids: &[u32], flag: &str) -> Self {
+        if !ids.is_empty() {
+            let list: Vec<String> = ids.iter().map(u32::to_string).collect();
+            self.0
+                .push(Override::flag(key, format!("[{}]", list.join(",")), flag));
+        }
+        self
+    }
+
+    /// A list of strings when any was given.
+    pub fn strings(mut self, key: &str, values: &[String], flag: &str) -> Self {
+        if !values.is_empty() {
+            self.0.push(Override::strings(key, values, flag));
+        }
+        self
+    }
+
+    /// The overrides.
+    pub fn build(self) -> Vec<Override> {
+        self.0
+    }
+}

@@ -28,6 +28,7 @@ pub mod keys;
 pub mod notify;
 pub mod presence;
 pub mod query;
+pub mod serve;
 pub mod session;
 pub mod shutdown;
 pub mod telemetry;

@@ -14,18 +14,18 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use fuzzylight_proto::lockstep::{self, Coordination, LayoutReply};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
-use fuzzylight_proto::{Detections, IntersectionId, Key, Message, StreamKind};
+use fuzzylight_proto::{Detections, Envelope, IntersectionId, Key, Message, StreamKind};
+use fuzzylight_runtime::cli::{Flags, NodeCli, NodeConfig};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::detector::DetectorReader;
-use fuzzylight_runtime::notify::ReadyGate;
-use fuzzylight_runtime::presence::{Presence, announce};
+use fuzzylight_runtime::presence::announce;
 use fuzzylight_runtime::query::ask_until;
+use fuzzylight_runtime::serve::{Shared, fetch_layout};
 use fuzzylight_runtime::{CommonArgs, RateLimited, Shutdown, ZenohConfig, ZenohMode};
 use serde::{Deserialize, Serialize};
 use tokio::sync::mpsc;
-use tracing::{Instrument, debug, info, info_span, warn};
+use tracing::{debug, info, warn};
 use zenoh::qos::{CongestionControl, Priority};
 
 use crate::pipeline::{SensorConfig, SensorPipeline};
@@ -142,49 +142,35 @@ pub struct Cli {
 /// The environment prefix of this node's settings.
 pub const ENV_PREFIX: &str = "FUZZYLIGHT_SENSOR";
 
-impl Cli {
+impl NodeCli for Cli {
+    fn common(&self) -> &CommonArgs {
+        &self.common
+    }
+
     fn flags(&self) -> Vec<Override> {
-        let mut out = Vec::new();
-        if let Some(s) = &self.scope {
-            out.push(Override::flag("scope", s.clone(), "--scope"));
-        }
-        if !self.intersections.is_empty() {
-            let list: Vec<String> = self.intersections.iter().map(u32::to_string).collect();
-            out.push(Override::flag(
-                "intersections",
-                format!("[{}]", list.join(",")),
-                "--intersections",
-            ));
-        }
-        if !self.connect.is_empty() {
-            out.push(Override::strings(
-                "zenoh.connect",
-                &self.connect,
-                "--connect",
-            ));
-        }
-        out
+        Flags::default()
+            .value("scope", self.scope.as_ref(), "--scope")
+            .ids("intersections", &self.intersections, "--intersections")
+            .strings("zenoh.connect", &self.connect, "--connect")
+            .build()
+    }
+}
+
+impl NodeConfig for SensorNodeConfig {
+    const ENV_PREFIX: &'static str = ENV_PREFIX;
+
+    fn zenoh(&self) -> &ZenohConfig {
+        &self.zenoh
+    }
+
+    fn validate(&self) -> Result<()> {
+        SensorNodeConfig::validate(self)
     }
 }
 
 /// The whole binary.
 pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {
-    let cli: Cli = match fuzzylight_runtime::cli::parse_args(args) {
-        Ok(cli) => cli,
-        Err(code) => return code,
-    };
-    fuzzylight_runtime::cli::run_node(
-        &cli.common,
-        ENV_PREFIX,
-        cli.flags(),
-        SensorNodeConfig::validate,
-        |config, shutdown| async move {
-            let session = fuzzylight_runtime::open_session(&config.zenoh).await?;
-            let result = run(session.clone(), config, shutdown).await;
-            let _ = session.close().await;
-            result
-        },
-    )
+    fuzzylight_runtime::cli::node_main::<Cli, SensorNodeConfig, _, _>(args, run)
 }
 
 /// Serves the configured intersections on an open session until `shutdown`.
@@ -194,72 +180,25 @@ pub async fn run(
     shutdown: Shutdown,
 ) -> Result<()> {
     let topics = Topics::new(&config.scope)?;
-    let presence = Arc::new(
-        Presence::follow(&session, &topics)
-            .await
-            .map_err(anyhow::Error::from_boxed)?,
-    );
-    let gate = Arc::new(ReadyGate::new(
-        config.intersections.len(),
-        format!("sensor serving intersections {:?}", config.intersections),
-    ));
-    let mut tasks = tokio::task::JoinSet::new();
-    for &id in &config.intersections {
-        let id = IntersectionId(id);
-        let (session, topics, config, shutdown, presence, gate) = (
-            session.clone(),
-            topics.clone(),
-            config.clone(),
-            shutdown.clone(),
-            presence.clone(),
-            gate.clone(),
-        );
-        tasks.spawn(
-            async move {
-                serve(session, topics, config, id, presence, gate, shutdown)
-                    .await
-                    .with_context(|| format!("sensor of {id}"))
-            }
-            .instrument(info_span!("sensor", intersection = id.0)),
-        );
-    }
-    let mut result = Ok(());
-    while let Some(joined) = tasks.join_next().await {
-        let r = joined.map_err(anyhow::Error::from).and_then(|r| r);
-        if let Err(e) = r {
-            shutdown.trigger();
-            if result.is_ok() {
-                result = Err(e);
-            }
-        }
-    }
-    result
-}
-
-/// Fetches the layout of `id` from the world.
-pub async fn fetch_layout(
-    session: &zenoh::Session,
-    topics: &Topics,
-    id: IntersectionId,
-    timing: &HandshakeTiming,
-    shutdown: &Shutdown,
-) -> Result<LayoutReply> {
-    let key = topics.intersection(id, Stream::Layout);
-    let reply = ask_until(
-        session,
-        &key,
-        None,
-        Duration::from_millis(timing.retry_ms),
-        Duration::from_millis(timing.timeout_ms),
-        shutdown,
-        |bytes| match lockstep::decode(bytes) {
-            Ok(Coordination::Layout(l)) if l.intersection == id => Ok(l),
-            Ok(_) => Err("not a layout of this intersection".into()),
-            Err(e) => Err(e.to_string()),
+    let ids = config.intersections.clone();
+    fuzzylight_runtime::serve::serve_each(
+        &session,
+        &topics,
+        "sensor",
+        &ids,
+        &shutdown,
+        |id, shared| {
+            serve(
+                session.clone(),
+                topics.clone(),
+                config.clone(),
+                id,
+                shared,
+                shutdown.clone(),
+            )
         },
     )
-    .await?;
-    Ok(reply)
+    .await
 }
 
 async fn handshake(
@@ -363,15 +302,15 @@ impl DetectionInlet {
         use fuzzylight_proto::AuthError;
         let message =
             fuzzylight_proto::decode(bytes).map_err(|e| ("undecodable", e.to_string()))?;
-        let message = match &mut self.gate {
-            None if matches!(message, Message::Sealed(_)) => {
+        let message = match (&mut self.gate, message) {
+            (None, Envelope::Sealed(_)) => {
                 return Err((
                     "unauthenticated",
                     "a sealed frame to an unkeyed sensor".into(),
                 ));
             }
-            None => message,
-            Some(gate) => {
+            (None, Envelope::Plain(message)) => message,
+            (Some(gate), message) => {
                 let reason = |e: &AuthError| match e {
                     AuthError::Unauthenticated => "unauthenticated",
                     AuthError::Replayed(_) => "replayed",
@@ -486,11 +425,19 @@ async fn serve(
     topics: Topics,
     config: SensorNodeConfig,
     id: IntersectionId,
-    presence: Arc<Presence>,
-    gate: Arc<ReadyGate>,
+    shared: Shared,
     shutdown: Shutdown,
 ) -> Result<()> {
-    let layout = fetch_layout(&session, &topics, id, &config.handshake, &shutdown).await?;
+    let Shared { presence, gate } = shared;
+    let layout = fetch_layout(
+        &session,
+        &topics,
+        id,
+        Duration::from_millis(config.handshake.retry_ms),
+        Duration::from_millis(config.handshake.timeout_ms),
+        &shutdown,
+    )
+    .await?;
     let mut pipeline = SensorPipeline::new(id, layout.layout, config.sensor.clone())?;
     let key = fuzzylight_runtime::keys::load_key(config.key_dir.as_deref(), id)?;
     if let Some(key) = &key {
@@ -549,7 +496,7 @@ async fn serve(
                         let messages = pipeline.process(seq, frame.header.sim_time, &frame.vehicles);
                         let out: Encoded = messages
                             .iter()
-                            .map(|m| (StreamKind::inner(m) == StreamKind::Measurement, fuzzylight_proto::encode(m)))
+                            .map(|m| (m.stream() == StreamKind::Measurement, fuzzylight_proto::encode(m)))
                             .collect();
                         cache = Some((seq, out.clone()));
                         out
@@ -583,7 +530,7 @@ async fn serve(
 mod tests {
     use super::*;
     use fuzzylight_proto::auth::{MessageKey, seal};
-    use fuzzylight_proto::{Detection, Header, LaneIndex, Seconds, encode};
+    use fuzzylight_proto::{Detection, Header, LaneIndex, Seconds, encode, encode_plain};
 
     fn detections(id: u32, seq: u64) -> Message {
         Message::Detections(Detections {
@@ -606,19 +553,18 @@ mod tests {
         let key = Key::from_bytes([5; 32]);
         let id = IntersectionId(2);
         let world = MessageKey::world(&key, id);
-        let sealed = |m: &Message| encode(&seal(&world, m, b"").unwrap());
+        let sealed = |m: &Message| encode(&Envelope::Sealed(seal(&world, m, b"")));
         let mut inlet = DetectionInlet::new(id, Some(key.clone()));
         // Plain, forged, garbage and another intersection's frames are refused and counted.
-        assert!(inlet.take(&encode(&detections(2, 1))).is_none());
+        assert!(inlet.take(&encode_plain(&detections(2, 1))).is_none());
         let forged = seal(
             &MessageKey::world(&Key::from_bytes([6; 32]), id),
             &detections(2, 1),
             b"",
-        )
-        .unwrap();
-        assert!(inlet.take(&encode(&forged)).is_none());
+        );
+        assert!(inlet.take(&encode(&Envelope::Sealed(forged))).is_none());
         assert!(inlet.take(&[0xff, 0x00, 0x13]).is_none());
-        assert!(inlet.take(&encode(&detections(3, 1))).is_none());
+        assert!(inlet.take(&encode_plain(&detections(3, 1))).is_none());
         assert_eq!(inlet.refused_total(), 4);
         assert_eq!(
             inlet.refused.get("unauthenticated"),
@@ -648,8 +594,8 @@ mod tests {
     #[test]
     fn an_unkeyed_inlet_takes_plain_detections_of_its_intersection() {
         let mut inlet = DetectionInlet::new(IntersectionId(0), None);
-        assert!(inlet.take(&encode(&detections(0, 7))).is_some());
-        assert!(inlet.take(&encode(&detections(1, 7))).is_none());
+        assert!(inlet.take(&encode_plain(&detections(0, 7))).is_some());
+        assert!(inlet.take(&encode_plain(&detections(1, 7))).is_none());
         assert_eq!(inlet.refused.get("wrong_intersection"), Some(&1));
     }
 }

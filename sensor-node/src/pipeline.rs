@@ -5,8 +5,8 @@
 
 use fuzzylight_proto::auth::{self, AuthError, Key, MessageKey};
 use fuzzylight_proto::{
-    Detection, HandshakeReply, HandshakeRequest, Header, IntersectionId, MatrixSpec, Message,
-    Seconds, SensingMatrix, SensorLayout,
+    Detection, Envelope, HandshakeReply, HandshakeRequest, Header, IntersectionId, MatrixSpec,
+    Message, Seconds, SensingMatrix, SensorLayout,
 };
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
@@ -207,27 +207,27 @@ impl SensorPipeline {
     }
 
     /// The next handshake request as it travels: plain, or sealed by a keyed sensor.
-    pub fn handshake_message(&mut self) -> Message {
+    pub fn handshake_message(&mut self) -> Envelope {
         let request = Message::HandshakeRequest(self.handshake_request());
         match &self.key {
-            None => request,
+            None => Envelope::Plain(request),
             Some(key) => {
                 let hk = MessageKey::handshake(key, self.id);
-                auth::seal(&hk, &request, b"").unwrap_or(request)
+                Envelope::Sealed(auth::seal(&hk, &request, b""))
             }
         }
     }
 
     /// Takes the controller's reply as it arrives: plain for an unkeyed sensor; sealed to the
     /// latest request's nonce for a keyed one, whose seed of A is derived here.
-    pub fn accept_handshake_message(&mut self, message: &Message) -> Result<(), SensorError> {
+    pub fn accept_handshake_message(&mut self, message: &Envelope) -> Result<(), SensorError> {
         let Some(key) = self.key.clone() else {
             return match message {
-                Message::HandshakeReply(r) => self.accept_handshake(r),
+                Envelope::Plain(Message::HandshakeReply(r)) => self.accept_handshake(r),
                 _ => Err(SensorError::NotAReply),
             };
         };
-        let Message::Sealed(sealed) = message else {
+        let Envelope::Sealed(sealed) = message else {
             return Err(SensorError::Auth(AuthError::Unauthenticated));
         };
         let hk = MessageKey::handshake(&key, self.id);
@@ -294,7 +294,7 @@ impl SensorPipeline {
         step: u64,
         sim_time: Seconds,
         detections: &[Detection],
-    ) -> Vec<Message> {
+    ) -> Vec<Envelope> {
         self.stats.observations += 1;
         let header = Header {
             intersection: self.id,
@@ -335,8 +335,11 @@ impl SensorPipeline {
                 self.stats.unsealed_dropped += out.len() as u64;
                 return Vec::new();
             };
-            return out.iter().filter_map(|m| auth::seal(mk, m, b"")).collect();
+            return out
+                .iter()
+                .map(|m| Envelope::Sealed(auth::seal(mk, m, b"")))
+                .collect();
         }
-        out
+        out.into_iter().map(Envelope::Plain).collect()
     }
 }

@@ -5,11 +5,10 @@
 //! signal status), the layout service sensors and controllers start from, and the clock: in
 //! lockstep it advances only when every due controller has answered ([`lockstep`]), in real
 //! time at wall-clock speed × a factor ([`realtime`]). A signal whose controller is gone or
-//! silent runs the fixed plan by itself ([`fixed_plan`]).
+//! silent runs the fixed plan by itself ([`crate::fixed_plan`]; the rules are [`crate::signal_side`]).
 //!
 //! The engine stays IO-free: this module only calls the public [`World`] API.
 
-pub mod fixed_plan;
 pub mod lockstep;
 pub mod realtime;
 mod server;
@@ -20,6 +19,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::TimeMode;
+use fuzzylight_runtime::cli::{Flags, NodeCli, NodeConfig};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::{CommonArgs, Shutdown, ZenohConfig, ZenohMode};
 use serde::{Deserialize, Serialize};
@@ -307,72 +307,51 @@ pub struct Cli {
     pub connect: Vec<String>,
 }
 
-impl Cli {
+impl NodeCli for Cli {
+    fn common(&self) -> &CommonArgs {
+        &self.common
+    }
+
     fn flags(&self) -> Vec<Override> {
-        let mut out = Vec::new();
-        let mut text = |key: &str, v: Option<String>, flag: &str| {
-            if let Some(v) = v {
-                out.push(Override::flag(key, v, flag));
-            }
-        };
-        text("scope", self.scope.clone(), "--scope");
-        text("mode", self.mode.map(|m| m.to_string()), "--mode");
-        text(
-            "roadnet",
-            self.roadnet.as_ref().map(|p| p.display().to_string()),
-            "--roadnet",
-        );
-        text(
-            "flow",
-            self.flow.as_ref().map(|p| p.display().to_string()),
-            "--flow",
-        );
-        text("steps", self.steps.map(|v| v.to_string()), "--steps");
-        text("seed", self.seed.map(|v| v.to_string()), "--seed");
-        text(
-            "realtime.speed",
-            self.speed.map(|v| format!("{v:?}")),
-            "--speed",
-        );
-        if !self.listen.is_empty() {
-            out.push(Override::strings("zenoh.listen", &self.listen, "--listen"));
-        }
-        if !self.connect.is_empty() {
-            out.push(Override::strings(
-                "zenoh.connect",
-                &self.connect,
-                "--connect",
-            ));
-        }
-        out
+        Flags::default()
+            .value("scope", self.scope.as_ref(), "--scope")
+            .value("mode", self.mode, "--mode")
+            .path("roadnet", self.roadnet.as_deref(), "--roadnet")
+            .path("flow", self.flow.as_deref(), "--flow")
+            .value("steps", self.steps, "--steps")
+            .value("seed", self.seed, "--seed")
+            .float("realtime.speed", self.speed, "--speed")
+            .strings("zenoh.listen", &self.listen, "--listen")
+            .strings("zenoh.connect", &self.connect, "--connect")
+            .build()
     }
 }
 
 /// The environment prefix of this node's settings (`FUZZYLIGHT_WORLD__STEPS=600`).
 pub const ENV_PREFIX: &str = "FUZZYLIGHT_WORLD";
 
+impl NodeConfig for WorldNodeConfig {
+    const ENV_PREFIX: &'static str = ENV_PREFIX;
+
+    fn zenoh(&self) -> &ZenohConfig {
+        &self.zenoh
+    }
+
+    fn validate(&self) -> Result<()> {
+        WorldNodeConfig::validate(self)
+    }
+}
+
 /// The whole binary: parse, configure, run, map errors to an exit code (2: bad config,
 /// 1: failure while running).
 pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {
-    let cli: Cli = match fuzzylight_runtime::cli::parse_args(args) {
-        Ok(cli) => cli,
-        Err(code) => return code,
-    };
-    fuzzylight_runtime::cli::run_node(
-        &cli.common,
-        ENV_PREFIX,
-        cli.flags(),
-        WorldNodeConfig::validate,
-        run_main,
-    )
+    fuzzylight_runtime::cli::node_main::<Cli, WorldNodeConfig, _, _>(args, serve)
 }
 
-async fn run_main(config: WorldNodeConfig, shutdown: Shutdown) -> Result<()> {
+/// Loads the configured world, serves it on `session` and writes the report file.
+async fn serve(session: zenoh::Session, config: WorldNodeConfig, shutdown: Shutdown) -> Result<()> {
     let world = config.load_world()?;
-    let session = fuzzylight_runtime::open_session(&config.zenoh).await?;
-    let report = run(session.clone(), config.clone(), world, shutdown).await;
-    let _ = session.close().await;
-    let report = report?;
+    let report = run(session, config.clone(), world, shutdown).await?;
     if let Some(path) = &config.report_file {
         let json = serde_json::to_string(&report).context("serialising the report")?;
         std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;

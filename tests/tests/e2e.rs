@@ -423,7 +423,7 @@ fn a_flood_of_invalid_messages_misses_no_deadline_and_changes_nothing() {
         let config =
             fuzzylight_runtime::ZenohConfig::loopback(fuzzylight_runtime::ZenohMode::Client, port);
         let session = fuzzylight_runtime::open_session(&config).await.unwrap();
-        let forged = fuzzylight_proto::encode(&fuzzylight_proto::Message::Sealed(
+        let forged = fuzzylight_proto::encode(&fuzzylight_proto::Envelope::Sealed(
             fuzzylight_proto::Sealed {
                 intersection: fuzzylight_proto::IntersectionId(0),
                 epoch: 1,

@@ -60,7 +60,8 @@ impl Actor {
 
 #[cfg(test)]
 mod tests {
-    use super::super::nnfm::{PhaseLanes, lane_gather, state_tensor};
+    use super::super::config::PhaseLanes;
+    use super::super::nnfm::{lane_gather, state_tensor};
     use super::*;
 
     #[test]

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::nnfm::PhaseLanes;
+use super::{NUM_LANES, NUM_PHASES};
 
 /// Ornstein–Uhlenbeck exploration noise, in seconds of green
 /// (`x ← x + θ(μ − x)dt + σ√dt·N(0, 1)`).
@@ -208,6 +208,51 @@ impl DdpgConfig {
             "must be finite",
         )?;
         self.phase_lanes.validate()
+    }
+}
+
+/// The two entering lanes (indices into W, E, N, S × left, through, right) of each of the
+/// phases 1..4.
+///
+/// The default is the benchmark roadnets': phase 1 = W and E through (lanes 1, 4), phase 2 =
+/// N and S through (7, 10), phase 3 = W and E left (0, 3), phase 4 = N and S left (6, 9).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct PhaseLanes(pub [[usize; 2]; NUM_PHASES]);
+
+impl Default for PhaseLanes {
+    fn default() -> Self {
+        Self([[1, 4], [7, 10], [0, 3], [6, 9]])
+    }
+}
+
+impl PhaseLanes {
+    /// From a sensor layout's `phase_lanes` (`[[u8; 2]]`, one pair per phase 1..4).
+    pub fn from_layout(phase_lanes: &[[u8; 2]]) -> Result<Self, ConfigError> {
+        let pairs: [[u8; 2]; NUM_PHASES] =
+            phase_lanes
+                .try_into()
+                .map_err(|_| ConfigError::OutOfRange {
+                    field: "phase_lanes",
+                    value: format!("{phase_lanes:?}"),
+                    reason: "exactly 4 phases are needed",
+                })?;
+        let lanes = Self(pairs.map(|p| p.map(usize::from)));
+        lanes.validate()?;
+        Ok(lanes)
+    }
+
+    /// Every lane index must be below [`NUM_LANES`].
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.0.iter().flatten().all(|&l| l < NUM_LANES) {
+            Ok(())
+        } else {
+            Err(ConfigError::OutOfRange {
+                field: "phase_lanes",
+                value: format!("{:?}", self.0),
+                reason: "lane indices must be < 12",
+            })
+        }
     }
 }
 

@@ -78,7 +78,8 @@ impl Critic {
 
 #[cfg(test)]
 mod tests {
-    use super::super::nnfm::{PhaseLanes, lane_gather, state_tensor};
+    use super::super::config::PhaseLanes;
+    use super::super::nnfm::{lane_gather, state_tensor};
     use super::*;
 
     #[test]

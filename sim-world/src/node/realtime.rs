@@ -9,8 +9,10 @@ use std::time::{Duration, Instant};
 use anyhow::Result;
 use fuzzylight_proto::TimeMode;
 use fuzzylight_proto::topics::{Role, Stream};
-use fuzzylight_proto::{Detections, IntersectionId, Message};
+use fuzzylight_proto::{Detections, Envelope, IntersectionId, Message};
 use fuzzylight_runtime::Shutdown;
+
+use crate::Command;
 
 use super::server::Server;
 
@@ -19,19 +21,17 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
     let n = server.intersections();
     let cfg = server.config.realtime.clone();
     let step_wall = Duration::from_secs_f64(server.world_interval() / cfg.speed);
-    let mut caches: Vec<Option<(Detections, Message)>> = vec![None; n];
+    let mut caches: Vec<Option<(Detections, Envelope)>> = vec![None; n];
     let start = Instant::now();
     let t0 = server.world.time();
-    for side in &mut server.signals {
-        side.last_command = Some(t0);
-    }
+    server.signals.start_realtime(t0);
     while server.world.step_count() < server.config.steps {
         let s = server.world.step_count();
         let now = server.world.time();
         for ((role, id), present) in server.presence_changes() {
             let i = id as usize;
             if role == Role::Controller && i < n && !present {
-                server.set_local_plan(i, true, "controller gone");
+                server.signals.controller_presence(i, s, false);
             }
         }
         while let Ok(Some(sample)) = server.commands.try_recv() {
@@ -44,46 +44,34 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
                 continue;
             }
             let bytes = sample.payload().to_bytes();
-            let request = match fuzzylight_proto::decode(&bytes) {
-                Ok(Message::PhaseRequest(r)) => server.check_command(i, Some(&r), None),
-                Ok(Message::Sealed(s)) => server.check_command(i, None, Some(&s)),
-                Ok(_) => {
-                    server.undecodable("command", &"not a phase request");
-                    None
+            let present = server.controller_present(i);
+            let world = &mut server.world;
+            match fuzzylight_proto::decode(&bytes) {
+                Ok(Envelope::Plain(Message::PhaseRequest(r))) => {
+                    server
+                        .signals
+                        .command(world, i, Command::Plain(&r), now, present);
                 }
-                Err(e) => {
-                    server.undecodable("command", &e);
-                    None
+                Ok(Envelope::Sealed(sealed)) => {
+                    server
+                        .signals
+                        .command(world, i, Command::Sealed(&sealed), now, present);
                 }
-            };
-            let Some(request) = request else { continue };
-            if server.signals[i].local_plan {
-                if !server.controller_present(i) {
-                    continue;
-                }
-                server.set_local_plan(i, false, "controller speaks again");
-            }
-            if server.apply_request(i, &request) {
-                server.signals[i].last_command = Some(now);
+                Ok(_) => server.undecodable("command", &"not a phase request"),
+                Err(e) => server.undecodable("command", &e),
             }
         }
         while let Ok(Some(sample)) = server.acks.try_recv() {
             if let Some(a) = server.answer_of(&sample) {
-                server.note_controller(
+                server.signals.note_controller(
                     a.intersection.index(),
+                    s,
                     a.fallback,
                     (a.fallbacks, a.fallback_decisions, a.rejected),
                 );
             }
         }
-        for i in 0..n {
-            let silent = server.signals[i]
-                .last_command
-                .is_none_or(|t| now - t > cfg.controller_silence_s);
-            if !server.signals[i].local_plan && silent {
-                server.set_local_plan(i, true, "controller silent");
-            }
-        }
+        server.signals.check_silence(s, now);
         if s.is_multiple_of(cfg.sample_steps) {
             for (i, cache) in caches.iter_mut().enumerate() {
                 server.send_inputs(i, cache).await?;
@@ -95,11 +83,8 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
                 )
                 .await?;
         }
-        for i in 0..n {
-            if server.signals[i].local_plan {
-                server.run_local_plan(i);
-            }
-        }
+        server.signals.run_local_plans(&mut server.world);
+        server.publish_signal_events();
         server.world.step();
         server.progress();
         let due = start + step_wall.mul_f64((s + 1) as f64);

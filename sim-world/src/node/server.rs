@@ -12,7 +12,7 @@ use fuzzylight_proto::lockstep::{
 };
 use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_proto::{
-    Detections, Header, IntersectionId, Message, PhaseRequest, Seconds, SensorLayout,
+    Detections, Envelope, Header, IntersectionId, Message, Seconds, SensorLayout,
 };
 use fuzzylight_runtime::RateLimited;
 use fuzzylight_runtime::detector::DetectorFeed;
@@ -23,9 +23,10 @@ use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
 use super::WorldNodeConfig;
-use super::fixed_plan::FixedPlan;
 use crate::convert;
-use crate::{IntersectionObservation, World, WorldReport};
+use crate::{
+    IntersectionObservation, SignalEvent, SignalSideConfig, SignalSides, World, WorldReport,
+};
 
 /// One line of the world's stdout (JSON, `event` names the kind).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -95,23 +96,6 @@ pub fn emit(event: &WorldEvent) {
     }
 }
 
-/// Per-signal state on the world side.
-#[derive(Debug, Clone)]
-pub struct SignalSide {
-    /// The signal runs its own fixed plan.
-    pub local_plan: bool,
-    /// That plan.
-    pub plan: FixedPlan,
-    /// Consecutive missed deadlines.
-    pub misses: u32,
-    /// The last controller mode reported (fallback or not).
-    pub controller_fallback: Option<bool>,
-    /// Per-controller counters as last reported: fallbacks, fallback decisions, rejected.
-    pub reported: (u64, u64, u64),
-    /// Sim time of the last command (real time).
-    pub last_command: Option<f64>,
-}
-
 /// The world node's state.
 pub struct Server {
     /// Its config.
@@ -122,8 +106,8 @@ pub struct Server {
     pub topics: Topics,
     /// Layouts served.
     pub layouts: Vec<SensorLayout>,
-    /// Per signal.
-    pub signals: Vec<SignalSide>,
+    /// The signals' side: commands, fallbacks, the lockstep due steps.
+    pub signals: SignalSides,
     /// Counters.
     pub report: WorldReport,
     /// Controller answers (lockstep).
@@ -137,8 +121,8 @@ pub struct Server {
     pub bad_input: RateLimited,
     /// Lockstep answer latencies, ms.
     pub answer_ms: Vec<f64>,
-    /// The command gates of keyed intersections (`None`: unkeyed).
-    gates: Vec<Option<fuzzylight_proto::Gate>>,
+    /// Undecodable input (counted with the refused commands in the report).
+    undecodable: u64,
     /// Keyed intersections' keys of what the world publishes (status; detections on zenoh).
     world_keys: Vec<Option<MessageKey>>,
     feeds: Vec<Option<DetectorFeed>>,
@@ -257,21 +241,6 @@ impl Server {
             .await
             .map_err(anyhow::Error::from_boxed)?;
         let presence_rx = presence.subscribe();
-        let signals = layouts
-            .iter()
-            .enumerate()
-            .map(|(i, _)| SignalSide {
-                local_plan: false,
-                plan: FixedPlan::new(
-                    config.signal.fixed_plan_green_steps,
-                    world.signals()[i].num_phases,
-                ),
-                misses: 0,
-                controller_fallback: None,
-                reported: (0, 0, 0),
-                last_command: None,
-            })
-            .collect();
         let scenario = match &config.flow {
             Some(f) => f
                 .file_stem()
@@ -294,20 +263,26 @@ impl Server {
                 )
             })
             .collect::<Result<Vec<_>>>()?;
-        let gates = keys
-            .iter()
-            .map(|k| {
-                k.as_ref()
-                    .map(|(k, id)| fuzzylight_proto::Gate::commands(k, *id))
-            })
-            .collect();
+        let signals = SignalSides::new(
+            &world,
+            SignalSideConfig {
+                decision_steps: config.decision_steps,
+                misses_to_fallback: config.lockstep.misses_to_fallback,
+                fixed_plan_green_steps: config.signal.fixed_plan_green_steps,
+                controller_silence_s: config.realtime.controller_silence_s,
+            },
+            &keys
+                .iter()
+                .map(|k| k.as_ref().map(|(k, _)| k.clone()))
+                .collect::<Vec<_>>(),
+        );
         let world_keys = keys
             .iter()
             .map(|k| k.as_ref().map(|(k, id)| MessageKey::world(k, *id)))
             .collect();
         fuzzylight_runtime::notify::ready(&format!("world serving {n} intersections"));
         Ok(Self {
-            gates,
+            undecodable: 0,
             world_keys,
             config,
             world,
@@ -423,10 +398,10 @@ impl Server {
     }
 
     /// `message` as intersection `i` sends it over zenoh: sealed if `i` is keyed.
-    fn sealed(&self, i: usize, message: Message) -> Message {
+    fn sealed(&self, i: usize, message: Message) -> Envelope {
         match &self.world_keys[i] {
-            Some(key) => auth::seal(key, &message, b"").unwrap_or(message),
-            None => message,
+            Some(key) => Envelope::Sealed(auth::seal(key, &message, b"")),
+            None => Envelope::Plain(message),
         }
     }
 
@@ -434,7 +409,7 @@ impl Server {
     pub async fn send_inputs(
         &mut self,
         i: usize,
-        cache: &mut Option<(Detections, Message)>,
+        cache: &mut Option<(Detections, Envelope)>,
     ) -> Result<()> {
         let step = self.world.step_count();
         if cache.as_ref().is_none_or(|(d, _)| d.header.seq != step) {
@@ -499,59 +474,69 @@ impl Server {
             .map_err(anyhow::Error::from_boxed)
     }
 
-    /// Applies a controller's request to signal `i`; a bad one is refused and counted.
-    pub fn apply_request(&mut self, i: usize, request: &PhaseRequest) -> bool {
-        if request.header.intersection.index() != i {
-            self.refuse(i, "request names another intersection");
-            return false;
-        }
-        match self.world.request_phase(i, usize::from(request.phase.0)) {
-            Ok(()) => {
-                self.report.decisions += 1;
-                true
+    /// Logs the signal side's events and prints the event lines of those that are.
+    pub fn publish_signal_events(&mut self) {
+        for event in self.signals.take_events() {
+            match event {
+                SignalEvent::ControllerMode {
+                    intersection,
+                    step,
+                    fallback,
+                } => {
+                    if fallback {
+                        warn!(intersection, step, "controller decides by its fixed plan");
+                    } else {
+                        info!(intersection, step, "controller back to adaptive control");
+                    }
+                    emit(&WorldEvent::ControllerMode {
+                        intersection,
+                        step,
+                        fallback,
+                    });
+                }
+                SignalEvent::SignalPlan {
+                    intersection,
+                    step,
+                    local,
+                    reason,
+                } => {
+                    if local {
+                        warn!(intersection, step, reason, "signal runs its own fixed plan");
+                    } else {
+                        info!(
+                            intersection,
+                            step, reason, "signal back under its controller"
+                        );
+                    }
+                    emit(&WorldEvent::SignalPlan {
+                        intersection,
+                        step,
+                        local,
+                        reason,
+                    });
+                }
+                SignalEvent::Refused {
+                    intersection,
+                    reason,
+                    ..
+                } => {
+                    if let Some(n) = self.bad_input.hit() {
+                        warn!(
+                            intersection,
+                            occurrences = n,
+                            "phase request refused: {reason}"
+                        );
+                    }
+                }
+                SignalEvent::MissedDeadline { intersection, step } => {
+                    warn!(intersection, step, "controller missed its deadline");
+                }
+                SignalEvent::PlanRefused {
+                    intersection,
+                    reason,
+                    ..
+                } => warn!(intersection, "fixed plan request refused: {reason}"),
             }
-            Err(e) => {
-                self.refuse(i, &e.to_string());
-                false
-            }
-        }
-    }
-
-    /// A command as it arrived (plain or sealed), checked against the intersection's key:
-    /// the request to apply, or `None` (refused and counted).
-    pub fn check_command(
-        &mut self,
-        i: usize,
-        plain: Option<&PhaseRequest>,
-        sealed: Option<&fuzzylight_proto::Sealed>,
-    ) -> Option<PhaseRequest> {
-        let gate = self.gates.get_mut(i).and_then(Option::as_mut);
-        let result = match (gate, plain, sealed) {
-            (None, Some(r), None) => Ok(*r),
-            (None, _, Some(_)) => Err("a sealed command for an unkeyed intersection".to_owned()),
-            (Some(g), _, Some(s)) => g
-                .open_command(&Message::Sealed(s.clone()))
-                .map_err(|e| format!("command refused: {e}")),
-            (Some(_), Some(_), None) => Err("an unauthenticated command".to_owned()),
-            (_, None, None) => return None,
-        };
-        match result {
-            Ok(r) => Some(r),
-            Err(why) => {
-                self.refuse(i, &why);
-                None
-            }
-        }
-    }
-
-    fn refuse(&mut self, i: usize, why: &str) {
-        self.report.rejected_requests += 1;
-        if let Some(n) = self.bad_input.hit() {
-            warn!(
-                intersection = i,
-                occurrences = n,
-                "phase request refused: {why}"
-            );
         }
     }
 
@@ -568,7 +553,10 @@ impl Server {
                     .map(|(id, _)| id);
                 let i = a.intersection.index();
                 if on != Some(a.intersection) || i >= self.intersections() {
-                    self.refuse(i, "an answer for another intersection than its key's");
+                    let s = self.world.step_count();
+                    let why = "an answer for another intersection than its key's";
+                    self.signals.refuse(i, s, why.into());
+                    self.publish_signal_events();
                     return None;
                 }
                 Some(a)
@@ -583,81 +571,9 @@ impl Server {
 
     /// Counts undecodable input.
     pub fn undecodable(&mut self, what: &str, e: &dyn std::fmt::Display) {
-        self.report.rejected_requests += 1;
+        self.undecodable += 1;
         if let Some(n) = self.bad_input.hit() {
             warn!(occurrences = n, "undecodable {what}: {e}");
-        }
-    }
-
-    /// Switches signal `i` to (or from) its own fixed plan.
-    pub fn set_local_plan(&mut self, i: usize, local: bool, reason: &str) {
-        let side = &mut self.signals[i];
-        if side.local_plan == local {
-            return;
-        }
-        side.local_plan = local;
-        side.misses = 0;
-        let step = self.world.step_count();
-        if local {
-            self.report.signal_fallbacks += 1;
-            warn!(
-                intersection = i,
-                step, reason, "signal runs its own fixed plan"
-            );
-        } else {
-            info!(
-                intersection = i,
-                step, reason, "signal back under its controller"
-            );
-        }
-        emit(&WorldEvent::SignalPlan {
-            intersection: i as u32,
-            step,
-            local,
-            reason: reason.into(),
-        });
-    }
-
-    /// Runs the signal's own fixed plan for `i` at this step.
-    pub fn run_local_plan(&mut self, i: usize) {
-        let state = self.world.signal_state(i);
-        if let Some(phase) = self.signals[i].plan.decide(&state) {
-            match self.world.request_phase(i, phase) {
-                Ok(()) => {
-                    self.report.signal_fallback_decisions += 1;
-                    self.report.decisions += 1;
-                }
-                Err(e) => warn!(intersection = i, "fixed plan request refused: {e}"),
-            }
-        }
-    }
-
-    /// Records what a controller reported in an answer.
-    pub fn note_controller(&mut self, i: usize, fallback: bool, counts: (u64, u64, u64)) {
-        let step = self.world.step_count();
-        let side = &mut self.signals[i];
-        side.reported = counts;
-        if side.controller_fallback != Some(fallback) {
-            let first = side.controller_fallback.is_none();
-            side.controller_fallback = Some(fallback);
-            if !first || fallback {
-                if fallback {
-                    warn!(
-                        intersection = i,
-                        step, "controller decides by its fixed plan"
-                    );
-                } else {
-                    info!(
-                        intersection = i,
-                        step, "controller back to adaptive control"
-                    );
-                }
-                emit(&WorldEvent::ControllerMode {
-                    intersection: i as u32,
-                    step,
-                    fallback,
-                });
-            }
         }
     }
 
@@ -675,13 +591,20 @@ impl Server {
 
     /// Ends the episode: tells the nodes, fills the report, prints it.
     pub async fn finish(mut self) -> Result<WorldReport> {
+        self.publish_signal_events();
+        let c = self.signals.counts();
         let r = &mut self.report;
         r.metrics = self.world.metrics();
         r.wall_seconds = self.started.elapsed().as_secs_f64();
         r.completed = self.world.step_count() >= self.config.steps;
-        r.controller_fallbacks = self.signals.iter().map(|s| s.reported.0).sum();
-        r.controller_fallback_decisions = self.signals.iter().map(|s| s.reported.1).sum();
-        r.controller_rejected = self.signals.iter().map(|s| s.reported.2).sum();
+        r.decisions = c.decisions;
+        r.rejected_requests = c.rejected_requests + self.undecodable;
+        r.missed_deadlines = c.missed_deadlines;
+        r.signal_fallbacks = c.signal_fallbacks;
+        r.signal_fallback_decisions = c.signal_fallback_decisions;
+        r.controller_fallbacks = c.controller_fallbacks;
+        r.controller_fallback_decisions = c.controller_fallback_decisions;
+        r.controller_rejected = c.controller_rejected;
         let mut ms = std::mem::take(&mut self.answer_ms);
         ms.sort_by(f64::total_cmp);
         let pct = |q: f64| {
