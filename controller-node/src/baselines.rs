@@ -163,8 +163,8 @@ impl Baseline {
     }
 }
 
-/// The phase (1-based) with the largest score, the first on ties.
-fn argmax(scores: &[f64]) -> PhaseIndex {
+/// The phase (1-based) with the largest score, the first (lowest) on ties.
+pub(crate) fn argmax(scores: &[f64]) -> PhaseIndex {
     let mut best = 0;
     for (k, &s) in scores.iter().enumerate() {
         if s > scores[best] {

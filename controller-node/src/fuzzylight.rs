@@ -9,6 +9,7 @@
 use fuzzylight_proto::{Measurement, PhaseIndex, SensingMatrix, SensorLayout, SignalStatus};
 use serde::{Deserialize, Serialize};
 
+use crate::baselines::argmax;
 use crate::duration::{self, Agent, OuNoise, SegmentState, Transition};
 use crate::phase_rule::{choose_phase, queue_per_lane, segment_state};
 use crate::recovery::{Method, Recovery, RecoveryConfig, RecoveryError};
@@ -317,15 +318,4 @@ impl FuzzyLight {
             queue,
         ))
     }
-}
-
-/// The phase (1-based) with the largest score, the lower phase on ties.
-fn argmax(scores: &[f64]) -> PhaseIndex {
-    let mut best = 0;
-    for (k, &s) in scores.iter().enumerate() {
-        if s > scores[best] {
-            best = k;
-        }
-    }
-    PhaseIndex(best as u8 + 1)
 }

@@ -53,7 +53,13 @@ enum EnvelopeRef<'a> {
 }
 
 fn encode_value<T: Serialize + ?Sized>(value: &T) -> Vec<u8> {
-    let mut out = vec![PROTOCOL_VERSION];
+    encode_versioned(PROTOCOL_VERSION, value)
+}
+
+/// `version`, then the postcard encoding of `value` (the protocol's messages, and the lockstep
+/// coordination messages with their own version).
+pub(crate) fn encode_versioned<T: Serialize + ?Sized>(version: u8, value: &T) -> Vec<u8> {
+    let mut out = vec![version];
     // Serialising these plain data types into a Vec cannot fail.
     let body = postcard::to_allocvec(value).expect("postcard encoding of plain data into a Vec");
     out.extend_from_slice(&body);
@@ -86,6 +92,15 @@ pub fn decode_message(bytes: &[u8]) -> Result<Message, DecodeError> {
 }
 
 fn decode_value<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, DecodeError> {
+    decode_versioned(PROTOCOL_VERSION, bytes)
+}
+
+/// The inverse of [`encode_versioned`]: checks the size, then the version, then decodes the
+/// whole rest (trailing bytes are an error).
+pub(crate) fn decode_versioned<T: DeserializeOwned>(
+    supported: u8,
+    bytes: &[u8],
+) -> Result<T, DecodeError> {
     if bytes.len() > MAX_MESSAGE_BYTES {
         return Err(DecodeError::Oversized {
             len: bytes.len(),
@@ -95,10 +110,10 @@ fn decode_value<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, DecodeError> {
     let Some((&version, body)) = bytes.split_first() else {
         return Err(DecodeError::Truncated(0));
     };
-    if version != PROTOCOL_VERSION {
+    if version != supported {
         return Err(DecodeError::WrongVersion {
             found: version,
-            supported: PROTOCOL_VERSION,
+            supported,
         });
     }
     match postcard::take_from_bytes::<T>(body) {

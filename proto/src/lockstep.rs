@@ -100,40 +100,12 @@ pub enum Coordination {
 
 /// Encodes a coordination message with its version byte.
 pub fn encode(message: &Coordination) -> Vec<u8> {
-    let mut out = vec![COORDINATION_VERSION];
-    // Serialising these plain data types into a Vec cannot fail.
-    let body =
-        postcard::to_allocvec(message).expect("postcard encoding of a Coordination into a Vec");
-    out.extend_from_slice(&body);
-    out
+    crate::codec::encode_versioned(COORDINATION_VERSION, message)
 }
 
 /// Decodes a coordination message, checking size and version first.
 pub fn decode(bytes: &[u8]) -> Result<Coordination, DecodeError> {
-    if bytes.len() > MAX_MESSAGE_BYTES {
-        return Err(DecodeError::Oversized {
-            len: bytes.len(),
-            max: MAX_MESSAGE_BYTES,
-        });
-    }
-    let Some((&version, body)) = bytes.split_first() else {
-        return Err(DecodeError::Truncated(0));
-    };
-    if version != COORDINATION_VERSION {
-        return Err(DecodeError::WrongVersion {
-            found: version,
-            supported: COORDINATION_VERSION,
-        });
-    }
-    match postcard::take_from_bytes::<Coordination>(body) {
-        Ok((message, [])) => Ok(message),
-        Ok((_, rest)) => Err(DecodeError::BadValue(format!(
-            "{} trailing bytes",
-            rest.len()
-        ))),
-        Err(postcard::Error::DeserializeUnexpectedEnd) => Err(DecodeError::Truncated(bytes.len())),
-        Err(e) => Err(DecodeError::BadValue(e.to_string())),
-    }
+    crate::codec::decode_versioned(COORDINATION_VERSION, bytes)
 }
 
 #[cfg(test)]

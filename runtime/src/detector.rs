@@ -167,14 +167,7 @@ struct Services {
 }
 
 fn open_services(name: &str) -> Result<Services, DetectorError> {
-    let setup = |what: &'static str| {
-        let name = name.to_owned();
-        move |e: &dyn std::fmt::Debug| DetectorError::Setup {
-            name: name.clone(),
-            what,
-            message: format!("{e:?}"),
-        }
-    };
+    let setup = |what: &'static str| move |e: &dyn std::fmt::Debug| setup_error(name, what, e);
     let service_name: ServiceName = name.try_into().map_err(|e| DetectorError::Name {
         name: name.to_owned(),
         message: format!("{e:?}"),
@@ -208,6 +201,14 @@ fn open_services(name: &str) -> Result<Services, DetectorError> {
     Ok(Services { node, data, event })
 }
 
+fn setup_error(name: &str, what: &'static str, e: &dyn std::fmt::Debug) -> DetectorError {
+    DetectorError::Setup {
+        name: name.to_owned(),
+        what,
+        message: format!("{e:?}"),
+    }
+}
+
 /// The writing end: a detector source for one intersection.
 pub struct DetectorFeed {
     name: String,
@@ -220,11 +221,7 @@ impl DetectorFeed {
     /// Opens (or creates) the feed `name`.
     pub fn open(name: &str) -> Result<Self, DetectorError> {
         let services = open_services(name)?;
-        let err = |what: &'static str, e: &dyn std::fmt::Debug| DetectorError::Setup {
-            name: name.to_owned(),
-            what,
-            message: format!("{e:?}"),
-        };
+        let err = |what, e: &dyn std::fmt::Debug| setup_error(name, what, e);
         let publisher = services
             .data
             .publisher_builder()
@@ -276,11 +273,7 @@ impl DetectorReader {
     /// Opens (or creates) the feed `name`.
     pub fn open(name: &str) -> Result<Self, DetectorError> {
         let services = open_services(name)?;
-        let err = |what: &'static str, e: &dyn std::fmt::Debug| DetectorError::Setup {
-            name: name.to_owned(),
-            what,
-            message: format!("{e:?}"),
-        };
+        let err = |what, e: &dyn std::fmt::Debug| setup_error(name, what, e);
         let subscriber = services
             .data
             .subscriber_builder()
