@@ -16,7 +16,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::codec::{DecodeError, MAX_MESSAGE_BYTES};
+use crate::codec::DecodeError;
 use crate::ids::{IntersectionId, Seconds};
 use crate::layout::SensorLayout;
 use crate::messages::PhaseRequest;
@@ -111,6 +111,7 @@ pub fn decode(bytes: &[u8]) -> Result<Coordination, DecodeError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::codec::MAX_MESSAGE_BYTES;
     use crate::ids::PhaseIndex;
     use crate::messages::Header;
 
