@@ -111,7 +111,7 @@ pub struct Cli {
     pub scope: Option<String>,
     /// Noise, e.g. `gaussian:1.0`, `uniform:0.5`, `none`.
     #[arg(long)]
-    pub noise: Option<String>,
+    pub noise: Option<fuzzylight_proto::NoiseModel>,
     /// Seed of the noise draws.
     #[arg(long)]
     pub noise_seed: Option<u64>,

@@ -106,7 +106,7 @@ pub struct ControllerNodeConfig {
     /// Strategy: `fixed-time`, `max-pressure`, `efficient-mp`, `advanced-mp`, or FuzzyLight:
     /// `fuzzylight`, `fuzzylight-cycle`, `fuzzylight-phase`, `fuzzylight-raw`,
     /// `fuzzylight-no-attention`.
-    pub strategy: String,
+    pub strategy: NodeStrategy,
     /// Tunables of the baselines.
     pub baselines: BaselineConfig,
     /// FuzzyLight: recovery (decoder, the link noise it assumes), clearance and segments.
@@ -141,7 +141,7 @@ impl Default for ControllerNodeConfig {
             scope: "default".into(),
             intersections: vec![0],
             mode: TimeMode::Lockstep,
-            strategy: "max-pressure".into(),
+            strategy: NodeStrategy::Baseline(crate::baselines::BaselineKind::MaxPressure),
             baselines: BaselineConfig::default(),
             fuzzy: FuzzyConfig::default(),
             model: None,
@@ -166,7 +166,7 @@ impl ControllerNodeConfig {
         if self.intersections.is_empty() {
             bail!("intersections is empty: a controller node serves at least one");
         }
-        let strategy = self.strategy_kind()?;
+        let strategy = self.strategy;
         if strategy.needs_agent() && self.model.is_none() && !self.learning.enabled {
             bail!(
                 "strategy {} takes its greens from a DDPG checkpoint: set `model` to a checkpoint \
@@ -184,15 +184,10 @@ impl ControllerNodeConfig {
         Ok(())
     }
 
-    /// The strategy named by `strategy`.
-    pub fn strategy_kind(&self) -> Result<NodeStrategy> {
-        Ok(NodeStrategy::from_name(&self.strategy)?)
-    }
-
     /// The agent of one intersection: the checkpoint in `model`, else (online learning) a
     /// fresh agent from `learning.seed`; `None` for strategies without a learned green.
     pub fn load_agent(&self, id: IntersectionId) -> Result<Option<Agent>> {
-        let strategy = self.strategy_kind()?;
+        let strategy = self.strategy;
         if !strategy.needs_agent() {
             return Ok(None);
         }
@@ -233,7 +228,7 @@ pub struct Cli {
     pub intersections: Vec<u32>,
     /// Strategy name.
     #[arg(long)]
-    pub strategy: Option<String>,
+    pub strategy: Option<NodeStrategy>,
     /// `lockstep` or `realtime`.
     #[arg(long)]
     pub mode: Option<TimeMode>,
@@ -384,7 +379,7 @@ async fn control(
     } else {
         layout.decision_steps.max(1)
     };
-    let strategy = match config.strategy_kind()? {
+    let strategy = match config.strategy {
         NodeStrategy::Baseline(kind) => StrategyConfig::Baseline(kind, config.baselines.clone()),
         NodeStrategy::FuzzyLight(variant) => StrategyConfig::FuzzyLight(
             variant,
