@@ -24,12 +24,20 @@ use fuzzylight_sim_world::WorldReport;
 use serde::{Deserialize, Serialize};
 
 use fuzzylight_channel_sim::NoiseModel;
+use fuzzylight_channel_sim::node::ChannelNodeConfig;
 use fuzzylight_controller_node::BaselineKind;
 use fuzzylight_controller_node::duration::Agent;
 use fuzzylight_controller_node::fuzzylight::Variant;
+use fuzzylight_controller_node::node::ControllerNodeConfig;
+use fuzzylight_runtime::config::to_toml;
+use fuzzylight_runtime::tls::{AccessControl, TlsConfig};
+use fuzzylight_runtime::{ZenohConfig, ZenohMode};
+use fuzzylight_sensor_node::node::SensorNodeConfig;
+use fuzzylight_sim_world::node::WorldNodeConfig;
 
 use crate::experiment::{
     EpisodeConfig, EpisodeResult, Learning, NamedStrategy, run_episode, run_episode_with,
+    sensor_streams,
 };
 use crate::scenario_source::Scenario;
 
@@ -313,11 +321,6 @@ fn tail(path: &Path, lines: usize) -> String {
     all[all.len().saturating_sub(lines)..].join("\n")
 }
 
-/// A TOML basic string.
-fn toml_string(s: &str) -> String {
-    toml::Value::String(s.to_owned()).to_string()
-}
-
 /// True for a controller whose greens come from a DDPG checkpoint.
 fn needs_agent(spec: &NamedStrategy) -> bool {
     matches!(spec, NamedStrategy::FuzzyLight(v) if v.learns())
@@ -470,134 +473,120 @@ impl Deployment {
         &self.groups
     }
 
-    fn args_for(&self, role: ChildRole) -> Vec<OsString> {
+    /// A child's command line: `--scope`, `--config <log_dir>/<role>.toml` (the typed config
+    /// this launcher writes for it: its links, its intersections and the run's settings), then
+    /// the user's `--set` overrides for its role.
+    fn args_for(&self, role: ChildRole) -> Result<Vec<OsString>> {
         let o = &self.options;
         // TLS 1.3 in QUIC: zenoh's tls/ link is unsound under load (deploy/TLS.md).
         let proto = if o.tls { "quic" } else { "tcp" };
         let endpoint = format!("{proto}/127.0.0.1:{}", self.port);
-        let mut a: Vec<String> = vec!["--scope".into(), self.scope.clone()];
-        let mut set = |kv: String| {
-            a.push("--set".into());
-            a.push(kv);
-        };
-        if o.tls {
+        let tls = o.tls.then(|| {
             let dir = self.log_dir.join("tls");
             let name = self.cert_name(role);
-            let path = |file: String| toml_string(&dir.join(file).display().to_string());
-            set(format!("zenoh.tls.ca={}", path("ca.pem".into())));
-            set(format!("zenoh.tls.cert={}", path(format!("{name}.pem"))));
-            set(format!("zenoh.tls.key={}", path(format!("{name}.key"))));
-            if role == ChildRole::World {
-                let ids: Vec<String> = (0..self.intersections).map(|i| i.to_string()).collect();
-                set(format!(
-                    "zenoh.access_control.scope={}",
-                    toml_string(&self.scope)
-                ));
-                set(format!(
-                    "zenoh.access_control.intersections=[{}]",
-                    ids.join(",")
-                ));
-                set("zenoh.access_control.channels=[0]".into());
+            TlsConfig {
+                ca: dir.join("ca.pem"),
+                cert: Some(dir.join(format!("{name}.pem"))),
+                key: Some(dir.join(format!("{name}.key"))),
+                mtls: true,
+                verify_name: true,
             }
-        }
-        let role_key = match role {
-            ChildRole::World => "world",
-            ChildRole::Channel => "channel",
-            ChildRole::Sensor(_) => "sensor",
-            ChildRole::Controller(_) => "controller",
+        });
+        let client = |zenoh: ZenohConfig| ZenohConfig {
+            connect: vec![endpoint.clone()],
+            tls: tls.clone(),
+            ..zenoh
         };
-        let list = |g: usize| {
-            self.groups[g]
-                .iter()
-                .map(u32::to_string)
-                .collect::<Vec<_>>()
-                .join(",")
-        };
-        let mode = o.mode;
-        match role {
+        let ids = |g: usize| self.groups[g].clone();
+        let key_dir = o.key_dir.clone();
+        let (role_key, toml) = match role {
             ChildRole::World => {
-                set(format!("zenoh.listen=[\"{endpoint}\"]"));
-                set("zenoh.mode=router".into());
-                set(format!("mode={mode}"));
-                set(format!("steps={}", o.steps));
-                set(format!("seed={}", o.seed));
-                set(format!("realtime.speed={:?}", o.speed));
-                set(format!("lockstep.min_step_ms={:?}", o.min_step_ms));
-                set(format!(
-                    "start.timeout_ms={}",
-                    o.startup_timeout.as_millis()
-                ));
+                let mut c = WorldNodeConfig {
+                    scope: self.scope.clone(),
+                    mode: o.mode,
+                    steps: o.steps,
+                    seed: o.seed,
+                    key_dir,
+                    ..WorldNodeConfig::default()
+                };
+                c.realtime.speed = o.speed;
+                c.lockstep.min_step_ms = o.min_step_ms;
+                c.start.timeout_ms = o.startup_timeout.as_millis() as u64;
                 if let Scenario::Files { roadnet, flow } = &o.scenario {
-                    set(format!("roadnet={}", roadnet.display()));
-                    set(format!("flow={}", flow.display()));
+                    c.roadnet = Some(roadnet.clone());
+                    c.flow = Some(flow.clone());
                 }
-                if o.record.is_some() {
-                    // The recorder takes the detections from zenoh.
-                    set("feed.zenoh=true".into());
-                }
+                // The recorder takes the detections from zenoh.
+                c.feed.zenoh |= o.record.is_some();
+                c.zenoh = ZenohConfig {
+                    listen: vec![endpoint.clone()],
+                    mode: ZenohMode::Router,
+                    tls: tls.clone(),
+                    access_control: o.tls.then(|| AccessControl {
+                        file: None,
+                        scope: Some(self.scope.clone()),
+                        intersections: (0..self.intersections).collect(),
+                        channels: vec![0],
+                    }),
+                    ..c.zenoh
+                };
+                ("world", to_toml(&c))
             }
             ChildRole::Channel => {
-                set(format!("zenoh.connect=[\"{endpoint}\"]"));
-                set(format!("noise.model={}", o.noise));
-                set(format!("noise.seed={}", o.noise_seed));
-                set(format!("mode={mode}"));
-                set(format!("speed={:?}", o.speed));
-                let l = &o.link;
-                set(format!("link.loss={:?}", l.loss));
-                set(format!("link.delay={:?}", l.delay));
-                set(format!("link.jitter={:?}", l.jitter));
-                set(format!("link.duplicate={:?}", l.duplicate));
-                set(format!("link.seed={}", l.seed));
-                let windows: Vec<String> = l
-                    .disconnections
-                    .iter()
-                    .map(|w| format!("{{ start = {:?}, end = {:?} }}", w.start, w.end))
-                    .collect();
-                set(format!("link.disconnections=[{}]", windows.join(", ")));
+                let mut c = ChannelNodeConfig {
+                    scope: self.scope.clone(),
+                    mode: o.mode,
+                    speed: o.speed,
+                    link: o.link.clone(),
+                    key_dir,
+                    ..ChannelNodeConfig::default()
+                };
+                c.zenoh = client(c.zenoh);
+                c.noise.model = o.noise;
+                c.noise.seed = o.noise_seed;
+                ("channel", to_toml(&c))
             }
             ChildRole::Sensor(g) => {
-                set(format!("zenoh.connect=[\"{endpoint}\"]"));
-                set(format!("intersections=[{}]", list(g)));
-                // Only the streams the controller reads, as in the in-process episode.
-                let streams = match crate::experiment::sensor_streams(o.controller) {
-                    fuzzylight_sensor_node::Streams::Features => "features",
-                    fuzzylight_sensor_node::Streams::Measurement => "measurement",
-                    fuzzylight_sensor_node::Streams::Both => "both",
+                let mut c = SensorNodeConfig {
+                    scope: self.scope.clone(),
+                    intersections: ids(g),
+                    key_dir,
+                    ..SensorNodeConfig::default()
                 };
-                set(format!("sensor.streams={streams}"));
+                c.zenoh = client(c.zenoh);
+                // Only the streams the controller reads, as in the in-process episode.
+                c.sensor.streams = sensor_streams(o.controller);
+                ("sensor", to_toml(&c))
             }
             ChildRole::Controller(g) => {
-                set(format!("zenoh.connect=[\"{endpoint}\"]"));
-                set(format!("intersections=[{}]", list(g)));
-                set(format!("strategy={}", o.controller));
-                set(format!("mode={mode}"));
-                if let Some(model) = &o.model {
-                    set(format!(
-                        "model={}",
-                        toml_string(&model.display().to_string())
-                    ));
-                }
+                let mut c = ControllerNodeConfig {
+                    scope: self.scope.clone(),
+                    intersections: ids(g),
+                    strategy: o.controller,
+                    mode: o.mode,
+                    model: o.model.clone(),
+                    key_dir,
+                    ..ControllerNodeConfig::default()
+                };
+                c.zenoh = client(c.zenoh);
                 // The recovery assumes the link's noise, as in the in-process episode.
-                set(format!(
-                    "fuzzy.recovery.noise={}",
-                    toml_string(&o.noise.to_string())
-                ));
-                let period = (15_000.0 / o.speed).round().max(1.0) as u64;
-                set(format!("realtime.decision_period_ms={period}"));
+                c.fuzzy.recovery.noise = o.noise;
+                c.realtime.decision_period_ms = (15_000.0 / o.speed).round().max(1.0) as u64;
+                ("controller", to_toml(&c))
             }
-        }
-        // Every role holds the keys: sensors and controllers of their pairs, the channel of
-        // the pairs it relays, the world of the signals it runs.
-        if let Some(dir) = &o.key_dir {
-            set(format!(
-                "key_dir={}",
-                toml_string(&dir.display().to_string())
-            ));
-        }
+        };
+        let path = self
+            .log_dir
+            .join(Self::log_name(role).replace(".log", ".toml"));
+        std::fs::write(&path, toml).with_context(|| format!("writing {}", path.display()))?;
+        let mut a: Vec<OsString> = vec!["--scope".into(), self.scope.clone().into()];
+        a.push("--config".into());
+        a.push(path.into_os_string());
         for kv in o.extra.get(role_key).into_iter().flatten() {
-            set(kv.clone());
+            a.push("--set".into());
+            a.push(kv.into());
         }
-        a.into_iter().map(OsString::from).collect()
+        Ok(a)
     }
 
     /// The certificate name of a child (its identity to the router's access control).
@@ -657,7 +646,7 @@ impl Deployment {
         piped_stdout: bool,
     ) -> Result<Option<std::process::ChildStdout>> {
         let program = self.program(role);
-        let args = self.args_for(role);
+        let args = self.args_for(role)?;
         let log = self.log_dir.join(Self::log_name(role));
         // A restarted node appends to its log; a new world attempt starts a fresh one.
         let fresh = role == ChildRole::World;

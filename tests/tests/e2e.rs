@@ -249,12 +249,28 @@ fn a_node_with_a_bad_config_exits_2_naming_the_key() {
     assert_eq!(out.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("no_such_key"), "{stderr}");
+    // A bad strategy is refused on the command line (with the names it takes) and in the
+    // config layers (naming the key).
     let out = Command::new(NODE)
         .args(["controller-node", "--strategy", "nope"])
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown strategy"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("'nope'") && stderr.contains("max-pressure"),
+        "{stderr}"
+    );
+    let out = Command::new(NODE)
+        .args(["controller-node", "--set", "strategy=\"nope\""])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("unknown strategy") && stderr.contains("strategy"),
+        "{stderr}"
+    );
 }
 
 #[test]
