@@ -35,11 +35,14 @@ use fuzzylight_runtime::{ZenohConfig, ZenohMode};
 use fuzzylight_sensor_node::node::SensorNodeConfig;
 use fuzzylight_sim_world::node::WorldNodeConfig;
 
-use crate::experiment::{
+use fuzzylight_harness::experiment::{
     EpisodeConfig, EpisodeResult, Learning, NamedStrategy, run_episode, run_episode_with,
-    sensor_streams,
+    sensor_layout, sensor_streams,
 };
-use crate::scenario_source::Scenario;
+use fuzzylight_harness::recording::{AgentSource, RecordedSetup, model_digest};
+use fuzzylight_proto::IntersectionId;
+use fuzzylight_proto::recording::{RecordedIntersection, RecordingHeader};
+use fuzzylight_sim_world::Scenario;
 
 /// How to start one kind of node: an executable and the arguments that come before the
 /// node's own (empty for the node binaries; `["sensor-node"]` for a multi-call binary).
@@ -188,6 +191,66 @@ impl LaunchOptions {
             extra: BTreeMap::new(),
             record: None,
         }
+    }
+
+    /// The header of a recording of this deployment: the scenario's layouts, and the
+    /// configuration the nodes run with (the launcher's defaults; `--set` overrides are listed).
+    pub fn recording_header(&self) -> Result<RecordingHeader> {
+        if self.mode != TimeMode::Lockstep {
+            anyhow::bail!(
+                "--record records lockstep runs: in real time, when a controller's timer fired \
+                 relative to its messages is not visible to a recorder"
+            );
+        }
+        let world = self.scenario.load(fuzzylight_sim_world::WorldOptions {
+            seed: self.seed,
+            ..Default::default()
+        })?;
+        let layouts = world
+            .signals()
+            .iter()
+            .map(sensor_layout)
+            .collect::<Result<Vec<_>>>()?;
+        if self.key_dir.is_some() {
+            anyhow::bail!(
+                "--record does not record keyed runs yet: a replay would need the pairs' keys to \
+                 open the sealed messages, and a recording must not hold them"
+            );
+        }
+        let controller = self.controller;
+        let mut config = EpisodeConfig {
+            steps: self.steps,
+            ..EpisodeConfig::default()
+        };
+        config.noise.model = self.noise;
+        config.noise.seed = self.noise_seed;
+        config.link = self.link.clone();
+        let agent = match (&self.model, &controller) {
+            (Some(dir), NamedStrategy::FuzzyLight(v)) if v.learns() => {
+                let abs = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.clone());
+                AgentSource::Checkpoint {
+                    dir: abs.display().to_string(),
+                    digest: model_digest(dir)?,
+                }
+            }
+            _ => AgentSource::None,
+        };
+        let mut setup = RecordedSetup::of_episode(&controller, self.seed, &config, agent);
+        setup.node_overrides = self
+            .extra
+            .iter()
+            .flat_map(|(role, kvs)| kvs.iter().map(move |kv| format!("{role}: {kv}")))
+            .collect();
+        let intersections = layouts
+            .into_iter()
+            .enumerate()
+            .map(|(i, layout)| RecordedIntersection {
+                id: IntersectionId(i as u32),
+                layout,
+                handshake: None,
+            })
+            .collect();
+        setup.header("run", &self.scenario.name(), self.steps, intersections)
     }
 }
 
@@ -415,7 +478,7 @@ impl Deployment {
             }
         }
         if let Some(path) = d.options.record.clone() {
-            let header = crate::run_recorder::run_header(&d.options)?;
+            let header = d.options.recording_header()?;
             let recorder =
                 crate::run_recorder::RunRecorder::start(&path, d.port, &d.scope, &header);
             d.recorder = Some(recorder.inspect_err(|_| d.stop_all())?);

@@ -3,7 +3,9 @@
 //! controllers subscribe to — y and features as the channel delivers them (after noise, loss,
 //! reordering), the signal statuses — plus the detections the world publishes for remote
 //! detector sources and the controllers' lockstep answers, which carry each decision. A
-//! decision is recorded once per intersection and step, with the status of that step.
+//! decision is recorded once per intersection and step, with the status of that step. The
+//! file's header (the layouts and the configuration the nodes run with) is the launcher's to
+//! write: it knows what it launched.
 //!
 //! Records are written in arrival order; the replay groups them by step (a lockstep controller
 //! decides at step s on the newest message of step ≤ s, and the world does not run step s + 1
@@ -21,83 +23,13 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
+use fuzzylight_harness::recording::RecordWriter;
 use fuzzylight_proto::lockstep::{self, Coordination};
 use fuzzylight_proto::recording::{Decision, ReceivedStream, RecordBody, RecordingHeader};
 use fuzzylight_proto::topics::{Stream, Topics};
 use fuzzylight_proto::{Envelope, IntersectionId, Message, Seconds, SignalStatus};
 use fuzzylight_runtime::{ZenohConfig, ZenohMode};
 use zenoh::Wait;
-
-use crate::experiment::{EpisodeConfig, NamedStrategy, sensor_layout};
-use crate::launcher::LaunchOptions;
-use crate::recording::{AgentSource, RecordWriter, RecordedSetup};
-
-/// The header of a recording of this deployment: the scenario's layouts, and the
-/// configuration the nodes run with (the launcher's defaults; `--set` overrides are listed).
-pub fn run_header(options: &LaunchOptions) -> Result<RecordingHeader> {
-    if options.mode != fuzzylight_proto::TimeMode::Lockstep {
-        anyhow::bail!(
-            "--record records lockstep runs: in real time, when a controller's timer fired \
-             relative to its messages is not visible to a recorder"
-        );
-    }
-    let world = options.scenario.load(fuzzylight_sim_world::WorldOptions {
-        seed: options.seed,
-        ..Default::default()
-    })?;
-    let layouts = world
-        .signals()
-        .iter()
-        .map(sensor_layout)
-        .collect::<Result<Vec<_>>>()?;
-    if options.key_dir.is_some() {
-        anyhow::bail!(
-            "--record does not record keyed runs yet: a replay would need the pairs' keys to \
-             open the sealed messages, and a recording must not hold them"
-        );
-    }
-    let controller = options.controller;
-    let mut config = EpisodeConfig {
-        steps: options.steps,
-        ..EpisodeConfig::default()
-    };
-    config.noise.model = options.noise;
-    config.noise.seed = options.noise_seed;
-    config.link = options.link.clone();
-    let agent = match (&options.model, &controller) {
-        (Some(dir), NamedStrategy::FuzzyLight(v)) if v.learns() => {
-            let abs = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.clone());
-            AgentSource::Checkpoint {
-                dir: abs.display().to_string(),
-                digest: crate::recording::model_digest(dir)?,
-            }
-        }
-        _ => AgentSource::None,
-    };
-    let mut setup = RecordedSetup::of_episode(&controller, options.seed, &config, agent);
-    setup.node_overrides = options
-        .extra
-        .iter()
-        .flat_map(|(role, kvs)| kvs.iter().map(move |kv| format!("{role}: {kv}")))
-        .collect();
-    let intersections = layouts
-        .into_iter()
-        .enumerate()
-        .map(
-            |(i, layout)| fuzzylight_proto::recording::RecordedIntersection {
-                id: IntersectionId(i as u32),
-                layout,
-                handshake: None,
-            },
-        )
-        .collect();
-    setup.header(
-        "run",
-        &options.scenario.name(),
-        options.steps,
-        intersections,
-    )
-}
 
 enum Sample {
     Intersection(IntersectionId, Stream, Vec<u8>),

@@ -13,7 +13,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use fuzzylight_sim_world::data::Dataset;
 use fuzzylight_sim_world::scenario::{DemandProfile, GridSpec, generate_flows, generate_roadnet};
-use fuzzylight_sim_world::{StepPart, World, WorldOptions};
+use fuzzylight_sim_world::{Scenario, StepPart, World, WorldOptions};
 use serde::Serialize;
 
 /// The cost of one part of a step.
@@ -156,19 +156,20 @@ pub fn run(datasets: &Path, steps: u64) -> Result<(Vec<EngineTiming>, Vec<String
             ));
             continue;
         }
+        let files = Scenario::Files {
+            roadnet: r,
+            flow: f,
+        };
         out.push(time_world(
             name,
-            || World::from_files(&r, &f, options.clone()).map_err(Into::into),
+            || Ok(files.load(options.clone())?),
             steps,
         )?);
     }
+    let city1 = Scenario::Default;
     out.push(time_world(
-        "city1-default",
-        || {
-            let (r, f) = fuzzylight_sim_world::scenario::city1_default();
-            World::from_json(&r, "city1 roadnet", &f, "city1 flow", options.clone())
-                .map_err(Into::into)
-        },
+        &city1.name(),
+        || Ok(city1.load(options.clone())?),
         steps,
     )?);
     let demand = DemandProfile::parse("0-3600:300").context("grid demand")?;

@@ -20,7 +20,7 @@ use fuzzylight_sensor_node::{SensorConfig, SensorPipeline, Streams};
 use fuzzylight_sim_world::{
     IntersectionObservation, Metrics, SignalEvent, SignalSideConfig, SignalSides, World,
 };
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 pub use fuzzylight_controller_node::pipeline::NamedStrategy;
 
@@ -34,9 +34,14 @@ pub fn sensor_streams(strategy: NamedStrategy) -> Streams {
 }
 
 /// How an episode runs.
-#[derive(Debug, Clone, PartialEq)]
+///
+/// Serialised (a recording's setup, [`crate::recording::RecordedSetup`]) it is what rebuilds the
+/// sensors, the channel and the controllers; the steps (a recording's header holds them), the
+/// keys (secrets never leave the process) and the fallback rules are left out.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeConfig {
     /// Engine steps to run.
+    #[serde(skip)]
     pub steps: u64,
     /// Steps between decisions of the fixed-grid controllers (the reference protocol's 15).
     pub decision_steps: u64,
@@ -53,14 +58,24 @@ pub struct EpisodeConfig {
     /// Pre-shared keys by intersection index (empty: an unkeyed lab setup). With keys, the
     /// handshakes derive A's seed from them and every sensor message is sealed; the channel
     /// checks and renews the tags.
+    #[serde(skip)]
     pub keys: Vec<fuzzylight_proto::Key>,
     /// The FuzzyLight strategy (its recovery assumes the link's noise model).
     pub fuzzy: FuzzyConfig,
     /// The controllers' fallback rules (as the controller nodes run them).
+    #[serde(skip)]
     pub fallback: FallbackConfig,
 }
 
 impl EpisodeConfig {
+    /// The sensor configuration for a controller spec: the streams it reads.
+    pub fn sensor_config(&self, controller: NamedStrategy) -> SensorConfig {
+        SensorConfig {
+            streams: sensor_streams(controller),
+            ..self.sensor.clone()
+        }
+    }
+
     /// The controller configuration for a controller spec.
     pub fn controller_config(&self, controller: &NamedStrategy) -> ControllerConfig {
         let strategy = match controller {
@@ -244,10 +259,7 @@ pub fn run_episode_tapped(
                 .map(|(i, k)| (IntersectionId(i as u32), k.clone()))
                 .collect(),
         );
-    let sensor_config = SensorConfig {
-        streams: sensor_streams(*controller),
-        ..config.sensor.clone()
-    };
+    let sensor_config = config.sensor_config(*controller);
     let mut sensors = Vec::with_capacity(layouts.len());
     let mut controls = Vec::with_capacity(layouts.len());
     for (i, layout) in layouts.iter().enumerate() {

@@ -1,5 +1,5 @@
-//! PNG plots of training runs (plotters, with an embedded font so no system font library is
-//! needed).
+//! PNG line charts (plotters, with an embedded font so no system font library is needed), e.g.
+//! the training curve of `fuzzylight train`.
 
 use std::path::Path;
 use std::sync::Once;
@@ -7,8 +7,6 @@ use std::sync::Once;
 use anyhow::{Result, anyhow};
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
-
-use crate::train::RoundRecord;
 
 static FONT: Once = Once::new();
 
@@ -23,20 +21,36 @@ fn ensure_font() {
     });
 }
 
-/// Train and evaluation log-ATT per round.
-pub fn training_curve(records: &[RoundRecord], scenario: &str, out: &Path) -> Result<()> {
+/// The colours of the lines, in the order of the series.
+const PALETTE: [RGBColor; 4] = [RED, BLUE, GREEN, MAGENTA];
+
+/// One line of a chart: its legend label and its (x, y) points in x order. Points whose y is
+/// not finite are not drawn.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series<'a> {
+    /// Legend label.
+    pub label: &'a str,
+    /// The points.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// A 900 × 540 PNG at `out`: `series` as lines (red, blue, green, magenta), under `title`, with
+/// the axes described by `x_desc` and `y_desc`. The x range spans every point (at least 1 wide);
+/// the y range the finite values, 5 % beyond them.
+pub fn line_chart(
+    out: &Path,
+    title: &str,
+    (x_desc, y_desc): (&str, &str),
+    series: &[Series<'_>],
+) -> Result<()> {
     ensure_font();
     let root = BitMapBackend::new(out, (900, 540)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let finite = |v: f64| v.is_finite();
-    let values: Vec<f64> = records
-        .iter()
-        .flat_map(|r| [r.train_att, r.eval_att])
-        .filter(|v| finite(*v))
-        .collect();
-    let (lo, hi) = values
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+    let points = || series.iter().flat_map(|s| s.points.iter().copied());
+    let (lo, hi) = points()
+        .map(|(_, y)| y)
+        .filter(|y| y.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
             (a.min(v), b.max(v))
         });
     let (lo, hi) = if lo.is_finite() {
@@ -44,44 +58,33 @@ pub fn training_curve(records: &[RoundRecord], scenario: &str, out: &Path) -> Re
     } else {
         (0.0, 1.0)
     };
-    let first = records.first().map_or(1, |r| r.round);
-    let last = records.last().map_or(1, |r| r.round).max(first + 1);
+    let first = points().map(|(x, _)| x).reduce(f64::min).unwrap_or(1.0);
+    let last = points()
+        .map(|(x, _)| x)
+        .reduce(f64::max)
+        .unwrap_or(1.0)
+        .max(first + 1.0);
     let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!("FuzzyLight training, {scenario}"),
-            ("sans-serif", 24),
-        )
+        .caption(title, ("sans-serif", 24))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(first as f64..last as f64, lo..hi)
+        .build_cartesian_2d(first..last, lo..hi)
         .map_err(|e| anyhow!("{e}"))?;
     chart
         .configure_mesh()
-        .x_desc("round")
-        .y_desc("log ATT (s)")
+        .x_desc(x_desc)
+        .y_desc(y_desc)
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(|e| anyhow!("{e}"))?;
-    let series = [
-        ("train (exploring)", RED.to_rgba(), 0usize),
-        ("evaluation", BLUE.to_rgba(), 1),
-    ];
-    for (label, color, which) in series {
-        let points: Vec<(f64, f64)> = records
-            .iter()
-            .map(|r| {
-                (
-                    r.round as f64,
-                    if which == 0 { r.train_att } else { r.eval_att },
-                )
-            })
-            .filter(|p| p.1.is_finite())
-            .collect();
+    for (s, color) in series.iter().zip(PALETTE.iter().cycle()) {
+        let color = color.to_rgba();
+        let finite = s.points.iter().copied().filter(|p| p.1.is_finite());
         chart
-            .draw_series(LineSeries::new(points, color.stroke_width(2)))
+            .draw_series(LineSeries::new(finite, color.stroke_width(2)))
             .map_err(|e| anyhow!("{e}"))?
-            .label(label)
+            .label(s.label)
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
             });
@@ -95,4 +98,32 @@ pub fn training_curve(records: &[RoundRecord], scenario: &str, out: &Path) -> Re
         .map_err(|e| anyhow!("{e}"))?;
     root.present().map_err(|e| anyhow!("{e}"))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_chart_is_a_png_with_gaps_and_without_points() {
+        let dir = std::env::temp_dir().join(format!("fuzzylight-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let lines = [
+            Series {
+                label: "a",
+                points: vec![(1.0, 2.0), (2.0, f64::NAN), (3.0, 1.5)],
+            },
+            Series {
+                label: "b",
+                points: Vec::new(),
+            },
+        ];
+        for (name, series) in [("lines.png", &lines[..]), ("empty.png", &[])] {
+            let out = dir.join(name);
+            line_chart(&out, "a chart", ("x", "y"), series).unwrap();
+            let bytes = std::fs::read(&out).unwrap();
+            assert_eq!(&bytes[1..4], b"PNG", "{name}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -19,10 +19,10 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use fuzzylight_channel_sim::{LinkConfig, NoiseConfig, Relay};
+use fuzzylight_channel_sim::Relay;
 use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
-use fuzzylight_controller_node::fuzzylight::{DurationContext, FuzzyConfig, Variant};
-use fuzzylight_controller_node::{BaselineConfig, ControllerPipeline, FallbackPlan, MatrixConfig};
+use fuzzylight_controller_node::fuzzylight::{DurationContext, Variant};
+use fuzzylight_controller_node::{ControllerPipeline, FallbackPlan};
 use fuzzylight_proto::recording::{
     Damage, Decision, OpenError, Reader, ReceivedStream, Record, RecordBody, RecordedIntersection,
     RecordingHeader, encode_header, encode_record,
@@ -31,7 +31,7 @@ use fuzzylight_proto::{
     Detections, Envelope, HandshakeReply, IntersectionId, Message, PhaseRequest, Seconds,
     SensorLayout, SignalStatus,
 };
-use fuzzylight_sensor_node::{SensorConfig, SensorPipeline};
+use fuzzylight_sensor_node::SensorPipeline;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
@@ -65,20 +65,9 @@ pub struct RecordedSetup {
     pub controller: String,
     /// World seed.
     pub world_seed: u32,
-    /// Steps between decisions of the fixed-grid controllers.
-    pub decision_steps: u64,
-    /// Tunables of the baselines.
-    pub baselines: BaselineConfig,
-    /// The sensors.
-    pub sensor: SensorConfig,
-    /// The controllers' side of the handshake.
-    pub matrix: MatrixConfig,
-    /// The link's value noise.
-    pub noise: NoiseConfig,
-    /// The link's faults (loss, delay, duplication, outages), for a replay from detections.
-    pub link: LinkConfig,
-    /// The FuzzyLight strategy.
-    pub fuzzy: FuzzyConfig,
+    /// The episode's sensors, channel (value noise; the link's faults, for a replay from
+    /// detections) and controllers, as [`EpisodeConfig`] serialises them (no steps, no keys).
+    pub episode: EpisodeConfig,
     /// The duration agent.
     pub agent: AgentSource,
     /// Node settings (`--set key=value`) of a distributed run, which a replay does not apply.
@@ -96,13 +85,10 @@ impl RecordedSetup {
         Self {
             controller: controller.name().to_owned(),
             world_seed,
-            decision_steps: config.decision_steps,
-            baselines: config.baselines.clone(),
-            sensor: config.sensor.clone(),
-            matrix: config.matrix.clone(),
-            noise: config.noise,
-            link: config.link.clone(),
-            fuzzy: config.fuzzy.clone(),
+            episode: EpisodeConfig {
+                keys: Vec::new(),
+                ..config.clone()
+            },
             agent,
             node_overrides: Vec::new(),
         }
@@ -112,14 +98,7 @@ impl RecordedSetup {
     pub fn episode_config(&self, steps: u64) -> EpisodeConfig {
         EpisodeConfig {
             steps,
-            decision_steps: self.decision_steps,
-            baselines: self.baselines.clone(),
-            sensor: self.sensor.clone(),
-            matrix: self.matrix.clone(),
-            noise: self.noise,
-            link: self.link.clone(),
-            fuzzy: self.fuzzy.clone(),
-            ..EpisodeConfig::default()
+            ..self.episode.clone()
         }
     }
 
@@ -380,7 +359,8 @@ pub enum Pace {
 }
 
 /// What a replay feeds the controllers.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum ReplayFrom {
     /// The sensor messages as the controllers received them (y and features after the link).
     Received,
@@ -542,7 +522,7 @@ pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayRepo
         )));
     }
     let mut agent = agent_for_replay(&setup.agent, options.model.as_deref())?;
-    let mut relay = Relay::new(setup.noise, setup.link.clone())
+    let mut relay = Relay::new(config.noise, config.link.clone())
         .context("recorded link configuration")
         .map_err(setup_error)?;
     let mut nodes = build_controllers(&header, &controller, &config, options)?;
@@ -750,10 +730,7 @@ fn build_controllers(
     config: &EpisodeConfig,
     options: &ReplayOptions,
 ) -> Result<Vec<Option<Replayed>>, ReplayError> {
-    let sensor_config = SensorConfig {
-        streams: crate::experiment::sensor_streams(*controller),
-        ..config.sensor.clone()
-    };
+    let sensor_config = config.sensor_config(*controller);
     let mut nodes = Vec::new();
     for (i, rec) in header.intersections.iter().enumerate() {
         if rec.id.index() != i {

@@ -1,9 +1,9 @@
 //! `fuzzylight bench-recovery`: how well each decoder recovers *realistic* vehicle matrices.
 //!
 //! 1. Vehicle matrices X (n = 12 lanes × m = 20 cells) are sampled from a simulation: JiNan1
-//!    (or the embedded City1 default when the dataset is absent) under MaxPressure, driven
-//!    through the same sensor → controller pipeline as [`crate::experiment::run_episode`];
-//!    every 15 s each intersection's detections go through
+//!    (or the embedded City1 default when the dataset is absent) under MaxPressure, an
+//!    episode of [`crate::experiment::run_episode_tapped`] (the pipeline of `fuzzylight bench`);
+//!    every 15 s the detections each intersection's sensor processes go through
 //!    [`build_x`](fuzzylight_sensor_node::sparse::build_x). All-zero matrices are skipped
 //!    (their share is reported).
 //! 2. For each X, each z and each noise model: A from a [`MatrixSpec`] seeded per
@@ -23,24 +23,22 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use fuzzylight_channel_sim::{Noise, NoiseConfig};
+use fuzzylight_controller_node::BaselineKind;
 use fuzzylight_controller_node::duration::{Agent, DdpgConfig, network_state};
 use fuzzylight_controller_node::phase_rule::{SEGMENTS, choose_phase, segment_state};
 use fuzzylight_controller_node::recovery::{
     BpdnConfig, FistaConfig, Method, Recovery, RecoveryConfig, RecoveryStats,
 };
-use fuzzylight_controller_node::{BaselineKind, ControllerPipeline};
 use fuzzylight_proto::{
-    Header, IntersectionId, MatrixSpec, NoiseModel, Seconds, SensingMatrix, SensorLayout,
+    Detections, HandshakeReply, Header, IntersectionId, MatrixSpec, NoiseModel, Seconds,
+    SensingMatrix, SensorLayout,
 };
 use fuzzylight_sensor_node::sparse::{SparseConfig, VehicleMatrix, build_x, measurement};
-use fuzzylight_sensor_node::{SensorConfig, SensorPipeline};
 use fuzzylight_sim_world::data::Dataset;
-use fuzzylight_sim_world::{IntersectionObservation, World, WorldOptions};
+use fuzzylight_sim_world::{Scenario, WorldOptions};
 use serde::Serialize;
 
-use crate::experiment::{
-    EpisodeConfig, NamedStrategy, detections_of, sensor_layout, signal_status,
-};
+use crate::experiment::{EpisodeConfig, EpisodeTap, NamedStrategy, run_episode_tapped};
 
 /// Lanes of X (the benchmark intersections).
 pub const LANES: usize = 12;
@@ -215,102 +213,82 @@ fn method_name(m: Method) -> &'static str {
     }
 }
 
-/// Samples X from JiNan1 (or the embedded default) under MaxPressure.
+/// The tap of the sampling episode: every [`SAMPLE_EVERY`] s, the X of the detections each
+/// intersection's sensor processes (all-zero ones only counted).
+#[derive(Default)]
+struct Sampler {
+    sparse: SparseConfig,
+    phase_lanes: Vec<Vec<[u8; 2]>>,
+    samples: Vec<Sample>,
+    observed: usize,
+    all_zero: usize,
+}
+
+impl EpisodeTap for Sampler {
+    fn start(&mut self, layouts: &[SensorLayout], _handshakes: &[HandshakeReply]) -> Result<()> {
+        self.phase_lanes = layouts.iter().map(|l| l.phase_lanes.clone()).collect();
+        Ok(())
+    }
+
+    fn detections(&mut self, step: u64, _now: Seconds, detections: &Detections) -> Result<()> {
+        if !step.is_multiple_of(SAMPLE_EVERY) {
+            return Ok(());
+        }
+        let (x, _) = build_x(&detections.vehicles, LANES, &self.sparse)?;
+        self.observed += 1;
+        if x.total() == 0 {
+            self.all_zero += 1;
+            return Ok(());
+        }
+        let id = detections.header.intersection;
+        self.samples.push(Sample {
+            intersection: id.0,
+            step,
+            x,
+            phase_lanes: self.phase_lanes[id.index()].clone(),
+        });
+        Ok(())
+    }
+}
+
+/// Samples X from JiNan1 (or the embedded default) under MaxPressure, whose controllers decide
+/// on every intersection's detections every 15 s.
 pub fn collect_samples(datasets: &Path, wanted: usize) -> Result<(Vec<Sample>, SampleSummary)> {
     let started = Instant::now();
     let (roadnet, flow) = (
         Dataset::JiNan1.roadnet_in(datasets),
         Dataset::JiNan1.flow_in(datasets),
     );
-    let options = WorldOptions::default();
-    let (mut world, scenario, note) = if roadnet.is_file() && flow.is_file() {
-        let w = World::from_files(&roadnet, &flow, options).context("loading JiNan1")?;
-        (w, "jinan1".to_owned(), String::new())
+    let (scenario, name, note) = if roadnet.is_file() && flow.is_file() {
+        let files = Scenario::Files { roadnet, flow };
+        (files, "jinan1".to_owned(), String::new())
     } else {
         let note = format!(
             "NOTE: {} not found (set FUZZYLIGHT_DATASETS or --datasets); using the embedded City1 default",
             roadnet.display()
         );
         println!("{note}");
-        let (r, f) = fuzzylight_sim_world::scenario::city1_default();
-        let w = World::from_json(&r, "city1 roadnet", &f, "city1 flow", options)
-            .context("loading the embedded default scenario")?;
-        (w, "city1-default".to_owned(), note)
+        (Scenario::Default, Scenario::Default.name(), note)
     };
-    let layouts = world
-        .signals()
-        .iter()
-        .map(sensor_layout)
-        .collect::<Result<Vec<SensorLayout>>>()
-        .context("building the intersection layouts")?;
+    let mut world = scenario.load(WorldOptions::default())?;
     let controller = NamedStrategy::Baseline(BaselineKind::MaxPressure);
     let config = EpisodeConfig::default();
-    let sensor_config = SensorConfig {
-        streams: crate::experiment::sensor_streams(controller),
-        ..config.sensor.clone()
-    };
-    let mut sensors = Vec::with_capacity(layouts.len());
-    let mut controllers = Vec::with_capacity(layouts.len());
-    for (i, layout) in layouts.iter().enumerate() {
-        let id = IntersectionId(i as u32);
-        let mut sensor = SensorPipeline::new(id, layout.clone(), sensor_config.clone())?;
-        let mut ctrl =
-            ControllerPipeline::new(id, layout.clone(), config.controller_config(&controller))?;
-        let reply = ctrl.handshake(&sensor.handshake_request())?;
-        sensor.accept_handshake(&reply)?;
-        sensors.push(sensor);
-        controllers.push(ctrl);
-    }
-    let sparse = SparseConfig::default();
-    let mut obs = IntersectionObservation::default();
-    let mut detections = Vec::new();
-    let mut all = Vec::new();
-    let (mut observed, mut all_zero) = (0usize, 0usize);
-    for _ in 0..config.steps {
-        let step = world.step_count();
-        let now = Seconds(world.time());
-        if step.is_multiple_of(SAMPLE_EVERY) {
-            for (i, layout) in layouts.iter().enumerate() {
-                world.observe(i, &mut obs);
-                detections_of(&obs, &mut detections);
-                let (x, _) = build_x(&detections, LANES, &sparse)?;
-                observed += 1;
-                if x.total() == 0 {
-                    all_zero += 1;
-                    continue;
-                }
-                all.push(Sample {
-                    intersection: i as u32,
-                    step,
-                    x,
-                    phase_lanes: layout.phase_lanes.clone(),
-                });
-            }
-        }
-        for (i, (sensor, ctrl)) in sensors.iter_mut().zip(controllers.iter_mut()).enumerate() {
-            let header = Header {
-                intersection: ctrl.id(),
-                seq: step,
-                sim_time: now,
-                epoch: 0,
-            };
-            let status = signal_status(&world, i, header);
-            if !ctrl.due(step, &status) {
-                continue;
-            }
-            world.observe(i, &mut obs);
-            detections_of(&obs, &mut detections);
-            for message in sensor.process(step, now, &detections) {
-                let _ = ctrl.on_message(&message);
-            }
-            if let Some(request) = ctrl.decide_with(step, now, &status, None) {
-                world
-                    .request_phase(i, usize::from(request.phase.0))
-                    .with_context(|| format!("intersection {}", layouts[i].name))?;
-            }
-        }
-        world.step();
-    }
+    let mut sampler = Sampler::default();
+    run_episode_tapped(
+        &mut world,
+        &name,
+        0,
+        &controller,
+        &config,
+        None,
+        Some(&mut sampler),
+    )?;
+    let Sampler {
+        samples: all,
+        observed,
+        all_zero,
+        ..
+    } = sampler;
     // Evenly thin to the wanted count, keeping the spread over the episode.
     let used: Vec<Sample> = if all.len() > wanted {
         (0..wanted)
@@ -330,7 +308,7 @@ pub fn collect_samples(datasets: &Path, wanted: usize) -> Result<(Vec<Sample>, S
         .sum();
     let k = used.len().max(1) as f64;
     let summary = SampleSummary {
-        scenario,
+        scenario: name,
         note,
         observed,
         all_zero,

@@ -8,12 +8,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
 use fuzzylight_controller_node::fuzzylight::Variant;
-use fuzzylight_sim_world::WorldOptions;
+use fuzzylight_sim_world::{Scenario, WorldOptions};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use crate::experiment::{EpisodeConfig, EpisodeResult, Learning, NamedStrategy, run_episode_with};
-use crate::scenario_source::Scenario;
+use crate::plot::Series;
 
 /// A training run.
 #[derive(Debug, Clone)]
@@ -159,9 +159,33 @@ pub fn train(opts: &TrainOptions) -> Result<Vec<RoundRecord>> {
     }
     bar.finish();
     let png = opts.out.join("training_curve.png");
-    crate::plot::training_curve(&records, &name, &png)
-        .with_context(|| format!("drawing {}", png.display()))?;
+    training_curve(&records, &name, &png).with_context(|| format!("drawing {}", png.display()))?;
     Ok(records)
+}
+
+/// Train and evaluation log-ATT per round, as a PNG.
+pub fn training_curve(records: &[RoundRecord], scenario: &str, out: &Path) -> Result<()> {
+    let per_round = |att: fn(&RoundRecord) -> f64| {
+        records
+            .iter()
+            .map(|r| (r.round as f64, att(r)))
+            .collect::<Vec<_>>()
+    };
+    crate::plot::line_chart(
+        out,
+        &format!("FuzzyLight training, {scenario}"),
+        ("round", "log ATT (s)"),
+        &[
+            Series {
+                label: "train (exploring)",
+                points: per_round(|r| r.train_att),
+            },
+            Series {
+                label: "evaluation",
+                points: per_round(|r| r.eval_att),
+            },
+        ],
+    )
 }
 
 /// Mean and standard deviation of the evaluation ATT over the last `n` rounds (the paper's

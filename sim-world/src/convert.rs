@@ -1,5 +1,5 @@
 //! Conversions from the world's types to the protocol's: intersection layouts, detections and
-//! signal status. The world node and the in-process episodes (`fuzzylight_deploy::experiment`)
+//! signal status. The world node and the in-process episodes (`fuzzylight_harness::experiment`)
 //! both use these, so both hand the pipelines the same inputs.
 
 use anyhow::{Context, Result, bail};

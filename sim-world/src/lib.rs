@@ -42,6 +42,7 @@ pub mod route;
 pub mod scenario;
 pub mod signal;
 pub mod signal_side;
+pub mod source;
 pub mod vehicle;
 pub mod world;
 
@@ -54,4 +55,5 @@ pub use observation::{IntersectionObservation, LaneObservation, VehicleObservati
 pub use report::WorldReport;
 pub use signal::{SignalConfig, SignalState};
 pub use signal_side::{Command, SignalCounts, SignalEvent, SignalSideConfig, SignalSides};
+pub use source::{Scenario, SourceError};
 pub use world::{GeometryReport, LaneGeometry, LinkGeometry, VehicleSnapshot, World, WorldOptions};

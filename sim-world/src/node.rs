@@ -24,7 +24,7 @@ use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::{CommonArgs, Shutdown, ZenohConfig, ZenohMode};
 use serde::{Deserialize, Serialize};
 
-use crate::{SignalConfig, World, WorldOptions, WorldReport};
+use crate::{Scenario, SignalConfig, World, WorldOptions, WorldReport};
 
 /// Lockstep tunables.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -248,22 +248,8 @@ impl WorldNodeConfig {
 
     /// Loads the world this config names.
     pub fn load_world(&self) -> Result<World> {
-        let options = self.world_options();
-        match (&self.roadnet, &self.flow) {
-            (Some(r), Some(f)) => World::from_files(r, f, options)
-                .with_context(|| format!("loading {} and {}", r.display(), f.display())),
-            _ => {
-                let (roadnet, flow) = crate::scenario::city1_default();
-                World::from_json(
-                    &roadnet,
-                    "<embedded city1 roadnet>",
-                    &flow,
-                    "<embedded city1 flow>",
-                    options,
-                )
-                .context("loading the embedded default scenario")
-            }
-        }
+        let scenario = Scenario::from_args(self.roadnet.as_deref(), self.flow.as_deref())?;
+        Ok(scenario.load(self.world_options())?)
     }
 }
 

@@ -1,17 +1,17 @@
-//! Where a run's roadnet and flow come from: files given on the command line, or the embedded
-//! default scenario.
+//! Where a run's roadnet and flow come from: a pair of files, or the embedded City1 default.
+//! The one home of that choice: the world node's config, the CLI, the experiments and the
+//! benchmarks all load their world through [`Scenario`].
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
-use fuzzylight_sim_world::{World, WorldOptions};
+use crate::{LoadError, World, WorldOptions};
 
 /// A scenario: the files, or the embedded default.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Scenario {
     /// The embedded City1 default (2 × 2 grid, one hour with a peak).
     Default,
-    /// A roadnet and a flow file.
+    /// A roadnet and a flow file (CityFlow JSON, plain or gzipped).
     Files {
         /// Roadnet JSON.
         roadnet: PathBuf,
@@ -20,17 +20,51 @@ pub enum Scenario {
     },
 }
 
+/// Why a scenario cannot be chosen or loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    /// One file of the pair without the other.
+    #[error("--{given} given without --{missing}")]
+    Unpaired {
+        /// The file given (`roadnet` or `flow`).
+        given: &'static str,
+        /// The file missing.
+        missing: &'static str,
+    },
+    /// The files do not load.
+    #[error("loading {} and {}", roadnet.display(), flow.display())]
+    Files {
+        /// Roadnet file.
+        roadnet: PathBuf,
+        /// Flow file.
+        flow: PathBuf,
+        /// Why (names the file and the place in it).
+        #[source]
+        source: Box<LoadError>,
+    },
+    /// The embedded default does not load (a bug of this build).
+    #[error("loading the embedded default scenario")]
+    Embedded(#[source] Box<LoadError>),
+}
+
 impl Scenario {
-    /// From the optional `--roadnet/--flow` pair (both or neither).
-    pub fn from_args(roadnet: Option<&Path>, flow: Option<&Path>) -> Result<Self> {
+    /// From an optional roadnet and flow (`--roadnet/--flow`, or a node config's `roadnet` and
+    /// `flow`): both, or neither for the default.
+    pub fn from_args(roadnet: Option<&Path>, flow: Option<&Path>) -> Result<Self, SourceError> {
         match (roadnet, flow) {
             (None, None) => Ok(Self::Default),
             (Some(r), Some(f)) => Ok(Self::Files {
                 roadnet: r.to_owned(),
                 flow: f.to_owned(),
             }),
-            (Some(_), None) => anyhow::bail!("--roadnet given without --flow"),
-            (None, Some(_)) => anyhow::bail!("--flow given without --roadnet"),
+            (Some(_), None) => Err(SourceError::Unpaired {
+                given: "roadnet",
+                missing: "flow",
+            }),
+            (None, Some(_)) => Err(SourceError::Unpaired {
+                given: "flow",
+                missing: "roadnet",
+            }),
         }
     }
 
@@ -51,10 +85,10 @@ impl Scenario {
     }
 
     /// Loads the world.
-    pub fn load(&self, options: WorldOptions) -> Result<World> {
+    pub fn load(&self, options: WorldOptions) -> Result<World, SourceError> {
         match self {
             Self::Default => {
-                let (roadnet, flow) = fuzzylight_sim_world::scenario::city1_default();
+                let (roadnet, flow) = crate::scenario::city1_default();
                 World::from_json(
                     &roadnet,
                     "<embedded city1 roadnet>",
@@ -62,10 +96,15 @@ impl Scenario {
                     "<embedded city1 flow>",
                     options,
                 )
-                .context("loading the embedded default scenario")
+                .map_err(|e| SourceError::Embedded(Box::new(e)))
             }
-            Self::Files { roadnet, flow } => World::from_files(roadnet, flow, options)
-                .with_context(|| format!("loading {} and {}", roadnet.display(), flow.display())),
+            Self::Files { roadnet, flow } => {
+                World::from_files(roadnet, flow, options).map_err(|source| SourceError::Files {
+                    roadnet: roadnet.clone(),
+                    flow: flow.clone(),
+                    source: Box::new(source),
+                })
+            }
         }
     }
 }
@@ -89,5 +128,24 @@ mod tests {
             "anon_3_4_jinan_real"
         );
         assert_eq!(Scenario::Default.name(), "city1-default");
+    }
+
+    #[test]
+    fn a_file_without_its_pair_is_refused_and_a_bad_file_is_named() {
+        let r = Path::new("r.json");
+        assert_eq!(Scenario::from_args(None, None).unwrap(), Scenario::Default);
+        let e = Scenario::from_args(Some(r), None).unwrap_err();
+        assert_eq!(e.to_string(), "--roadnet given without --flow");
+        let e = Scenario::from_args(None, Some(r)).unwrap_err();
+        assert_eq!(e.to_string(), "--flow given without --roadnet");
+        let missing = Scenario::Files {
+            roadnet: "no/such/roadnet.json".into(),
+            flow: "no/such/flow.json".into(),
+        };
+        let Err(e) = missing.load(WorldOptions::default()) else {
+            panic!("a missing file loaded");
+        };
+        assert!(e.to_string().contains("no/such/roadnet.json"), "{e}");
+        assert!(Scenario::Default.load(WorldOptions::default()).is_ok());
     }
 }

@@ -9,9 +9,9 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use fuzzylight_deploy::experiment::{EpisodeConfig, NamedStrategy, run_episode};
 use fuzzylight_deploy::launcher::{LaunchOptions, NodePrograms, run_deployment};
-use fuzzylight_deploy::scenario_source::Scenario;
+use fuzzylight_harness::experiment::{EpisodeConfig, NamedStrategy, run_episode};
+use fuzzylight_sim_world::Scenario;
 use fuzzylight_sim_world::WorldOptions;
 use fuzzylight_sim_world::data::Dataset;
 

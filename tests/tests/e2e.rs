@@ -5,11 +5,11 @@
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use fuzzylight_deploy::experiment::{EpisodeConfig, NamedStrategy, run_episode};
 use fuzzylight_deploy::launcher::{
     ChildRole, Deployment, LaunchOptions, NodePrograms, run_deployment,
 };
-use fuzzylight_deploy::scenario_source::Scenario;
+use fuzzylight_harness::experiment::{EpisodeConfig, NamedStrategy, run_episode};
+use fuzzylight_sim_world::Scenario;
 use fuzzylight_sim_world::WorldOptions;
 
 const NODE: &str = env!("CARGO_BIN_EXE_fuzzylight-e2e-node");
@@ -34,7 +34,7 @@ fn in_process(
     steps: u64,
     controller: &str,
 ) -> (
-    fuzzylight_deploy::experiment::EpisodeResult,
+    fuzzylight_harness::experiment::EpisodeResult,
     fuzzylight_sim_world::StateHash,
 ) {
     let scenario = Scenario::Default;
@@ -495,13 +495,13 @@ fn a_flood_of_invalid_messages_misses_no_deadline_and_changes_nothing() {
         keys: fuzzylight_deploy::keys::load(keys.as_deref().unwrap(), 4).unwrap(),
         ..EpisodeConfig::default()
     };
-    let reference = fuzzylight_deploy::experiment::run_episode_with(
+    let reference = fuzzylight_harness::experiment::run_episode_with(
         &mut world,
         "city1-default",
         0,
         &NamedStrategy::from_name("fuzzylight").unwrap(),
         &config,
-        Some(fuzzylight_deploy::experiment::Learning {
+        Some(fuzzylight_harness::experiment::Learning {
             agent: &mut agent,
             explore_seed: None,
             learn: false,
@@ -640,7 +640,8 @@ fn tls_deployment_with_access_control_equals_the_in_process_run() {
 #[test]
 fn the_main_job_reproduces_its_golden_values() {
     // `fuzzylight run` with no arguments: City1, FuzzyLight with the shipped checkpoint in
-    // every controller node, lockstep, Gaussian s = 1 (deploy/tests/golden.rs has the rest).
+    // every controller node, lockstep, Gaussian s = 1 (deploy/tests/integration/golden.rs has
+    // the rest).
     let golden: serde_json::Value =
         serde_json::from_str(include_str!("../../deploy/tests/golden/golden.json")).unwrap();
     let cell = golden

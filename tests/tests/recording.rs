@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use fuzzylight_deploy::launcher::{LaunchOptions, NodePrograms, run_deployment};
-use fuzzylight_deploy::recording::{Pace, ReplayFrom, ReplayOptions, replay};
+use fuzzylight_harness::recording::{Pace, ReplayFrom, ReplayOptions, replay};
 use fuzzylight_proto::recording::{Reader, RecordBody};
 
 const NODE: &str = env!("CARGO_BIN_EXE_fuzzylight-e2e-node");

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Records the golden values of deploy/tests/golden.rs with a built `fuzzylight` binary:
+# Records the golden values of deploy/tests/integration/golden.rs (`cargo test --release
+# --workspace --test integration`) with a built `fuzzylight` binary:
 #   deploy/tests/golden/record.sh target/release/fuzzylight DATASETS_DIR > deploy/tests/golden/golden.json
 # Recorded once at a1d7df2, before the redesign of issue 13; the test checks that every later
 # tree reproduces them exactly (log ATT, engine ATT, decisions, state hash).

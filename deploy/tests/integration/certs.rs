@@ -1,31 +1,17 @@
 //! `fuzzylight certs` from the outside: the files it writes, their modes, reuse of the CA, and
 //! that node configs and the router's access control accept what it wrote.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
 use fuzzylight_runtime::tls::{AccessControl, TlsConfig};
 use fuzzylight_runtime::{ZenohConfig, ZenohMode};
 
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("fuzzylight-certs-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
+use crate::util::{fuzzylight, run, run_ok, temp_dir, text};
 
+/// The names of the files `fuzzylight certs ARGS` wrote.
 fn certs(args: &[&str]) -> Vec<String> {
-    let out = Command::new(env!("CARGO_BIN_EXE_fuzzylight"))
-        .arg("certs")
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout)
-        .unwrap()
+    let out = run_ok(fuzzylight().arg("certs").args(args));
+    text(&out.stdout)
         .lines()
         .map(|l| {
             Path::new(l)
@@ -39,7 +25,7 @@ fn certs(args: &[&str]) -> Vec<String> {
 
 #[test]
 fn certs_writes_a_ca_and_one_pair_per_node_and_reuses_the_ca() {
-    let dir = temp_dir("bundle");
+    let dir = temp_dir("certs-bundle");
     let out = dir.to_str().unwrap();
     let files = certs(&[
         "--out",
@@ -109,12 +95,9 @@ fn certs_writes_a_ca_and_one_pair_per_node_and_reuses_the_ca() {
 
     // Half a CA is refused rather than silently replaced.
     std::fs::remove_file(dir.join("ca.key")).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_fuzzylight"))
-        .args(["certs", "--out", out, "--node", "x"])
-        .output()
-        .unwrap();
+    let out = run(fuzzylight().args(["certs", "--out", out, "--node", "x"]));
     assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = text(&out.stderr);
     assert!(err.contains("ca.key"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -1,36 +1,17 @@
 //! The `fuzzylight` binary from the outside: JSON output, scenario generation, bad input.
 
-use std::process::Command;
-
-fn fuzzylight() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_fuzzylight"))
-}
-
-fn temp_dir(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("fuzzylight-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+use crate::util::{fuzzylight, run, run_ok, temp_dir, text};
 
 #[test]
 fn bench_json_is_one_object_with_the_documented_keys() {
-    let out = fuzzylight()
-        .args([
-            "bench",
-            "--controller",
-            "fixed-time",
-            "--steps",
-            "900",
-            "--json",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = run_ok(fuzzylight().args([
+        "bench",
+        "--controller",
+        "fixed-time",
+        "--steps",
+        "900",
+        "--json",
+    ]));
     let stdout = String::from_utf8(out.stdout).unwrap();
     assert_eq!(
         stdout.trim().lines().count(),
@@ -61,48 +42,21 @@ fn bench_json_is_one_object_with_the_documented_keys() {
 
 #[test]
 fn generated_grid_runs_under_bench() {
-    let dir = temp_dir("grid");
-    let out = fuzzylight()
-        .args([
-            "scenario",
-            "grid",
-            "--rows",
-            "1",
-            "--cols",
-            "2",
-            "--demand",
-            "0-600:400",
-            "--seed",
-            "3",
-            "--out",
-        ])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let dir = temp_dir("cli-grid");
+    run_ok(
+        fuzzylight()
+            .args(["scenario", "grid", "--rows", "1", "--cols", "2"])
+            .args(["--demand", "0-600:400", "--seed", "3", "--out"])
+            .arg(&dir),
     );
-    let out = fuzzylight()
-        .args([
-            "bench",
-            "--controller",
-            "max-pressure",
-            "--steps",
-            "600",
-            "--json",
-            "--roadnet",
-        ])
-        .arg(dir.join("roadnet.json"))
-        .arg("--flow")
-        .arg(dir.join("flow.json"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = run_ok(
+        fuzzylight()
+            .args(["bench", "--controller", "max-pressure", "--steps", "600"])
+            .arg("--json")
+            .arg("--roadnet")
+            .arg(dir.join("roadnet.json"))
+            .arg("--flow")
+            .arg(dir.join("flow.json")),
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["throughput"].as_u64().unwrap() > 0, "{v}");
@@ -110,7 +64,7 @@ fn generated_grid_runs_under_bench() {
 
 #[test]
 fn bad_files_fail_with_the_file_and_place_named() {
-    let dir = temp_dir("bad");
+    let dir = temp_dir("cli-bad");
     let (roadnet, flow) = fuzzylight_sim_world::scenario::city1_default();
     let good_roadnet = dir.join("roadnet.json");
     std::fs::write(&good_roadnet, &roadnet).unwrap();
@@ -159,14 +113,12 @@ fn bad_files_fail_with_the_file_and_place_named() {
         let flow_path = dir.join(flow_name);
         std::fs::write(&roadnet_path, roadnet_text).unwrap();
         std::fs::write(&flow_path, flow_text).unwrap();
-        let out = fuzzylight()
+        let out = run(fuzzylight()
             .args(["bench", "--steps", "10", "--roadnet"])
             .arg(&roadnet_path)
             .arg("--flow")
-            .arg(&flow_path)
-            .output()
-            .unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr);
+            .arg(&flow_path));
+        let stderr = text(&out.stderr);
         assert!(!out.status.success(), "case {i} should fail");
         assert!(
             stderr.contains(needle),
@@ -178,12 +130,9 @@ fn bad_files_fail_with_the_file_and_place_named() {
 
 #[test]
 fn unknown_controller_is_a_clear_error() {
-    let out = fuzzylight()
-        .args(["bench", "--controller", "magic"])
-        .output()
-        .unwrap();
+    let out = run(fuzzylight().args(["bench", "--controller", "magic"]));
     assert_eq!(out.status.code(), Some(2), "a usage error exits 2");
-    let stderr = String::from_utf8_lossy(&out.stderr);
+    let stderr = text(&out.stderr);
     assert!(
         stderr.contains("invalid value 'magic' for '--controller")
             && stderr.contains("max-pressure")

@@ -10,12 +10,11 @@
 use std::path::{Path, PathBuf};
 
 use fuzzylight_sim_world::data;
-use std::process::Command;
-
 use serde_json::Value;
 
-const BIN: &str = env!("CARGO_BIN_EXE_fuzzylight");
-const GOLDEN: &str = include_str!("golden/golden.json");
+use crate::util::{fuzzylight, run};
+
+const GOLDEN: &str = include_str!("../golden/golden.json");
 
 fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -50,13 +49,11 @@ fn every_golden_cell_is_reproduced_exactly() {
             // The golden cells never skip: the data is in the repository.
             assert!(Path::new(path).is_file(), "{name}: {path} is missing");
         }
-        let out = Command::new(BIN)
+        let out = run(fuzzylight()
             .current_dir(workspace())
             .arg("bench")
             .args(&args)
-            .arg("--json")
-            .output()
-            .expect("running fuzzylight");
+            .arg("--json"));
         assert!(
             out.status.success(),
             "{name}: fuzzylight bench {args:?} failed:\n{}",

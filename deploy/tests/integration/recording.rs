@@ -3,33 +3,18 @@
 //! panic; a recorder killed mid-run leaves a file that replays up to its last whole record.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::time::{Duration, Instant};
 
 use fuzzylight_proto::PhaseIndex;
 use fuzzylight_proto::recording::{Damage, Reader, RecordBody, encode_record};
 
+use crate::util::{fuzzylight, run, run_ok, temp_dir, text};
+
 const MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/models/city1-gaussian1");
 
-fn fuzzylight() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_fuzzylight"))
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("fuzzylight-rec-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn run(cmd: &mut Command) -> Output {
-    cmd.env("RAYON_NUM_THREADS", "1").output().unwrap()
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
-
+/// Records `steps` of `bench` under Gaussian noise s = 1 (FuzzyLight with the shipped model)
+/// into `path`; returns the bench JSON.
 fn record_bench(path: &Path, controller: &str, steps: u32) -> serde_json::Value {
     let mut cmd = fuzzylight();
     cmd.args(["bench", "--controller", controller, "--noise", "gaussian:1"])
@@ -38,9 +23,27 @@ fn record_bench(path: &Path, controller: &str, steps: u32) -> serde_json::Value 
     if controller.starts_with("fuzzylight") {
         cmd.args(["--model", MODEL]);
     }
-    let out = run(&mut cmd);
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    let out = run_ok(&mut cmd);
     serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// Records `steps` of `controller` into `<dir>/<name>`: the file, the decisions taken, the
+/// bytes and the offset of every frame (the header's end first).
+fn recorded(
+    dir: &Path,
+    name: &str,
+    controller: &str,
+    steps: u32,
+) -> (PathBuf, usize, Vec<u8>, Vec<u64>) {
+    let file = dir.join(name);
+    let bench = record_bench(&file, controller, steps);
+    let decisions = bench["decisions"].as_u64().unwrap() as usize;
+    let bytes = std::fs::read(&file).unwrap();
+    let frames = Reader::open(&bytes)
+        .unwrap()
+        .map(|r| r.unwrap().0)
+        .collect();
+    (file, decisions, bytes, frames)
 }
 
 fn replay(path: &Path, extra: &[&str]) -> Output {
@@ -68,11 +71,9 @@ fn assert_no_panic(out: &Output) {
 
 #[test]
 fn a_fuzzylight_bench_recording_replays_to_identical_decisions() {
-    let dir = temp_dir("fl");
-    let file = dir.join("fl.rec");
-    let bench = record_bench(&file, "fuzzylight", 900);
-    let decisions = bench["decisions"].as_u64().unwrap() as usize;
-    assert!(decisions > 50, "{bench}");
+    let dir = temp_dir("rec-fl");
+    let (file, decisions, _, _) = recorded(&dir, "fl.rec", "fuzzylight", 900);
+    assert!(decisions > 50, "{decisions} decisions");
     // The recorded y, straight into fresh controllers.
     let out = replay(&file, &[]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
@@ -99,10 +100,8 @@ fn a_fuzzylight_bench_recording_replays_to_identical_decisions() {
 
 #[test]
 fn a_baseline_bench_recording_replays_to_identical_decisions() {
-    let dir = temp_dir("mp");
-    let file = dir.join("mp.rec");
-    let bench = record_bench(&file, "max-pressure", 900);
-    let decisions = bench["decisions"].as_u64().unwrap() as usize;
+    let dir = temp_dir("rec-mp");
+    let (file, decisions, _, _) = recorded(&dir, "mp.rec", "max-pressure", 900);
     let out = replay(&file, &[]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
     assert_eq!(decision_lines(&out), (decisions, 0));
@@ -110,7 +109,7 @@ fn a_baseline_bench_recording_replays_to_identical_decisions() {
 
 #[test]
 fn a_changed_decision_is_reported_as_the_first_difference_with_exit_1() {
-    let dir = temp_dir("diff");
+    let dir = temp_dir("rec-diff");
     let file = dir.join("mp.rec");
     record_bench(&file, "max-pressure", 600);
     let bytes = std::fs::read(&file).unwrap();
@@ -153,15 +152,8 @@ fn a_changed_decision_is_reported_as_the_first_difference_with_exit_1() {
 
 #[test]
 fn truncated_files_replay_up_to_the_cut_and_say_where() {
-    let dir = temp_dir("trunc");
-    let file = dir.join("fl.rec");
-    let bench = record_bench(&file, "fuzzylight", 600);
-    let decisions = bench["decisions"].as_u64().unwrap() as usize;
-    let bytes = std::fs::read(&file).unwrap();
-    let frames: Vec<u64> = Reader::open(&bytes)
-        .unwrap()
-        .map(|r| r.unwrap().0)
-        .collect();
+    let dir = temp_dir("rec-trunc");
+    let (_, decisions, bytes, frames) = recorded(&dir, "fl.rec", "fuzzylight", 600);
     let header_end = frames[0] as usize;
     // Cuts inside the header: could not replay (exit 2), saying so.
     for cut in [0, 5, 9, header_end / 2, header_end - 1] {
@@ -217,15 +209,8 @@ fn truncated_files_replay_up_to_the_cut_and_say_where() {
 
 #[test]
 fn a_flipped_byte_stops_the_replay_at_the_damaged_record() {
-    let dir = temp_dir("flip");
-    let file = dir.join("mp.rec");
-    let bench = record_bench(&file, "max-pressure", 900);
-    let decisions = bench["decisions"].as_u64().unwrap() as usize;
-    let bytes = std::fs::read(&file).unwrap();
-    let frames: Vec<u64> = Reader::open(&bytes)
-        .unwrap()
-        .map(|r| r.unwrap().0)
-        .collect();
+    let dir = temp_dir("rec-flip");
+    let (_, decisions, bytes, frames) = recorded(&dir, "mp.rec", "max-pressure", 900);
     let mid = frames.len() / 2;
     for at in [
         frames[mid],
@@ -268,7 +253,7 @@ fn a_flipped_byte_stops_the_replay_at_the_damaged_record() {
 
 #[test]
 fn newer_versions_and_foreign_files_are_refused_clearly() {
-    let dir = temp_dir("version");
+    let dir = temp_dir("rec-version");
     let file = dir.join("mp.rec");
     record_bench(&file, "max-pressure", 300);
     let mut bytes = std::fs::read(&file).unwrap();
@@ -296,7 +281,7 @@ fn newer_versions_and_foreign_files_are_refused_clearly() {
 
 #[test]
 fn a_recorder_killed_mid_run_loses_at_most_the_record_it_was_writing() {
-    let dir = temp_dir("kill");
+    let dir = temp_dir("rec-kill");
     let file = dir.join("killed.rec");
     // BPDN makes the episode take seconds, so the kill lands mid-run.
     let mut child = fuzzylight()
@@ -369,66 +354,9 @@ fn a_recorder_killed_mid_run_loses_at_most_the_record_it_was_writing() {
     }
 }
 
-/// A short recording shared by the property test.
-fn small_recording() -> &'static (PathBuf, Vec<u8>) {
-    static FILE: std::sync::OnceLock<(PathBuf, Vec<u8>)> = std::sync::OnceLock::new();
-    FILE.get_or_init(|| {
-        let dir = temp_dir("prop");
-        let file = dir.join("fl.rec");
-        record_bench(&file, "fuzzylight", 150);
-        let bytes = std::fs::read(&file).unwrap();
-        (dir, bytes)
-    })
-}
-
-proptest::proptest! {
-    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
-
-    /// Records that pass their checksums but carry arbitrary values (a buggy or hostile writer)
-    /// make the replay differ or refuse, never panic.
-    #[test]
-    fn checksum_valid_records_with_arbitrary_values_never_panic_the_replay(
-        pick in 0usize..1000,
-        flips in proptest::collection::vec((0usize..4096, 1u8..=255), 1..6),
-    ) {
-        use fuzzylight_deploy::recording::{Pace, ReplayFrom, ReplayOptions, replay};
-        let (dir, bytes) = small_recording();
-        let items: Vec<_> = Reader::open(bytes).unwrap().map(Result::unwrap).collect();
-        let k = pick % (items.len() - 1);
-        let (start, end) = (items[k].0 as usize, items[k + 1].0 as usize);
-        let mut payload = bytes[start + 12..end].to_vec();
-        for (at, x) in &flips {
-            let i = at % payload.len();
-            payload[i] ^= x;
-        }
-        // Only a payload that still decodes can be framed as a valid record.
-        let Ok(record) = postcard::from_bytes::<fuzzylight_proto::recording::Record>(&payload)
-        else {
-            return Ok(());
-        };
-        let mut damaged = bytes[..start].to_vec();
-        damaged.extend(encode_record(&record));
-        damaged.extend(&bytes[end..]);
-        let file = dir.join(format!("p{pick}-{}.rec", flips.len()));
-        std::fs::write(&file, &damaged).unwrap();
-        for from in [ReplayFrom::Received, ReplayFrom::Detections] {
-            let options = ReplayOptions {
-                path: file.clone(),
-                pace: Pace::AsFastAsPossible,
-                compare: true,
-                intersection: None,
-                model: None,
-                from,
-                print: true,
-            };
-            let _ = replay(&options, &mut Vec::new());
-        }
-    }
-}
-
 #[test]
 fn speed_paces_the_replay_by_simulated_time() {
-    let dir = temp_dir("speed");
+    let dir = temp_dir("rec-speed");
     let file = dir.join("mp.rec");
     record_bench(&file, "max-pressure", 300);
     // The decisions span steps 0..=285: at 1000 simulated seconds per second that is at least

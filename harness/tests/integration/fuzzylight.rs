@@ -4,12 +4,11 @@
 use fuzzylight_channel_sim::NoiseModel;
 use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
 use fuzzylight_controller_node::fuzzylight::Variant;
-use fuzzylight_deploy::experiment::{
+use fuzzylight_harness::experiment::{
     EpisodeConfig, EpisodeResult, Learning, NamedStrategy, run_episode_with,
 };
-use fuzzylight_deploy::scenario_source::Scenario;
-use fuzzylight_deploy::train::{TrainOptions, train};
-use fuzzylight_sim_world::WorldOptions;
+use fuzzylight_harness::train::{TrainOptions, train};
+use fuzzylight_sim_world::{Scenario, WorldOptions};
 
 fn episode(variant: Variant, noise: NoiseModel, steps: u64, agent: &mut Agent) -> EpisodeResult {
     let mut world = Scenario::Default.load(WorldOptions::default()).unwrap();
@@ -86,7 +85,7 @@ fn fuzzylight_beats_max_pressure_under_noise_on_the_default_scenario() {
     let mut world = Scenario::Default.load(WorldOptions::default()).unwrap();
     let mut config = EpisodeConfig::default();
     config.noise.model = noise;
-    let mp = fuzzylight_deploy::experiment::run_episode(
+    let mp = fuzzylight_harness::experiment::run_episode(
         &mut world,
         "city1",
         0,

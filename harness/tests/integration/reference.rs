@@ -3,7 +3,7 @@
 //! within 0.1 % (the issue asks for 1 %; the port reproduces the table to its printed digits).
 
 use fuzzylight_controller_node::BaselineKind;
-use fuzzylight_deploy::experiment::{EpisodeConfig, NamedStrategy, run_episode};
+use fuzzylight_harness::experiment::{EpisodeConfig, NamedStrategy, run_episode};
 use fuzzylight_sim_world::data::Dataset;
 use fuzzylight_sim_world::{World, WorldOptions};
 

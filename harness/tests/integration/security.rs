@@ -3,13 +3,14 @@
 //! controllers are each rejected and counted by reason, and the run's result is the result
 //! without the attack.
 
-use fuzzylight_deploy::experiment::{
+use fuzzylight_harness::experiment::{
     EpisodeConfig, EpisodeResult, EpisodeTap, Learning, NamedStrategy, run_episode,
     run_episode_tapped,
 };
-use fuzzylight_deploy::scenario_source::Scenario;
 use fuzzylight_proto::{Envelope, Message, auth};
-use fuzzylight_sim_world::WorldOptions;
+use fuzzylight_sim_world::{Scenario, WorldOptions};
+
+use crate::util::{keys, shipped_agent};
 
 fn keyed_config(steps: u64) -> EpisodeConfig {
     EpisodeConfig {
@@ -18,7 +19,7 @@ fn keyed_config(steps: u64) -> EpisodeConfig {
             model: "gaussian:1.0".parse().unwrap(),
             ..Default::default()
         },
-        keys: fuzzylight_deploy::keys::generate(4, Some(11)).unwrap(),
+        keys: keys(4, 11),
         ..EpisodeConfig::default()
     }
 }
@@ -61,21 +62,14 @@ fn run(controller: &str, config: &EpisodeConfig, attack: Option<&mut Attacker>) 
     let scenario = Scenario::Default;
     let mut world = scenario.load(WorldOptions::default()).unwrap();
     let spec = NamedStrategy::from_name(controller).unwrap();
-    let dir = std::env::temp_dir().join(format!(
-        "fuzzylight-security-model-{}-{controller}",
-        std::process::id()
-    ));
-    fuzzylight_deploy::models::write_default_model(&dir).unwrap();
-    let mut agent = fuzzylight_controller_node::duration::Agent::load(&dir)
-        .unwrap()
-        .0;
+    let mut agent = shipped_agent();
     let learning = matches!(spec, NamedStrategy::FuzzyLight(_)).then_some(Learning {
         agent: &mut agent,
         explore_seed: None,
         learn: false,
     });
     let hook = attack.map(|a| a as &mut dyn EpisodeTap);
-    let r = run_episode_tapped(
+    run_episode_tapped(
         &mut world,
         &scenario.name(),
         0,
@@ -84,9 +78,7 @@ fn run(controller: &str, config: &EpisodeConfig, attack: Option<&mut Attacker>) 
         learning,
         hook,
     )
-    .unwrap();
-    let _ = std::fs::remove_dir_all(&dir);
-    r
+    .unwrap()
 }
 
 fn assert_same_run(a: &EpisodeResult, b: &EpisodeResult) {
@@ -155,11 +147,9 @@ fn a_keyed_controller_refuses_a_plain_handshake_and_the_seed_never_travels() {
     use fuzzylight_controller_node::{ControllerConfig, ControllerPipeline};
     use fuzzylight_sensor_node::{SensorConfig, SensorPipeline};
     let world = Scenario::Default.load(WorldOptions::default()).unwrap();
-    let layout = fuzzylight_deploy::experiment::sensor_layout(&world.signals()[0]).unwrap();
+    let layout = fuzzylight_harness::experiment::sensor_layout(&world.signals()[0]).unwrap();
     let id = fuzzylight_proto::IntersectionId(0);
-    let key = fuzzylight_deploy::keys::generate(1, Some(3))
-        .unwrap()
-        .remove(0);
+    let key = keys(1, 3).remove(0);
     let mut ctrl = ControllerPipeline::new(id, layout.clone(), ControllerConfig::default())
         .unwrap()
         .with_key(key.clone());
@@ -170,9 +160,7 @@ fn a_keyed_controller_refuses_a_plain_handshake_and_the_seed_never_travels() {
     let mut plain = SensorPipeline::new(id, layout.clone(), SensorConfig::default()).unwrap();
     assert!(ctrl.handshake_message(&plain.handshake_message()).is_err());
     // A request sealed with another key is refused.
-    let other = fuzzylight_deploy::keys::generate(1, Some(4))
-        .unwrap()
-        .remove(0);
+    let other = keys(1, 4).remove(0);
     let mut stranger = SensorPipeline::new(id, layout, SensorConfig::default())
         .unwrap()
         .with_key(other);

@@ -1,0 +1,90 @@
+//! Argument groups that several subcommands share: the scenario, the link's faults and noise.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use fuzzylight_channel_sim::{LinkConfig, Noise, NoiseConfig, NoiseModel, Window};
+use fuzzylight_sim_world::Scenario;
+
+/// The scenario: a roadnet and a flow file, or the embedded City1 default.
+#[derive(Debug, Clone, Args)]
+pub struct ScenarioArgs {
+    /// Roadnet JSON (CityFlow format); with --flow. Default: the embedded City1 scenario.
+    #[arg(long, requires = "flow")]
+    pub roadnet: Option<PathBuf>,
+    /// Flow JSON (CityFlow format); with --roadnet.
+    #[arg(long, requires = "roadnet")]
+    pub flow: Option<PathBuf>,
+}
+
+impl ScenarioArgs {
+    /// The scenario they name.
+    pub fn scenario(&self) -> Result<Scenario> {
+        Ok(Scenario::from_args(
+            self.roadnet.as_deref(),
+            self.flow.as_deref(),
+        )?)
+    }
+}
+
+/// Link faults of the simulated channel (all off by default; seeded by --link-seed).
+#[derive(Debug, Clone, Args)]
+pub struct LinkArgs {
+    /// Probability that a sensor message is lost.
+    #[arg(long, default_value_t = 0.0)]
+    pub loss: f64,
+    /// Fixed link delay, simulated seconds.
+    #[arg(long, default_value_t = 0.0)]
+    pub delay: f64,
+    /// Extra delay uniform in [0, jitter), simulated seconds (reorders messages).
+    #[arg(long, default_value_t = 0.0)]
+    pub jitter: f64,
+    /// Probability that a delivered message is delivered twice.
+    #[arg(long, default_value_t = 0.0)]
+    pub duplicate: f64,
+    /// An outage of every link, `START-END` in simulated seconds (repeatable).
+    #[arg(long, value_name = "START-END")]
+    pub outage: Vec<String>,
+    /// Seed of the link-fault draws.
+    #[arg(long, default_value_t = 0)]
+    pub link_seed: u64,
+}
+
+impl LinkArgs {
+    /// The link configuration, validated.
+    pub fn config(&self) -> Result<LinkConfig> {
+        let mut disconnections = Vec::new();
+        for w in &self.outage {
+            let parsed = w
+                .split_once('-')
+                .and_then(|(a, b)| Some((a.trim().parse().ok()?, b.trim().parse().ok()?)));
+            let Some((start, end)) = parsed else {
+                anyhow::bail!("--outage {w:?}: expected START-END in seconds, e.g. 600-900");
+            };
+            disconnections.push(Window { start, end });
+        }
+        let config = LinkConfig {
+            loss: self.loss,
+            delay: self.delay,
+            jitter: self.jitter,
+            duplicate: self.duplicate,
+            disconnections,
+            seed: self.link_seed,
+        };
+        config.validate()?;
+        Ok(config)
+    }
+}
+
+/// The link's value noise from `--noise` and σ_b per scale.
+pub fn noise_config(model: NoiseModel, feature_sigma: f64, seed: u64) -> Result<NoiseConfig> {
+    let config = NoiseConfig {
+        model,
+        feature_sigma_per_scale: feature_sigma,
+        seed,
+    };
+    Noise::new(config)
+        .with_context(|| format!("--noise {model} --feature-sigma {feature_sigma}"))?;
+    Ok(config)
+}

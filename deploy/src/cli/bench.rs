@@ -1,0 +1,153 @@
+//! `fuzzylight bench`: one episode in one process, printed as a table or one JSON object,
+//! optionally recorded.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Result;
+use clap::Args;
+use fuzzylight_channel_sim::NoiseModel;
+use fuzzylight_controller_node::BaselineKind;
+use fuzzylight_controller_node::recovery::Method as RecoveryMethod;
+use fuzzylight_harness::experiment::{
+    EpisodeConfig, EpisodeResult, EpisodeTap, Learning, NamedStrategy, run_episode_tapped,
+};
+use fuzzylight_harness::recording::{AgentSource, BenchRecorder, RecordedSetup, agent_for};
+use fuzzylight_sim_world::WorldOptions;
+
+use super::args::{LinkArgs, ScenarioArgs, noise_config};
+
+/// `fuzzylight bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// The scenario.
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Controller: a baseline or FuzzyLight (or one of its ablations).
+    #[arg(long, value_enum, default_value_t = NamedStrategy::Baseline(BaselineKind::MaxPressure))]
+    pub controller: NamedStrategy,
+    /// Engine steps (seconds at the 1 s interval).
+    #[arg(long, default_value_t = 3600)]
+    pub steps: u64,
+    /// World seed (CityFlow's mt19937 seed).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u32,
+    /// Print exactly one JSON object on stdout instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Noise on the link: `none`, `gaussian:S` or `uniform:S` (S = 1 is the paper's max scale).
+    /// FuzzyLight's y gets scale S·1; a baseline's features get σ_b = S · --feature-sigma.
+    #[arg(long, default_value = "none")]
+    pub noise: NoiseModel,
+    /// σ_b per unit of noise scale on the baselines' features (METHOD.md: 7).
+    #[arg(long, default_value_t = 7.0)]
+    pub feature_sigma: f64,
+    /// Seed of the link noise draws.
+    #[arg(long, default_value_t = 0)]
+    pub noise_seed: u64,
+    /// A trained FuzzyLight checkpoint directory (from `fuzzylight train`); FuzzyLight
+    /// controllers without one run an untrained agent initialised from --seed.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Recovery decoder of FuzzyLight: fista (default), bpdn (clarabel), least-squares.
+    #[arg(long, value_enum)]
+    pub recovery: Option<RecoveryMethod>,
+    /// Link faults of the channel.
+    #[command(flatten)]
+    pub link: LinkArgs,
+    /// Record the episode (detections, messages as received, statuses, decisions) to FILE.
+    #[arg(long, value_name = "FILE", conflicts_with = "key_dir")]
+    pub record: Option<PathBuf>,
+    /// Pre-shared keys (`fuzzylight keygen --out DIR`), one per intersection: sensors, channel
+    /// and controllers seal and check every message, and A's seed comes from the key (the
+    /// in-process twin of a keyed deployment).
+    #[arg(long)]
+    pub key_dir: Option<PathBuf>,
+}
+
+/// Runs `fuzzylight bench`.
+pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
+    let scenario = args.scenario.scenario()?;
+    let controller = args.controller;
+    let options = WorldOptions {
+        seed: args.seed,
+        ..WorldOptions::default()
+    };
+    let mut world = scenario.load(options)?;
+    let mut config = EpisodeConfig {
+        steps: args.steps,
+        ..EpisodeConfig::default()
+    };
+    config.noise = noise_config(args.noise, args.feature_sigma, args.noise_seed)?;
+    config.link = args.link.config()?;
+    if let Some(dir) = &args.key_dir {
+        config.keys = crate::keys::load(dir, world.signals().len() as u32)?;
+    }
+    if let Some(method) = args.recovery {
+        config.fuzzy.recovery.method = method;
+    }
+    let mut agent = agent_for(&controller, args.model.as_deref(), u64::from(args.seed))?;
+    let mut recorder = args.record.as_deref().map(|path| {
+        let source = agent
+            .as_ref()
+            .map_or(AgentSource::None, |(_, source)| source.clone());
+        let setup = RecordedSetup::of_episode(&controller, args.seed, &config, source);
+        BenchRecorder::new(path, setup, &scenario.name(), args.steps)
+    });
+    let learning = agent.as_mut().map(|(agent, _)| Learning {
+        agent,
+        explore_seed: None,
+        learn: false,
+    });
+    let result = run_episode_tapped(
+        &mut world,
+        &scenario.name(),
+        args.seed,
+        &controller,
+        &config,
+        learning,
+        recorder.as_mut().map(|r| r as &mut dyn EpisodeTap),
+    )?;
+    if let (Some(recorder), Some(path)) = (recorder, &args.record) {
+        let records = recorder.finish()?;
+        eprintln!("recorded {records} records to {}", path.display());
+    }
+    if args.json {
+        println!("{}", serde_json::to_string(&result)?);
+    } else {
+        print_table(&[result]);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Prints results as a readable table.
+pub fn print_table(results: &[EpisodeResult]) {
+    println!(
+        "{:<16} {:<20} {:>9} {:>10} {:>10} {:>8} {:>7} {:>7} {:>6} {:>8}",
+        "scenario",
+        "controller",
+        "log ATT",
+        "engine ATT",
+        "throughput",
+        "vehicles",
+        "stops",
+        "queue",
+        "viol.",
+        "wall s"
+    );
+    for r in results {
+        println!(
+            "{:<16} {:<20} {:>9.2} {:>10.2} {:>10} {:>8} {:>7.2} {:>7.2} {:>6} {:>8.3}",
+            r.scenario,
+            r.controller,
+            r.metrics.log_att,
+            r.metrics.engine_att,
+            r.metrics.throughput,
+            r.metrics.vehicles,
+            r.metrics.stops_per_vehicle,
+            r.metrics.mean_queue,
+            r.metrics.clearance_violations,
+            r.wall_seconds
+        );
+    }
+}

@@ -1,0 +1,106 @@
+//! `fuzzylight run`: a whole deployment as separate processes on this machine
+//! ([`crate::launcher`]), with the in-process runs beside it.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Result;
+use clap::Args;
+use fuzzylight_channel_sim::NoiseModel;
+use fuzzylight_controller_node::fuzzylight::Variant;
+use fuzzylight_harness::experiment::NamedStrategy;
+use fuzzylight_proto::TimeMode;
+
+use super::args::{LinkArgs, ScenarioArgs, noise_config};
+use crate::launcher::{LaunchOptions, NodePrograms, print_launch_table, run_deployment};
+
+/// `fuzzylight run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// The scenario.
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Controller: any bench controller (FuzzyLight runs the shipped checkpoint unless
+    /// --model is given).
+    #[arg(long, value_enum, default_value_t = NamedStrategy::FuzzyLight(Variant::Full))]
+    pub controller: NamedStrategy,
+    /// DDPG checkpoint directory for the FuzzyLight controllers (default: the shipped
+    /// city1-gaussian1).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Noise on the link.
+    #[arg(long, default_value = "gaussian:1.0")]
+    pub noise: NoiseModel,
+    /// lockstep (bit-for-bit the in-process run) or realtime.
+    #[arg(long, default_value = "lockstep")]
+    pub mode: TimeMode,
+    /// Real-time speed factor.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// Steps.
+    #[arg(long, default_value_t = 3600)]
+    pub steps: u64,
+    /// World seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u32,
+    /// Intersections per sensor and per controller process.
+    #[arg(long, default_value_t = 1)]
+    pub group_size: usize,
+    /// Print exactly one JSON object (the bench keys plus fallback and deadline counts).
+    #[arg(long)]
+    pub json: bool,
+    /// Link faults of the channel.
+    #[command(flatten)]
+    pub link: LinkArgs,
+    /// Pre-shared keys (`fuzzylight keygen --out DIR`): sensors, channel and controllers seal
+    /// and check every message, and the seed of A never travels.
+    #[arg(long)]
+    pub key_dir: Option<PathBuf>,
+    /// zenoh over TLS with mutual authentication and the world router's access control (a
+    /// CA and per-node certificates made for the run; deploy/TLS.md).
+    #[arg(long)]
+    pub tls: bool,
+    /// Record the run (y and features as the controllers receive them, detections, statuses,
+    /// decisions) to FILE; lockstep only.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+}
+
+/// Runs `fuzzylight run`.
+pub fn execute(args: &RunArgs) -> Result<ExitCode> {
+    let mut opts = LaunchOptions::new(NodePrograms::beside_current_exe()?);
+    opts.scenario = args.scenario.scenario()?;
+    opts.controller = args.controller;
+    opts.model = args.model.clone();
+    if !opts.in_process.contains(&opts.controller) {
+        opts.in_process.insert(0, opts.controller);
+    }
+    opts.noise = noise_config(args.noise, 7.0, 0)?.model;
+    opts.link = args.link.config()?;
+    opts.key_dir = args.key_dir.clone();
+    opts.tls = args.tls;
+    opts.mode = args.mode;
+    opts.speed = args.speed;
+    opts.steps = args.steps;
+    opts.seed = args.seed;
+    opts.group_size = args.group_size;
+    opts.record = args.record.clone();
+    if opts.record.is_some() && opts.mode != TimeMode::Lockstep {
+        anyhow::bail!(
+            "--record records lockstep runs only: in real time, when a controller's timer fired \
+             relative to its messages is not visible to a recorder, so a replay could not \
+             reproduce its decisions"
+        );
+    }
+    opts.progress = !args.json && std::io::IsTerminal::is_terminal(&std::io::stderr());
+    if args.json {
+        opts.in_process = Vec::new();
+    }
+    let result = run_deployment(opts)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&result.distributed)?);
+    } else {
+        print_launch_table(&result);
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,81 @@
+//! `fuzzylight train`: the paper's round protocol ([`fuzzylight_harness::train`]).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Result;
+use clap::Args;
+use fuzzylight_channel_sim::NoiseModel;
+use fuzzylight_controller_node::fuzzylight::Variant;
+use fuzzylight_harness::experiment::{EpisodeConfig, NamedStrategy};
+use fuzzylight_harness::train::{TrainOptions, last_rounds_summary, train};
+
+use super::args::{ScenarioArgs, noise_config};
+
+/// `fuzzylight train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// The scenario.
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Rounds (exploring episode + training pass + evaluation episode each).
+    #[arg(long, default_value_t = 50)]
+    pub rounds: u32,
+    /// Variant: fuzzylight, fuzzylight-cycle, fuzzylight-raw, fuzzylight-no-attention.
+    #[arg(long, value_enum, default_value_t = NamedStrategy::FuzzyLight(Variant::Full))]
+    pub controller: NamedStrategy,
+    /// Noise on the link (as for bench).
+    #[arg(long, default_value = "none")]
+    pub noise: NoiseModel,
+    /// Seed of the agent, the exploration, the world and the noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Steps per episode.
+    #[arg(long, default_value_t = 3600)]
+    pub steps: u64,
+    /// Continue training from this checkpoint.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
+    /// Output directory: checkpoint, rounds.csv, training_curve.png.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Runs `fuzzylight train`.
+pub fn execute(args: &TrainArgs) -> Result<ExitCode> {
+    let scenario = args.scenario.scenario()?;
+    let variant = match args.controller {
+        NamedStrategy::FuzzyLight(v) if v.learns() => v,
+        other => anyhow::bail!(
+            "--controller {}: only FuzzyLight variants with a learned duration train",
+            other.name()
+        ),
+    };
+    let mut episode = EpisodeConfig {
+        steps: args.steps,
+        ..EpisodeConfig::default()
+    };
+    episode.noise = noise_config(args.noise, 7.0, args.seed)?;
+    let opts = TrainOptions {
+        scenario,
+        rounds: args.rounds,
+        variant,
+        episode,
+        seed: args.seed,
+        resume: args.resume.clone(),
+        out: args.out.clone(),
+        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+    };
+    let records = train(&opts)?;
+    let (mean, std) = last_rounds_summary(&records, 10);
+    println!(
+        "trained {} rounds; evaluation log-ATT over the last {} rounds: {mean:.2} ± {std:.2}",
+        records.len(),
+        records.len().min(10)
+    );
+    println!(
+        "checkpoint, rounds.csv and training_curve.png in {}",
+        args.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
