@@ -1,14 +1,15 @@
 //! Command-line interface of `fuzzylight`: the parser, the subcommand dispatch and the tracing
-//! setup. Each subcommand's arguments and body are in the module named after it; the argument
-//! groups several of them share are in [`args`].
+//! setup. Each subcommand's arguments and body are in the module named after it (`run` in
+//! [`deployment`], `keygen` and `certs` in [`provision`]); the argument groups several of them
+//! share are in [`args`].
 
 pub mod args;
 pub mod bench;
 pub mod bench_engine;
 pub mod bench_recovery;
+pub mod deployment;
 pub mod provision;
 pub mod replay;
-pub mod run;
 pub mod scenario;
 pub mod train;
 
@@ -38,7 +39,7 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Start a whole deployment as separate processes on this machine (world, channel, one
     /// sensor and one controller per intersection), run the episode, report, shut down.
-    Run(run::RunArgs),
+    Run(deployment::RunArgs),
     /// Time the simulator on the benchmark roadnets and generated grids; writes a report.
     BenchEngine(bench_engine::BenchEngineArgs),
     /// Benchmark the recovery decoders on vehicle matrices sampled from simulation.
@@ -74,7 +75,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Bench(args) => bench::execute(&args),
         Command::Train(args) => train::execute(&args),
-        Command::Run(args) => run::execute(&args),
+        Command::Run(args) => deployment::execute(&args),
         Command::BenchEngine(args) => bench_engine::execute(&args),
         Command::BenchRecovery(args) => bench_recovery::execute(args),
         Command::Scenario(scenario::ScenarioCommand::Grid(args)) => scenario::grid(&args),

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use fuzzylight_proto::PhaseIndex;
 use fuzzylight_proto::recording::{Damage, Reader, RecordBody, encode_record};
 
-use crate::util::{fuzzylight, run, run_ok, temp_dir, text};
+use crate::util::{assert_stderr_has, fuzzylight, run, run_ok, temp_dir, text};
 
 const MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/models/city1-gaussian1");
 
@@ -78,11 +78,7 @@ fn a_fuzzylight_bench_recording_replays_to_identical_decisions() {
     let out = replay(&file, &[]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
     assert_eq!(decision_lines(&out), (decisions, 0));
-    assert!(
-        text(&out.stderr).contains("identical"),
-        "{}",
-        text(&out.stderr)
-    );
+    assert_stderr_has(&out, "identical");
     // The recorded detections, through a fresh sensor and the same keyed link noise.
     let out = replay(&file, &["--from", "detections"]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
@@ -244,11 +240,7 @@ fn a_flipped_byte_stops_the_replay_at_the_damaged_record() {
     let out = replay(&f, &[]);
     assert_no_panic(&out);
     assert_eq!(out.status.code(), Some(2));
-    assert!(
-        text(&out.stderr).contains("corrupt"),
-        "{}",
-        text(&out.stderr)
-    );
+    assert_stderr_has(&out, "corrupt");
 }
 
 #[test]
@@ -272,11 +264,11 @@ fn newer_versions_and_foreign_files_are_refused_clearly() {
     let out = replay(&foreign, &[]);
     assert_no_panic(&out);
     assert_eq!(out.status.code(), Some(2));
-    assert!(text(&out.stderr).contains("not a FuzzyLight recording"));
+    assert_stderr_has(&out, "not a FuzzyLight recording");
 
     let out = replay(&dir.join("missing.rec"), &[]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(text(&out.stderr).contains("cannot read"));
+    assert_stderr_has(&out, "cannot read");
 }
 
 #[test]
@@ -373,20 +365,12 @@ fn speed_paces_the_replay_by_simulated_time() {
     assert!(paced >= Duration::from_millis(285), "{paced:?}");
     let out = run(fuzzylight().arg("replay").arg(&file).args(["--speed", "0"]));
     assert_eq!(out.status.code(), Some(2));
-    assert!(
-        text(&out.stderr).contains("--speed"),
-        "{}",
-        text(&out.stderr)
-    );
+    assert_stderr_has(&out, "--speed");
 }
 
 #[test]
 fn run_refuses_to_record_a_realtime_run() {
     let out = run(fuzzylight().args(["run", "--mode", "realtime", "--record", "/tmp/never.rec"]));
     assert_eq!(out.status.code(), Some(2));
-    assert!(
-        text(&out.stderr).contains("lockstep runs only"),
-        "{}",
-        text(&out.stderr)
-    );
+    assert_stderr_has(&out, "lockstep runs only");
 }

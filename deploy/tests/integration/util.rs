@@ -32,3 +32,9 @@ pub fn run_ok(cmd: &mut Command) -> Output {
 pub fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
+
+/// Asserts that the command's stderr says `needle` (the failure shows all of it).
+pub fn assert_stderr_has(out: &Output, needle: &str) {
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains(needle), "{needle:?} not in: {stderr}");
+}
