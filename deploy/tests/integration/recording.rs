@@ -62,6 +62,15 @@ fn decision_lines(out: &Output) -> (usize, usize) {
     (equal, differ)
 }
 
+/// Replays `path`, which must be refused (exit 2, no panic) saying `needle`.
+fn assert_refused(path: &Path, needle: &str) -> Output {
+    let out = replay(path, &[]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert_stderr_has(&out, needle);
+    out
+}
+
 fn assert_no_panic(out: &Output) {
     let stderr = text(&out.stderr);
     assert!(!stderr.contains("panicked"), "{stderr}");
@@ -237,10 +246,7 @@ fn a_flipped_byte_stops_the_replay_at_the_damaged_record() {
     b[frames[0] as usize - 3] ^= 0x01;
     let f = dir.join("fh.rec");
     std::fs::write(&f, &b).unwrap();
-    let out = replay(&f, &[]);
-    assert_no_panic(&out);
-    assert_eq!(out.status.code(), Some(2));
-    assert_stderr_has(&out, "corrupt");
+    assert_refused(&f, "corrupt");
 }
 
 #[test]
@@ -252,23 +258,14 @@ fn newer_versions_and_foreign_files_are_refused_clearly() {
     bytes[8..10].copy_from_slice(&7u16.to_le_bytes());
     let newer = dir.join("newer.rec");
     std::fs::write(&newer, &bytes).unwrap();
-    let out = replay(&newer, &[]);
-    assert_no_panic(&out);
-    assert_eq!(out.status.code(), Some(2));
-    let stderr = text(&out.stderr);
-    assert!(stderr.contains("version 7 is newer"), "{stderr}");
+    let out = assert_refused(&newer, "version 7 is newer");
     assert!(out.stdout.is_empty());
 
     let foreign = dir.join("foreign.rec");
     std::fs::write(&foreign, b"{\"not\": \"a recording\"}").unwrap();
-    let out = replay(&foreign, &[]);
-    assert_no_panic(&out);
-    assert_eq!(out.status.code(), Some(2));
-    assert_stderr_has(&out, "not a FuzzyLight recording");
+    assert_refused(&foreign, "not a FuzzyLight recording");
 
-    let out = replay(&dir.join("missing.rec"), &[]);
-    assert_eq!(out.status.code(), Some(2));
-    assert_stderr_has(&out, "cannot read");
+    assert_refused(&dir.join("missing.rec"), "cannot read");
 }
 
 #[test]
