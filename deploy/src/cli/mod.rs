@@ -56,19 +56,9 @@ pub enum Command {
     Replay(replay::ReplayArgs),
 }
 
-/// Installs the tracing subscriber (stderr; plain text or JSON), filtered by `RUST_LOG`.
-pub fn init_tracing(json: bool) {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
-    let builder = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr);
-    if json {
-        let _ = builder.json().try_init();
-    } else {
-        let _ = builder.try_init();
-    }
-}
+/// Installs the tracing subscriber (stderr; plain text or JSON), filtered by `RUST_LOG`, as the
+/// node binaries do.
+pub use fuzzylight_runtime::telemetry::init_tracing;
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> Result<ExitCode> {

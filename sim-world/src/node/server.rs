@@ -64,28 +64,13 @@ pub enum WorldEvent {
         /// World step at which the world saw it.
         step: u64,
     },
-    /// A controller's decisions switched between adaptive and its fixed plan.
-    ControllerMode {
-        /// Intersection.
-        intersection: u32,
-        /// Step of the first decision in the new mode.
-        step: u64,
-        /// True: fixed plan.
-        fallback: bool,
-    },
-    /// A signal switched between its controller and its own fixed plan.
-    SignalPlan {
-        /// Intersection.
-        intersection: u32,
-        /// Step of the switch.
-        step: u64,
-        /// True: the signal's own fixed plan.
-        local: bool,
-        /// Why.
-        reason: String,
-    },
     /// The final report.
     Report(WorldReport),
+    /// A controller's decisions switched between adaptive and its fixed plan, or a signal
+    /// between its controller and its own plan (`controller_mode`, `signal_plan`: the signal
+    /// side's own events, [`SignalEvent`]).
+    #[serde(untagged)]
+    Signal(SignalEvent),
 }
 
 /// Prints an event line on stdout.
@@ -477,8 +462,8 @@ impl Server {
     /// Logs the signal side's events and prints the event lines of those that are.
     pub fn publish_signal_events(&mut self) {
         for event in self.signals.take_events() {
-            match event {
-                SignalEvent::ControllerMode {
+            match &event {
+                &SignalEvent::ControllerMode {
                     intersection,
                     step,
                     fallback,
@@ -488,11 +473,7 @@ impl Server {
                     } else {
                         info!(intersection, step, "controller back to adaptive control");
                     }
-                    emit(&WorldEvent::ControllerMode {
-                        intersection,
-                        step,
-                        fallback,
-                    });
+                    emit(&WorldEvent::Signal(event));
                 }
                 SignalEvent::SignalPlan {
                     intersection,
@@ -500,7 +481,7 @@ impl Server {
                     local,
                     reason,
                 } => {
-                    if local {
+                    if *local {
                         warn!(intersection, step, reason, "signal runs its own fixed plan");
                     } else {
                         info!(
@@ -508,12 +489,7 @@ impl Server {
                             step, reason, "signal back under its controller"
                         );
                     }
-                    emit(&WorldEvent::SignalPlan {
-                        intersection,
-                        step,
-                        local,
-                        reason,
-                    });
+                    emit(&WorldEvent::Signal(event.clone()));
                 }
                 SignalEvent::Refused {
                     intersection,
@@ -637,5 +613,32 @@ impl Server {
         );
         emit(&WorldEvent::Report(r.clone()));
         Ok(self.report)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_signal_sides_events_print_as_their_own_event_lines() {
+        let line = serde_json::to_string(&WorldEvent::Signal(SignalEvent::ControllerMode {
+            intersection: 2,
+            step: 30,
+            fallback: true,
+        }))
+        .unwrap();
+        assert_eq!(
+            line,
+            r#"{"event":"controller_mode","intersection":2,"step":30,"fallback":true}"#
+        );
+        let line = serde_json::to_string(&WorldEvent::Presence {
+            role: "sensor".into(),
+            id: 1,
+            present: false,
+            step: 5,
+        })
+        .unwrap();
+        assert!(line.starts_with(r#"{"event":"presence""#), "{line}");
     }
 }
