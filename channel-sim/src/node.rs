@@ -21,7 +21,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_proto::{Envelope, IntersectionId, StreamKind, TimeMode};
-use fuzzylight_runtime::cli::{Flags, NodeCli, NodeConfig};
+use fuzzylight_runtime::cli::{Flags, NodeCli};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::presence::announce;
 use fuzzylight_runtime::{CommonArgs, RateLimited, Shutdown, ZenohConfig, ZenohMode};
@@ -106,9 +106,6 @@ pub struct Cli {
     /// Shared node flags.
     #[command(flatten)]
     pub common: CommonArgs,
-    /// Deployment scope.
-    #[arg(long)]
-    pub scope: Option<String>,
     /// Noise, e.g. `gaussian:1.0`, `uniform:0.5`, `none`.
     #[arg(long)]
     pub noise: Option<fuzzylight_proto::NoiseModel>,
@@ -124,9 +121,6 @@ pub struct Cli {
     /// `lockstep` or `realtime`.
     #[arg(long)]
     pub mode: Option<TimeMode>,
-    /// zenoh endpoint to connect to (repeatable).
-    #[arg(long)]
-    pub connect: Vec<String>,
 }
 
 /// The environment prefix of this node's settings.
@@ -139,28 +133,16 @@ impl NodeCli for Cli {
 
     fn flags(&self) -> Vec<Override> {
         Flags::default()
-            .value("scope", self.scope.as_ref(), "--scope")
             .value("noise.model", self.noise.as_ref(), "--noise")
             .value("noise.seed", self.noise_seed, "--noise-seed")
             .float("link.loss", self.loss, "--loss")
             .float("link.delay", self.delay, "--delay")
             .value("mode", self.mode, "--mode")
-            .strings("zenoh.connect", &self.connect, "--connect")
             .build()
     }
 }
 
-impl NodeConfig for ChannelNodeConfig {
-    const ENV_PREFIX: &'static str = ENV_PREFIX;
-
-    fn zenoh(&self) -> &ZenohConfig {
-        &self.zenoh
-    }
-
-    fn validate(&self) -> Result<()> {
-        ChannelNodeConfig::validate(self)
-    }
-}
+fuzzylight_runtime::impl_node_config!(ChannelNodeConfig, ENV_PREFIX);
 
 /// The whole binary.
 pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {

@@ -18,7 +18,7 @@ use anyhow::{Context, Result, bail};
 use fuzzylight_proto::lockstep::{self, ControllerAck, Coordination};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_proto::{Header, IntersectionId, PhaseRequest, SignalStatus, TimeMode};
-use fuzzylight_runtime::cli::{Flags, NodeCli, NodeConfig};
+use fuzzylight_runtime::cli::{Flags, NodeCli};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::presence::{Presence, announce};
 use fuzzylight_runtime::serve::{Shared, fetch_layout};
@@ -220,9 +220,6 @@ pub struct Cli {
     /// Shared node flags.
     #[command(flatten)]
     pub common: CommonArgs,
-    /// Deployment scope.
-    #[arg(long)]
-    pub scope: Option<String>,
     /// Intersections controlled, comma-separated.
     #[arg(long, value_delimiter = ',')]
     pub intersections: Vec<u32>,
@@ -232,9 +229,6 @@ pub struct Cli {
     /// `lockstep` or `realtime`.
     #[arg(long)]
     pub mode: Option<TimeMode>,
-    /// zenoh endpoint to connect to (repeatable).
-    #[arg(long)]
-    pub connect: Vec<String>,
 }
 
 /// The environment prefix of this node's settings.
@@ -247,26 +241,14 @@ impl NodeCli for Cli {
 
     fn flags(&self) -> Vec<Override> {
         Flags::default()
-            .value("scope", self.scope.as_ref(), "--scope")
             .ids("intersections", &self.intersections, "--intersections")
             .value("strategy", self.strategy.as_ref(), "--strategy")
             .value("mode", self.mode, "--mode")
-            .strings("zenoh.connect", &self.connect, "--connect")
             .build()
     }
 }
 
-impl NodeConfig for ControllerNodeConfig {
-    const ENV_PREFIX: &'static str = ENV_PREFIX;
-
-    fn zenoh(&self) -> &ZenohConfig {
-        &self.zenoh
-    }
-
-    fn validate(&self) -> Result<()> {
-        ControllerNodeConfig::validate(self)
-    }
-}
+fuzzylight_runtime::impl_node_config!(ControllerNodeConfig, ENV_PREFIX);
 
 /// The whole binary.
 pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {

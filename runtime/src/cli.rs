@@ -28,12 +28,18 @@ pub struct CommonArgs {
     /// its heartbeat is fresh, else 1 (a container healthcheck).
     #[arg(long)]
     pub healthcheck: bool,
+    /// Deployment scope (`scope`).
+    #[arg(long)]
+    pub scope: Option<String>,
+    /// zenoh endpoint to connect to (repeatable; `zenoh.connect`).
+    #[arg(long)]
+    pub connect: Vec<String>,
 }
 
 impl CommonArgs {
     /// The effective config: defaults, then the file (`--config`, else the variable
-    /// `<env_prefix>_CONFIG`), then `<env_prefix>__KEY` variables, then `flags` (the node's
-    /// named flags), then `--set`.
+    /// `<env_prefix>_CONFIG`), then `<env_prefix>__KEY` variables, then `--scope` and
+    /// `--connect`, then `flags` (the node's own named flags), then `--set`.
     pub fn load<T>(&self, env_prefix: &str, flags: Vec<Override>) -> Result<T, ConfigError>
     where
         T: Default + Serialize + DeserializeOwned,
@@ -43,6 +49,12 @@ impl CommonArgs {
             .clone()
             .or_else(|| std::env::var_os(format!("{env_prefix}_CONFIG")).map(PathBuf::from));
         let mut overrides = env_overrides(env_prefix, std::env::vars());
+        overrides.extend(
+            Flags::default()
+                .value("scope", self.scope.as_ref(), "--scope")
+                .strings("zenoh.connect", &self.connect, "--connect")
+                .build(),
+        );
         overrides.extend(flags);
         for s in &self.set {
             overrides.push(Override::parse(s, "--set")?);
@@ -251,4 +263,24 @@ impl Flags {
     pub fn build(self) -> Vec<Override> {
         self.0
     }
+}
+
+/// Implements [`NodeConfig`] for a node's config type `$config` whose `zenoh` field holds its
+/// session settings and whose inherent `validate` checks it; `$prefix` is its environment
+/// prefix.
+#[macro_export]
+macro_rules! impl_node_config {
+    ($config:ty, $prefix:expr) => {
+        impl $crate::cli::NodeConfig for $config {
+            const ENV_PREFIX: &'static str = $prefix;
+
+            fn zenoh(&self) -> &$crate::ZenohConfig {
+                &self.zenoh
+            }
+
+            fn validate(&self) -> anyhow::Result<()> {
+                <$config>::validate(self)
+            }
+        }
+    };
 }

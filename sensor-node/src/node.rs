@@ -16,7 +16,7 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_proto::{Detections, Envelope, IntersectionId, Key, Message, StreamKind};
-use fuzzylight_runtime::cli::{Flags, NodeCli, NodeConfig};
+use fuzzylight_runtime::cli::{Flags, NodeCli};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::detector::DetectorReader;
 use fuzzylight_runtime::presence::announce;
@@ -128,15 +128,9 @@ pub struct Cli {
     /// Shared node flags.
     #[command(flatten)]
     pub common: CommonArgs,
-    /// Deployment scope.
-    #[arg(long)]
-    pub scope: Option<String>,
     /// Intersections served, comma-separated (e.g. `0,1`).
     #[arg(long, value_delimiter = ',')]
     pub intersections: Vec<u32>,
-    /// zenoh endpoint to connect to (repeatable).
-    #[arg(long)]
-    pub connect: Vec<String>,
 }
 
 /// The environment prefix of this node's settings.
@@ -149,24 +143,12 @@ impl NodeCli for Cli {
 
     fn flags(&self) -> Vec<Override> {
         Flags::default()
-            .value("scope", self.scope.as_ref(), "--scope")
             .ids("intersections", &self.intersections, "--intersections")
-            .strings("zenoh.connect", &self.connect, "--connect")
             .build()
     }
 }
 
-impl NodeConfig for SensorNodeConfig {
-    const ENV_PREFIX: &'static str = ENV_PREFIX;
-
-    fn zenoh(&self) -> &ZenohConfig {
-        &self.zenoh
-    }
-
-    fn validate(&self) -> Result<()> {
-        SensorNodeConfig::validate(self)
-    }
-}
+fuzzylight_runtime::impl_node_config!(SensorNodeConfig, ENV_PREFIX);
 
 /// The whole binary.
 pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {

@@ -19,7 +19,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::TimeMode;
-use fuzzylight_runtime::cli::{Flags, NodeCli, NodeConfig};
+use fuzzylight_runtime::cli::{Flags, NodeCli};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::{CommonArgs, Shutdown, ZenohConfig, ZenohMode};
 use serde::{Deserialize, Serialize};
@@ -264,9 +264,6 @@ pub struct Cli {
     /// Shared node flags.
     #[command(flatten)]
     pub common: CommonArgs,
-    /// Deployment scope.
-    #[arg(long)]
-    pub scope: Option<String>,
     /// `lockstep` or `realtime`.
     #[arg(long)]
     pub mode: Option<TimeMode>,
@@ -288,9 +285,6 @@ pub struct Cli {
     /// zenoh endpoint to listen on (repeatable).
     #[arg(long)]
     pub listen: Vec<String>,
-    /// zenoh endpoint to connect to (repeatable).
-    #[arg(long)]
-    pub connect: Vec<String>,
 }
 
 impl NodeCli for Cli {
@@ -300,7 +294,6 @@ impl NodeCli for Cli {
 
     fn flags(&self) -> Vec<Override> {
         Flags::default()
-            .value("scope", self.scope.as_ref(), "--scope")
             .value("mode", self.mode, "--mode")
             .path("roadnet", self.roadnet.as_deref(), "--roadnet")
             .path("flow", self.flow.as_deref(), "--flow")
@@ -308,7 +301,6 @@ impl NodeCli for Cli {
             .value("seed", self.seed, "--seed")
             .float("realtime.speed", self.speed, "--speed")
             .strings("zenoh.listen", &self.listen, "--listen")
-            .strings("zenoh.connect", &self.connect, "--connect")
             .build()
     }
 }
@@ -316,17 +308,7 @@ impl NodeCli for Cli {
 /// The environment prefix of this node's settings (`FUZZYLIGHT_WORLD__STEPS=600`).
 pub const ENV_PREFIX: &str = "FUZZYLIGHT_WORLD";
 
-impl NodeConfig for WorldNodeConfig {
-    const ENV_PREFIX: &'static str = ENV_PREFIX;
-
-    fn zenoh(&self) -> &ZenohConfig {
-        &self.zenoh
-    }
-
-    fn validate(&self) -> Result<()> {
-        WorldNodeConfig::validate(self)
-    }
-}
+fuzzylight_runtime::impl_node_config!(WorldNodeConfig, ENV_PREFIX);
 
 /// The whole binary: parse, configure, run, map errors to an exit code (2: bad config,
 /// 1: failure while running).
