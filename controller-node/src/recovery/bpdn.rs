@@ -288,24 +288,10 @@ impl ColumnDecoder for Bpdn {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use fuzzylight_proto::MatrixSpec;
+    use crate::recovery::fixtures::ax;
 
     fn a(z: u16) -> SensingMatrix {
-        SensingMatrix::generate(MatrixSpec {
-            z,
-            n: 12,
-            m: 20,
-            epoch: 1,
-            seed: 5,
-        })
-        .unwrap()
-    }
-
-    fn ax(a: &SensingMatrix, x: &[f64]) -> Vec<f64> {
-        let af = a_f64(a);
-        (0..a.rows())
-            .map(|r| (0..a.cols()).map(|c| af[r * a.cols() + c] * x[c]).sum())
-            .collect()
+        crate::recovery::fixtures::matrix(z, 5)
     }
 
     #[test]
