@@ -177,22 +177,8 @@ pub(crate) fn argmax(scores: &[f64]) -> PhaseIndex {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use fuzzylight_proto::{Header, IntersectionId, LaneGeometry, Seconds};
-
-    fn layout() -> SensorLayout {
-        let lane = |i: usize| LaneGeometry {
-            lane_id: format!("l{i}"),
-            length: 385.0,
-            road_length: 400.0,
-        };
-        SensorLayout {
-            name: "i".into(),
-            entering: (0..12).map(lane).collect(),
-            exiting: (0..12).map(lane).collect(),
-            downstream: vec![[0, 1, 2]; 12],
-            phase_lanes: SensorLayout::BENCHMARK_PHASE_LANES.to_vec(),
-        }
-    }
+    use crate::testing::layout;
+    use fuzzylight_proto::{Header, IntersectionId, Seconds};
 
     fn header() -> Header {
         Header {

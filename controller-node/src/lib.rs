@@ -16,6 +16,8 @@ pub mod node;
 pub mod phase_rule;
 pub mod pipeline;
 pub mod recovery;
+#[doc(hidden)]
+pub mod testing;
 
 pub use baselines::{Baseline, BaselineConfig, BaselineKind, FallbackPlan};
 pub use control::{Control, FallbackConfig};

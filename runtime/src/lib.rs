@@ -32,6 +32,8 @@ pub mod serve;
 pub mod session;
 pub mod shutdown;
 pub mod telemetry;
+#[doc(hidden)]
+pub mod testing;
 pub mod tls;
 pub mod warn;
 

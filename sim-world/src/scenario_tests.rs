@@ -566,35 +566,16 @@ fn demand_parsing() {
 
 #[test]
 fn grid_validation() {
+    let grid = |edit: fn(&mut GridSpec)| {
+        let mut spec = GridSpec::default();
+        edit(&mut spec);
+        spec
+    };
     for (spec, expected) in [
-        (
-            GridSpec {
-                rows: 0,
-                ..GridSpec::default()
-            },
-            "`rows` = 0",
-        ),
-        (
-            GridSpec {
-                cols: 101,
-                ..GridSpec::default()
-            },
-            "`cols` = 101",
-        ),
-        (
-            GridSpec {
-                ew_length: f64::NAN,
-                ..GridSpec::default()
-            },
-            "`ew_length` = NaN",
-        ),
-        (
-            GridSpec {
-                ns_length: 30.0,
-                ..GridSpec::default()
-            },
-            "`ns_length` = 30",
-        ),
+        (grid(|s| s.rows = 0), "`rows` = 0"),
+        (grid(|s| s.cols = 101), "`cols` = 101"),
+        (grid(|s| s.ew_length = f64::NAN), "`ew_length` = NaN"),
+        (grid(|s| s.ns_length = 30.0), "`ns_length` = 30"),
     ] {
         let err = generate_roadnet(&spec).unwrap_err().to_string();
         assert!(err.contains(expected), "{err}");

@@ -1,4 +1,4 @@
-//! End-to-end tests of FuzzyLight edge across real node processes (`tests/e2e.rs`), and the
+//! End-to-end tests of FuzzyLight edge across real node processes (`tests/integration/`), and the
 //! multi-call node binary they start (`fuzzylight-e2e-node <node> [args]`).
 //!
 //! Terminology:

@@ -2,46 +2,10 @@
 
 use std::path::PathBuf;
 
-use rand::{RngExt, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use super::{Agent, DdpgConfig, SegmentState, Transition};
 
-use super::{Agent, DdpgConfig, NUM_LANES, NUM_PHASES, NUM_SEGMENTS, SegmentState, Transition};
-
-/// A state of small integer counts, like `X_defuzi` sums.
-pub(crate) fn random_state(seed: u64) -> SegmentState {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut s = [[0.0; NUM_SEGMENTS]; NUM_LANES];
-    for row in &mut s {
-        for c in row {
-            *c = rng.random_range(0..5u8) as f32;
-        }
-    }
-    s
-}
-
-/// `n` transitions with random states, phases and actions `a ~ U(0, 1)`, reward `r(s, a)`.
-pub(crate) fn toy_transitions(
-    n: usize,
-    seed: u64,
-    reward: impl Fn(&(SegmentState, usize), f32) -> f32,
-) -> Vec<Transition> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    (0..n)
-        .map(|_| {
-            let s = random_state(rng.random());
-            let phase = rng.random_range(0..NUM_PHASES);
-            let a: f32 = rng.random();
-            Transition {
-                s,
-                phase,
-                a,
-                r: reward(&(s, phase), a),
-                s_next: random_state(rng.random()),
-                phase_next: rng.random_range(0..NUM_PHASES),
-            }
-        })
-        .collect()
-}
+// The agent's inputs are shared with the benchmarks (`benches/ddpg.rs`).
+pub(crate) use crate::testing::{random_state, toy_transitions};
 
 /// An empty directory of its own under the system's temp dir.
 pub(crate) fn scratch_dir(name: &str) -> PathBuf {
@@ -65,14 +29,9 @@ fn same_seed_same_weights_other_seed_other_weights() {
         }
     }
     // Targets start as exact copies; actor and critic bodies are initialised independently.
-    assert_eq!(
-        a.actor.params.flat_values(),
-        a.target_actor.params.flat_values()
-    );
-    assert_eq!(
-        a.critic.params.flat_values(),
-        a.target_critic.params.flat_values()
-    );
+    for (online, target) in online_and_target(&a) {
+        assert_eq!(online, target);
+    }
     let actor_embed = &a.actor.params.flat_values()[0];
     let critic_embed = &a.critic.params.flat_values()[0];
     assert_eq!(actor_embed.0, "nnfm.embed.weight");
@@ -300,67 +259,26 @@ fn short_training_run_is_bit_identical_for_the_same_seed() {
     assert_ne!(a.all_weights(), c.all_weights());
     // Training changed the targets, but only partly towards the online networks (τ = 0.1).
     let init = Agent::new(cfg, 11).unwrap();
-    assert_ne!(
-        a.target_actor.params.flat_values(),
-        init.target_actor.params.flat_values()
-    );
-    assert_ne!(
-        a.target_critic.params.flat_values(),
-        a.critic.params.flat_values()
-    );
+    let [(_, target_actor), (critic, target_critic)] = online_and_target(&a);
+    let [(_, initial_target_actor), _] = online_and_target(&init);
+    assert_ne!(target_actor, initial_target_actor);
+    assert_ne!(critic, target_critic);
 }
 
-/// CPU time of this process in seconds (Linux `/proc/self/stat`, ticks of 1/100 s), to read
-/// the timings on a loaded machine; `None` elsewhere.
-fn cpu_seconds() -> Option<f64> {
-    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
-    let fields: Vec<&str> = stat.rsplit_once(')')?.1.split_whitespace().collect();
-    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
-    Some(ticks / 100.0)
-}
+type Weights = Vec<(String, Vec<f32>)>;
 
-/// Not a test of speed: prints wall and CPU time of one `act`, one `act_batch` of 16 and one
-/// training pass. Run alone with
-/// `cargo test --release -p fuzzylight-controller-node --lib duration::ddpg_tests::timing -- --ignored --nocapture`.
-#[test]
-#[ignore]
-fn timing() {
-    use std::time::Instant;
-    let mut agent = Agent::new(DdpgConfig::default(), 1).unwrap();
-    for t in toy_transitions(2000, 1, |_, a| -(a - 0.8).powi(2)) {
-        agent.store(t);
-    }
-    let s = random_state(3);
-    for _ in 0..50 {
-        agent.act(&s, 1, None);
-    }
-    let report = |what: &str, n: u32, f: &mut dyn FnMut()| {
-        let (t0, c0) = (Instant::now(), cpu_seconds());
-        for _ in 0..n {
-            f();
-        }
-        let wall = t0.elapsed() / n;
-        let cpu = c0.zip(cpu_seconds()).map(|(a, b)| (b - a) / f64::from(n));
-        eprintln!("{what}: wall {wall:?}, cpu {:?} s", cpu);
-    };
-    let mut i = 0;
-    report("act", 5000, &mut || {
-        i += 1;
-        std::hint::black_box(agent.act(&s, i % 4, None));
-    });
-    let states: Vec<_> = (0..16).map(random_state).collect();
-    let phases: Vec<_> = (0..16).map(|i| i % 4).collect();
-    report("act_batch(16)", 1000, &mut || {
-        std::hint::black_box(agent.act_batch(&states, &phases, None));
-    });
-    agent.train_pass();
-    report("train_pass (200 steps of batch 20)", 5, &mut || {
-        std::hint::black_box(agent.train_pass());
-    });
-    eprintln!(
-        "RAYON_NUM_THREADS = {:?}",
-        std::env::var("RAYON_NUM_THREADS")
-    );
+/// The actor's and the critic's weights, each beside its target network's.
+fn online_and_target(agent: &Agent) -> [(Weights, Weights); 2] {
+    [
+        (
+            agent.actor.params.flat_values(),
+            agent.target_actor.params.flat_values(),
+        ),
+        (
+            agent.critic.params.flat_values(),
+            agent.target_critic.params.flat_values(),
+        ),
+    ]
 }
 
 #[test]

@@ -5,24 +5,9 @@ use fuzzylight_sim_world::{SignalConfig, SignalError, World, WorldOptions};
 use super::common;
 use fuzzylight_sim_world::data::Dataset;
 
-fn jinan(signal: SignalConfig) -> Option<World> {
-    let (r, f) = common::dataset(Dataset::JiNan1)?;
-    Some(
-        World::from_files(
-            &r,
-            &f,
-            WorldOptions {
-                signal,
-                ..Default::default()
-            },
-        )
-        .unwrap(),
-    )
-}
-
 #[test]
 fn a_change_gives_five_steps_of_clearance_then_the_new_green() {
-    let Some(mut w) = jinan(SignalConfig::default()) else {
+    let Some(mut w) = common::jinan1(SignalConfig::default()) else {
         return;
     };
     for _ in 0..15 {
@@ -59,7 +44,7 @@ fn a_change_gives_five_steps_of_clearance_then_the_new_green() {
 
 #[test]
 fn bad_requests_are_refused() {
-    let Some(mut w) = jinan(SignalConfig::default()) else {
+    let Some(mut w) = common::jinan1(SignalConfig::default()) else {
         return;
     };
     assert!(matches!(
@@ -83,7 +68,7 @@ fn min_green_holds_a_request_and_max_green_moves_on() {
         max_green_steps: Some(40),
         ..Default::default()
     };
-    let Some(mut w) = jinan(cfg) else { return };
+    let Some(mut w) = common::jinan1(cfg) else { return };
     w.request_phase(0, 3).unwrap();
     for _ in 0..20 {
         w.step();
@@ -108,7 +93,7 @@ fn min_green_holds_a_request_and_max_green_moves_on() {
 
 #[test]
 fn the_state_machine_never_violates_clearance() {
-    let Some(mut w) = jinan(SignalConfig::default()) else {
+    let Some(mut w) = common::jinan1(SignalConfig::default()) else {
         return;
     };
     let mut x = 12345u32;
@@ -126,7 +111,7 @@ fn the_state_machine_never_violates_clearance() {
 
 #[test]
 fn a_raw_switch_without_clearance_is_a_violation() {
-    let Some(mut w) = jinan(SignalConfig::default()) else {
+    let Some(mut w) = common::jinan1(SignalConfig::default()) else {
         return;
     };
     for _ in 0..10 {
@@ -135,27 +120,25 @@ fn a_raw_switch_without_clearance_is_a_violation() {
     w.set_raw_phase(0, 3);
     w.step();
     assert_eq!(w.metrics().clearance_violations, 1);
-    // phase 0 then after 5 steps phase 1 again is fine
-    w.set_raw_phase(0, 0);
-    for _ in 0..5 {
+    // Phase 0 for 5 steps, then phase 1 is fine; only 3 steps of clearance is not.
+    for (clearance_steps, next, violations) in [(5, 1, 1), (3, 2, 2)] {
+        w.set_raw_phase(0, 0);
+        for _ in 0..clearance_steps {
+            w.step();
+        }
+        w.set_raw_phase(0, next);
         w.step();
+        assert_eq!(
+            w.metrics().clearance_violations,
+            violations,
+            "phase {next} after {clearance_steps} steps of clearance"
+        );
     }
-    w.set_raw_phase(0, 1);
-    w.step();
-    assert_eq!(w.metrics().clearance_violations, 1);
-    // only 3 steps of clearance is not
-    w.set_raw_phase(0, 0);
-    for _ in 0..3 {
-        w.step();
-    }
-    w.set_raw_phase(0, 2);
-    w.step();
-    assert_eq!(w.metrics().clearance_violations, 2);
 }
 
 #[test]
 fn observation_matches_lane_queries() {
-    let Some(mut w) = jinan(SignalConfig::default()) else {
+    let Some(mut w) = common::jinan1(SignalConfig::default()) else {
         return;
     };
     for _ in 0..200 {

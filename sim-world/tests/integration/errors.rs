@@ -48,6 +48,20 @@ fn fails(net: &Value, flows: &Value) -> String {
     }
 }
 
+/// The error of the good files with the roadnet changed by `edit`.
+fn roadnet_error(edit: impl FnOnce(&mut Value)) -> String {
+    let mut n = roadnet();
+    edit(&mut n);
+    fails(&n, &flows())
+}
+
+/// The error of the good files with the flows changed by `edit`.
+fn flow_error(edit: impl FnOnce(&mut Value)) -> String {
+    let mut f = flows();
+    edit(&mut f);
+    fails(&roadnet(), &f)
+}
+
 #[test]
 fn the_good_files_load() {
     assert!(load(&roadnet(), &flows()).is_ok());
@@ -55,9 +69,7 @@ fn the_good_files_load() {
 
 #[test]
 fn unknown_road_names_the_roadlink_field() {
-    let mut n = roadnet();
-    n["intersections"][1]["roadLinks"][0]["endRoad"] = json!("nowhere");
-    let e = fails(&n, &flows());
+    let e = roadnet_error(|n| n["intersections"][1]["roadLinks"][0]["endRoad"] = json!("nowhere"));
     assert!(
         e.starts_with("net.json: at intersections[1].roadLinks[0].endRoad"),
         "{e}"
@@ -67,17 +79,13 @@ fn unknown_road_names_the_roadlink_field() {
 
 #[test]
 fn unknown_road_in_a_route_names_the_flow_file() {
-    let mut f = flows();
-    f[0]["route"][1] = json!("r9");
-    let e = fails(&roadnet(), &f);
+    let e = flow_error(|f| f[0]["route"][1] = json!("r9"));
     assert!(e.starts_with("flow.json: at [0].route[1]"), "{e}");
 }
 
 #[test]
 fn unknown_intersection() {
-    let mut n = roadnet();
-    n["roads"][1]["endIntersection"] = json!("zz");
-    let e = fails(&n, &flows());
+    let e = roadnet_error(|n| n["roads"][1]["endIntersection"] = json!("zz"));
     assert!(
         e.starts_with("net.json: at roads[1].endIntersection"),
         "{e}"
@@ -86,9 +94,7 @@ fn unknown_intersection() {
 
 #[test]
 fn phase_index_out_of_range() {
-    let mut n = roadnet();
-    n["intersections"][1]["trafficLight"]["lightphases"][1]["availableRoadLinks"] = json!([0, 3]);
-    let e = fails(&n, &flows());
+    let e = roadnet_error(|n| n["intersections"][1]["trafficLight"]["lightphases"][1]["availableRoadLinks"] = json!([0, 3]));
     assert!(
         e.starts_with(
             "net.json: at intersections[1].trafficLight.lightphases[1].availableRoadLinks[1]"
@@ -100,9 +106,7 @@ fn phase_index_out_of_range() {
 
 #[test]
 fn lane_index_out_of_range() {
-    let mut n = roadnet();
-    n["intersections"][1]["roadLinks"][0]["laneLinks"][0]["startLaneIndex"] = json!(2);
-    let e = fails(&n, &flows());
+    let e = roadnet_error(|n| n["intersections"][1]["roadLinks"][0]["laneLinks"][0]["startLaneIndex"] = json!(2));
     assert!(
         e.starts_with("net.json: at intersections[1].roadLinks[0].laneLinks[0].startLaneIndex"),
         "{e}"
@@ -111,16 +115,12 @@ fn lane_index_out_of_range() {
 
 #[test]
 fn non_numeric_field() {
-    let mut n = roadnet();
-    n["roads"][0]["lanes"][0]["maxSpeed"] = json!("fast");
-    let e = fails(&n, &flows());
+    let e = roadnet_error(|n| n["roads"][0]["lanes"][0]["maxSpeed"] = json!("fast"));
     assert!(
         e.starts_with("net.json: at roads[0].lanes[0].maxSpeed"),
         "{e}"
     );
-    let mut f = flows();
-    f[0]["vehicle"]["minGap"] = json!(null);
-    let e = fails(&roadnet(), &f);
+    let e = flow_error(|f| f[0]["vehicle"]["minGap"] = json!(null));
     assert!(e.starts_with("flow.json: at [0].vehicle.minGap"), "{e}");
 }
 
@@ -132,21 +132,19 @@ fn empty_flow_array() {
 
 #[test]
 fn polyline_with_one_point() {
-    let mut n = roadnet();
-    n["roads"][0]["points"] = json!([{"x": 0, "y": 0}]);
-    let e = fails(&n, &flows());
+    let e = roadnet_error(|n| n["roads"][0]["points"] = json!([{"x": 0, "y": 0}]));
     assert!(e.starts_with("net.json: at roads[0].points"), "{e}");
     assert!(e.contains("at least 2 points"), "{e}");
 }
 
 #[test]
 fn missing_field_and_broken_json() {
-    let mut n = roadnet();
-    n["intersections"][1]
-        .as_object_mut()
-        .unwrap()
-        .remove("width");
-    let e = fails(&n, &flows());
+    let e = roadnet_error(|n| {
+        n["intersections"][1]
+            .as_object_mut()
+            .unwrap()
+            .remove("width");
+    });
     assert!(e.starts_with("net.json: at intersections[1]"), "{e}");
     let e = World::from_json(
         "{\"roads\": [",
@@ -163,13 +161,13 @@ fn missing_field_and_broken_json() {
 
 #[test]
 fn bad_flow_values() {
-    let mut f = flows();
-    f[0]["vehicle"]["maxNegAcc"] = json!(0);
-    assert!(fails(&roadnet(), &f).starts_with("flow.json: at [0].vehicle.maxNegAcc"));
-    let mut f = flows();
-    f[0]["interval"] = json!(0.5);
-    f[0]["endTime"] = json!(10);
-    assert!(fails(&roadnet(), &f).starts_with("flow.json: at [0].interval"));
+    let e = flow_error(|f| f[0]["vehicle"]["maxNegAcc"] = json!(0));
+    assert!(e.starts_with("flow.json: at [0].vehicle.maxNegAcc"), "{e}");
+    let e = flow_error(|f| {
+        f[0]["interval"] = json!(0.5);
+        f[0]["endTime"] = json!(10);
+    });
+    assert!(e.starts_with("flow.json: at [0].interval"), "{e}");
 }
 
 #[test]

@@ -2,31 +2,43 @@
 //! controllers receive over zenoh, and the recording replays to the decisions the distributed
 //! controllers took. Every wait has a deadline (the launcher's); nothing sleeps to synchronise.
 
-use std::time::Duration;
+use std::path::{Path, PathBuf};
 
-use fuzzylight_deploy::launcher::{LaunchOptions, NodePrograms, run_deployment};
+use fuzzylight_deploy::launcher::{DeploymentReport, run_deployment};
 use fuzzylight_harness::recording::{Pace, ReplayFrom, ReplayOptions, replay};
 use fuzzylight_proto::recording::{Reader, RecordBody};
 
-const NODE: &str = env!("CARGO_BIN_EXE_fuzzylight-e2e-node");
+use crate::common::{options, scratch_dir};
+
+/// A lockstep run of City1 under `controller` for `steps` with Gaussian noise s = 1, recorded
+/// by the launcher into a file of a fresh directory `name`: the file and the world's report.
+fn recorded_run(name: &str, steps: u64, controller: &str) -> (PathBuf, DeploymentReport) {
+    let file = scratch_dir(name).join("run.rec");
+    let mut o = options(steps, controller);
+    o.noise = "gaussian:1.0".parse().unwrap();
+    o.in_process = Vec::new();
+    o.record = Some(file.clone());
+    let d = run_deployment(o).expect("deployment").distributed;
+    assert!(d.world.completed, "{d:?}");
+    (file, d)
+}
+
+/// Replays `file` as fast as possible, comparing every decision with the recorded one.
+fn replay_options(file: &Path, from: ReplayFrom, print: bool) -> ReplayOptions {
+    ReplayOptions {
+        path: file.to_owned(),
+        pace: Pace::AsFastAsPossible,
+        compare: true,
+        intersection: None,
+        model: None,
+        from,
+        print,
+    }
+}
 
 #[test]
 fn a_recorded_lockstep_run_replays_to_identical_decisions() {
-    let dir = std::env::temp_dir().join(format!("fuzzylight-e2e-rec-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("run.rec");
-    let mut o = LaunchOptions::new(NodePrograms::multi_call(std::path::Path::new(NODE)));
-    o.steps = 450;
-    o.controller = "max-pressure".parse().unwrap();
-    o.noise = "gaussian:1.0".parse().unwrap();
-    o.progress = false;
-    o.in_process = Vec::new();
-    o.startup_timeout = Duration::from_secs(60);
-    o.record = Some(file.clone());
-    let result = run_deployment(o).expect("deployment");
-    let d = &result.distributed;
-    assert!(d.world.completed, "{d:?}");
+    let (file, d) = recorded_run("rec-max-pressure", 450, "max-pressure");
     assert_eq!(d.world.missed_deadlines, 0, "{d:?}");
 
     // Every decision the world applied is in the recording, with its status and the features
@@ -52,17 +64,8 @@ fn a_recorded_lockstep_run_replays_to_identical_decisions() {
     ));
 
     for from in [ReplayFrom::Received, ReplayFrom::Detections] {
-        let options = ReplayOptions {
-            path: file.clone(),
-            pace: Pace::AsFastAsPossible,
-            compare: true,
-            intersection: None,
-            model: None,
-            from,
-            print: true,
-        };
         let mut out = Vec::new();
-        let report = replay(&options, &mut out).expect("replay");
+        let report = replay(&replay_options(&file, from, true), &mut out).expect("replay");
         assert_eq!(report.first_difference, None, "{from:?}");
         assert_eq!(report.damage, None);
         assert!(report.clean_end);
@@ -77,30 +80,8 @@ fn a_recorded_lockstep_run_replays_to_identical_decisions() {
 
 #[test]
 fn a_recorded_fuzzylight_run_replays_to_identical_decisions() {
-    let dir = std::env::temp_dir().join(format!("fuzzylight-e2e-recfl-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("run.rec");
-    let mut o = LaunchOptions::new(NodePrograms::multi_call(std::path::Path::new(NODE)));
-    o.steps = 300;
-    o.controller = "fuzzylight".parse().unwrap();
-    o.noise = "gaussian:1.0".parse().unwrap();
-    o.progress = false;
-    o.in_process = Vec::new();
-    o.startup_timeout = Duration::from_secs(60);
-    o.record = Some(file.clone());
-    let result = run_deployment(o).expect("deployment");
-    let d = &result.distributed;
-    assert!(d.world.completed, "{d:?}");
-    let options = ReplayOptions {
-        path: file.clone(),
-        pace: Pace::AsFastAsPossible,
-        compare: true,
-        intersection: None,
-        model: None,
-        from: ReplayFrom::Received,
-        print: false,
-    };
+    let (file, d) = recorded_run("rec-fuzzylight", 300, "fuzzylight");
+    let options = replay_options(&file, ReplayFrom::Received, false);
     let report = replay(&options, &mut Vec::new()).expect("replay");
     assert_eq!(report.first_difference, None);
     assert!(report.clean_end);

@@ -8,15 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-const NODE: &str = env!("CARGO_BIN_EXE_fuzzylight-e2e-node");
-
-/// A fresh directory for one test.
-fn test_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("fl-notify-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+use crate::common::{node, scratch_dir};
 
 /// The socket a service manager would own.
 struct Manager {
@@ -129,39 +121,62 @@ impl Drop for KillOnDrop {
     }
 }
 
+/// Starts `command` without stdin and with its output discarded, as systemd would with a
+/// journal nobody reads here; the child is killed when the test ends, however it ends.
+fn spawn_quiet(command: &mut Command) -> KillOnDrop {
+    let child = command
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    KillOnDrop(child)
+}
+
+/// The world node serving `scope` on 127.0.0.1:`port` (tcp/), notifying `manager`, with a
+/// start timeout long enough that it waits for its nodes as long as a test may take.
+fn world_node(scope: &str, port: u16, manager: &Manager) -> Command {
+    let mut command = node("sim-world");
+    command
+        .args(["--scope", scope])
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .args(["--set", "start.timeout_ms=600000"])
+        .env("NOTIFY_SOCKET", &manager.path);
+    command
+}
+
+/// The exit code of `sim-world --healthcheck` on the heartbeat file `health`.
+fn healthcheck(health: &Path) -> Option<i32> {
+    node("sim-world")
+        .arg("--healthcheck")
+        .env("FUZZYLIGHT_HEALTH_FILE", health)
+        .output()
+        .unwrap()
+        .status
+        .code()
+}
+
 #[test]
 fn a_node_sends_ready_when_serving_then_watchdog_pings_at_half_the_period_then_stopping() {
-    let dir = test_dir("world");
+    let dir = scratch_dir("notify-world");
     let mut manager = Manager::new(&dir, "world");
     let health = dir.join("health");
     let port = free_port();
     let scope = format!("notify-{}", std::process::id());
     // A controller started first cannot be ready before the world serves its layout.
     let mut controller_manager = Manager::new(&dir, "controller");
-    let controller = Command::new(NODE)
-        .args(["controller-node", "--scope", &scope, "--intersections", "0"])
-        .args(["--connect", &format!("tcp/127.0.0.1:{port}")])
-        .env("NOTIFY_SOCKET", &controller_manager.path)
-        .env_remove("WATCHDOG_USEC")
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut controller = KillOnDrop(controller);
-    let world = Command::new(NODE)
-        .args(["sim-world", "--scope", &scope])
-        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
-        .args(["--set", "start.timeout_ms=600000"])
-        .env("NOTIFY_SOCKET", &manager.path)
-        .env("WATCHDOG_USEC", "300000")
-        .env("FUZZYLIGHT_HEALTH_FILE", &health)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut world = KillOnDrop(world);
+    let mut controller = spawn_quiet(
+        node("controller-node")
+            .args(["--scope", &scope, "--intersections", "0"])
+            .args(["--connect", &format!("tcp/127.0.0.1:{port}")])
+            .env("NOTIFY_SOCKET", &controller_manager.path)
+            .env_remove("WATCHDOG_USEC"),
+    );
+    let mut world = spawn_quiet(
+        world_node(&scope, port, &manager)
+            .env("WATCHDOG_USEC", "300000")
+            .env("FUZZYLIGHT_HEALTH_FILE", &health),
+    );
 
     let ready_at = manager.wait_for("READY=1", Duration::from_secs(60), &mut world.0);
     // READY means serving: the router accepts connections and the heartbeat file is there.
@@ -171,12 +186,7 @@ fn a_node_sends_ready_when_serving_then_watchdog_pings_at_half_the_period_then_s
     )
     .expect("the world's zenoh port accepts connections once READY is sent");
     assert!(health.exists(), "heartbeat file written at READY");
-    let status = Command::new(NODE)
-        .args(["sim-world", "--healthcheck"])
-        .env("FUZZYLIGHT_HEALTH_FILE", &health)
-        .status()
-        .unwrap();
-    assert!(status.success(), "--healthcheck of a ready node: {status}");
+    assert_eq!(healthcheck(&health), Some(0), "--healthcheck of a ready node");
     let ready_msg = manager
         .received
         .iter()
@@ -244,12 +254,7 @@ fn a_node_sends_ready_when_serving_then_watchdog_pings_at_half_the_period_then_s
         "the world did not exit after SIGTERM"
     );
     assert!(!health.exists(), "heartbeat file removed at shutdown");
-    let status = Command::new(NODE)
-        .args(["sim-world", "--healthcheck"])
-        .env("FUZZYLIGHT_HEALTH_FILE", &health)
-        .output()
-        .unwrap();
-    assert_eq!(status.status.code(), Some(1), "a stopped node is unhealthy");
+    assert_eq!(healthcheck(&health), Some(1), "a stopped node is unhealthy");
     terminate(&controller.0);
     controller_manager.wait_for("STOPPING=1", Duration::from_secs(20), &mut controller.0);
     let _ = std::fs::remove_dir_all(&dir);
@@ -259,26 +264,14 @@ fn a_node_sends_ready_when_serving_then_watchdog_pings_at_half_the_period_then_s
 fn a_watchdog_meant_for_another_process_is_ignored() {
     // systemd sets WATCHDOG_PID to the main process; a child that inherits the variables must
     // not ping (sd_watchdog_enabled semantics).
-    let dir = test_dir("pid");
+    let dir = scratch_dir("notify-pid");
     let mut manager = Manager::new(&dir, "world");
-    let port = free_port();
-    let world = Command::new(NODE)
-        .args([
-            "sim-world",
-            "--scope",
-            &format!("notify-pid-{}", std::process::id()),
-        ])
-        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
-        .args(["--set", "start.timeout_ms=600000"])
-        .env("NOTIFY_SOCKET", &manager.path)
-        .env("WATCHDOG_USEC", "100000")
-        .env("WATCHDOG_PID", "1")
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut world = KillOnDrop(world);
+    let scope = format!("notify-pid-{}", std::process::id());
+    let mut world = spawn_quiet(
+        world_node(&scope, free_port(), &manager)
+            .env("WATCHDOG_USEC", "100000")
+            .env("WATCHDOG_PID", "1"),
+    );
     manager.wait_for("READY=1", Duration::from_secs(60), &mut world.0);
     // An enabled watchdog pings at once (the first tick of its timer), so by READY a ping
     // would have come.

@@ -10,7 +10,7 @@ use fuzzylight_runtime::config::{Override, env_overrides, load_config};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-const NODE: &str = env!("CARGO_BIN_EXE_fuzzylight-e2e-node");
+use crate::common::{NODE, scratch_dir};
 
 fn deploy_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy")
@@ -202,8 +202,7 @@ fn the_configs_systemd_installs_validate_with_their_units_settings() {
     assert!(checked >= 8, "only {checked} files");
     // And the check can fail: a plain tcp/ endpoint under a unit that gives TLS files.
     let (role, prefix, check) = roles()[1];
-    let dir = std::env::temp_dir().join(format!("fl-deploy-tls-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch_dir("deploy-tls");
     let plain = dir.join("sensor-node.toml");
     std::fs::write(&plain, "[zenoh]\nconnect = [\"tcp/10.0.0.1:7447\"]\n").unwrap();
     let e = check(
@@ -218,8 +217,7 @@ fn the_configs_systemd_installs_validate_with_their_units_settings() {
 #[test]
 fn a_broken_example_config_is_caught() {
     // The check above must be able to fail: a typo'd key and a bad value are both refused.
-    let dir = std::env::temp_dir().join(format!("fl-deploy-files-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch_dir("deploy-broken");
     let (_, _, check) = roles()[3];
     let typo = dir.join("controller-node.toml");
     std::fs::write(&typo, "stratgy = \"max-pressure\"\n").unwrap();
@@ -284,8 +282,7 @@ fn systemd_accepts_the_units_with_the_binaries_installed() {
         println!("==================================================================");
         return;
     }
-    let tmp = std::env::temp_dir().join(format!("fl-systemd-root-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&tmp);
+    let tmp = scratch_dir("systemd-root");
     // The node binaries: this package's multi-call node, under each node's name (it runs the
     // node it is called as).
     let bin = tmp.join("bin");

@@ -3,12 +3,13 @@
 //! peer with a valid certificate cannot publish, announce itself or serve a queryable on keys
 //! that are not its own, while what it may do still works on the same link right after.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Duration;
 
 use fuzzylight_proto::IntersectionId;
 use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_runtime::session::SessionError;
+use fuzzylight_runtime::testing::scratch_dir;
 use fuzzylight_runtime::tls::{AccessControl, CertAuthority, TlsConfig, common_name};
 use fuzzylight_runtime::{ZenohConfig, ZenohMode, open_session};
 use zenoh::sample::{Sample, SampleKind};
@@ -18,19 +19,6 @@ const SCOPE: &str = "tls-acl-test";
 const DEADLINE: Duration = Duration::from_secs(15);
 /// How long to keep listening, after the positive control arrived, for a denied message.
 const GRACE: Duration = Duration::from_millis(500);
-
-fn tmp_dir() -> PathBuf {
-    let dir = std::env::temp_dir().join(format!(
-        "fuzzylight-tls-acl-{}-{}",
-        std::process::id(),
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .unwrap()
-            .as_nanos()
-    ));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 /// A UDP port free now (the router listens on quic/, UDP).
 fn free_port() -> u16 {
@@ -59,21 +47,19 @@ async fn assert_refused(what: &str, config: &ZenohConfig) {
     }
 }
 
-/// Receives until a put on `key` carrying `payload` arrives (or the deadline), then for
-/// [`GRACE`] more; returns every key seen.
+/// Receives until a sample that `hit` accepts arrives (failing, naming `what`, at the
+/// deadline), then for [`GRACE`] more; returns the key of every sample received.
 async fn collect_until(
     sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<Sample>>,
-    key: &str,
-    payload: &str,
+    what: &str,
+    hit: impl Fn(&Sample) -> bool,
 ) -> Vec<String> {
     let mut seen = Vec::new();
     let found = tokio::time::timeout(DEADLINE, async {
         loop {
             let s = sub.recv_async().await.expect("subscriber closed");
-            let k = s.key_expr().as_str().to_owned();
-            let hit = k == key && s.payload().try_to_string().unwrap() == payload;
-            seen.push(k);
-            if hit {
+            seen.push(s.key_expr().as_str().to_owned());
+            if hit(&s) {
                 break;
             }
         }
@@ -81,12 +67,25 @@ async fn collect_until(
     .await;
     assert!(
         found.is_ok(),
-        "positive control {key} = {payload} not delivered within {DEADLINE:?}; saw {seen:?}"
+        "{what} not received within {DEADLINE:?}; saw {seen:?}"
     );
     while let Ok(Ok(s)) = tokio::time::timeout(GRACE, sub.recv_async()).await {
         seen.push(s.key_expr().as_str().to_owned());
     }
     seen
+}
+
+/// [`collect_until`] a put on `key` carrying `payload`, the positive control.
+async fn collect_until_put(
+    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<Sample>>,
+    key: &str,
+    payload: &str,
+) -> Vec<String> {
+    let what = format!("positive control {key} = {payload}");
+    collect_until(sub, &what, |s| {
+        s.key_expr().as_str() == key && s.payload().try_to_string().unwrap() == payload
+    })
+    .await
 }
 
 fn write_certs(dir: &Path) {
@@ -111,7 +110,7 @@ fn write_certs(dir: &Path) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
-    let dir = tmp_dir();
+    let dir = scratch_dir("tls-acl");
     write_certs(&dir);
     let topics = Topics::new(SCOPE).unwrap();
     let port = free_port();
@@ -223,7 +222,7 @@ async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
     // Then an allowed put on the same link: it must arrive, and the forged ones must not.
     sensor.put(&own, "after").await.unwrap();
     for (who, sub) in [("world", &world_sub), ("channel-0", &channel_sub)] {
-        let seen = collect_until(sub, &own, "after").await;
+        let seen = collect_until_put(sub, &own, "after").await;
         for key in &denied {
             assert!(
                 !seen.contains(key),
@@ -243,29 +242,11 @@ async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
         .declare_token(topics.alive(Role::Sensor, 1))
         .await
         .unwrap();
-    let mut tokens = Vec::new();
-    let got_real = tokio::time::timeout(DEADLINE, async {
-        loop {
-            let s = alive
-                .recv_async()
-                .await
-                .expect("liveliness subscriber closed");
-            if s.kind() == SampleKind::Put {
-                tokens.push(s.key_expr().as_str().to_owned());
-            }
-            if tokens.contains(&topics.alive(Role::Sensor, 1)) {
-                break;
-            }
-        }
+    let own_token = topics.alive(Role::Sensor, 1);
+    let tokens = collect_until(&alive, "sensor-1's own token", |s| {
+        s.kind() == SampleKind::Put && s.key_expr().as_str() == own_token
     })
     .await;
-    assert!(
-        got_real.is_ok(),
-        "sensor-1's own token never seen: {tokens:?}"
-    );
-    while let Ok(Ok(s)) = tokio::time::timeout(GRACE, alive.recv_async()).await {
-        tokens.push(s.key_expr().as_str().to_owned());
-    }
     assert!(
         !tokens.contains(&topics.alive(Role::Controller, 1)),
         "sensor-1 impersonated controller-1: {tokens:?}"
@@ -329,7 +310,7 @@ async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
     let own_ack = topics.intersection(IntersectionId(1), Stream::Ack);
     controller.put(&other_ack, "forged").await.unwrap();
     controller.put(&own_ack, "after").await.unwrap();
-    let seen = collect_until(&world_sub, &own_ack, "after").await;
+    let seen = collect_until_put(&world_sub, &own_ack, "after").await;
     assert!(
         !seen.contains(&other_ack),
         "the world received controller-1's answer for intersection 2: {seen:?}"
@@ -337,7 +318,7 @@ async fn tls_mtls_and_acl_keep_out_the_uncertified_and_confine_the_certified() {
     // And controller 1's own command does reach the world.
     let command = topics.intersection(IntersectionId(1), Stream::Command);
     controller.put(&command, "after").await.unwrap();
-    collect_until(&world_sub, &command, "after").await;
+    collect_until_put(&world_sub, &command, "after").await;
     impostor.abort();
     genuine.abort();
 

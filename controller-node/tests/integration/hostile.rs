@@ -4,29 +4,15 @@
 //! decision that the valid data alone gives.
 
 use fuzzylight_controller_node::fuzzylight::{FuzzyConfig, Variant};
+use fuzzylight_controller_node::testing::layout;
 use fuzzylight_controller_node::{ControllerConfig, ControllerPipeline, StrategyConfig};
 use fuzzylight_proto::{
-    Envelope, HandshakeRequest, Header, IntersectionId, LaneGeometry, Measurement, Message,
-    PhaseIndex, Seconds, SensorLayout, SignalStatus,
+    Envelope, HandshakeRequest, Header, IntersectionId, Measurement, Message, PhaseIndex,
+    Seconds, SignalStatus,
 };
 use proptest::prelude::*;
 
 const CELLS: u16 = 12;
-
-fn layout() -> SensorLayout {
-    let lane = |i: usize| LaneGeometry {
-        lane_id: format!("l{i}"),
-        length: 385.0,
-        road_length: 400.0,
-    };
-    SensorLayout {
-        name: "i".into(),
-        entering: (0..12).map(lane).collect(),
-        exiting: (0..12).map(lane).collect(),
-        downstream: vec![[0, 1, 2]; 12],
-        phase_lanes: SensorLayout::BENCHMARK_PHASE_LANES.to_vec(),
-    }
-}
 
 fn controller() -> ControllerPipeline {
     let config = ControllerConfig {

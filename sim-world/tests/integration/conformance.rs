@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use fuzzylight_sim_world::data::Dataset;
-use fuzzylight_sim_world::{World, WorldOptions, read_text};
+use fuzzylight_sim_world::{SignalConfig, World, WorldOptions, read_text};
 
 struct RefLink {
     rank: u8,
@@ -121,31 +121,25 @@ fn check_geometry(roadnet: &Path, flow: &Path, reference: &Path) {
     );
 }
 
-#[test]
-fn geometry_matches_cityflow_jinan() {
-    let Some((r, f)) = common::dataset(Dataset::JiNan1) else {
+/// [`check_geometry`] of `dataset` against CityFlow's dump `rel` (SKIPPED where missing).
+fn geometry_matches(dataset: Dataset, rel: &str) {
+    let Some((r, f)) = common::dataset(dataset) else {
         return;
     };
-    let Some(g) = common::conformance("cityflow/geom_jinan_full.txt", "geometry dump") else {
+    let Some(g) = common::conformance(rel, "geometry dump") else {
         return;
     };
     check_geometry(&r, &f, &g);
+}
+
+#[test]
+fn geometry_matches_cityflow_jinan() {
+    geometry_matches(Dataset::JiNan1, "cityflow/geom_jinan_full.txt");
 }
 
 #[test]
 fn geometry_matches_cityflow_hangzhou() {
-    let Some((r, f)) = common::dataset(Dataset::HangZhou1) else {
-        return;
-    };
-    let Some(g) = common::conformance("cityflow/geom_hangzhou_full.txt", "geometry dump") else {
-        return;
-    };
-    check_geometry(&r, &f, &g);
-}
-
-fn fixed_plan_world() -> Option<World> {
-    let (r, f) = common::dataset(Dataset::JiNan1)?;
-    Some(World::from_files(&r, &f, WorldOptions::default()).unwrap())
+    geometry_matches(Dataset::HangZhou1, "cityflow/geom_hangzhou_full.txt");
 }
 
 fn apply_plan(world: &mut World) {
@@ -161,7 +155,7 @@ fn trace_matches_cityflow_first_ten_vehicles() {
     else {
         return;
     };
-    let Some(mut world) = fixed_plan_world() else {
+    let Some(mut world) = common::jinan1(SignalConfig::default()) else {
         return;
     };
     let text = read_text(&trace).unwrap();
@@ -211,7 +205,7 @@ fn series_matches_cityflow_fixed_plan() {
     let Some(series) = common::conformance("cityflow/series_jinan1_fixed30y5.csv", "series") else {
         return;
     };
-    let Some(mut world) = fixed_plan_world() else {
+    let Some(mut world) = common::jinan1(SignalConfig::default()) else {
         return;
     };
     let text = read_text(&series).unwrap();

@@ -3,7 +3,7 @@
 use super::common;
 
 use fuzzylight_sim_world::data::Dataset;
-use fuzzylight_sim_world::{IntersectionObservation, Metrics, World, WorldOptions};
+use fuzzylight_sim_world::{IntersectionObservation, Metrics, SignalConfig, World, WorldOptions};
 
 /// Runs 3600 steps, asking `decide(world, signal, obs)` for a phase every 15 s.
 fn run(
@@ -40,57 +40,22 @@ fn fixed_time(world: &World, i: usize, _: &IntersectionObservation) -> usize {
     }
 }
 
-fn max_pressure(world: &World, i: usize, obs: &IntersectionObservation) -> usize {
+/// Each phase's pressure (index 1..=4; 0 unused): the waiting vehicles on its entering lanes
+/// less those on their downstream lanes divided by `downstream_divisor` (1 for MaxPressure, 3
+/// for Efficient-MP).
+fn phase_pressures(
+    world: &World,
+    i: usize,
+    obs: &IntersectionObservation,
+    downstream_divisor: f64,
+) -> [f64; 5] {
     let l = &world.signals()[i];
     let pressure = |j: usize| {
         let down: u32 = l.downstream[j]
             .iter()
             .map(|&k| obs.exiting[k].waiting)
             .sum();
-        f64::from(obs.entering[j].waiting) - f64::from(down)
-    };
-    let mut best = (1, f64::NEG_INFINITY);
-    for p in 1..=4 {
-        let score: f64 = l.phase_lanes[p].iter().map(|&j| pressure(j)).sum();
-        if score > best.1 {
-            best = (p, score);
-        }
-    }
-    best.0
-}
-
-fn jinan1() -> Option<World> {
-    let (r, f) = common::dataset(Dataset::JiNan1)?;
-    Some(World::from_files(&r, &f, WorldOptions::default()).unwrap())
-}
-
-fn efficient_mp(world: &World, i: usize, obs: &IntersectionObservation) -> usize {
-    let l = &world.signals()[i];
-    let pressure = |j: usize| {
-        let down: u32 = l.downstream[j]
-            .iter()
-            .map(|&k| obs.exiting[k].waiting)
-            .sum();
-        f64::from(obs.entering[j].waiting) - f64::from(down) / 3.0
-    };
-    let mut best = (1, f64::NEG_INFINITY);
-    for p in 1..=4 {
-        let score: f64 = l.phase_lanes[p].iter().map(|&j| pressure(j)).sum();
-        if score > best.1 {
-            best = (p, score);
-        }
-    }
-    best.0
-}
-
-fn efficient_scores(world: &World, i: usize, obs: &IntersectionObservation) -> [f64; 5] {
-    let l = &world.signals()[i];
-    let pressure = |j: usize| {
-        let down: u32 = l.downstream[j]
-            .iter()
-            .map(|&k| obs.exiting[k].waiting)
-            .sum();
-        f64::from(obs.entering[j].waiting) - f64::from(down) / 3.0
+        f64::from(obs.entering[j].waiting) - f64::from(down) / downstream_divisor
     };
     let mut p = [0.0; 5];
     for (k, score) in p.iter_mut().enumerate().skip(1) {
@@ -99,17 +64,30 @@ fn efficient_scores(world: &World, i: usize, obs: &IntersectionObservation) -> [
     p
 }
 
-/// Advanced-MP (W = 1): keep the current phase while its effective running vehicles
-/// (within 167 m of the untrimmed road end, not stopped) are at least the best pressure.
-fn advanced_mp(world: &World, i: usize, obs: &IntersectionObservation) -> usize {
-    let l = &world.signals()[i];
-    let p = efficient_scores(world, i, obs);
+/// The phase with the highest score and its score, the first on ties.
+fn best_phase(scores: &[f64; 5]) -> (usize, f64) {
     let mut best = (1, f64::NEG_INFINITY);
-    for (k, &score) in p.iter().enumerate().skip(1) {
+    for (k, &score) in scores.iter().enumerate().skip(1) {
         if score > best.1 {
             best = (k, score);
         }
     }
+    best
+}
+
+fn max_pressure(world: &World, i: usize, obs: &IntersectionObservation) -> usize {
+    best_phase(&phase_pressures(world, i, obs, 1.0)).0
+}
+
+fn efficient_mp(world: &World, i: usize, obs: &IntersectionObservation) -> usize {
+    best_phase(&phase_pressures(world, i, obs, 3.0)).0
+}
+
+/// Advanced-MP (W = 1): keep the current phase while its effective running vehicles
+/// (within 167 m of the untrimmed road end, not stopped) are at least the best pressure.
+fn advanced_mp(world: &World, i: usize, obs: &IntersectionObservation) -> usize {
+    let l = &world.signals()[i];
+    let best = best_phase(&phase_pressures(world, i, obs, 3.0));
     if world.step_count() == 0 {
         return best.0;
     }
@@ -192,7 +170,9 @@ fn baselines_reproduce_reference_on_every_dataset() {
 
 #[test]
 fn layouts_follow_the_benchmark_naming() {
-    let Some(w) = jinan1() else { return };
+    let Some(w) = common::jinan1(SignalConfig::default()) else {
+        return;
+    };
     assert_eq!(w.signals().len(), 12);
     let l = &w.signals()[0];
     assert_eq!(l.id, "intersection_1_1");

@@ -2,87 +2,31 @@
 //! on 127.0.0.1 (and iceoryx2 between the world's detector feeds and the sensors), in a scope
 //! and on a port of its own. Every wait has a deadline; nothing sleeps to synchronise.
 
-use std::process::Command;
 use std::time::{Duration, Instant};
 
-use fuzzylight_deploy::launcher::{
-    ChildRole, Deployment, LaunchOptions, NodePrograms, run_deployment,
+use fuzzylight_deploy::launcher::{ChildRole, Deployment, LaunchOptions, run_deployment};
+use fuzzylight_harness::experiment::NamedStrategy;
+use fuzzylight_sim_world::{Scenario, WorldOptions};
+
+use crate::common::{
+    assert_completed_safely, assert_same_metrics, controller_mode, episode, in_process, key_dir,
+    node, options, programs, scratch_dir, start_and_kill, stdout_of_success,
 };
-use fuzzylight_harness::experiment::{EpisodeConfig, NamedStrategy, run_episode};
-use fuzzylight_sim_world::Scenario;
-use fuzzylight_sim_world::WorldOptions;
-
-const NODE: &str = env!("CARGO_BIN_EXE_fuzzylight-e2e-node");
-
-fn programs() -> NodePrograms {
-    NodePrograms::multi_call(std::path::Path::new(NODE))
-}
-
-fn options(steps: u64, controller: &str) -> LaunchOptions {
-    let mut o = LaunchOptions::new(programs());
-    o.steps = steps;
-    o.controller = controller.parse().unwrap();
-    o.noise = "none".parse().unwrap();
-    o.progress = false;
-    o.in_process = vec![o.controller];
-    o.startup_timeout = Duration::from_secs(60);
-    o
-}
-
-/// The in-process episode and the final state hash of its world.
-fn in_process(
-    steps: u64,
-    controller: &str,
-) -> (
-    fuzzylight_harness::experiment::EpisodeResult,
-    fuzzylight_sim_world::StateHash,
-) {
-    let scenario = Scenario::Default;
-    let mut world = scenario.load(WorldOptions::default()).unwrap();
-    let spec = NamedStrategy::from_name(controller).unwrap();
-    let config = EpisodeConfig {
-        steps,
-        ..EpisodeConfig::default()
-    };
-    let r = run_episode(&mut world, &scenario.name(), 0, &spec, &config).unwrap();
-    (r, world.state_hash())
-}
 
 #[test]
 fn lockstep_run_equals_the_in_process_run_bit_for_bit() {
     let steps = 600;
     let result = run_deployment(options(steps, "max-pressure")).expect("deployment");
     let d = &result.distributed;
-    let (reference, hash) = in_process(steps, "max-pressure");
-    assert!(d.world.completed, "{d:?}");
+    let (reference, hash) = in_process("max-pressure", &episode(steps, "none"));
+    assert_completed_safely(d);
     assert_eq!(d.world.metrics.sim_steps, steps);
-    assert_eq!(
-        d.world.metrics.log_att.to_bits(),
-        reference.metrics.log_att.to_bits(),
-        "log ATT {} vs {}",
-        d.world.metrics.log_att,
-        reference.metrics.log_att
-    );
-    assert_eq!(
-        d.world.metrics.engine_att.to_bits(),
-        reference.metrics.engine_att.to_bits()
-    );
-    assert_eq!(d.world.metrics.throughput, reference.metrics.throughput);
-    assert_eq!(d.world.metrics.vehicles, reference.metrics.vehicles);
-    assert_eq!(
-        d.world.metrics.stops_per_vehicle.to_bits(),
-        reference.metrics.stops_per_vehicle.to_bits()
-    );
-    assert_eq!(
-        d.world.metrics.mean_queue.to_bits(),
-        reference.metrics.mean_queue.to_bits()
-    );
+    assert_same_metrics(&d.world.metrics, &reference.metrics);
     assert_eq!(d.world.decisions, reference.decisions);
     assert_eq!(
         d.world.metrics.state_hash, hash,
         "final world state differs"
     );
-    assert_eq!(d.world.metrics.clearance_violations, 0);
     assert_eq!(d.world.missed_deadlines, 0);
     assert_eq!(d.world.signal_fallbacks + d.world.controller_fallbacks, 0);
     assert_eq!(result.equal_to_in_process, Some(true));
@@ -96,30 +40,14 @@ fn lockstep_run_through_a_noisy_channel_equals_the_in_process_run() {
     let mut o = options(steps, "max-pressure");
     o.noise = "gaussian:1.0".parse().unwrap();
     let result = run_deployment(o).expect("deployment");
-    let mut world = Scenario::Default.load(WorldOptions::default()).unwrap();
-    let config = EpisodeConfig {
-        steps,
-        noise: fuzzylight_channel_sim::NoiseConfig {
-            model: "gaussian:1.0".parse().unwrap(),
-            ..fuzzylight_channel_sim::NoiseConfig::default()
-        },
-        ..EpisodeConfig::default()
-    };
-    let spec = NamedStrategy::from_name("max-pressure").unwrap();
-    let reference = run_episode(&mut world, "city1-default", 0, &spec, &config).unwrap();
-    let (noiseless, _) = in_process(steps, "max-pressure");
+    let (reference, hash) = in_process("max-pressure", &episode(steps, "gaussian:1.0"));
+    let (noiseless, _) = in_process("max-pressure", &episode(steps, "none"));
     assert_ne!(
         reference.metrics.log_att, noiseless.metrics.log_att,
         "the noise must matter for this test to mean anything"
     );
-    assert_eq!(
-        result.distributed.world.metrics.log_att.to_bits(),
-        reference.metrics.log_att.to_bits()
-    );
-    assert_eq!(
-        result.distributed.world.metrics.state_hash,
-        world.state_hash()
-    );
+    assert_same_metrics(&result.distributed.world.metrics, &reference.metrics);
+    assert_eq!(result.distributed.world.metrics.state_hash, hash);
     assert_eq!(result.equal_to_in_process, Some(true));
 }
 
@@ -129,35 +57,18 @@ fn grouped_processes_give_the_same_run() {
     let mut o = options(steps, "advanced-mp");
     o.group_size = 0; // one sensor process and one controller process for all intersections
     let result = run_deployment(o).expect("deployment");
-    let (reference, hash) = in_process(steps, "advanced-mp");
-    assert_eq!(
-        result.distributed.world.metrics.log_att.to_bits(),
-        reference.metrics.log_att.to_bits()
-    );
+    let (reference, hash) = in_process("advanced-mp", &episode(steps, "none"));
+    assert_same_metrics(&result.distributed.world.metrics, &reference.metrics);
     assert_eq!(result.distributed.world.metrics.state_hash, hash);
-}
-
-/// Finds the sensor/controller group serving `intersection`.
-fn group_of(d: &Deployment, intersection: u32) -> usize {
-    d.groups()
-        .iter()
-        .position(|g| g.contains(&intersection))
-        .expect("intersection served")
 }
 
 #[test]
 fn killed_sensor_falls_back_within_two_seconds_and_recovers_after_restart() {
     let mut o = options(3600, "max-pressure");
     o.min_step_ms = 4.0; // paced so the test can act mid-episode; results are unchanged by it
-    let mut d = Deployment::start(o).expect("deployment");
     let deadline = Instant::now() + Duration::from_secs(60);
-    d.wait_line(deadline, |l| {
-        l.event == "progress" && l.u64("step").unwrap_or(0) >= 300
-    })
-    .unwrap();
     let victim = 1u32;
-    let g = group_of(&d, victim);
-    d.kill(ChildRole::Sensor(g)).unwrap();
+    let (mut d, sensor) = start_and_kill(o, deadline, 300, victim, ChildRole::Sensor);
     let lost = d
         .wait_line(deadline, |l| {
             l.event == "presence"
@@ -167,11 +78,7 @@ fn killed_sensor_falls_back_within_two_seconds_and_recovers_after_restart() {
         })
         .unwrap();
     let fallback = d
-        .wait_line(deadline, |l| {
-            l.event == "controller_mode"
-                && l.u64("intersection") == Some(victim.into())
-                && l.bool("fallback") == Some(true)
-        })
+        .wait_line(deadline, controller_mode(victim, true))
         .unwrap();
     let (lost_at, fell_back_at) = (lost.u64("step").unwrap(), fallback.u64("step").unwrap());
     assert!(
@@ -179,16 +86,11 @@ fn killed_sensor_falls_back_within_two_seconds_and_recovers_after_restart() {
         "fell back {} steps (s) after the loss",
         fell_back_at - lost_at
     );
-    d.restart(ChildRole::Sensor(g)).unwrap();
-    d.wait_line(deadline, |l| {
-        l.event == "controller_mode"
-            && l.u64("intersection") == Some(victim.into())
-            && l.bool("fallback") == Some(false)
-    })
-    .expect("adaptive control after the sensor's restart");
+    d.restart(sensor).unwrap();
+    d.wait_line(deadline, controller_mode(victim, false))
+        .expect("adaptive control after the sensor's restart");
     let report = d.finish(Duration::from_secs(120)).unwrap();
-    assert!(report.world.completed);
-    assert_eq!(report.world.metrics.clearance_violations, 0);
+    assert_completed_safely(&report);
     assert!(
         report.world.controller_fallbacks >= 1 && report.world.controller_fallback_decisions >= 1,
         "{report:?}"
@@ -199,15 +101,9 @@ fn killed_sensor_falls_back_within_two_seconds_and_recovers_after_restart() {
 fn killed_controller_leaves_its_signal_on_the_fixed_plan() {
     let mut o = options(1800, "max-pressure");
     o.min_step_ms = 4.0;
-    let mut d = Deployment::start(o).expect("deployment");
     let deadline = Instant::now() + Duration::from_secs(60);
-    d.wait_line(deadline, |l| {
-        l.event == "progress" && l.u64("step").unwrap_or(0) >= 200
-    })
-    .unwrap();
     let victim = 2u32;
-    let g = group_of(&d, victim);
-    d.kill(ChildRole::Controller(g)).unwrap();
+    let (mut d, _) = start_and_kill(o, deadline, 200, victim, ChildRole::Controller);
     let switched = d
         .wait_line(deadline, |l| {
             l.event == "signal_plan"
@@ -217,11 +113,8 @@ fn killed_controller_leaves_its_signal_on_the_fixed_plan() {
         .unwrap();
     assert_eq!(switched.str("reason"), Some("controller gone"));
     let report = d.finish(Duration::from_secs(120)).unwrap();
-    assert!(
-        report.world.completed,
-        "the run goes on without the controller"
-    );
-    assert_eq!(report.world.metrics.clearance_violations, 0);
+    // The run goes on without the controller.
+    assert_completed_safely(&report);
     assert!(
         report.world.signal_fallbacks >= 1 && report.world.signal_fallback_decisions >= 1,
         "{report:?}"
@@ -242,57 +135,34 @@ fn a_node_that_cannot_start_is_named_and_the_others_are_stopped() {
 
 #[test]
 fn a_node_with_a_bad_config_exits_2_naming_the_key() {
-    let out = Command::new(NODE)
-        .args(["sensor-node", "--set", "no_such_key=1"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("no_such_key"), "{stderr}");
-    // A bad strategy is refused on the command line (with the names it takes) and in the
-    // config layers (naming the key).
-    let out = Command::new(NODE)
-        .args(["controller-node", "--strategy", "nope"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        stderr.contains("'nope'") && stderr.contains("max-pressure"),
-        "{stderr}"
-    );
-    let out = Command::new(NODE)
-        .args(["controller-node", "--set", "strategy=\"nope\""])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        stderr.contains("unknown strategy") && stderr.contains("strategy"),
-        "{stderr}"
-    );
+    // A bad key is refused naming it; a bad strategy on the command line (with the names it
+    // takes) and in the config layers (naming the key).
+    for (name, args, named) in [
+        ("sensor-node", ["--set", "no_such_key=1"], &["no_such_key"][..]),
+        ("controller-node", ["--strategy", "nope"], &["'nope'", "max-pressure"]),
+        (
+            "controller-node",
+            ["--set", "strategy=\"nope\""],
+            &["unknown strategy", "strategy"],
+        ),
+    ] {
+        let out = node(name).args(args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name} {args:?}: {stderr}");
+        for n in named {
+            assert!(stderr.contains(n), "{name} {args:?}: {stderr}");
+        }
+    }
 }
 
 #[test]
 fn print_config_shows_the_effective_layers() {
-    let out = Command::new(NODE)
-        .args([
-            "sim-world",
-            "--print-config",
-            "--steps",
-            "42",
-            "--set",
-            "lockstep.step_deadline_ms=7",
-        ])
-        .env("FUZZYLIGHT_WORLD__SEED", "9")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let text = stdout_of_success(
+        node("sim-world")
+            .args(["--print-config", "--steps", "42"])
+            .args(["--set", "lockstep.step_deadline_ms=7"])
+            .env("FUZZYLIGHT_WORLD__SEED", "9"),
     );
-    let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("steps = 42"), "{text}");
     assert!(text.contains("seed = 9"), "{text}");
     assert!(text.contains("step_deadline_ms = 7"), "{text}");
@@ -305,9 +175,8 @@ fn realtime_run_completes_and_counts() {
     o.speed = 10.0;
     let d = Deployment::start(o).expect("deployment");
     let report = d.finish(Duration::from_secs(60)).unwrap();
-    assert!(report.world.completed);
+    assert_completed_safely(&report);
     assert_eq!(report.world.mode, fuzzylight_proto::TimeMode::Realtime);
-    assert_eq!(report.world.metrics.clearance_violations, 0);
 }
 
 #[test]
@@ -326,17 +195,9 @@ fn fuzzylight_controller_nodes_equal_the_in_process_run_bit_for_bit() {
         r.mean_green.is_finite() && r.mean_green != 15.0,
         "greens must come from the actor: {r:?}"
     );
-    assert!(d.world.completed, "{d:?}");
-    assert_eq!(
-        d.world.metrics.log_att.to_bits(),
-        r.metrics.log_att.to_bits(),
-        "log ATT {} vs {}",
-        d.world.metrics.log_att,
-        r.metrics.log_att
-    );
-    assert_eq!(d.world.metrics.state_hash, r.metrics.state_hash);
+    assert_completed_safely(d);
+    assert_same_metrics(&d.world.metrics, &r.metrics);
     assert_eq!(d.world.decisions, r.decisions);
-    assert_eq!(d.world.metrics.clearance_violations, 0);
     assert_eq!(d.world.missed_deadlines, 0);
     assert_eq!(d.world.controller_rejected, 0);
     assert_eq!(result.equal_to_in_process, Some(true));
@@ -371,30 +232,16 @@ fn an_outage_on_the_link_makes_controllers_fall_back_and_recover() {
         .expect("a fallback during the outage");
     let down_at = down.u64("step").unwrap();
     assert!((300..450).contains(&down_at), "fell back at {down_at}");
-    let id = down.u64("intersection").unwrap();
+    let id = u32::try_from(down.u64("intersection").unwrap()).unwrap();
     let up = d
-        .wait_line(deadline, |l| {
-            l.event == "controller_mode"
-                && l.u64("intersection") == Some(id)
-                && l.bool("fallback") == Some(false)
-        })
+        .wait_line(deadline, controller_mode(id, false))
         .expect("adaptive control after the outage");
     let up_at = up.u64("step").unwrap();
     assert!((450..=480).contains(&up_at), "back at {up_at}");
     let report = d.finish(Duration::from_secs(120)).unwrap();
-    assert!(report.world.completed);
-    assert_eq!(report.world.metrics.clearance_violations, 0);
+    assert_completed_safely(&report);
     assert_eq!(report.world.missed_deadlines, 0, "{report:?}");
     assert!(report.world.controller_fallbacks >= 4, "{report:?}");
-}
-
-/// Keys for the four intersections of City1 in a fresh directory.
-fn key_dir(name: &str) -> std::path::PathBuf {
-    let dir =
-        std::env::temp_dir().join(format!("fuzzylight-e2e-keys-{}-{name}", std::process::id()));
-    let keys = fuzzylight_deploy::keys::generate(4, Some(21)).unwrap();
-    fuzzylight_deploy::keys::write(&dir, &keys).unwrap();
-    dir
 }
 
 #[test]
@@ -408,11 +255,7 @@ fn keyed_deployment_equals_the_keyed_in_process_run() {
     let d = &result.distributed;
     let r = &result.in_process[0];
     assert!(d.world.completed);
-    assert_eq!(
-        d.world.metrics.log_att.to_bits(),
-        r.metrics.log_att.to_bits()
-    );
-    assert_eq!(d.world.metrics.state_hash, r.metrics.state_hash);
+    assert_same_metrics(&d.world.metrics, &r.metrics);
     assert_eq!(d.world.controller_rejected, 0, "{d:?}");
     assert_eq!(r.rejected_messages, 0);
     assert_eq!(result.equal_to_in_process, Some(true));
@@ -481,19 +324,14 @@ fn a_flood_of_invalid_messages_misses_no_deadline_and_changes_nothing() {
     assert!(sent >= 90_000, "sent {sent}");
     // The same episode without the flood, in one process, with the same keys.
     let mut world = Scenario::Default.load(WorldOptions::default()).unwrap();
-    let dir = std::env::temp_dir().join(format!("fuzzylight-e2e-model-{}", std::process::id()));
+    let dir = scratch_dir("flood-model");
     fuzzylight_deploy::models::write_default_model(&dir).unwrap();
     let mut agent = fuzzylight_controller_node::duration::Agent::load(&dir)
         .unwrap()
         .0;
-    let config = EpisodeConfig {
-        steps,
-        noise: fuzzylight_channel_sim::NoiseConfig {
-            model: "gaussian:1.0".parse().unwrap(),
-            ..Default::default()
-        },
+    let config = fuzzylight_harness::experiment::EpisodeConfig {
         keys: fuzzylight_deploy::keys::load(keys.as_deref().unwrap(), 4).unwrap(),
-        ..EpisodeConfig::default()
+        ..episode(steps, "gaussian:1.0")
     };
     let reference = fuzzylight_harness::experiment::run_episode_with(
         &mut world,
@@ -516,22 +354,14 @@ fn a_flood_of_invalid_messages_misses_no_deadline_and_changes_nothing() {
         report.world.metrics.log_att,
         reference.metrics.log_att
     );
-    assert!(report.world.completed);
+    assert_completed_safely(&report);
     assert_eq!(report.world.missed_deadlines, 0, "{report:?}");
     assert!(
         report.world.controller_rejected >= sent / 2,
         "the flood must reach the controllers: {} of {sent} rejected",
         report.world.controller_rejected
     );
-    assert_eq!(
-        report.world.metrics.log_att.to_bits(),
-        reference.metrics.log_att.to_bits()
-    );
-    assert_eq!(
-        report.world.metrics.state_hash,
-        reference.metrics.state_hash
-    );
-    assert_eq!(report.world.metrics.clearance_violations, 0);
+    assert_same_metrics(&report.world.metrics, &reference.metrics);
 }
 
 #[test]
@@ -541,34 +371,19 @@ fn realtime_killed_sensor_falls_back_within_two_seconds_of_wall_time_and_recover
     let mut o = options(24, "max-pressure");
     o.mode = fuzzylight_proto::TimeMode::Realtime;
     o.speed = 1.0;
-    let mut d = Deployment::start(o).expect("deployment");
     let deadline = Instant::now() + Duration::from_secs(30);
-    d.wait_line(deadline, |l| {
-        l.event == "progress" && l.u64("step").unwrap_or(0) >= 4
-    })
-    .unwrap();
     let victim = 0u32;
-    let g = group_of(&d, victim);
-    d.kill(ChildRole::Sensor(g)).unwrap();
+    let (mut d, sensor) = start_and_kill(o, deadline, 4, victim, ChildRole::Sensor);
     let killed_at = Instant::now();
-    d.wait_line(deadline, |l| {
-        l.event == "controller_mode"
-            && l.u64("intersection") == Some(victim.into())
-            && l.bool("fallback") == Some(true)
-    })
-    .expect("fallback after the kill");
+    d.wait_line(deadline, controller_mode(victim, true))
+        .expect("fallback after the kill");
     let took = killed_at.elapsed();
     assert!(took <= Duration::from_secs(2), "fell back after {took:?}");
-    d.restart(ChildRole::Sensor(g)).unwrap();
-    d.wait_line(deadline, |l| {
-        l.event == "controller_mode"
-            && l.u64("intersection") == Some(victim.into())
-            && l.bool("fallback") == Some(false)
-    })
-    .expect("adaptive control after the sensor's restart");
+    d.restart(sensor).unwrap();
+    d.wait_line(deadline, controller_mode(victim, false))
+        .expect("adaptive control after the sensor's restart");
     let report = d.finish(Duration::from_secs(60)).unwrap();
-    assert!(report.world.completed);
-    assert_eq!(report.world.metrics.clearance_violations, 0);
+    assert_completed_safely(&report);
     assert!(report.world.controller_fallbacks >= 1, "{report:?}");
 }
 
@@ -576,7 +391,7 @@ fn realtime_killed_sensor_falls_back_within_two_seconds_of_wall_time_and_recover
 fn controller_nodes_train_on_board_and_write_their_checkpoints() {
     // Online learning: each controller explores, stores its own transitions, runs a training
     // pass every 10 of them and writes its checkpoint after each pass.
-    let save = std::env::temp_dir().join(format!("fuzzylight-e2e-online-{}", std::process::id()));
+    let save = scratch_dir("online-save");
     let mut o = options(900, "fuzzylight");
     o.in_process = Vec::new();
     o.extra.insert(
@@ -589,10 +404,8 @@ fn controller_nodes_train_on_board_and_write_their_checkpoints() {
     );
     let d = Deployment::start(o).expect("deployment");
     let report = d.finish(Duration::from_secs(300)).unwrap();
-    assert!(report.world.completed);
-    assert_eq!(report.world.metrics.clearance_violations, 0);
-    let shipped =
-        std::env::temp_dir().join(format!("fuzzylight-e2e-shipped-{}", std::process::id()));
+    assert_completed_safely(&report);
+    let shipped = scratch_dir("online-shipped");
     fuzzylight_deploy::models::write_default_model(&shipped).unwrap();
     let (_, before) = fuzzylight_controller_node::duration::Agent::load(&shipped).unwrap();
     for i in 0..4 {
@@ -643,7 +456,7 @@ fn the_main_job_reproduces_its_golden_values() {
     // every controller node, lockstep, Gaussian s = 1 (deploy/tests/integration/golden.rs has
     // the rest).
     let golden: serde_json::Value =
-        serde_json::from_str(include_str!("../../deploy/tests/golden/golden.json")).unwrap();
+        serde_json::from_str(include_str!("../../../deploy/tests/golden/golden.json")).unwrap();
     let cell = golden
         .as_array()
         .unwrap()
@@ -691,14 +504,8 @@ fn link_faults_have_the_same_effect_in_one_process_and_across_processes() {
         w.controller_fallbacks >= 1,
         "the outage makes every controller fall back: {d:?}"
     );
-    assert_eq!(
-        (w.metrics.log_att, w.decisions, w.metrics.state_hash),
-        (
-            bench.metrics.log_att,
-            bench.decisions,
-            bench.metrics.state_hash
-        ),
-        "run vs bench"
-    );
+    // run vs bench
+    assert_same_metrics(&w.metrics, &bench.metrics);
+    assert_eq!(w.decisions, bench.decisions);
     assert_eq!(result.equal_to_in_process, Some(true));
 }

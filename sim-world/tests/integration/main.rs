@@ -1,0 +1,10 @@
+//! Every integration test of fuzzylight-sim-world, in one test binary; `common` holds what
+//! they share (the data files through `data::require`, the conformance plan).
+
+mod benchmark;
+mod common;
+mod compressed;
+mod conformance;
+mod errors;
+mod scenarios;
+mod signals;

@@ -1,0 +1,19 @@
+//! Every integration test of fuzzylight-tests, in one test binary (one link, one process):
+//!
+//! - `e2e`: end-to-end runs across real node processes (world, channel, sensors, controllers);
+//! - `recording`: `fuzzylight run --record` across processes, replayed to the same decisions;
+//! - `notify`: the nodes' systemd notifications (READY, WATCHDOG, STOPPING);
+//! - `deploy_files`: the operators' files under `deploy/` parse, validate and verify;
+//! - `common`: what they share (the node binary, launch options, waits, comparisons).
+//!
+//! Run one module with a filter, e.g. `cargo test --release --workspace --test integration
+//! e2e::`. Tests run in parallel threads of this process: each deployment has a scope, a port
+//! and a log directory of its own, each test's scratch directory is named after the test, and
+//! no test sets an environment variable of this process (children get theirs on their
+//! `Command`).
+
+mod common;
+mod deploy_files;
+mod e2e;
+mod notify;
+mod recording;
