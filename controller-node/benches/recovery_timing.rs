@@ -9,7 +9,9 @@
 mod common;
 
 use fuzzylight_controller_node::recovery::{Method, Recovery};
-use fuzzylight_controller_node::testing::{ID, M, NOISES, add_noise, config, matrix, measure, random_x};
+use fuzzylight_controller_node::testing::{
+    ID, M, NOISES, add_noise, config, matrix, measure, random_x,
+};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -54,7 +56,10 @@ fn main() {
                 std::hint::black_box(Recovery::new(ID, &a, &config(METHODS[k], noise)).unwrap());
             });
             let per_decision = |k: usize| decode[k].median() / decisions as f64;
-            let (fista, bpdn) = (decode[1].ratio_to(&decode[0]), decode[2].ratio_to(&decode[0]));
+            let (fista, bpdn) = (
+                decode[1].ratio_to(&decode[0]),
+                decode[2].ratio_to(&decode[0]),
+            );
             let (setup_fista, setup_bpdn) =
                 (setup[1].ratio_to(&setup[0]), setup[2].ratio_to(&setup[0]));
             md += &format!(

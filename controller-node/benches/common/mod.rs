@@ -86,8 +86,16 @@ impl Samples {
 
     /// (largest − smallest) / median: how much the repetitions disagree.
     pub fn spread(&self) -> f64 {
-        let max = self.seconds_per_call.iter().copied().fold(f64::MIN, f64::max);
-        let min = self.seconds_per_call.iter().copied().fold(f64::MAX, f64::min);
+        let max = self
+            .seconds_per_call
+            .iter()
+            .copied()
+            .fold(f64::MIN, f64::max);
+        let min = self
+            .seconds_per_call
+            .iter()
+            .copied()
+            .fold(f64::MAX, f64::min);
         (max - min) / self.median()
     }
 }

@@ -7,8 +7,8 @@ use fuzzylight_controller_node::fuzzylight::{FuzzyConfig, Variant};
 use fuzzylight_controller_node::testing::layout;
 use fuzzylight_controller_node::{ControllerConfig, ControllerPipeline, StrategyConfig};
 use fuzzylight_proto::{
-    Envelope, HandshakeRequest, Header, IntersectionId, Measurement, Message, PhaseIndex,
-    Seconds, SignalStatus,
+    Envelope, HandshakeRequest, Header, IntersectionId, Measurement, Message, PhaseIndex, Seconds,
+    SignalStatus,
 };
 use proptest::prelude::*;
 

@@ -94,7 +94,10 @@ fn unknown_intersection() {
 
 #[test]
 fn phase_index_out_of_range() {
-    let e = roadnet_error(|n| n["intersections"][1]["trafficLight"]["lightphases"][1]["availableRoadLinks"] = json!([0, 3]));
+    let e = roadnet_error(|n| {
+        n["intersections"][1]["trafficLight"]["lightphases"][1]["availableRoadLinks"] =
+            json!([0, 3])
+    });
     assert!(
         e.starts_with(
             "net.json: at intersections[1].trafficLight.lightphases[1].availableRoadLinks[1]"
@@ -106,7 +109,9 @@ fn phase_index_out_of_range() {
 
 #[test]
 fn lane_index_out_of_range() {
-    let e = roadnet_error(|n| n["intersections"][1]["roadLinks"][0]["laneLinks"][0]["startLaneIndex"] = json!(2));
+    let e = roadnet_error(|n| {
+        n["intersections"][1]["roadLinks"][0]["laneLinks"][0]["startLaneIndex"] = json!(2)
+    });
     assert!(
         e.starts_with("net.json: at intersections[1].roadLinks[0].laneLinks[0].startLaneIndex"),
         "{e}"

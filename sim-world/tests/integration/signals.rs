@@ -1,9 +1,8 @@
 //! The signal state machine, phase requests and the clearance monitor.
 
-use fuzzylight_sim_world::{SignalConfig, SignalError, World, WorldOptions};
+use fuzzylight_sim_world::{SignalConfig, SignalError};
 
 use super::common;
-use fuzzylight_sim_world::data::Dataset;
 
 #[test]
 fn a_change_gives_five_steps_of_clearance_then_the_new_green() {
@@ -68,7 +67,9 @@ fn min_green_holds_a_request_and_max_green_moves_on() {
         max_green_steps: Some(40),
         ..Default::default()
     };
-    let Some(mut w) = common::jinan1(cfg) else { return };
+    let Some(mut w) = common::jinan1(cfg) else {
+        return;
+    };
     w.request_phase(0, 3).unwrap();
     for _ in 0..20 {
         w.step();

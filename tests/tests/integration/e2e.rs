@@ -138,8 +138,16 @@ fn a_node_with_a_bad_config_exits_2_naming_the_key() {
     // A bad key is refused naming it; a bad strategy on the command line (with the names it
     // takes) and in the config layers (naming the key).
     for (name, args, named) in [
-        ("sensor-node", ["--set", "no_such_key=1"], &["no_such_key"][..]),
-        ("controller-node", ["--strategy", "nope"], &["'nope'", "max-pressure"]),
+        (
+            "sensor-node",
+            ["--set", "no_such_key=1"],
+            &["no_such_key"][..],
+        ),
+        (
+            "controller-node",
+            ["--strategy", "nope"],
+            &["'nope'", "max-pressure"],
+        ),
         (
             "controller-node",
             ["--set", "strategy=\"nope\""],

@@ -186,7 +186,11 @@ fn a_node_sends_ready_when_serving_then_watchdog_pings_at_half_the_period_then_s
     )
     .expect("the world's zenoh port accepts connections once READY is sent");
     assert!(health.exists(), "heartbeat file written at READY");
-    assert_eq!(healthcheck(&health), Some(0), "--healthcheck of a ready node");
+    assert_eq!(
+        healthcheck(&health),
+        Some(0),
+        "--healthcheck of a ready node"
+    );
     let ready_msg = manager
         .received
         .iter()
