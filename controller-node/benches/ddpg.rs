@@ -52,49 +52,60 @@ fn main() {
         unreachable!()
     };
     let update_vs_forward = pass.ratio_to(batch_forward) / updates as f64;
+    // (case, time, ratio to `act`, the samples it comes from, note)
     let rows = [
-        ("act", act, 1.0, "the reference: the actor on one state"),
+        (
+            "act",
+            act.median(),
+            1.0,
+            act,
+            "the reference: the actor on one state",
+        ),
         (
             "act_batch(16)",
-            batch16,
+            batch16.median(),
             batch16.ratio_to(act),
+            batch16,
             "16 states in one call",
         ),
         (
             "act_batch(16) per state",
-            batch16,
+            batch16.median() / 16.0,
             batch16.ratio_to(act) / 16.0,
+            batch16,
             "below 1: batching pays",
         ),
         (
             "act_batch(batch)",
-            batch_forward,
+            batch_forward.median(),
             batch_forward.ratio_to(act),
+            batch_forward,
             "the forward pass of a training batch",
         ),
         (
             "train_pass",
-            pass,
+            pass.median(),
             pass.ratio_to(act),
+            pass,
             "one pass of update steps on training batches",
         ),
     ];
     let mut md = format!(
         "# DDPG agent: inference and training, relative to one `act`\n\n\
          {reps} interleaved repetitions; the ratio of the medians; times are medians.\n\n\
-         | case | ratio to `act` | median time | spread | note |\n| --- | ---: | ---: | ---: | --- |\n"
+         | case | ratio to `act` | time | spread | note |\n| --- | ---: | ---: | ---: | --- |\n"
     );
     let mut json_rows = Vec::new();
-    for (name, s, ratio, note) in rows {
+    for (name, seconds, ratio, s, note) in rows {
         md += &format!(
-            "| {name} | {ratio:.3} | {:.1} µs | {:.0} % | {note} |\n",
-            s.median() * 1e6,
+            "| {name} | {ratio:.3} | {} | {:.0} % | {note} |\n",
+            common::duration(seconds),
             s.spread() * 100.0
         );
         json_rows.push(serde_json::json!({
             "case": name,
             "ratio_to_act": ratio,
-            "median_seconds": s.median(),
+            "median_seconds": seconds,
             "seconds_per_call": s.seconds_per_call,
         }));
     }

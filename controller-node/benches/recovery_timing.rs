@@ -26,8 +26,8 @@ fn main() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let mut md = format!(
         "# Recovery time relative to least squares on the same columns\n\n\
-         {decisions} decisions (m = {M} columns each) per case, {reps} interleaved repetitions; \
-         the ratio of the medians; times are medians per decision.\n\n\
+         {decisions} decisions (m = {M} columns each) per case, {reps} interleaved repetitions \
+         of ~0.2 s per method; the ratio of the medians; times are medians per decision.\n\n\
          | z | noise | FISTA / LS | BPDN / LS | LS | FISTA | BPDN | setup FISTA / LS | setup BPDN / LS |\n\
          | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n"
     );
@@ -46,15 +46,23 @@ fn main() {
                 .iter()
                 .map(|&m| Recovery::new(ID, &a, &config(m, noise)).unwrap())
                 .collect();
-            // One pass over the inputs per call; BPDN is slower, so fewer passes of it.
-            let decode = common::round_robin(reps, &[10, 10, 1], |k| {
+            // A call: one pass over the inputs; as many calls per repetition as take ~0.2 s.
+            let mut pass = |k: usize| {
                 for y in &inputs {
                     std::hint::black_box(recoveries[k].recover_values(y).unwrap());
                 }
-            });
-            let setup = common::round_robin(reps, &[20, 20, 20], |k| {
+            };
+            let calls: Vec<u32> = (0..METHODS.len())
+                .map(|k| common::calls_for(0.2, || pass(k)))
+                .collect();
+            let decode = common::round_robin(reps, &calls, pass);
+            let setup_of = |k: usize| {
                 std::hint::black_box(Recovery::new(ID, &a, &config(METHODS[k], noise)).unwrap());
-            });
+            };
+            let calls: Vec<u32> = (0..METHODS.len())
+                .map(|k| common::calls_for(0.05, || setup_of(k)))
+                .collect();
+            let setup = common::round_robin(reps, &calls, setup_of);
             let per_decision = |k: usize| decode[k].median() / decisions as f64;
             let (fista, bpdn) = (
                 decode[1].ratio_to(&decode[0]),
@@ -63,10 +71,10 @@ fn main() {
             let (setup_fista, setup_bpdn) =
                 (setup[1].ratio_to(&setup[0]), setup[2].ratio_to(&setup[0]));
             md += &format!(
-                "| {z} | {name} | {fista:.2} | {bpdn:.1} | {:.1} µs | {:.1} µs | {:.0} µs | {setup_fista:.2} | {setup_bpdn:.2} |\n",
-                per_decision(0) * 1e6,
-                per_decision(1) * 1e6,
-                per_decision(2) * 1e6,
+                "| {z} | {name} | {fista:.2} | {bpdn:.1} | {} | {} | {} | {setup_fista:.2} | {setup_bpdn:.2} |\n",
+                common::duration(per_decision(0)),
+                common::duration(per_decision(1)),
+                common::duration(per_decision(2)),
             );
             rows.push(serde_json::json!({
                 "z": z,

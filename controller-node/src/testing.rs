@@ -180,9 +180,35 @@ impl CaseResult {
     }
 }
 
-/// `trials` decisions at `z` under `noise` (a new epoch, so a new A, every 5), each decoded by
-/// BPDN, FISTA (with `fista`) and least squares from the same y; seeded by `seed` and `z`, so
-/// the same arguments give the same columns (and scores; only the times vary).
+/// One decision of a workload: the matrix of its epoch, the true X and the noisy y = A·X.
+#[derive(Debug, Clone)]
+pub struct Decision {
+    /// The sensing matrix.
+    pub a: SensingMatrix,
+    /// The true vehicle matrix.
+    pub x: Vec<u32>,
+    /// The measurement as the controller receives it.
+    pub y: Vec<f32>,
+}
+
+/// `trials` decisions at `z` under `noise`, a new epoch (so a new A) every 5; seeded by `seed`
+/// and `z`, so the same arguments give the same decisions.
+pub fn workload(z: u16, noise: NoiseModel, trials: usize, seed: u64) -> Vec<Decision> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (u64::from(z) << 32));
+    (0..trials)
+        .map(|t| {
+            let a = matrix(z, (t / 5) as u32);
+            let x = random_x(&mut rng);
+            let mut y = measure(&a, &x);
+            add_noise(&mut y, noise, &mut rng);
+            Decision { a, x, y }
+        })
+        .collect()
+}
+
+/// The [`workload`] of these arguments, each decision decoded by BPDN, FISTA (with `fista`) and
+/// least squares from the same y, and scored against the truth (the same arguments give the
+/// same scores; only the times vary).
 pub fn evaluate(
     z: u16,
     noise: NoiseModel,
@@ -190,13 +216,8 @@ pub fn evaluate(
     seed: u64,
     fista: &FistaConfig,
 ) -> CaseResult {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (u64::from(z) << 32));
     let mut res = CaseResult::default();
-    for t in 0..trials {
-        let a = matrix(z, (t / 5) as u32);
-        let x = random_x(&mut rng);
-        let mut y = measure(&a, &x);
-        add_noise(&mut y, noise, &mut rng);
+    for Decision { a, x, y } in workload(z, noise, trials, seed) {
         let truth = truth(&x);
         let want = choose_benchmark_phase(&truth).unwrap().phase;
         let mut decoded = Vec::new();

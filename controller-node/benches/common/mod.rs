@@ -13,6 +13,10 @@ use std::path::PathBuf;
 use std::str::FromStr;
 use std::time::Instant;
 
+use fuzzylight_controller_node::recovery::FistaConfig;
+use fuzzylight_controller_node::testing::{CaseResult, evaluate};
+use fuzzylight_proto::NoiseModel;
+
 /// The value after `--name` on the command line (`cargo bench --bench B -- --name value`).
 pub fn arg<T: FromStr>(name: &str) -> Option<T>
 where
@@ -59,6 +63,17 @@ pub fn round_robin(reps: usize, calls: &[u32], mut run: impl FnMut(usize)) -> Ve
     samples
 }
 
+/// How many calls of `run` take about `target_seconds` (at least one), from one call timed
+/// after a warm-up call; so that each repetition is long enough to be measured on a busy
+/// machine.
+pub fn calls_for(target_seconds: f64, mut run: impl FnMut()) -> u32 {
+    run();
+    let started = Instant::now();
+    run();
+    let once = started.elapsed().as_secs_f64().max(1e-9);
+    (target_seconds / once).clamp(1.0, 1e7) as u32
+}
+
 /// The repetitions of one case: seconds per call, one value a repetition.
 #[derive(Debug, Clone, Default)]
 pub struct Samples {
@@ -98,6 +113,56 @@ impl Samples {
             .fold(f64::MAX, f64::min);
         (max - min) / self.median()
     }
+}
+
+/// `seconds` in µs, ms or s, whichever reads best.
+pub fn duration(seconds: f64) -> String {
+    if seconds < 1e-3 {
+        format!("{:.1} µs", seconds * 1e6)
+    } else if seconds < 1.0 {
+        format!("{:.2} ms", seconds * 1e3)
+    } else {
+        format!("{seconds:.2} s")
+    }
+}
+
+/// [`evaluate`] `reps` times on the same columns: the scores (the same each time, checked) and,
+/// for BPDN, FISTA and least squares, the decoding time per decision of each repetition.
+pub fn evaluate_timed(
+    reps: usize,
+    z: u16,
+    noise: NoiseModel,
+    trials: usize,
+    seed: u64,
+    fista: &FistaConfig,
+) -> (CaseResult, [Samples; 3]) {
+    let mut times: [Samples; 3] = Default::default();
+    let mut first: Option<CaseResult> = None;
+    for _ in 0..reps.max(1) {
+        let r = evaluate(z, noise, trials, seed, fista);
+        for (t, s) in times.iter_mut().zip([r.bpdn, r.fista, r.ls]) {
+            t.seconds_per_call.push(s.seconds / trials as f64);
+        }
+        match &first {
+            None => first = Some(r),
+            Some(f) => assert_eq!(
+                (
+                    f.bpdn.exact_entries,
+                    f.fista.exact_entries,
+                    f.ls.exact_entries,
+                    f.agree_entries
+                ),
+                (
+                    r.bpdn.exact_entries,
+                    r.fista.exact_entries,
+                    r.ls.exact_entries,
+                    r.agree_entries
+                ),
+                "z = {z}: a repetition on the same columns scored differently"
+            ),
+        }
+    }
+    (first.unwrap(), times)
 }
 
 /// Where the reports go: `$FUZZYLIGHT_BENCH_REPORTS`, else `bench-reports/` in the target
