@@ -392,11 +392,11 @@ fn first_turn_shares_match() {
         through: 0.5,
         right: 0.25,
     };
-    let flows = check_flows(
-        &generate_roadnet(&spec).unwrap(),
-        &generate_flows(&spec, &demand, 3).unwrap(),
-        16,
-    );
+    let roadnet = generate_roadnet(&spec).unwrap();
+    let flows_of = |demand: &DemandProfile| {
+        check_flows(&roadnet, &generate_flows(&spec, demand, 3).unwrap(), 16)
+    };
+    let flows = flows_of(&demand);
     let heading = |r: &Value| {
         r.as_str()
             .unwrap()
@@ -429,11 +429,7 @@ fn first_turn_shares_match() {
         through: 1.0,
         right: 0.0,
     };
-    let flows = check_flows(
-        &generate_roadnet(&spec).unwrap(),
-        &generate_flows(&spec, &demand, 3).unwrap(),
-        16,
-    );
+    let flows = flows_of(&demand);
     assert!(
         flows
             .iter()
