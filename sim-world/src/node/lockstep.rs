@@ -137,18 +137,25 @@ async fn collect_answers(
             _ = shutdown.wait() => return Ok(None),
         };
         match received {
-            Ok(Ok(sample)) => match server.answer_of(&sample) {
-                Some(a) if a.step == s => {
-                    let i = a.intersection.index();
-                    if let Some(k) = waiting.iter().position(|&w| w == i) {
-                        waiting.swap_remove(k);
-                        answers[i] = Some(a);
-                        server.answer_ms.push(sent.elapsed().as_secs_f64() * 1e3);
+            Ok(Ok(sample)) => {
+                // Presence changes seen so far take effect before the answer, which may follow
+                // from one (a controller whose sensor vanished answers by its fixed plan): the
+                // world's events keep their causal order, the loss first, then the fallback.
+                apply_presence(server);
+                waiting.retain(|&w| !server.signals.local_plan(w));
+                match server.answer_of(&sample) {
+                    Some(a) if a.step == s => {
+                        let i = a.intersection.index();
+                        if let Some(k) = waiting.iter().position(|&w| w == i) {
+                            waiting.swap_remove(k);
+                            answers[i] = Some(a);
+                            server.answer_ms.push(sent.elapsed().as_secs_f64() * 1e3);
+                        }
                     }
+                    Some(a) => debug!(step = a.step, now = s, "stale answer ignored"),
+                    None => {}
                 }
-                Some(a) => debug!(step = a.step, now = s, "stale answer ignored"),
-                None => {}
-            },
+            }
             Ok(Err(e)) => bail!("the answer subscriber closed: {e}"),
             Err(_) => {
                 let now = Instant::now();
