@@ -73,6 +73,51 @@ impl Manager {
         panic!("no {line} within {timeout:?}; received {:?}", self.received);
     }
 
+    /// Receives every datagram already queued, without waiting; returns them.
+    fn drain(&mut self) -> Vec<String> {
+        self.socket.set_nonblocking(true).unwrap();
+        let mut out = Vec::new();
+        while let Some(msg) = self.poll() {
+            out.push(msg);
+        }
+        self.socket.set_nonblocking(false).unwrap();
+        out
+    }
+
+    /// [`Self::wait_for`] `line`, draining `other`'s socket meanwhile; also returns what
+    /// `other` received before this socket had `line` for certain: messages drained from
+    /// `other` while this socket, checked right after, still had no `line` (a datagram is in
+    /// its receiver's queue when its send returns, so those were sent before `line` was).
+    fn wait_for_first(
+        &mut self,
+        line: &str,
+        timeout: Duration,
+        child: &mut Child,
+        other: &mut Manager,
+    ) -> (Instant, Vec<String>) {
+        let has = |msgs: &[String]| msgs.iter().any(|m| m.lines().any(|l| l == line));
+        let deadline = Instant::now() + timeout;
+        let mut before = Vec::new();
+        while Instant::now() < deadline {
+            let theirs = other.drain();
+            if has(&self.drain()) {
+                return (Instant::now(), before);
+            }
+            before.extend(theirs);
+            // Wait a little for this socket (its read timeout) rather than spin.
+            if self.poll().is_some_and(|m| has(&[m])) {
+                return (Instant::now(), before);
+            }
+            if let Ok(Some(status)) = child.try_wait() {
+                panic!(
+                    "the node exited ({status}) before sending {line}; received {:?}",
+                    self.received
+                );
+            }
+        }
+        panic!("no {line} within {timeout:?}; received {:?}", self.received);
+    }
+
     /// Messages received so far that contain `line`.
     fn count(&self, line: &str) -> usize {
         self.received
@@ -178,7 +223,13 @@ fn a_node_sends_ready_when_serving_then_watchdog_pings_at_half_the_period_then_s
             .env("FUZZYLIGHT_HEALTH_FILE", &health),
     );
 
-    let ready_at = manager.wait_for("READY=1", Duration::from_secs(60), &mut world.0);
+    // Watch the controller's socket until the world is READY: what it sent before then.
+    let (ready_at, controller_before) = manager.wait_for_first(
+        "READY=1",
+        Duration::from_secs(60),
+        &mut world.0,
+        &mut controller_manager,
+    );
     // READY means serving: the router accepts connections and the heartbeat file is there.
     std::net::TcpStream::connect_timeout(
         &std::net::SocketAddr::from(([127, 0, 0, 1], port)),
@@ -203,12 +254,10 @@ fn a_node_sends_ready_when_serving_then_watchdog_pings_at_half_the_period_then_s
     );
 
     // The controller: READY only after the world's (it needs the layout), none before.
-    assert_eq!(
-        {
-            while controller_manager.poll().is_some() {}
-            controller_manager.count("READY=1")
-        },
-        0,
+    assert!(
+        !controller_before
+            .iter()
+            .any(|m| m.lines().any(|l| l == "READY=1")),
         "the controller was ready before the world served: {:?}",
         controller_manager.received
     );
