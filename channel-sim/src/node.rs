@@ -23,11 +23,11 @@ use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_proto::{Envelope, IntersectionId, StreamKind, TimeMode};
 use fuzzylight_runtime::cli::{Flags, NodeCli};
 use fuzzylight_runtime::config::Override;
+use fuzzylight_runtime::ports::{self, Urgency};
 use fuzzylight_runtime::presence::announce;
 use fuzzylight_runtime::{CommonArgs, RateLimited, Shutdown, ZenohConfig, ZenohMode};
 use serde::{Deserialize, Serialize};
 use tracing::{info, warn};
-use zenoh::qos::{CongestionControl, Priority};
 
 use crate::link::LinkConfig;
 use crate::noise::{Noise, NoiseConfig};
@@ -170,14 +170,8 @@ pub async fn run(
 ) -> Result<()> {
     let topics = Topics::new(&config.scope)?;
     let mut relay = Relay::new(config.noise, config.link.clone())?;
-    let y_in = session
-        .declare_subscriber(topics.every_intersection(Stream::YRaw))
-        .await
-        .map_err(anyhow::Error::from_boxed)?;
-    let f_in = session
-        .declare_subscriber(topics.every_intersection(Stream::FeaturesRaw))
-        .await
-        .map_err(anyhow::Error::from_boxed)?;
+    let y_in = ports::subscriber(&session, topics.every_intersection(Stream::YRaw)).await?;
+    let f_in = ports::subscriber(&session, topics.every_intersection(Stream::FeaturesRaw)).await?;
     let mut out = Outputs {
         session: session.clone(),
         topics: topics.clone(),
@@ -302,7 +296,7 @@ pub async fn run(
 struct Outputs {
     session: zenoh::Session,
     topics: Topics,
-    publishers: BTreeMap<(IntersectionId, Stream), zenoh::pubsub::Publisher<'static>>,
+    publishers: BTreeMap<(IntersectionId, Stream), ports::Publisher>,
 }
 
 impl Outputs {
@@ -325,15 +319,10 @@ impl Outputs {
     ) -> Result<()> {
         let publisher = match self.publishers.entry((id, stream)) {
             std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::btree_map::Entry::Vacant(v) => v.insert(
-                self.session
-                    .declare_publisher(self.topics.intersection(id, stream))
-                    .priority(Priority::DataHigh)
-                    .congestion_control(CongestionControl::Block)
-                    .express(true)
-                    .await
-                    .map_err(anyhow::Error::from_boxed)?,
-            ),
+            std::collections::btree_map::Entry::Vacant(v) => {
+                let key = self.topics.intersection(id, stream);
+                v.insert(ports::publisher(&self.session, key, Urgency::Data).await?)
+            }
         };
         publisher
             .put(fuzzylight_proto::encode(message))

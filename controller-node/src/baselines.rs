@@ -178,20 +178,11 @@ pub(crate) fn argmax(scores: &[f64]) -> PhaseIndex {
 mod tests {
     use super::*;
     use crate::testing::layout;
-    use fuzzylight_proto::{Header, IntersectionId, Seconds};
-
-    fn header() -> Header {
-        Header {
-            intersection: IntersectionId(0),
-            seq: 0,
-            sim_time: Seconds(0.0),
-            epoch: 0,
-        }
-    }
+    use fuzzylight_proto::Header;
 
     fn features(pressure: [f64; 12], running: [f64; 12]) -> Features {
         Features {
-            header: header(),
+            header: Header::default(),
             waiting: vec![0.0; 12],
             running: running.to_vec(),
             pressure: pressure.to_vec(),
@@ -201,7 +192,7 @@ mod tests {
 
     fn status(current: u8, in_clearance: bool, requested: u8, elapsed: u32) -> SignalStatus {
         SignalStatus {
-            header: header(),
+            header: Header::default(),
             current_green: PhaseIndex(current),
             in_clearance,
             requested: PhaseIndex(requested),

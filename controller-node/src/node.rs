@@ -20,14 +20,14 @@ use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_proto::{Header, IntersectionId, PhaseRequest, SignalStatus, TimeMode};
 use fuzzylight_runtime::cli::{Flags, NodeCli};
 use fuzzylight_runtime::config::Override;
+use fuzzylight_runtime::ports::{self, Urgency};
 use fuzzylight_runtime::presence::{Presence, announce};
-use fuzzylight_runtime::serve::{Shared, fetch_layout};
+use fuzzylight_runtime::serve::{Site, check_intersections, serve_each};
 use fuzzylight_runtime::{CommonArgs, RateLimited, Shutdown, ZenohConfig, ZenohMode};
 use serde::{Deserialize, Serialize};
 use tokio::time::Instant;
 use tracing::{debug, info, warn};
 use zenoh::Wait;
-use zenoh::qos::{CongestionControl, Priority};
 
 use crate::baselines::{BaselineConfig, FallbackPlan};
 use crate::control::{Control, Handled, Input, Poll, SensorView, TrainSchedule};
@@ -163,9 +163,7 @@ impl ControllerNodeConfig {
     pub fn validate(&self) -> Result<()> {
         self.zenoh.check().context("zenoh")?;
         Topics::new(&self.scope).context("scope")?;
-        if self.intersections.is_empty() {
-            bail!("intersections is empty: a controller node serves at least one");
-        }
+        check_intersections(&self.intersections, "a controller node")?;
         let strategy = self.strategy;
         if strategy.needs_agent() && self.model.is_none() && !self.learning.enabled {
             bail!(
@@ -250,49 +248,35 @@ impl NodeCli for Cli {
 
 fuzzylight_runtime::impl_node_config!(ControllerNodeConfig, ENV_PREFIX);
 
-/// The whole binary.
+/// The whole binary: serves each configured intersection until shutdown.
 pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {
-    fuzzylight_runtime::cli::node_main::<Cli, ControllerNodeConfig, _, _>(args, run)
-}
-
-/// Controls the configured intersections on an open session until `shutdown`.
-pub async fn run(
-    session: zenoh::Session,
-    config: ControllerNodeConfig,
-    shutdown: Shutdown,
-) -> Result<()> {
-    let topics = Topics::new(&config.scope)?;
-    let ids = config.intersections.clone();
-    fuzzylight_runtime::serve::serve_each(
-        &session,
-        &topics,
-        "controller",
-        &ids,
-        &shutdown,
-        |id, shared| {
-            control(
-                session.clone(),
-                topics.clone(),
-                config.clone(),
-                id,
-                shared,
-                shutdown.clone(),
-            )
+    fuzzylight_runtime::cli::node_main::<Cli, ControllerNodeConfig, _, _>(
+        args,
+        |session, config, shutdown| {
+            let (scope, ids) = (config.scope.clone(), config.intersections.clone());
+            async move {
+                serve_each(
+                    session,
+                    shutdown,
+                    "controller",
+                    (&scope, ids),
+                    config,
+                    control,
+                )
+                .await
+            }
         },
     )
-    .await
 }
-
-type Fifo<T> = zenoh::handlers::FifoChannelHandler<T>;
 
 /// One intersection's ports.
 struct Ports {
-    handshakes: zenoh::query::Queryable<Fifo<zenoh::query::Query>>,
-    features: zenoh::pubsub::Subscriber<Fifo<zenoh::sample::Sample>>,
-    ys: zenoh::pubsub::Subscriber<Fifo<zenoh::sample::Sample>>,
-    statuses: zenoh::pubsub::Subscriber<Fifo<zenoh::sample::Sample>>,
-    ack_pub: zenoh::pubsub::Publisher<'static>,
-    command_pub: zenoh::pubsub::Publisher<'static>,
+    handshakes: ports::Queryable,
+    features: ports::Subscriber,
+    ys: ports::Subscriber,
+    statuses: ports::Subscriber,
+    ack_pub: ports::Publisher,
+    command_pub: ports::Publisher,
 }
 
 impl Ports {
@@ -301,32 +285,14 @@ impl Ports {
         topics: &Topics,
         id: IntersectionId,
     ) -> Result<Self> {
-        let sub = |stream| session.declare_subscriber(topics.intersection(id, stream));
-        let publisher = |stream| {
-            session
-                .declare_publisher(topics.intersection(id, stream))
-                .priority(Priority::RealTime)
-                .congestion_control(CongestionControl::Block)
-                .express(true)
-        };
+        let key = |stream| topics.intersection(id, stream);
         Ok(Self {
-            handshakes: session
-                .declare_queryable(topics.intersection(id, Stream::Handshake))
-                .await
-                .map_err(anyhow::Error::from_boxed)?,
-            features: sub(Stream::Features)
-                .await
-                .map_err(anyhow::Error::from_boxed)?,
-            ys: sub(Stream::Y).await.map_err(anyhow::Error::from_boxed)?,
-            statuses: sub(Stream::Status)
-                .await
-                .map_err(anyhow::Error::from_boxed)?,
-            ack_pub: publisher(Stream::Ack)
-                .await
-                .map_err(anyhow::Error::from_boxed)?,
-            command_pub: publisher(Stream::Command)
-                .await
-                .map_err(anyhow::Error::from_boxed)?,
+            handshakes: ports::queryable(session, key(Stream::Handshake)).await?,
+            features: ports::subscriber(session, key(Stream::Features)).await?,
+            ys: ports::subscriber(session, key(Stream::Y)).await?,
+            statuses: ports::subscriber(session, key(Stream::Status)).await?,
+            ack_pub: ports::publisher(session, key(Stream::Ack), Urgency::Control).await?,
+            command_pub: ports::publisher(session, key(Stream::Command), Urgency::Control).await?,
         })
     }
 
@@ -338,24 +304,18 @@ impl Ports {
     }
 }
 
-async fn control(
-    session: zenoh::Session,
-    topics: Topics,
-    config: ControllerNodeConfig,
-    id: IntersectionId,
-    shared: Shared,
-    shutdown: Shutdown,
-) -> Result<()> {
-    let Shared { presence, gate } = shared;
-    let layout = fetch_layout(
-        &session,
-        &topics,
+async fn control(site: Site, config: ControllerNodeConfig) -> Result<()> {
+    let layout = site
+        .fetch_layout(config.layout_retry_ms, config.layout_timeout_ms)
+        .await?;
+    let Site {
+        session,
+        topics,
         id,
-        Duration::from_millis(config.layout_retry_ms),
-        Duration::from_millis(config.layout_timeout_ms),
-        &shutdown,
-    )
-    .await?;
+        presence,
+        gate,
+        shutdown,
+    } = site;
     let decision_steps = if config.decision_steps > 0 {
         config.decision_steps
     } else {

@@ -27,32 +27,6 @@ pub mod least_squares;
 #[cfg(test)]
 mod tests;
 
-/// What the decoders' unit tests share.
-#[cfg(test)]
-pub(crate) mod fixtures {
-    use fuzzylight_proto::{MatrixSpec, SensingMatrix};
-
-    /// A sensing matrix of `z` rows for 12 lanes of 20 cells, from `seed`.
-    pub(crate) fn matrix(z: u16, seed: u64) -> SensingMatrix {
-        SensingMatrix::generate(MatrixSpec {
-            z,
-            n: 12,
-            m: 20,
-            epoch: 1,
-            seed,
-        })
-        .unwrap()
-    }
-
-    /// A·x for one column x.
-    pub(crate) fn ax(a: &SensingMatrix, x: &[f64]) -> Vec<f64> {
-        let af = super::a_f64(a);
-        (0..a.rows())
-            .map(|r| (0..a.cols()).map(|c| af[r * a.cols() + c] * x[c]).sum())
-            .collect()
-    }
-}
-
 use fuzzylight_proto::{IntersectionId, Measurement, NoiseModel, SensingMatrix};
 use serde::{Deserialize, Serialize};
 

@@ -45,14 +45,33 @@ pub const ID: IntersectionId = IntersectionId(4);
 
 /// The sensing matrix of `z` rows for `N` lanes and `M` cells in `epoch`, from a fixed seed.
 pub fn matrix(z: u16, epoch: u32) -> SensingMatrix {
-    SensingMatrix::generate(MatrixSpec {
+    generate(z, epoch, 0xF0221)
+}
+
+fn generate(z: u16, epoch: u32, seed: u64) -> SensingMatrix {
+    let (n, m) = (N as u16, M as u16);
+    let spec = MatrixSpec {
         z,
-        n: N as u16,
-        m: M as u16,
+        n,
+        m,
         epoch,
-        seed: 0xF0221,
-    })
-    .unwrap()
+        seed,
+    };
+    SensingMatrix::generate(spec).unwrap()
+}
+
+/// A sensing matrix of `z` rows for `N` lanes and `M` cells in epoch 1, from `seed` (the
+/// decoders' unit tests).
+pub fn seeded_matrix(z: u16, seed: u64) -> SensingMatrix {
+    generate(z, 1, seed)
+}
+
+/// A·x in f64 for one column x.
+pub fn ax(a: &SensingMatrix, x: &[f64]) -> Vec<f64> {
+    let af = crate::recovery::a_f64(a);
+    (0..a.rows())
+        .map(|r| (0..a.cols()).map(|c| af[r * a.cols() + c] * x[c]).sum())
+        .collect()
 }
 
 /// Random realistic X: lane l has q_l ~ U{0..=8} waiting vehicles in cells 0..q_l.

@@ -898,7 +898,8 @@ impl Deployment {
                 .context("reading the world's report")?;
         report.controller = self.options.controller.name().to_owned();
         if let Some(recorder) = self.recorder.take() {
-            let records = recorder.finish(report.world.decisions, Duration::from_secs(10))?;
+            let records =
+                recorder.finish(report.world.signals.decisions, Duration::from_secs(10))?;
             tracing::info!(records, "recording finished");
         }
         // The world exits by itself after its report; give it a moment, then stop the rest.
@@ -1010,7 +1011,8 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
         .iter()
         .find(|r| r.controller == controller.name())
         .map(|r| {
-            r.metrics == distributed.world.metrics && r.decisions == distributed.world.decisions
+            r.metrics == distributed.world.metrics
+                && r.decisions == distributed.world.signals.decisions
         });
     Ok(LaunchResult {
         distributed,
@@ -1046,9 +1048,9 @@ pub fn print_launch_table(result: &LaunchResult) {
         m.throughput,
         m.vehicles,
         m.clearance_violations,
-        d.missed_deadlines,
-        d.controller_fallbacks,
-        d.signal_fallbacks,
+        d.signals.missed_deadlines,
+        d.signals.controller_fallbacks,
+        d.signals.signal_fallbacks,
         d.wall_seconds
     );
     for r in &result.in_process {

@@ -137,50 +137,41 @@ pub const COMMAND_EPOCH: u32 = u32::MAX;
 pub const WORLD_EPOCH: u32 = u32::MAX - 1;
 
 impl MessageKey {
+    /// The key derived from `key` for `label`, intersection `id` and (where the label is per
+    /// epoch) `epoch`.
+    fn derive(key: &Key, label: &[u8], id: IntersectionId, epoch: u32, per_epoch: bool) -> Self {
+        let mut bytes = [0u8; 32];
+        let id_bytes = id.0.to_le_bytes();
+        let epoch_bytes = epoch.to_le_bytes();
+        if per_epoch {
+            key.expand(&[label, &id_bytes, &epoch_bytes], &mut bytes);
+        } else {
+            key.expand(&[label, &id_bytes], &mut bytes);
+        }
+        Self { id, epoch, bytes }
+    }
+
     /// The key of the data and commands of `epoch` (≥ 1) at intersection `id`.
     pub fn for_epoch(key: &Key, id: IntersectionId, epoch: u32) -> Self {
-        let mut bytes = [0u8; 32];
-        key.expand(
-            &[b"messages", &id.0.to_le_bytes(), &epoch.to_le_bytes()],
-            &mut bytes,
-        );
-        Self { id, epoch, bytes }
+        Self::derive(key, b"messages", id, epoch, true)
     }
 
     /// The key of the controller's commands to the signal of intersection `id` (one for all
     /// epochs: a controller commands the signal before any handshake, in its fallback).
     pub fn commands(key: &Key, id: IntersectionId) -> Self {
-        let mut bytes = [0u8; 32];
-        key.expand(&[b"commands", &id.0.to_le_bytes()], &mut bytes);
-        Self {
-            id,
-            epoch: COMMAND_EPOCH,
-            bytes,
-        }
+        Self::derive(key, b"commands", id, COMMAND_EPOCH, false)
     }
 
     /// The key of what the world publishes about intersection `id` (its detections, to a
     /// sensor on another host, and its signal's status, to the controller); one for all
     /// epochs, like the commands.
     pub fn world(key: &Key, id: IntersectionId) -> Self {
-        let mut bytes = [0u8; 32];
-        key.expand(&[b"world", &id.0.to_le_bytes()], &mut bytes);
-        Self {
-            id,
-            epoch: WORLD_EPOCH,
-            bytes,
-        }
+        Self::derive(key, b"world", id, WORLD_EPOCH, false)
     }
 
     /// The key of the handshake messages of intersection `id`.
     pub fn handshake(key: &Key, id: IntersectionId) -> Self {
-        let mut bytes = [0u8; 32];
-        key.expand(&[b"handshake", &id.0.to_le_bytes()], &mut bytes);
-        Self {
-            id,
-            epoch: HANDSHAKE_EPOCH,
-            bytes,
-        }
+        Self::derive(key, b"handshake", id, HANDSHAKE_EPOCH, false)
     }
 
     /// The intersection.

@@ -4,7 +4,9 @@ use serde::{Deserialize, Serialize};
 
 /// A signalised intersection: its index in the scenario's signal order (file order of the
 /// roadnet's non-virtual intersections).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize,
+)]
 pub struct IntersectionId(pub u32);
 
 /// A lane of one intersection: 0..12 entering lanes, 12..24 exiting lanes (see the crate docs

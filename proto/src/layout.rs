@@ -91,27 +91,21 @@ impl SensorLayout {
         count("exiting", self.exiting.len(), Self::LANES)?;
         count("downstream", self.downstream.len(), Self::LANES)?;
         count("phase_lanes", self.phase_lanes.len(), Self::PHASES)?;
-        for d in &self.downstream {
-            for &i in d {
-                if usize::from(i) >= Self::LANES {
-                    return Err(LayoutError::BadIndex {
-                        name: name.clone(),
-                        what: "downstream",
-                        index: i,
-                    });
-                }
-            }
-        }
-        for p in &self.phase_lanes {
-            for &i in p {
-                if usize::from(i) >= Self::LANES {
-                    return Err(LayoutError::BadIndex {
-                        name: name.clone(),
-                        what: "phase_lanes",
-                        index: i,
-                    });
-                }
-            }
+        let downstream = self.downstream.iter().flatten().map(|&i| ("downstream", i));
+        let phases = self
+            .phase_lanes
+            .iter()
+            .flatten()
+            .map(|&i| ("phase_lanes", i));
+        if let Some((what, index)) = downstream
+            .chain(phases)
+            .find(|&(_, i)| usize::from(i) >= Self::LANES)
+        {
+            return Err(LayoutError::BadIndex {
+                name: name.clone(),
+                what,
+                index,
+            });
         }
         for lane in self.entering.iter().chain(&self.exiting) {
             let ok = |v: f64| v.is_finite() && v > 0.0;

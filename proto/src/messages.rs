@@ -6,8 +6,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::ids::{IntersectionId, LaneIndex, PhaseIndex, Seconds};
 
-/// Common header of every per-intersection stream message.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// Common header of every per-intersection stream message (the default: intersection 0's
+/// first message at time 0 of epoch 0).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Header {
     /// The intersection the message is about.
     pub intersection: IntersectionId,

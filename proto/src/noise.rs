@@ -212,44 +212,47 @@ mod tests {
                 .contains("expected none, gaussian:S or uniform:S"),
             "{e}"
         );
-        assert!(matches!(
-            "gaussian".parse::<NoiseModel>(),
-            Err(NoiseParseError::MissingScale {
-                kind: "gaussian",
-                ..
-            })
-        ));
-        assert!(matches!(
-            "uniform:".parse::<NoiseModel>(),
-            Err(NoiseParseError::MissingScale {
-                kind: "uniform",
-                ..
-            })
-        ));
-        assert!(matches!(
-            "none:1".parse::<NoiseModel>(),
-            Err(NoiseParseError::UnexpectedScale { .. })
-        ));
-        assert!(matches!(
-            "gaussian:abc".parse::<NoiseModel>(),
-            Err(NoiseParseError::BadScale { .. })
-        ));
-        assert!(matches!(
-            "gaussian:-1".parse::<NoiseModel>(),
-            Err(NoiseParseError::OutOfRange { .. })
-        ));
-        assert!(matches!(
-            "uniform:inf".parse::<NoiseModel>(),
-            Err(NoiseParseError::OutOfRange { .. })
-        ));
-        assert!(matches!(
-            "gaussian:NaN".parse::<NoiseModel>(),
-            Err(NoiseParseError::OutOfRange { .. })
-        ));
-        assert!(matches!(
-            "".parse::<NoiseModel>(),
-            Err(NoiseParseError::UnknownKind { .. })
-        ));
+        type Check = fn(&NoiseParseError) -> bool;
+        let cases: [(&str, Check); 8] = [
+            ("gaussian", |e| {
+                matches!(
+                    e,
+                    NoiseParseError::MissingScale {
+                        kind: "gaussian",
+                        ..
+                    }
+                )
+            }),
+            ("uniform:", |e| {
+                matches!(
+                    e,
+                    NoiseParseError::MissingScale {
+                        kind: "uniform",
+                        ..
+                    }
+                )
+            }),
+            ("none:1", |e| {
+                matches!(e, NoiseParseError::UnexpectedScale { .. })
+            }),
+            ("gaussian:abc", |e| {
+                matches!(e, NoiseParseError::BadScale { .. })
+            }),
+            ("gaussian:-1", |e| {
+                matches!(e, NoiseParseError::OutOfRange { .. })
+            }),
+            ("uniform:inf", |e| {
+                matches!(e, NoiseParseError::OutOfRange { .. })
+            }),
+            ("gaussian:NaN", |e| {
+                matches!(e, NoiseParseError::OutOfRange { .. })
+            }),
+            ("", |e| matches!(e, NoiseParseError::UnknownKind { .. })),
+        ];
+        for (text, check) in cases {
+            let e = text.parse::<NoiseModel>().unwrap_err();
+            assert!(check(&e), "{text:?}: {e:?}");
+        }
     }
 
     #[test]

@@ -26,6 +26,7 @@ pub mod config;
 pub mod detector;
 pub mod keys;
 pub mod notify;
+pub mod ports;
 pub mod presence;
 pub mod query;
 pub mod serve;

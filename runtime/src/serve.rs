@@ -17,46 +17,75 @@ use crate::notify::ReadyGate;
 use crate::presence::Presence;
 use crate::query::ask_until;
 
-/// What each intersection's task of a node gets: the node's presence view and its ready gate
-/// (the node says READY once every intersection has opened it).
+/// Where one intersection's task of a node runs: the node's session, topics and shutdown, the
+/// intersection, the node's presence view and its ready gate (the node says READY once every
+/// intersection has opened it).
 #[derive(Clone)]
-pub struct Shared {
+pub struct Site {
+    /// The node's zenoh session.
+    pub session: zenoh::Session,
+    /// The scope's key expressions.
+    pub topics: Topics,
+    /// The intersection served.
+    pub id: IntersectionId,
     /// The scope's live set of nodes.
     pub presence: Arc<Presence>,
     /// Opened once per intersection when it serves.
     pub gate: Arc<ReadyGate>,
+    /// The node's shutdown.
+    pub shutdown: Shutdown,
 }
 
-/// Serves each of `ids` with `serve` as its own task, in a span `role` with the intersection's
-/// id; the first failure triggers `shutdown` and is returned (with `"<role> of <id>"` as its
-/// context) once every task has ended.
-pub async fn serve_each<F, Fut>(
-    session: &zenoh::Session,
-    topics: &Topics,
+impl Site {
+    /// Fetches this intersection's layout from the world, asking every `retry_ms` for at most
+    /// `timeout_ms`.
+    pub async fn fetch_layout(&self, retry_ms: u64, timeout_ms: u64) -> Result<LayoutReply> {
+        fetch_layout(
+            &self.session,
+            &self.topics,
+            self.id,
+            Duration::from_millis(retry_ms),
+            Duration::from_millis(timeout_ms),
+            &self.shutdown,
+        )
+        .await
+    }
+}
+
+/// Serves each of `ids` of `scope` with `serve` as its own task, in a span `role` with the
+/// intersection's id; the first failure triggers `shutdown` and is returned (with
+/// `"<role> of <id>"` as its context) once every task has ended.
+pub async fn serve_each<C, F, Fut>(
+    session: zenoh::Session,
+    shutdown: Shutdown,
     role: &'static str,
-    ids: &[u32],
-    shutdown: &Shutdown,
+    (scope, ids): (&str, Vec<u32>),
+    config: C,
     serve: F,
 ) -> Result<()>
 where
-    F: Fn(IntersectionId, Shared) -> Fut,
+    C: Clone,
+    F: Fn(Site, C) -> Fut,
     Fut: Future<Output = Result<()>> + Send + 'static,
 {
-    let shared = Shared {
-        presence: Arc::new(
-            Presence::follow(session, topics)
-                .await
-                .map_err(anyhow::Error::from_boxed)?,
-        ),
-        gate: Arc::new(ReadyGate::new(
-            ids.len(),
-            format!("{role} serving intersections {ids:?}"),
-        )),
-    };
+    let topics = Topics::new(scope).context("scope")?;
+    let presence = Presence::follow(&session, &topics)
+        .await
+        .map_err(anyhow::Error::from_boxed)?;
+    let gate = ReadyGate::new(ids.len(), format!("{role} serving intersections {ids:?}"));
+    let (presence, gate) = (Arc::new(presence), Arc::new(gate));
     let mut tasks = tokio::task::JoinSet::new();
-    for &id in ids {
+    for &id in &ids {
         let id = IntersectionId(id);
-        let task = serve(id, shared.clone());
+        let site = Site {
+            session: session.clone(),
+            topics: topics.clone(),
+            id,
+            presence: presence.clone(),
+            gate: gate.clone(),
+            shutdown: shutdown.clone(),
+        };
+        let task = serve(site, config.clone());
         tasks.spawn(
             async move { task.await.with_context(|| format!("{role} of {id}")) }
                 .instrument(info_span!("serve", role, intersection = id.0)),
@@ -72,6 +101,18 @@ where
         }
     }
     result
+}
+
+/// Checks a per-intersection node's `intersections`: at least one, none twice.
+pub fn check_intersections(ids: &[u32], node: &str) -> Result<()> {
+    if ids.is_empty() {
+        anyhow::bail!("intersections is empty: {node} serves at least one");
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    if let Some(id) = ids.iter().find(|&&id| !seen.insert(id)) {
+        anyhow::bail!("intersections lists intersection {id} twice");
+    }
+    Ok(())
 }
 
 /// Fetches the layout of `id` from the world, asking every `retry` for at most `timeout`.

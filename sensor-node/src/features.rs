@@ -82,7 +82,7 @@ pub fn compute_features(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use fuzzylight_proto::{IntersectionId, LaneGeometry, LaneIndex, Seconds};
+    use fuzzylight_proto::{LaneGeometry, LaneIndex};
 
     fn layout() -> SensorLayout {
         let lane = |i: usize, road_length: f64| LaneGeometry {
@@ -101,15 +101,6 @@ mod tests {
                 })
                 .collect(),
             phase_lanes: SensorLayout::BENCHMARK_PHASE_LANES.to_vec(),
-        }
-    }
-
-    fn header() -> Header {
-        Header {
-            intersection: IntersectionId(0),
-            seq: 0,
-            sim_time: Seconds(0.0),
-            epoch: 0,
         }
     }
 
@@ -135,7 +126,7 @@ mod tests {
             det(15, 300.0, 0.0),
             det(16, 200.0, 0.0),
         ];
-        let f = compute_features(header(), &dets, &l, &FeatureConfig::default());
+        let f = compute_features(Header::default(), &dets, &l, &FeatureConfig::default());
         assert_eq!(f.waiting[1], 3.0);
         assert_eq!(f.pressure[1], 1.0);
         assert!((f.efficient_pressure[1] - (3.0 - 2.0 / 3.0)).abs() < 1e-6);
@@ -152,7 +143,7 @@ mod tests {
             det(0, 10.0, 0.1),  // inside but not running (speed <= 0.1)
             det(0, 10.0, 0.11), // inside and running
         ];
-        let f = compute_features(header(), &dets, &l, &FeatureConfig::default());
+        let f = compute_features(Header::default(), &dets, &l, &FeatureConfig::default());
         assert_eq!(f.running[0], 2.0);
     }
 
@@ -164,7 +155,7 @@ mod tests {
             det(0, f64::NAN, 0.0),
             det(0, 1.0, f64::INFINITY),
         ];
-        let f = compute_features(header(), &dets, &l, &FeatureConfig::default());
+        let f = compute_features(Header::default(), &dets, &l, &FeatureConfig::default());
         assert!(
             f.waiting
                 .iter()

@@ -19,14 +19,14 @@ use fuzzylight_proto::{Detections, Envelope, IntersectionId, Key, Message, Strea
 use fuzzylight_runtime::cli::{Flags, NodeCli};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::detector::DetectorReader;
+use fuzzylight_runtime::ports::{self, Urgency};
 use fuzzylight_runtime::presence::announce;
 use fuzzylight_runtime::query::ask_until;
-use fuzzylight_runtime::serve::{Shared, fetch_layout};
+use fuzzylight_runtime::serve::{Site, check_intersections, serve_each};
 use fuzzylight_runtime::{CommonArgs, RateLimited, Shutdown, ZenohConfig, ZenohMode};
 use serde::{Deserialize, Serialize};
 use tokio::sync::mpsc;
 use tracing::{debug, info, warn};
-use zenoh::qos::{CongestionControl, Priority};
 
 use crate::pipeline::{SensorConfig, SensorPipeline};
 
@@ -103,15 +103,7 @@ impl SensorNodeConfig {
     pub fn validate(&self) -> Result<()> {
         self.zenoh.check().context("zenoh")?;
         Topics::new(&self.scope).context("scope")?;
-        if self.intersections.is_empty() {
-            bail!("intersections is empty: a sensor node serves at least one");
-        }
-        let mut ids = self.intersections.clone();
-        ids.sort_unstable();
-        ids.dedup();
-        if ids.len() != self.intersections.len() {
-            bail!("intersections lists an intersection twice");
-        }
+        check_intersections(&self.intersections, "a sensor node")?;
         self.sensor.sparse.cells().context("sensor.sparse")?;
         Ok(())
     }
@@ -150,37 +142,15 @@ impl NodeCli for Cli {
 
 fuzzylight_runtime::impl_node_config!(SensorNodeConfig, ENV_PREFIX);
 
-/// The whole binary.
+/// The whole binary: serves each configured intersection until shutdown.
 pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {
-    fuzzylight_runtime::cli::node_main::<Cli, SensorNodeConfig, _, _>(args, run)
-}
-
-/// Serves the configured intersections on an open session until `shutdown`.
-pub async fn run(
-    session: zenoh::Session,
-    config: SensorNodeConfig,
-    shutdown: Shutdown,
-) -> Result<()> {
-    let topics = Topics::new(&config.scope)?;
-    let ids = config.intersections.clone();
-    fuzzylight_runtime::serve::serve_each(
-        &session,
-        &topics,
-        "sensor",
-        &ids,
-        &shutdown,
-        |id, shared| {
-            serve(
-                session.clone(),
-                topics.clone(),
-                config.clone(),
-                id,
-                shared,
-                shutdown.clone(),
-            )
+    fuzzylight_runtime::cli::node_main::<Cli, SensorNodeConfig, _, _>(
+        args,
+        |session, config, shutdown| {
+            let (scope, ids) = (config.scope.clone(), config.intersections.clone());
+            async move { serve_each(session, shutdown, "sensor", (&scope, ids), config, serve).await }
         },
     )
-    .await
 }
 
 async fn handshake(
@@ -402,24 +372,18 @@ async fn detector_source(
     }
 }
 
-async fn serve(
-    session: zenoh::Session,
-    topics: Topics,
-    config: SensorNodeConfig,
-    id: IntersectionId,
-    shared: Shared,
-    shutdown: Shutdown,
-) -> Result<()> {
-    let Shared { presence, gate } = shared;
-    let layout = fetch_layout(
-        &session,
-        &topics,
+async fn serve(site: Site, config: SensorNodeConfig) -> Result<()> {
+    let layout = site
+        .fetch_layout(config.handshake.retry_ms, config.handshake.timeout_ms)
+        .await?;
+    let Site {
+        session,
+        topics,
         id,
-        Duration::from_millis(config.handshake.retry_ms),
-        Duration::from_millis(config.handshake.timeout_ms),
-        &shutdown,
-    )
-    .await?;
+        presence,
+        gate,
+        shutdown,
+    } = site;
     let mut pipeline = SensorPipeline::new(id, layout.layout, config.sensor.clone())?;
     let key = fuzzylight_runtime::keys::load_key(config.key_dir.as_deref(), id)?;
     if let Some(key) = &key {
@@ -439,17 +403,9 @@ async fn serve(
     } else {
         (Stream::Features, Stream::Y)
     };
-    let declare = |stream| {
-        session
-            .declare_publisher(topics.intersection(id, stream))
-            .priority(Priority::DataHigh)
-            .congestion_control(CongestionControl::Block)
-            .express(true)
-    };
-    let features_pub = declare(features_key)
-        .await
-        .map_err(anyhow::Error::from_boxed)?;
-    let y_pub = declare(y_key).await.map_err(anyhow::Error::from_boxed)?;
+    let on = |stream| topics.intersection(id, stream);
+    let features_pub = ports::publisher(&session, on(features_key), Urgency::Data).await?;
+    let y_pub = ports::publisher(&session, on(y_key), Urgency::Data).await?;
     let (mut frames, _zenoh_source) =
         detector_source(&session, &topics, &config, id, key, &shutdown).await?;
     let _token = announce(&session, &topics, Role::Sensor, id.0)

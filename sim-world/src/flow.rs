@@ -1,24 +1,67 @@
 //! Flows: the flow-file schema, validation, and the per-step vehicle generation of CityFlow's `Flow::nextStep`.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize, Serializer};
 
 use crate::error::{LoadError, LoadErrorKind, parse_json};
 use crate::roadnet::RoadNet;
 use crate::route;
 use crate::vehicle::VehicleParams;
 
-#[derive(Deserialize)]
+/// A flow's `vehicle` object, as the flow files write it.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(rename_all = "camelCase")]
-struct VehicleJson {
-    length: f64,
-    width: f64,
-    max_pos_acc: f64,
-    max_neg_acc: f64,
-    usual_pos_acc: f64,
-    usual_neg_acc: f64,
-    min_gap: f64,
-    max_speed: f64,
-    headway_time: f64,
+pub(crate) struct VehicleJson {
+    pub length: f64,
+    pub width: f64,
+    pub max_pos_acc: f64,
+    pub max_neg_acc: f64,
+    pub usual_pos_acc: f64,
+    pub usual_neg_acc: f64,
+    pub min_gap: f64,
+    pub max_speed: f64,
+    /// The benchmark files write a whole number here (`"headwayTime":2`).
+    #[serde(serialize_with = "whole_if_integral")]
+    pub headway_time: f64,
+}
+
+impl VehicleJson {
+    /// The vehicle of every benchmark flow file.
+    pub(crate) const BENCHMARK: VehicleJson = VehicleJson {
+        length: 5.0,
+        width: 2.0,
+        max_pos_acc: 2.0,
+        max_neg_acc: 4.5,
+        usual_pos_acc: 2.0,
+        usual_neg_acc: 4.5,
+        min_gap: 2.5,
+        max_speed: 11.111,
+        headway_time: 2.0,
+    };
+
+    /// The engine's parameters (CityFlow's fixed yield distance and turn speed).
+    pub(crate) fn params(&self) -> VehicleParams {
+        VehicleParams {
+            len: self.length,
+            width: self.width,
+            max_pos_acc: self.max_pos_acc,
+            max_neg_acc: self.max_neg_acc,
+            usual_pos_acc: self.usual_pos_acc,
+            usual_neg_acc: self.usual_neg_acc,
+            min_gap: self.min_gap,
+            max_speed: self.max_speed,
+            headway_time: self.headway_time,
+            yield_distance: 5.0,
+            turn_speed: 8.3333,
+        }
+    }
+}
+
+fn whole_if_integral<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+    if x.fract() == 0.0 && x.abs() < 1e15 {
+        s.serialize_i64(*x as i64)
+    } else {
+        s.serialize_f64(*x)
+    }
 }
 
 #[derive(Deserialize)]
@@ -136,19 +179,7 @@ pub fn parse_flows(text: &str, file: &str, net: &RoadNet) -> Result<Vec<Flow>, L
                     .any(|l| net.lane_reaches(l, r[1]))
         });
         flows.push(Flow {
-            params: VehicleParams {
-                len: v.length,
-                width: v.width,
-                max_pos_acc: v.max_pos_acc,
-                max_neg_acc: v.max_neg_acc,
-                usual_pos_acc: v.usual_pos_acc,
-                usual_neg_acc: v.usual_neg_acc,
-                min_gap: v.min_gap,
-                max_speed: v.max_speed,
-                headway_time: v.headway_time,
-                yield_distance: 5.0,
-                turn_speed: 8.3333,
-            },
+            params: v.params(),
             route,
             interval: f.interval,
             start_time,

@@ -6,6 +6,7 @@ use fuzzylight_proto::TimeMode;
 use serde::{Deserialize, Serialize};
 
 use crate::metrics::Metrics;
+use crate::signal_side::SignalCounts;
 
 /// What a run of the world node measured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -17,30 +18,18 @@ pub struct WorldReport {
     /// The run's metrics at the end (with the state hash).
     #[serde(flatten)]
     pub metrics: Metrics,
-    /// Phase requests applied (controllers' and the signals' own fixed plan).
-    pub decisions: u64,
+    /// The signal side's counts: decisions, refusals, missed deadlines, fallbacks, and the
+    /// controllers' own counts as they report them (flattened).
+    #[serde(flatten)]
+    pub signals: SignalCounts,
     /// Wall-clock time of the episode (s), from step 0.
     pub wall_seconds: f64,
     /// `lockstep` or `realtime`.
     pub mode: TimeMode,
     /// False when the run was stopped before its last step.
     pub completed: bool,
-    /// Lockstep: due answers that did not arrive before the step deadline.
-    pub missed_deadlines: u64,
     /// Lockstep: times a step's inputs were sent again while an answer was missing.
     pub retransmissions: u64,
-    /// Times a signal switched to its own fixed plan (controller gone or silent).
-    pub signal_fallbacks: u64,
-    /// Phase requests the signals' own fixed plan made.
-    pub signal_fallback_decisions: u64,
-    /// Times controllers entered their fallback (sensor data gone or stale), as they report.
-    pub controller_fallbacks: u64,
-    /// Decisions controllers took by their fixed plan, as they report.
-    pub controller_fallback_decisions: u64,
-    /// Phase requests the world refused (bad phase, wrong intersection) or could not decode.
-    pub rejected_requests: u64,
-    /// Messages the controllers rejected (sensor data and, keyed, signal status), as they report.
-    pub controller_rejected: u64,
     /// Detections left out of full iceoryx2 frames.
     pub truncated_detections: u64,
     /// Lockstep: median wall time from writing a due step's detections to receiving its
@@ -57,18 +46,11 @@ impl WorldReport {
             scenario,
             seed,
             metrics: Metrics::default(),
-            decisions: 0,
+            signals: SignalCounts::default(),
             wall_seconds: 0.0,
             mode,
             completed: false,
-            missed_deadlines: 0,
             retransmissions: 0,
-            signal_fallbacks: 0,
-            signal_fallback_decisions: 0,
-            controller_fallbacks: 0,
-            controller_fallback_decisions: 0,
-            rejected_requests: 0,
-            controller_rejected: 0,
             truncated_detections: 0,
             answer_p50_ms: 0.0,
             answer_p99_ms: 0.0,

@@ -38,6 +38,7 @@
 
 use std::sync::OnceLock;
 
+use crate::flow::VehicleJson;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize, Serializer};
@@ -698,33 +699,6 @@ struct Approach {
 
 #[derive(Serialize)]
 #[serde(rename_all = "camelCase")]
-struct VehicleJson {
-    length: f64,
-    width: f64,
-    max_pos_acc: f64,
-    max_neg_acc: f64,
-    usual_pos_acc: f64,
-    usual_neg_acc: f64,
-    min_gap: f64,
-    max_speed: f64,
-    headway_time: u32,
-}
-
-/// The benchmark flow files' vehicle parameters.
-static VEHICLE: VehicleJson = VehicleJson {
-    length: 5.0,
-    width: 2.0,
-    max_pos_acc: 2.0,
-    max_neg_acc: 4.5,
-    usual_pos_acc: 2.0,
-    usual_neg_acc: 4.5,
-    min_gap: 2.5,
-    max_speed: 11.111,
-    headway_time: 2,
-};
-
-#[derive(Serialize)]
-#[serde(rename_all = "camelCase")]
 struct FlowJson<'a> {
     vehicle: &'static VehicleJson,
     route: &'a [String],
@@ -875,7 +849,7 @@ pub fn generate_flows(
         .map(|a| {
             let (route, start_time, end_time) = (&a.route, a.time, a.time);
             FlowJson {
-                vehicle: &VEHICLE,
+                vehicle: &VehicleJson::BENCHMARK,
                 route,
                 interval: 1.0,
                 start_time,

@@ -16,7 +16,7 @@
 
 use fuzzylight_proto::lockstep::ControllerAck;
 use fuzzylight_proto::{Gate, IntersectionId, Key, PhaseRequest, Sealed};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::World;
 use crate::fixed_plan::FixedPlan;
@@ -120,7 +120,7 @@ pub enum SignalEvent {
 }
 
 /// The signal side's counts over a run.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SignalCounts {
     /// Phase requests applied (controllers' and the signals' own plans').
     pub decisions: u64,

@@ -150,6 +150,47 @@ pub fn no_collision_speed(
 }
 
 impl Vehicle {
+    /// A vehicle its flow has just generated: waiting to enter, no path planned yet.
+    pub fn waiting(
+        (flow, seq, serial): (u32, u32, u32),
+        priority: i32,
+        enter_time: f64,
+        p: VehicleParams,
+        approach_dist: f64,
+    ) -> Self {
+        Vehicle {
+            flow,
+            seq,
+            serial,
+            priority,
+            enter_time,
+            p,
+            approach_dist,
+            path_off: 0,
+            path_len: 0,
+            next: NONE,
+            path_complete: false,
+            pos: 0,
+            status: Status::Waiting,
+            x: 0.0,
+            v: 0.0,
+            drivable: NONE,
+            prev_drivable: NONE,
+            leader: NONE,
+            gap: 0.0,
+            blocker: NONE,
+            enter_link_step: NOT_ON_LINK,
+            act: Action {
+                speed: 0.0,
+                x: 0.0,
+                pos: 0,
+                end: false,
+                blocker: NONE,
+            },
+            log_seen: (u64::MAX, NONE),
+        }
+    }
+
     /// `getMinBrakeDistance`.
     #[inline]
     pub fn min_brake_distance(&self) -> f64 {
@@ -230,53 +271,14 @@ impl Vehicle {
 mod tests {
     use super::*;
 
-    fn params() -> VehicleParams {
-        VehicleParams {
-            len: 5.0,
-            width: 2.0,
-            max_pos_acc: 2.0,
-            max_neg_acc: 4.5,
-            usual_pos_acc: 2.0,
-            usual_neg_acc: 4.5,
-            min_gap: 2.5,
-            max_speed: 11.111,
-            headway_time: 2.0,
-            yield_distance: 5.0,
-            turn_speed: 8.3333,
-        }
-    }
-
     fn vehicle(v: f64) -> Vehicle {
+        let p = crate::flow::VehicleJson::BENCHMARK.params();
         Vehicle {
-            flow: 0,
-            seq: 0,
-            serial: 0,
-            priority: 0,
-            enter_time: 0.0,
-            p: params(),
-            approach_dist: 0.0,
-            path_off: 0,
-            path_len: 0,
-            next: NONE,
-            path_complete: true,
-            pos: 0,
-            status: Status::Running,
-            x: 0.0,
             v,
             drivable: 0,
-            prev_drivable: NONE,
-            leader: NONE,
-            gap: 0.0,
-            blocker: NONE,
-            enter_link_step: NOT_ON_LINK,
-            act: Action {
-                speed: 0.0,
-                x: 0.0,
-                pos: 0,
-                blocker: NONE,
-                end: false,
-            },
-            log_seen: (u64::MAX, NONE),
+            path_complete: true,
+            status: Status::Running,
+            ..Vehicle::waiting((0, 0, 0), 0, 0.0, p, 0.0)
         }
     }
 

@@ -85,7 +85,7 @@ fn main() -> anyhow::Result<()> {
             "answer_p99_ms": d.world.answer_p99_ms,
             "equal_log_att": d.world.metrics.log_att == reference.metrics.log_att,
             "log_att": d.world.metrics.log_att,
-            "missed_deadlines": d.world.missed_deadlines,
+            "missed_deadlines": d.world.signals.missed_deadlines,
         })
     );
     Ok(())

@@ -288,11 +288,10 @@ impl ColumnDecoder for Bpdn {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::recovery::fixtures::ax;
+    use crate::testing::{ax, seeded_matrix};
 
-    fn a(z: u16) -> SensingMatrix {
-        crate::recovery::fixtures::matrix(z, 5)
-    }
+    /// The seed of these tests' sensing matrices.
+    const SEED: u64 = 5;
 
     #[test]
     fn delta_rule() {
@@ -306,7 +305,7 @@ mod tests {
     #[test]
     fn exact_sparse_recovery_without_noise() {
         for z in [8u16, 12, 20] {
-            let a = a(z);
+            let a = seeded_matrix(z, SEED);
             let mut s =
                 Bpdn::new(&a, &BpdnConfig::default(), &FistaConfig::default(), 0.0).unwrap();
             let mut x = [0.0; 12];
@@ -338,7 +337,7 @@ mod tests {
     /// with negative x) is infeasible: δ grows, then the fallback answers; all counted.
     #[test]
     fn infeasible_retries_then_falls_back() {
-        let a = a(20);
+        let a = seeded_matrix(20, SEED);
         let mut s = Bpdn::new(&a, &BpdnConfig::default(), &FistaConfig::default(), 0.0).unwrap();
         let y: Vec<f64> = ax(&a, &[-1.0; 12]);
         let mut out = [0.0; 12];
@@ -353,7 +352,7 @@ mod tests {
     /// solver.
     #[test]
     fn solver_reuse_matches_fresh_setup() {
-        let a = a(8);
+        let a = seeded_matrix(8, SEED);
         let mut reused =
             Bpdn::new(&a, &BpdnConfig::default(), &FistaConfig::default(), 1.0).unwrap();
         let cols: Vec<Vec<f64>> = (0..5)
@@ -383,7 +382,7 @@ mod tests {
 
     #[test]
     fn config_errors() {
-        let a = a(8);
+        let a = seeded_matrix(8, SEED);
         let bad = BpdnConfig {
             delta_growth: 1.0,
             ..BpdnConfig::default()

@@ -268,16 +268,15 @@ impl ColumnDecoder for Fista {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::recovery::fixtures::ax;
+    use crate::testing::{ax, seeded_matrix};
 
-    fn a(z: u16) -> SensingMatrix {
-        crate::recovery::fixtures::matrix(z, 77)
-    }
+    /// The seed of these tests' sensing matrices.
+    const SEED: u64 = 77;
 
     #[test]
     fn recovers_a_sparse_column_exactly_without_noise() {
         for z in [8u16, 12, 20] {
-            let a = a(z);
+            let a = seeded_matrix(z, SEED);
             let mut f = Fista::new(&a, &FistaConfig::default(), 0.0).unwrap();
             let mut x = [0.0; 12];
             x[1] = 1.0;
@@ -299,7 +298,7 @@ mod tests {
     /// FISTA with a small λ still lands where BPDN does.
     #[test]
     fn matches_bpdn_where_recovery_fails() {
-        let a = a(6);
+        let a = seeded_matrix(6, SEED);
         let mut x = [0.0; 12];
         x[1] = 1.0;
         x[7] = 2.0;
@@ -322,7 +321,7 @@ mod tests {
 
     #[test]
     fn zero_measurement_gives_zero() {
-        let a = a(20);
+        let a = seeded_matrix(20, SEED);
         let mut f = Fista::new(&a, &FistaConfig::default(), 1.0).unwrap();
         let mut out = [9.0; 12];
         assert!(f.solve(&[0.0; 20], &mut out).converged);
@@ -331,7 +330,7 @@ mod tests {
 
     #[test]
     fn output_is_nonnegative_and_kkt_holds() {
-        let a = a(20);
+        let a = seeded_matrix(20, SEED);
         let mut f = Fista::with_lambda(
             &a,
             &FistaConfig {
@@ -366,7 +365,7 @@ mod tests {
         let cfg = FistaConfig::default();
         assert_eq!(cfg.lambda(16, 0.0), 0.01);
         assert!((cfg.lambda(16, 2.0) - 2.0 * 4.0).abs() < 1e-12);
-        let a = a(8);
+        let a = seeded_matrix(8, SEED);
         let bad = FistaConfig {
             max_iter: 0,
             ..cfg.clone()

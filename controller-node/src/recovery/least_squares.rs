@@ -77,15 +77,14 @@ impl ColumnDecoder for LeastSquares {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::recovery::fixtures::ax;
+    use crate::testing::{ax, seeded_matrix};
 
-    fn a(z: u16) -> SensingMatrix {
-        crate::recovery::fixtures::matrix(z, 3)
-    }
+    /// The seed of these tests' sensing matrices.
+    const SEED: u64 = 3;
 
     #[test]
     fn exact_when_overdetermined() {
-        let a = a(20);
+        let a = seeded_matrix(20, SEED);
         let ls = LeastSquares::new(&a).unwrap();
         let x: Vec<f64> = (0..12).map(|i| (i % 3) as f64).collect();
         let mut out = vec![0.0; 12];
@@ -99,7 +98,7 @@ mod tests {
     /// of A, so a sparse X is smeared over all lanes (not recovered).
     #[test]
     fn minimum_norm_when_underdetermined() {
-        let a = a(6);
+        let a = seeded_matrix(6, SEED);
         let ls = LeastSquares::new(&a).unwrap();
         let mut x = vec![0.0; 12];
         x[2] = 1.0;

@@ -4,7 +4,7 @@ use super::Engine;
 use super::bits_of;
 use crate::roadnet::RoadNet;
 use crate::route;
-use crate::vehicle::{Action, NONE, NOT_ON_LINK, Status, Vehicle};
+use crate::vehicle::{NONE, Status, Vehicle};
 
 impl Engine {
     pub(super) fn generate(&mut self) {
@@ -52,38 +52,13 @@ impl Engine {
         let p = f.params;
         let seq = f.count;
         f.count += 1;
-        let vehicle = Vehicle {
-            flow: fi as u32,
-            seq,
-            serial: self.next_serial,
+        let vehicle = Vehicle::waiting(
+            (fi as u32, seq, self.next_serial),
             priority,
-            enter_time: self.step as f64 * self.interval,
+            self.step as f64 * self.interval,
             p,
-            approach_dist: p.max_speed * p.max_speed / p.usual_neg_acc / 2.0
-                + p.max_speed * self.interval * 2.0,
-            path_off: 0,
-            path_len: 0,
-            next: NONE,
-            path_complete: false,
-            pos: 0,
-            status: Status::Waiting,
-            x: 0.0,
-            v: 0.0,
-            drivable: NONE,
-            prev_drivable: NONE,
-            leader: NONE,
-            gap: 0.0,
-            blocker: NONE,
-            enter_link_step: NOT_ON_LINK,
-            act: Action {
-                speed: 0.0,
-                x: 0.0,
-                pos: 0,
-                end: false,
-                blocker: NONE,
-            },
-            log_seen: (u64::MAX, NONE),
-        };
+            p.max_speed * p.max_speed / p.usual_neg_acc / 2.0 + p.max_speed * self.interval * 2.0,
+        );
         self.next_serial += 1;
         let vid = match self.free.pop() {
             Some(slot) => {

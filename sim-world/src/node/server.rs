@@ -16,16 +16,17 @@ use fuzzylight_proto::{
 };
 use fuzzylight_runtime::RateLimited;
 use fuzzylight_runtime::detector::DetectorFeed;
+use fuzzylight_runtime::ports::{self, Urgency};
 use fuzzylight_runtime::presence::{Member, Presence, announce};
 use serde::Serialize;
 use tracing::{info, warn};
 use zenoh::Wait;
-use zenoh::qos::{CongestionControl, Priority};
 
 use super::WorldNodeConfig;
 use crate::convert;
 use crate::{
-    IntersectionObservation, SignalEvent, SignalSideConfig, SignalSides, World, WorldReport,
+    IntersectionObservation, SignalCounts, SignalEvent, SignalSideConfig, SignalSides, World,
+    WorldReport,
 };
 
 /// One line of the world's stdout (JSON, `event` names the kind).
@@ -96,10 +97,9 @@ pub struct Server {
     /// Counters.
     pub report: WorldReport,
     /// Controller answers (lockstep).
-    pub acks: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    pub acks: ports::Subscriber,
     /// Phase requests (real time).
-    pub commands:
-        zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    pub commands: ports::Subscriber,
     /// Who is present.
     pub presence: Presence,
     /// Bad input from the network, for rate-limited warnings.
@@ -111,9 +111,9 @@ pub struct Server {
     /// Keyed intersections' keys of what the world publishes (status; detections on zenoh).
     world_keys: Vec<Option<MessageKey>>,
     feeds: Vec<Option<DetectorFeed>>,
-    status_pubs: Vec<zenoh::pubsub::Publisher<'static>>,
-    detection_pubs: Vec<Option<zenoh::pubsub::Publisher<'static>>>,
-    tick_pub: zenoh::pubsub::Publisher<'static>,
+    status_pubs: Vec<ports::Publisher>,
+    detection_pubs: Vec<Option<ports::Publisher>>,
+    tick_pub: ports::Publisher,
     seen: BTreeSet<Member>,
     presence_rx: tokio::sync::watch::Receiver<BTreeSet<Member>>,
     obs: IntersectionObservation,
@@ -153,43 +153,19 @@ impl Server {
             } else {
                 None
             });
-            status_pubs.push(
-                session
-                    .declare_publisher(topics.intersection(id, Stream::Status))
-                    .priority(Priority::RealTime)
-                    .congestion_control(CongestionControl::Block)
-                    .express(true)
-                    .await
-                    .map_err(anyhow::Error::from_boxed)?,
-            );
+            let key = |stream| topics.intersection(id, stream);
+            status_pubs
+                .push(ports::publisher(&session, key(Stream::Status), Urgency::Control).await?);
             detection_pubs.push(if config.feed.zenoh {
-                Some(
-                    session
-                        .declare_publisher(topics.intersection(id, Stream::Detections))
-                        .priority(Priority::DataHigh)
-                        .congestion_control(CongestionControl::Block)
-                        .express(true)
-                        .await
-                        .map_err(anyhow::Error::from_boxed)?,
-                )
+                Some(ports::publisher(&session, key(Stream::Detections), Urgency::Data).await?)
             } else {
                 None
             });
         }
-        let tick_pub = session
-            .declare_publisher(topics.world_tick())
-            .priority(Priority::RealTime)
-            .express(true)
-            .await
-            .map_err(anyhow::Error::from_boxed)?;
-        let acks = session
-            .declare_subscriber(topics.every_intersection(Stream::Ack))
-            .await
-            .map_err(anyhow::Error::from_boxed)?;
-        let commands = session
-            .declare_subscriber(topics.every_intersection(Stream::Command))
-            .await
-            .map_err(anyhow::Error::from_boxed)?;
+        let tick_pub = ports::publisher(&session, topics.world_tick(), Urgency::Control).await?;
+        let acks = ports::subscriber(&session, topics.every_intersection(Stream::Ack)).await?;
+        let commands =
+            ports::subscriber(&session, topics.every_intersection(Stream::Command)).await?;
         let layouts_queryable = {
             let topics = topics.clone();
             let layouts = layouts.clone();
@@ -573,14 +549,10 @@ impl Server {
         r.metrics = self.world.metrics();
         r.wall_seconds = self.started.elapsed().as_secs_f64();
         r.completed = self.world.step_count() >= self.config.steps;
-        r.decisions = c.decisions;
-        r.rejected_requests = c.rejected_requests + self.undecodable;
-        r.missed_deadlines = c.missed_deadlines;
-        r.signal_fallbacks = c.signal_fallbacks;
-        r.signal_fallback_decisions = c.signal_fallback_decisions;
-        r.controller_fallbacks = c.controller_fallbacks;
-        r.controller_fallback_decisions = c.controller_fallback_decisions;
-        r.controller_rejected = c.controller_rejected;
+        r.signals = SignalCounts {
+            rejected_requests: c.rejected_requests + self.undecodable,
+            ..c
+        };
         let mut ms = std::mem::take(&mut self.answer_ms);
         ms.sort_by(f64::total_cmp);
         let pct = |q: f64| {
@@ -606,9 +578,9 @@ impl Server {
         info!(
             steps = r.metrics.sim_steps,
             log_att = r.metrics.log_att,
-            missed_deadlines = r.missed_deadlines,
-            signal_fallbacks = r.signal_fallbacks,
-            controller_fallbacks = r.controller_fallbacks,
+            missed_deadlines = r.signals.missed_deadlines,
+            signal_fallbacks = r.signals.signal_fallbacks,
+            controller_fallbacks = r.signals.controller_fallbacks,
             "episode done"
         );
         emit(&WorldEvent::Report(r.clone()));

@@ -6,5 +6,6 @@ mod common;
 mod compressed;
 mod conformance;
 mod errors;
+mod foreign;
 mod scenarios;
 mod signals;

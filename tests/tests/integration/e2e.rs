@@ -22,13 +22,16 @@ fn lockstep_run_equals_the_in_process_run_bit_for_bit() {
     assert_completed_safely(d);
     assert_eq!(d.world.metrics.sim_steps, steps);
     assert_same_metrics(&d.world.metrics, &reference.metrics);
-    assert_eq!(d.world.decisions, reference.decisions);
+    assert_eq!(d.world.signals.decisions, reference.decisions);
     assert_eq!(
         d.world.metrics.state_hash, hash,
         "final world state differs"
     );
-    assert_eq!(d.world.missed_deadlines, 0);
-    assert_eq!(d.world.signal_fallbacks + d.world.controller_fallbacks, 0);
+    assert_eq!(d.world.signals.missed_deadlines, 0);
+    assert_eq!(
+        d.world.signals.signal_fallbacks + d.world.signals.controller_fallbacks,
+        0
+    );
     assert_eq!(result.equal_to_in_process, Some(true));
 }
 
@@ -92,7 +95,8 @@ fn killed_sensor_falls_back_within_two_seconds_and_recovers_after_restart() {
     let report = d.finish(Duration::from_secs(120)).unwrap();
     assert_completed_safely(&report);
     assert!(
-        report.world.controller_fallbacks >= 1 && report.world.controller_fallback_decisions >= 1,
+        report.world.signals.controller_fallbacks >= 1
+            && report.world.signals.controller_fallback_decisions >= 1,
         "{report:?}"
     );
 }
@@ -116,7 +120,8 @@ fn killed_controller_leaves_its_signal_on_the_fixed_plan() {
     // The run goes on without the controller.
     assert_completed_safely(&report);
     assert!(
-        report.world.signal_fallbacks >= 1 && report.world.signal_fallback_decisions >= 1,
+        report.world.signals.signal_fallbacks >= 1
+            && report.world.signals.signal_fallback_decisions >= 1,
         "{report:?}"
     );
 }
@@ -205,13 +210,13 @@ fn fuzzylight_controller_nodes_equal_the_in_process_run_bit_for_bit() {
     );
     assert_completed_safely(d);
     assert_same_metrics(&d.world.metrics, &r.metrics);
-    assert_eq!(d.world.decisions, r.decisions);
-    assert_eq!(d.world.missed_deadlines, 0);
-    assert_eq!(d.world.controller_rejected, 0);
+    assert_eq!(d.world.signals.decisions, r.decisions);
+    assert_eq!(d.world.signals.missed_deadlines, 0);
+    assert_eq!(d.world.signals.controller_rejected, 0);
     assert_eq!(result.equal_to_in_process, Some(true));
     // FuzzyLight does not decide on the 15 s grid: fewer or more decisions than the grid's.
     let grid_decisions = 4 * steps.div_ceil(15);
-    assert_ne!(d.world.decisions, grid_decisions);
+    assert_ne!(d.world.signals.decisions, grid_decisions);
 }
 
 #[test]
@@ -248,8 +253,8 @@ fn an_outage_on_the_link_makes_controllers_fall_back_and_recover() {
     assert!((450..=480).contains(&up_at), "back at {up_at}");
     let report = d.finish(Duration::from_secs(120)).unwrap();
     assert_completed_safely(&report);
-    assert_eq!(report.world.missed_deadlines, 0, "{report:?}");
-    assert!(report.world.controller_fallbacks >= 4, "{report:?}");
+    assert_eq!(report.world.signals.missed_deadlines, 0, "{report:?}");
+    assert!(report.world.signals.controller_fallbacks >= 4, "{report:?}");
 }
 
 #[test]
@@ -264,7 +269,7 @@ fn keyed_deployment_equals_the_keyed_in_process_run() {
     let r = &result.in_process[0];
     assert!(d.world.completed);
     assert_same_metrics(&d.world.metrics, &r.metrics);
-    assert_eq!(d.world.controller_rejected, 0, "{d:?}");
+    assert_eq!(d.world.signals.controller_rejected, 0, "{d:?}");
     assert_eq!(r.rejected_messages, 0);
     assert_eq!(result.equal_to_in_process, Some(true));
 }
@@ -357,17 +362,17 @@ fn a_flood_of_invalid_messages_misses_no_deadline_and_changes_nothing() {
     eprintln!(
         "flood: sent {sent} invalid messages, controllers rejected {}, missed deadlines {}, \
          log ATT {} (in one process, no flood: {})",
-        report.world.controller_rejected,
-        report.world.missed_deadlines,
+        report.world.signals.controller_rejected,
+        report.world.signals.missed_deadlines,
         report.world.metrics.log_att,
         reference.metrics.log_att
     );
     assert_completed_safely(&report);
-    assert_eq!(report.world.missed_deadlines, 0, "{report:?}");
+    assert_eq!(report.world.signals.missed_deadlines, 0, "{report:?}");
     assert!(
-        report.world.controller_rejected >= sent / 2,
+        report.world.signals.controller_rejected >= sent / 2,
         "the flood must reach the controllers: {} of {sent} rejected",
-        report.world.controller_rejected
+        report.world.signals.controller_rejected
     );
     assert_same_metrics(&report.world.metrics, &reference.metrics);
 }
@@ -392,7 +397,7 @@ fn realtime_killed_sensor_falls_back_within_two_seconds_of_wall_time_and_recover
         .expect("adaptive control after the sensor's restart");
     let report = d.finish(Duration::from_secs(60)).unwrap();
     assert_completed_safely(&report);
-    assert!(report.world.controller_fallbacks >= 1, "{report:?}");
+    assert!(report.world.signals.controller_fallbacks >= 1, "{report:?}");
 }
 
 #[test]
@@ -446,8 +451,8 @@ fn tls_deployment_with_access_control_equals_the_in_process_run() {
     let result = run_deployment(o).expect("deployment");
     let d = &result.distributed;
     assert!(d.world.completed);
-    assert_eq!(d.world.missed_deadlines, 0, "{d:?}");
-    assert_eq!(d.world.controller_rejected, 0, "{d:?}");
+    assert_eq!(d.world.signals.missed_deadlines, 0, "{d:?}");
+    assert_eq!(d.world.signals.controller_rejected, 0, "{d:?}");
     assert_eq!(result.equal_to_in_process, Some(true), "{d:?}");
     assert!(
         std::fs::read_dir(result.log_dir.join("tls"))
@@ -480,7 +485,7 @@ fn the_main_job_reproduces_its_golden_values() {
     assert_eq!(serde_json::json!(m.log_att), cell["log_att"], "{d:?}");
     assert_eq!(serde_json::json!(m.engine_att), cell["engine_att"], "{d:?}");
     assert_eq!(
-        serde_json::json!(d.world.decisions),
+        serde_json::json!(d.world.signals.decisions),
         cell["decisions"],
         "{d:?}"
     );
@@ -509,11 +514,11 @@ fn link_faults_have_the_same_effect_in_one_process_and_across_processes() {
     let w = &d.world;
     assert!(w.completed, "{d:?}");
     assert!(
-        w.controller_fallbacks >= 1,
+        w.signals.controller_fallbacks >= 1,
         "the outage makes every controller fall back: {d:?}"
     );
     // run vs bench
     assert_same_metrics(&w.metrics, &bench.metrics);
-    assert_eq!(w.decisions, bench.decisions);
+    assert_eq!(w.signals.decisions, bench.decisions);
     assert_eq!(result.equal_to_in_process, Some(true));
 }

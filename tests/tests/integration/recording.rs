@@ -39,7 +39,7 @@ fn replay_options(file: &Path, from: ReplayFrom, print: bool) -> ReplayOptions {
 #[test]
 fn a_recorded_lockstep_run_replays_to_identical_decisions() {
     let (file, d) = recorded_run("rec-max-pressure", 450, "max-pressure");
-    assert_eq!(d.world.missed_deadlines, 0, "{d:?}");
+    assert_eq!(d.world.signals.missed_deadlines, 0, "{d:?}");
 
     // Every decision the world applied is in the recording, with its status and the features
     // the controller decided on.
@@ -50,11 +50,14 @@ fn a_recorded_lockstep_run_replays_to_identical_decisions() {
     let records: Vec<_> = reader.map(|r| r.unwrap().1).collect();
     let count = |f: fn(&RecordBody) -> bool| records.iter().filter(|r| f(&r.body)).count();
     let decisions = count(|b| matches!(b, RecordBody::Decision(d) if d.request.is_some()));
-    assert_eq!(decisions as u64, d.world.decisions);
+    assert_eq!(decisions as u64, d.world.signals.decisions);
     // Decisions taken by the fixed plan (a controller whose first data was late) are recorded
     // as such and replayed by the same plan.
     let fallbacks = count(|b| matches!(b, RecordBody::Decision(d) if d.fallback));
-    assert_eq!(fallbacks as u64, d.world.controller_fallback_decisions);
+    assert_eq!(
+        fallbacks as u64,
+        d.world.signals.controller_fallback_decisions
+    );
     let received = count(|b| matches!(b, RecordBody::Received { .. }));
     assert!(received + fallbacks >= decisions, "{received} {decisions}");
     assert_eq!(count(|b| matches!(b, RecordBody::Detections(_))), decisions);
@@ -69,11 +72,11 @@ fn a_recorded_lockstep_run_replays_to_identical_decisions() {
         assert_eq!(report.first_difference, None, "{from:?}");
         assert_eq!(report.damage, None);
         assert!(report.clean_end);
-        assert_eq!(report.decisions, d.world.decisions);
-        assert_eq!(report.equal, d.world.decisions);
+        assert_eq!(report.decisions, d.world.signals.decisions);
+        assert_eq!(report.equal, d.world.signals.decisions);
         assert_eq!(report.rejected, 0);
         let text = String::from_utf8(out).unwrap();
-        assert_eq!(text.lines().count() as u64, d.world.decisions);
+        assert_eq!(text.lines().count() as u64, d.world.signals.decisions);
         assert!(text.lines().all(|l| l.ends_with("= recorded")), "{text}");
     }
 }
@@ -86,7 +89,7 @@ fn a_recorded_fuzzylight_run_replays_to_identical_decisions() {
     assert_eq!(report.first_difference, None);
     assert!(report.clean_end);
     assert!(
-        report.decisions >= d.world.decisions && d.world.decisions > 20,
+        report.decisions >= d.world.signals.decisions && d.world.signals.decisions > 20,
         "{report:?} {d:?}"
     );
     assert_eq!(report.equal, report.decisions);
