@@ -36,8 +36,8 @@ use fuzzylight_sensor_node::node::SensorNodeConfig;
 use fuzzylight_sim_world::node::WorldNodeConfig;
 
 use fuzzylight_harness::experiment::{
-    EpisodeConfig, EpisodeResult, Learning, NamedStrategy, run_episode, run_episode_with,
-    sensor_layout, sensor_streams,
+    EpisodeConfig, EpisodeResult, Learning, NamedStrategy, SignalControl, decision_steps_for,
+    run_episode, run_episode_with, run_roadnet_plan, sensor_layout, sensor_streams,
 };
 use fuzzylight_harness::recording::{AgentSource, RecordedSetup, model_digest};
 use fuzzylight_proto::IntersectionId;
@@ -111,8 +111,9 @@ impl NodePrograms {
 pub struct LaunchOptions {
     /// The scenario (default: the embedded City1).
     pub scenario: Scenario,
-    /// The controller strategy.
-    pub controller: NamedStrategy,
+    /// What sets the signals: the roadnet's own plan (the world alone) or a strategy (a
+    /// sensor, the channel and a controller per intersection).
+    pub controller: SignalControl,
     /// The DDPG checkpoint of the FuzzyLight controllers (default: the shipped one,
     /// [`crate::models`], written into the log directory).
     pub model: Option<PathBuf>,
@@ -140,7 +141,7 @@ pub struct LaunchOptions {
     /// Show a progress bar on stderr.
     pub progress: bool,
     /// Also run these bench controllers in one process and report them beside.
-    pub in_process: Vec<NamedStrategy>,
+    pub in_process: Vec<SignalControl>,
     /// The node programs.
     pub programs: NodePrograms,
     /// Scope (default: unique per run).
@@ -164,7 +165,7 @@ impl LaunchOptions {
     pub fn new(programs: NodePrograms) -> Self {
         Self {
             scenario: Scenario::Default,
-            controller: NamedStrategy::FuzzyLight(Variant::Full),
+            controller: SignalControl::Strategy(NamedStrategy::FuzzyLight(Variant::Full)),
             model: None,
             noise: NoiseModel::Gaussian { scale: 1.0 },
             noise_seed: 0,
@@ -177,11 +178,13 @@ impl LaunchOptions {
             seed: 0,
             group_size: 1,
             progress: true,
-            in_process: vec![
+            in_process: [
                 NamedStrategy::FuzzyLight(Variant::Full),
                 NamedStrategy::Baseline(BaselineKind::MaxPressure),
                 NamedStrategy::Baseline(BaselineKind::FixedTime),
-            ],
+            ]
+            .map(SignalControl::Strategy)
+            .to_vec(),
             programs,
             scope: None,
             port: None,
@@ -202,10 +205,9 @@ impl LaunchOptions {
                  relative to its messages is not visible to a recorder"
             );
         }
-        let world = self.scenario.load(fuzzylight_sim_world::WorldOptions {
-            seed: self.seed,
-            ..Default::default()
-        })?;
+        let world = self
+            .scenario
+            .load(self.scenario.controlled_options(self.seed))?;
         let layouts = world
             .signals()
             .iter()
@@ -217,7 +219,12 @@ impl LaunchOptions {
                  open the sealed messages, and a recording must not hold them"
             );
         }
-        let controller = self.controller;
+        let Some(controller) = self.controller.strategy() else {
+            anyhow::bail!(
+                "--record: under the roadnet's own plan no sensor or controller runs, so there \
+                 is nothing to record"
+            );
+        };
         let mut config = EpisodeConfig {
             steps: self.steps,
             ..EpisodeConfig::default()
@@ -385,8 +392,8 @@ fn tail(path: &Path, lines: usize) -> String {
 }
 
 /// True for a controller whose greens come from a DDPG checkpoint.
-fn needs_agent(spec: &NamedStrategy) -> bool {
-    matches!(spec, NamedStrategy::FuzzyLight(v) if v.learns())
+fn needs_agent(spec: &SignalControl) -> bool {
+    spec.strategy().is_some_and(NamedStrategy::needs_agent)
 }
 
 /// Sends SIGTERM to a child.
@@ -400,12 +407,16 @@ fn terminate(child: &Child) {
 impl Deployment {
     /// Starts the world, waits until it serves, then starts every other node.
     pub fn start(options: LaunchOptions) -> Result<Self> {
-        let world = options.scenario.load(fuzzylight_sim_world::WorldOptions {
-            seed: options.seed,
-            ..Default::default()
-        })?;
-        let n = world.signals().len() as u32;
-        drop(world);
+        // Under the roadnet's own plan the world runs alone: no intersection is served.
+        let n = match options.controller {
+            SignalControl::RoadnetPlan => 0,
+            SignalControl::Strategy(_) => {
+                let world = options
+                    .scenario
+                    .load(options.scenario.controlled_options(options.seed))?;
+                world.signals().len() as u32
+            }
+        };
         let spec = options.controller;
         let mut options = options;
         let scope = options.scope.clone().unwrap_or_else(|| {
@@ -483,7 +494,9 @@ impl Deployment {
                 crate::run_recorder::RunRecorder::start(&path, d.port, &d.scope, &header);
             d.recorder = Some(recorder.inspect_err(|_| d.stop_all())?);
         }
-        d.spawn(ChildRole::Channel, false)?;
+        if d.intersections > 0 {
+            d.spawn(ChildRole::Channel, false)?;
+        }
         for g in 0..d.groups.len() {
             d.spawn(ChildRole::Controller(g), false)?;
             d.spawn(ChildRole::Sensor(g), false)?;
@@ -509,6 +522,14 @@ impl Deployment {
             });
         }
         Ok(())
+    }
+
+    /// The controllers' strategy (an error under the roadnet's own plan, which has none).
+    fn strategy(&self) -> Result<NamedStrategy> {
+        self.options
+            .controller
+            .strategy()
+            .context("the roadnet's own plan runs no sensor or controller")
     }
 
     /// The zenoh port of the world's router on 127.0.0.1.
@@ -575,10 +596,13 @@ impl Deployment {
                 c.realtime.speed = o.speed;
                 c.lockstep.min_step_ms = o.min_step_ms;
                 c.start.timeout_ms = o.startup_timeout.as_millis() as u64;
-                if let Scenario::Files { roadnet, flow } = &o.scenario {
-                    c.roadnet = Some(roadnet.clone());
-                    c.flow = Some(flow.clone());
+                if let Some((roadnet, flow)) = o.scenario.files() {
+                    c.roadnet = Some(roadnet);
+                    c.flow = Some(flow);
                 }
+                c.interval = o.scenario.options().interval;
+                c.decision_steps = decision_steps_for(c.interval);
+                c.roadnet_plan = o.controller == SignalControl::RoadnetPlan;
                 // The recorder takes the detections from zenoh.
                 c.feed.zenoh |= o.record.is_some();
                 c.zenoh = ZenohConfig {
@@ -618,14 +642,14 @@ impl Deployment {
                 };
                 c.zenoh = client(c.zenoh);
                 // Only the streams the controller reads, as in the in-process episode.
-                c.sensor.streams = sensor_streams(o.controller);
+                c.sensor.streams = sensor_streams(self.strategy()?);
                 ("sensor", to_toml(&c))
             }
             ChildRole::Controller(g) => {
                 let mut c = ControllerNodeConfig {
                     scope: self.scope.clone(),
                     intersections: ids(g),
-                    strategy: o.controller,
+                    strategy: self.strategy()?,
                     mode: o.mode,
                     model: o.model.clone(),
                     key_dir,
@@ -956,11 +980,17 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
     let model = deployment.model().map(Path::to_owned);
     let distributed = deployment.finish(timeout)?;
     let mut in_process = Vec::new();
-    for &spec in &in_process_names {
-        let mut world = scenario.load(fuzzylight_sim_world::WorldOptions {
-            seed,
-            ..Default::default()
-        })?;
+    for &control in &in_process_names {
+        let SignalControl::Strategy(spec) = control else {
+            let mut world = scenario.load(fuzzylight_sim_world::WorldOptions {
+                seed,
+                roadnet_plan: true,
+                ..scenario.options()
+            })?;
+            in_process.push(run_roadnet_plan(&mut world, &scenario.name(), seed, steps)?);
+            continue;
+        };
+        let mut world = scenario.load(scenario.controlled_options(seed))?;
         // The same link noise as the channel node applies (same model, seed and feature σ).
         let keys = match &key_dir {
             Some(dir) => crate::keys::load(dir, world.signals().len() as u32)?,
@@ -971,9 +1001,10 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
             noise,
             link: link.clone(),
             keys,
+            decision_steps: decision_steps_for(world.interval()),
             ..EpisodeConfig::default()
         };
-        let result = if needs_agent(&spec) {
+        let result = if spec.needs_agent() {
             // The same checkpoint the controller nodes run (the shipped one by default).
             let mut agent = match &model {
                 Some(dir) => {

@@ -24,6 +24,118 @@ use serde::{Deserialize, Serialize};
 
 pub use fuzzylight_controller_node::pipeline::NamedStrategy;
 
+/// What sets an episode's signals: the roadnet's own plan, or a strategy on every signal.
+/// Parsed from `roadnet-plan` or a strategy's name (`--controller`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SignalControl {
+    /// Every signal runs the roadnet's own `lightphases` with their `time` (CityFlow's
+    /// `rlTrafficLight: false`): no sensors, no channel, no controllers.
+    RoadnetPlan,
+    /// A sensor, the channel and a controller with this strategy on every signal.
+    Strategy(NamedStrategy),
+}
+
+impl SignalControl {
+    /// The name of the roadnet's own plan.
+    pub const ROADNET_PLAN: &'static str = "roadnet-plan";
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::RoadnetPlan => Self::ROADNET_PLAN,
+            Self::Strategy(s) => s.name(),
+        }
+    }
+
+    /// The strategy, if one controls the signals.
+    pub fn strategy(self) -> Option<NamedStrategy> {
+        match self {
+            Self::RoadnetPlan => None,
+            Self::Strategy(s) => Some(s),
+        }
+    }
+
+    /// Every choice: the roadnet's plan, then every strategy.
+    pub fn all() -> Vec<Self> {
+        std::iter::once(Self::RoadnetPlan)
+            .chain(NamedStrategy::ALL.map(Self::Strategy))
+            .collect()
+    }
+}
+
+impl From<NamedStrategy> for SignalControl {
+    fn from(s: NamedStrategy) -> Self {
+        Self::Strategy(s)
+    }
+}
+
+impl std::fmt::Display for SignalControl {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for SignalControl {
+    type Err = fuzzylight_controller_node::pipeline::UnknownStrategy;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s == Self::ROADNET_PLAN {
+            return Ok(Self::RoadnetPlan);
+        }
+        NamedStrategy::from_name(s)
+            .map(Self::Strategy)
+            .map_err(|mut e| {
+                e.known = format!("{}, {}", Self::ROADNET_PLAN, e.known);
+                e
+            })
+    }
+}
+
+#[cfg(feature = "cli")]
+impl clap::ValueEnum for SignalControl {
+    fn value_variants<'a>() -> &'a [Self] {
+        static ALL: std::sync::OnceLock<Vec<SignalControl>> = std::sync::OnceLock::new();
+        ALL.get_or_init(SignalControl::all)
+    }
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        Some(clap::builder::PossibleValue::new(self.name()))
+    }
+}
+
+/// The benchmark protocol's decision grid, 15 s, in whole steps of `interval` seconds (at
+/// least one).
+pub fn decision_steps_for(interval: f64) -> u64 {
+    (15.0 / interval).round().max(1.0) as u64
+}
+
+/// An episode under the roadnet's own plan: `world` must have been built with
+/// `WorldOptions::roadnet_plan`; it runs `steps` steps and nothing else acts on it.
+pub fn run_roadnet_plan(
+    world: &mut World,
+    scenario: &str,
+    seed: u32,
+    steps: u64,
+) -> Result<EpisodeResult> {
+    if !world.runs_roadnet_plan() {
+        bail!("the world was not built to run the roadnet's own plan (WorldOptions::roadnet_plan)");
+    }
+    let started = Instant::now();
+    while world.step_count() < steps {
+        world.step();
+    }
+    Ok(EpisodeResult {
+        scenario: scenario.to_owned(),
+        controller: SignalControl::ROADNET_PLAN.to_owned(),
+        seed,
+        metrics: world.metrics(),
+        decisions: 0,
+        mean_green: f64::NAN,
+        transitions: 0,
+        rejected_messages: 0,
+        rejections: std::collections::BTreeMap::new(),
+        wall_seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
 /// The streams a strategy's sensor must send: y for FuzzyLight, the features for the baselines.
 pub fn sensor_streams(strategy: NamedStrategy) -> Streams {
     if strategy.reads_measurements() {

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
 use fuzzylight_controller_node::fuzzylight::Variant;
-use fuzzylight_sim_world::{Scenario, WorldOptions};
+use fuzzylight_sim_world::Scenario;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
@@ -104,10 +104,9 @@ pub fn train(opts: &TrainOptions) -> Result<Vec<RoundRecord>> {
     for k in 0..u64::from(opts.rounds) {
         let round = first_round + k;
         let episode = |agent: &mut Agent, explore: bool| -> Result<EpisodeResult> {
-            let mut world = opts.scenario.load(WorldOptions {
-                seed: world_seed,
-                ..WorldOptions::default()
-            })?;
+            let mut world = opts
+                .scenario
+                .load(opts.scenario.controlled_options(world_seed))?;
             let learning = Learning {
                 agent,
                 explore_seed: explore.then_some(opts.seed.wrapping_add(round)),

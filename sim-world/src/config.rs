@@ -1,8 +1,41 @@
-//! CityFlow's `config.json`.
+//! How a world runs ([`WorldOptions`]), and CityFlow's `config.json` (CITYFLOW_MODEL.md §1.1):
+//! the one place a CityFlow config becomes a roadnet path, a flow path and the options it asks
+//! for.
+
+use std::path::Path;
 
 use serde::Deserialize;
 
 use crate::error::{LoadError, LoadErrorKind, parse_json};
+use crate::files::read_text;
+use crate::signal::SignalConfig;
+
+/// How a world runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorldOptions {
+    /// Step length T in seconds (1.0).
+    pub interval: f64,
+    /// Engine seed (0).
+    pub seed: u32,
+    /// Signal timing.
+    pub signal: SignalConfig,
+    /// Every signal runs the roadnet's own `lightphases` with their `time` (CityFlow's
+    /// `rlTrafficLight: false`, CITYFLOW_MODEL.md §1.10): the built-in timer cycles through the
+    /// phases from phase 0 and the signal state machines are off, so read the shown phase with
+    /// [`crate::World::engine_phase`]. False: phases change only on request.
+    pub roadnet_plan: bool,
+}
+
+impl Default for WorldOptions {
+    fn default() -> Self {
+        WorldOptions {
+            interval: 1.0,
+            seed: 0,
+            signal: SignalConfig::default(),
+            roadnet_plan: false,
+        }
+    }
+}
 
 #[derive(Deserialize)]
 #[serde(rename_all = "camelCase")]
@@ -16,33 +49,66 @@ struct ConfigJson {
     #[serde(default)]
     lane_change: bool,
     save_replay: bool,
+    #[serde(default)]
+    roadnet_log_file: Option<String>,
+    #[serde(default)]
+    replay_log_file: Option<String>,
 }
 
-/// The settings of a CityFlow config that this simulator honours.
+/// A CityFlow config as this simulator reads it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CityFlowConfig {
+    /// The config file itself (for messages).
+    pub file: String,
     /// Step length.
     pub interval: f64,
     /// Engine seed (cast to 32 bits as `std::mt19937::seed` does).
     pub seed: u32,
-    /// `dir + roadnetFile` (plain concatenation, as CityFlow does).
+    /// `dir + roadnetFile` (plain concatenation, as CityFlow does: relative to the current
+    /// directory, not to the config file).
     pub roadnet_path: String,
     /// `dir + flowFile`.
     pub flow_path: String,
-    /// Phases change only through requests (true) or by the built-in timer (false).
+    /// Phases change only through requests (true) or by the roadnet's own plan (false).
     pub rl_traffic_light: bool,
+    /// The lane-change model (§1.12) was asked for.
+    pub lane_change: bool,
+    /// A replay was asked for: `dir + roadnetLogFile` and `dir + replayLogFile`.
+    pub replay: Option<(String, String)>,
+}
+
+impl CityFlowConfig {
+    /// Reads and parses `path`.
+    pub fn from_file(path: &Path) -> Result<Self, LoadError> {
+        parse_config(&read_text(path)?, &path.display().to_string())
+    }
+
+    /// The world options it asks for: its interval and seed, and the roadnet's own plan when
+    /// `rlTrafficLight` is false. Refuses `laneChange: true`, which this engine does not
+    /// simulate yet.
+    pub fn world_options(&self) -> Result<WorldOptions, LoadError> {
+        if self.lane_change {
+            return Err(LoadError::new(
+                &self.file,
+                "laneChange",
+                LoadErrorKind::Unsupported(
+                    "the lane-change model (CITYFLOW_MODEL.md §1.12); set laneChange to false"
+                        .into(),
+                ),
+            ));
+        }
+        Ok(WorldOptions {
+            interval: self.interval,
+            seed: self.seed,
+            roadnet_plan: !self.rl_traffic_light,
+            ..WorldOptions::default()
+        })
+    }
 }
 
 /// Parses a config text; `file` names it in errors.
 pub fn parse_config(text: &str, file: &str) -> Result<CityFlowConfig, LoadError> {
     let c: ConfigJson = parse_json(text, file)?;
-    if c.lane_change {
-        return Err(LoadError::new(
-            file,
-            "laneChange",
-            LoadErrorKind::Unsupported("lane change (laneChange must be false)".into()),
-        ));
-    }
     if !crate::geometry::positive(c.interval) {
         return Err(LoadError::new(
             file,
@@ -50,12 +116,31 @@ pub fn parse_config(text: &str, file: &str) -> Result<CityFlowConfig, LoadError>
             LoadErrorKind::Invalid(format!("interval must be positive, got {}", c.interval)),
         ));
     }
-    let _ = c.save_replay;
+    let replay = if c.save_replay {
+        let need = |value: Option<String>, key: &str| {
+            value.map(|v| format!("{}{v}", c.dir)).ok_or_else(|| {
+                LoadError::new(
+                    file,
+                    key,
+                    LoadErrorKind::Invalid(format!("saveReplay is true, so {key} is required")),
+                )
+            })
+        };
+        Some((
+            need(c.roadnet_log_file, "roadnetLogFile")?,
+            need(c.replay_log_file, "replayLogFile")?,
+        ))
+    } else {
+        None
+    };
     Ok(CityFlowConfig {
+        file: file.to_owned(),
         interval: c.interval,
         seed: c.seed as u32,
         roadnet_path: format!("{}{}", c.dir, c.roadnet_file),
         flow_path: format!("{}{}", c.dir, c.flow_file),
         rl_traffic_light: c.rl_traffic_light,
+        lane_change: c.lane_change,
+        replay,
     })
 }

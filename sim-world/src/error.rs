@@ -139,6 +139,13 @@ pub enum SignalError {
         /// Phases defined.
         num_phases: usize,
     },
+    /// The world runs the roadnet's own plan: no request changes a phase (as CityFlow's
+    /// `set_tl_phase` with `rlTrafficLight` false).
+    #[error("signal {signal:?}: the world runs the roadnet's own plan, which takes no requests")]
+    RoadnetPlan {
+        /// The intersection id.
+        signal: String,
+    },
 }
 
 /// Why an intersection has no [`crate::IntersectionLayout`] (it is not 4 approaches × 3 lanes).

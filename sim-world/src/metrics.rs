@@ -29,6 +29,10 @@ pub struct Metrics {
     pub clearance_violations: u64,
     /// Steps simulated.
     pub sim_steps: u64,
+    /// Vehicles still running at the end (CityFlow's `get_vehicle_count()` after the last
+    /// step).
+    #[serde(default)]
+    pub vehicles_left: u64,
     /// [`crate::World::state_hash`] now, for determinism checks.
     pub state_hash: StateHash,
 }

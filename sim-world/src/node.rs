@@ -160,6 +160,12 @@ pub struct WorldNodeConfig {
     pub flow: Option<PathBuf>,
     /// Engine seed.
     pub seed: u32,
+    /// Step length, seconds (CityFlow's `interval`).
+    pub interval: f64,
+    /// Every signal runs the roadnet's own `lightphases` with their `time` (CityFlow's
+    /// `rlTrafficLight: false`): no controller commands a signal, and the world serves no
+    /// intersection, so it waits for no sensor, channel or controller.
+    pub roadnet_plan: bool,
     /// Steps to run.
     pub steps: u64,
     /// Steps between decisions of the fixed-grid controllers (told to nodes with the layout).
@@ -191,6 +197,8 @@ impl Default for WorldNodeConfig {
             roadnet: None,
             flow: None,
             seed: 0,
+            interval: 1.0,
+            roadnet_plan: false,
             steps: 3600,
             decision_steps: 15,
             lockstep: LockstepConfig::default(),
@@ -216,6 +224,12 @@ impl WorldNodeConfig {
         if self.decision_steps == 0 {
             bail!("decision_steps must be at least 1");
         }
+        if !(self.interval.is_finite() && self.interval > 0.0) {
+            bail!(
+                "interval must be a positive number of seconds, got {}",
+                self.interval
+            );
+        }
         if !(self.realtime.speed.is_finite() && self.realtime.speed > 0.0) {
             bail!(
                 "realtime.speed must be a positive number, got {}",
@@ -236,20 +250,28 @@ impl WorldNodeConfig {
         let opt = |v: u32| (v > 0).then_some(v);
         WorldOptions {
             seed: self.seed,
+            interval: self.interval,
+            roadnet_plan: self.roadnet_plan,
             signal: SignalConfig {
                 clearance_steps: self.signal.clearance_steps,
                 min_green_steps: opt(self.signal.min_green_steps),
                 max_green_steps: opt(self.signal.max_green_steps),
                 ..SignalConfig::default()
             },
-            ..WorldOptions::default()
         }
+    }
+
+    /// The scenario this config names.
+    pub fn scenario(&self) -> Result<Scenario> {
+        Ok(Scenario::from_args(
+            self.roadnet.as_deref(),
+            self.flow.as_deref(),
+        )?)
     }
 
     /// Loads the world this config names.
     pub fn load_world(&self) -> Result<World> {
-        let scenario = Scenario::from_args(self.roadnet.as_deref(), self.flow.as_deref())?;
-        Ok(scenario.load(self.world_options())?)
+        Ok(self.scenario()?.load(self.world_options())?)
     }
 }
 

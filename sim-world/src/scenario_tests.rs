@@ -164,7 +164,7 @@ fn check_flows_with(
 ) -> Vec<Value> {
     let net = net(roadnet);
     let flows: Vec<Value> = serde_json::from_str(flows).unwrap();
-    let vehicle: Value = serde_json::to_value(&VehicleJson::BENCHMARK).unwrap();
+    let vehicle: Value = serde_json::to_value(VehicleJson::BENCHMARK).unwrap();
     let mut last = 0;
     for (n, f) in flows.iter().enumerate() {
         assert_eq!(f["vehicle"], vehicle);

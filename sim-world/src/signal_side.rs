@@ -169,8 +169,13 @@ impl SignalSides {
     /// key (its commands must then be sealed with it). `keys` may be shorter than the number
     /// of signals (the rest are unkeyed).
     pub fn new(world: &World, config: SignalSideConfig, keys: &[Option<Key>]) -> Self {
-        let sides = world
-            .signals()
+        // Under the roadnet's own plan no signal takes commands: no side to keep.
+        let signals = if world.runs_roadnet_plan() {
+            &[][..]
+        } else {
+            world.signals()
+        };
+        let sides = signals
             .iter()
             .enumerate()
             .map(|(i, signal)| Side {

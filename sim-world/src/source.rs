@@ -1,9 +1,11 @@
-//! Where a run's roadnet and flow come from: a pair of files, or the embedded City1 default.
+//! Where a run's roadnet and flow come from: a pair of files, a CityFlow `config.json`, or the
+//! embedded City1 default.
 //! The one home of that choice: the world node's config, the CLI, the experiments and the
 //! benchmarks all load their world through [`Scenario`].
 
 use std::path::{Path, PathBuf};
 
+use crate::config::CityFlowConfig;
 use crate::{LoadError, World, WorldOptions};
 
 /// A scenario: the files, or the embedded default.
@@ -18,6 +20,8 @@ pub enum Scenario {
         /// Flow JSON.
         flow: PathBuf,
     },
+    /// A CityFlow `config.json`: its roadnet and flow files, interval, seed and signal plan.
+    CityFlow(Box<CityFlowConfig>),
 }
 
 /// Why a scenario cannot be chosen or loaded.
@@ -42,6 +46,9 @@ pub enum SourceError {
         #[source]
         source: Box<LoadError>,
     },
+    /// The CityFlow config does not load, or asks for what this engine does not simulate.
+    #[error("reading the CityFlow config")]
+    Config(#[source] Box<LoadError>),
     /// The embedded default does not load (a bug of this build).
     #[error("loading the embedded default scenario")]
     Embedded(#[source] Box<LoadError>),
@@ -68,19 +75,70 @@ impl Scenario {
         }
     }
 
+    /// From a CityFlow `config.json` (`--cityflow-config`).
+    pub fn from_cityflow_config(path: &Path) -> Result<Self, SourceError> {
+        let config =
+            CityFlowConfig::from_file(path).map_err(|e| SourceError::Config(Box::new(e)))?;
+        config
+            .world_options()
+            .map_err(|e| SourceError::Config(Box::new(e)))?;
+        Ok(Self::CityFlow(Box::new(config)))
+    }
+
+    /// The world options the scenario itself asks for: a CityFlow config's interval, seed and
+    /// signal plan; the defaults otherwise. Callers override fields their flags name.
+    pub fn options(&self) -> WorldOptions {
+        match self {
+            Self::CityFlow(c) => c.world_options().unwrap_or_default(),
+            _ => WorldOptions::default(),
+        }
+    }
+
+    /// The options of a run whose signals controllers command: the scenario's interval, the
+    /// world seed `seed`, phases only on request.
+    pub fn controlled_options(&self, seed: u32) -> WorldOptions {
+        WorldOptions {
+            seed,
+            roadnet_plan: false,
+            ..self.options()
+        }
+    }
+
+    /// The roadnet and flow files, if the scenario has files (the embedded default has none).
+    pub fn files(&self) -> Option<(PathBuf, PathBuf)> {
+        match self {
+            Self::Default => None,
+            Self::Files { roadnet, flow } => Some((roadnet.clone(), flow.clone())),
+            Self::CityFlow(c) => Some((c.roadnet_path.clone().into(), c.flow_path.clone().into())),
+        }
+    }
+
     /// A short name for reports: the flow file's name without `.gz` and `.json`, or
     /// `city1-default`.
     pub fn name(&self) -> String {
         match self {
             Self::Default => "city1-default".into(),
-            Self::Files { flow, .. } => match flow.file_name() {
-                Some(name) => {
-                    let name = name.to_string_lossy();
-                    let name = name.strip_suffix(".gz").unwrap_or(&name);
-                    name.strip_suffix(".json").unwrap_or(name).to_owned()
-                }
-                None => flow.display().to_string(),
-            },
+            Self::CityFlow(c) => Self::stem(Path::new(&c.flow_path)),
+            Self::Files { flow, .. } => Self::stem(flow),
+        }
+    }
+
+    /// The flow file's name without `.gz` and `.json`; a file named just `flow` (as in
+    /// CityFlow's examples and the foreign roadnets) is named by its folder.
+    fn stem(flow: &Path) -> String {
+        let Some(name) = flow.file_name() else {
+            return flow.display().to_string();
+        };
+        let name = name.to_string_lossy();
+        let name = name.strip_suffix(".gz").unwrap_or(&name);
+        let name = name.strip_suffix(".json").unwrap_or(name);
+        let folder = flow
+            .parent()
+            .and_then(Path::file_name)
+            .map(|f| f.to_string_lossy().into_owned());
+        match folder {
+            Some(folder) if name == "flow" && !folder.is_empty() => folder,
+            _ => name.to_owned(),
         }
     }
 
@@ -98,14 +156,25 @@ impl Scenario {
                 )
                 .map_err(|e| SourceError::Embedded(Box::new(e)))
             }
-            Self::Files { roadnet, flow } => {
-                World::from_files(roadnet, flow, options).map_err(|source| SourceError::Files {
-                    roadnet: roadnet.clone(),
-                    flow: flow.clone(),
-                    source: Box::new(source),
-                })
+            Self::Files { roadnet, flow } => Self::load_files(roadnet, flow, options),
+            Self::CityFlow(c) => {
+                Self::load_files(Path::new(&c.roadnet_path), Path::new(&c.flow_path), options)
             }
         }
+    }
+}
+
+impl Scenario {
+    fn load_files(
+        roadnet: &Path,
+        flow: &Path,
+        options: WorldOptions,
+    ) -> Result<World, SourceError> {
+        World::from_files(roadnet, flow, options).map_err(|source| SourceError::Files {
+            roadnet: roadnet.to_owned(),
+            flow: flow.to_owned(),
+            source: Box::new(source),
+        })
     }
 }
 
@@ -128,6 +197,10 @@ mod tests {
             "anon_3_4_jinan_real"
         );
         assert_eq!(Scenario::Default.name(), "city1-default");
+        assert_eq!(
+            files("data/foreign/cologne3/flow.json.gz").name(),
+            "cologne3"
+        );
     }
 
     #[test]

@@ -2,7 +2,8 @@
 
 use std::path::Path;
 
-use crate::config::parse_config;
+use crate::config::CityFlowConfig;
+pub use crate::config::WorldOptions;
 use crate::engine::{Engine, StepPart};
 use crate::error::{LayoutError, LoadError, LoadErrorKind, SignalError};
 use crate::files::read_text;
@@ -13,27 +14,6 @@ use crate::observation::{IntersectionObservation, LaneObservation, VehicleObserv
 use crate::roadnet::RoadNet;
 use crate::signal::{Monitor, SignalConfig, SignalMachine, SignalState};
 use crate::vehicle::Status;
-
-/// How a world runs.
-#[derive(Debug, Clone, PartialEq)]
-pub struct WorldOptions {
-    /// Step length T in seconds (1.0).
-    pub interval: f64,
-    /// Engine seed (0).
-    pub seed: u32,
-    /// Signal timing.
-    pub signal: SignalConfig,
-}
-
-impl Default for WorldOptions {
-    fn default() -> Self {
-        WorldOptions {
-            interval: 1.0,
-            seed: 0,
-            signal: SignalConfig::default(),
-        }
-    }
-}
 
 /// Where a running vehicle is.
 #[derive(Debug, Clone, PartialEq)]
@@ -100,24 +80,7 @@ impl World {
         flow_name: &str,
         opts: WorldOptions,
     ) -> Result<World, LoadError> {
-        Self::build(
-            roadnet_json,
-            roadnet_name,
-            flow_json,
-            flow_name,
-            opts,
-            false,
-        )
-    }
-
-    fn build(
-        roadnet_json: &str,
-        roadnet_name: &str,
-        flow_json: &str,
-        flow_name: &str,
-        opts: WorldOptions,
-        timer: bool,
-    ) -> Result<World, LoadError> {
+        let timer = opts.roadnet_plan;
         if !crate::geometry::positive(opts.interval) {
             return Err(LoadError::new(
                 roadnet_name,
@@ -236,25 +199,22 @@ impl World {
     /// with [`World::engine_phase`]); `laneChange` must be false. Each of the three files may be
     /// gzip-compressed (a name ending in `.gz`).
     pub fn from_cityflow_config(config_json: &Path) -> Result<World, LoadError> {
-        let text = read_text(config_json)?;
-        let c = parse_config(&text, &config_json.display().to_string())?;
-        let rp = Path::new(&c.roadnet_path);
-        let fp = Path::new(&c.flow_path);
-        let r = read_text(rp)?;
-        let f = read_text(fp)?;
-        let opts = WorldOptions {
-            interval: c.interval,
-            seed: c.seed,
-            signal: SignalConfig::default(),
-        };
-        Self::build(
-            &r,
-            &c.roadnet_path,
-            &f,
-            &c.flow_path,
-            opts,
-            !c.rl_traffic_light,
+        let c = CityFlowConfig::from_file(config_json)?;
+        Self::from_files(
+            Path::new(&c.roadnet_path),
+            Path::new(&c.flow_path),
+            c.world_options()?,
         )
+    }
+
+    /// The step length, seconds.
+    pub fn interval(&self) -> f64 {
+        self.engine.interval
+    }
+
+    /// True when every signal runs the roadnet's own plan ([`WorldOptions::roadnet_plan`]).
+    pub fn runs_roadnet_plan(&self) -> bool {
+        self.engine.timer
     }
 
     /// One step: each signal's state machine, then the engine step (§1.4), then metrics.
@@ -347,6 +307,9 @@ impl World {
         self.check_signal(i)?;
         let m = &mut self.machines[i];
         let signal = self.public_layouts[i].id.clone();
+        if self.engine.timer {
+            return Err(SignalError::RoadnetPlan { signal });
+        }
         if phase == 0 {
             return Err(SignalError::ClearancePhase { signal });
         }
@@ -433,6 +396,7 @@ impl World {
             mean_queue: self.log.mean_queue(),
             clearance_violations: self.monitor.violations,
             sim_steps: e.step,
+            vehicles_left: e.running,
             state_hash: self.state_hash(),
         }
     }

@@ -60,7 +60,7 @@ fn main() -> anyhow::Result<()> {
     let node = PathBuf::from(env!("CARGO_BIN_EXE_fuzzylight-e2e-node"));
     let mut o = LaunchOptions::new(NodePrograms::multi_call(&node));
     o.scenario = scenario.clone();
-    o.controller = spec;
+    o.controller = spec.into();
     o.noise = "none".parse()?;
     o.steps = steps;
     o.progress = false;

@@ -5,27 +5,61 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 use fuzzylight_channel_sim::{LinkConfig, Noise, NoiseConfig, NoiseModel, Window};
+use fuzzylight_harness::experiment::{NamedStrategy, SignalControl};
 use fuzzylight_sim_world::Scenario;
 
-/// The scenario: a roadnet and a flow file, or the embedded City1 default.
+/// The scenario: a roadnet and a flow file, a CityFlow config, or the embedded City1 default.
 #[derive(Debug, Clone, Args)]
 pub struct ScenarioArgs {
     /// Roadnet JSON (CityFlow format); with --flow. Default: the embedded City1 scenario.
-    #[arg(long, requires = "flow")]
+    #[arg(long, requires = "flow", conflicts_with = "cityflow_config")]
     pub roadnet: Option<PathBuf>,
     /// Flow JSON (CityFlow format); with --roadnet.
-    #[arg(long, requires = "roadnet")]
+    #[arg(long, requires = "roadnet", conflicts_with = "cityflow_config")]
     pub flow: Option<PathBuf>,
+    /// A CityFlow `config.json`: its roadnet and flow (`dir` + file name, relative to the
+    /// current directory as CityFlow resolves them), `interval`, `seed`, and with
+    /// `rlTrafficLight: false` the roadnet's own signal plan (`--controller roadnet-plan`).
+    /// Other flags override its fields.
+    #[arg(long, value_name = "CONFIG.json")]
+    pub cityflow_config: Option<PathBuf>,
 }
 
 impl ScenarioArgs {
     /// The scenario they name.
     pub fn scenario(&self) -> Result<Scenario> {
+        if let Some(path) = &self.cityflow_config {
+            let scenario = Scenario::from_cityflow_config(path)?;
+            if let Scenario::CityFlow(c) = &scenario
+                && let Some((roadnet_log, replay_log)) = &c.replay
+            {
+                eprintln!(
+                    "warning: {}: saveReplay is true, but this version writes no replay \
+                     ({roadnet_log}, {replay_log} are not written)",
+                    path.display()
+                );
+            }
+            return Ok(scenario);
+        }
         Ok(Scenario::from_args(
             self.roadnet.as_deref(),
             self.flow.as_deref(),
         )?)
     }
+}
+
+/// What sets the signals: `--controller` when given, else the roadnet's own plan when the
+/// scenario asks for it (a CityFlow config with `rlTrafficLight: false`), else `default`.
+pub fn signal_control(
+    scenario: &Scenario,
+    given: Option<SignalControl>,
+    default: NamedStrategy,
+) -> SignalControl {
+    given.unwrap_or(if scenario.options().roadnet_plan {
+        SignalControl::RoadnetPlan
+    } else {
+        SignalControl::Strategy(default)
+    })
 }
 
 /// Link faults of the simulated channel (all off by default; seeded by --link-seed).

@@ -10,12 +10,13 @@ use fuzzylight_channel_sim::NoiseModel;
 use fuzzylight_controller_node::BaselineKind;
 use fuzzylight_controller_node::recovery::Method as RecoveryMethod;
 use fuzzylight_harness::experiment::{
-    EpisodeConfig, EpisodeResult, EpisodeTap, Learning, NamedStrategy, run_episode_tapped,
+    EpisodeConfig, EpisodeResult, EpisodeTap, Learning, NamedStrategy, SignalControl,
+    decision_steps_for, run_episode_tapped, run_roadnet_plan,
 };
 use fuzzylight_harness::recording::{AgentSource, BenchRecorder, RecordedSetup, agent_for};
-use fuzzylight_sim_world::WorldOptions;
+use fuzzylight_sim_world::{Scenario, WorldOptions};
 
-use super::args::{LinkArgs, ScenarioArgs, noise_config};
+use super::args::{LinkArgs, ScenarioArgs, noise_config, signal_control};
 
 /// `fuzzylight bench`.
 #[derive(Debug, Args)]
@@ -23,15 +24,19 @@ pub struct BenchArgs {
     /// The scenario.
     #[command(flatten)]
     pub scenario: ScenarioArgs,
-    /// Controller: a baseline or FuzzyLight (or one of its ablations).
-    #[arg(long, value_enum, default_value_t = NamedStrategy::Baseline(BaselineKind::MaxPressure))]
-    pub controller: NamedStrategy,
-    /// Engine steps (seconds at the 1 s interval).
+    /// What sets the signals: `roadnet-plan` (the roadnet's own `lightphases` with their
+    /// `time`, as CityFlow with `rlTrafficLight: false`), a baseline or FuzzyLight (or one of
+    /// its ablations). Default: max-pressure, or roadnet-plan for a CityFlow config with
+    /// `rlTrafficLight: false`.
+    #[arg(long, value_enum)]
+    pub controller: Option<SignalControl>,
+    /// Simulation steps (seconds at the 1 s interval; the 15 s decision grid is rounded to
+    /// whole steps of another interval).
     #[arg(long, default_value_t = 3600)]
     pub steps: u64,
-    /// World seed (CityFlow's mt19937 seed).
-    #[arg(long, default_value_t = 0)]
-    pub seed: u32,
+    /// World seed (CityFlow's mt19937 seed; default: the CityFlow config's, else 0).
+    #[arg(long)]
+    pub seed: Option<u32>,
     /// Print exactly one JSON object on stdout instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -68,14 +73,16 @@ pub struct BenchArgs {
 /// Runs `fuzzylight bench`.
 pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
     let scenario = args.scenario.scenario()?;
-    let controller = args.controller;
-    let options = WorldOptions {
-        seed: args.seed,
-        ..WorldOptions::default()
+    let seed = args.seed.unwrap_or(scenario.options().seed);
+    let default = NamedStrategy::Baseline(BaselineKind::MaxPressure);
+    let controller = match signal_control(&scenario, args.controller, default) {
+        SignalControl::RoadnetPlan => return bench_roadnet_plan(args, &scenario, seed),
+        SignalControl::Strategy(s) => s,
     };
-    let mut world = scenario.load(options)?;
+    let mut world = scenario.load(scenario.controlled_options(seed))?;
     let mut config = EpisodeConfig {
         steps: args.steps,
+        decision_steps: decision_steps_for(world.interval()),
         ..EpisodeConfig::default()
     };
     config.noise = noise_config(args.noise, args.feature_sigma, args.noise_seed)?;
@@ -86,12 +93,12 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
     if let Some(method) = args.recovery {
         config.fuzzy.recovery.method = method;
     }
-    let mut agent = agent_for(&controller, args.model.as_deref(), u64::from(args.seed))?;
+    let mut agent = agent_for(&controller, args.model.as_deref(), u64::from(seed))?;
     let mut recorder = args.record.as_deref().map(|path| {
         let source = agent
             .as_ref()
             .map_or(AgentSource::None, |(_, source)| source.clone());
-        let setup = RecordedSetup::of_episode(&controller, args.seed, &config, source);
+        let setup = RecordedSetup::of_episode(&controller, seed, &config, source);
         BenchRecorder::new(path, setup, &scenario.name(), args.steps)
     });
     let learning = agent.as_mut().map(|(agent, _)| Learning {
@@ -102,7 +109,7 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
     let result = run_episode_tapped(
         &mut world,
         &scenario.name(),
-        args.seed,
+        seed,
         &controller,
         &config,
         learning,
@@ -112,7 +119,34 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
         let records = recorder.finish()?;
         eprintln!("recorded {records} records to {}", path.display());
     }
-    if args.json {
+    print_result(args.json, result)
+}
+
+/// `bench` under the roadnet's own plan: the world alone, nothing on the link.
+fn bench_roadnet_plan(args: &BenchArgs, scenario: &Scenario, seed: u32) -> Result<ExitCode> {
+    let unused = [
+        (args.record.is_some(), "--record"),
+        (args.key_dir.is_some(), "--key-dir"),
+        (args.model.is_some(), "--model"),
+        (args.recovery.is_some(), "--recovery"),
+    ];
+    if let Some((_, flag)) = unused.iter().find(|(given, _)| *given) {
+        anyhow::bail!(
+            "{flag}: under the roadnet's own plan no sensor or controller runs (choose a \
+             --controller to use it)"
+        );
+    }
+    let mut world = scenario.load(WorldOptions {
+        seed,
+        roadnet_plan: true,
+        ..scenario.options()
+    })?;
+    let result = run_roadnet_plan(&mut world, &scenario.name(), seed, args.steps)?;
+    print_result(args.json, result)
+}
+
+fn print_result(json: bool, result: EpisodeResult) -> Result<ExitCode> {
+    if json {
         println!("{}", serde_json::to_string(&result)?);
     } else {
         print_table(&[result]);

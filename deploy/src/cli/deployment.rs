@@ -8,10 +8,10 @@ use anyhow::Result;
 use clap::Args;
 use fuzzylight_channel_sim::NoiseModel;
 use fuzzylight_controller_node::fuzzylight::Variant;
-use fuzzylight_harness::experiment::NamedStrategy;
+use fuzzylight_harness::experiment::{NamedStrategy, SignalControl};
 use fuzzylight_proto::TimeMode;
 
-use super::args::{LinkArgs, ScenarioArgs, noise_config};
+use super::args::{LinkArgs, ScenarioArgs, noise_config, signal_control};
 use crate::launcher::{LaunchOptions, NodePrograms, print_launch_table, run_deployment};
 
 /// `fuzzylight run`.
@@ -20,10 +20,11 @@ pub struct RunArgs {
     /// The scenario.
     #[command(flatten)]
     pub scenario: ScenarioArgs,
-    /// Controller: any bench controller (FuzzyLight runs the shipped checkpoint unless
-    /// --model is given).
-    #[arg(long, value_enum, default_value_t = NamedStrategy::FuzzyLight(Variant::Full))]
-    pub controller: NamedStrategy,
+    /// What sets the signals: `roadnet-plan` (the roadnet's own plan, the world alone) or any
+    /// bench controller (FuzzyLight runs the shipped checkpoint unless --model is given).
+    /// Default: fuzzylight, or roadnet-plan for a CityFlow config with `rlTrafficLight: false`.
+    #[arg(long, value_enum)]
+    pub controller: Option<SignalControl>,
     /// DDPG checkpoint directory for the FuzzyLight controllers (default: the shipped
     /// city1-gaussian1).
     #[arg(long)]
@@ -40,9 +41,9 @@ pub struct RunArgs {
     /// Steps.
     #[arg(long, default_value_t = 3600)]
     pub steps: u64,
-    /// World seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u32,
+    /// World seed (default: the CityFlow config's, else 0).
+    #[arg(long)]
+    pub seed: Option<u32>,
     /// Intersections per sensor and per controller process.
     #[arg(long, default_value_t = 1)]
     pub group_size: usize,
@@ -70,8 +71,16 @@ pub struct RunArgs {
 pub fn execute(args: &RunArgs) -> Result<ExitCode> {
     let mut opts = LaunchOptions::new(NodePrograms::beside_current_exe()?);
     opts.scenario = args.scenario.scenario()?;
-    opts.controller = args.controller;
+    opts.controller = signal_control(
+        &opts.scenario,
+        args.controller,
+        NamedStrategy::FuzzyLight(Variant::Full),
+    );
     opts.model = args.model.clone();
+    if opts.controller == SignalControl::RoadnetPlan {
+        // The strategies need controllable layouts the scenario may not have.
+        opts.in_process.clear();
+    }
     if !opts.in_process.contains(&opts.controller) {
         opts.in_process.insert(0, opts.controller);
     }
@@ -82,7 +91,7 @@ pub fn execute(args: &RunArgs) -> Result<ExitCode> {
     opts.mode = args.mode;
     opts.speed = args.speed;
     opts.steps = args.steps;
-    opts.seed = args.seed;
+    opts.seed = args.seed.unwrap_or(opts.scenario.options().seed);
     opts.group_size = args.group_size;
     opts.record = args.record.clone();
     if opts.record.is_some() && opts.mode != TimeMode::Lockstep {

@@ -4,6 +4,7 @@
 //! fuzzylight-harness.
 
 mod certs;
+mod cityflow_config;
 mod cli;
 mod golden;
 mod recording;

@@ -130,14 +130,19 @@ impl Server {
         world: World,
     ) -> Result<Self> {
         let topics = Topics::new(&config.scope)?;
-        let layouts = world
-            .signals()
-            .iter()
-            .map(convert::sensor_layout)
-            .collect::<Result<Vec<_>>>()
-            .context("building the intersection layouts")?;
+        // Under the roadnet's own plan no controller commands a signal: nothing to serve.
+        let layouts = if world.runs_roadnet_plan() {
+            Vec::new()
+        } else {
+            world
+                .signals()
+                .iter()
+                .map(convert::sensor_layout)
+                .collect::<Result<Vec<_>>>()
+                .context("building the intersection layouts")?
+        };
         let n = layouts.len();
-        if n == 0 {
+        if n == 0 && !world.runs_roadnet_plan() {
             bail!("the scenario has no signalised intersection");
         }
         let mut feeds = Vec::with_capacity(n);
@@ -202,13 +207,7 @@ impl Server {
             .await
             .map_err(anyhow::Error::from_boxed)?;
         let presence_rx = presence.subscribe();
-        let scenario = match &config.flow {
-            Some(f) => f
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default(),
-            None => "city1-default".into(),
-        };
+        let scenario = config.scenario()?.name();
         let report = WorldReport::new(scenario, config.seed, config.mode);
         info!(scope = %topics.scope(), intersections = n, mode = %report.mode, "world node up");
         emit(&WorldEvent::Serving {
@@ -282,7 +281,9 @@ impl Server {
     /// Waits until the nodes the start barrier names are present.
     pub async fn wait_for_nodes(&mut self, shutdown: &fuzzylight_runtime::Shutdown) -> Result<()> {
         let n = self.intersections() as u32;
-        let start = self.config.start.clone();
+        let mut start = self.config.start.clone();
+        // Nothing to relay when no signal is served (the roadnet's own plan).
+        start.channel &= n > 0;
         let needed = move |set: &BTreeSet<Member>| {
             (0..n).all(|i| {
                 (!start.controllers || set.contains(&(Role::Controller, i)))
@@ -303,7 +304,7 @@ impl Server {
                             missing.push(format!("sensor {i}"));
                         }
                     }
-                    if self.config.start.channel && !set.iter().any(|m| m.0 == Role::Channel) {
+                    if self.config.start.channel && n > 0 && !set.iter().any(|m| m.0 == Role::Channel) {
                         missing.push("channel".into());
                     }
                     bail!("nodes missing after {} ms: {}", self.config.start.timeout_ms, missing.join(", "));

@@ -522,3 +522,37 @@ fn link_faults_have_the_same_effect_in_one_process_and_across_processes() {
     assert_eq!(w.signals.decisions, bench.decisions);
     assert_eq!(result.equal_to_in_process, Some(true));
 }
+
+#[test]
+fn a_cityflow_config_under_its_own_plan_runs_the_world_alone_and_equals_bench() {
+    use fuzzylight_harness::experiment::SignalControl;
+    use fuzzylight_sim_world::data::{self, Foreign};
+    let f = Foreign::Cologne3;
+    let (Some(roadnet), Some(flow)) = (
+        data::require(f.roadnet(), "foreign roadnet"),
+        data::require(f.flow(), "foreign flow"),
+    ) else {
+        return;
+    };
+    let dir = scratch_dir("cityflow-config-run");
+    let path = dir.join("config.json");
+    let config = serde_json::json!({
+        "interval": 1.0, "seed": 0, "dir": "",
+        "roadnetFile": roadnet.display().to_string(), "flowFile": flow.display().to_string(),
+        "rlTrafficLight": false, "laneChange": false, "saveReplay": false,
+    });
+    std::fs::write(&path, config.to_string()).unwrap();
+    let mut o = options(3600, "max-pressure");
+    o.scenario = Scenario::from_cityflow_config(&path).unwrap();
+    o.controller = SignalControl::RoadnetPlan;
+    o.in_process = vec![SignalControl::RoadnetPlan];
+    let result = run_deployment(o).expect("deployment");
+    let w = &result.distributed.world;
+    assert!(w.completed, "{w:?}");
+    assert_eq!(result.distributed.controller, "roadnet-plan");
+    assert_eq!(w.metrics.vehicles_left, 42, "{w:?}");
+    assert!((w.metrics.engine_att - 75.84321428571428).abs() / 75.84321428571428 <= 1e-4);
+    assert_eq!(w.signals.decisions, 0);
+    assert_eq!(result.in_process[0].metrics, w.metrics);
+    assert_eq!(result.equal_to_in_process, Some(true));
+}

@@ -1,0 +1,142 @@
+//! `--cityflow-config`: a CityFlow user's own `config.json` under `bench`. With
+//! `rlTrafficLight: false` every signal runs the roadnet's own plan, and the foreign roadnets
+//! (public files no one here wrote) give the real CityFlow's engine ATT and vehicles left
+//! (`data/foreign/README.md`).
+
+use std::path::{Path, PathBuf};
+
+use fuzzylight_sim_world::data::{self, Foreign};
+
+use crate::util::{assert_stderr_has, fuzzylight, run, run_ok, temp_dir};
+
+/// CityFlow 81ee0f4's engine ATT and `get_vehicle_count()` after 3600 steps.
+fn reference(f: Foreign) -> (f64, u64) {
+    match f {
+        Foreign::CityFlowExample => (120.65543981481481, 310),
+        Foreign::Atlanta1x5 => (1115.8535237217873, 54),
+        Foreign::Cologne3 => (75.84321428571428, 42),
+    }
+}
+
+/// A CityFlow config in `dir` for `f`'s files, with `dir` set to their folder (so the file
+/// names are relative, as in CityFlow's examples).
+fn config(dir: &Path, f: Foreign, fields: serde_json::Value) -> Option<PathBuf> {
+    let roadnet = data::require(f.roadnet(), "foreign roadnet")?;
+    let flow = data::require(f.flow(), "foreign flow")?;
+    let folder = roadnet.parent().unwrap();
+    assert_eq!(flow.parent().unwrap(), folder);
+    let name = |p: &Path| p.file_name().unwrap().to_string_lossy().into_owned();
+    let mut c = serde_json::json!({
+        "interval": 1.0, "seed": 0, "dir": format!("{}/", folder.display()),
+        "roadnetFile": name(&roadnet), "flowFile": name(&flow),
+        "rlTrafficLight": false, "laneChange": false, "saveReplay": false,
+    });
+    for (k, v) in fields.as_object().unwrap() {
+        c[k] = v.clone();
+    }
+    let path = dir.join(format!("{}-{}.json", f.name(), fnv(&c.to_string())));
+    std::fs::write(&path, c.to_string()).unwrap();
+    Some(path)
+}
+
+/// A short name for a config's content (one file per content).
+fn fnv(s: &str) -> u64 {
+    s.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+fn bench_json(args: &[&str], config: &Path) -> serde_json::Value {
+    let out = run_ok(
+        fuzzylight()
+            .args(["bench", "--json", "--cityflow-config"])
+            .arg(config)
+            .args(args),
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn foreign_roadnets_under_their_own_plans_give_cityflows_numbers() {
+    let dir = temp_dir("cityflow-config");
+    for f in Foreign::ALL {
+        let Some(path) = config(&dir, f, serde_json::json!({})) else {
+            continue;
+        };
+        let v = bench_json(&[], &path);
+        let (att, left) = reference(f);
+        let engine_att = v["engine_att"].as_f64().unwrap();
+        eprintln!(
+            "{}: engine ATT {engine_att} (CityFlow {att}), vehicles left {} (CityFlow {left})",
+            f.name(),
+            v["vehicles_left"]
+        );
+        assert_eq!(v["controller"], "roadnet-plan", "{v}");
+        assert_eq!(v["scenario"], f.name(), "{v}");
+        assert_eq!(v["sim_steps"], 3600, "{v}");
+        assert!((engine_att - att).abs() / att <= 1e-4, "{}: {v}", f.name());
+        assert_eq!(v["vehicles_left"], left, "{}: {v}", f.name());
+    }
+}
+
+#[test]
+fn flags_override_the_config_and_the_roadnet_plan_is_a_controller() {
+    let dir = temp_dir("cityflow-config-flags");
+    let f = Foreign::Cologne3;
+    let Some(plain) = config(&dir, f, serde_json::json!({})) else {
+        return;
+    };
+    let base = bench_json(&["--steps", "600"], &plain);
+    // The config's seed, and --seed over it.
+    let Some(seeded) = config(&dir, f, serde_json::json!({ "seed": 5 })) else {
+        return;
+    };
+    let v = bench_json(&["--steps", "600"], &seeded);
+    assert_eq!(v["seed"], 5, "{v}");
+    let over = bench_json(&["--steps", "600", "--seed", "0"], &seeded);
+    assert_eq!(over["seed"], 0, "{over}");
+    assert_eq!(over["state_hash"], base["state_hash"]);
+    // rlTrafficLight: true with --controller roadnet-plan is the same run.
+    let Some(rl) = config(&dir, f, serde_json::json!({ "rlTrafficLight": true })) else {
+        return;
+    };
+    let v = bench_json(&["--steps", "600", "--controller", "roadnet-plan"], &rl);
+    assert_eq!(v["state_hash"], base["state_hash"], "{v}");
+    // Nothing to record or key under the roadnet's plan: a clear error, exit 2.
+    let out = run(fuzzylight()
+        .args(["bench", "--steps", "60", "--cityflow-config"])
+        .arg(&plain)
+        .args(["--record", "x.rec"]));
+    assert_eq!(out.status.code(), Some(2));
+    assert_stderr_has(&out, "--record: under the roadnet's own plan");
+}
+
+#[test]
+fn a_config_cityflow_refuses_or_this_engine_cannot_run_is_named() {
+    let dir = temp_dir("cityflow-config-bad");
+    let f = Foreign::CityFlowExample;
+    let Some(lane_change) = config(&dir, f, serde_json::json!({ "laneChange": true })) else {
+        return;
+    };
+    let out = run(fuzzylight()
+        .args(["bench", "--cityflow-config"])
+        .arg(&lane_change));
+    assert_eq!(out.status.code(), Some(2));
+    assert_stderr_has(&out, "laneChange");
+    let Some(replay) = config(&dir, f, serde_json::json!({ "saveReplay": true })) else {
+        return;
+    };
+    let out = run(fuzzylight()
+        .args(["bench", "--cityflow-config"])
+        .arg(&replay));
+    assert_eq!(out.status.code(), Some(2));
+    assert_stderr_has(&out, "saveReplay is true, so roadnetLogFile is required");
+    let Some(missing) = config(&dir, f, serde_json::json!({ "roadnetFile": "nope.json" })) else {
+        return;
+    };
+    let out = run(fuzzylight()
+        .args(["bench", "--cityflow-config"])
+        .arg(&missing));
+    assert_eq!(out.status.code(), Some(2));
+    assert_stderr_has(&out, "nope.json");
+}
