@@ -37,7 +37,7 @@ use fuzzylight_sim_world::node::WorldNodeConfig;
 
 use fuzzylight_harness::experiment::{
     EpisodeConfig, EpisodeResult, Learning, NamedStrategy, SignalControl, decision_steps_for,
-    run_episode, run_episode_with, run_roadnet_plan, sensor_layout, sensor_streams,
+    run_episode, run_episode_with, run_roadnet_plan, sensor_layouts, sensor_streams,
 };
 use fuzzylight_harness::recording::{AgentSource, RecordedSetup, model_digest};
 use fuzzylight_proto::IntersectionId;
@@ -208,11 +208,7 @@ impl LaunchOptions {
         let world = self
             .scenario
             .load(self.scenario.controlled_options(self.seed))?;
-        let layouts = world
-            .signals()
-            .iter()
-            .map(sensor_layout)
-            .collect::<Result<Vec<_>>>()?;
+        let layouts = sensor_layouts(&world)?;
         if self.key_dir.is_some() {
             anyhow::bail!(
                 "--record does not record keyed runs yet: a replay would need the pairs' keys to \

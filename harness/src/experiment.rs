@@ -273,7 +273,9 @@ pub struct Learning<'a> {
     pub learn: bool,
 }
 
-pub use fuzzylight_sim_world::convert::{detections_of, sensor_layout, signal_status};
+pub use fuzzylight_sim_world::convert::{
+    detections_of, sensor_layout, sensor_layouts, signal_status,
+};
 
 /// Runs one episode of `config.steps` steps on `world` (fresh, at step 0): per intersection a
 /// sensor and a controller pipeline, joined by the channel's value noise, exactly as the
@@ -348,12 +350,7 @@ pub fn run_episode_tapped(
     mut tap: Option<&mut dyn EpisodeTap>,
 ) -> Result<EpisodeResult> {
     let started = Instant::now();
-    let layouts = world
-        .signals()
-        .iter()
-        .map(sensor_layout)
-        .collect::<Result<Vec<_>>>()
-        .context("building the intersection layouts")?;
+    let layouts = sensor_layouts(world)?;
     if !config.keys.is_empty() && config.keys.len() != layouts.len() {
         bail!(
             "{} keys for {} intersections: give one per intersection or none",

@@ -9,6 +9,25 @@ use fuzzylight_proto::{
 
 use crate::{IntersectionLayout, IntersectionObservation, LaneInfo, World};
 
+/// The layouts sensors and controllers share, one per signal of `world`; an intersection the
+/// controllers cannot take yet is named with the reason (its shape, not a derived symptom).
+pub fn sensor_layouts(world: &World) -> Result<Vec<SensorLayout>> {
+    (0..world.signals().len())
+        .map(|i| {
+            let layout = world.layout(i).map_err(|e| {
+                anyhow::anyhow!(
+                    "{e}; the controllers take only the benchmark's 4-approach × 3-lane \
+                     intersections yet (`fuzzylight layout ROADNET` shows every intersection's \
+                     lanes, movements and phases; `--controller roadnet-plan` runs the roadnet's \
+                     own plan)"
+                )
+            })?;
+            sensor_layout(layout)
+        })
+        .collect::<Result<Vec<_>>>()
+        .context("building the intersection layouts")
+}
+
 /// The layout sensors and controllers share, from the world's layout of one intersection.
 pub fn sensor_layout(layout: &IntersectionLayout) -> Result<SensorLayout> {
     let lanes = |infos: &[LaneInfo]| {

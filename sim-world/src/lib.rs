@@ -31,6 +31,7 @@ pub mod files;
 pub mod fixed_plan;
 pub mod flow;
 pub mod geometry;
+pub mod junction;
 pub mod layout;
 pub mod metrics;
 #[cfg(feature = "node")]
@@ -49,6 +50,7 @@ pub mod world;
 pub use engine::StepPart;
 pub use error::{LayoutError, LoadError, LoadErrorKind, SignalError};
 pub use files::read_text;
+pub use junction::{Junction, JunctionMovement, JunctionPhase, JunctionReport, PhaseKind};
 pub use layout::{IntersectionLayout, LaneInfo};
 pub use metrics::{BadStateHash, Metrics, StateHash};
 pub use observation::{IntersectionObservation, LaneObservation, VehicleObservation};

@@ -8,6 +8,7 @@ pub mod bench;
 pub mod bench_engine;
 pub mod bench_recovery;
 pub mod deployment;
+pub mod layout;
 pub mod provision;
 pub mod replay;
 pub mod scenario;
@@ -44,6 +45,9 @@ pub enum Command {
     BenchEngine(bench_engine::BenchEngineArgs),
     /// Benchmark the recovery decoders on vehicle matrices sampled from simulation.
     BenchRecovery(bench_recovery::BenchRecoveryArgs),
+    /// Show every signalised intersection of a roadnet as controllers see it: lanes,
+    /// movements, green and clearance phases, and why one is left uncontrolled.
+    Layout(layout::LayoutArgs),
     /// Generate scenarios.
     #[command(subcommand)]
     Scenario(scenario::ScenarioCommand),
@@ -68,6 +72,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Run(args) => deployment::execute(&args),
         Command::BenchEngine(args) => bench_engine::execute(&args),
         Command::BenchRecovery(args) => bench_recovery::execute(args),
+        Command::Layout(args) => layout::execute(&args),
         Command::Scenario(scenario::ScenarioCommand::Grid(args)) => scenario::grid(&args),
         Command::Keygen(args) => provision::keygen(&args),
         Command::Certs(args) => provision::certs(&args),

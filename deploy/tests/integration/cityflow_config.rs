@@ -140,3 +140,63 @@ fn a_config_cityflow_refuses_or_this_engine_cannot_run_is_named() {
     assert_eq!(out.status.code(), Some(2));
     assert_stderr_has(&out, "nope.json");
 }
+
+#[test]
+fn the_shipped_configs_run_from_the_repository_root_as_the_readme_shows() {
+    let root = data::workspace_root();
+    for f in Foreign::ALL {
+        let config = root.join(format!("data/foreign/{}/config.json", f.name()));
+        let out = run_ok(
+            fuzzylight()
+                .current_dir(&root)
+                .args(["bench", "--json", "--cityflow-config"])
+                .arg(&config),
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["vehicles_left"], reference(f).1, "{}: {v}", f.name());
+    }
+}
+
+#[test]
+fn layout_lists_every_intersection_and_a_strategy_names_the_real_reason() {
+    let root = data::workspace_root();
+    let config = root.join("data/foreign/atlanta-1x5/config.json");
+    let out = run_ok(
+        fuzzylight()
+            .current_dir(&root)
+            .args(["layout", "--cityflow-config"])
+            .arg(&config),
+    );
+    let text = crate::util::text(&out.stdout);
+    assert!(
+        text.contains("6 signalised intersections, 4 with something to control"),
+        "{text}"
+    );
+    assert!(
+        text.contains("intersection 69249210: uncontrolled: 1 green phase"),
+        "{text}"
+    );
+    let out = run_ok(fuzzylight().current_dir(&root).args([
+        "layout",
+        "--json",
+        "data/foreign/cityflow-example/roadnet.json.gz",
+    ]));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        v["intersections"][0]["green_phases"],
+        serde_json::json!([0, 2, 4, 6])
+    );
+    assert_eq!(
+        v["intersections"][0]["entering"].as_array().unwrap().len(),
+        28
+    );
+    // A strategy on a roadnet it cannot take yet: the intersection and the real reason.
+    let out = run(fuzzylight()
+        .current_dir(&root)
+        .args(["bench", "--controller", "max-pressure", "--cityflow-config"])
+        .arg(&config));
+    assert_eq!(out.status.code(), Some(2));
+    assert_stderr_has(&out, "intersection \"69227168\"");
+    assert_stderr_has(&out, "entering road 9246225#4 has 1 lanes, not 3");
+    assert_stderr_has(&out, "fuzzylight layout");
+}

@@ -134,12 +134,7 @@ impl Server {
         let layouts = if world.runs_roadnet_plan() {
             Vec::new()
         } else {
-            world
-                .signals()
-                .iter()
-                .map(convert::sensor_layout)
-                .collect::<Result<Vec<_>>>()
-                .context("building the intersection layouts")?
+            convert::sensor_layouts(&world)?
         };
         let n = layouts.len();
         if n == 0 && !world.runs_roadnet_plan() {

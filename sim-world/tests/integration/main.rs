@@ -7,5 +7,6 @@ mod compressed;
 mod conformance;
 mod errors;
 mod foreign;
+mod junctions;
 mod scenarios;
 mod signals;
