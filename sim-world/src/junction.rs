@@ -21,7 +21,7 @@
 //! green phases has nothing to choose: it is simulated under its own plan and gets no
 //! controller.
 
-use crate::layout::LaneInfo;
+use crate::layout::{LaneInfo, info};
 use crate::roadnet::{Movement, RoadNet};
 
 /// What a phase is for.
@@ -109,16 +109,6 @@ impl Junction {
 
 const EMPTY: &str = "serves no controlled movement (only movements green in every phase, or none)";
 const WITHIN: &str = "keeps some or all of the last green phase's movements, for a shorter time";
-
-fn info(net: &RoadNet, lane: u32) -> LaneInfo {
-    let l = &net.lanes[lane as usize];
-    LaneInfo {
-        lane_id: l.id.clone(),
-        length: l.length,
-        road_length: net.roads[l.road as usize].end_to_end_length(),
-        max_speed: l.max_speed,
-    }
-}
 
 /// The junction of intersection `i` (a signalised one: not virtual).
 pub fn junction(net: &RoadNet, i: u32) -> Junction {

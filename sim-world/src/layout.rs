@@ -53,7 +53,8 @@ fn heading(dx: f64, dy: f64) -> usize {
     }
 }
 
-fn info(net: &RoadNet, lane: u32) -> LaneInfo {
+/// A lane as controllers see it.
+pub(crate) fn info(net: &RoadNet, lane: u32) -> LaneInfo {
     let l = &net.lanes[lane as usize];
     LaneInfo {
         lane_id: l.id.clone(),
