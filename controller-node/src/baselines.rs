@@ -9,7 +9,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum BaselineKind {
-    /// Phases 1→2→3→4, switching when the current green has lasted the fixed time.
+    /// The layout's greens in turn (1→2→3→4 on the benchmark), switching when the current
+    /// green has lasted the fixed time.
     FixedTime,
     /// Argmax of the phase pressure (own waiting minus the downstream sum).
     MaxPressure,
@@ -77,10 +78,10 @@ impl FallbackPlan {
         };
         let no_data = Features {
             header,
-            waiting: vec![0.0; SensorLayout::LANES],
-            running: vec![0.0; SensorLayout::LANES],
-            pressure: vec![0.0; SensorLayout::LANES],
-            efficient_pressure: vec![0.0; SensorLayout::LANES],
+            waiting: Vec::new(),
+            running: Vec::new(),
+            pressure: Vec::new(),
+            efficient_pressure: Vec::new(),
         };
         PhaseRequest {
             header,
@@ -95,19 +96,27 @@ impl FallbackPlan {
 pub struct Baseline {
     kind: BaselineKind,
     config: BaselineConfig,
-    phase_lanes: Vec<[u8; 2]>,
+    phase_lanes: Vec<Vec<u8>>,
+    /// The roadnet index of each of the layout's greens, in cycle order.
+    phases: Vec<PhaseIndex>,
     decided_once: bool,
 }
 
 impl Baseline {
-    /// A controller for an intersection whose phases 1..=4 serve `layout.phase_lanes`.
+    /// A controller for an intersection with `layout` (its green phases and their lanes).
     pub fn new(kind: BaselineKind, config: BaselineConfig, layout: &SensorLayout) -> Self {
         Self {
             kind,
             config,
-            phase_lanes: layout.phase_lanes.clone(),
+            phase_lanes: layout.phases.iter().map(|p| p.lanes.clone()).collect(),
+            phases: layout.phases.iter().map(|p| PhaseIndex(p.index)).collect(),
             decided_once: false,
         }
+    }
+
+    /// The roadnet phase of the best score (the first on ties).
+    fn best(&self, scores: &[f64]) -> PhaseIndex {
+        self.phases[usize::from(argmax(scores).0 - 1)]
     }
 
     /// Which baseline this is.
@@ -126,39 +135,42 @@ impl Baseline {
                 if signal.in_clearance {
                     signal.requested
                 } else if signal.elapsed_steps >= self.config.fixed_time_steps {
-                    let phases = self.phase_lanes.len() as u8;
-                    PhaseIndex(signal.current_green.0 % phases + 1)
+                    let k = self.phases.iter().position(|&p| p == signal.current_green);
+                    self.phases[k.map_or(0, |k| (k + 1) % self.phases.len())]
                 } else {
                     signal.current_green
                 }
             }
-            BaselineKind::MaxPressure => argmax(&self.scores(&features.pressure)),
-            BaselineKind::EfficientMp => argmax(&self.scores(&features.efficient_pressure)),
+            BaselineKind::MaxPressure => self.best(&self.scores(&features.pressure)),
+            BaselineKind::EfficientMp => self.best(&self.scores(&features.efficient_pressure)),
             BaselineKind::AdvancedMp => {
                 let pressure = self.scores(&features.efficient_pressure);
                 if first {
-                    return argmax(&pressure);
+                    return self.best(&pressure);
                 }
                 let running = self.scores(&features.running);
-                let current = usize::from(signal.current_green.0);
                 let max_pressure = pressure.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                match current.checked_sub(1).and_then(|k| running.get(k)) {
+                let current = self.phases.iter().position(|&p| p == signal.current_green);
+                match current.and_then(|k| running.get(k)) {
                     Some(&d) if d >= max_pressure => signal.current_green,
-                    _ => argmax(&pressure),
+                    _ => self.best(&pressure),
                 }
             }
         }
     }
 
-    /// Per phase: the sum of `values` over its two lanes.
+    /// Per phase: the sum of `values` over the lanes it serves, in lane-list order.
     fn scores(&self, values: &[f64]) -> Vec<f64> {
-        let get = |lane: u8| {
-            let v = values.get(usize::from(lane)).copied().unwrap_or(0.0);
+        let get = |lane: &u8| {
+            let v = values.get(usize::from(*lane)).copied().unwrap_or(0.0);
             if v.is_finite() { v } else { 0.0 }
         };
         self.phase_lanes
             .iter()
-            .map(|&[a, b]| get(a) + get(b))
+            .map(|lanes| match lanes.split_first() {
+                Some((first, rest)) => rest.iter().fold(get(first), |s, l| s + get(l)),
+                None => 0.0,
+            })
             .collect()
     }
 }

@@ -20,7 +20,7 @@ use crate::recovery::{Method, Recovery, RecoveryConfig, RecoveryError};
 pub enum Variant {
     /// The method: CS recovery, fuzzy phase rule, DDPG duration.
     Full,
-    /// Phases in fixed order 1→2→3→4, DDPG duration.
+    /// Phases in fixed order (the layout's cycle: 1→2→3→4 on the benchmark), DDPG duration.
     Cycle,
     /// The fuzzy phase rule on the baselines' 15 s decision protocol (no duration learning).
     Phase,
@@ -64,7 +64,8 @@ impl Variant {
 pub struct FuzzyConfig {
     /// Recovery (decoder, assumed noise). The `raw` variant forces least squares.
     pub recovery: RecoveryConfig,
-    /// Clearance steps the signal runs before a new green (the benchmarks' 5).
+    /// Clearance steps the signal runs before a new green (the benchmarks' 5), for a layout
+    /// that does not give its own ([`fuzzylight_proto::LayoutPhase::clearance_steps`] wins).
     pub clearance_steps: u64,
     /// Decision grid of the `phase` variant (15 steps).
     pub decision_steps: u64,
@@ -114,11 +115,34 @@ pub struct FuzzyStats {
     pub recovery_errors: u64,
 }
 
+/// Why the DDPG duration networks cannot serve a layout, if they cannot: they take the
+/// benchmark's shape (12 entering lanes, phases 1–4 of two lanes each) only, yet.
+pub fn duration_layout(layout: &SensorLayout) -> Result<(), String> {
+    if layout.is_benchmark() {
+        return Ok(());
+    }
+    Err(format!(
+        "intersection {} has {} entering lanes and green phases {:?} with {:?} lanes; \
+         FuzzyLight's duration networks take only the benchmark's 12 lanes and phases 1–4 of \
+         two lanes each yet (`fuzzylight-phase` runs the fuzzy phase rule on any layout)",
+        layout.name,
+        layout.entering.len(),
+        layout.phase_indices(),
+        layout
+            .phases
+            .iter()
+            .map(|p| p.lanes.len())
+            .collect::<Vec<_>>()
+    ))
+}
+
 /// One intersection's FuzzyLight strategy.
 pub struct FuzzyLight {
     variant: Variant,
     config: FuzzyConfig,
-    phase_lanes: Vec<[u8; 2]>,
+    phase_lanes: Vec<Vec<u8>>,
+    /// Per position in `phase_lanes`: the roadnet phase index and the clearance when leaving it.
+    phases: Vec<(PhaseIndex, u64)>,
     recovery: Option<Recovery>,
     next_decision: u64,
     pending: Option<Pending>,
@@ -145,7 +169,12 @@ impl FuzzyLight {
         Self {
             variant,
             config,
-            phase_lanes: layout.phase_lanes.clone(),
+            phase_lanes: layout.phases.iter().map(|p| p.lanes.clone()).collect(),
+            phases: layout
+                .phases
+                .iter()
+                .map(|p| (PhaseIndex(p.index), u64::from(p.clearance_steps)))
+                .collect(),
             recovery: None,
             next_decision: 0,
             pending: None,
@@ -208,20 +237,22 @@ impl FuzzyLight {
             return self.schedule(step, signal.current_green, signal, green);
         };
         self.stats.recovered += 1;
-        let phase = match self.variant {
-            Variant::Cycle => {
-                let n = self.phase_lanes.len() as u8;
-                PhaseIndex(signal.current_green.0 % n + 1)
-            }
-            _ => argmax(&wv),
+        let position = match self.variant {
+            Variant::Cycle => self
+                .position(signal.current_green)
+                .map_or(0, |k| (k + 1) % self.phases.len()),
+            _ => usize::from(argmax(&wv).0 - 1),
         };
+        let phase = self.phases[position].0;
         if self.variant == Variant::Phase {
             return self.schedule(step, phase, signal, None);
         }
-        let Some(ctx) = ctx else {
+        let (Some(ctx), Some(state)) = (ctx, state) else {
+            // No agent, or a layout the duration networks do not take (`duration_layout`):
+            // the phase rule's choice on the decision grid.
             return self.schedule(step, phase, signal, None);
         };
-        let phase_index = usize::from(phase.0 - 1);
+        let phase_index = position;
         if let Some(p) = self.pending.take()
             && ctx.learn
         {
@@ -263,8 +294,11 @@ impl FuzzyLight {
             signal.current_green != phase
         };
         let green_steps = green.map_or(self.config.decision_steps, |g| (g.round() as u64).max(1));
+        // The signal runs the clearance of the green it leaves (during a clearance, the
+        // green it is leaving still).
         let clearance = if changes {
-            self.config.clearance_steps
+            self.position(signal.current_green)
+                .map_or(self.config.clearance_steps, |k| self.phases[k].1)
         } else {
             0
         };
@@ -276,8 +310,14 @@ impl FuzzyLight {
         }
     }
 
-    /// Recovers X: the phase scores, the duration state and the total queue (for the reward).
-    fn observe(&mut self, m: &Measurement) -> Option<(Vec<f64>, SegmentState, f32)> {
+    /// The position of roadnet phase `phase` among the layout's greens.
+    fn position(&self, phase: PhaseIndex) -> Option<usize> {
+        self.phases.iter().position(|&(p, _)| p == phase)
+    }
+
+    /// Recovers X: the phase scores, the duration state (on a layout the duration networks
+    /// take, [`duration_layout`]) and the total queue (for the reward).
+    fn observe(&mut self, m: &Measurement) -> Option<(Vec<f64>, Option<SegmentState>, f32)> {
         let recovery = self.recovery.as_mut()?;
         let recovered = match recovery.recover(m) {
             Ok(r) => r,
@@ -293,7 +333,7 @@ impl FuzzyLight {
             let wv = self
                 .phase_lanes
                 .iter()
-                .map(|&[a, b]| lane_sum(a.into()) + lane_sum(b.into()))
+                .map(|lanes| lanes.iter().map(|&l| lane_sum(l.into())).sum())
                 .collect();
             let per = x.cells() / self.config.segments.max(1);
             let mut state = [[0f32; duration::NUM_SEGMENTS]; duration::NUM_LANES];
@@ -305,12 +345,13 @@ impl FuzzyLight {
                 }
             }
             let queue = (0..x.lanes()).map(lane_sum).sum::<f64>() as f32;
+            let state = (x.lanes() == duration::NUM_LANES).then_some(state);
             return Some((wv, state, queue));
         }
         let x = &recovered.x_defuzi;
         let decision = choose_phase(x, &self.phase_lanes).ok()?;
         let seg = segment_state(x, self.config.segments).ok()?;
-        let state = duration::network_state(&seg).ok()?;
+        let state = duration::network_state(&seg).ok();
         let queue = queue_per_lane(x).iter().map(|&q| q as f32).sum();
         Some((
             decision.wv.iter().map(|&w| f64::from(w)).collect(),

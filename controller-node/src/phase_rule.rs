@@ -45,11 +45,13 @@ pub struct PhaseDecision {
 }
 
 /// `WV_p = Σ_{l ∈ lanes(p)} Σ_j X[l, j]` for each phase; the phase with the largest WV, ties to
-/// the lower phase number. `phase_lanes[p − 1]` are phase p's lanes (a layout's
-/// `phase_lanes`, or [`SensorLayout::BENCHMARK_PHASE_LANES`]).
-pub fn choose_phase(
+/// the lower phase number. `phase_lanes[p − 1]` are phase p's lanes, any number of them (a
+/// layout's [`SensorLayout::phase_lanes`], or [`SensorLayout::BENCHMARK_PHASE_LANES`]); the
+/// answer's `phase` is that 1-based position, which is the roadnet phase index on the
+/// benchmark and [`SensorLayout::phases`]`[p − 1].index` in general.
+pub fn choose_phase<L: AsRef<[u8]>>(
     x: &VehicleMatrix,
-    phase_lanes: &[[u8; 2]],
+    phase_lanes: &[L],
 ) -> Result<PhaseDecision, PhaseRuleError> {
     if phase_lanes.is_empty() || phase_lanes.len() > usize::from(u8::MAX) {
         return Err(PhaseRuleError::PhaseCount(phase_lanes.len()));
@@ -58,7 +60,7 @@ pub fn choose_phase(
     let mut wv = Vec::with_capacity(phase_lanes.len());
     for (p, lanes) in phase_lanes.iter().enumerate() {
         let mut sum = 0u32;
-        for &lane in lanes {
+        for &lane in lanes.as_ref() {
             let q = queues
                 .get(usize::from(lane))
                 .ok_or(PhaseRuleError::BadLane {
@@ -209,7 +211,10 @@ mod tests {
         let d = choose_phase(&x, &[[0, 1], [11, 11]]).unwrap();
         assert_eq!(d.wv, vec![1, 6]);
         assert_eq!(d.phase, PhaseIndex(2));
-        assert_eq!(choose_phase(&x, &[]), Err(PhaseRuleError::PhaseCount(0)));
+        assert_eq!(
+            choose_phase::<[u8; 2]>(&x, &[]),
+            Err(PhaseRuleError::PhaseCount(0))
+        );
         assert_eq!(
             choose_phase(&x, &[[0, 12]]),
             Err(PhaseRuleError::BadLane {

@@ -121,15 +121,35 @@ impl clap::ValueEnum for NamedStrategy {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MatrixConfig {
-    /// Rows of A (METHOD.md's default 20).
+    /// Rows of A for an intersection of `z_lanes` entering lanes (METHOD.md's 20 for the
+    /// benchmark's 12). The number of measurements scales with the lanes: an intersection of
+    /// n entering lanes gets z(n) = ⌈z · n / z_lanes⌉ rows ([`MatrixConfig::rows`]).
     pub z: u16,
+    /// The lane count `z` is given for (12).
+    pub z_lanes: u16,
     /// Seed from which each epoch's seed of A is derived (with the intersection and epoch).
     pub seed: u64,
 }
 
 impl Default for MatrixConfig {
     fn default() -> Self {
-        Self { z: 20, seed: 0 }
+        Self {
+            z: 20,
+            z_lanes: 12,
+            seed: 0,
+        }
+    }
+}
+
+impl MatrixConfig {
+    /// Rows of A for an intersection of `n` entering lanes: ⌈z · n / z_lanes⌉, at least 1
+    /// (z itself when `z_lanes` is 0).
+    pub fn rows(&self, n: u16) -> u16 {
+        if self.z_lanes == 0 {
+            return self.z.max(1);
+        }
+        let (z, n, k) = (u32::from(self.z), u32::from(n), u32::from(self.z_lanes));
+        u16::try_from((z * n).div_ceil(k).max(1)).unwrap_or(u16::MAX)
     }
 }
 
@@ -487,7 +507,7 @@ impl ControllerPipeline {
         if request.intersection != self.id {
             return Err(HandshakeError::WrongIntersection(request.intersection));
         }
-        if usize::from(request.n) != SensorLayout::LANES {
+        if usize::from(request.n) != self.layout.entering.len() {
             return Err(HandshakeError::Shape {
                 n: request.n,
                 m: request.m,
@@ -517,7 +537,7 @@ impl ControllerPipeline {
             }
         };
         let spec = MatrixSpec {
-            z: self.config.matrix.z,
+            z: self.config.matrix.rows(request.n),
             n: request.n,
             m: request.m,
             epoch,
@@ -602,7 +622,7 @@ impl ControllerPipeline {
         match message {
             Message::Features(f) => {
                 self.check_header(&f.header, self.features.as_ref().map(|f| f.header.seq))?;
-                let lanes = SensorLayout::LANES;
+                let lanes = self.layout.entering.len();
                 let vectors = [&f.waiting, &f.running, &f.pressure, &f.efficient_pressure];
                 if vectors.iter().any(|v| v.len() != lanes) {
                     return Err(Rejection::BadShape);
@@ -803,7 +823,7 @@ impl ControllerPipeline {
                 let features = match &self.features {
                     Some(f) => f,
                     None => {
-                        empty = empty_features(header);
+                        empty = empty_features(header, self.layout.entering.len());
                         &empty
                     }
                 };
@@ -874,8 +894,8 @@ pub fn derive_seed(seed: u64, id: IntersectionId, epoch: u32) -> u64 {
     u64::from_le_bytes([d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]])
 }
 
-fn empty_features(header: Header) -> Features {
-    let zeros = vec![0.0; SensorLayout::LANES];
+fn empty_features(header: Header, lanes: usize) -> Features {
+    let zeros = vec![0.0; lanes];
     Features {
         header,
         waiting: zeros.clone(),

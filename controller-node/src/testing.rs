@@ -29,8 +29,8 @@ pub fn layout() -> SensorLayout {
         name: "i".into(),
         entering: (0..12).map(lane).collect(),
         exiting: (0..12).map(lane).collect(),
-        downstream: vec![[0, 1, 2]; 12],
-        phase_lanes: SensorLayout::BENCHMARK_PHASE_LANES.to_vec(),
+        downstream: vec![vec![0, 1, 2]; 12],
+        phases: SensorLayout::benchmark_phases(&SensorLayout::BENCHMARK_PHASE_LANES),
     }
 }
 

@@ -74,7 +74,7 @@ pub struct Sample {
     /// X.
     pub x: VehicleMatrix,
     /// The phases' lane pairs of its intersection.
-    pub phase_lanes: Vec<[u8; 2]>,
+    pub phase_lanes: Vec<Vec<u8>>,
 }
 
 /// How the samples were obtained.
@@ -218,7 +218,7 @@ fn method_name(m: Method) -> &'static str {
 #[derive(Default)]
 struct Sampler {
     sparse: SparseConfig,
-    phase_lanes: Vec<Vec<[u8; 2]>>,
+    phase_lanes: Vec<Vec<Vec<u8>>>,
     samples: Vec<Sample>,
     observed: usize,
     all_zero: usize,
@@ -226,7 +226,17 @@ struct Sampler {
 
 impl EpisodeTap for Sampler {
     fn start(&mut self, layouts: &[SensorLayout], _handshakes: &[HandshakeReply]) -> Result<()> {
-        self.phase_lanes = layouts.iter().map(|l| l.phase_lanes.clone()).collect();
+        if let Some(l) = layouts.iter().find(|l| l.entering.len() != LANES) {
+            anyhow::bail!(
+                "the recovery benchmark runs on {LANES}-lane intersections; {} has {}",
+                l.name,
+                l.entering.len()
+            );
+        }
+        self.phase_lanes = layouts
+            .iter()
+            .map(|l| l.phases.iter().map(|p| p.lanes.clone()).collect())
+            .collect();
         Ok(())
     }
 
@@ -234,7 +244,7 @@ impl EpisodeTap for Sampler {
         if !step.is_multiple_of(SAMPLE_EVERY) {
             return Ok(());
         }
-        let (x, _) = build_x(&detections.vehicles, LANES, &self.sparse)?;
+        let (x, _) = build_x(&detections.vehicles, LANES, LANES, &self.sparse)?;
         self.observed += 1;
         if x.total() == 0 {
             self.all_zero += 1;

@@ -42,7 +42,7 @@ pub use codec::{
 };
 pub use envelope::{Envelope, Sealed};
 pub use ids::{IntersectionId, LaneIndex, PhaseIndex, Seconds};
-pub use layout::{LaneGeometry, SensorLayout};
+pub use layout::{LaneGeometry, LayoutPhase, SensorLayout};
 pub use matrix::{MatrixError, MatrixSpec, SensingMatrix};
 pub use messages::{
     Detection, Detections, Features, HandshakeReply, HandshakeRequest, Header, Measurement,

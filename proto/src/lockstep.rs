@@ -23,7 +23,7 @@ use crate::messages::PhaseRequest;
 use crate::time_mode::TimeMode;
 
 /// Version byte of the coordination encoding.
-pub const COORDINATION_VERSION: u8 = 1;
+pub const COORDINATION_VERSION: u8 = 2;
 
 /// The world at one step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -30,7 +30,7 @@ use crate::messages::{Detections, HandshakeReply, PhaseRequest, SignalStatus};
 pub const MAGIC: [u8; 8] = *b"\x89FLREC\r\n";
 
 /// The format version this build writes and the newest it reads.
-pub const FORMAT_VERSION: u16 = 1;
+pub const FORMAT_VERSION: u16 = 2;
 
 /// Bytes of the prefix (magic + version).
 pub const PREFIX_LEN: usize = MAGIC.len() + 2;
@@ -228,6 +228,17 @@ pub enum OpenError {
     /// A version that never existed.
     #[error("unsupported recording format version {0}")]
     BadVersion(u16),
+    /// A version this build no longer reads.
+    #[error(
+        "recording format version {found} predates layouts of any shape; this build reads \
+         version {supported}: record the run again"
+    )]
+    OlderVersion {
+        /// The file's version.
+        found: u16,
+        /// The version this build reads.
+        supported: u16,
+    },
     /// The prefix or the header frame is damaged.
     #[error("header unreadable: {0}")]
     Header(Damage),
@@ -335,8 +346,16 @@ impl<'a> Reader<'a> {
                 supported: FORMAT_VERSION,
             });
         }
-        if version == 0 {
-            return Err(OpenError::BadVersion(version));
+        if version < FORMAT_VERSION {
+            if version == 0 {
+                return Err(OpenError::BadVersion(version));
+            }
+            // Version 1 held the benchmark-only layout (12 lanes, phase pairs): it cannot be
+            // read as a layout of any shape.
+            return Err(OpenError::OlderVersion {
+                found: version,
+                supported: FORMAT_VERSION,
+            });
         }
         let header = match read_frame(bytes, PREFIX_LEN).map_err(OpenError::Header)? {
             Frame::Payload(p) => decode_payload::<RecordingHeader>(p, PREFIX_LEN as u64)
@@ -436,8 +455,8 @@ mod tests {
             name: "i0".into(),
             entering: (0..12).map(lane).collect(),
             exiting: (12..24).map(lane).collect(),
-            downstream: vec![[12, 13, 14]; 12],
-            phase_lanes: vec![[1, 4], [7, 10], [0, 3], [6, 9]],
+            downstream: vec![vec![0, 1, 2]; 12],
+            phases: SensorLayout::benchmark_phases(&SensorLayout::BENCHMARK_PHASE_LANES),
         }
     }
 

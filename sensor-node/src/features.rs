@@ -40,9 +40,10 @@ pub fn compute_features(
     layout: &SensorLayout,
     cfg: &FeatureConfig,
 ) -> Features {
-    let lanes = SensorLayout::LANES;
+    let lanes = layout.entering.len();
+    let exiting = layout.exiting.len();
     let mut waiting_in = vec![0u32; lanes];
-    let mut waiting_out = vec![0u32; lanes];
+    let mut waiting_out = vec![0u32; exiting];
     let mut running = vec![0u32; lanes];
     for d in detections {
         if !d.to_stop_line.is_finite() || !d.speed.is_finite() {
@@ -58,7 +59,7 @@ pub fn compute_features(
             if along >= geometry.road_length - cfg.running_range && d.speed > cfg.running_speed {
                 running[lane] += 1;
             }
-        } else if lane < 2 * lanes && d.speed < cfg.waiting_speed {
+        } else if lane < lanes + exiting && d.speed < cfg.waiting_speed {
             waiting_out[lane - lanes] += 1;
         }
     }
@@ -68,7 +69,13 @@ pub fn compute_features(
         let downstream: u32 = down.iter().map(|&k| waiting_out[usize::from(k)]).sum();
         let own = f64::from(waiting_in[lane]);
         pressure.push(own - f64::from(downstream));
-        efficient.push(own - f64::from(downstream) / down.len() as f64);
+        // A lane that leads nowhere (no downstream lane) has no downstream mean to subtract.
+        let mean = if down.is_empty() {
+            0.0
+        } else {
+            f64::from(downstream) / down.len() as f64
+        };
+        efficient.push(own - mean);
     }
     Features {
         header,
@@ -97,10 +104,10 @@ mod tests {
             downstream: (0..12)
                 .map(|i| {
                     let r = ((i / 3 + 1) % 4 * 3) as u8;
-                    [r, r + 1, r + 2]
+                    vec![r, r + 1, r + 2]
                 })
                 .collect(),
-            phase_lanes: SensorLayout::BENCHMARK_PHASE_LANES.to_vec(),
+            phases: SensorLayout::benchmark_phases(&SensorLayout::BENCHMARK_PHASE_LANES),
         }
     }
 

@@ -200,7 +200,7 @@ impl SensorPipeline {
         self.last_nonce = sensor_nonce;
         HandshakeRequest {
             intersection: self.id,
-            n: SensorLayout::LANES as u16,
+            n: self.layout.entering.len() as u16,
             m: self.cells,
             sensor_nonce,
         }
@@ -260,7 +260,7 @@ impl SensorPipeline {
         reply: &HandshakeReply,
         seed: u64,
     ) -> Result<(), SensorError> {
-        let own_n = SensorLayout::LANES as u16;
+        let own_n = self.layout.entering.len() as u16;
         if reply.intersection != self.id || reply.n != own_n || reply.m != self.cells {
             return Err(SensorError::ReplyMismatch {
                 intersection: reply.intersection,
@@ -317,9 +317,12 @@ impl SensorPipeline {
                 Some(a) => {
                     // The config and lane count were validated in `new`, so X always builds;
                     // `measurement` only fails on a shape mismatch that the handshake excludes.
-                    if let Ok((x, stats)) =
-                        build_x(detections, SensorLayout::LANES, &self.config.sparse)
-                    {
+                    if let Ok((x, stats)) = build_x(
+                        detections,
+                        self.layout.entering.len(),
+                        self.layout.exiting.len(),
+                        &self.config.sparse,
+                    ) {
                         self.stats.counted += u64::from(stats.counted);
                         self.stats.rejected +=
                             u64::from(stats.unknown_lane + stats.out_of_range + stats.non_finite);

@@ -11,7 +11,7 @@
 //! - **y = A·X**: `z × m`, row-major `f32`, accumulated in `f64` in a fixed order
 //!   ([`measure`]).
 
-use fuzzylight_proto::{Detection, Header, LaneIndex, Measurement, SensingMatrix};
+use fuzzylight_proto::{Detection, Header, Measurement, SensingMatrix};
 use serde::{Deserialize, Serialize};
 
 /// A vehicle slower than this (m/s) is waiting (METHOD.md).
@@ -59,12 +59,17 @@ pub enum SparseError {
         /// Their ratio.
         ratio: f64,
     },
-    /// The number of lanes is not in 1..=12.
-    #[error("sparse matrix: {n_lanes} entering lanes asked for, expected 1..={max}")]
+    /// No entering lane, or more lanes than a lane index can name.
+    #[error(
+        "sparse matrix: {n_lanes} entering and {exiting} exiting lanes asked for, expected at \
+         least 1 entering and at most {max} in all"
+    )]
     BadLaneCount {
-        /// Lanes asked for.
+        /// Entering lanes asked for.
         n_lanes: usize,
-        /// The most entering lanes an intersection has.
+        /// Exiting lanes asked for.
+        exiting: usize,
+        /// The most lanes an intersection's layout has.
         max: usize,
     },
 }
@@ -106,7 +111,7 @@ pub struct SparseStats {
     pub moving: u32,
     /// On an exiting lane (ignored by design).
     pub exiting: u32,
-    /// On an entering lane index ≥ the number of lanes of X.
+    /// On a lane index beyond the layout's entering and exiting lanes.
     pub unknown_lane: u32,
     /// Front behind the stop line (d < 0) or at/after the effective range (cell ≥ m).
     pub out_of_range: u32,
@@ -128,19 +133,27 @@ impl SparseStats {
 
 /// Builds X from one instant's detections.
 ///
-/// Counts waiting vehicles (speed < 0.1 m/s) on entering lanes `0..n_lanes` whose front is at
-/// distance `d` (from the real stop line) in cell `j = ⌊d / cell⌋ < m`. Exiting lanes,
-/// unknown lanes, out-of-range and non-finite detections are skipped and counted in the
-/// returned [`SparseStats`]. Fails only on a bad config or lane count.
+/// X has one row per entering lane (`0..n_lanes`, lane indices as the layout numbers them:
+/// entering `0..n_lanes`, then `exiting` exiting lanes). It counts waiting vehicles (speed
+/// < 0.1 m/s) on entering lanes whose front is at distance `d` (from the real stop line) in
+/// cell `j = ⌊d / cell⌋ < m`; on a lane shorter than the effective range the cells beyond its
+/// end stay empty. Exiting lanes, unknown lanes, out-of-range and non-finite detections are
+/// skipped and counted in the returned [`SparseStats`]. Fails only on a bad config or lane
+/// count.
 pub fn build_x(
     detections: &[Detection],
     n_lanes: usize,
+    exiting: usize,
     cfg: &SparseConfig,
 ) -> Result<(VehicleMatrix, SparseStats), SparseError> {
     let m = cfg.cells()?;
-    let max = usize::from(LaneIndex::ENTERING);
-    if n_lanes == 0 || n_lanes > max {
-        return Err(SparseError::BadLaneCount { n_lanes, max });
+    let max = usize::from(u8::MAX);
+    if n_lanes == 0 || n_lanes + exiting > max {
+        return Err(SparseError::BadLaneCount {
+            n_lanes,
+            exiting,
+            max,
+        });
     }
     let mut x = VehicleMatrix::zeros(n_lanes, m);
     let mut stats = SparseStats::default();
@@ -149,13 +162,13 @@ pub fn build_x(
             stats.non_finite += 1;
             continue;
         }
-        if !det.lane.is_entering() {
-            stats.exiting += 1;
+        let lane = usize::from(det.lane.0);
+        if lane >= n_lanes + exiting {
+            stats.unknown_lane += 1;
             continue;
         }
-        let lane = usize::from(det.lane.0);
         if lane >= n_lanes {
-            stats.unknown_lane += 1;
+            stats.exiting += 1;
             continue;
         }
         let j = (det.to_stop_line / cfg.cell).floor();
@@ -250,7 +263,7 @@ pub fn measurement(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use fuzzylight_proto::{IntersectionId, MatrixSpec, Seconds};
+    use fuzzylight_proto::{IntersectionId, LaneIndex, MatrixSpec, Seconds};
     use proptest::prelude::*;
 
     fn det(lane: u8, d: f64, v: f64) -> Detection {
@@ -338,17 +351,19 @@ mod tests {
         assert!(matches!(e, Err(SparseError::NotWholeCells { .. })));
         let cfg = SparseConfig::default();
         assert_eq!(
-            build_x(&[], 0, &cfg),
+            build_x(&[], 0, 12, &cfg),
             Err(SparseError::BadLaneCount {
                 n_lanes: 0,
-                max: 12
+                exiting: 12,
+                max: 255
             })
         );
         assert_eq!(
-            build_x(&[], 13, &cfg),
+            build_x(&[], 200, 56, &cfg),
             Err(SparseError::BadLaneCount {
-                n_lanes: 13,
-                max: 12
+                n_lanes: 200,
+                exiting: 56,
+                max: 255
             })
         );
     }
@@ -371,7 +386,7 @@ mod tests {
             det(11, 3.0, f64::INFINITY),
             det(11, -0.0, -0.0), // -0 is the stop line: lane 11 cell 0
         ];
-        let (x, stats) = build_x(&dets, 12, &cfg).unwrap();
+        let (x, stats) = build_x(&dets, 12, 12, &cfg).unwrap();
         assert_eq!((x.lanes(), x.cells()), (12, 20));
         assert_eq!(x.get(1, 0), Some(2));
         assert_eq!(x.get(1, 1), Some(1));
@@ -391,10 +406,11 @@ mod tests {
         );
         assert_eq!(stats.total() as usize, dets.len());
 
-        // With 8 lanes, lane 11 is unknown and lane 7 still only moving.
-        let (x8, s8) = build_x(&dets, 8, &cfg).unwrap();
+        // With 8 entering and 8 exiting lanes, lane 11 is exiting, 23 is unknown, and lane 7
+        // still only moving.
+        let (x8, s8) = build_x(&dets, 8, 8, &cfg).unwrap();
         assert_eq!(x8.lanes(), 8);
-        assert_eq!(s8.unknown_lane, 1);
+        assert_eq!((s8.exiting, s8.unknown_lane), (2, 1));
         assert_eq!(x8.total(), 4);
     }
 
@@ -480,10 +496,11 @@ mod tests {
         #[test]
         fn stats_account_for_every_detection(
             raw in prop::collection::vec((any::<u8>(), any::<f64>(), any::<f64>()), 0..200),
-            n_lanes in 1usize..=12,
+            n_lanes in 1usize..=40,
+            exiting in 0usize..=40,
         ) {
-            let dets: Vec<_> = raw.iter().map(|&(l, d, v)| det(l % 30, d, v)).collect();
-            let (x, stats) = build_x(&dets, n_lanes, &SparseConfig::default()).unwrap();
+            let dets: Vec<_> = raw.iter().map(|&(l, d, v)| det(l % 90, d, v)).collect();
+            let (x, stats) = build_x(&dets, n_lanes, exiting, &SparseConfig::default()).unwrap();
             prop_assert_eq!(stats.total() as usize, dets.len());
             prop_assert_eq!(x.total(), u64::from(stats.counted));
         }
@@ -497,7 +514,7 @@ mod tests {
                     dets.push(det(l as u8, 8.0 * k as f64 + 0.5, 0.0));
                 }
             }
-            let (x, _) = build_x(&dets, 12, &SparseConfig::default()).unwrap();
+            let (x, _) = build_x(&dets, 12, 12, &SparseConfig::default()).unwrap();
             for (l, &ql) in q.iter().enumerate() {
                 let row = x.lane(l).unwrap();
                 prop_assert!(row[..ql].iter().all(|&c| c == 1));

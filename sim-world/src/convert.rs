@@ -4,32 +4,36 @@
 
 use anyhow::{Context, Result, bail};
 use fuzzylight_proto::{
-    Detection, Header, LaneGeometry, LaneIndex, PhaseIndex, SensorLayout, SignalStatus,
+    Detection, Header, LaneGeometry, LaneIndex, LayoutPhase, PhaseIndex, SensorLayout, SignalStatus,
 };
 
-use crate::{IntersectionLayout, IntersectionObservation, LaneInfo, World};
+use crate::{IntersectionLayout, IntersectionObservation, LaneInfo, SignalConfig, World};
 
-/// The layouts sensors and controllers share, one per signal of `world`; an intersection the
-/// controllers cannot take yet is named with the reason (its shape, not a derived symptom).
+/// The layouts sensors and controllers share, one per signal of `world` (the intersections a
+/// controller takes; the others run their own plan, [`World::uncontrolled`]). Under the
+/// world's `clearance_steps` (the signal config's).
 pub fn sensor_layouts(world: &World) -> Result<Vec<SensorLayout>> {
-    (0..world.signals().len())
-        .map(|i| {
-            let layout = world.layout(i).map_err(|e| {
-                anyhow::anyhow!(
-                    "{e}; the controllers take only the benchmark's 4-approach × 3-lane \
-                     intersections yet (`fuzzylight layout ROADNET` shows every intersection's \
-                     lanes, movements and phases; `--controller roadnet-plan` runs the roadnet's \
-                     own plan)"
-                )
-            })?;
-            sensor_layout(layout)
-        })
+    let clearance_steps = world.signal_config().clearance_steps;
+    if world.signals().is_empty() && !world.uncontrolled().is_empty() {
+        let reasons: Vec<String> = world.uncontrolled().iter().map(|e| e.to_string()).collect();
+        bail!(
+            "no intersection has anything for a controller to decide ({}); \
+             `--controller roadnet-plan` runs the roadnet's own plan, and `fuzzylight layout \
+             ROADNET` shows every intersection's lanes, movements and phases",
+            reasons.join("; ")
+        );
+    }
+    world
+        .signals()
+        .iter()
+        .map(|layout| sensor_layout(layout, clearance_steps))
         .collect::<Result<Vec<_>>>()
         .context("building the intersection layouts")
 }
 
-/// The layout sensors and controllers share, from the world's layout of one intersection.
-pub fn sensor_layout(layout: &IntersectionLayout) -> Result<SensorLayout> {
+/// The layout sensors and controllers share, from the world's layout of one intersection whose
+/// last clearance phase lasts `clearance_steps`.
+pub fn sensor_layout(layout: &IntersectionLayout, clearance_steps: u32) -> Result<SensorLayout> {
     let lanes = |infos: &[LaneInfo]| {
         infos
             .iter()
@@ -40,39 +44,46 @@ pub fn sensor_layout(layout: &IntersectionLayout) -> Result<SensorLayout> {
             })
             .collect::<Vec<_>>()
     };
-    let to_u8 = |v: usize| u8::try_from(v).context("lane index out of range");
+    let id = &layout.id;
+    let to_u8 = |v: usize| {
+        u8::try_from(v).with_context(|| format!("intersection {id}: index {v} is over 255"))
+    };
     let downstream = layout
         .downstream
         .iter()
-        .map(|d| Ok([to_u8(d[0])?, to_u8(d[1])?, to_u8(d[2])?]))
+        .map(|d| d.iter().map(|&x| to_u8(x)).collect::<Result<Vec<_>>>())
         .collect::<Result<Vec<_>>>()?;
-    let mut phase_lanes = Vec::new();
-    for phase in 1..=SensorLayout::PHASES {
-        let lanes = layout
-            .phase_lanes
-            .get(phase)
-            .with_context(|| format!("intersection {} has no phase {phase}", layout.id))?;
-        match lanes.as_slice() {
-            &[a, b] => phase_lanes.push([to_u8(a)?, to_u8(b)?]),
-            other => bail!(
-                "intersection {}: phase {phase} serves {} controlled lanes, expected 2",
-                layout.id,
-                other.len()
-            ),
-        }
-    }
+    let cfg = SignalConfig {
+        clearance_steps,
+        ..SignalConfig::default()
+    };
+    let phases = layout
+        .plan
+        .greens()
+        .iter()
+        .map(|&p| {
+            Ok(LayoutPhase {
+                index: to_u8(p)?,
+                lanes: layout.phase_lanes[p]
+                    .iter()
+                    .map(|&l| to_u8(l))
+                    .collect::<Result<Vec<_>>>()?,
+                clearance_steps: layout.plan.clearance_steps_after(p, &cfg),
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
     let out = SensorLayout {
         name: layout.id.clone(),
         entering: lanes(&layout.entering),
         exiting: lanes(&layout.exiting),
         downstream,
-        phase_lanes,
+        phases,
     };
     out.validate()?;
     Ok(out)
 }
 
-/// Every vehicle on the entering lanes (0..12) and exiting lanes (12..24), front first.
+/// Every vehicle on the entering lanes (0..n) and exiting lanes (n..n + k), front first.
 pub fn detections_of(obs: &IntersectionObservation, out: &mut Vec<Detection>) {
     out.clear();
     for (index, lane) in obs.entering.iter().chain(&obs.exiting).enumerate() {

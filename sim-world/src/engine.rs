@@ -120,6 +120,10 @@ pub struct Engine {
     remain: Vec<f64>,
     /// Built-in timers on (`rlTrafficLight: false`).
     pub timer: bool,
+    /// Per intersection: its built-in timer runs although `timer` is off (an intersection no
+    /// controller takes, [`Engine::run_own_plan`]).
+    timed: Vec<bool>,
+    any_timed: bool,
     link_green: Vec<bool>,
     /// The phase `link_green` was last computed for, per intersection ([`NONE`]: never).
     green_phase: Vec<u32>,
@@ -236,6 +240,8 @@ impl Engine {
             phase,
             remain,
             timer,
+            timed: vec![false; net.intersections.len()],
+            any_timed: false,
             link_green: vec![false; net.links.len()],
             green_phase: vec![NONE; net.intersections.len()],
             inter_links,
@@ -352,9 +358,9 @@ impl Engine {
         self.update_action();
         done(StepPart::Commit);
         self.update_leaders();
-        if self.timer {
+        if self.timer || self.any_timed {
             for (i, it) in net.intersections.iter().enumerate() {
-                if it.is_virtual || it.phases.is_empty() {
+                if it.is_virtual || it.phases.is_empty() || !(self.timer || self.timed[i]) {
                     continue;
                 }
                 self.remain[i] -= self.interval;
@@ -366,6 +372,28 @@ impl Engine {
         }
         self.step += 1;
         done(StepPart::Leaders);
+    }
+
+    /// Intersection `i` runs its roadnet's own plan from phase 0 (CityFlow's built-in timer),
+    /// when its phase times allow one (non-negative, some positive); else it keeps its phase.
+    pub fn run_own_plan(&mut self, net: &RoadNet, i: u32) {
+        let it = &net.intersections[i as usize];
+        let times_ok = it.phases.iter().any(|p| p.time > 0.0)
+            && !it.phases.iter().any(|p| p.time.is_nan() || p.time < 0.0);
+        if it.is_virtual || !times_ok || self.timer {
+            return;
+        }
+        self.timed[i as usize] = true;
+        self.any_timed = true;
+        self.phase[i as usize] = 0;
+        self.remain[i as usize] = it.phases[0].time;
+    }
+
+    /// Intersection `i` stops running its own plan (a raw phase was set there).
+    pub fn stop_own_plan(&mut self, i: u32) {
+        if let Some(t) = self.timed.get_mut(i as usize) {
+            *t = false;
+        }
     }
 
     /// Whether each lane link is green under its intersection's current phase, recomputed

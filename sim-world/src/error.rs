@@ -123,11 +123,13 @@ pub enum SignalError {
         /// How many signals exist.
         count: usize,
     },
-    /// Phase 0 is the clearance phase: the signal inserts it itself.
-    #[error("signal {signal:?}: phase 0 is the clearance phase and cannot be requested")]
+    /// A clearance phase (the benchmark's phase 0): the signal inserts it itself.
+    #[error("signal {signal:?}: phase {phase} is a clearance phase and cannot be requested")]
     ClearancePhase {
         /// The intersection id.
         signal: String,
+        /// The phase requested.
+        phase: usize,
     },
     /// The roadnet defines fewer phases.
     #[error("signal {signal:?}: phase {phase} out of range (the roadnet defines {num_phases})")]
@@ -148,9 +150,9 @@ pub enum SignalError {
     },
 }
 
-/// Why an intersection has no [`crate::IntersectionLayout`] (it is not 4 approaches × 3 lanes).
+/// Why no controller takes a signalised intersection (it runs its own plan).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("intersection {intersection:?} has no 4-approach × 3-lane layout: {reason}")]
+#[error("intersection {intersection:?} has nothing for a controller to decide: {reason}")]
 pub struct LayoutError {
     /// The intersection id.
     pub intersection: String,

@@ -1,22 +1,22 @@
-//! The signal's own fixed plan, run while its controller is gone or silent: phases 1, 2, …
-//! in turn, each green for a fixed number of steps (the signal's state machine still runs
-//! every clearance).
+//! The signal's own fixed plan, run while its controller is gone or silent: every green phase
+//! of the roadnet in turn (the benchmark's 1, 2, …, 8), each for a fixed number of steps (the
+//! signal's state machine still runs every clearance).
 
 use crate::SignalState;
 
 /// A fixed-time plan.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct FixedPlan {
     green_steps: u32,
-    greens: usize,
+    greens: Vec<usize>,
 }
 
 impl FixedPlan {
-    /// Greens of `green_steps` over the phases 1..num_phases.
-    pub fn new(green_steps: u32, num_phases: usize) -> Self {
+    /// Greens of `green_steps` over `greens` ([`crate::SignalPlan::all_greens`]), in turn.
+    pub fn new(green_steps: u32, greens: &[usize]) -> Self {
         Self {
             green_steps: green_steps.max(1),
-            greens: num_phases.saturating_sub(1).max(1),
+            greens: greens.to_vec(),
         }
     }
 
@@ -25,7 +25,7 @@ impl FixedPlan {
         if state.in_clearance || state.elapsed_steps < self.green_steps {
             return None;
         }
-        let next = state.current_green % self.greens + 1;
+        let next = crate::signal::next_in(&self.greens, state.current_green);
         (next != state.current_green).then_some(next)
     }
 }
@@ -45,7 +45,7 @@ mod tests {
 
     #[test]
     fn cycles_through_the_greens_after_the_fixed_time() {
-        let plan = FixedPlan::new(15, 5);
+        let plan = FixedPlan::new(15, &[1, 2, 3, 4]);
         assert_eq!(plan.decide(&state(1, false, 14)), None);
         assert_eq!(plan.decide(&state(1, false, 15)), Some(2));
         assert_eq!(plan.decide(&state(4, false, 20)), Some(1));

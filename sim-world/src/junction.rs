@@ -21,7 +21,7 @@
 //! green phases has nothing to choose: it is simulated under its own plan and gets no
 //! controller.
 
-use crate::layout::{LaneInfo, info};
+use crate::layout::{LaneInfo, info, road_order};
 use crate::roadnet::{Movement, RoadNet};
 
 /// What a phase is for.
@@ -113,17 +113,7 @@ const WITHIN: &str = "keeps some or all of the last green phase's movements, for
 /// The junction of intersection `i` (a signalised one: not virtual).
 pub fn junction(net: &RoadNet, i: u32) -> Junction {
     let it = &net.intersections[i as usize];
-    let mut entering = Vec::new();
-    let mut exiting = Vec::new();
-    for &r in &it.roads {
-        let road = &net.roads[r as usize];
-        if road.end == i {
-            entering.extend(road.lanes());
-        }
-        if road.start == i {
-            exiting.extend(road.lanes());
-        }
-    }
+    let (entering, exiting) = road_order(net, i);
     let position = |list: &[u32], lane: u32| list.iter().position(|&x| x == lane);
     let movements: Vec<JunctionMovement> = it
         .road_links
@@ -233,18 +223,18 @@ pub fn junction(net: &RoadNet, i: u32) -> Junction {
     }
 }
 
-/// A junction and whether today's controllers take it.
+/// A junction and what its controllers choose among.
 #[derive(Debug, Clone, PartialEq)]
 pub struct JunctionReport {
     /// The junction.
     pub junction: Junction,
-    /// Why the controllers, which take only the benchmark's 4-approach × 3-lane layout yet,
-    /// cannot take it; `None` when they can.
-    pub benchmark_layout: Option<String>,
+    /// The green phases a controller chooses among ([`crate::layout`]'s phase set), or why no
+    /// controller takes the intersection (it then runs its own plan).
+    pub controller_phases: Result<Vec<usize>, String>,
 }
 
 /// The junctions of every signalised (non-virtual) intersection of a roadnet file's text, in
-/// signal order; `file` names it in errors. No flow file needed: `fuzzylight layout`.
+/// file order; `file` names it in errors. No flow file needed: `fuzzylight layout`.
 pub fn junctions_of(
     roadnet_json: &str,
     file: &str,
@@ -254,7 +244,9 @@ pub fn junctions_of(
         .filter(|&i| !net.intersections[i as usize].is_virtual)
         .map(|i| JunctionReport {
             junction: junction(&net, i),
-            benchmark_layout: crate::layout::layout(&net, i).err().map(|e| e.reason),
+            controller_phases: crate::layout::layout(&net, i, 1.0)
+                .map(|l| l.public.plan.greens().to_vec())
+                .map_err(|e| e.reason),
         })
         .collect())
 }

@@ -1,7 +1,27 @@
-//! Intersection layouts: the 12 entering and 12 exiting lanes of a 4-approach × 3-lane intersection in the fixed W, E, N, S order, their downstream lanes and the lanes each phase serves.
+//! Intersection layouts: what a controller of one signalised intersection sees — its entering
+//! and exiting lanes, where each entering lane's movements lead, the lanes each phase serves,
+//! the green phases it may choose and the signal plan that runs between them. Any shape
+//! CityFlow describes: the phases are classified by [`crate::junction`]'s one rule.
+//!
+//! ## Lane order and phase set
+//!
+//! - An intersection of the benchmark's shape — four roads entering and four leaving, one
+//!   heading each way, three lanes each — keeps the benchmark order: W, E, N, S approach ×
+//!   lane 0 (left), 1 (through), 2 (right) (W is the road entering heading east), and the
+//!   exiting roads heading east, west, south, north. Its controllers choose among phases 1–4,
+//!   the reference protocol's phase set (CITYFLOW_MODEL.md, "Reference protocol"); phases 5–8
+//!   of the benchmark files are not used, as in the paper.
+//! - Any other intersection lists its roads' lanes in the intersection's `roads` order, and its
+//!   controllers choose among all its green phases, in roadnet order.
+//!
+//! A phase *serves* an entering lane when one of the lane's links belongs to a controlled
+//! movement (one not green in every phase) that is green in the phase. An entering lane's
+//! downstream lanes are every lane of the roads its links lead to.
 
 use crate::error::LayoutError;
-use crate::roadnet::{Movement, RoadNet};
+use crate::junction::{PhaseKind, junction};
+use crate::roadnet::RoadNet;
+use crate::signal::SignalPlan;
 
 /// A watched lane.
 #[derive(Debug, Clone, PartialEq)]
@@ -21,17 +41,19 @@ pub struct LaneInfo {
 pub struct IntersectionLayout {
     /// Intersection id.
     pub id: String,
-    /// 12 lanes: W, E, N, S approach × lane 0 (left), 1 (through), 2 (right). W is the road
-    /// entering heading east, E heading west, N heading south, S heading north.
+    /// Entering lanes (the module's lane order).
     pub entering: Vec<LaneInfo>,
-    /// 12 lanes: the roads leaving heading east, west, south, north × lane 0..2.
+    /// Exiting lanes (the module's lane order).
     pub exiting: Vec<LaneInfo>,
-    /// Per entering lane: indices into `exiting` of the 3 lanes of the road its movement leads to.
-    pub downstream: Vec<[usize; 3]>,
-    /// Per roadnet phase: the entering lanes whose non-right-turn roadLink is green in it.
+    /// Per entering lane: indices into `exiting` of the lanes of the roads its links lead to.
+    pub downstream: Vec<Vec<usize>>,
+    /// Per roadnet phase: the entering lanes it serves.
     pub phase_lanes: Vec<Vec<usize>>,
-    /// Phases in the roadnet (including phase 0).
+    /// Phases in the roadnet (green and clearance).
     pub num_phases: usize,
+    /// The green phases a controller chooses among, in cycle order, and the clearances the
+    /// signal runs between them.
+    pub plan: SignalPlan,
 }
 
 /// A layout with the global lane indices behind it.
@@ -41,6 +63,9 @@ pub(crate) struct Layout {
     pub entering: Vec<u32>,
     pub exiting: Vec<u32>,
 }
+
+/// Most lanes (entering plus exiting) a layout may have: the protocol numbers them in a byte.
+pub const MAX_LAYOUT_LANES: usize = 255;
 
 /// Heading slot of a direction: 0 east, 1 west, 2 south, 3 north.
 fn heading(dx: f64, dy: f64) -> usize {
@@ -64,94 +89,137 @@ pub(crate) fn info(net: &RoadNet, lane: u32) -> LaneInfo {
     }
 }
 
-/// The layout of intersection `i`, or why it has none.
-pub(crate) fn layout(net: &RoadNet, i: u32) -> Result<Layout, LayoutError> {
-    let it = &net.intersections[i as usize];
-    let fail = |reason: String| LayoutError {
-        intersection: it.id.clone(),
-        reason,
-    };
+/// The entering and exiting lanes of intersection `i` in the benchmark order, if it has the
+/// benchmark's shape (one road entering and one leaving per heading, three lanes each).
+pub(crate) fn benchmark_order(net: &RoadNet, i: u32) -> Option<(Vec<u32>, Vec<u32>)> {
     let mut entering_roads = [None::<u32>; 4];
     let mut exiting_roads = [None::<u32>; 4];
     for (r, road) in net.roads.iter().enumerate() {
         let n = road.points.len();
         if road.end == i {
             let d = road.points[n - 1] - road.points[n - 2];
-            let h = heading(d.x, d.y);
-            if entering_roads[h].replace(r as u32).is_some() {
-                return Err(fail(format!(
-                    "two entering roads head the same way (at {})",
-                    road.id
-                )));
+            if entering_roads[heading(d.x, d.y)]
+                .replace(r as u32)
+                .is_some()
+            {
+                return None;
             }
         }
         if road.start == i {
             let d = road.points[1] - road.points[0];
-            let h = heading(d.x, d.y);
-            if exiting_roads[h].replace(r as u32).is_some() {
-                return Err(fail(format!(
-                    "two exiting roads head the same way (at {})",
-                    road.id
-                )));
+            if exiting_roads[heading(d.x, d.y)].replace(r as u32).is_some() {
+                return None;
             }
         }
     }
-    let mut entering = Vec::with_capacity(12);
-    let mut exiting = Vec::with_capacity(12);
-    for (slots, out, what) in [
-        (&entering_roads, &mut entering, "entering"),
-        (&exiting_roads, &mut exiting, "exiting"),
-    ] {
-        for (h, r) in slots.iter().enumerate() {
-            let r = r.ok_or_else(|| {
-                fail(format!(
-                    "no {what} road heading {}",
-                    ["east", "west", "south", "north"][h]
-                ))
-            })?;
-            let road = &net.roads[r as usize];
+    let lanes = |slots: [Option<u32>; 4]| -> Option<Vec<u32>> {
+        let mut out = Vec::with_capacity(12);
+        for r in slots {
+            let road = &net.roads[r? as usize];
             if road.n_lanes != 3 {
-                return Err(fail(format!(
-                    "{what} road {} has {} lanes, not 3",
-                    road.id, road.n_lanes
-                )));
+                return None;
             }
             out.extend(road.lanes());
         }
+        Some(out)
+    };
+    Some((lanes(entering_roads)?, lanes(exiting_roads)?))
+}
+
+/// The lanes of intersection `i` in its `roads` order: entering, exiting.
+pub(crate) fn road_order(net: &RoadNet, i: u32) -> (Vec<u32>, Vec<u32>) {
+    let it = &net.intersections[i as usize];
+    let mut entering = Vec::new();
+    let mut exiting = Vec::new();
+    for &r in &it.roads {
+        let road = &net.roads[r as usize];
+        if road.end == i {
+            entering.extend(road.lanes());
+        }
+        if road.start == i {
+            exiting.extend(road.lanes());
+        }
     }
-    let mut downstream = Vec::with_capacity(12);
+    (entering, exiting)
+}
+
+/// The layout of intersection `i` under steps of `interval` seconds, or why a controller has
+/// nothing to decide there.
+pub(crate) fn layout(net: &RoadNet, i: u32, interval: f64) -> Result<Layout, LayoutError> {
+    let it = &net.intersections[i as usize];
+    let fail = |reason: String| LayoutError {
+        intersection: it.id.clone(),
+        reason,
+    };
+    let j = junction(net, i);
+    if let Some(why) = j.uncontrolled {
+        return Err(fail(why));
+    }
+    let benchmark = benchmark_order(net, i);
+    let (entering, exiting) = benchmark.clone().unwrap_or_else(|| road_order(net, i));
+    if entering.len() + exiting.len() > MAX_LAYOUT_LANES {
+        return Err(fail(format!(
+            "{} entering and {} exiting lanes; a layout holds at most {MAX_LAYOUT_LANES} in all",
+            entering.len(),
+            exiting.len()
+        )));
+    }
+    if it.phases.len() > usize::from(u8::MAX) {
+        return Err(fail(format!(
+            "{} phases; a layout holds at most {}",
+            it.phases.len(),
+            u8::MAX
+        )));
+    }
+    // Controlled movements by their global roadLink index.
+    let controlled = |road_link: u32| {
+        let rl = &net.road_links[road_link as usize];
+        j.movements
+            .iter()
+            .any(|m| m.index == rl.index as usize && !m.always_green)
+    };
+    let mut downstream = Vec::with_capacity(entering.len());
     for &lane in &entering {
         let l = &net.lanes[lane as usize];
-        let &first = l
-            .links
-            .first()
-            .ok_or_else(|| fail(format!("lane {} has no lane link", l.id)))?;
-        let to_road = net.lanes[net.links[first as usize].end_lane as usize].road;
-        let base = exiting
-            .iter()
-            .position(|&x| net.lanes[x as usize].road == to_road)
-            .ok_or_else(|| {
-                fail(format!(
-                    "lane {} leads to a road that does not leave here",
-                    l.id
-                ))
-            })?;
-        downstream.push([base, base + 1, base + 2]);
+        let mut roads: Vec<u32> = Vec::new();
+        for &k in &l.links {
+            let to = net.lanes[net.links[k as usize].end_lane as usize].road;
+            if !roads.contains(&to) {
+                roads.push(to);
+            }
+        }
+        let down: Vec<usize> = (0..exiting.len())
+            .filter(|&x| roads.contains(&net.lanes[exiting[x] as usize].road))
+            .collect();
+        downstream.push(down);
     }
-    let phase_lanes = it
+    let phase_lanes: Vec<Vec<usize>> = it
         .phases
         .iter()
         .map(|ph| {
             (0..entering.len())
-                .filter(|&j| {
-                    net.lanes[entering[j] as usize].links.iter().any(|&k| {
-                        let rl = &net.road_links[net.links[k as usize].road_link as usize];
-                        rl.movement != Movement::Right && ph.green[rl.index as usize]
+                .filter(|&e| {
+                    net.lanes[entering[e] as usize].links.iter().any(|&k| {
+                        let g = net.links[k as usize].road_link;
+                        let rl = &net.road_links[g as usize];
+                        controlled(g) && ph.green.get(rl.index as usize) == Some(&true)
                     })
                 })
                 .collect()
         })
         .collect();
+    let protocol = [1, 2, 3, 4];
+    let benchmark_phases = benchmark.is_some()
+        && it.phases.len() > 4
+        && protocol
+            .iter()
+            .all(|&p| j.phases[p].kind == PhaseKind::Green && phase_lanes[p].len() == 2);
+    let greens: Vec<usize> = if benchmark_phases {
+        protocol.to_vec()
+    } else {
+        j.green_phases()
+    };
+    let plan = SignalPlan::new(greens, &j.phases, interval);
     Ok(Layout {
         public: IntersectionLayout {
             id: it.id.clone(),
@@ -160,25 +228,9 @@ pub(crate) fn layout(net: &RoadNet, i: u32) -> Result<Layout, LayoutError> {
             downstream,
             phase_lanes,
             num_phases: it.phases.len(),
+            plan,
         },
         entering,
         exiting,
     })
-}
-
-/// Placeholder for an intersection without a layout: id and phases only.
-pub(crate) fn empty_layout(net: &RoadNet, i: u32) -> Layout {
-    let it = &net.intersections[i as usize];
-    Layout {
-        public: IntersectionLayout {
-            id: it.id.clone(),
-            entering: Vec::new(),
-            exiting: Vec::new(),
-            downstream: Vec::new(),
-            phase_lanes: vec![Vec::new(); it.phases.len()],
-            num_phases: it.phases.len(),
-        },
-        entering: Vec::new(),
-        exiting: Vec::new(),
-    }
 }

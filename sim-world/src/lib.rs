@@ -55,7 +55,7 @@ pub use layout::{IntersectionLayout, LaneInfo};
 pub use metrics::{BadStateHash, Metrics, StateHash};
 pub use observation::{IntersectionObservation, LaneObservation, VehicleObservation};
 pub use report::WorldReport;
-pub use signal::{SignalConfig, SignalState};
+pub use signal::{SignalConfig, SignalPlan, SignalState};
 pub use signal_side::{Command, SignalCounts, SignalEvent, SignalSideConfig, SignalSides};
 pub use source::{Scenario, SourceError};
 pub use world::{GeometryReport, LaneGeometry, LinkGeometry, VehicleSnapshot, World, WorldOptions};

@@ -1,18 +1,21 @@
 //! Signals: the per-intersection state machine that runs every phase change itself (green → clearance → green, with optional minimum and maximum greens), and the independent clearance monitor.
 
+use crate::junction::{JunctionPhase, PhaseKind};
 use crate::roadnet::RoadNet;
 
 /// How the signal side times changes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SignalConfig {
-    /// Steps of phase 0 between two greens (5).
+    /// Steps of the last clearance phase between two greens, after which the next green
+    /// starts (5: the benchmark's phase 0); 0 switches greens directly. See [`SignalPlan`].
     pub clearance_steps: u32,
     /// A change request is held until the green has lasted this many steps (off).
     pub min_green_steps: Option<u32>,
-    /// After this many steps of the same green the signal moves on to the next phase in the
-    /// order 1→2→3→4 by itself (off).
+    /// After this many steps of the same green the signal moves on to the next of its
+    /// controller's greens ([`SignalPlan::greens`]: 1→2→3→4 on the benchmark) by itself (off).
     pub max_green_steps: Option<u32>,
-    /// The green every signal starts in (1).
+    /// The green every signal starts in (1), when it is one of the signal's greens; otherwise
+    /// the signal starts in its first green.
     pub initial_phase: usize,
 }
 
@@ -40,6 +43,125 @@ pub struct SignalState {
     pub elapsed_steps: u32,
 }
 
+/// The plan a signal runs between the greens its controller chooses: which phases are green,
+/// and which clearance phases it shows when it leaves each green.
+///
+/// Leaving a green, the signal shows the clearance phases that follow it in roadnet order (up
+/// to the next green phase, cyclically) — Cologne's 3 s and 6 s phases that keep part of the
+/// green running, then its all-red — or, when a green is followed directly by another green,
+/// the roadnet's first clearance phase that serves no controlled movement (the benchmark's
+/// phase 0). The partial clearances last their roadnet `time`; the last clearance phase, after
+/// which the next green starts, lasts [`SignalConfig::clearance_steps`]. A roadnet without any
+/// clearance phase switches greens directly (the monitor counts what that does).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SignalPlan {
+    greens: Vec<usize>,
+    all_greens: Vec<usize>,
+    leave: Vec<Vec<usize>>,
+    clearance: Vec<bool>,
+    steps: Vec<u32>,
+}
+
+impl SignalPlan {
+    /// The plan of an intersection whose controllers choose among `greens` (cycle order),
+    /// whose phases are `phases` (the junction's classification) and whose step is `interval`
+    /// seconds long.
+    pub fn new(greens: Vec<usize>, phases: &[JunctionPhase], interval: f64) -> Self {
+        let n = phases.len();
+        let clearance: Vec<bool> = phases
+            .iter()
+            .map(|p| p.kind == PhaseKind::Clearance)
+            .collect();
+        let all_greens: Vec<usize> = (0..n).filter(|&p| !clearance[p]).collect();
+        let empty = (0..n).find(|&p| clearance[p] && phases[p].movements.is_empty());
+        let leave = (0..n)
+            .map(|p| {
+                if clearance[p] {
+                    return Vec::new();
+                }
+                let after: Vec<usize> = (1..n)
+                    .map(|k| (p + k) % n)
+                    .take_while(|&q| clearance[q])
+                    .collect();
+                if after.is_empty() {
+                    empty.into_iter().collect()
+                } else {
+                    after
+                }
+            })
+            .collect();
+        let steps = phases
+            .iter()
+            .map(|p| {
+                let s = (p.time / interval).round();
+                if s.is_finite() && s >= 1.0 {
+                    s.min(f64::from(u32::MAX)) as u32
+                } else {
+                    1
+                }
+            })
+            .collect();
+        Self {
+            greens,
+            all_greens,
+            leave,
+            clearance,
+            steps,
+        }
+    }
+
+    /// The green phases a controller chooses among, in cycle order.
+    pub fn greens(&self) -> &[usize] {
+        &self.greens
+    }
+
+    /// Every green phase of the roadnet, in roadnet order (the signal's own fixed plan cycles
+    /// through these; a request may name any of them).
+    pub fn all_greens(&self) -> &[usize] {
+        &self.all_greens
+    }
+
+    /// True when phase `p` is a clearance phase.
+    pub fn is_clearance(&self, p: usize) -> bool {
+        self.clearance.get(p).copied().unwrap_or(false)
+    }
+
+    /// The clearance phases shown when leaving green `p`, in order.
+    pub fn clearance_after(&self, p: usize) -> &[usize] {
+        self.leave.get(p).map_or(&[], Vec::as_slice)
+    }
+
+    /// The green after `p` in `greens`, cyclically (the first when `p` is not among them).
+    pub fn next_green(&self, p: usize) -> usize {
+        next_in(&self.greens, p)
+    }
+
+    /// Steps phase `p` lasts in the roadnet's own plan (at least 1).
+    pub fn steps(&self, p: usize) -> u32 {
+        self.steps.get(p).copied().unwrap_or(1)
+    }
+
+    /// The steps a change away from green `p` runs clearance phases, under `cfg`.
+    pub fn clearance_steps_after(&self, p: usize, cfg: &SignalConfig) -> u32 {
+        let seq = self.clearance_after(p);
+        if cfg.clearance_steps == 0 || seq.is_empty() {
+            return 0;
+        }
+        seq[..seq.len() - 1]
+            .iter()
+            .map(|&q| self.steps(q))
+            .fold(cfg.clearance_steps, u32::saturating_add)
+    }
+}
+
+/// The element after `p` in `list`, cyclically; the first when `p` is not in it.
+pub(crate) fn next_in(list: &[usize], p: usize) -> usize {
+    match list.iter().position(|&g| g == p) {
+        Some(k) => list[(k + 1) % list.len()],
+        None => list.first().copied().unwrap_or(p),
+    }
+}
+
 /// One intersection's state machine.
 #[derive(Debug, Clone)]
 pub(crate) struct SignalMachine {
@@ -47,10 +169,20 @@ pub(crate) struct SignalMachine {
     /// Off after `set_raw_phase` or in built-in-timer mode.
     pub on: bool,
     pub num_phases: usize,
+    pub plan: SignalPlan,
+    /// The clearance phase of [`SignalPlan::clearance_after`] now showing, and the elapsed
+    /// steps when it began.
+    stage: (usize, u32),
 }
 
 impl SignalMachine {
-    pub fn new(initial: usize, num_phases: usize) -> Self {
+    /// A machine in `initial` when it is one of the plan's greens, else in its first green.
+    pub fn new(initial: usize, num_phases: usize, plan: SignalPlan) -> Self {
+        let initial = if plan.greens.contains(&initial) || plan.greens.is_empty() {
+            initial
+        } else {
+            plan.greens[0]
+        };
         SignalMachine {
             state: SignalState {
                 current_green: initial,
@@ -60,6 +192,8 @@ impl SignalMachine {
             },
             on: true,
             num_phases,
+            plan,
+            stage: (0, 0),
         }
     }
 
@@ -67,33 +201,44 @@ impl SignalMachine {
     pub fn before_step(&mut self, cfg: &SignalConfig) -> Option<usize> {
         let s = &mut self.state;
         if !s.in_clearance {
-            let last = (self.num_phases.saturating_sub(1)).min(4);
             if let Some(max) = cfg.max_green_steps
                 && s.requested == s.current_green
                 && s.elapsed_steps >= max
-                && last > 1
+                && self.plan.greens.len() > 1
             {
-                s.requested = if s.current_green >= last {
-                    1
-                } else {
-                    s.current_green + 1
-                };
+                s.requested = self.plan.next_green(s.current_green);
             }
             let held = cfg.min_green_steps.is_some_and(|m| s.elapsed_steps < m);
             if s.requested != s.current_green && !held {
                 s.elapsed_steps = 0;
-                if cfg.clearance_steps == 0 {
+                let seq = self.plan.clearance_after(s.current_green);
+                if cfg.clearance_steps == 0 || seq.is_empty() {
                     s.current_green = s.requested;
                     return Some(s.requested);
                 }
                 s.in_clearance = true;
-                return Some(0);
+                self.stage = (0, 0);
+                return Some(seq[0]);
             }
-        } else if s.elapsed_steps >= cfg.clearance_steps {
-            s.current_green = s.requested;
-            s.in_clearance = false;
-            s.elapsed_steps = 0;
-            return Some(s.requested);
+        } else {
+            let seq = self.plan.clearance_after(s.current_green);
+            let (k, began) = self.stage;
+            let last = k + 1 >= seq.len();
+            let lasts = if last {
+                cfg.clearance_steps
+            } else {
+                self.plan.steps(seq[k])
+            };
+            if s.elapsed_steps - began >= lasts {
+                if last {
+                    s.current_green = s.requested;
+                    s.in_clearance = false;
+                    s.elapsed_steps = 0;
+                    return Some(s.requested);
+                }
+                self.stage = (k + 1, s.elapsed_steps);
+                return Some(seq[k + 1]);
+            }
         }
         None
     }
@@ -109,8 +254,8 @@ impl SignalMachine {
         if phase != shown {
             self.state.elapsed_steps = 0;
         }
-        self.state.in_clearance = phase == 0;
-        if phase != 0 {
+        self.state.in_clearance = self.plan.is_clearance(phase);
+        if !self.state.in_clearance {
             self.state.current_green = phase;
             self.state.requested = phase;
         }
@@ -205,7 +350,9 @@ impl Monitor {
             let mut bad = false;
             for r in 0..after.len() {
                 if after[r] && !before[r] && u.protected[r] {
-                    for &q in &u.conflicts[r] {
+                    // A conflict green in the new phase too runs beside it by the plan's
+                    // design (a permitted turn), not without a clearance.
+                    for &q in u.conflicts[r].iter().filter(|&&q| !after[q]) {
                         if let Some(s) = u.last_green[q]
                             && step - s <= self.window
                         {

@@ -180,7 +180,7 @@ impl SignalSides {
             .enumerate()
             .map(|(i, signal)| Side {
                 local_plan: false,
-                plan: FixedPlan::new(config.fixed_plan_green_steps, signal.num_phases),
+                plan: FixedPlan::new(config.fixed_plan_green_steps, signal.plan.all_greens()),
                 misses: 0,
                 controller_fallback: None,
                 reported: (0, 0, 0),

@@ -8,11 +8,12 @@ use crate::engine::{Engine, StepPart};
 use crate::error::{LayoutError, LoadError, LoadErrorKind, SignalError};
 use crate::files::read_text;
 use crate::flow::parse_flows;
-use crate::layout::{IntersectionLayout, Layout, empty_layout, layout};
+use crate::junction::junction;
+use crate::layout::{IntersectionLayout, Layout, benchmark_order, layout};
 use crate::metrics::{LogTracker, Metrics, StateHash};
 use crate::observation::{IntersectionObservation, LaneObservation, VehicleObservation};
 use crate::roadnet::RoadNet;
-use crate::signal::{Monitor, SignalConfig, SignalMachine, SignalState};
+use crate::signal::{Monitor, SignalConfig, SignalMachine, SignalPlan, SignalState};
 use crate::vehicle::Status;
 
 /// Where a running vehicle is.
@@ -62,11 +63,15 @@ pub struct World {
     net: RoadNet,
     engine: Engine,
     cfg: SignalConfig,
+    /// Every signalised (non-virtual) intersection, in file order: the raw-phase index space.
     signal_inter: Vec<u32>,
+    /// One machine per entry of `signal_inter`.
     machines: Vec<SignalMachine>,
+    /// Per signal (a controller's index): its entry in `signal_inter`.
+    controlled: Vec<usize>,
     layouts: Vec<Layout>,
     public_layouts: Vec<IntersectionLayout>,
-    layout_errors: Vec<Option<LayoutError>>,
+    uncontrolled: Vec<LayoutError>,
     monitor: Monitor,
     log: LogTracker,
 }
@@ -90,11 +95,11 @@ impl World {
         }
         let net = RoadNet::from_json(roadnet_json, roadnet_name)?;
         let flows = parse_flows(flow_json, flow_name, &net)?;
-        let signal_inter: Vec<u32> = (0..net.intersections.len() as u32)
+        let signalised: Vec<u32> = (0..net.intersections.len() as u32)
             .filter(|&i| !net.intersections[i as usize].is_virtual)
             .collect();
         if timer {
-            for &i in &signal_inter {
+            for &i in &signalised {
                 let it = &net.intersections[i as usize];
                 if !it.phases.iter().any(|p| p.time > 0.0)
                     || it.phases.iter().any(|p| p.time.is_nan() || p.time < 0.0)
@@ -110,69 +115,89 @@ impl World {
                 }
             }
         }
+        // The signals a controller can take; every other signalised intersection runs its own
+        // plan (CityFlow's built-in timer) and is reported in `uncontrolled`.
+        let mut controlled = Vec::new();
+        let mut layouts = Vec::new();
+        let mut uncontrolled = Vec::new();
+        let mut plans = Vec::new();
+        for (k, &i) in signalised.iter().enumerate() {
+            match layout(&net, i, opts.interval) {
+                Ok(l) => {
+                    controlled.push(k);
+                    plans.push(Some(l.public.plan.clone()));
+                    layouts.push(l);
+                }
+                Err(e) => {
+                    plans.push(None);
+                    uncontrolled.push((i, e));
+                }
+            }
+        }
         let initial = if timer {
             0
         } else {
             opts.signal.initial_phase as u32
         };
-        let engine = Engine::new(&net, flows, opts.interval, opts.seed, initial, timer);
-        let machines = signal_inter
+        let mut engine = Engine::new(&net, flows, opts.interval, opts.seed, initial, timer);
+        for (i, _) in &uncontrolled {
+            engine.run_own_plan(&net, *i);
+        }
+        let machines = signalised
             .iter()
-            .map(|&i| {
-                let n = net.intersections[i as usize].phases.len();
-                let mut m = SignalMachine::new(engine.phase[i as usize] as usize, n);
-                m.on = !timer;
+            .zip(plans)
+            .map(|(&i, plan)| {
+                let it = &net.intersections[i as usize];
+                let n = it.phases.len();
+                let on = plan.is_some() && !timer;
+                let plan = plan.unwrap_or_else(|| {
+                    SignalPlan::new(Vec::new(), &junction(&net, i).phases, opts.interval)
+                });
+                let mut m = SignalMachine::new(engine.phase[i as usize] as usize, n, plan);
+                m.on = on;
+                if on {
+                    engine.phase[i as usize] = m.state.current_green as u32;
+                } else if !timer {
+                    m.state.current_green = engine.phase[i as usize] as usize;
+                    m.state.requested = m.state.current_green;
+                }
                 m
             })
             .collect();
-        let mut layouts = Vec::new();
-        let mut layout_errors = Vec::new();
-        for &i in &signal_inter {
-            match layout(&net, i) {
-                Ok(l) => {
-                    layouts.push(l);
-                    layout_errors.push(None);
-                }
-                Err(e) => {
-                    layouts.push(empty_layout(&net, i));
-                    layout_errors.push(Some(e));
-                }
-            }
-        }
         let public_layouts = layouts.iter().map(|l| l.public.clone()).collect();
-        let log_lanes = signal_inter
+        // The log metric's lanes (§1.13): every signalised intersection's entering lanes, in
+        // the benchmark order where it applies, else in the roadnet's road order.
+        let log_lanes = signalised
             .iter()
-            .zip(&layouts)
-            .map(|(&i, l)| {
-                if !l.entering.is_empty() {
-                    l.entering.clone()
-                } else {
-                    net.roads
-                        .iter()
-                        .filter(|r| r.end == i)
-                        .flat_map(|r| r.lanes())
-                        .collect()
-                }
+            .map(|&i| match benchmark_order(&net, i) {
+                Some((entering, _)) => entering,
+                None => net
+                    .roads
+                    .iter()
+                    .filter(|r| r.end == i)
+                    .flat_map(|r| r.lanes())
+                    .collect(),
             })
             .collect();
-        let initial_phases: Vec<u32> = signal_inter
+        let initial_phases: Vec<u32> = signalised
             .iter()
             .map(|&i| engine.phase[i as usize])
             .collect();
         let monitor = Monitor::new(
             &net,
-            &signal_inter,
+            &signalised,
             &initial_phases,
             opts.signal.clearance_steps,
         );
         Ok(World {
             engine,
             cfg: opts.signal,
-            signal_inter,
+            signal_inter: signalised,
+            controlled,
             machines,
             layouts,
             public_layouts,
-            layout_errors,
+            uncontrolled: uncontrolled.into_iter().map(|(_, e)| e).collect(),
             monitor,
             log: LogTracker::new(log_lanes),
             net,
@@ -205,6 +230,11 @@ impl World {
             Path::new(&c.flow_path),
             c.world_options()?,
         )
+    }
+
+    /// How the signals time their changes.
+    pub fn signal_config(&self) -> &SignalConfig {
+        &self.cfg
     }
 
     /// The step length, seconds.
@@ -267,35 +297,32 @@ impl World {
         &self.net
     }
 
-    /// Signalised (non-virtual) intersections in file order; the index is the signal index.
-    /// An intersection that is not 4 approaches × 3 lanes gets a layout with empty lane lists:
-    /// [`World::layout_error`] says why.
+    /// The signals a controller takes, in file order; the index is the signal index (the
+    /// protocol's intersection id). A signalised intersection with nothing to decide runs its
+    /// own plan and is not among them ([`World::uncontrolled`]).
     pub fn signals(&self) -> &[IntersectionLayout] {
         &self.public_layouts
     }
 
-    /// Why signal `i` has no full layout, if it has none.
-    pub fn layout_error(&self, i: usize) -> Option<&LayoutError> {
-        self.layout_errors.get(i).and_then(Option::as_ref)
+    /// The signalised intersections no controller takes (each runs its roadnet's own plan),
+    /// with the reason, in file order.
+    pub fn uncontrolled(&self) -> &[LayoutError] {
+        &self.uncontrolled
     }
 
-    /// The layout of signal `i`, or why it has none.
+    /// The layout of signal `i`.
     pub fn layout(&self, i: usize) -> Result<&IntersectionLayout, LayoutError> {
-        match self.layout_errors.get(i) {
-            Some(Some(e)) => Err(e.clone()),
-            Some(None) => Ok(&self.public_layouts[i]),
-            None => Err(LayoutError {
-                intersection: format!("#{i}"),
-                reason: "no such signal".into(),
-            }),
-        }
+        self.public_layouts.get(i).ok_or_else(|| LayoutError {
+            intersection: format!("#{i}"),
+            reason: format!("no such signal ({} signals)", self.public_layouts.len()),
+        })
     }
 
     fn check_signal(&self, i: usize) -> Result<(), SignalError> {
-        if i >= self.machines.len() {
+        if i >= self.controlled.len() {
             return Err(SignalError::NoSuchSignal {
                 index: i,
-                count: self.machines.len(),
+                count: self.controlled.len(),
             });
         }
         Ok(())
@@ -305,13 +332,10 @@ impl World {
     /// A signal in raw mode (after [`World::set_raw_phase`]) records it but does not act on it.
     pub fn request_phase(&mut self, i: usize, phase: usize) -> Result<(), SignalError> {
         self.check_signal(i)?;
-        let m = &mut self.machines[i];
+        let m = &mut self.machines[self.controlled[i]];
         let signal = self.public_layouts[i].id.clone();
         if self.engine.timer {
             return Err(SignalError::RoadnetPlan { signal });
-        }
-        if phase == 0 {
-            return Err(SignalError::ClearancePhase { signal });
         }
         if phase >= m.num_phases {
             return Err(SignalError::PhaseOutOfRange {
@@ -320,33 +344,45 @@ impl World {
                 num_phases: m.num_phases,
             });
         }
+        if m.plan.is_clearance(phase) {
+            return Err(SignalError::ClearancePhase { signal, phase });
+        }
         m.state.requested = phase;
         Ok(())
     }
 
     /// The state of signal `i`. Panics if `i` is not a signal index.
     pub fn signal_state(&self, i: usize) -> SignalState {
-        self.machines[i].state
+        self.machines[self.controlled[i]].state
     }
 
-    /// The phase the engine shows at signal `i`.
-    pub fn engine_phase(&self, i: usize) -> usize {
-        self.engine.phase[self.signal_inter[i] as usize] as usize
+    /// Signalised (non-virtual) intersections, controlled or not: the index space of
+    /// [`World::engine_phase`] and [`World::set_raw_phase`] (on the benchmark it equals the
+    /// signal index).
+    pub fn signalised(&self) -> usize {
+        self.signal_inter.len()
     }
 
-    /// CityFlow's `set_tl_phase`: shows `phase` from the next step on, bypassing (and switching
-    /// off) the state machine of signal `i`. Out-of-range signals or phases are ignored.
-    pub fn set_raw_phase(&mut self, i: usize, phase: usize) {
-        let Some(m) = self.machines.get_mut(i) else {
+    /// The phase the engine shows at signalised intersection `k` (see [`World::signalised`]).
+    pub fn engine_phase(&self, k: usize) -> usize {
+        self.engine.phase[self.signal_inter[k] as usize] as usize
+    }
+
+    /// CityFlow's `set_tl_phase`: shows `phase` from the next step on at signalised
+    /// intersection `k` (see [`World::signalised`]), bypassing (and switching off) its state
+    /// machine or its own plan. Out-of-range intersections or phases are ignored.
+    pub fn set_raw_phase(&mut self, k: usize, phase: usize) {
+        let Some(m) = self.machines.get_mut(k) else {
             return;
         };
         if phase >= m.num_phases {
             return;
         }
-        let inter = self.signal_inter[i] as usize;
-        let shown = self.engine.phase[inter] as usize;
+        let inter = self.signal_inter[k];
+        let shown = self.engine.phase[inter as usize] as usize;
         m.raw(phase, shown);
-        self.engine.phase[inter] = phase as u32;
+        self.engine.stop_own_plan(inter);
+        self.engine.phase[inter as usize] = phase as u32;
     }
 
     /// Fills `out` with what signal `i`'s detectors see, reusing its buffers.

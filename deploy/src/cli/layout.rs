@@ -91,8 +91,8 @@ fn to_json(r: &JunctionReport) -> Value {
             "movements": p.movements, "why": (!p.why.is_empty()).then_some(p.why),
         })).collect::<Vec<_>>(),
         "green_phases": j.green_phases(),
-        "benchmark_controllers": r.benchmark_layout.is_none(),
-        "benchmark_controllers_refuse_because": r.benchmark_layout,
+        "controller_phases": r.controller_phases.as_ref().ok(),
+        "runs_own_plan_because": r.controller_phases.as_ref().err(),
     })
 }
 
@@ -165,12 +165,9 @@ fn print_text(path: &std::path::Path, reports: &[JunctionReport]) {
                 }
             );
         }
-        match &r.benchmark_layout {
-            None => println!("  today's controllers: take it (the benchmark's 4 × 3 layout)"),
-            Some(why) => println!(
-                "  today's controllers: not yet (they take only the benchmark's 4-approach × \
-                 3-lane layout): {why}"
-            ),
+        match &r.controller_phases {
+            Ok(phases) => println!("  controllers choose among phases {phases:?}"),
+            Err(why) => println!("  no controller: it runs its own plan ({why})"),
         }
     }
 }

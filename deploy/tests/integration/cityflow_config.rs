@@ -190,13 +190,21 @@ fn layout_lists_every_intersection_and_a_strategy_names_the_real_reason() {
         v["intersections"][0]["entering"].as_array().unwrap().len(),
         28
     );
-    // A strategy on a roadnet it cannot take yet: the intersection and the real reason.
-    let out = run(fuzzylight()
-        .current_dir(&root)
-        .args(["bench", "--controller", "max-pressure", "--cityflow-config"])
-        .arg(&config));
-    assert_eq!(out.status.code(), Some(2));
-    assert_stderr_has(&out, "intersection \"69227168\"");
-    assert_stderr_has(&out, "entering road 9246225#4 has 1 lanes, not 3");
-    assert_stderr_has(&out, "fuzzylight layout");
+    // Every strategy takes the intersections with something to decide; the others run their
+    // own plan.
+    let out = run_ok(
+        fuzzylight()
+            .current_dir(&root)
+            .args([
+                "bench",
+                "--controller",
+                "max-pressure",
+                "--json",
+                "--cityflow-config",
+            ])
+            .arg(&config),
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["clearance_violations"], 0, "{v}");
+    assert!(v["decisions"].as_u64().unwrap() > 0, "{v}");
 }

@@ -11,13 +11,11 @@ fn run(
     mut decide: impl FnMut(&World, usize, &IntersectionObservation) -> usize,
 ) -> Metrics {
     let mut obs = IntersectionObservation::default();
-    for i in 0..world.signals().len() {
-        assert!(
-            world.layout_error(i).is_none(),
-            "{:?}",
-            world.layout_error(i)
-        );
-    }
+    assert!(
+        world.uncontrolled().is_empty(),
+        "{:?}",
+        world.uncontrolled()
+    );
     for _ in 0..3600 {
         if world.step_count().is_multiple_of(15) {
             for i in 0..world.signals().len() {

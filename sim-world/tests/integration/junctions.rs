@@ -23,7 +23,7 @@ fn the_benchmark_intersection_has_one_clearance_phase_and_always_green_right_tur
     assert_eq!(all.len(), 12);
     for r in &all {
         let j = &r.junction;
-        assert_eq!(r.benchmark_layout, None, "{}", j.id);
+        assert_eq!(r.controller_phases, Ok(vec![1, 2, 3, 4]), "{}", j.id);
         assert_eq!(
             (j.entering.len(), j.exiting.len(), j.movements.len()),
             (12, 12, 12)
@@ -54,13 +54,7 @@ fn foreign_intersections_get_their_green_phases_and_the_reason_when_uncontrolled
     let j = &example[0].junction;
     assert_eq!((j.entering.len(), j.exiting.len()), (28, 28));
     assert_eq!(j.green_phases(), vec![0, 2, 4, 6]);
-    assert!(
-        example[0]
-            .benchmark_layout
-            .as_deref()
-            .unwrap()
-            .contains("7 lanes, not 3")
-    );
+    assert_eq!(example[0].controller_phases, Ok(vec![0, 2, 4, 6]));
 
     let Some(cologne) = reports(Foreign::Cologne3.roadnet()) else {
         return;
