@@ -11,9 +11,13 @@
 //!   intersection; a phase turns roadLinks green.
 //! - **lane link**: a drivable of a roadLink from one lane to one lane, `<lane>_TO_<lane>`.
 //! - **cross**: the conflict point of two lane links of one intersection.
-//! - **signal**: a non-virtual intersection; its index is its rank among them in file order.
-//! - **phase**: an index into the roadnet's `lightphases`; phase 0 is the clearance phase.
-//! - **clearance**: phase 0 shown for `clearance_steps` between two greens.
+//! - **signal**: a non-virtual intersection a controller takes (one with something to decide,
+//!   [`junction`]); its index is its rank among them in file order. The others run their own
+//!   plan ([`World::uncontrolled`]).
+//! - **phase**: an index into the roadnet's `lightphases`; green or clearance by
+//!   [`junction`]'s rule (the benchmark's phase 0 is its clearance phase).
+//! - **clearance**: the clearance phases a signal shows between two greens, the last for
+//!   `clearance_steps` ([`SignalPlan`]).
 //! - **waiting buffer**: the queue of vehicles that have a route but have not entered their
 //!   first lane yet.
 //! - **log-ATT**: the benchmark's travel time, measured on entering lanes only (§1.13).

@@ -47,11 +47,20 @@ pub fn execute(args: &LayoutArgs) -> Result<ExitCode> {
             "roadnet": path.display().to_string(),
             "intersections": reports.iter().map(to_json).collect::<Vec<_>>(),
         });
-        println!("{v}");
+        write_stdout(&format!("{v}\n"))?;
     } else {
-        print_text(&path, &reports);
+        write_stdout(&print_text(&path, &reports))?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Writes `text` to stdout; a closed pipe (`| head`) is not an error.
+fn write_stdout(text: &str) -> Result<()> {
+    use std::io::Write as _;
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
+    }
 }
 
 fn kind(m: Movement) -> &'static str {
@@ -96,12 +105,19 @@ fn to_json(r: &JunctionReport) -> Value {
     })
 }
 
-fn print_text(path: &std::path::Path, reports: &[JunctionReport]) {
+fn print_text(path: &std::path::Path, reports: &[JunctionReport]) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::new();
+    macro_rules! say {
+        ($($t:tt)*) => {{
+            let _ = writeln!(out, $($t)*);
+        }};
+    }
     let controlled = reports
         .iter()
         .filter(|r| r.junction.uncontrolled.is_none())
         .count();
-    println!(
+    say!(
         "{}: {} signalised intersections, {} with something to control",
         path.display(),
         reports.len(),
@@ -109,14 +125,14 @@ fn print_text(path: &std::path::Path, reports: &[JunctionReport]) {
     );
     for r in reports {
         let j = &r.junction;
-        println!();
+        say!();
         match &j.uncontrolled {
-            None => println!(
+            None => say!(
                 "intersection {}: controlled, green phases {:?}",
                 j.id,
                 j.green_phases()
             ),
-            Some(why) => println!("intersection {}: uncontrolled: {why}", j.id),
+            Some(why) => say!("intersection {}: uncontrolled: {why}", j.id),
         }
         let names = |ls: &[fuzzylight_sim_world::LaneInfo]| {
             ls.iter()
@@ -124,19 +140,19 @@ fn print_text(path: &std::path::Path, reports: &[JunctionReport]) {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
-        println!(
+        say!(
             "  entering lanes ({}): {}",
             j.entering.len(),
             names(&j.entering)
         );
-        println!(
+        say!(
             "  exiting lanes ({}): {}",
             j.exiting.len(),
             names(&j.exiting)
         );
-        println!("  movements:");
+        say!("  movements:");
         for m in &j.movements {
-            println!(
+            say!(
                 "    {:>3} {:<11} {} -> {}  lanes {:?}{}",
                 m.index,
                 kind(m.kind),
@@ -150,9 +166,9 @@ fn print_text(path: &std::path::Path, reports: &[JunctionReport]) {
                 }
             );
         }
-        println!("  phases:");
+        say!("  phases:");
         for p in &j.phases {
-            println!(
+            say!(
                 "    {:>3} {:>6} s  {:<9} movements {:?}{}",
                 p.index,
                 p.time,
@@ -166,8 +182,9 @@ fn print_text(path: &std::path::Path, reports: &[JunctionReport]) {
             );
         }
         match &r.controller_phases {
-            Ok(phases) => println!("  controllers choose among phases {phases:?}"),
-            Err(why) => println!("  no controller: it runs its own plan ({why})"),
+            Ok(phases) => say!("  controllers choose among phases {phases:?}"),
+            Err(why) => say!("  no controller: it runs its own plan ({why})"),
         }
     }
+    out
 }

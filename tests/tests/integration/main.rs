@@ -1,5 +1,6 @@
 //! Every integration test of fuzzylight-tests, in one test binary (one link, one process):
 //!
+//! - `any_intersection`: every controller on the foreign roadnets, across processes;
 //! - `e2e`: end-to-end runs across real node processes (world, channel, sensors, controllers);
 //! - `recording`: `fuzzylight run --record` across processes, replayed to the same decisions;
 //! - `notify`: the nodes' systemd notifications (READY, WATCHDOG, STOPPING);
@@ -12,6 +13,7 @@
 //! no test sets an environment variable of this process (children get theirs on their
 //! `Command`).
 
+mod any_intersection;
 mod common;
 mod deploy_files;
 mod e2e;

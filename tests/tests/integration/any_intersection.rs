@@ -1,0 +1,65 @@
+//! Issue 14: every controller on roadnets of any shape, across processes, equal to the
+//! in-process run bit for bit and without a clearance violation.
+
+use fuzzylight_sim_world::Scenario;
+use fuzzylight_sim_world::data::{self, Foreign};
+
+use crate::common::{assert_same_metrics, options, scratch_dir};
+
+/// A CityFlow config for `f` with its own plan off (`rlTrafficLight: true`): the controllers
+/// decide.
+fn controlled_config(f: Foreign) -> Option<std::path::PathBuf> {
+    let (roadnet, flow) = (
+        data::require(f.roadnet(), "foreign roadnet")?,
+        data::require(f.flow(), "foreign flow")?,
+    );
+    let dir = scratch_dir(&format!("any-intersection-{f:?}"));
+    let path = dir.join("config.json");
+    let config = serde_json::json!({
+        "interval": 1.0, "seed": 0, "dir": "",
+        "roadnetFile": roadnet.display().to_string(), "flowFile": flow.display().to_string(),
+        "rlTrafficLight": true, "laneChange": false, "saveReplay": false,
+    });
+    std::fs::write(&path, config.to_string()).unwrap();
+    Some(path)
+}
+
+#[test]
+fn every_baseline_and_the_fuzzy_phase_rule_run_foreign_roadnets_across_processes_as_in_one() {
+    for f in Foreign::ALL {
+        let Some(config) = controlled_config(f) else {
+            return;
+        };
+        let scenario = Scenario::from_cityflow_config(&config).unwrap();
+        let signals = scenario.load(scenario.options()).unwrap().signals().len();
+        assert!(signals >= 1, "{f:?}");
+        for controller in [
+            "fixed-time",
+            "max-pressure",
+            "efficient-mp",
+            "advanced-mp",
+            "fuzzylight-phase",
+        ] {
+            let mut o = options(3600, controller);
+            o.scenario = scenario.clone();
+            o.noise = "gaussian:1.0".parse().unwrap();
+            let result = fuzzylight_deploy::launcher::run_deployment(o)
+                .unwrap_or_else(|e| panic!("{f:?} {controller}: {e:#}"));
+            let w = &result.distributed.world;
+            let bench = &result.in_process[0];
+            assert!(w.completed, "{f:?} {controller}: {w:?}");
+            assert_eq!(w.metrics.clearance_violations, 0, "{f:?} {controller}");
+            assert!(w.signals.decisions > 0, "{f:?} {controller}");
+            // One decision per controlled signal every 15 s: no node for an intersection
+            // that runs its own plan.
+            assert_eq!(
+                w.signals.decisions,
+                signals as u64 * 240,
+                "{f:?} {controller}"
+            );
+            assert_same_metrics(&w.metrics, &bench.metrics);
+            assert_eq!(w.signals.decisions, bench.decisions, "{f:?} {controller}");
+            assert_eq!(result.equal_to_in_process, Some(true), "{f:?} {controller}");
+        }
+    }
+}
