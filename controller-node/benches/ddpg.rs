@@ -8,7 +8,9 @@
 
 mod common;
 
-use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
+use fuzzylight_controller_node::duration::{
+    Agent, DdpgConfig, benchmark_phase_state, benchmark_states,
+};
 use fuzzylight_controller_node::testing::{random_state, toy_transitions};
 
 fn main() {
@@ -27,22 +29,24 @@ fn main() {
     // A training batch's states (the default batch of 20); the first 16 for `act_batch(16)`.
     let states: Vec<_> = (0..batch.max(16) as u64).map(random_state).collect();
     let phases: Vec<usize> = (0..states.len()).map(|i| i % 4).collect();
+    let states = benchmark_states(&states, &phases);
+    let ones: Vec<_> = (0..4).map(|p| benchmark_phase_state(&one, p)).collect();
     // Warm up every path once (allocations, caches), then time them round robin.
-    agent.act(&one, 1, None);
-    agent.act_batch(&states, &phases, None);
+    agent.act(&ones[1], None);
+    agent.act_batch(&states, None);
     agent.train_pass();
     let calls = [2000, 200, 200, 1];
     let mut i = 0;
     let samples = common::round_robin(reps, &calls, |k| match k {
         0 => {
             i += 1;
-            std::hint::black_box(agent.act(&one, i % 4, None));
+            std::hint::black_box(agent.act(&ones[i % 4], None));
         }
         1 => {
-            std::hint::black_box(agent.act_batch(&states[..16], &phases[..16], None));
+            std::hint::black_box(agent.act_batch(&states[..16], None));
         }
         2 => {
-            std::hint::black_box(agent.act_batch(&states[..batch], &phases[..batch], None));
+            std::hint::black_box(agent.act_batch(&states[..batch], None));
         }
         _ => {
             std::hint::black_box(agent.train_pass());

@@ -6,11 +6,11 @@
 //!
 //! # Terms
 //!
-//! - **Segment state** ([`SegmentState`]): waiting vehicles per lane (12, in the order
-//!   W, E, N, S approach × left, through, right) per segment (4 segments of 5 cells each,
-//!   40 m per segment), taken from `X_defuzi` by the phase rule (see [`network_state`]).
-//! - **Phase index**: `0..4` for the phases 1..4 of METHOD.md (phase 0, the clearance, is never
-//!   given a learned duration).
+//! - **Phase state** ([`PhaseState`]): waiting vehicles per segment (4 segments of 5 cells
+//!   each, 40 m per segment) of each lane the chosen phase serves, any number of lanes, taken
+//!   from `X_defuzi` by the phase rule ([`phase_state`]). On the benchmark a phase serves two
+//!   lanes of the 12 (W, E, N, S approach × left, through, right; [`SegmentState`] is that
+//!   full state, [`benchmark_phase_state`] picks a phase's two).
 //! - **NNFM**: the neural-network fuzzy membership body shared in structure (not in weights) by
 //!   the actor and the critic: lane embedding, per-phase lane attention, one-hot phase
 //!   selection, two dense layers.
@@ -57,34 +57,53 @@ pub const NUM_PHASES: usize = 4;
 /// segment 0 is the one at the stop line.
 pub type SegmentState = [[f32; NUM_SEGMENTS]; NUM_LANES];
 
-/// A phase-rule state that is not 12 lanes × 4 segments.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-#[error("segment state of {lanes} lanes × {segments} segments, the duration networks need 12 × 4")]
-pub struct StateShapeError {
-    /// Lanes of the given state.
-    pub lanes: usize,
-    /// Segments of the given state.
-    pub segments: usize,
+/// One lane of a phase state: its waiting vehicles per segment (segment 0 at the stop line).
+pub type PhaseLane = [f32; NUM_SEGMENTS];
+
+/// What the duration networks read: the lanes the chosen phase serves, any number of them (two
+/// on the benchmark), each its [`PhaseLane`]. The networks attend over these lanes only (the
+/// one-hot phase selection of METHOD.md keeps nothing else), so one model serves
+/// intersections of any shape.
+pub type PhaseState = Vec<PhaseLane>;
+
+/// Most lanes a phase state may hold.
+pub const MAX_PHASE_LANES: usize = 64;
+
+/// The phase state of a phase serving `lanes`, from the phase rule's segment counts; `None`
+/// when the segments are not [`NUM_SEGMENTS`], a lane is out of range, or there is no lane
+/// (or more than [`MAX_PHASE_LANES`]).
+pub fn phase_state(state: &crate::phase_rule::SegmentState, lanes: &[u8]) -> Option<PhaseState> {
+    if state.segments() != NUM_SEGMENTS || lanes.is_empty() || lanes.len() > MAX_PHASE_LANES {
+        return None;
+    }
+    lanes
+        .iter()
+        .map(|&l| {
+            let mut row = [0.0; NUM_SEGMENTS];
+            for (k, x) in row.iter_mut().enumerate() {
+                *x = state.get(usize::from(l), k)? as f32;
+            }
+            Some(row)
+        })
+        .collect()
 }
 
-/// The network input for a [`phase_rule::SegmentState`](crate::phase_rule::SegmentState)
-/// (the phase rule groups `X_defuzi` into segments).
-pub fn network_state(
-    state: &crate::phase_rule::SegmentState,
-) -> Result<SegmentState, StateShapeError> {
-    if state.lanes() != NUM_LANES || state.segments() != NUM_SEGMENTS {
-        return Err(StateShapeError {
-            lanes: state.lanes(),
-            segments: state.segments(),
-        });
-    }
-    let mut out = [[0.0; NUM_SEGMENTS]; NUM_LANES];
-    for (row, counts) in out.iter_mut().zip(state.counts().chunks(NUM_SEGMENTS)) {
-        for (x, &c) in row.iter_mut().zip(counts) {
-            *x = c as f32;
-        }
-    }
-    Ok(out)
+/// The phase state of benchmark phase index `phase` (0..4) of a full benchmark state, by the
+/// benchmark's phase pairs.
+pub fn benchmark_phase_state(state: &SegmentState, phase: usize) -> PhaseState {
+    PhaseLanes::default().0[phase % NUM_PHASES]
+        .iter()
+        .map(|&l| state[l])
+        .collect()
+}
+
+/// [`benchmark_phase_state`] of each state and phase index.
+pub fn benchmark_states(states: &[SegmentState], phases: &[usize]) -> Vec<PhaseState> {
+    states
+        .iter()
+        .zip(phases)
+        .map(|(s, &p)| benchmark_phase_state(s, p))
+        .collect()
 }
 
 /// The green duration in seconds: `clip(h · refer_duration + epsilon, low, high)`.
@@ -104,27 +123,30 @@ mod tests {
     use super::*;
 
     #[test]
-    fn network_state_from_the_phase_rule() {
+    fn phase_state_from_the_phase_rule() {
         use crate::phase_rule::segment_state;
         use crate::recovery::VehicleMatrix;
-        let counts: Vec<u32> = (0..12 * 20).map(|i| (i % 3) as u32).collect();
-        let x = VehicleMatrix::from_counts(12, 20, counts.clone()).unwrap();
-        let s = network_state(&segment_state(&x, 4).unwrap()).unwrap();
-        for lane in 0..12 {
-            for seg in 0..4 {
-                let want: u32 = counts[lane * 20 + seg * 5..lane * 20 + seg * 5 + 5]
+        // Seven lanes (any shape): a phase of three lanes reads exactly their segment sums.
+        let counts: Vec<u32> = (0..7 * 20).map(|i| (i % 3) as u32).collect();
+        let x = VehicleMatrix::from_counts(7, 20, counts.clone()).unwrap();
+        let seg = segment_state(&x, 4).unwrap();
+        let s = phase_state(&seg, &[6, 0, 3]).unwrap();
+        assert_eq!(s.len(), 3);
+        for (row, lane) in s.iter().zip([6, 0, 3]) {
+            for (k, &v) in row.iter().enumerate() {
+                let want: u32 = counts[lane * 20 + k * 5..lane * 20 + k * 5 + 5]
                     .iter()
                     .sum();
-                assert_eq!(s[lane][seg], want as f32, "lane {lane} segment {seg}");
+                assert_eq!(v, want as f32, "lane {lane} segment {k}");
             }
         }
-        let x = VehicleMatrix::from_counts(12, 20, counts).unwrap();
+        assert_eq!(phase_state(&seg, &[7]), None, "a lane X does not have");
+        assert_eq!(phase_state(&seg, &[]), None, "no lane");
+        let five = segment_state(&x, 5).unwrap();
         assert_eq!(
-            network_state(&segment_state(&x, 5).unwrap()),
-            Err(StateShapeError {
-                lanes: 12,
-                segments: 5
-            })
+            phase_state(&five, &[0]),
+            None,
+            "not the networks' 4 segments"
         );
     }
 

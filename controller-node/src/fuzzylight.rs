@@ -10,7 +10,8 @@ use fuzzylight_proto::{Measurement, PhaseIndex, SensingMatrix, SensorLayout, Sig
 use serde::{Deserialize, Serialize};
 
 use crate::baselines::argmax;
-use crate::duration::{self, Agent, OuNoise, SegmentState, Transition};
+use crate::duration::{self, Agent, OuNoise, PhaseLane, PhaseState, Transition};
+use crate::phase_rule::SegmentState;
 use crate::phase_rule::{choose_phase, queue_per_lane, segment_state};
 use crate::recovery::{Method, Recovery, RecoveryConfig, RecoveryError};
 
@@ -95,10 +96,9 @@ pub struct DurationContext<'a> {
     pub learn: bool,
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct Pending {
-    s: SegmentState,
-    phase: usize,
+    s: PhaseState,
     a: f32,
 }
 
@@ -115,25 +115,20 @@ pub struct FuzzyStats {
     pub recovery_errors: u64,
 }
 
-/// Why the DDPG duration networks cannot serve a layout, if they cannot: they take the
-/// benchmark's shape (12 entering lanes, phases 1–4 of two lanes each) only, yet.
-pub fn duration_layout(layout: &SensorLayout) -> Result<(), String> {
-    if layout.is_benchmark() {
-        return Ok(());
+/// Every lane's segment counts, when there are the networks' [`duration::NUM_SEGMENTS`].
+fn lane_rows(seg: &SegmentState) -> Option<Vec<PhaseLane>> {
+    if seg.segments() != duration::NUM_SEGMENTS {
+        return None;
     }
-    Err(format!(
-        "intersection {} has {} entering lanes and green phases {:?} with {:?} lanes; \
-         FuzzyLight's duration networks take only the benchmark's 12 lanes and phases 1–4 of \
-         two lanes each yet (`fuzzylight-phase` runs the fuzzy phase rule on any layout)",
-        layout.name,
-        layout.entering.len(),
-        layout.phase_indices(),
-        layout
-            .phases
-            .iter()
-            .map(|p| p.lanes.len())
-            .collect::<Vec<_>>()
-    ))
+    (0..seg.lanes())
+        .map(|l| {
+            let mut row = [0.0; duration::NUM_SEGMENTS];
+            for (k, x) in row.iter_mut().enumerate() {
+                *x = seg.get(l, k)? as f32;
+            }
+            Some(row)
+        })
+        .collect()
 }
 
 /// One intersection's FuzzyLight strategy.
@@ -247,31 +242,30 @@ impl FuzzyLight {
         if self.variant == Variant::Phase {
             return self.schedule(step, phase, signal, None);
         }
+        let state: Option<PhaseState> = state.and_then(|rows| {
+            self.phase_lanes[position]
+                .iter()
+                .map(|&l| rows.get(usize::from(l)).copied())
+                .collect()
+        });
         let (Some(ctx), Some(state)) = (ctx, state) else {
-            // No agent, or a layout the duration networks do not take (`duration_layout`):
-            // the phase rule's choice on the decision grid.
+            // No agent, or no segment state (cells that do not split into the networks'
+            // segments): the phase rule's choice on the decision grid.
             return self.schedule(step, phase, signal, None);
         };
-        let phase_index = position;
         if let Some(p) = self.pending.take()
             && ctx.learn
         {
             ctx.agent.store(Transition {
                 s: p.s,
-                phase: p.phase,
                 a: p.a,
                 r: -queue,
-                s_next: state,
-                phase_next: phase_index,
+                s_next: state.clone(),
             });
             self.stats.transitions += 1;
         }
-        let (a, green) = ctx.agent.act(&state, phase_index, ctx.explore);
-        self.pending = Some(Pending {
-            s: state,
-            phase: phase_index,
-            a,
-        });
+        let (a, green) = ctx.agent.act(&state, ctx.explore);
+        self.pending = Some(Pending { s: state, a });
         self.schedule(step, phase, signal, Some(green))
     }
 
@@ -315,9 +309,9 @@ impl FuzzyLight {
         self.phases.iter().position(|&(p, _)| p == phase)
     }
 
-    /// Recovers X: the phase scores, the duration state (on a layout the duration networks
-    /// take, [`duration_layout`]) and the total queue (for the reward).
-    fn observe(&mut self, m: &Measurement) -> Option<(Vec<f64>, Option<SegmentState>, f32)> {
+    /// Recovers X: the phase scores, every entering lane's segment counts (when the cells
+    /// split into the networks' segments) and the total queue (for the reward).
+    fn observe(&mut self, m: &Measurement) -> Option<(Vec<f64>, Option<Vec<PhaseLane>>, f32)> {
         let recovery = self.recovery.as_mut()?;
         let recovered = match recovery.recover(m) {
             Ok(r) => r,
@@ -336,8 +330,8 @@ impl FuzzyLight {
                 .map(|lanes| lanes.iter().map(|&l| lane_sum(l.into())).sum())
                 .collect();
             let per = x.cells() / self.config.segments.max(1);
-            let mut state = [[0f32; duration::NUM_SEGMENTS]; duration::NUM_LANES];
-            for (l, row) in state.iter_mut().enumerate().take(x.lanes()) {
+            let mut state = vec![[0f32; duration::NUM_SEGMENTS]; x.lanes()];
+            for (l, row) in state.iter_mut().enumerate() {
                 for (k, v) in row.iter_mut().enumerate() {
                     *v = (k * per..(k + 1) * per)
                         .filter_map(|j| x.get(l, j))
@@ -345,13 +339,13 @@ impl FuzzyLight {
                 }
             }
             let queue = (0..x.lanes()).map(lane_sum).sum::<f64>() as f32;
-            let state = (x.lanes() == duration::NUM_LANES).then_some(state);
+            let state = (self.config.segments == duration::NUM_SEGMENTS).then_some(state);
             return Some((wv, state, queue));
         }
         let x = &recovered.x_defuzi;
         let decision = choose_phase(x, &self.phase_lanes).ok()?;
         let seg = segment_state(x, self.config.segments).ok()?;
-        let state = duration::network_state(&seg).ok();
+        let state = lane_rows(&seg);
         let queue = queue_per_lane(x).iter().map(|&q| q as f32).sum();
         Some((
             decision.wv.iter().map(|&w| f64::from(w)).collect(),

@@ -337,11 +337,6 @@ async fn control(site: Site, config: ControllerNodeConfig) -> Result<()> {
         decision_steps,
     };
     let agent = config.load_agent(id)?;
-    if agent.is_some()
-        && let Err(why) = crate::fuzzylight::duration_layout(&layout.layout)
-    {
-        bail!("this controller cannot run here: {why}");
-    }
     let explore = match (&agent, config.learning.enabled && config.learning.explore) {
         (Some(agent), true) => Some(
             agent.noise(

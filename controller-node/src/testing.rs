@@ -13,7 +13,9 @@ use fuzzylight_proto::{
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::duration::{NUM_LANES, NUM_PHASES, NUM_SEGMENTS, SegmentState, Transition};
+use crate::duration::{
+    NUM_LANES, NUM_PHASES, NUM_SEGMENTS, SegmentState, Transition, benchmark_phase_state,
+};
 use crate::phase_rule::choose_benchmark_phase;
 use crate::recovery::{FistaConfig, Method, Recovery, RecoveryConfig, VehicleMatrix};
 
@@ -306,13 +308,14 @@ pub fn toy_transitions(
             let s = random_state(rng.random());
             let phase = rng.random_range(0..NUM_PHASES);
             let a: f32 = rng.random();
+            let r = reward(&(s, phase), a);
+            let s_next = random_state(rng.random());
+            let phase_next = rng.random_range(0..NUM_PHASES);
             Transition {
-                s,
-                phase,
+                s: benchmark_phase_state(&s, phase),
                 a,
-                r: reward(&(s, phase), a),
-                s_next: random_state(rng.random()),
-                phase_next: rng.random_range(0..NUM_PHASES),
+                r,
+                s_next: benchmark_phase_state(&s_next, phase_next),
             }
         })
         .collect()

@@ -351,13 +351,6 @@ pub fn run_episode_tapped(
 ) -> Result<EpisodeResult> {
     let started = Instant::now();
     let layouts = sensor_layouts(world)?;
-    if learning.is_some()
-        && let Some(why) = layouts
-            .iter()
-            .find_map(|l| fuzzylight_controller_node::fuzzylight::duration_layout(l).err())
-    {
-        bail!("{controller} cannot run here: {why}");
-    }
     if !config.keys.is_empty() && config.keys.len() != layouts.len() {
         bail!(
             "{} keys for {} intersections: give one per intersection or none",

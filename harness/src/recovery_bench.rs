@@ -24,7 +24,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use fuzzylight_channel_sim::{Noise, NoiseConfig};
 use fuzzylight_controller_node::BaselineKind;
-use fuzzylight_controller_node::duration::{Agent, DdpgConfig, network_state};
+use fuzzylight_controller_node::duration::{Agent, DdpgConfig, phase_state};
 use fuzzylight_controller_node::phase_rule::{SEGMENTS, choose_phase, segment_state};
 use fuzzylight_controller_node::recovery::{
     BpdnConfig, FistaConfig, Method, Recovery, RecoveryConfig, RecoveryStats,
@@ -517,8 +517,10 @@ fn latency(samples: &[Sample], method: Method, model: NoiseModel) -> Result<Late
         let t1 = Instant::now();
         let d = choose_phase(&out.x_defuzi, &sample.phase_lanes)?;
         let seg = segment_state(&out.x_defuzi, SEGMENTS)?;
-        let state = network_state(&seg)?;
-        let (_, green) = agent.act(&state, usize::from(d.phase.0 - 1), None);
+        let lanes = &sample.phase_lanes[usize::from(d.phase.0 - 1)];
+        let state = phase_state(&seg, lanes)
+            .with_context(|| format!("the phase state of lanes {lanes:?}"))?;
+        let (_, green) = agent.act(&state, None);
         let t2 = Instant::now();
         sink += green;
         rec_t.push((t1 - t0).as_secs_f64() * 1e3);

@@ -5,7 +5,7 @@ use candle_nn::Linear;
 use candle_nn::ops::sigmoid;
 
 use super::config::DdpgConfig;
-use super::nnfm::{LANE_DIM, Nnfm};
+use super::nnfm::{LANE_DIM, LaneBatch, Nnfm};
 use super::params::{ParamBuilder, ParamError, Params, Source};
 
 const HIDDEN: usize = 256;
@@ -49,9 +49,9 @@ impl Actor {
         Self::build(config, Source::Tensors(&self.params.tensors()), device)
     }
 
-    /// `[B, 12, 4]`, lane gather `[2B]` → h `[B, 1]`.
-    pub(crate) fn forward(&self, state: &Tensor, gather: &Tensor) -> candle_core::Result<Tensor> {
-        let x = self.nnfm.forward(state, gather)?;
+    /// The chosen phases' lanes → h `[B, 1]`.
+    pub(crate) fn forward(&self, lanes: &LaneBatch) -> candle_core::Result<Tensor> {
+        let x = self.nnfm.forward(lanes)?;
         let x = self.hidden1.forward(&x)?.relu()?;
         let x = self.hidden2.forward(&x)?.relu()?;
         sigmoid(&self.out.forward(&x)?)
@@ -61,7 +61,7 @@ impl Actor {
 #[cfg(test)]
 mod tests {
     use super::super::config::PhaseLanes;
-    use super::super::nnfm::{lane_gather, state_tensor};
+    use super::super::nnfm::benchmark_batch;
     use super::*;
 
     #[test]
@@ -72,10 +72,12 @@ mod tests {
             let states = vec![[[2.0; 4]; 12]; b];
             let phases: Vec<usize> = (0..b).map(|i| i % 4).collect();
             let h = actor
-                .forward(
-                    &state_tensor(&states, &Device::Cpu).unwrap(),
-                    &lane_gather(&phases, &PhaseLanes::default(), &Device::Cpu).unwrap(),
-                )
+                .forward(&benchmark_batch(
+                    &states,
+                    &phases,
+                    &PhaseLanes::default(),
+                    &Device::Cpu,
+                ))
                 .unwrap();
             assert_eq!(h.dims(), [b, 1]);
             let v: Vec<f32> = h.flatten_all().unwrap().to_vec1().unwrap();

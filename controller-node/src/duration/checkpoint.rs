@@ -410,16 +410,16 @@ mod tests {
         assert_eq!(&meta.config, agent.config());
         assert_eq!(loaded.all_weights(), agent.all_weights());
         // Same outputs, bit for bit, for actor and critic.
-        let states: Vec<_> = (0..6).map(|i| random_state(i + 100)).collect();
         let phases = [0, 1, 2, 3, 0, 2];
-        assert_eq!(
-            loaded.actor_h(&states, &phases),
-            agent.actor_h(&states, &phases)
-        );
+        let states: Vec<_> = (0..6)
+            .zip(phases)
+            .map(|(i, p)| super::super::benchmark_phase_state(&random_state(i + 100), p))
+            .collect();
+        assert_eq!(loaded.actor_h(&states), agent.actor_h(&states));
         let actions = [0.1, 0.3, 0.5, 0.7, 0.9, 1.0];
         assert_eq!(
-            loaded.q_values(&states, &phases, &actions),
-            agent.q_values(&states, &phases, &actions)
+            loaded.q_values(&states, &actions),
+            agent.q_values(&states, &actions)
         );
         assert_eq!(loaded.sampler, agent.sampler);
         std::fs::remove_dir_all(&dir).unwrap();
@@ -433,7 +433,7 @@ mod tests {
         let (mut resumed, _) = Agent::load(&dir).unwrap();
         let (mut reference, _) = Agent::load(&dir).unwrap();
         for t in agent.replay_items() {
-            resumed.store(t);
+            resumed.store(t.clone());
             reference.store(t);
         }
         let before = resumed.all_weights();

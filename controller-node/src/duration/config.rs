@@ -61,7 +61,10 @@ pub struct DdpgConfig {
     pub reward_scale: f32,
     /// Ablation: mean of the two lane vectors instead of multi-head attention (false).
     pub no_attention: bool,
-    /// The two lanes of each phase (the benchmark roadnets by default).
+    /// The two lanes of each benchmark phase (the benchmark roadnets by default). The agent
+    /// reads the chosen phase's lanes from the layout ([`super::PhaseState`]); this field
+    /// stays so checkpoints written before keep loading, and tests and benches build benchmark
+    /// states with it ([`super::benchmark_phase_state`]).
     pub phase_lanes: PhaseLanes,
     /// Exploration noise.
     pub ou: OuConfig,

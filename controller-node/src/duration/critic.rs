@@ -4,7 +4,7 @@ use candle_core::{Device, Module, Tensor};
 use candle_nn::Linear;
 
 use super::config::DdpgConfig;
-use super::nnfm::{LANE_DIM, Nnfm};
+use super::nnfm::{LANE_DIM, LaneBatch, Nnfm};
 use super::params::{ParamBuilder, ParamError, Params, Source};
 
 const HIDDEN: usize = 256;
@@ -58,14 +58,13 @@ impl Critic {
         Self::build(config, Source::Tensors(&self.params.tensors()), device)
     }
 
-    /// `[B, 12, 4]`, lane gather `[2B]`, action `[B, 1]` → Q `[B, 1]`.
+    /// The chosen phases' lanes, action `[B, 1]` → Q `[B, 1]`.
     pub(crate) fn forward(
         &self,
-        state: &Tensor,
-        gather: &Tensor,
+        lanes: &LaneBatch,
         action: &Tensor,
     ) -> candle_core::Result<Tensor> {
-        let s = self.nnfm.forward(state, gather)?;
+        let s = self.nnfm.forward(lanes)?;
         let s = self.state1.forward(&s)?.relu()?;
         let s = self.state2.forward(&s)?.relu()?;
         let a = self.action1.forward(action)?.relu()?;
@@ -79,7 +78,7 @@ impl Critic {
 #[cfg(test)]
 mod tests {
     use super::super::config::PhaseLanes;
-    use super::super::nnfm::{lane_gather, state_tensor};
+    use super::super::nnfm::benchmark_batch;
     use super::*;
 
     #[test]
@@ -89,16 +88,13 @@ mod tests {
         for b in [1, 6] {
             let states = vec![[[1.0; 4]; 12]; b];
             let phases: Vec<usize> = (0..b).map(|i| i % 4).collect();
-            let s = state_tensor(&states, &Device::Cpu).unwrap();
-            let p = lane_gather(&phases, &PhaseLanes::default(), &Device::Cpu).unwrap();
+            let s = benchmark_batch(&states, &phases, &PhaseLanes::default(), &Device::Cpu);
             let q0 = critic.forward(
                 &s,
-                &p,
                 &Tensor::zeros((b, 1), candle_core::DType::F32, &Device::Cpu).unwrap(),
             );
             let q1 = critic.forward(
                 &s,
-                &p,
                 &Tensor::ones((b, 1), candle_core::DType::F32, &Device::Cpu).unwrap(),
             );
             let (q0, q1) = (q0.unwrap(), q1.unwrap());

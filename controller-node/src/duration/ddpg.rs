@@ -8,11 +8,11 @@ use rand_chacha::ChaCha8Rng;
 use super::actor::Actor;
 use super::config::{ConfigError, DdpgConfig};
 use super::critic::Critic;
-use super::nnfm::{lane_gather, state_tensor};
+use super::nnfm::LaneBatch;
 use super::ou_noise::OuNoise;
 use super::params::{ParamError, Source};
 use super::replay::{ReplayBuffer, Transition};
-use super::{NUM_PHASES, SegmentState, green_seconds};
+use super::{MAX_PHASE_LANES, PhaseState, green_seconds};
 
 /// ChaCha8 stream of the replay sampler of a fresh agent (streams of the weights are hashes of
 /// the tensor names).
@@ -87,13 +87,10 @@ pub(crate) fn sampler(seed: u64, stream: u64) -> ChaCha8Rng {
 
 /// One update batch as tensors.
 struct Batch {
-    s: Tensor,
-    /// Lane gather of the phases ([`lane_gather`]).
-    g: Tensor,
+    s: LaneBatch,
     a: Tensor,
     r: Tensor,
-    s_next: Tensor,
-    g_next: Tensor,
+    s_next: LaneBatch,
 }
 
 impl Batch {
@@ -103,19 +100,15 @@ impl Batch {
         device: &Device,
     ) -> candle_core::Result<Self> {
         let n = items.len();
-        let s: Vec<SegmentState> = items.iter().map(|t| t.s).collect();
-        let s_next: Vec<SegmentState> = items.iter().map(|t| t.s_next).collect();
-        let p: Vec<usize> = items.iter().map(|t| t.phase).collect();
-        let p_next: Vec<usize> = items.iter().map(|t| t.phase_next).collect();
+        let s: Vec<&[super::PhaseLane]> = items.iter().map(|t| t.s.as_slice()).collect();
+        let s_next: Vec<&[super::PhaseLane]> = items.iter().map(|t| t.s_next.as_slice()).collect();
         let a: Vec<f32> = items.iter().map(|t| t.a).collect();
         let r: Vec<f32> = items.iter().map(|t| t.r * config.reward_scale).collect();
         Ok(Self {
-            s: state_tensor(&s, device)?,
-            g: lane_gather(&p, &config.phase_lanes, device)?,
+            s: LaneBatch::new(&s, device)?,
             a: Tensor::from_vec(a, (n, 1), device)?,
             r: Tensor::from_vec(r, (n, 1), device)?,
-            s_next: state_tensor(&s_next, device)?,
-            g_next: lane_gather(&p_next, &config.phase_lanes, device)?,
+            s_next: LaneBatch::new(&s_next, device)?,
         })
     }
 }
@@ -209,16 +202,10 @@ impl Agent {
     /// output `h` without exploration, `clamp(h + ε / refer_duration, 0, 1)` with it (ε is one
     /// step of `explore`). `seconds` = `clip(h · refer_duration + ε, low, high)`.
     ///
-    /// # Panics
-    ///
-    /// If `phase` is not below 4 (phase indices come from the phase rule).
-    pub fn act(
-        &self,
-        state: &SegmentState,
-        phase: usize,
-        explore: Option<&mut OuNoise>,
-    ) -> (f32, f32) {
-        let h = self.actor_h(std::slice::from_ref(state), &[phase])[0];
+    /// `state` is the lanes of the chosen phase ([`super::phase_state`]); an empty one (a
+    /// phase serving no lane) gets the minimum green.
+    pub fn act(&self, state: &PhaseState, explore: Option<&mut OuNoise>) -> (f32, f32) {
+        let h = self.actor_h(std::slice::from_ref(state))[0];
         let eps = explore.map_or(0.0, OuNoise::sample);
         self.decide(h, eps)
     }
@@ -228,18 +215,16 @@ impl Agent {
     ///
     /// # Panics
     ///
-    /// If the slices differ in length or a phase is not below 4.
+    /// If `explore` does not hold one process per state.
     pub fn act_batch(
         &self,
-        states: &[SegmentState],
-        phases: &[usize],
+        states: &[PhaseState],
         explore: Option<&mut [OuNoise]>,
     ) -> Vec<(f32, f32)> {
-        assert_eq!(states.len(), phases.len(), "act_batch: one phase per state");
         if states.is_empty() {
             return Vec::new();
         }
-        let hs = self.actor_h(states, phases);
+        let hs = self.actor_h(states);
         match explore {
             None => hs.iter().map(|&h| self.decide(h, 0.0)).collect(),
             Some(noise) => {
@@ -261,29 +246,46 @@ impl Agent {
         (a, green_seconds(h, eps, &self.config))
     }
 
-    /// The actor's outputs `h` (panics on a phase index ≥ 4, see [`lane_gather`]).
-    pub(crate) fn actor_h(&self, states: &[SegmentState], phases: &[usize]) -> Vec<f32> {
+    /// The actor's outputs `h`; a state with no lane (or more than [`MAX_PHASE_LANES`]) gets
+    /// 0, the minimum green.
+    pub(crate) fn actor_h(&self, states: &[PhaseState]) -> Vec<f32> {
+        let usable = |s: &PhaseState| !s.is_empty() && s.len() <= MAX_PHASE_LANES;
+        let kept: Vec<&[super::PhaseLane]> = states
+            .iter()
+            .filter(|s| usable(s))
+            .map(Vec::as_slice)
+            .collect();
+        if kept.is_empty() {
+            return vec![0.0; states.len()];
+        }
         let run = || -> candle_core::Result<Vec<f32>> {
-            let s = state_tensor(states, &self.device)?;
-            let p = lane_gather(phases, &self.config.phase_lanes, &self.device)?;
-            self.actor.forward(&s, &p)?.flatten_all()?.to_vec1()
+            let lanes = LaneBatch::new(&kept, &self.device)?;
+            self.actor.forward(&lanes)?.flatten_all()?.to_vec1()
         };
-        run().unwrap_or_else(|e| internal("actor forward", e))
+        let mut hs = run()
+            .unwrap_or_else(|e| internal("actor forward", e))
+            .into_iter();
+        states
+            .iter()
+            .map(|s| {
+                if usable(s) {
+                    hs.next().unwrap_or(0.0)
+                } else {
+                    0.0
+                }
+            })
+            .collect()
     }
 
     /// Stores one transition (evicting the oldest when the buffer is full).
     ///
-    /// # Panics
-    ///
-    /// If `phase` or `phase_next` is not below 4.
+    /// A transition whose state holds no lane, or more than [`MAX_PHASE_LANES`], is not
+    /// stored (the networks cannot read it).
     pub fn store(&mut self, transition: Transition) {
-        for p in [transition.phase, transition.phase_next] {
-            assert!(
-                p < NUM_PHASES,
-                "phase index {p} out of range 0..{NUM_PHASES} (phases 1..4)"
-            );
+        let usable = |s: &PhaseState| !s.is_empty() && s.len() <= MAX_PHASE_LANES;
+        if usable(&transition.s) && usable(&transition.s_next) {
+            self.replay.push(transition);
         }
-        self.replay.push(transition);
     }
 
     /// One training pass: `updates_per_pass` DDPG steps on uniform batches from the buffer,
@@ -348,12 +350,10 @@ impl Agent {
 
     /// One critic step: mean((r + γ Q⁻(s', μ⁻(s')) − Q(s, a))²); the target is a constant.
     fn critic_step(&mut self, batch: &Batch) -> candle_core::Result<f32> {
-        let a_next = self.target_actor.forward(&batch.s_next, &batch.g_next)?;
-        let q_next = self
-            .target_critic
-            .forward(&batch.s_next, &batch.g_next, &a_next)?;
+        let a_next = self.target_actor.forward(&batch.s_next)?;
+        let q_next = self.target_critic.forward(&batch.s_next, &a_next)?;
         let y = (&batch.r + (q_next * self.config.gamma)?)?.detach();
-        let q = self.critic.forward(&batch.s, &batch.g, &batch.a)?;
+        let q = self.critic.forward(&batch.s, &batch.a)?;
         let critic_loss = (q - y)?.sqr()?.mean_all()?;
         self.critic_opt.step(&critic_loss.backward()?)?;
         critic_loss.to_scalar::<f32>()
@@ -361,12 +361,8 @@ impl Agent {
 
     /// One actor step: −mean(Q(s, μ(s))) with the current critic; only the actor's Adam steps.
     fn actor_step(&mut self, batch: &Batch) -> candle_core::Result<f32> {
-        let pi = self.actor.forward(&batch.s, &batch.g)?;
-        let actor_loss = self
-            .critic
-            .forward(&batch.s, &batch.g, &pi)?
-            .mean_all()?
-            .neg()?;
+        let pi = self.actor.forward(&batch.s)?;
+        let actor_loss = self.critic.forward(&batch.s, &pi)?.mean_all()?.neg()?;
         self.actor_opt.step(&actor_loss.backward()?)?;
         actor_loss.to_scalar::<f32>()
     }
@@ -387,18 +383,13 @@ impl Agent {
             .collect()
     }
 
-    /// Q of the online critic for each (state, phase, action).
+    /// Q of the online critic for each (state, action).
     #[cfg(test)]
-    pub(crate) fn q_values(
-        &self,
-        states: &[SegmentState],
-        phases: &[usize],
-        actions: &[f32],
-    ) -> Vec<f32> {
-        let s = state_tensor(states, &self.device).unwrap();
-        let p = lane_gather(phases, &self.config.phase_lanes, &self.device).unwrap();
+    pub(crate) fn q_values(&self, states: &[PhaseState], actions: &[f32]) -> Vec<f32> {
+        let refs: Vec<&[super::PhaseLane]> = states.iter().map(Vec::as_slice).collect();
+        let s = LaneBatch::new(&refs, &self.device).unwrap();
         let a = Tensor::from_vec(actions.to_vec(), (actions.len(), 1), &self.device).unwrap();
-        let q = self.critic.forward(&s, &p, &a).unwrap();
+        let q = self.critic.forward(&s, &a).unwrap();
         q.flatten_all().unwrap().to_vec1().unwrap()
     }
 
@@ -422,8 +413,47 @@ impl Agent {
         out
     }
 
+    /// [`Agent::act`] on a benchmark state and phase index (the tests).
+    #[cfg(test)]
+    pub(crate) fn act_at(
+        &self,
+        state: &super::SegmentState,
+        phase: usize,
+        explore: Option<&mut OuNoise>,
+    ) -> (f32, f32) {
+        self.act(&super::benchmark_phase_state(state, phase), explore)
+    }
+
+    /// [`Agent::act_batch`] on benchmark states and phase indices (the tests).
+    #[cfg(test)]
+    pub(crate) fn act_batch_at(
+        &self,
+        states: &[super::SegmentState],
+        phases: &[usize],
+        explore: Option<&mut [OuNoise]>,
+    ) -> Vec<(f32, f32)> {
+        self.act_batch(&super::benchmark_states(states, phases), explore)
+    }
+
+    /// [`Agent::actor_h`] on benchmark states and phase indices (the tests).
+    #[cfg(test)]
+    pub(crate) fn actor_h_at(&self, states: &[super::SegmentState], phases: &[usize]) -> Vec<f32> {
+        self.actor_h(&super::benchmark_states(states, phases))
+    }
+
+    /// [`Agent::q_values`] on benchmark states and phase indices (the tests).
+    #[cfg(test)]
+    pub(crate) fn q_values_at(
+        &self,
+        states: &[super::SegmentState],
+        phases: &[usize],
+        actions: &[f32],
+    ) -> Vec<f32> {
+        self.q_values(&super::benchmark_states(states, phases), actions)
+    }
+
     #[cfg(test)]
     pub(crate) fn replay_items(&self) -> Vec<Transition> {
-        self.replay.iter().copied().collect()
+        self.replay.iter().cloned().collect()
     }
 }

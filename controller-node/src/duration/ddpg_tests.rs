@@ -53,10 +53,10 @@ fn act_gives_bounded_seconds_and_batch_agrees() {
     let agent = Agent::new(DdpgConfig::default(), 5).unwrap();
     let states: Vec<_> = (0..8).map(random_state).collect();
     let phases: Vec<usize> = (0..8).map(|i| i % 4).collect();
-    let batch = agent.act_batch(&states, &phases, None);
+    let batch = agent.act_batch_at(&states, &phases, None);
     assert_eq!(batch.len(), 8);
     for ((s, &p), &(h_b, t_b)) in states.iter().zip(&phases).zip(&batch) {
-        let (h, t) = agent.act(s, p, None);
+        let (h, t) = agent.act_at(s, p, None);
         assert!(h > 0.0 && h < 1.0, "{h}");
         assert_eq!(t, (h * 40.0).clamp(5.0, 40.0));
         assert!(
@@ -64,19 +64,19 @@ fn act_gives_bounded_seconds_and_batch_agrees() {
             "{h} {h_b} {t} {t_b}"
         );
     }
-    assert!(agent.act_batch(&[], &[], None).is_empty());
+    assert!(agent.act_batch_at(&[], &[], None).is_empty());
 }
 
 #[test]
 fn exploration_noise_moves_action_and_seconds_together() {
     let agent = Agent::new(DdpgConfig::default(), 5).unwrap();
     let s = random_state(1);
-    let (h, _) = agent.act(&s, 2, None);
+    let (h, _) = agent.act_at(&s, 2, None);
     let mut noise = agent.noise(9);
     let mut reference = agent.noise(9);
     let mut moved = false;
     for _ in 0..50 {
-        let (a, t) = agent.act(&s, 2, Some(&mut noise));
+        let (a, t) = agent.act_at(&s, 2, Some(&mut noise));
         let eps = reference.sample();
         assert!((a - (h + eps / 40.0).clamp(0.0, 1.0)).abs() < 1e-6);
         assert!((t - (h * 40.0 + eps).clamp(5.0, 40.0)).abs() < 1e-4);
@@ -85,15 +85,50 @@ fn exploration_noise_moves_action_and_seconds_together() {
     assert!(moved);
     // One process per state in the batched path.
     let mut noises = vec![agent.noise(1), agent.noise(2)];
-    let out = agent.act_batch(&[s, s], &[2, 2], Some(&mut noises));
+    let out = agent.act_batch_at(&[s, s], &[2, 2], Some(&mut noises));
     assert_ne!(out[0], out[1]);
 }
 
 #[test]
-#[should_panic(expected = "phase index 4 out of range")]
-fn phase_out_of_range_panics_with_its_value() {
+fn a_state_without_lanes_gets_the_minimum_green_and_is_not_stored() {
+    let mut agent = Agent::new(DdpgConfig::default(), 5).unwrap();
+    assert_eq!(agent.act(&Vec::new(), None), (0.0, 5.0));
+    agent.store(Transition {
+        s: Vec::new(),
+        a: 0.5,
+        r: -1.0,
+        s_next: vec![[1.0; 4]],
+    });
+    assert_eq!(agent.replay_len(), 0);
+}
+
+#[test]
+fn phases_of_any_number_of_lanes_share_one_network() {
+    // One, two (the fast path), three and five lanes, in one batch and one by one.
     let agent = Agent::new(DdpgConfig::default(), 5).unwrap();
-    agent.act(&random_state(1), 4, None);
+    let rows = |n: usize, seed: u64| -> Vec<[f32; 4]> { random_state(seed)[..n].to_vec() };
+    let states = vec![rows(1, 1), rows(2, 2), rows(3, 3), rows(5, 4)];
+    let batch = agent.act_batch(&states, None);
+    for (s, &(h_b, _)) in states.iter().zip(&batch) {
+        let (h, _) = agent.act(s, None);
+        assert!(h > 0.0 && h < 1.0, "{h}");
+        assert!(
+            (h - h_b).abs() < 1e-5,
+            "{} lanes: {h} alone, {h_b} batched",
+            s.len()
+        );
+    }
+    // The masked general path equals the two-lane fast path on two lanes.
+    let two = vec![rows(2, 2), rows(2, 2)];
+    let mixed = vec![rows(2, 2), rows(3, 3)];
+    let fast = agent.actor_h(&two)[0];
+    let general = agent.actor_h(&mixed)[0];
+    assert!((fast - general).abs() < 1e-5, "{fast} vs {general}");
+    // The order of a phase's lanes does not matter (attention and mean are symmetric).
+    let mut reversed = rows(3, 3);
+    reversed.reverse();
+    let h3 = agent.actor_h(&[rows(3, 3)])[0];
+    assert!((agent.actor_h(&[reversed])[0] - h3).abs() < 1e-5);
 }
 
 #[test]
@@ -107,7 +142,7 @@ fn train_pass_waits_for_a_full_batch() {
     assert_eq!(stats.steps, 0);
     assert_eq!(agent.rounds_trained(), 0);
     assert_eq!(agent.all_weights(), before);
-    agent.store(toy_transitions(1, 2, |_, _| -1.0)[0]);
+    agent.store(toy_transitions(1, 2, |_, _| -1.0).remove(0));
     let stats = agent.train_pass();
     assert_eq!((stats.steps, agent.rounds_trained()), (200, 1));
     assert!(stats.critic_loss.is_finite() && stats.actor_loss.is_finite());
@@ -123,17 +158,16 @@ fn replay_keeps_the_newest_transitions() {
     let mut agent = Agent::new(cfg, 5).unwrap();
     let ts = toy_transitions(40, 1, |_, a| a);
     for t in &ts {
-        agent.store(*t);
+        agent.store(t.clone());
     }
     assert_eq!(agent.replay_len(), 25);
     assert_eq!(agent.replay_items(), ts[15..]);
 }
 
 fn mse(agent: &Agent, ts: &[Transition]) -> f32 {
-    let states: Vec<_> = ts.iter().map(|t| t.s).collect();
-    let phases: Vec<_> = ts.iter().map(|t| t.phase).collect();
+    let states: Vec<_> = ts.iter().map(|t| t.s.clone()).collect();
     let actions: Vec<_> = ts.iter().map(|t| t.a).collect();
-    let q = agent.q_values(&states, &phases, &actions);
+    let q = agent.q_values(&states, &actions);
     q.iter()
         .zip(ts)
         .map(|(q, t)| (q - t.r).powi(2))
@@ -160,7 +194,7 @@ fn critic_fits_a_state_dependent_reward() {
     let held_out = toy_transitions(200, 8, reward);
     let mut agent = Agent::new(cfg, 3).unwrap();
     for t in &train {
-        agent.store(*t);
+        agent.store(t.clone());
     }
     let (before, before_held) = (mse(&agent, &train), mse(&agent, &held_out));
     let mut passes = Vec::new();
@@ -185,7 +219,7 @@ fn critic_fits_a_state_dependent_reward() {
 fn mean_h(agent: &Agent) -> f32 {
     let states: Vec<_> = (0..64).map(|i| random_state(1000 + i)).collect();
     let phases: Vec<_> = (0..64).map(|i| i as usize % 4).collect();
-    agent.actor_h(&states, &phases).iter().sum::<f32>() / 64.0
+    agent.actor_h_at(&states, &phases).iter().sum::<f32>() / 64.0
 }
 
 #[test]
@@ -215,7 +249,7 @@ fn actor_moves_towards_the_better_action() {
     );
     // The learned critic prefers 0.8 to the starting action.
     let s = [random_state(1)];
-    let q = agent.q_values(&[s[0], s[0]], &[0, 0], &[0.8, start]);
+    let q = agent.q_values_at(&[s[0], s[0]], &[0, 0], &[0.8, start]);
     assert!(q[0] > q[1], "{q:?}");
 }
 
@@ -231,7 +265,7 @@ fn short_training_run_is_bit_identical_for_the_same_seed() {
         let mut stats = Vec::new();
         for chunk in ts.chunks(50) {
             for t in chunk {
-                agent.store(*t);
+                agent.store(t.clone());
             }
             let st = agent.train_pass();
             stats.push((st.critic_loss.to_bits(), st.actor_loss.to_bits()));
@@ -246,12 +280,12 @@ fn short_training_run_is_bit_identical_for_the_same_seed() {
     let states: Vec<_> = (0..5).map(random_state).collect();
     let phases = [0, 1, 2, 3, 1];
     let ha: Vec<u32> = a
-        .actor_h(&states, &phases)
+        .actor_h_at(&states, &phases)
         .iter()
         .map(|x| x.to_bits())
         .collect();
     let hb: Vec<u32> = b
-        .actor_h(&states, &phases)
+        .actor_h_at(&states, &phases)
         .iter()
         .map(|x| x.to_bits())
         .collect();

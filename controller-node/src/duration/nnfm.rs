@@ -12,19 +12,24 @@
 //!
 //! The implementation computes the same function with less work: the one-hot only keeps the
 //! chosen phase (the others are multiplied by 0, so their values and gradients never matter),
-//! so it gathers just the chosen phase's two lanes ([`lane_gather`]) and embeds and attends
-//! those; and with two tokens the attention is written with element-wise products and
-//! `softmax([s₀, s₁]) = [σ(s₀ − s₁), σ(s₁ − s₀)]`, and the mean over the two outputs is taken
-//! before the (linear) output projection. The test `fast_path_equals_the_literal_definition`
-//! checks this against a literal implementation of steps 1–4.
+//! so the networks read just the chosen phase's lanes ([`LaneBatch`]: the caller hands them
+//! over as a [`super::PhaseState`]) and embed and attend those. That makes the networks
+//! independent of the intersection's shape: a phase of any number of lanes attends over its
+//! lanes (steps 2–3 with `K` tokens instead of two), so one model serves intersections of
+//! different shapes. With two tokens (the benchmark) the attention is written with
+//! element-wise products and `softmax([s₀, s₁]) = [σ(s₀ − s₁), σ(s₁ − s₀)]`, and the mean over
+//! the two outputs is taken before the (linear) output projection; any other count, or a
+//! batch mixing counts, takes the general path (multi-head attention with padded lanes masked
+//! out of the keys and the mean). The test `fast_path_equals_the_literal_definition` checks
+//! the fast path against a literal implementation of steps 1–4, and the agent's tests check
+//! that the general path equals it on two lanes.
 
 use candle_core::{Device, Module, Tensor};
 use candle_nn::Linear;
 use candle_nn::ops::sigmoid;
 
-use super::config::PhaseLanes;
 use super::params::{ParamBuilder, ParamError};
-use super::{NUM_LANES, NUM_PHASES, NUM_SEGMENTS, SegmentState};
+use super::{NUM_SEGMENTS, PhaseLane};
 
 /// Width of a lane vector: 4 segments × Dense(4).
 pub(crate) const LANE_DIM: usize = NUM_SEGMENTS * EMBED_DIM;
@@ -32,41 +37,78 @@ const EMBED_DIM: usize = 4;
 const HEADS: usize = 4;
 const KEY_DIM: usize = 8;
 
-/// The states as a `[B, 12, 4]` tensor.
+/// The states as a `[B, 12, 4]` tensor (the literal definition in the tests).
+#[cfg(test)]
 pub(crate) fn state_tensor(
-    states: &[SegmentState],
+    states: &[super::SegmentState],
     device: &Device,
 ) -> candle_core::Result<Tensor> {
     let flat: Vec<f32> = states.iter().flatten().flatten().copied().collect();
-    Tensor::from_vec(flat, (states.len(), NUM_LANES, NUM_SEGMENTS), device)
+    Tensor::from_vec(flat, (states.len(), super::NUM_LANES, NUM_SEGMENTS), device)
 }
 
-/// Which rows of the `[B · 12, …]` lane-flattened state the chosen phases read: `[2B]` u32,
-/// first the first lane of every sample's phase, then the second lane.
-///
-/// # Panics
-///
-/// If a phase index is not below [`NUM_PHASES`] (phases come from the phase rule).
-pub(crate) fn lane_gather(
+/// The batch of benchmark states and phase indices under `lanes` (the tests).
+#[cfg(test)]
+pub(crate) fn benchmark_batch(
+    states: &[super::SegmentState],
     phases: &[usize],
-    lanes: &PhaseLanes,
+    lanes: &super::PhaseLanes,
     device: &Device,
-) -> candle_core::Result<Tensor> {
-    for &p in phases {
-        assert!(
-            p < NUM_PHASES,
-            "phase index {p} out of range 0..{NUM_PHASES} (phases 1..4)"
-        );
-    }
-    let index: Vec<u32> = (0..2)
-        .flat_map(|slot| {
-            phases
-                .iter()
-                .enumerate()
-                .map(move |(i, &p)| (i * NUM_LANES + lanes.0[p][slot]) as u32)
-        })
+) -> LaneBatch {
+    let rows: Vec<Vec<PhaseLane>> = states
+        .iter()
+        .zip(phases)
+        .map(|(s, &p)| lanes.0[p].iter().map(|&l| s[l]).collect())
         .collect();
-    Tensor::from_vec(index, 2 * phases.len(), device)
+    let refs: Vec<&[PhaseLane]> = rows.iter().map(Vec::as_slice).collect();
+    LaneBatch::new(&refs, device).unwrap()
+}
+
+/// The lanes of each sample's chosen phase, each lane its segment counts: `[K·B, 4]`
+/// slot-major (every sample's first lane, then every sample's second lane, …), `K` the most
+/// lanes of any sample. A sample with fewer lanes is padded with zero rows that a mask keeps
+/// out of the attention and the mean.
+pub(crate) struct LaneBatch {
+    counts: Tensor,
+    b: usize,
+    k: usize,
+    /// `[B, K]` 1 for a lane, 0 for padding; `None` when no sample is padded.
+    valid: Option<Tensor>,
+}
+
+impl LaneBatch {
+    /// The batch of `states` (each a phase's lanes, at least one).
+    pub(crate) fn new(states: &[&[PhaseLane]], device: &Device) -> candle_core::Result<Self> {
+        let b = states.len();
+        let k = states.iter().map(|s| s.len()).max().unwrap_or(0);
+        if b == 0 || states.iter().any(|s| s.is_empty()) {
+            return Err(candle_core::Error::Msg(
+                "a duration state needs at least one lane per sample".into(),
+            ));
+        }
+        let mut flat = Vec::with_capacity(k * b * NUM_SEGMENTS);
+        for slot in 0..k {
+            for s in states {
+                flat.extend_from_slice(&s.get(slot).copied().unwrap_or([0.0; NUM_SEGMENTS]));
+            }
+        }
+        let counts = Tensor::from_vec(flat, (k * b, NUM_SEGMENTS), device)?;
+        let valid = if states.iter().all(|s| s.len() == k) {
+            None
+        } else {
+            let mask: Vec<f32> = states
+                .iter()
+                .flat_map(|s| (0..k).map(move |slot| f32::from(u8::from(slot < s.len()))))
+                .collect();
+            Some(Tensor::from_vec(mask, (b, k), device)?)
+        };
+        Ok(Self {
+            counts,
+            b,
+            k,
+            valid,
+        })
+    }
 }
 
 /// Keras-style multi-head self-attention over the two lanes of a phase.
@@ -129,6 +171,29 @@ impl SelfAttention {
         let mixed = (v1 + diff.broadcast_mul(&omega)?)?.reshape((n, HEADS * KEY_DIM))?;
         self.output.forward(&mixed)
     }
+
+    /// Lanes `[B, K, 16]` with `valid` `[B, K]` → the attention outputs `[B, K, 16]`, padded
+    /// keys masked out (the general path: any number of lanes per phase).
+    fn forward_masked(&self, x: &Tensor, valid: &Tensor) -> candle_core::Result<Tensor> {
+        let (b, k, _) = x.dims3()?;
+        let heads = |l: &Linear| -> candle_core::Result<Tensor> {
+            l.forward(x)?
+                .reshape((b, k, HEADS, KEY_DIM))?
+                .transpose(1, 2)?
+                .contiguous()
+        };
+        let (q, key, v) = (heads(&self.query)?, heads(&self.key)?, heads(&self.value)?);
+        let scale = 1.0 / (KEY_DIM as f64).sqrt();
+        let scores = (q.matmul(&key.t()?.contiguous()?)? * scale)?; // [B, 4, K, K]
+        let bias = ((valid - 1.0)? * 1e9)?.reshape((b, 1, 1, k))?;
+        let w = candle_nn::ops::softmax(&scores.broadcast_add(&bias)?, candle_core::D::Minus1)?;
+        let o = w
+            .matmul(&v)?
+            .transpose(1, 2)?
+            .contiguous()?
+            .reshape((b, k, HEADS * KEY_DIM))?;
+        self.output.forward(&o)
+    }
 }
 
 /// The NNFM network body (see the module docs).
@@ -163,32 +228,42 @@ impl Nnfm {
         })
     }
 
-    /// The chosen phase's fused lane vector (steps 1–3): state `[B, 12, 4]`, gather `[2B]`
-    /// from [`lane_gather`] → `[B, 16]`.
-    pub(crate) fn phase_vector(
-        &self,
-        state: &Tensor,
-        gather: &Tensor,
-    ) -> candle_core::Result<Tensor> {
-        let b = state.dim(0)?;
-        let counts = state
-            .reshape((b * NUM_LANES, NUM_SEGMENTS))?
-            .index_select(gather, 0)?; // [2B, 4]
-        let lanes = sigmoid(
+    /// The chosen phase's fused lane vector (steps 1–3) → `[B, 16]`. Two lanes per sample
+    /// (the benchmark) take the fast path of the module docs; any other number takes the
+    /// general masked attention and mean, the same function.
+    pub(crate) fn phase_vector(&self, lanes: &LaneBatch) -> candle_core::Result<Tensor> {
+        let (b, k) = (lanes.b, lanes.k);
+        let emb = sigmoid(
             &self
                 .embed
-                .forward(&counts.reshape((2 * b * NUM_SEGMENTS, 1))?)?,
+                .forward(&lanes.counts.reshape((k * b * NUM_SEGMENTS, 1))?)?,
         )?
-        .reshape((2 * b, LANE_DIM))?;
-        match &self.attention {
-            Some(att) => att.forward_pair_mean(&lanes, b),
-            None => (lanes.narrow(0, 0, b)? + lanes.narrow(0, b, b)?)? * 0.5,
+        .reshape((k * b, LANE_DIM))?;
+        if k == 2 && lanes.valid.is_none() {
+            return match &self.attention {
+                Some(att) => att.forward_pair_mean(&emb, b),
+                None => (emb.narrow(0, 0, b)? + emb.narrow(0, b, b)?)? * 0.5,
+            };
         }
+        let x = emb
+            .reshape((k, b, LANE_DIM))?
+            .transpose(0, 1)?
+            .contiguous()?; // [B, K, 16]
+        let valid = match &lanes.valid {
+            Some(v) => v.clone(),
+            None => Tensor::ones((b, k), candle_core::DType::F32, x.device())?,
+        };
+        let mixed = match &self.attention {
+            Some(att) => att.forward_masked(&x, &valid)?,
+            None => x,
+        };
+        let sum = mixed.broadcast_mul(&valid.unsqueeze(2)?)?.sum(1)?; // [B, 16]
+        sum.broadcast_div(&valid.sum_keepdim(1)?)
     }
 
-    /// State `[B, 12, 4]`, gather `[2B]` from [`lane_gather`] → `[B, 16]`.
-    pub(crate) fn forward(&self, state: &Tensor, gather: &Tensor) -> candle_core::Result<Tensor> {
-        let x = self.phase_vector(state, gather)?;
+    /// The chosen phases' lanes → `[B, 16]`.
+    pub(crate) fn forward(&self, lanes: &LaneBatch) -> candle_core::Result<Tensor> {
+        let x = self.phase_vector(lanes)?;
         self.fuse2.forward(&self.fuse1.forward(&x)?.relu()?)?.relu()
     }
 }
@@ -198,6 +273,7 @@ mod tests {
     use candle_nn::ops::softmax;
 
     use super::super::params::{Params, Source};
+    use super::super::{NUM_PHASES, PhaseLanes, SegmentState};
     use super::*;
 
     const CPU: Device = Device::Cpu;
@@ -219,9 +295,10 @@ mod tests {
         phases: &[usize],
         lanes: &PhaseLanes,
     ) -> Vec<Vec<f32>> {
-        let s = state_tensor(states, &CPU).unwrap();
-        let g = lane_gather(phases, lanes, &CPU).unwrap();
-        n.forward(&s, &g).unwrap().to_vec2().unwrap()
+        n.forward(&benchmark_batch(states, phases, lanes, &CPU))
+            .unwrap()
+            .to_vec2()
+            .unwrap()
     }
 
     fn out(n: &Nnfm, s: &SegmentState, phase: usize) -> Vec<f32> {
@@ -335,10 +412,9 @@ mod tests {
                 let phases: Vec<_> = (0..b).map(|i| i % 4).collect();
                 let s = state_tensor(&states, &CPU).unwrap();
                 assert_eq!(s.dims(), [b, 12, 4]);
-                let g = lane_gather(&phases, &PhaseLanes::default(), &CPU).unwrap();
-                assert_eq!(g.dims(), [2 * b]);
-                assert_eq!(n.phase_vector(&s, &g).unwrap().dims(), [b, 16]);
-                assert_eq!(n.forward(&s, &g).unwrap().dims(), [b, 16]);
+                let g = benchmark_batch(&states, &phases, &PhaseLanes::default(), &CPU);
+                assert_eq!(n.phase_vector(&g).unwrap().dims(), [b, 16]);
+                assert_eq!(n.forward(&g).unwrap().dims(), [b, 16]);
             }
             // embed 8, attention 3·(16·32+32) + 32·16+16 = 2160, fuse 2·272.
             let expected = 8 + 2 * 272 + if no_att { 0 } else { 2160 };
@@ -485,10 +561,9 @@ mod tests {
         }
         let o: Vec<_> = mixed.iter().map(|m| dense(&att.output, m)).collect();
         let want: Vec<f32> = (0..16).map(|d| (o[0][d] + o[1][d]) / 2.0).collect();
-        let st = state_tensor(&[s], &CPU).unwrap();
-        let g = lane_gather(&[0], &PhaseLanes::default(), &CPU).unwrap();
+        let g = benchmark_batch(&[s], &[0], &PhaseLanes::default(), &CPU);
         let got: Vec<f32> = n
-            .phase_vector(&st, &g)
+            .phase_vector(&g)
             .unwrap()
             .get(0)
             .unwrap()

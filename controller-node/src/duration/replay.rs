@@ -5,25 +5,21 @@ use std::collections::VecDeque;
 use rand::seq::index;
 use rand_chacha::ChaCha8Rng;
 
-use super::SegmentState;
+use super::PhaseState;
 
 /// One step of experience of one intersection.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Transition {
-    /// Segment state at the decision.
-    pub s: SegmentState,
-    /// Phase index (0..4 for phases 1..4) that was given the green.
-    pub phase: usize,
+    /// The lanes of the phase given the green, at the decision.
+    pub s: PhaseState,
     /// The action in the actor's units: the first value [`Agent::act`](super::Agent::act)
     /// returned (the noisy action when exploring).
     pub a: f32,
     /// Unscaled reward `−Σ q(l)` over the entering lanes after the green, from the controller's
     /// own recovered data; training multiplies it by `reward_scale`.
     pub r: f32,
-    /// Segment state at the next decision.
-    pub s_next: SegmentState,
-    /// Phase index chosen at the next decision.
-    pub phase_next: usize,
+    /// The lanes of the phase chosen at the next decision, then.
+    pub s_next: PhaseState,
 }
 
 /// A bounded FIFO of transitions.
@@ -78,12 +74,10 @@ mod tests {
 
     fn t(r: f32) -> Transition {
         Transition {
-            s: [[0.0; 4]; 12],
-            phase: 0,
+            s: vec![[0.0; 4]; 2],
             a: 0.5,
             r,
-            s_next: [[0.0; 4]; 12],
-            phase_next: 1,
+            s_next: vec![[0.0; 4]; 2],
         }
     }
 

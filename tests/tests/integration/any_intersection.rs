@@ -1,5 +1,6 @@
 //! Issue 14: every controller on roadnets of any shape, across processes, equal to the
-//! in-process run bit for bit and without a clearance violation.
+//! in-process run bit for bit and without a clearance violation. FuzzyLight runs the shipped
+//! City1 checkpoint: its duration networks attend over any number of lanes.
 
 use fuzzylight_sim_world::Scenario;
 use fuzzylight_sim_world::data::{self, Foreign};
@@ -25,7 +26,7 @@ fn controlled_config(f: Foreign) -> Option<std::path::PathBuf> {
 }
 
 #[test]
-fn every_baseline_and_the_fuzzy_phase_rule_run_foreign_roadnets_across_processes_as_in_one() {
+fn every_controller_runs_foreign_roadnets_across_processes_as_in_one() {
     for f in Foreign::ALL {
         let Some(config) = controlled_config(f) else {
             return;
@@ -39,6 +40,7 @@ fn every_baseline_and_the_fuzzy_phase_rule_run_foreign_roadnets_across_processes
             "efficient-mp",
             "advanced-mp",
             "fuzzylight-phase",
+            "fuzzylight",
         ] {
             let mut o = options(3600, controller);
             o.scenario = scenario.clone();
@@ -50,13 +52,15 @@ fn every_baseline_and_the_fuzzy_phase_rule_run_foreign_roadnets_across_processes
             assert!(w.completed, "{f:?} {controller}: {w:?}");
             assert_eq!(w.metrics.clearance_violations, 0, "{f:?} {controller}");
             assert!(w.signals.decisions > 0, "{f:?} {controller}");
-            // One decision per controlled signal every 15 s: no node for an intersection
-            // that runs its own plan.
-            assert_eq!(
-                w.signals.decisions,
-                signals as u64 * 240,
-                "{f:?} {controller}"
-            );
+            // The grid controllers decide once per controlled signal every 15 s: no node
+            // for an intersection that runs its own plan.
+            if controller != "fuzzylight" {
+                assert_eq!(
+                    w.signals.decisions,
+                    signals as u64 * 240,
+                    "{f:?} {controller}"
+                );
+            }
             assert_same_metrics(&w.metrics, &bench.metrics);
             assert_eq!(w.signals.decisions, bench.decisions, "{f:?} {controller}");
             assert_eq!(result.equal_to_in_process, Some(true), "{f:?} {controller}");
