@@ -978,11 +978,7 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
     let mut in_process = Vec::new();
     for &control in &in_process_names {
         let SignalControl::Strategy(spec) = control else {
-            let mut world = scenario.load(fuzzylight_sim_world::WorldOptions {
-                seed,
-                roadnet_plan: true,
-                ..scenario.options()
-            })?;
+            let mut world = scenario.load(scenario.roadnet_plan_options(seed))?;
             in_process.push(run_roadnet_plan(&mut world, &scenario.name(), seed, steps)?);
             continue;
         };

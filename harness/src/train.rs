@@ -12,7 +12,9 @@ use fuzzylight_sim_world::Scenario;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
-use crate::experiment::{EpisodeConfig, EpisodeResult, Learning, NamedStrategy, run_episode_with};
+use crate::experiment::{
+    EpisodeConfig, EpisodeResult, Learning, NamedStrategy, decision_steps_for, run_episode_with,
+};
 use crate::plot::Series;
 
 /// A training run.
@@ -107,6 +109,11 @@ pub fn train(opts: &TrainOptions) -> Result<Vec<RoundRecord>> {
             let mut world = opts
                 .scenario
                 .load(opts.scenario.controlled_options(world_seed))?;
+            // The decision grid in whole steps of the scenario's interval, as `bench` has it.
+            let config = EpisodeConfig {
+                decision_steps: decision_steps_for(world.interval()),
+                ..opts.episode.clone()
+            };
             let learning = Learning {
                 agent,
                 explore_seed: explore.then_some(opts.seed.wrapping_add(round)),
@@ -117,7 +124,7 @@ pub fn train(opts: &TrainOptions) -> Result<Vec<RoundRecord>> {
                 &name,
                 world_seed,
                 &spec,
-                &opts.episode,
+                &config,
                 Some(learning),
             )
         };

@@ -101,7 +101,7 @@ impl CityFlowConfig {
             interval: self.interval,
             seed: self.seed,
             roadnet_plan: !self.rl_traffic_light,
-            ..WorldOptions::default()
+            signal: crate::SignalConfig::for_interval(self.interval),
         })
     }
 }

@@ -21,7 +21,6 @@
 //! green phases has nothing to choose: it is simulated under its own plan and gets no
 //! controller.
 
-use crate::layout::{LaneInfo, info, road_order};
 use crate::roadnet::{Movement, RoadNet};
 
 /// What a phase is for.
@@ -223,30 +222,43 @@ pub fn junction(net: &RoadNet, i: u32) -> Junction {
     }
 }
 
-/// A junction and what its controllers choose among.
+/// A watched lane.
 #[derive(Debug, Clone, PartialEq)]
-pub struct JunctionReport {
-    /// The junction.
-    pub junction: Junction,
-    /// The green phases a controller chooses among ([`crate::layout`]'s phase set), or why no
-    /// controller takes the intersection (it then runs its own plan).
-    pub controller_phases: Result<Vec<usize>, String>,
+pub struct LaneInfo {
+    /// Lane id.
+    pub lane_id: String,
+    /// Trimmed lane length `L`.
+    pub length: f64,
+    /// Untrimmed distance between the road's end points.
+    pub road_length: f64,
+    /// Speed limit.
+    pub max_speed: f64,
 }
 
-/// The junctions of every signalised (non-virtual) intersection of a roadnet file's text, in
-/// file order; `file` names it in errors. No flow file needed: `fuzzylight layout`.
-pub fn junctions_of(
-    roadnet_json: &str,
-    file: &str,
-) -> Result<Vec<JunctionReport>, crate::LoadError> {
-    let net = RoadNet::from_json(roadnet_json, file)?;
-    Ok((0..net.intersections.len() as u32)
-        .filter(|&i| !net.intersections[i as usize].is_virtual)
-        .map(|i| JunctionReport {
-            junction: junction(&net, i),
-            controller_phases: crate::layout::layout(&net, i, 1.0)
-                .map(|l| l.public.plan.greens().to_vec())
-                .map_err(|e| e.reason),
-        })
-        .collect())
+/// A lane as controllers see it.
+pub(crate) fn info(net: &RoadNet, lane: u32) -> LaneInfo {
+    let l = &net.lanes[lane as usize];
+    LaneInfo {
+        lane_id: l.id.clone(),
+        length: l.length,
+        road_length: net.roads[l.road as usize].end_to_end_length(),
+        max_speed: l.max_speed,
+    }
+}
+
+/// The lanes of intersection `i` in its `roads` order: entering, exiting.
+pub(crate) fn road_order(net: &RoadNet, i: u32) -> (Vec<u32>, Vec<u32>) {
+    let it = &net.intersections[i as usize];
+    let mut entering = Vec::new();
+    let mut exiting = Vec::new();
+    for &r in &it.roads {
+        let road = &net.roads[r as usize];
+        if road.end == i {
+            entering.extend(road.lanes());
+        }
+        if road.start == i {
+            exiting.extend(road.lanes());
+        }
+    }
+    (entering, exiting)
 }

@@ -19,22 +19,10 @@
 //! downstream lanes are every lane of the roads its links lead to.
 
 use crate::error::LayoutError;
-use crate::junction::{PhaseKind, junction};
+use crate::junction::Junction;
+use crate::junction::{LaneInfo, PhaseKind, info, junction, road_order};
 use crate::roadnet::RoadNet;
 use crate::signal::SignalPlan;
-
-/// A watched lane.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LaneInfo {
-    /// Lane id.
-    pub lane_id: String,
-    /// Trimmed lane length `L`.
-    pub length: f64,
-    /// Untrimmed distance between the road's end points.
-    pub road_length: f64,
-    /// Speed limit.
-    pub max_speed: f64,
-}
 
 /// The lanes of one signalised intersection as controllers see them.
 #[derive(Debug, Clone, PartialEq)]
@@ -78,17 +66,6 @@ fn heading(dx: f64, dy: f64) -> usize {
     }
 }
 
-/// A lane as controllers see it.
-pub(crate) fn info(net: &RoadNet, lane: u32) -> LaneInfo {
-    let l = &net.lanes[lane as usize];
-    LaneInfo {
-        lane_id: l.id.clone(),
-        length: l.length,
-        road_length: net.roads[l.road as usize].end_to_end_length(),
-        max_speed: l.max_speed,
-    }
-}
-
 /// The entering and exiting lanes of intersection `i` in the benchmark order, if it has the
 /// benchmark's shape (one road entering and one leaving per heading, three lanes each).
 pub(crate) fn benchmark_order(net: &RoadNet, i: u32) -> Option<(Vec<u32>, Vec<u32>)> {
@@ -124,23 +101,6 @@ pub(crate) fn benchmark_order(net: &RoadNet, i: u32) -> Option<(Vec<u32>, Vec<u3
         Some(out)
     };
     Some((lanes(entering_roads)?, lanes(exiting_roads)?))
-}
-
-/// The lanes of intersection `i` in its `roads` order: entering, exiting.
-pub(crate) fn road_order(net: &RoadNet, i: u32) -> (Vec<u32>, Vec<u32>) {
-    let it = &net.intersections[i as usize];
-    let mut entering = Vec::new();
-    let mut exiting = Vec::new();
-    for &r in &it.roads {
-        let road = &net.roads[r as usize];
-        if road.end == i {
-            entering.extend(road.lanes());
-        }
-        if road.start == i {
-            exiting.extend(road.lanes());
-        }
-    }
-    (entering, exiting)
 }
 
 /// The layout of intersection `i` under steps of `interval` seconds, or why a controller has
@@ -233,4 +193,32 @@ pub(crate) fn layout(net: &RoadNet, i: u32, interval: f64) -> Result<Layout, Lay
         entering,
         exiting,
     })
+}
+
+/// A junction and what its controllers choose among.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JunctionReport {
+    /// The junction.
+    pub junction: Junction,
+    /// The green phases a controller chooses among (this module's phase set), or why no
+    /// controller takes the intersection (it then runs its own plan).
+    pub controller_phases: Result<Vec<usize>, String>,
+}
+
+/// The junctions of every signalised (non-virtual) intersection of a roadnet file's text, in
+/// file order; `file` names it in errors. No flow file needed: `fuzzylight layout`.
+pub fn junctions_of(
+    roadnet_json: &str,
+    file: &str,
+) -> Result<Vec<JunctionReport>, crate::LoadError> {
+    let net = RoadNet::from_json(roadnet_json, file)?;
+    Ok((0..net.intersections.len() as u32)
+        .filter(|&i| !net.intersections[i as usize].is_virtual)
+        .map(|i| JunctionReport {
+            junction: junction(&net, i),
+            controller_phases: layout(&net, i, 1.0)
+                .map(|l| l.public.plan.greens().to_vec())
+                .map_err(|e| e.reason),
+        })
+        .collect())
 }

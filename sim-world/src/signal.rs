@@ -30,6 +30,22 @@ impl Default for SignalConfig {
     }
 }
 
+impl SignalConfig {
+    /// The defaults under steps of `interval` seconds: the 5 s clearance in whole steps (at
+    /// least one); the rest as [`SignalConfig::default`]. At `interval` 1 it is the default.
+    pub fn for_interval(interval: f64) -> Self {
+        let clearance = (5.0 / interval).round();
+        Self {
+            clearance_steps: if clearance.is_finite() && clearance >= 1.0 {
+                clearance.min(f64::from(u32::MAX)) as u32
+            } else {
+                1
+            },
+            ..Self::default()
+        }
+    }
+}
+
 /// What a signal shows and has been asked for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SignalState {

@@ -20,8 +20,14 @@ pub enum Scenario {
         /// Flow JSON.
         flow: PathBuf,
     },
-    /// A CityFlow `config.json`: its roadnet and flow files, interval, seed and signal plan.
-    CityFlow(Box<CityFlowConfig>),
+    /// A CityFlow `config.json`: its roadnet and flow files, and the world options it asks
+    /// for (interval, seed, signal plan), derived once when the config was read.
+    CityFlow {
+        /// The config.
+        config: Box<CityFlowConfig>,
+        /// Its [`CityFlowConfig::world_options`].
+        options: WorldOptions,
+    },
 }
 
 /// Why a scenario cannot be chosen or loaded.
@@ -79,17 +85,20 @@ impl Scenario {
     pub fn from_cityflow_config(path: &Path) -> Result<Self, SourceError> {
         let config =
             CityFlowConfig::from_file(path).map_err(|e| SourceError::Config(Box::new(e)))?;
-        config
+        let options = config
             .world_options()
             .map_err(|e| SourceError::Config(Box::new(e)))?;
-        Ok(Self::CityFlow(Box::new(config)))
+        Ok(Self::CityFlow {
+            config: Box::new(config),
+            options,
+        })
     }
 
     /// The world options the scenario itself asks for: a CityFlow config's interval, seed and
     /// signal plan; the defaults otherwise. Callers override fields their flags name.
     pub fn options(&self) -> WorldOptions {
         match self {
-            Self::CityFlow(c) => c.world_options().unwrap_or_default(),
+            Self::CityFlow { options, .. } => options.clone(),
             _ => WorldOptions::default(),
         }
     }
@@ -104,12 +113,24 @@ impl Scenario {
         }
     }
 
+    /// The options of a run under the roadnet's own plan (CityFlow's built-in timer on every
+    /// signal): the scenario's interval, the world seed `seed`.
+    pub fn roadnet_plan_options(&self, seed: u32) -> WorldOptions {
+        WorldOptions {
+            seed,
+            roadnet_plan: true,
+            ..self.options()
+        }
+    }
+
     /// The roadnet and flow files, if the scenario has files (the embedded default has none).
     pub fn files(&self) -> Option<(PathBuf, PathBuf)> {
         match self {
             Self::Default => None,
             Self::Files { roadnet, flow } => Some((roadnet.clone(), flow.clone())),
-            Self::CityFlow(c) => Some((c.roadnet_path.clone().into(), c.flow_path.clone().into())),
+            Self::CityFlow { config: c, .. } => {
+                Some((c.roadnet_path.clone().into(), c.flow_path.clone().into()))
+            }
         }
     }
 
@@ -118,7 +139,7 @@ impl Scenario {
     pub fn name(&self) -> String {
         match self {
             Self::Default => "city1-default".into(),
-            Self::CityFlow(c) => Self::stem(Path::new(&c.flow_path)),
+            Self::CityFlow { config: c, .. } => Self::stem(Path::new(&c.flow_path)),
             Self::Files { flow, .. } => Self::stem(flow),
         }
     }
@@ -157,7 +178,7 @@ impl Scenario {
                 .map_err(|e| SourceError::Embedded(Box::new(e)))
             }
             Self::Files { roadnet, flow } => Self::load_files(roadnet, flow, options),
-            Self::CityFlow(c) => {
+            Self::CityFlow { config: c, .. } => {
                 Self::load_files(Path::new(&c.roadnet_path), Path::new(&c.flow_path), options)
             }
         }

@@ -30,7 +30,7 @@ impl ScenarioArgs {
     pub fn scenario(&self) -> Result<Scenario> {
         if let Some(path) = &self.cityflow_config {
             let scenario = Scenario::from_cityflow_config(path)?;
-            if let Scenario::CityFlow(c) = &scenario
+            if let Scenario::CityFlow { config: c, .. } = &scenario
                 && let Some((roadnet_log, replay_log)) = &c.replay
             {
                 eprintln!(

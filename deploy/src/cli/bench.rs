@@ -14,7 +14,7 @@ use fuzzylight_harness::experiment::{
     decision_steps_for, run_episode_tapped, run_roadnet_plan,
 };
 use fuzzylight_harness::recording::{AgentSource, BenchRecorder, RecordedSetup, agent_for};
-use fuzzylight_sim_world::{Scenario, WorldOptions};
+use fuzzylight_sim_world::Scenario;
 
 use super::args::{LinkArgs, ScenarioArgs, noise_config, signal_control};
 
@@ -136,11 +136,7 @@ fn bench_roadnet_plan(args: &BenchArgs, scenario: &Scenario, seed: u32) -> Resul
              --controller to use it)"
         );
     }
-    let mut world = scenario.load(WorldOptions {
-        seed,
-        roadnet_plan: true,
-        ..scenario.options()
-    })?;
+    let mut world = scenario.load(scenario.roadnet_plan_options(seed))?;
     let result = run_roadnet_plan(&mut world, &scenario.name(), seed, args.steps)?;
     print_result(args.json, result)
 }

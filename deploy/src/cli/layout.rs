@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use fuzzylight_sim_world::junction::junctions_of;
+use fuzzylight_sim_world::layout::junctions_of;
 use fuzzylight_sim_world::roadnet::Movement;
 use fuzzylight_sim_world::{JunctionReport, PhaseKind, Scenario};
 use serde_json::{Value, json};
@@ -34,7 +34,7 @@ pub fn execute(args: &LayoutArgs) -> Result<ExitCode> {
     let path = match (&args.roadnet, &args.cityflow_config) {
         (Some(r), _) => r.clone(),
         (None, Some(c)) => match Scenario::from_cityflow_config(c)? {
-            Scenario::CityFlow(config) => PathBuf::from(&config.roadnet_path),
+            Scenario::CityFlow { config, .. } => PathBuf::from(&config.roadnet_path),
             _ => unreachable!("a CityFlow config gives a CityFlow scenario"),
         },
         (None, None) => anyhow::bail!("give a roadnet file or --cityflow-config"),

@@ -64,3 +64,31 @@ fn foreign_roadnets_under_their_own_plans_match_cityflow() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn the_clearance_is_five_seconds_in_steps_of_the_configs_interval() {
+    use fuzzylight_sim_world::SignalConfig;
+    let dir = std::env::temp_dir().join(format!("fl-foreign-interval-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (interval, steps) in [(1.0, 5), (0.5, 10), (2.0, 3), (10.0, 1)] {
+        assert_eq!(SignalConfig::for_interval(interval).clearance_steps, steps);
+        let config = dir.join(format!("c-{interval}.json"));
+        let text = serde_json::json!({
+            "interval": interval, "seed": 0, "dir": "",
+            "roadnetFile": "r.json", "flowFile": "f.json",
+            "rlTrafficLight": true, "laneChange": false, "saveReplay": false,
+        });
+        std::fs::write(&config, text.to_string()).unwrap();
+        let scenario = fuzzylight_sim_world::Scenario::from_cityflow_config(&config).unwrap();
+        let options = scenario.controlled_options(3);
+        assert_eq!(
+            (
+                options.interval,
+                options.seed,
+                options.signal.clearance_steps
+            ),
+            (interval, 3, steps)
+        );
+        assert!(scenario.roadnet_plan_options(3).roadnet_plan);
+    }
+}

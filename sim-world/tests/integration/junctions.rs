@@ -2,7 +2,7 @@
 //! movements, and the pinned green/clearance rule on the benchmark and the foreign roadnets.
 
 use fuzzylight_sim_world::data::{self, Dataset, Foreign};
-use fuzzylight_sim_world::junction::junctions_of;
+use fuzzylight_sim_world::layout::junctions_of;
 use fuzzylight_sim_world::roadnet::Movement;
 use fuzzylight_sim_world::{JunctionReport, PhaseKind, read_text};
 
