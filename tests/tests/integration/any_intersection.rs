@@ -3,32 +3,15 @@
 //! City1 checkpoint: its duration networks attend over any number of lanes.
 
 use fuzzylight_sim_world::Scenario;
-use fuzzylight_sim_world::data::{self, Foreign};
+use fuzzylight_sim_world::data::Foreign;
 
-use crate::common::{assert_same_metrics, options, scratch_dir};
-
-/// A CityFlow config for `f` with its own plan off (`rlTrafficLight: true`): the controllers
-/// decide.
-fn controlled_config(f: Foreign) -> Option<std::path::PathBuf> {
-    let (roadnet, flow) = (
-        data::require(f.roadnet(), "foreign roadnet")?,
-        data::require(f.flow(), "foreign flow")?,
-    );
-    let dir = scratch_dir(&format!("any-intersection-{f:?}"));
-    let path = dir.join("config.json");
-    let config = serde_json::json!({
-        "interval": 1.0, "seed": 0, "dir": "",
-        "roadnetFile": roadnet.display().to_string(), "flowFile": flow.display().to_string(),
-        "rlTrafficLight": true, "laneChange": false, "saveReplay": false,
-    });
-    std::fs::write(&path, config.to_string()).unwrap();
-    Some(path)
-}
+use crate::common::{assert_same_metrics, cityflow_config, options};
 
 #[test]
 fn every_controller_runs_foreign_roadnets_across_processes_as_in_one() {
     for f in Foreign::ALL {
-        let Some(config) = controlled_config(f) else {
+        // Its own plan off (`rlTrafficLight: true`): the controllers decide.
+        let Some(config) = cityflow_config(f, true) else {
             return;
         };
         let scenario = Scenario::from_cityflow_config(&config).unwrap();

@@ -99,6 +99,29 @@ pub fn assert_completed_safely(report: &DeploymentReport) {
     assert_eq!(report.world.metrics.clearance_violations, 0, "{report:?}");
 }
 
+/// A CityFlow `config.json` for the foreign roadnet `f` (its files by absolute path, interval
+/// 1, seed 0, no lane change) with `rlTrafficLight` as given; `None` when the files are missing
+/// (skipped, or a failure under `CI=true`).
+pub fn cityflow_config(
+    f: fuzzylight_sim_world::data::Foreign,
+    rl_traffic_light: bool,
+) -> Option<PathBuf> {
+    use fuzzylight_sim_world::data;
+    let (roadnet, flow) = (
+        data::require(f.roadnet(), "foreign roadnet")?,
+        data::require(f.flow(), "foreign flow")?,
+    );
+    let dir = scratch_dir(&format!("cityflow-config-{f:?}-{rl_traffic_light}"));
+    let path = dir.join("config.json");
+    let config = serde_json::json!({
+        "interval": 1.0, "seed": 0, "dir": "",
+        "roadnetFile": roadnet.display().to_string(), "flowFile": flow.display().to_string(),
+        "rlTrafficLight": rl_traffic_light, "laneChange": false, "saveReplay": false,
+    });
+    std::fs::write(&path, config.to_string()).unwrap();
+    Some(path)
+}
+
 /// An empty directory of this test under the system's temp dir (`name` is unique per test:
 /// the tests share this process and its id).
 pub fn scratch_dir(name: &str) -> PathBuf {

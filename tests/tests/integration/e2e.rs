@@ -9,8 +9,8 @@ use fuzzylight_harness::experiment::NamedStrategy;
 use fuzzylight_sim_world::{Scenario, WorldOptions};
 
 use crate::common::{
-    assert_completed_safely, assert_same_metrics, controller_mode, episode, in_process, key_dir,
-    node, options, programs, scratch_dir, start_and_kill, stdout_of_success,
+    assert_completed_safely, assert_same_metrics, cityflow_config, controller_mode, episode,
+    in_process, key_dir, node, options, programs, scratch_dir, start_and_kill, stdout_of_success,
 };
 
 #[test]
@@ -526,22 +526,9 @@ fn link_faults_have_the_same_effect_in_one_process_and_across_processes() {
 #[test]
 fn a_cityflow_config_under_its_own_plan_runs_the_world_alone_and_equals_bench() {
     use fuzzylight_harness::experiment::SignalControl;
-    use fuzzylight_sim_world::data::{self, Foreign};
-    let f = Foreign::Cologne3;
-    let (Some(roadnet), Some(flow)) = (
-        data::require(f.roadnet(), "foreign roadnet"),
-        data::require(f.flow(), "foreign flow"),
-    ) else {
+    let Some(path) = cityflow_config(fuzzylight_sim_world::data::Foreign::Cologne3, false) else {
         return;
     };
-    let dir = scratch_dir("cityflow-config-run");
-    let path = dir.join("config.json");
-    let config = serde_json::json!({
-        "interval": 1.0, "seed": 0, "dir": "",
-        "roadnetFile": roadnet.display().to_string(), "flowFile": flow.display().to_string(),
-        "rlTrafficLight": false, "laneChange": false, "saveReplay": false,
-    });
-    std::fs::write(&path, config.to_string()).unwrap();
     let mut o = options(3600, "max-pressure");
     o.scenario = Scenario::from_cityflow_config(&path).unwrap();
     o.controller = SignalControl::RoadnetPlan;
