@@ -79,11 +79,9 @@ impl fmt::Display for LoadError {
     }
 }
 
-impl std::error::Error for LoadError {
-    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
-        Some(&self.kind)
-    }
-}
+/// The message already holds the kind and its cause (the JSON error, the IO error), so no
+/// source is chained: a caller that prints the chain (`{:#}`) shows each once.
+impl std::error::Error for LoadError {}
 
 impl LoadError {
     /// An error at `place` in `file`.

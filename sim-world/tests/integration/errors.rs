@@ -225,3 +225,27 @@ fn missing_files_and_config() {
     assert_eq!(w.engine_phase(0), 1);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_load_error_says_its_cause_once() {
+    // A flow file given as the roadnet: the message names the file, the place and the JSON
+    // error once, also when a caller prints the whole chain of sources (`{:#}`).
+    let Some((_, flow)) = fuzzylight_sim_world::data::Dataset::JiNan1.require() else {
+        return;
+    };
+    let e = fuzzylight_sim_world::World::from_files(
+        &flow,
+        &flow,
+        fuzzylight_sim_world::WorldOptions::default(),
+    )
+    .err()
+    .expect("a flow file is not a roadnet");
+    let mut text = e.to_string();
+    let mut source = std::error::Error::source(&e);
+    while let Some(s) = source {
+        text += &format!(": {s}");
+        source = s.source();
+    }
+    assert!(text.contains(&flow.display().to_string()), "{text}");
+    assert_eq!(text.matches("at line").count(), 1, "{text}");
+}
