@@ -9,8 +9,8 @@ use serde::{Deserialize, Serialize};
 )]
 pub struct IntersectionId(pub u32);
 
-/// A lane of one intersection: 0..12 entering lanes, 12..24 exiting lanes (see the crate docs
-/// for the order).
+/// A lane of one intersection as its layout numbers them: the `n` entering lanes `0..n`, then
+/// the exiting lanes (the benchmark: 0..12 and 12..24; see the crate docs for the order).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 pub struct LaneIndex(pub u8);
 
@@ -27,18 +27,6 @@ impl IntersectionId {
     /// The index as a `usize`, for indexing per-intersection tables.
     pub fn index(self) -> usize {
         self.0 as usize
-    }
-}
-
-impl LaneIndex {
-    /// Number of entering lanes of a 4-approach, 3-lane intersection.
-    pub const ENTERING: u8 = 12;
-    /// Number of lanes (entering + exiting).
-    pub const COUNT: u8 = 24;
-
-    /// True for an entering lane (0..12).
-    pub fn is_entering(self) -> bool {
-        self.0 < Self::ENTERING
     }
 }
 

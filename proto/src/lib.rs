@@ -4,9 +4,10 @@
 //! Terminology:
 //! - **intersection**: a signalised junction, identified by [`IntersectionId`] (its index in the
 //!   scenario's signal order) and named in its [`SensorLayout`].
-//! - **entering lane** / **exiting lane**: the 12 lanes flowing into / out of an intersection, in
-//!   the order W, E, N, S approach × lane 0 (left), 1 (through), 2 (right). A [`LaneIndex`]
-//!   0..12 is an entering lane, 12..24 an exiting lane.
+//! - **entering lane** / **exiting lane**: the lanes flowing into / out of an intersection, any
+//!   number of them, in its layout's order (on the benchmark's shape: 12 each, W, E, N, S
+//!   approach × lane 0 (left), 1 (through), 2 (right)). A [`LaneIndex`] below the layout's `n`
+//!   entering lanes is an entering lane, the rest exiting lanes.
 //! - **detection**: one vehicle seen by the detector: lane, distance to the stop line, speed.
 //! - **X**: the sparse vehicle matrix (n entering lanes × m cells); **y = A·X** the measurement.
 //! - **epoch**: one handshake's lifetime; every measurement carries its epoch and the

@@ -23,7 +23,8 @@ pub struct Header {
 /// One detected vehicle.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Detection {
-    /// Lane it is on (entering 0..12, exiting 12..24).
+    /// Lane it is on, as the intersection's layout numbers them: entering `0..n`, then exiting
+    /// `n..n + k` (the benchmark: 0..12 and 12..24).
     pub lane: LaneIndex,
     /// Distance of its front to the lane's stop line (the real lane end), metres.
     pub to_stop_line: f64,
