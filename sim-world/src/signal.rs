@@ -34,15 +34,20 @@ impl SignalConfig {
     /// The defaults under steps of `interval` seconds: the 5 s clearance in whole steps (at
     /// least one); the rest as [`SignalConfig::default`]. At `interval` 1 it is the default.
     pub fn for_interval(interval: f64) -> Self {
-        let clearance = (5.0 / interval).round();
         Self {
-            clearance_steps: if clearance.is_finite() && clearance >= 1.0 {
-                clearance.min(f64::from(u32::MAX)) as u32
-            } else {
-                1
-            },
+            clearance_steps: whole_steps(5.0, interval),
             ..Self::default()
         }
+    }
+}
+
+/// `seconds` in whole steps of `interval` seconds, rounded, at least one.
+fn whole_steps(seconds: f64, interval: f64) -> u32 {
+    let s = (seconds / interval).round();
+    if s.is_finite() && s >= 1.0 {
+        s.min(f64::from(u32::MAX)) as u32
+    } else {
+        1
     }
 }
 
@@ -108,14 +113,7 @@ impl SignalPlan {
             .collect();
         let steps = phases
             .iter()
-            .map(|p| {
-                let s = (p.time / interval).round();
-                if s.is_finite() && s >= 1.0 {
-                    s.min(f64::from(u32::MAX)) as u32
-                } else {
-                    1
-                }
-            })
+            .map(|p| whole_steps(p.time, interval))
             .collect();
         Self {
             greens,
@@ -157,16 +155,26 @@ impl SignalPlan {
         self.steps.get(p).copied().unwrap_or(1)
     }
 
+    /// Steps stage `k` of the clearance after green `p` lasts under `cfg`: a partial clearance
+    /// its roadnet time, the last one `cfg.clearance_steps`.
+    fn stage_steps(&self, p: usize, k: usize, cfg: &SignalConfig) -> u32 {
+        let seq = self.clearance_after(p);
+        if k + 1 >= seq.len() {
+            cfg.clearance_steps
+        } else {
+            self.steps(seq[k])
+        }
+    }
+
     /// The steps a change away from green `p` runs clearance phases, under `cfg`.
     pub fn clearance_steps_after(&self, p: usize, cfg: &SignalConfig) -> u32 {
         let seq = self.clearance_after(p);
         if cfg.clearance_steps == 0 || seq.is_empty() {
             return 0;
         }
-        seq[..seq.len() - 1]
-            .iter()
-            .map(|&q| self.steps(q))
-            .fold(cfg.clearance_steps, u32::saturating_add)
+        (0..seq.len())
+            .map(|k| self.stage_steps(p, k, cfg))
+            .fold(0, u32::saturating_add)
     }
 }
 
@@ -240,12 +248,7 @@ impl SignalMachine {
             let seq = self.plan.clearance_after(s.current_green);
             let (k, began) = self.stage;
             let last = k + 1 >= seq.len();
-            let lasts = if last {
-                cfg.clearance_steps
-            } else {
-                self.plan.steps(seq[k])
-            };
-            if s.elapsed_steps - began >= lasts {
+            if s.elapsed_steps - began >= self.plan.stage_steps(s.current_green, k, cfg) {
                 if last {
                     s.current_green = s.requested;
                     s.in_clearance = false;
