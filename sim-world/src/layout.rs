@@ -19,8 +19,7 @@
 //! downstream lanes are every lane of the roads its links lead to.
 
 use crate::error::LayoutError;
-use crate::junction::Junction;
-use crate::junction::{LaneInfo, PhaseKind, info, junction, road_order};
+use crate::junction::{Junction, LaneInfo, PhaseKind, info, junction, road_order};
 use crate::roadnet::RoadNet;
 use crate::signal::SignalPlan;
 
@@ -51,9 +50,6 @@ pub(crate) struct Layout {
     pub entering: Vec<u32>,
     pub exiting: Vec<u32>,
 }
-
-/// Most lanes (entering plus exiting) a layout may have: the protocol numbers them in a byte.
-pub const MAX_LAYOUT_LANES: usize = 255;
 
 /// Heading slot of a direction: 0 east, 1 west, 2 south, 3 north.
 fn heading(dx: f64, dy: f64) -> usize {
@@ -117,9 +113,11 @@ pub(crate) fn layout(net: &RoadNet, i: u32, interval: f64) -> Result<Layout, Lay
     }
     let benchmark = benchmark_order(net, i);
     let (entering, exiting) = benchmark.clone().unwrap_or_else(|| road_order(net, i));
-    if entering.len() + exiting.len() > MAX_LAYOUT_LANES {
+    // The protocol numbers a layout's lanes in a byte.
+    let most = fuzzylight_proto::SensorLayout::MAX_LANES;
+    if entering.len() + exiting.len() > most {
         return Err(fail(format!(
-            "{} entering and {} exiting lanes; a layout holds at most {MAX_LAYOUT_LANES} in all",
+            "{} entering and {} exiting lanes; a layout holds at most {most} in all",
             entering.len(),
             exiting.len()
         )));
