@@ -164,7 +164,7 @@ impl LaunchOptions {
     /// The defaults of `fuzzylight run`: City1, lockstep, one process per intersection.
     pub fn new(programs: NodePrograms) -> Self {
         Self {
-            scenario: Scenario::Default,
+            scenario: Scenario::CITY1,
             controller: SignalControl::Strategy(NamedStrategy::FuzzyLight(Variant::Full)),
             model: None,
             noise: NoiseModel::Gaussian { scale: 1.0 },
@@ -595,6 +595,9 @@ impl Deployment {
                 if let Some((roadnet, flow)) = o.scenario.files() {
                     c.roadnet = Some(roadnet);
                     c.flow = Some(flow);
+                }
+                if let Scenario::Embedded(e) = o.scenario {
+                    c.scenario = Some(e);
                 }
                 c.interval = o.scenario.options().interval;
                 c.decision_steps = decision_steps_for(c.interval);

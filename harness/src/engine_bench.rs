@@ -166,7 +166,7 @@ pub fn run(datasets: &Path, steps: u64) -> Result<(Vec<EngineTiming>, Vec<String
             steps,
         )?);
     }
-    let city1 = Scenario::Default;
+    let city1 = Scenario::CITY1;
     out.push(time_world(
         &city1.name(),
         || Ok(city1.load(options.clone())?),

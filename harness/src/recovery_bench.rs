@@ -278,7 +278,7 @@ pub fn collect_samples(datasets: &Path, wanted: usize) -> Result<(Vec<Sample>, S
             roadnet.display()
         );
         println!("{note}");
-        (Scenario::Default, Scenario::Default.name(), note)
+        (Scenario::CITY1, Scenario::CITY1.name(), note)
     };
     let mut world = scenario.load(WorldOptions::default())?;
     let controller = NamedStrategy::Baseline(BaselineKind::MaxPressure);

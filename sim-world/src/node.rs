@@ -24,6 +24,7 @@ use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::{CommonArgs, Shutdown, ZenohConfig, ZenohMode};
 use serde::{Deserialize, Serialize};
 
+use crate::scenario::Embedded;
 use crate::{Scenario, SignalConfig, World, WorldOptions, WorldReport};
 
 /// Lockstep tunables.
@@ -154,7 +155,9 @@ pub struct WorldNodeConfig {
     pub scope: String,
     /// `lockstep` or `realtime`.
     pub mode: TimeMode,
-    /// Roadnet JSON; with `flow`. Neither: the embedded City1 default.
+    /// An embedded scenario (`city1` or `city2`) instead of files.
+    pub scenario: Option<Embedded>,
+    /// Roadnet JSON; with `flow`. Neither (and no `scenario`): the embedded City1 default.
     pub roadnet: Option<PathBuf>,
     /// Flow JSON; with `roadnet`.
     pub flow: Option<PathBuf>,
@@ -194,6 +197,7 @@ impl Default for WorldNodeConfig {
         Self {
             scope: "default".into(),
             mode: TimeMode::Lockstep,
+            scenario: None,
             roadnet: None,
             flow: None,
             seed: 0,
@@ -220,6 +224,12 @@ impl WorldNodeConfig {
         fuzzylight_proto::topics::Topics::new(&self.scope).context("scope")?;
         if self.roadnet.is_some() != self.flow.is_some() {
             bail!("roadnet and flow go together (give both or neither)");
+        }
+        if let (Some(e), Some(r)) = (self.scenario, &self.roadnet) {
+            bail!(
+                "scenario = \"{e}\" and roadnet = {} name two worlds: give one",
+                r.display()
+            );
         }
         if self.decision_steps == 0 {
             bail!("decision_steps must be at least 1");
@@ -263,6 +273,9 @@ impl WorldNodeConfig {
 
     /// The scenario this config names.
     pub fn scenario(&self) -> Result<Scenario> {
+        if let Some(e) = self.scenario {
+            return Ok(Scenario::Embedded(e));
+        }
         Ok(Scenario::from_args(
             self.roadnet.as_deref(),
             self.flow.as_deref(),
@@ -289,6 +302,9 @@ pub struct Cli {
     /// `lockstep` or `realtime`.
     #[arg(long)]
     pub mode: Option<TimeMode>,
+    /// An embedded scenario: city1 or city2.
+    #[arg(long)]
+    pub scenario: Option<Embedded>,
     /// Roadnet JSON (with --flow).
     #[arg(long)]
     pub roadnet: Option<PathBuf>,
@@ -317,6 +333,7 @@ impl NodeCli for Cli {
     fn flags(&self) -> Vec<Override> {
         Flags::default()
             .value("mode", self.mode, "--mode")
+            .value("scenario", self.scenario, "--scenario")
             .path("roadnet", self.roadnet.as_deref(), "--roadnet")
             .path("flow", self.flow.as_deref(), "--flow")
             .value("steps", self.steps, "--steps")

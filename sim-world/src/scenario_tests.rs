@@ -459,16 +459,17 @@ fn adding_a_period_keeps_the_other_periods_vehicles() {
 
 #[test]
 fn route_limit_is_enforced() {
-    let spec = GridSpec {
+    let spec = NetSpec::from(GridSpec {
         rows: 3,
         cols: 3,
         ..GridSpec::default()
-    };
-    let ap = &spec.approaches()[0];
+    });
+    let ap = &spec.approaches(0)[0];
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let err = sample_route(&spec, ap, (0.2, 0.8), &mut rng, 1).unwrap_err();
+    let turns = (TurnShares::default(), (0.2, 0.8));
+    let err = sample_route(&spec, ap, turns, &mut rng, 1).unwrap_err();
     assert!(err.to_string().contains(&ap.id), "{err}");
-    let route = sample_route(&spec, ap, (0.2, 0.8), &mut rng, 24).unwrap();
+    let route = sample_route(&spec, ap, turns, &mut rng, 24).unwrap();
     assert!(route.len() >= 2 && route.len() <= 24);
 }
 
@@ -655,4 +656,250 @@ fn city1_output_is_pinned() {
         (61647, 0x802310e16992d246)
     );
     assert_eq!((flows.len(), fnv1a(&flows)), (687645, 0xbb51b0121e68721d));
+}
+
+// ---------------------------------------------------------------- heterogeneous networks
+
+fn arterial(three_way: &str, plan: PhasePlan) -> NetSpec {
+    NetSpec {
+        rows: 1,
+        cols: 3,
+        ew_lengths: vec![800.0, 400.0, 800.0, 400.0],
+        ns_lengths: vec![400.0],
+        ew_lanes: vec![2],
+        ns_lanes: vec![4],
+        three_way: three_way
+            .split(',')
+            .filter(|s| !s.is_empty())
+            .map(|s| s.parse().unwrap())
+            .collect(),
+        plan,
+        node_offset: (0, 0),
+        origin: (0.0, 0.0),
+    }
+}
+
+fn intersection_json<'a>(v: &'a Value, id: &str) -> &'a Value {
+    v["intersections"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|i| i["id"] == id)
+        .unwrap_or_else(|| panic!("no {id}"))
+}
+
+fn road_json<'a>(v: &'a Value, id: &str) -> &'a Value {
+    v["roads"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["id"] == id)
+        .unwrap_or_else(|| panic!("no {id}"))
+}
+
+#[test]
+fn a_heterogeneous_grid_has_the_lanes_lengths_arms_and_phases_it_asks_for() {
+    let spec = arterial("2:1:north", PhasePlan::Paired);
+    let text = generate_network_roadnet(std::slice::from_ref(&spec)).unwrap();
+    let v: Value = serde_json::from_str(&text).unwrap();
+    // 3 signalised, 2 east-west boundary nodes, 3 + 3 north-south ones less the missing arm's.
+    assert_eq!(v["intersections"].as_array().unwrap().len(), 3 + 2 + 5);
+    assert!(
+        v["intersections"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|i| i["id"] != "intersection_2_2")
+    );
+    // Lanes per direction and lengths per block.
+    assert_eq!(
+        road_json(&v, "road_1_1_0")["lanes"]
+            .as_array()
+            .unwrap()
+            .len(),
+        2
+    );
+    assert_eq!(
+        road_json(&v, "road_1_0_1")["lanes"]
+            .as_array()
+            .unwrap()
+            .len(),
+        4
+    );
+    assert_eq!(road_json(&v, "road_0_1_0")["points"][0]["x"], -800);
+    assert_eq!(road_json(&v, "road_2_1_0")["points"][1]["x"], 400 + 800);
+    // The T: three arms, two turns each, each from the lanes the rule gives.
+    let t = intersection_json(&v, "intersection_2_1");
+    assert_eq!(t["roads"].as_array().unwrap().len(), 6);
+    let links = t["roadLinks"].as_array().unwrap();
+    assert_eq!(links.len(), 6);
+    let starts = |start: &str, kind: &str| -> Vec<u64> {
+        let l = links
+            .iter()
+            .find(|l| l["startRoad"] == start && l["type"] == kind)
+            .unwrap_or_else(|| panic!("no {kind} from {start}"));
+        let mut s: Vec<u64> = l["laneLinks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|k| k["startLaneIndex"].as_u64().unwrap())
+            .collect();
+        s.dedup();
+        s
+    };
+    // West approach (2 lanes, no left): through from the inner lane, right from the outer.
+    assert_eq!(starts("road_1_1_0", "go_straight"), [0]);
+    assert_eq!(starts("road_1_1_0", "turn_right"), [1]);
+    // The stem (4 lanes, no through): split, the inner half turning left.
+    assert_eq!(starts("road_2_0_1", "turn_left"), [0, 1]);
+    assert_eq!(starts("road_2_0_1", "turn_right"), [2, 3]);
+    // East approach (2 lanes, no right): left from lane 0, through from the other.
+    assert_eq!(starts("road_3_1_2", "turn_left"), [0]);
+    assert_eq!(starts("road_3_1_2", "go_straight"), [1]);
+    // Paired plan at the T: clearance, W+E through, E left, S left (S+N through serves nothing).
+    assert_eq!(
+        t["trafficLight"]["lightphases"].as_array().unwrap().len(),
+        4
+    );
+    // Four-way nodes: clearance + the four paired greens.
+    let four = intersection_json(&v, "intersection_1_1");
+    assert_eq!(
+        four["trafficLight"]["lightphases"]
+            .as_array()
+            .unwrap()
+            .len(),
+        5
+    );
+    // The world loads it and every signal has something to decide.
+    let flows = generate_network_flows(&[spec], &DemandProfile::default(), 1).unwrap();
+    check_flows(&text, &flows, 16);
+    let world = crate::World::from_json(&text, "r", &flows, "f", Default::default()).unwrap();
+    assert_eq!(world.signals().len(), 3);
+    assert!(world.uncontrolled().is_empty());
+}
+
+#[test]
+fn the_alternating_plan_has_eight_phases_and_a_t_junction_six() {
+    let spec = arterial("2:1:south", PhasePlan::Alternating);
+    let v: Value = serde_json::from_str(&generate_network_roadnet(&[spec]).unwrap()).unwrap();
+    let phases = |id: &str| -> Vec<(u64, usize)> {
+        intersection_json(&v, id)["trafficLight"]["lightphases"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| {
+                let n = p["availableRoadLinks"].as_array().unwrap().len();
+                (p["time"].as_u64().unwrap(), n)
+            })
+            .collect()
+    };
+    let four = phases("intersection_1_1");
+    assert_eq!(four.len(), 8);
+    // Green (30 s), then its clearance (5 s, the four right turns).
+    for pair in four.chunks(2) {
+        assert_eq!((pair[0].0, pair[1]), (30, (5, 4)));
+    }
+    assert_eq!(phases("intersection_2_1").len(), 6);
+}
+
+#[test]
+fn the_benchmark_plan_on_two_lane_roads_gives_controllers_eight_greens() {
+    let mut spec = arterial("", PhasePlan::Benchmark);
+    spec.ns_lanes = vec![2];
+    let text = generate_network_roadnet(std::slice::from_ref(&spec)).unwrap();
+    let flows = generate_network_flows(&[spec], &DemandProfile::default(), 1).unwrap();
+    let world = crate::World::from_json(&text, "r", &flows, "f", Default::default()).unwrap();
+    let layout = world.layout(0).unwrap();
+    assert_eq!(layout.num_phases, 9);
+    assert_eq!(layout.plan.greens(), [1, 2, 3, 4, 5, 6, 7, 8]);
+    assert_eq!(layout.entering.len(), 8);
+}
+
+#[test]
+fn heterogeneous_specs_are_checked_field_by_field() {
+    let check = |edit: &dyn Fn(&mut NetSpec), expected: &str| {
+        let mut spec = arterial("", PhasePlan::Paired);
+        edit(&mut spec);
+        let err = generate_network_roadnet(&[spec]).unwrap_err().to_string();
+        assert!(err.contains(expected), "{err:?} lacks {expected:?}");
+    };
+    check(&|s| s.ew_lanes = vec![0], "`ew_lanes` = 0");
+    check(&|s| s.ns_lanes = vec![7], "`ns_lanes` = 7");
+    check(&|s| s.ns_lanes = vec![3, 3], "give one value or cols = 3");
+    check(
+        &|s| s.ew_lengths = vec![400.0; 3],
+        "give one value or cols + 1 = 4",
+    );
+    check(&|s| s.ns_lengths = vec![20.0], "`ns_lengths` = 20");
+    check(
+        &|s| s.three_way = vec!["0:1:east".parse().unwrap()],
+        "(0, 1) is not a signalised node",
+    );
+    check(
+        &|s| s.three_way = vec!["2:1:north".parse().unwrap(), "2:1:south".parse().unwrap()],
+        "intersection_2_1 would keep 2 arms",
+    );
+    check(&|s| s.origin = (f64::NAN, 0.0), "`origin`");
+    let two = [
+        arterial("", PhasePlan::Paired),
+        arterial("", PhasePlan::Paired),
+    ];
+    let err = generate_network_roadnet(&two).unwrap_err().to_string();
+    assert!(err.contains("part 1's nodes overlap part 0's"), "{err}");
+    assert!("3:1".parse::<ThreeWay>().unwrap_err().contains("X:Y:ARM"));
+    assert!(
+        "3:1:up"
+            .parse::<ThreeWay>()
+            .unwrap_err()
+            .contains("not an arm")
+    );
+    assert!(
+        "five"
+            .parse::<PhasePlan>()
+            .unwrap_err()
+            .contains("paired: 5")
+    );
+}
+
+#[test]
+fn city2_is_the_papers_second_city_and_is_pinned() {
+    let (roadnet, flows) = city2_default();
+    let v: Value = serde_json::from_str(&roadnet).unwrap();
+    let signalised: Vec<&Value> = v["intersections"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|i| !i["virtual"].as_bool().unwrap())
+        .collect();
+    assert_eq!(signalised.len(), 18);
+    let three_way = signalised
+        .iter()
+        .filter(|i| i["roads"].as_array().unwrap().len() == 6)
+        .count();
+    assert_eq!(three_way, 6);
+    let mut lanes = HashSet::new();
+    let mut lengths = HashSet::new();
+    for r in v["roads"].as_array().unwrap() {
+        let (a, b) = (&r["points"][0], &r["points"][1]);
+        let ew = a["y"] == b["y"];
+        lanes.insert((ew, r["lanes"].as_array().unwrap().len()));
+        let d = (a["x"].as_f64().unwrap() - b["x"].as_f64().unwrap()).abs()
+            + (a["y"].as_f64().unwrap() - b["y"].as_f64().unwrap()).abs();
+        lengths.insert(d as u64);
+    }
+    assert_eq!(
+        lanes,
+        HashSet::from([(true, 2), (true, 3), (false, 3)]),
+        "2 or 3 lanes east-west, 3 north-south"
+    );
+    assert_eq!(lengths, HashSet::from([400, 800]));
+    check_flows(&roadnet, &flows, 4 * 15);
+    let world =
+        crate::World::from_json(&roadnet, "city2", &flows, "city2", Default::default()).unwrap();
+    assert_eq!(world.signals().len(), 18);
+    // If the generator changes on purpose, update these (and say so: saved City2 results change).
+    assert_eq!(
+        (roadnet.len(), fnv1a(&roadnet), flows.len(), fnv1a(&flows)),
+        (251309, 0xb548439bdc45c5ac, 2957990, 0xc67ee29192fdae0b)
+    );
 }

@@ -1,18 +1,19 @@
-//! Where a run's roadnet and flow come from: a pair of files, a CityFlow `config.json`, or the
-//! embedded City1 default.
+//! Where a run's roadnet and flow come from: a pair of files, a CityFlow `config.json`, or an
+//! embedded scenario (City1, the default, or City2).
 //! The one home of that choice: the world node's config, the CLI, the experiments and the
 //! benchmarks all load their world through [`Scenario`].
 
 use std::path::{Path, PathBuf};
 
 use crate::config::CityFlowConfig;
+use crate::scenario::Embedded;
 use crate::{LoadError, World, WorldOptions};
 
-/// A scenario: the files, or the embedded default.
+/// A scenario: the files, or an embedded one.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Scenario {
-    /// The embedded City1 default (2 × 2 grid, one hour with a peak).
-    Default,
+    /// An embedded scenario (`city1`, the default, or `city2`).
+    Embedded(Embedded),
     /// A roadnet and a flow file (CityFlow JSON, plain or gzipped).
     Files {
         /// Roadnet JSON.
@@ -56,16 +57,19 @@ pub enum SourceError {
     #[error("reading the CityFlow config")]
     Config(#[source] Box<LoadError>),
     /// The embedded default does not load (a bug of this build).
-    #[error("loading the embedded default scenario")]
+    #[error("loading an embedded scenario")]
     Embedded(#[source] Box<LoadError>),
 }
 
 impl Scenario {
+    /// The embedded City1, the default scenario.
+    pub const CITY1: Scenario = Scenario::Embedded(Embedded::City1);
+
     /// From an optional roadnet and flow (`--roadnet/--flow`, or a node config's `roadnet` and
     /// `flow`): both, or neither for the default.
     pub fn from_args(roadnet: Option<&Path>, flow: Option<&Path>) -> Result<Self, SourceError> {
         match (roadnet, flow) {
-            (None, None) => Ok(Self::Default),
+            (None, None) => Ok(Self::CITY1),
             (Some(r), Some(f)) => Ok(Self::Files {
                 roadnet: r.to_owned(),
                 flow: f.to_owned(),
@@ -126,7 +130,7 @@ impl Scenario {
     /// The roadnet and flow files, if the scenario has files (the embedded default has none).
     pub fn files(&self) -> Option<(PathBuf, PathBuf)> {
         match self {
-            Self::Default => None,
+            Self::Embedded(_) => None,
             Self::Files { roadnet, flow } => Some((roadnet.clone(), flow.clone())),
             Self::CityFlow { config: c, .. } => {
                 Some((c.roadnet_path.clone().into(), c.flow_path.clone().into()))
@@ -135,10 +139,10 @@ impl Scenario {
     }
 
     /// A short name for reports: the flow file's name without `.gz` and `.json`, or
-    /// `city1-default`.
+    /// `city1-default` / `city2-default` for an embedded scenario.
     pub fn name(&self) -> String {
         match self {
-            Self::Default => "city1-default".into(),
+            Self::Embedded(e) => format!("{e}-default"),
             Self::CityFlow { config: c, .. } => Self::stem(Path::new(&c.flow_path)),
             Self::Files { flow, .. } => Self::stem(flow),
         }
@@ -166,13 +170,13 @@ impl Scenario {
     /// Loads the world.
     pub fn load(&self, options: WorldOptions) -> Result<World, SourceError> {
         match self {
-            Self::Default => {
-                let (roadnet, flow) = crate::scenario::city1_default();
+            Self::Embedded(e) => {
+                let (roadnet, flow) = e.files();
                 World::from_json(
                     &roadnet,
-                    "<embedded city1 roadnet>",
+                    &format!("<embedded {e} roadnet>"),
                     &flow,
-                    "<embedded city1 flow>",
+                    &format!("<embedded {e} flow>"),
                     options,
                 )
                 .map_err(|e| SourceError::Embedded(Box::new(e)))
@@ -217,7 +221,7 @@ mod tests {
             files("../shared/anon_3_4_jinan_real.json").name(),
             "anon_3_4_jinan_real"
         );
-        assert_eq!(Scenario::Default.name(), "city1-default");
+        assert_eq!(Scenario::CITY1.name(), "city1-default");
         assert_eq!(
             files("data/foreign/cologne3/flow.json.gz").name(),
             "cologne3"
@@ -227,7 +231,7 @@ mod tests {
     #[test]
     fn a_file_without_its_pair_is_refused_and_a_bad_file_is_named() {
         let r = Path::new("r.json");
-        assert_eq!(Scenario::from_args(None, None).unwrap(), Scenario::Default);
+        assert_eq!(Scenario::from_args(None, None).unwrap(), Scenario::CITY1);
         let e = Scenario::from_args(Some(r), None).unwrap_err();
         assert_eq!(e.to_string(), "--roadnet given without --flow");
         let e = Scenario::from_args(None, Some(r)).unwrap_err();
@@ -240,6 +244,6 @@ mod tests {
             panic!("a missing file loaded");
         };
         assert!(e.to_string().contains("no/such/roadnet.json"), "{e}");
-        assert!(Scenario::Default.load(WorldOptions::default()).is_ok());
+        assert!(Scenario::CITY1.load(WorldOptions::default()).is_ok());
     }
 }

@@ -25,7 +25,7 @@ fn arg(name: &str) -> Option<String> {
 fn scenario() -> Scenario {
     match Dataset::JiNan1.require() {
         Some((roadnet, flow)) => Scenario::Files { roadnet, flow },
-        None => Scenario::Default,
+        None => Scenario::CITY1,
     }
 }
 

@@ -7,10 +7,17 @@ use clap::Args;
 use fuzzylight_channel_sim::{LinkConfig, Noise, NoiseConfig, NoiseModel, Window};
 use fuzzylight_harness::experiment::{NamedStrategy, SignalControl};
 use fuzzylight_sim_world::Scenario;
+use fuzzylight_sim_world::scenario::Embedded;
 
-/// The scenario: a roadnet and a flow file, a CityFlow config, or the embedded City1 default.
+/// The scenario: a roadnet and a flow file, a CityFlow config, or an embedded scenario
+/// (City1 by default).
 #[derive(Debug, Clone, Args)]
 pub struct ScenarioArgs {
+    /// An embedded scenario: `city1` (the default: a 2 × 2 grid of the benchmark's
+    /// intersections) or `city2` (18 intersections on two arterials: four- and three-way
+    /// junctions, 2 or 3 lanes, 400 m and 800 m roads; see `fuzzylight scenario city2`).
+    #[arg(long, value_name = "NAME", conflicts_with_all = ["roadnet", "cityflow_config"])]
+    pub scenario: Option<Embedded>,
     /// Roadnet JSON (CityFlow format); with --flow. Default: the embedded City1 scenario.
     #[arg(long, requires = "flow", conflicts_with = "cityflow_config")]
     pub roadnet: Option<PathBuf>,
@@ -40,6 +47,9 @@ impl ScenarioArgs {
                 );
             }
             return Ok(scenario);
+        }
+        if let Some(e) = self.scenario {
+            return Ok(Scenario::Embedded(e));
         }
         Ok(Scenario::from_args(
             self.roadnet.as_deref(),

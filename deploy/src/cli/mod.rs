@@ -18,6 +18,7 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
+use fuzzylight_sim_world::scenario::Embedded;
 
 /// FuzzyLight edge: traffic-signal control by compressed sensing and DDPG.
 #[derive(Debug, Parser)]
@@ -74,6 +75,12 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::BenchRecovery(args) => bench_recovery::execute(args),
         Command::Layout(args) => layout::execute(&args),
         Command::Scenario(scenario::ScenarioCommand::Grid(args)) => scenario::grid(&args),
+        Command::Scenario(scenario::ScenarioCommand::City1(args)) => {
+            scenario::embedded(Embedded::City1, &args)
+        }
+        Command::Scenario(scenario::ScenarioCommand::City2(args)) => {
+            scenario::embedded(Embedded::City2, &args)
+        }
         Command::Keygen(args) => provision::keygen(&args),
         Command::Certs(args) => provision::certs(&args),
         Command::Replay(args) => replay::execute(&args),

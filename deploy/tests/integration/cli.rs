@@ -1,6 +1,6 @@
 //! The `fuzzylight` binary from the outside: JSON output, scenario generation, bad input.
 
-use crate::util::{fuzzylight, run, run_ok, temp_dir, text};
+use crate::util::{assert_stderr_has, fuzzylight, run, run_ok, temp_dir, text};
 
 #[test]
 fn bench_json_is_one_object_with_the_documented_keys() {
@@ -60,6 +60,69 @@ fn generated_grid_runs_under_bench() {
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["throughput"].as_u64().unwrap() > 0, "{v}");
+}
+
+#[test]
+fn a_heterogeneous_grid_and_city2_come_from_the_generator() {
+    let dir = temp_dir("cli-heterogeneous");
+    run_ok(
+        fuzzylight()
+            .args(["scenario", "grid", "--rows", "1", "--cols", "3"])
+            .args([
+                "--ew-lanes",
+                "2",
+                "--ns-lanes",
+                "4",
+                "--ew-length",
+                "800,400,400,800",
+            ])
+            .args(["--three-way", "2:1:north", "--plan", "alternating", "--out"])
+            .arg(&dir),
+    );
+    let out = run_ok(fuzzylight().arg("layout").arg(dir.join("roadnet.json")));
+    let layout = text(&out.stdout);
+    assert!(
+        layout.contains("3 signalised intersections, 3 with something to control"),
+        "{layout}"
+    );
+    let bad = run(fuzzylight()
+        .args(["scenario", "grid", "--rows", "1", "--cols", "3"])
+        .args(["--three-way", "2:1:north,2:1:south", "--out"])
+        .arg(&dir));
+    assert_eq!(bad.status.code(), Some(2));
+    assert_stderr_has(&bad, "intersection_2_1 would keep 2 arms");
+    // The embedded City2 is what `scenario city2` writes.
+    let city2 = temp_dir("cli-city2");
+    run_ok(
+        fuzzylight()
+            .args(["scenario", "city2", "--out"])
+            .arg(&city2),
+    );
+    let bench = |args: &[&str]| -> serde_json::Value {
+        let out = run_ok(
+            fuzzylight()
+                .args([
+                    "bench",
+                    "--controller",
+                    "max-pressure",
+                    "--steps",
+                    "600",
+                    "--json",
+                ])
+                .args(args),
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let files = bench(&[
+        "--roadnet",
+        city2.join("roadnet.json").to_str().unwrap(),
+        "--flow",
+        city2.join("flow.json").to_str().unwrap(),
+    ]);
+    let embedded = bench(&["--scenario", "city2"]);
+    assert_eq!(embedded["scenario"], "city2-default");
+    assert_eq!(files["state_hash"], embedded["state_hash"]);
+    assert_eq!(files["log_att"], embedded["log_att"]);
 }
 
 #[test]

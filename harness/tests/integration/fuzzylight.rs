@@ -11,7 +11,7 @@ use fuzzylight_harness::train::{TrainOptions, train};
 use fuzzylight_sim_world::{Scenario, WorldOptions};
 
 fn episode(variant: Variant, noise: NoiseModel, steps: u64, agent: &mut Agent) -> EpisodeResult {
-    let mut world = Scenario::Default.load(WorldOptions::default()).unwrap();
+    let mut world = Scenario::CITY1.load(WorldOptions::default()).unwrap();
     let mut config = EpisodeConfig {
         steps,
         ..EpisodeConfig::default()
@@ -82,7 +82,7 @@ fn fuzzylight_beats_max_pressure_under_noise_on_the_default_scenario() {
     let noise = NoiseModel::Gaussian { scale: 1.0 };
     let mut agent = Agent::new(DdpgConfig::default(), 0).unwrap();
     let fuzzy = episode(Variant::Full, noise, 3600, &mut agent);
-    let mut world = Scenario::Default.load(WorldOptions::default()).unwrap();
+    let mut world = Scenario::CITY1.load(WorldOptions::default()).unwrap();
     let mut config = EpisodeConfig::default();
     config.noise.model = noise;
     let mp = fuzzylight_harness::experiment::run_episode(
@@ -115,7 +115,7 @@ fn training_writes_checkpoint_csv_and_curve_and_resumes() {
     };
     episode.noise.model = NoiseModel::Gaussian { scale: 1.0 };
     let opts = TrainOptions {
-        scenario: Scenario::Default,
+        scenario: Scenario::CITY1,
         rounds: 2,
         variant: Variant::Full,
         episode,
@@ -145,7 +145,7 @@ fn training_writes_checkpoint_csv_and_curve_and_resumes() {
     // The checkpoint reproduces the last evaluation episode exactly.
     let (mut agent, meta) = Agent::load(&out).unwrap();
     assert_eq!(meta.rounds_trained, 2);
-    let mut world = Scenario::Default.load(WorldOptions::default()).unwrap();
+    let mut world = Scenario::CITY1.load(WorldOptions::default()).unwrap();
     let learning = Learning {
         agent: &mut agent,
         explore_seed: None,

@@ -23,7 +23,7 @@ fn small_recording() -> &'static (PathBuf, Vec<u8>) {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let file = dir.join("fl.rec");
-        let scenario = Scenario::Default;
+        let scenario = Scenario::CITY1;
         let controller = NamedStrategy::from_name("fuzzylight").unwrap();
         let config = EpisodeConfig {
             steps: 150,

@@ -59,7 +59,7 @@ impl EpisodeTap for Attacker {
 }
 
 fn run(controller: &str, config: &EpisodeConfig, attack: Option<&mut Attacker>) -> EpisodeResult {
-    let scenario = Scenario::Default;
+    let scenario = Scenario::CITY1;
     let mut world = scenario.load(WorldOptions::default()).unwrap();
     let spec = NamedStrategy::from_name(controller).unwrap();
     let mut agent = shipped_agent();
@@ -125,7 +125,7 @@ fn keys_change_only_the_matrix_never_the_values() {
         keys: Vec::new(),
         ..keyed.clone()
     };
-    let scenario = Scenario::Default;
+    let scenario = Scenario::CITY1;
     let spec = NamedStrategy::from_name("max-pressure").unwrap();
     let mut w1 = scenario.load(WorldOptions::default()).unwrap();
     let mut w2 = scenario.load(WorldOptions::default()).unwrap();
@@ -146,7 +146,7 @@ fn keys_change_only_the_matrix_never_the_values() {
 fn a_keyed_controller_refuses_a_plain_handshake_and_the_seed_never_travels() {
     use fuzzylight_controller_node::{ControllerConfig, ControllerPipeline};
     use fuzzylight_sensor_node::{SensorConfig, SensorPipeline};
-    let world = Scenario::Default.load(WorldOptions::default()).unwrap();
+    let world = Scenario::CITY1.load(WorldOptions::default()).unwrap();
     let layout = fuzzylight_harness::experiment::sensor_layout(
         &world.signals()[0],
         world.signal_config().clearance_steps,

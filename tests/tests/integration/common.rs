@@ -68,7 +68,7 @@ pub fn episode(steps: u64, noise: &str) -> EpisodeConfig {
 
 /// The in-process episode of City1 under `controller`, and the final state hash of its world.
 pub fn in_process(controller: &str, config: &EpisodeConfig) -> (EpisodeResult, StateHash) {
-    let scenario = Scenario::Default;
+    let scenario = Scenario::CITY1;
     let mut world = scenario.load(WorldOptions::default()).unwrap();
     let spec = NamedStrategy::from_name(controller).unwrap();
     let r = run_episode(&mut world, &scenario.name(), 0, &spec, config).unwrap();

@@ -336,7 +336,7 @@ fn a_flood_of_invalid_messages_misses_no_deadline_and_changes_nothing() {
     let report = d.finish(Duration::from_secs(300)).unwrap();
     assert!(sent >= 90_000, "sent {sent}");
     // The same episode without the flood, in one process, with the same keys.
-    let mut world = Scenario::Default.load(WorldOptions::default()).unwrap();
+    let mut world = Scenario::CITY1.load(WorldOptions::default()).unwrap();
     let dir = scratch_dir("flood-model");
     fuzzylight_deploy::models::write_default_model(&dir).unwrap();
     let mut agent = fuzzylight_controller_node::duration::Agent::load(&dir)
