@@ -118,9 +118,10 @@ fn print_text(path: &std::path::Path, reports: &[JunctionReport]) -> String {
         .filter(|r| r.junction.uncontrolled.is_none())
         .count();
     say!(
-        "{}: {} signalised intersections, {} with something to control",
+        "{}: {} signalised intersection{}, {} with something to control",
         path.display(),
         reports.len(),
+        if reports.len() == 1 { "" } else { "s" },
         controlled
     );
     for r in reports {

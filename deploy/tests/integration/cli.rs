@@ -125,6 +125,56 @@ fn a_heterogeneous_grid_and_city2_come_from_the_generator() {
     assert_eq!(files["log_att"], embedded["log_att"]);
 }
 
+/// The README's example of a roadnet with nothing to decide: the error names the intersection
+/// and the reason, and `layout` shows it.
+#[test]
+fn a_roadnet_with_nothing_to_decide_says_which_intersection_and_why() {
+    let config = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../data/examples/single-phase/config.json"
+    );
+    // The config's `dir` is relative to the repository's root, as the README runs it.
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let out = run(fuzzylight().current_dir(root).args([
+        "bench",
+        "--controller",
+        "max-pressure",
+        "--cityflow-config",
+        config,
+    ]));
+    assert_eq!(out.status.code(), Some(2));
+    assert_stderr_has(
+        &out,
+        "error: no intersection has anything for a controller to decide (intersection \
+         \"intersection_1_1\" has nothing for a controller to decide: a single phase (30 s): \
+         nothing to choose)",
+    );
+    let out = run_ok(
+        fuzzylight()
+            .current_dir(root)
+            .args(["layout", "--cityflow-config", config]),
+    );
+    let layout = text(&out.stdout);
+    assert!(
+        layout.contains("1 signalised intersection, 0 with something to control"),
+        "{layout}"
+    );
+    assert!(
+        layout.contains(
+            "intersection intersection_1_1: uncontrolled: a single phase (30 s): nothing to choose"
+        ),
+        "{layout}"
+    );
+    // Its own plan runs.
+    run_ok(fuzzylight().current_dir(root).args([
+        "bench",
+        "--controller",
+        "roadnet-plan",
+        "--cityflow-config",
+        config,
+    ]));
+}
+
 #[test]
 fn bad_files_fail_with_the_file_and_place_named() {
     let dir = temp_dir("cli-bad");
