@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::baselines::argmax;
 use crate::duration::{self, Agent, OuNoise, PhaseLane, PhaseState, Transition};
 use crate::phase_rule::SegmentState;
-use crate::phase_rule::{choose_phase, queue_per_lane, segment_state};
+use crate::phase_rule::{choose_phase_by_movement, queue_per_lane, segment_state};
 use crate::recovery::{Method, Recovery, RecoveryConfig, RecoveryError};
 
 /// Which FuzzyLight variant runs.
@@ -136,6 +136,8 @@ pub struct FuzzyLight {
     variant: Variant,
     config: FuzzyConfig,
     phase_lanes: Vec<Vec<u8>>,
+    /// Per entering lane: its movement ([`SensorLayout::lane_movements`]).
+    movements: Vec<u8>,
     /// Per position in `phase_lanes`: the roadnet phase index and the clearance when leaving it.
     phases: Vec<(PhaseIndex, u64)>,
     recovery: Option<Recovery>,
@@ -165,6 +167,7 @@ impl FuzzyLight {
             variant,
             config,
             phase_lanes: layout.phases.iter().map(|p| p.lanes.clone()).collect(),
+            movements: layout.lane_movements(),
             phases: layout
                 .phases
                 .iter()
@@ -343,7 +346,7 @@ impl FuzzyLight {
             return Some((wv, state, queue));
         }
         let x = &recovered.x_defuzi;
-        let decision = choose_phase(x, &self.phase_lanes).ok()?;
+        let decision = choose_phase_by_movement(x, &self.phase_lanes, &self.movements).ok()?;
         let seg = segment_state(x, self.config.segments).ok()?;
         let state = lane_rows(&seg);
         let queue = queue_per_lane(x).iter().map(|&q| q as f32).sum();

@@ -83,6 +83,52 @@ pub fn choose_phase<L: AsRef<[u8]>>(
     })
 }
 
+/// [`choose_phase`] counting each movement once: `WV_p = Σ_{m ∈ p} max_{l ∈ m} q(l)`, the
+/// movements `p` serves by [`SensorLayout::lane_movements`] (`movement_of[l]`). A movement's
+/// parallel lanes discharge side by side, so its longest queue is what its green must clear;
+/// a phase is not preferred for having more lanes per movement (a three-way junction's
+/// arterial green serves four through lanes, its side-street green one). Where every lane is
+/// its own movement (the benchmark) this is [`choose_phase`] exactly.
+pub fn choose_phase_by_movement<L: AsRef<[u8]>>(
+    x: &VehicleMatrix,
+    phase_lanes: &[L],
+    movement_of: &[u8],
+) -> Result<PhaseDecision, PhaseRuleError> {
+    if phase_lanes.is_empty() || phase_lanes.len() > usize::from(u8::MAX) {
+        return Err(PhaseRuleError::PhaseCount(phase_lanes.len()));
+    }
+    let queues = queue_per_lane(x);
+    let mut wv = Vec::with_capacity(phase_lanes.len());
+    let mut longest: Vec<(u8, u32)> = Vec::new();
+    for (p, lanes) in phase_lanes.iter().enumerate() {
+        longest.clear();
+        for &lane in lanes.as_ref() {
+            let q = *queues
+                .get(usize::from(lane))
+                .ok_or(PhaseRuleError::BadLane {
+                    phase: p + 1,
+                    lane,
+                    lanes: x.lanes(),
+                })?;
+            // A lane without a movement number is its own movement.
+            let m = movement_of.get(usize::from(lane)).copied();
+            match m.and_then(|m| longest.iter_mut().find(|(k, _)| *k == m)) {
+                Some((_, most)) => *most = (*most).max(q),
+                None => longest.push((m.unwrap_or(u8::MAX), q)),
+            }
+        }
+        wv.push(longest.iter().fold(0u32, |s, &(_, q)| s.saturating_add(q)));
+    }
+    let best = wv
+        .iter()
+        .enumerate()
+        .fold(0, |best, (p, &v)| if v > wv[best] { p } else { best });
+    Ok(PhaseDecision {
+        phase: PhaseIndex(best as u8 + 1),
+        wv,
+    })
+}
+
 /// [`choose_phase`] with the benchmark phase pairs.
 pub fn choose_benchmark_phase(x: &VehicleMatrix) -> Result<PhaseDecision, PhaseRuleError> {
     choose_phase(x, &SensorLayout::BENCHMARK_PHASE_LANES)
@@ -159,6 +205,34 @@ pub fn segment_state(x: &VehicleMatrix, segments: usize) -> Result<SegmentState,
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_movement_counts_its_longest_lane_once() {
+        // Lanes 0, 1: one movement (a three-way junction's through lanes); lane 2 alone.
+        let mut counts = vec![0; 3 * 4];
+        for (lane, n) in [(0, 3), (1, 2), (2, 4)] {
+            counts[lane * 4..lane * 4 + n].fill(1);
+        }
+        let x = VehicleMatrix::from_counts(3, 4, counts).unwrap();
+        let phases: [&[u8]; 2] = [&[0, 1], &[2]];
+        let by_lane = choose_phase(&x, &phases).unwrap();
+        assert_eq!(
+            (by_lane.wv.clone(), by_lane.phase),
+            (vec![5, 4], PhaseIndex(1))
+        );
+        let by_movement = choose_phase_by_movement(&x, &phases, &[0, 0, 1]).unwrap();
+        assert_eq!(
+            (by_movement.wv, by_movement.phase),
+            (vec![3, 4], PhaseIndex(2))
+        );
+        // Every lane its own movement: the per-lane rule exactly.
+        let own = choose_phase_by_movement(&x, &phases, &[0, 1, 2]).unwrap();
+        assert_eq!(own, by_lane);
+        assert!(matches!(
+            choose_phase_by_movement(&x, &[&[7u8][..]], &[0, 1, 2]),
+            Err(PhaseRuleError::BadLane { lane: 7, .. })
+        ));
+    }
 
     fn x_with(entries: &[(usize, usize, u32)]) -> VehicleMatrix {
         let mut counts = vec![0; 12 * 20];

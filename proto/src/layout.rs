@@ -189,6 +189,34 @@ impl SensorLayout {
         self.phases.iter().map(|p| p.lanes.as_slice()).collect()
     }
 
+    /// Per entering lane: the number of its movement. Lanes of one road (CityFlow's lane id
+    /// is `{road}_{index}`) that lead to exactly the same downstream lanes carry one movement
+    /// (a three-way junction's two through lanes, say); on the benchmark's shape every lane is
+    /// its own movement. Movements are numbered in order of their first lane.
+    pub fn lane_movements(&self) -> Vec<u8> {
+        let road = |l: usize| {
+            let id = self.entering.get(l).map_or("", |g| g.lane_id.as_str());
+            id.rsplit_once('_').map_or(id, |(road, _)| road)
+        };
+        let n = self.downstream.len();
+        let mut movement = vec![0u8; n];
+        let mut first: Vec<usize> = Vec::new();
+        for l in 0..n {
+            let same = first
+                .iter()
+                .position(|&f| road(f) == road(l) && self.downstream[f] == self.downstream[l]);
+            movement[l] = match same {
+                Some(m) => m as u8,
+                None => {
+                    first.push(l);
+                    // At most MAX_LANES (255) lanes, so at most 255 movements.
+                    (first.len() - 1).min(usize::from(u8::MAX)) as u8
+                }
+            };
+        }
+        movement
+    }
+
     /// The roadnet index of every green phase, in the layout's phase order.
     pub fn phase_indices(&self) -> Vec<u8> {
         self.phases.iter().map(|p| p.index).collect()

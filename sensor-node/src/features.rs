@@ -65,17 +65,19 @@ pub fn compute_features(
     }
     let mut pressure = Vec::with_capacity(lanes);
     let mut efficient = Vec::with_capacity(lanes);
+    let shares = movement_shares(layout);
     for (lane, down) in layout.downstream.iter().enumerate() {
         let downstream: u32 = down.iter().map(|&k| waiting_out[usize::from(k)]).sum();
         let own = f64::from(waiting_in[lane]);
-        pressure.push(own - f64::from(downstream));
+        let share = f64::from(shares[lane]);
+        pressure.push(own - f64::from(downstream) / share);
         // A lane that leads nowhere (no downstream lane) has no downstream mean to subtract.
         let mean = if down.is_empty() {
             0.0
         } else {
             f64::from(downstream) / down.len() as f64
         };
-        efficient.push(own - mean);
+        efficient.push(own - mean / share);
     }
     Features {
         header,
@@ -86,14 +88,26 @@ pub fn compute_features(
     }
 }
 
+/// Per entering lane: how many lanes share its movement ([`SensorLayout::lane_movements`]),
+/// itself included. A phase's pressure counts a movement's downstream queue once, so each of
+/// its lanes subtracts its share; on the benchmark's shape every share is 1.
+fn movement_shares(layout: &SensorLayout) -> Vec<u32> {
+    let movements = layout.lane_movements();
+    movements
+        .iter()
+        .map(|m| movements.iter().filter(|k| *k == m).count().max(1) as u32)
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use fuzzylight_proto::{LaneGeometry, LaneIndex};
 
     fn layout() -> SensorLayout {
+        // One road per lane: every lane its own movement, as on the benchmark.
         let lane = |i: usize, road_length: f64| LaneGeometry {
-            lane_id: format!("lane_{i}"),
+            lane_id: format!("road{i}_0"),
             length: road_length - 15.0,
             road_length,
         };
@@ -138,6 +152,39 @@ mod tests {
         assert_eq!(f.pressure[1], 1.0);
         assert!((f.efficient_pressure[1] - (3.0 - 2.0 / 3.0)).abs() < 1e-6);
         assert_eq!(f.waiting.iter().sum::<f64>(), 3.0);
+    }
+
+    #[test]
+    fn lanes_of_one_movement_share_its_downstream_queue() {
+        // Lanes 0 and 1 of road `w` both go straight on to exiting lanes 0..3 (a three-way
+        // junction's through lanes); lane 2 of `w` turns right; lane 3 (road `s`) also ends
+        // in 0..3 but is another movement.
+        let lane = |id: &str| LaneGeometry {
+            lane_id: id.into(),
+            length: 385.0,
+            road_length: 400.0,
+        };
+        let mut l = layout();
+        l.entering = ["w_0", "w_1", "w_2", "s_0"].map(lane).to_vec();
+        l.exiting = ["e_0", "e_1", "e_2", "n_0"].map(lane).to_vec();
+        l.downstream = vec![vec![0, 1, 2], vec![0, 1, 2], vec![3], vec![0, 1, 2]];
+        l.phases = SensorLayout::benchmark_phases(&[[0, 1], [2, 3]]);
+        assert_eq!(movement_shares(&l), [2, 2, 1, 1]);
+        // 3 + 1 waiting on the through lanes, 2 waiting downstream.
+        let dets = vec![
+            det(0, 1.0, 0.0),
+            det(0, 9.0, 0.0),
+            det(0, 17.0, 0.0),
+            det(1, 1.0, 0.0),
+            det(4, 1.0, 0.0),
+            det(5, 1.0, 0.0),
+        ];
+        let f = compute_features(Header::default(), &dets, &l, &FeatureConfig::default());
+        // The movement's pressure: 4 waiting minus its 2 downstream once.
+        assert_eq!(f.pressure[0] + f.pressure[1], 2.0);
+        assert_eq!(f.pressure[3], -2.0);
+        let mean = 2.0 / 3.0;
+        assert!((f.efficient_pressure[0] + f.efficient_pressure[1] - (4.0 - mean)).abs() < 1e-12);
     }
 
     #[test]

@@ -461,9 +461,11 @@ impl std::str::FromStr for ThreeWay {
 }
 
 /// How a generated intersection's phases are arranged. Greens last 30 s, clearances 5 s; a
-/// clearance serves the right turns alone, and every green serves them too. At a three-way
-/// junction a green that would serve nothing but right turns, or the same movements as an
-/// earlier green, is left out (with its clearance, under `alternating`).
+/// clearance serves the right turns alone, and every green serves them too. Where an approach
+/// turns left and goes straight from one lane (1 lane, or 2), its axis is split: the paired
+/// greens of that axis become its single-approach greens (W and E, or S and N). At a
+/// three-way junction a green that would serve nothing but right turns, or the same movements
+/// as an earlier green, is left out (with its clearance, under `alternating`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum PhasePlan {
@@ -1018,20 +1020,35 @@ fn benchmark_link(a: usize, b: usize) -> usize {
     3 * a + (0..4).filter(|&k| k != u_turn && k < b).count()
 }
 
-/// The lightphases of a signalised node whose road links are `remap[benchmark index]`.
-fn lightphases(plan: PhasePlan, remap: &[Option<usize>; 12]) -> Vec<LightPhase> {
+/// The lightphases of a signalised node whose road links are `remap[benchmark index]`;
+/// `split[axis]` (0 east–west, 1 north–south) when an approach of that axis turns left and goes
+/// straight from one lane.
+fn lightphases(plan: PhasePlan, remap: &[Option<usize>; 12], split: [bool; 2]) -> Vec<LightPhase> {
     let links = |k: usize| -> Vec<usize> { PHASES[k].1.iter().filter_map(|&b| remap[b]).collect() };
     let clearance = links(0);
     let phase = |k: usize, links: Vec<usize>| LightPhase {
         time: PHASES[k].0,
         available_road_links: links,
     };
-    let greens: &[usize] = match plan {
-        PhasePlan::Benchmark => &[1, 2, 3, 4, 5, 6, 7, 8],
-        PhasePlan::Paired | PhasePlan::Alternating => &[1, 2, 3, 4],
+    // A left turn sharing a lane with the through movement cannot have its own green (the
+    // lane's first vehicle would block the other movement's): that axis is split, each
+    // approach's movements green together (phases 5, 6 east–west, 7, 8 north–south).
+    let greens: Vec<usize> = match plan {
+        PhasePlan::Benchmark => (1..=8)
+            .filter(|&k| !(k <= 4 && split[(k + 1) % 2]))
+            .collect(),
+        PhasePlan::Paired | PhasePlan::Alternating => [1, 2, 3, 4]
+            .map(|k| match (k, split) {
+                (1, [true, _]) => 5,
+                (3, [true, _]) => 6,
+                (2, [_, true]) => 7,
+                (4, [_, true]) => 8,
+                _ => k,
+            })
+            .to_vec(),
     };
     let mut kept: Vec<Vec<usize>> = Vec::new();
-    for &k in greens {
+    for k in greens {
         let set = links(k);
         let serves = set.iter().any(|l| !clearance.contains(l));
         if serves
@@ -1090,12 +1107,14 @@ fn intersection(spec: &NetSpec, xs: &[f64], ys: &[f64], x: usize, y: usize) -> I
             }
         }
         let mut remap = [None; 12];
+        let mut split = [false; 2];
         for a in (0..4).filter(|&a| incoming[a].is_some()) {
             let n_in = spec.lanes(x, y, a);
             // Left, through, right headings.
             let turns = [(a + 1) % 4, a, (a + 3) % 4];
             let has = turns.map(|b| outgoing[b]);
             let starts = turn_lanes(n_in, has);
+            split[a % 2] |= starts[0].iter().any(|l| starts[1].contains(l));
             for b in (0..4).filter(|&b| b != (a + 2) % 4 && outgoing[b]) {
                 let (kind, k) = match (b + 4 - a) % 4 {
                     0 => ("go_straight", 1),
@@ -1123,7 +1142,7 @@ fn intersection(spec: &NetSpec, xs: &[f64], ys: &[f64], x: usize, y: usize) -> I
                 });
             }
         }
-        lightphases_json = lightphases(spec.plan, &remap);
+        lightphases_json = lightphases(spec.plan, &remap, split);
     } else {
         if let Some(d) = (0..4).find(|&d| spec.road_end(x, y, d).is_some()) {
             let (nx, ny) = step_checked(x, y, d).unwrap_or((x, y));
@@ -1483,9 +1502,9 @@ pub fn city2_parts() -> Vec<NetSpec> {
     vec![a, b]
 }
 
-/// The embedded "City2": (roadnet, flow) of [`city2_parts`] under City1's demand profile
-/// (`DemandProfile::default()`: a peak, a normal and an off-peak 20 minutes per approach) and
-/// seed [`CITY2_SEED`]. Computed once.
+/// The embedded "City2": (roadnet, flow) of [`city2_parts`] under City1's demand
+/// (`DemandProfile::default()`: a peak, a normal and an off-peak 20 minutes of 600, 300 and
+/// 120 vehicles per hour per approach) and seed [`CITY2_SEED`]. Computed once.
 pub fn city2_default() -> (String, String) {
     static CITY2: OnceLock<(String, String)> = OnceLock::new();
     CITY2
@@ -1521,6 +1540,27 @@ impl Embedded {
             Embedded::City1 => "city1",
             Embedded::City2 => "city2",
         }
+    }
+
+    /// The parts of its network.
+    pub fn parts(self) -> Vec<NetSpec> {
+        match self {
+            Embedded::City1 => vec![NetSpec::from(GridSpec::default())],
+            Embedded::City2 => city2_parts(),
+        }
+    }
+
+    /// The seed of its arrivals and turns.
+    pub fn seed(self) -> u64 {
+        match self {
+            Embedded::City1 => 0,
+            Embedded::City2 => CITY2_SEED,
+        }
+    }
+
+    /// Its demand: City1's (`DemandProfile::default()`) for both.
+    pub fn demand(self) -> DemandProfile {
+        DemandProfile::default()
     }
 
     /// Its (roadnet, flow) JSON.

@@ -803,16 +803,44 @@ fn the_alternating_plan_has_eight_phases_and_a_t_junction_six() {
 }
 
 #[test]
-fn the_benchmark_plan_on_two_lane_roads_gives_controllers_eight_greens() {
+fn an_axis_whose_left_turn_shares_a_lane_is_split() {
+    // 2-lane roads both ways: lane 0 turns left and goes straight, so no paired green.
     let mut spec = arterial("", PhasePlan::Benchmark);
     spec.ns_lanes = vec![2];
     let text = generate_network_roadnet(std::slice::from_ref(&spec)).unwrap();
-    let flows = generate_network_flows(&[spec], &DemandProfile::default(), 1).unwrap();
+    let flows = generate_network_flows(&[spec.clone()], &DemandProfile::default(), 1).unwrap();
     let world = crate::World::from_json(&text, "r", &flows, "f", Default::default()).unwrap();
     let layout = world.layout(0).unwrap();
-    assert_eq!(layout.num_phases, 9);
-    assert_eq!(layout.plan.greens(), [1, 2, 3, 4, 5, 6, 7, 8]);
+    // The clearance and the four single-approach greens.
+    assert_eq!(layout.num_phases, 5);
+    assert_eq!(layout.plan.greens(), [1, 2, 3, 4]);
     assert_eq!(layout.entering.len(), 8);
+    let v: Value = serde_json::from_str(&text).unwrap();
+    let movements = |p: usize| -> Vec<u64> {
+        let i = intersection_json(&v, "intersection_1_1");
+        let links = i["roadLinks"].as_array().unwrap();
+        let mut d: Vec<u64> = i["trafficLight"]["lightphases"][p]["availableRoadLinks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|k| &links[k.as_u64().unwrap() as usize])
+            .filter(|l| l["type"] != "turn_right")
+            .map(|l| l["direction"].as_u64().unwrap())
+            .collect();
+        d.dedup();
+        d
+    };
+    // W, E, S, N alone (the benchmark's phases 5-8).
+    assert_eq!([1, 2, 3, 4].map(movements), [[0], [2], [1], [3]]);
+    // Under the paired plan only the north-south axis (3 lanes) keeps its pairs.
+    spec.ns_lanes = vec![3];
+    spec.plan = PhasePlan::Paired;
+    let v: Value = serde_json::from_str(&generate_network_roadnet(&[spec]).unwrap()).unwrap();
+    let i = intersection_json(&v, "intersection_1_1");
+    assert_eq!(
+        i["trafficLight"]["lightphases"].as_array().unwrap().len(),
+        5
+    );
 }
 
 #[test]
@@ -900,6 +928,6 @@ fn city2_is_the_papers_second_city_and_is_pinned() {
     // If the generator changes on purpose, update these (and say so: saved City2 results change).
     assert_eq!(
         (roadnet.len(), fnv1a(&roadnet), flows.len(), fnv1a(&flows)),
-        (251309, 0xb548439bdc45c5ac, 2957990, 0xc67ee29192fdae0b)
+        (251309, 0x3378a3cda0af28b8, 2957990, 0xc67ee29192fdae0b)
     );
 }

@@ -29,6 +29,12 @@ pub enum ScenarioCommand {
 /// `fuzzylight scenario city1|city2`.
 #[derive(Debug, Args)]
 pub struct EmbeddedArgs {
+    /// Another demand on the same network (as for `grid`); default: the embedded one.
+    #[arg(long)]
+    pub demand: Option<String>,
+    /// Another seed of the arrivals and turns; default: the embedded one.
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Output directory (created); writes roadnet.json and flow.json.
     #[arg(long)]
     pub out: PathBuf,
@@ -102,7 +108,17 @@ pub fn grid(args: &GridArgs) -> Result<ExitCode> {
 
 /// Runs `fuzzylight scenario city1|city2`.
 pub fn embedded(which: Embedded, args: &EmbeddedArgs) -> Result<ExitCode> {
-    let (roadnet, flow) = which.files();
+    let (roadnet, mut flow) = which.files();
+    if args.demand.is_some() || args.seed.is_some() {
+        let demand = match &args.demand {
+            Some(text) => {
+                DemandProfile::parse(&read_arg_or_file(text)?).context("parsing --demand")?
+            }
+            None => which.demand(),
+        };
+        let seed = args.seed.unwrap_or(which.seed());
+        flow = generate_network_flows(&which.parts(), &demand, seed)?;
+    }
     write_pair(&args.out, &roadnet, &flow)
 }
 
