@@ -433,8 +433,7 @@ impl Deployment {
         std::fs::create_dir_all(&log_dir)
             .with_context(|| format!("creating {}", log_dir.display()))?;
         if needs_agent(&spec) && options.model.is_none() {
-            let dir = log_dir.join(crate::models::DEFAULT_MODEL_NAME);
-            crate::models::write_default_model(&dir)?;
+            let dir = crate::models::write_shipped_model(&options.scenario, &log_dir)?;
             options.model = Some(dir);
         }
         let ids: Vec<u32> = (0..n).collect();
@@ -1008,8 +1007,7 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
                         .0
                 }
                 None => {
-                    let dir = log_dir.join(crate::models::DEFAULT_MODEL_NAME);
-                    crate::models::write_default_model(&dir)?;
+                    let dir = crate::models::write_shipped_model(&scenario, &log_dir)?;
                     Agent::load(&dir)
                         .with_context(|| format!("loading the model {}", dir.display()))?
                         .0

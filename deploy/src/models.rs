@@ -1,43 +1,85 @@
-//! The DDPG checkpoint shipped with the product: FuzzyLight trained 20 rounds on the embedded
-//! City1 scenario under `gaussian:1` (`deploy/models/city1-gaussian1/`). It is compiled into
-//! the `fuzzylight` binary, so `fuzzylight run` with no arguments needs no files beside it;
-//! [`write_default_model`] puts it where the controller nodes can load it.
+//! The DDPG checkpoints shipped with the product: FuzzyLight trained 20 rounds under
+//! `gaussian:1` on the embedded City1 (`deploy/models/city1-gaussian1/`, the default) and on
+//! the embedded City2 (`deploy/models/city2-gaussian1/`). Both are compiled into the
+//! `fuzzylight` binary, so `fuzzylight run` needs no files beside it; [`write_shipped_model`]
+//! puts the one of a scenario where the controller nodes can load it.
 
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use fuzzylight_sim_world::Scenario;
+use fuzzylight_sim_world::scenario::Embedded;
 
-/// Name of the shipped checkpoint.
+/// Name of the default shipped checkpoint (City1's).
 pub const DEFAULT_MODEL_NAME: &str = "city1-gaussian1";
 
-/// The files of the shipped checkpoint, as `Agent::save` writes them.
-const FILES: [(&str, &[u8]); 5] = [
-    (
-        "meta.json",
-        include_bytes!("../models/city1-gaussian1/meta.json"),
-    ),
-    (
-        "actor.safetensors",
-        include_bytes!("../models/city1-gaussian1/actor.safetensors"),
-    ),
-    (
-        "critic.safetensors",
-        include_bytes!("../models/city1-gaussian1/critic.safetensors"),
-    ),
-    (
-        "target_actor.safetensors",
-        include_bytes!("../models/city1-gaussian1/target_actor.safetensors"),
-    ),
-    (
-        "target_critic.safetensors",
-        include_bytes!("../models/city1-gaussian1/target_critic.safetensors"),
-    ),
-];
+/// The files of a checkpoint, as `Agent::save` writes them.
+type Files = [(&'static str, &'static [u8]); 5];
 
-/// Writes the shipped checkpoint into `dir` (created if needed).
+macro_rules! checkpoint {
+    ($dir:literal) => {
+        [
+            (
+                "meta.json",
+                include_bytes!(concat!("../models/", $dir, "/meta.json")),
+            ),
+            (
+                "actor.safetensors",
+                include_bytes!(concat!("../models/", $dir, "/actor.safetensors")),
+            ),
+            (
+                "critic.safetensors",
+                include_bytes!(concat!("../models/", $dir, "/critic.safetensors")),
+            ),
+            (
+                "target_actor.safetensors",
+                include_bytes!(concat!("../models/", $dir, "/target_actor.safetensors")),
+            ),
+            (
+                "target_critic.safetensors",
+                include_bytes!(concat!("../models/", $dir, "/target_critic.safetensors")),
+            ),
+        ]
+    };
+}
+
+const CITY1: Files = checkpoint!("city1-gaussian1");
+const CITY2: Files = checkpoint!("city2-gaussian1");
+
+/// The shipped checkpoint a run of `scenario` uses when no `--model` is given: City2's on the
+/// embedded City2, City1's everywhere else. Returns its name (`city1-gaussian1`, ...).
+pub fn shipped_model_name(scenario: &Scenario) -> &'static str {
+    match scenario {
+        Scenario::Embedded(Embedded::City2) => "city2-gaussian1",
+        _ => DEFAULT_MODEL_NAME,
+    }
+}
+
+fn files(name: &str) -> &'static Files {
+    if name == "city2-gaussian1" {
+        &CITY2
+    } else {
+        &CITY1
+    }
+}
+
+/// Writes the default shipped checkpoint (City1's) into `dir` (created if needed).
 pub fn write_default_model(dir: &Path) -> Result<()> {
+    write_files(dir, &CITY1)
+}
+
+/// Writes the checkpoint [`shipped_model_name`] picks for `scenario` into `dir/<name>` and
+/// returns that directory.
+pub fn write_shipped_model(scenario: &Scenario, dir: &Path) -> Result<std::path::PathBuf> {
+    let name = shipped_model_name(scenario);
+    let out = dir.join(name);
+    write_files(&out, files(name))?;
+    Ok(out)
+}
+
+fn write_files(dir: &Path, files: &Files) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    for (name, bytes) in FILES {
+    for (name, bytes) in files {
         let path = dir.join(name);
         std::fs::write(&path, bytes).with_context(|| format!("writing {}", path.display()))?;
     }
@@ -50,15 +92,32 @@ mod tests {
     use fuzzylight_controller_node::duration::Agent;
 
     #[test]
-    fn the_embedded_checkpoint_loads_and_equals_the_repository_copy() {
+    fn the_embedded_checkpoints_load_and_equal_the_repository_copies() {
         let dir = std::env::temp_dir().join(format!("fuzzylight-model-{}", std::process::id()));
         write_default_model(&dir).unwrap();
         let (agent, meta) = Agent::load(&dir).unwrap();
         assert_eq!(meta.scenario, "city1-default");
         assert_eq!(agent.rounds_trained(), 20);
-        let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/city1-gaussian1");
-        for (name, bytes) in FILES {
-            assert_eq!(std::fs::read(repo.join(name)).unwrap(), bytes, "{name}");
+        let _ = std::fs::remove_dir_all(&dir);
+        for (scenario, scenario_name) in [
+            (Scenario::CITY1, "city1-default"),
+            (Scenario::Embedded(Embedded::City2), "city2-default"),
+        ] {
+            let written = write_shipped_model(&scenario, &dir).unwrap();
+            let (agent, meta) = Agent::load(&written).unwrap();
+            assert_eq!(meta.scenario, scenario_name);
+            assert_eq!(agent.rounds_trained(), 20);
+            let name = shipped_model_name(&scenario);
+            let repo = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("models")
+                .join(name);
+            for (file, bytes) in files(name) {
+                assert_eq!(
+                    std::fs::read(repo.join(file)).unwrap(),
+                    *bytes,
+                    "{name}/{file}"
+                );
+            }
         }
         let _ = std::fs::remove_dir_all(&dir);
     }

@@ -198,14 +198,13 @@ impl SensorLayout {
             let id = self.entering.get(l).map_or("", |g| g.lane_id.as_str());
             id.rsplit_once('_').map_or(id, |(road, _)| road)
         };
-        let n = self.downstream.len();
-        let mut movement = vec![0u8; n];
+        let mut movement = vec![0u8; self.downstream.len()];
         let mut first: Vec<usize> = Vec::new();
-        for l in 0..n {
+        for (l, m) in movement.iter_mut().enumerate() {
             let same = first
                 .iter()
                 .position(|&f| road(f) == road(l) && self.downstream[f] == self.downstream[l]);
-            movement[l] = match same {
+            *m = match same {
                 Some(m) => m as u8,
                 None => {
                     first.push(l);

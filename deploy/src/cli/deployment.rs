@@ -26,7 +26,7 @@ pub struct RunArgs {
     #[arg(long, value_enum)]
     pub controller: Option<SignalControl>,
     /// DDPG checkpoint directory for the FuzzyLight controllers (default: the shipped
-    /// city1-gaussian1).
+    /// city2-gaussian1 under --scenario city2, city1-gaussian1 otherwise).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Noise on the link.
