@@ -598,6 +598,14 @@ impl Deployment {
                 if let Scenario::Embedded(e) = o.scenario {
                     c.scenario = Some(e);
                 }
+                // The world node writes the replay a CityFlow config asks for.
+                c.replay =
+                    crate::cli::args::replay_files(&o.scenario).map(|(roadnet_log, replay_log)| {
+                        fuzzylight_sim_world::node::ReplayFiles {
+                            roadnet_log: absolute(roadnet_log),
+                            replay_log: absolute(replay_log),
+                        }
+                    });
                 c.interval = o.scenario.options().interval;
                 c.decision_steps = decision_steps_for(c.interval);
                 c.roadnet_plan = o.controller == SignalControl::RoadnetPlan;
@@ -1104,4 +1112,12 @@ pub fn print_launch_table(result: &LaunchResult) {
         ),
         None => {}
     }
+}
+
+/// `path` made absolute against the current directory (node processes run elsewhere).
+fn absolute(path: PathBuf) -> PathBuf {
+    if path.is_absolute() {
+        return path;
+    }
+    std::env::current_dir().map_or(path.clone(), |d| d.join(&path))
 }

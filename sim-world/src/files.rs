@@ -32,6 +32,24 @@ fn is_gzip_name(path: &Path) -> bool {
         .is_some_and(|e| e.eq_ignore_ascii_case("gz"))
 }
 
+/// Starts `world`'s replay output into files (CityFlow's `saveReplay`): the roadnet log is
+/// written to `roadnet_log` now, the step lines to `replay_log` (buffered) as the world steps;
+/// call [`crate::World::finish_replay`] at the end. Errors name the file.
+pub fn start_replay_files(
+    world: &mut crate::World,
+    roadnet_log: &Path,
+    replay_log: &Path,
+) -> Result<(), String> {
+    let create = |path: &Path| {
+        std::fs::File::create(path).map_err(|e| format!("creating {}: {e}", path.display()))
+    };
+    let mut roadnet = create(roadnet_log)?;
+    let steps = std::io::BufWriter::new(create(replay_log)?);
+    world
+        .start_replay(&mut roadnet, Box::new(steps))
+        .map_err(|e| format!("writing {}: {e}", roadnet_log.display()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

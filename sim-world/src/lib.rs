@@ -41,6 +41,7 @@ pub mod metrics;
 #[cfg(feature = "node")]
 pub mod node;
 pub mod observation;
+pub mod replay;
 pub mod report;
 pub mod roadnet;
 pub mod route;

@@ -185,11 +185,23 @@ pub struct WorldNodeConfig {
     pub signal: SignalTiming,
     /// Also write the final report (JSON) here.
     pub report_file: Option<PathBuf>,
+    /// Write CityFlow's replay (its viewer's roadnet log and one line per step) here.
+    pub replay: Option<ReplayFiles>,
     /// Directory of the intersections' pre-shared keys (`<id>.key`; `FUZZYLIGHT_KEY_<id>`
     /// takes precedence): the signal of a keyed intersection takes only sealed commands.
     pub key_dir: Option<PathBuf>,
     /// zenoh session (default: a router on `tcp/127.0.0.1:7447`).
     pub zenoh: ZenohConfig,
+}
+
+/// The files of CityFlow's replay output (`saveReplay`: `roadnetLogFile`, `replayLogFile`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReplayFiles {
+    /// The roadnet log the viewer draws.
+    pub roadnet_log: PathBuf,
+    /// One line of vehicles and lights per step.
+    pub replay_log: PathBuf,
 }
 
 impl Default for WorldNodeConfig {
@@ -211,6 +223,7 @@ impl Default for WorldNodeConfig {
             start: StartConfig::default(),
             signal: SignalTiming::default(),
             report_file: None,
+            replay: None,
             key_dir: None,
             zenoh: ZenohConfig::loopback(ZenohMode::Router, 7447),
         }
@@ -357,7 +370,12 @@ pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {
 
 /// Loads the configured world, serves it on `session` and writes the report file.
 async fn serve(session: zenoh::Session, config: WorldNodeConfig, shutdown: Shutdown) -> Result<()> {
-    let world = config.load_world()?;
+    let mut world = config.load_world()?;
+    if let Some(r) = &config.replay {
+        crate::files::start_replay_files(&mut world, &r.roadnet_log, &r.replay_log)
+            .map_err(anyhow::Error::msg)
+            .context("replay")?;
+    }
     let report = run(session, config.clone(), world, shutdown).await?;
     if let Some(path) = &config.report_file {
         let json = serde_json::to_string(&report).context("serialising the report")?;

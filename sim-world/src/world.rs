@@ -74,6 +74,15 @@ pub struct World {
     uncontrolled: Vec<LayoutError>,
     monitor: Monitor,
     log: LogTracker,
+    /// CityFlow's replay output, when asked for ([`World::start_replay`]).
+    replay: Option<ReplaySink>,
+}
+
+/// Where the replay lines go, and the first error writing them.
+struct ReplaySink {
+    out: Box<dyn std::io::Write + Send>,
+    line: String,
+    error: Option<std::io::Error>,
 }
 
 impl World {
@@ -200,6 +209,7 @@ impl World {
             uncontrolled: uncontrolled.into_iter().map(|(_, e)| e).collect(),
             monitor,
             log: LogTracker::new(log_lanes),
+            replay: None,
             net,
         })
     }
@@ -279,7 +289,82 @@ impl World {
             m.after_step();
         }
         self.log.update(&mut self.engine);
+        if self.replay.is_some() {
+            self.write_replay_line();
+        }
         done(StepPart::Metrics);
+    }
+
+    /// Starts CityFlow's replay output (`saveReplay`): writes the roadnet log the viewer draws
+    /// to `roadnet_log` now, and after every step from now on one line of vehicles and lights
+    /// to `steps` (formats: [`crate::replay`]). A write that fails stops the lines;
+    /// [`World::finish_replay`] returns its error.
+    pub fn start_replay(
+        &mut self,
+        roadnet_log: &mut dyn std::io::Write,
+        steps: Box<dyn std::io::Write + Send>,
+    ) -> std::io::Result<()> {
+        roadnet_log.write_all(crate::replay::roadnet_log(&self.net).as_bytes())?;
+        roadnet_log.flush()?;
+        self.replay = Some(ReplaySink {
+            out: steps,
+            line: String::new(),
+            error: None,
+        });
+        Ok(())
+    }
+
+    /// Ends the replay output: flushes the lines and returns the first error writing them.
+    pub fn finish_replay(&mut self) -> std::io::Result<()> {
+        let Some(mut sink) = self.replay.take() else {
+            return Ok(());
+        };
+        if let Some(e) = sink.error.take() {
+            return Err(e);
+        }
+        sink.out.flush()
+    }
+
+    fn write_replay_line(&mut self) {
+        let Some(sink) = self.replay.as_mut() else {
+            return;
+        };
+        if sink.error.is_some() {
+            return;
+        }
+        let n = self.engine.n_lanes();
+        let mut running: Vec<(i32, usize)> = self
+            .engine
+            .vehicles
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.status == Status::Running)
+            .map(|(k, v)| (v.priority, k))
+            .collect();
+        // CityFlow's vehicle pool is ordered by priority.
+        running.sort_unstable();
+        let net = &self.net;
+        let vehicles = running.iter().map(|&(_, k)| {
+            let v = &self.engine.vehicles[k];
+            let points = if v.drivable < n {
+                net.lanes[v.drivable as usize].points.as_slice()
+            } else {
+                net.links[(v.drivable - n) as usize].points.as_slice()
+            };
+            let shown = crate::replay::ReplayVehicle {
+                points,
+                distance: v.x,
+                length: v.p.len,
+                width: v.p.width,
+            };
+            (v.id(), shown)
+        });
+        sink.line.clear();
+        let phases = &self.engine.phase;
+        crate::replay::write_step(&mut sink.line, net, vehicles, &|i| phases[i] as usize);
+        if let Err(e) = sink.out.write_all(sink.line.as_bytes()) {
+            sink.error = Some(e);
+        }
     }
 
     /// Engine time `step · T`.

@@ -36,17 +36,7 @@ impl ScenarioArgs {
     /// The scenario they name.
     pub fn scenario(&self) -> Result<Scenario> {
         if let Some(path) = &self.cityflow_config {
-            let scenario = Scenario::from_cityflow_config(path)?;
-            if let Scenario::CityFlow { config: c, .. } = &scenario
-                && let Some((roadnet_log, replay_log)) = &c.replay
-            {
-                eprintln!(
-                    "warning: {}: saveReplay is true, but this version writes no replay \
-                     ({roadnet_log}, {replay_log} are not written)",
-                    path.display()
-                );
-            }
-            return Ok(scenario);
+            return Ok(Scenario::from_cityflow_config(path)?);
         }
         if let Some(e) = self.scenario {
             return Ok(Scenario::Embedded(e));
@@ -131,4 +121,38 @@ pub fn noise_config(model: NoiseModel, feature_sigma: f64, seed: u64) -> Result<
     Noise::new(config)
         .with_context(|| format!("--noise {model} --feature-sigma {feature_sigma}"))?;
     Ok(config)
+}
+
+/// The replay files a scenario's CityFlow config asks for (`saveReplay: true`:
+/// `dir + roadnetLogFile`, `dir + replayLogFile`).
+pub fn replay_files(scenario: &Scenario) -> Option<(PathBuf, PathBuf)> {
+    match scenario {
+        Scenario::CityFlow { config, .. } => config
+            .replay
+            .as_ref()
+            .map(|(r, l)| (PathBuf::from(r), PathBuf::from(l))),
+        _ => None,
+    }
+}
+
+/// Starts `world`'s replay output when the scenario's CityFlow config asks for it; returns
+/// whether it did.
+pub fn start_replay(scenario: &Scenario, world: &mut fuzzylight_sim_world::World) -> Result<bool> {
+    let Some((roadnet_log, replay_log)) = replay_files(scenario) else {
+        return Ok(false);
+    };
+    fuzzylight_sim_world::files::start_replay_files(world, &roadnet_log, &replay_log)
+        .map_err(anyhow::Error::msg)
+        .context("saveReplay")?;
+    Ok(true)
+}
+
+/// Ends the replay output [`start_replay`] started, naming the file on a write error.
+pub fn finish_replay(scenario: &Scenario, world: &mut fuzzylight_sim_world::World) -> Result<()> {
+    if let Some((_, replay_log)) = replay_files(scenario) {
+        world
+            .finish_replay()
+            .with_context(|| format!("writing the replay {}", replay_log.display()))?;
+    }
+    Ok(())
 }

@@ -16,7 +16,9 @@ use fuzzylight_harness::experiment::{
 use fuzzylight_harness::recording::{AgentSource, BenchRecorder, RecordedSetup, agent_for};
 use fuzzylight_sim_world::Scenario;
 
-use super::args::{LinkArgs, ScenarioArgs, noise_config, signal_control};
+use super::args::{
+    LinkArgs, ScenarioArgs, finish_replay, noise_config, signal_control, start_replay,
+};
 
 /// `fuzzylight bench`.
 #[derive(Debug, Args)]
@@ -80,6 +82,7 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
         SignalControl::Strategy(s) => s,
     };
     let mut world = scenario.load(scenario.controlled_options(seed))?;
+    start_replay(&scenario, &mut world)?;
     let mut config = EpisodeConfig {
         steps: args.steps,
         decision_steps: decision_steps_for(world.interval()),
@@ -119,6 +122,7 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
         let records = recorder.finish()?;
         eprintln!("recorded {records} records to {}", path.display());
     }
+    finish_replay(&scenario, &mut world)?;
     print_result(args.json, result)
 }
 
@@ -137,7 +141,9 @@ fn bench_roadnet_plan(args: &BenchArgs, scenario: &Scenario, seed: u32) -> Resul
         );
     }
     let mut world = scenario.load(scenario.roadnet_plan_options(seed))?;
+    start_replay(scenario, &mut world)?;
     let result = run_roadnet_plan(&mut world, &scenario.name(), seed, args.steps)?;
+    finish_replay(scenario, &mut world)?;
     print_result(args.json, result)
 }
 

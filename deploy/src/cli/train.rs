@@ -44,6 +44,12 @@ pub struct TrainArgs {
 /// Runs `fuzzylight train`.
 pub fn execute(args: &TrainArgs) -> Result<ExitCode> {
     let scenario = args.scenario.scenario()?;
+    if let Some((_, replay_log)) = super::args::replay_files(&scenario) {
+        eprintln!(
+            "warning: saveReplay: train writes no replay ({} is not written; bench and run do)",
+            replay_log.display()
+        );
+    }
     let variant = match args.controller {
         NamedStrategy::FuzzyLight(v) if v.learns() => v,
         other => anyhow::bail!(

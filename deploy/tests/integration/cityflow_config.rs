@@ -208,3 +208,72 @@ fn layout_lists_every_intersection_and_a_strategy_names_the_real_reason() {
     assert_eq!(v["clearance_violations"], 0, "{v}");
     assert!(v["decisions"].as_u64().unwrap() > 0, "{v}");
 }
+
+/// `saveReplay: true`: the roadnet log CityFlow's viewer draws and one line per step, in
+/// CityFlow's formats (`sim-world/src/replay.rs`), written next to the config as CityFlow
+/// resolves `dir + roadnetLogFile`.
+#[test]
+fn save_replay_writes_cityflows_roadnet_log_and_one_line_per_step() {
+    let f = Foreign::CityFlowExample;
+    let (Some(roadnet), Some(flow)) = (
+        data::require(f.roadnet(), "foreign roadnet"),
+        data::require(f.flow(), "foreign flow"),
+    ) else {
+        return;
+    };
+    let dir = temp_dir("cityflow-config-replay");
+    std::fs::copy(&roadnet, dir.join("roadnet.json.gz")).unwrap();
+    std::fs::copy(&flow, dir.join("flow.json.gz")).unwrap();
+    let config = dir.join("config.json");
+    let c = serde_json::json!({
+        "interval": 1.0, "seed": 0, "dir": format!("{}/", dir.display()),
+        "roadnetFile": "roadnet.json.gz", "flowFile": "flow.json.gz",
+        "rlTrafficLight": false, "laneChange": false, "saveReplay": true,
+        "roadnetLogFile": "replay_roadnet.json", "replayLogFile": "replay.txt",
+    });
+    std::fs::write(&config, c.to_string()).unwrap();
+    let v = bench_json(&["--steps", "300"], &config);
+    let log: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("replay_roadnet.json")).unwrap())
+            .unwrap();
+    let nodes = log["static"]["nodes"].as_array().unwrap();
+    let edges = log["static"]["edges"].as_array().unwrap();
+    // One intersection and its four boundary nodes; eight roads of 7 lanes.
+    assert_eq!((nodes.len(), edges.len()), (5, 8));
+    for n in nodes {
+        let outline = n["outline"].as_array().unwrap();
+        assert!(outline.len() >= 6 && outline.len() % 2 == 0, "{n}");
+        assert_eq!(n.get("width").is_some(), n["virtual"] == false, "{n}");
+    }
+    for e in edges {
+        assert_eq!(e["nLane"], 7, "{e}");
+        assert_eq!(e["laneWidths"].as_array().unwrap().len(), 7, "{e}");
+        assert_eq!(e["points"].as_array().unwrap().len(), 2, "{e}");
+    }
+    let replay = std::fs::read_to_string(dir.join("replay.txt")).unwrap();
+    let lines: Vec<&str> = replay.lines().collect();
+    assert_eq!(lines.len(), 300);
+    for line in &lines {
+        let (vehicles, lights) = line.split_once(';').unwrap();
+        for vehicle in vehicles.split(',').filter(|s| !s.is_empty()) {
+            let fields: Vec<&str> = vehicle.split(' ').collect();
+            assert_eq!(fields.len(), 7, "{vehicle}");
+            assert!(fields[3].starts_with("flow_"), "{vehicle}");
+            for k in [0, 1, 2, 5, 6] {
+                fields[k].parse::<f64>().unwrap();
+            }
+        }
+        // The four roads entering the signalised intersection, one light per lane.
+        let roads: Vec<&str> = lights.split(',').filter(|s| !s.is_empty()).collect();
+        assert_eq!(roads.len(), 4, "{lights}");
+        for road in roads {
+            let lanes: Vec<&str> = road.split(' ').skip(1).collect();
+            assert_eq!(lanes.len(), 7, "{road}");
+            assert!(lanes.iter().all(|l| *l == "g" || *l == "r"), "{road}");
+        }
+    }
+    // The last line shows the vehicles CityFlow's get_vehicle_count() counts.
+    let last = lines[299].split_once(';').unwrap().0;
+    let shown = last.split(',').filter(|s| !s.is_empty()).count();
+    assert_eq!(shown as u64, v["vehicles_left"].as_u64().unwrap());
+}

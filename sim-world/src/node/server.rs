@@ -541,6 +541,9 @@ impl Server {
     pub async fn finish(mut self) -> Result<WorldReport> {
         self.publish_signal_events();
         let c = self.signals.counts();
+        self.world
+            .finish_replay()
+            .context("writing the replay (replay.replay_log)")?;
         let r = &mut self.report;
         r.metrics = self.world.metrics();
         r.wall_seconds = self.started.elapsed().as_secs_f64();
