@@ -53,34 +53,8 @@ pub fn choose_phase<L: AsRef<[u8]>>(
     x: &VehicleMatrix,
     phase_lanes: &[L],
 ) -> Result<PhaseDecision, PhaseRuleError> {
-    if phase_lanes.is_empty() || phase_lanes.len() > usize::from(u8::MAX) {
-        return Err(PhaseRuleError::PhaseCount(phase_lanes.len()));
-    }
-    let queues = queue_per_lane(x);
-    let mut wv = Vec::with_capacity(phase_lanes.len());
-    for (p, lanes) in phase_lanes.iter().enumerate() {
-        let mut sum = 0u32;
-        for &lane in lanes.as_ref() {
-            let q = queues
-                .get(usize::from(lane))
-                .ok_or(PhaseRuleError::BadLane {
-                    phase: p + 1,
-                    lane,
-                    lanes: x.lanes(),
-                })?;
-            sum = sum.saturating_add(*q);
-        }
-        wv.push(sum);
-    }
-    // First maximum wins: ties go to the lower phase number.
-    let best = wv
-        .iter()
-        .enumerate()
-        .fold(0, |best, (p, &v)| if v > wv[best] { p } else { best });
-    Ok(PhaseDecision {
-        phase: PhaseIndex(best as u8 + 1),
-        wv,
-    })
+    // No movement numbers: every lane is its own movement, and its queue counts.
+    choose_phase_by_movement(x, phase_lanes, &[])
 }
 
 /// [`choose_phase`] counting each movement once: `WV_p = Σ_{m ∈ p} max_{l ∈ m} q(l)`, the
