@@ -144,10 +144,21 @@ where
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::from(EXIT_FAILURE)
+            if e.chain().any(|c| c.is::<BadInput>()) {
+                ExitCode::from(EXIT_BAD_CONFIG)
+            } else {
+                ExitCode::from(EXIT_FAILURE)
+            }
         }
     }
 }
+
+/// A file or value the node was given that it cannot use (a missing roadnet, a truncated
+/// flow): the node exits 2, as for a bad configuration, so a supervisor that restarts on
+/// anything but 2 (the shipped systemd units) does not restart it into the same failure.
+#[derive(Debug, thiserror::Error)]
+#[error("{0:#}")]
+pub struct BadInput(pub anyhow::Error);
 
 /// Parses a node's command line; on `--help`/`--version` or a parse error, the exit code to
 /// return (0 or 2).

@@ -370,11 +370,12 @@ pub fn main_entry(args: impl IntoIterator<Item = OsString>) -> ExitCode {
 
 /// Loads the configured world, serves it on `session` and writes the report file.
 async fn serve(session: zenoh::Session, config: WorldNodeConfig, shutdown: Shutdown) -> Result<()> {
-    let mut world = config.load_world()?;
+    // A roadnet, flow or replay file it cannot use is bad input: exit 2, not 1.
+    let bad = |e: anyhow::Error| anyhow::Error::new(fuzzylight_runtime::cli::BadInput(e));
+    let mut world = config.load_world().map_err(bad)?;
     if let Some(r) = &config.replay {
         crate::files::start_replay_files(&mut world, &r.roadnet_log, &r.replay_log)
-            .map_err(anyhow::Error::msg)
-            .context("replay")?;
+            .map_err(|e| bad(anyhow::Error::msg(e).context("replay")))?;
     }
     let report = run(session, config.clone(), world, shutdown).await?;
     if let Some(path) = &config.report_file {

@@ -168,6 +168,33 @@ fn a_node_with_a_bad_config_exits_2_naming_the_key() {
     }
 }
 
+/// A roadnet or flow the world cannot load is bad input: exit 2 (the units do not restart
+/// on 2), naming the file.
+#[test]
+fn the_world_exits_2_naming_a_file_it_cannot_load() {
+    let dir = crate::common::scratch_dir("world-bad-file");
+    let (roadnet, flow) = fuzzylight_sim_world::scenario::city1_default();
+    let (good_roadnet, truncated) = (dir.join("roadnet.json"), dir.join("truncated.json"));
+    std::fs::write(&good_roadnet, roadnet).unwrap();
+    std::fs::write(&truncated, &flow[..flow.len() / 2]).unwrap();
+    for (r, f, named) in [
+        (dir.join("missing.json"), truncated.clone(), "missing.json"),
+        (good_roadnet.clone(), truncated.clone(), "truncated.json"),
+    ] {
+        let out = node("sim-world")
+            .arg("--roadnet")
+            .arg(&r)
+            .arg("--flow")
+            .arg(&f)
+            .args(["--set", "zenoh.listen=[\"tcp/127.0.0.1:0\"]"])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{named}: {stderr}");
+        assert!(stderr.contains(named), "{named}: {stderr}");
+    }
+}
+
 #[test]
 fn print_config_shows_the_effective_layers() {
     let text = stdout_of_success(
