@@ -65,6 +65,10 @@ pub struct RunArgs {
     /// decisions) to FILE; lockstep only.
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
+    /// Keep the nodes' logs and configs in this directory. Default: a temporary directory,
+    /// removed after a run that succeeds and kept when it fails (the error names it).
+    #[arg(long, value_name = "DIR")]
+    pub log_dir: Option<PathBuf>,
 }
 
 /// Runs `fuzzylight run`.
@@ -105,11 +109,21 @@ pub fn execute(args: &RunArgs) -> Result<ExitCode> {
     if args.json {
         opts.in_process = Vec::new();
     }
+    opts.log_dir = args.log_dir.clone();
     let result = run_deployment(opts)?;
     if args.json {
         println!("{}", serde_json::to_string(&result.distributed)?);
     } else {
         print_launch_table(&result);
+    }
+    if args.log_dir.is_none() {
+        // Nothing to look at after a run that succeeded: leave no directory behind.
+        if let Err(e) = std::fs::remove_dir_all(&result.log_dir) {
+            eprintln!(
+                "warning: could not remove the run's log directory {}: {e}",
+                result.log_dir.display()
+            );
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

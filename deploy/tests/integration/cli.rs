@@ -253,3 +253,41 @@ fn unknown_controller_is_a_clear_error() {
         "{stderr}"
     );
 }
+
+/// `run` leaves no directory behind after a run that succeeds, and keeps the nodes' logs and
+/// configs where `--log-dir` says.
+#[test]
+fn run_leaves_no_temporary_directory_and_keeps_logs_on_request() {
+    let args = [
+        "run",
+        "--controller",
+        "max-pressure",
+        "--noise",
+        "none",
+        "--steps",
+        "30",
+        "--json",
+    ];
+    let child = fuzzylight()
+        .args(args)
+        .env("RAYON_NUM_THREADS", "1")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let prefix = format!("fuzzylight-run-{pid}-");
+    let left: Vec<String> = std::fs::read_dir(std::env::temp_dir())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&prefix))
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+    let logs = temp_dir("cli-run-logs");
+    run_ok(fuzzylight().args(args).arg("--log-dir").arg(&logs));
+    assert!(logs.join("sim-world.log").is_file());
+    assert!(logs.join("sim-world.toml").is_file());
+}
