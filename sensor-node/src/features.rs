@@ -40,6 +40,19 @@ pub fn compute_features(
     layout: &SensorLayout,
     cfg: &FeatureConfig,
 ) -> Features {
+    let shares = movement_shares(layout);
+    compute_features_with(header, detections, layout, &shares, cfg)
+}
+
+/// [`compute_features`] with the layout's [`movement_shares`] computed once beforehand (a
+/// sensor computes them when it gets its layout, not per message).
+pub fn compute_features_with(
+    header: Header,
+    detections: &[Detection],
+    layout: &SensorLayout,
+    shares: &[u32],
+    cfg: &FeatureConfig,
+) -> Features {
     let lanes = layout.entering.len();
     let exiting = layout.exiting.len();
     let mut waiting_in = vec![0u32; lanes];
@@ -65,11 +78,10 @@ pub fn compute_features(
     }
     let mut pressure = Vec::with_capacity(lanes);
     let mut efficient = Vec::with_capacity(lanes);
-    let shares = movement_shares(layout);
     for (lane, down) in layout.downstream.iter().enumerate() {
         let downstream: u32 = down.iter().map(|&k| waiting_out[usize::from(k)]).sum();
         let own = f64::from(waiting_in[lane]);
-        let share = f64::from(shares[lane]);
+        let share = f64::from(shares.get(lane).copied().unwrap_or(1).max(1));
         pressure.push(own - f64::from(downstream) / share);
         // A lane that leads nowhere (no downstream lane) has no downstream mean to subtract.
         let mean = if down.is_empty() {
@@ -91,7 +103,7 @@ pub fn compute_features(
 /// Per entering lane: how many lanes share its movement ([`SensorLayout::lane_movements`]),
 /// itself included. A phase's pressure counts a movement's downstream queue once, so each of
 /// its lanes subtracts its share; on the benchmark's shape every share is 1.
-fn movement_shares(layout: &SensorLayout) -> Vec<u32> {
+pub fn movement_shares(layout: &SensorLayout) -> Vec<u32> {
     let movements = layout.lane_movements();
     movements
         .iter()

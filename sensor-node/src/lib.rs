@@ -15,5 +15,5 @@ pub mod node;
 pub mod pipeline;
 pub mod sparse;
 
-pub use features::{FeatureConfig, compute_features};
+pub use features::{FeatureConfig, compute_features, compute_features_with, movement_shares};
 pub use pipeline::{SensorConfig, SensorError, SensorPipeline, SensorStats, Streams};

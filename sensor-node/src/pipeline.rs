@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use crate::features::{FeatureConfig, compute_features};
+use crate::features::{FeatureConfig, compute_features_with};
 use crate::sparse::{SparseConfig, SparseError, build_x, measurement};
 
 /// Which streams a sensor sends.
@@ -119,6 +119,8 @@ pub struct SensorStats {
 pub struct SensorPipeline {
     id: IntersectionId,
     layout: SensorLayout,
+    /// The layout's [`crate::features::movement_shares`], computed once.
+    shares: Vec<u32>,
     config: SensorConfig,
     cells: u16,
     matrix: Option<SensingMatrix>,
@@ -146,6 +148,7 @@ impl SensorPipeline {
         })?;
         Ok(Self {
             id,
+            shares: crate::features::movement_shares(&layout),
             layout,
             config,
             cells,
@@ -304,10 +307,11 @@ impl SensorPipeline {
         };
         let mut out = Vec::with_capacity(2);
         if matches!(self.config.streams, Streams::Features | Streams::Both) {
-            out.push(Message::Features(compute_features(
+            out.push(Message::Features(compute_features_with(
                 header,
                 detections,
                 &self.layout,
+                &self.shares,
                 &self.config.features,
             )));
         }
