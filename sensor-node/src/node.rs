@@ -415,9 +415,8 @@ async fn serve(site: Site, config: SensorNodeConfig) -> Result<()> {
     gate.arrive();
     let mut controller = presence.subscribe();
     // The controller just answered the handshake, so it is up, whether or not its liveliness
-    // token has reached us yet: only a return after it was seen gone opens a new epoch (else
-    // a token seen late would rotate the epoch under a fresh handshake, and runs would differ).
-    let mut controller_present = true;
+    // token has reached us yet: only a return after it was seen gone opens a new epoch.
+    let mut controller_token = ControllerPresence::default();
     // The last step's encoded outputs: (is y, bytes), sent again if the step comes again.
     let mut cache: Option<(u64, Encoded)> = None;
     loop {
@@ -450,16 +449,42 @@ async fn serve(site: Site, config: SensorNodeConfig) -> Result<()> {
                 if changed.is_err() {
                     bail!("presence tracking ended");
                 }
-                let now = presence.contains(Role::Controller, id.0);
-                if now && !controller_present {
+                if controller_token.update(presence.contains(Role::Controller, id.0)) {
                     // A controller that (re)appears has a fresh state: open a new epoch with it.
                     info!("controller (re)appeared: new handshake");
                     handshake(&session, &topics, &mut pipeline, &config.handshake, &shutdown).await?;
                     cache = None;
                 }
-                controller_present = now;
             }
             _ = shutdown.wait() => return Ok(()),
+        }
+    }
+}
+
+/// What the sensor knows of its controller's liveliness token after the first handshake. The
+/// controller answered that handshake, so it is up; its token may reach this node later than
+/// other nodes' tokens (a presence change that does not show it yet is not a departure). Only a
+/// token that was seen, then gone, then back means a controller with a fresh state, which needs
+/// a new handshake; a token seen late must not rotate the epoch (A would differ from the
+/// in-process run's, and the run with it).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ControllerPresence {
+    seen: bool,
+    gone: bool,
+}
+
+impl ControllerPresence {
+    /// Takes the token's presence now; true when the controller came back after it was seen
+    /// gone (handshake again).
+    pub fn update(&mut self, present: bool) -> bool {
+        if present {
+            let returned = self.gone;
+            self.seen = true;
+            self.gone = false;
+            returned
+        } else {
+            self.gone |= self.seen;
+            false
         }
     }
 }
@@ -469,6 +494,24 @@ mod tests {
     use super::*;
     use fuzzylight_proto::auth::{MessageKey, seal};
     use fuzzylight_proto::{Detection, Header, LaneIndex, Seconds, encode, encode_plain};
+
+    #[test]
+    fn a_controller_token_seen_late_is_no_return_but_one_seen_gone_and_back_is() {
+        let mut c = ControllerPresence::default();
+        // Other nodes' tokens arrive first: the controller's is not there yet, then it is.
+        assert!(!c.update(false));
+        assert!(!c.update(false));
+        assert!(
+            !c.update(true),
+            "a token seen late must not open a new epoch"
+        );
+        assert!(!c.update(true));
+        // Gone, then back: a controller with a fresh state.
+        assert!(!c.update(false));
+        assert!(!c.update(false));
+        assert!(c.update(true));
+        assert!(!c.update(true), "once per return");
+    }
 
     fn detections(id: u32, seq: u64) -> Message {
         Message::Detections(Detections {
