@@ -1,11 +1,14 @@
 //! `fuzzylight train`: the paper's round protocol — an exploring episode that collects
-//! transitions, a training pass, an evaluation episode without exploration — with one agent
-//! shared by every intersection; writes the checkpoint, a per-round CSV and a PNG curve.
+//! transitions, a training pass, an evaluation episode without exploration and without noise,
+//! and (with `eval_noise`) one more under that noise — with one agent shared by every
+//! intersection; writes the checkpoint, a per-round CSV, a PNG curve, and optionally the
+//! checkpoints of the last rounds (`round-<k>/`, which `fuzzylight paper` evaluates).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use fuzzylight_channel_sim::NoiseConfig;
 use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
 use fuzzylight_controller_node::fuzzylight::Variant;
 use fuzzylight_sim_world::Scenario;
@@ -26,16 +29,44 @@ pub struct TrainOptions {
     pub rounds: u32,
     /// The variant trained (fuzzylight, fuzzylight-cycle, fuzzylight-no-attention, fuzzylight-raw).
     pub variant: Variant,
-    /// The episode settings (noise, steps, sensors, recovery).
+    /// The episode settings (noise, steps, sensors, recovery): the exploring episodes run
+    /// under its noise.
     pub episode: EpisodeConfig,
+    /// A second evaluation episode per round under this noise (`None`: only the noise-free
+    /// one).
+    pub eval_noise: Option<NoiseConfig>,
+    /// Also save the agent after each of the last `keep_last` rounds to `out/round-<k>/`.
+    pub keep_last: u32,
     /// Seed of the agent, the exploration and the world.
     pub seed: u64,
     /// Continue from this checkpoint instead of fresh weights.
     pub resume: Option<PathBuf>,
     /// Output directory.
     pub out: PathBuf,
-    /// Show a progress bar.
-    pub progress: bool,
+    /// How progress is shown.
+    pub progress: Progress,
+}
+
+/// How a long run shows its progress.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Progress {
+    /// A progress bar (stderr is a terminal).
+    Bar,
+    /// One line on stderr per finished step (stderr is a file or a pipe).
+    Lines,
+    /// Nothing.
+    Quiet,
+}
+
+impl Progress {
+    /// A bar on a terminal, lines otherwise.
+    pub fn for_stderr() -> Self {
+        if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+            Self::Bar
+        } else {
+            Self::Lines
+        }
+    }
 }
 
 /// One round's numbers: a line of `rounds.csv`.
@@ -49,6 +80,14 @@ pub struct RoundRecord {
     pub eval_att: f64,
     /// Engine ATT of the evaluation episode.
     pub eval_engine_att: f64,
+    /// Vehicles that finished their trip in the evaluation episode.
+    pub eval_throughput: u64,
+    /// Log-ATT of the evaluation episode under `eval_noise` (NaN without one).
+    pub noisy_eval_att: f64,
+    /// Engine ATT of that episode (NaN without one).
+    pub noisy_eval_engine_att: f64,
+    /// Throughput of that episode (0 without one).
+    pub noisy_eval_throughput: u64,
     /// Mean green of the evaluation episode, s.
     pub mean_duration: f64,
     /// Mean critic loss of the training pass (NaN before the buffer holds a batch).
@@ -83,11 +122,13 @@ pub fn train(opts: &TrainOptions) -> Result<Vec<RoundRecord>> {
         .with_context(|| format!("creating {}", opts.out.display()))?;
     let spec = NamedStrategy::FuzzyLight(opts.variant);
     let name = opts.scenario.name();
-    let bar = if opts.progress {
+    let label = opts.scenario.label();
+    let bar = if opts.progress == Progress::Bar {
         ProgressBar::new(u64::from(opts.rounds))
     } else {
         ProgressBar::hidden()
     };
+    let started = std::time::Instant::now();
     bar.set_style(
         ProgressStyle::with_template(
             "{prefix} [{bar:30}] round {pos}/{len} {msg} ({elapsed}, eta {eta})",
@@ -100,20 +141,28 @@ pub fn train(opts: &TrainOptions) -> Result<Vec<RoundRecord>> {
         .with_context(|| format!("creating {}", csv_path.display()))?;
     writeln!(
         csv,
-        "round,train_att,eval_att,eval_engine_att,mean_duration,critic_loss,actor_loss,transitions"
+        "round,train_att,eval_att,eval_engine_att,eval_throughput,noisy_eval_att,\
+         noisy_eval_engine_att,noisy_eval_throughput,mean_duration,critic_loss,actor_loss,\
+         transitions"
     )?;
     let mut records = Vec::new();
     for k in 0..u64::from(opts.rounds) {
         let round = first_round + k;
-        let episode = |agent: &mut Agent, explore: bool| -> Result<EpisodeResult> {
+        let episode = |agent: &mut Agent,
+                       explore: bool,
+                       noise: Option<NoiseConfig>|
+         -> Result<EpisodeResult> {
             let mut world = opts
                 .scenario
                 .load(opts.scenario.controlled_options(world_seed))?;
             // The decision grid in whole steps of the scenario's interval, as `bench` has it.
-            let config = EpisodeConfig {
+            let mut config = EpisodeConfig {
                 decision_steps: decision_steps_for(world.interval()),
                 ..opts.episode.clone()
             };
+            if let Some(noise) = noise {
+                config.noise = noise;
+            }
             let learning = Learning {
                 agent,
                 explore_seed: explore.then_some(opts.seed.wrapping_add(round)),
@@ -128,16 +177,27 @@ pub fn train(opts: &TrainOptions) -> Result<Vec<RoundRecord>> {
                 Some(learning),
             )
         };
-        let explored = episode(&mut agent, true)
+        let explored = episode(&mut agent, true, None)
             .with_context(|| format!("round {round}: exploring episode"))?;
         let stats = agent.train_pass();
-        let eval = episode(&mut agent, false)
+        let eval = episode(&mut agent, false, Some(NoiseConfig::default()))
             .with_context(|| format!("round {round}: evaluation episode"))?;
+        let noisy = match opts.eval_noise {
+            Some(noise) => Some(
+                episode(&mut agent, false, Some(noise))
+                    .with_context(|| format!("round {round}: noisy evaluation episode"))?,
+            ),
+            None => None,
+        };
         let record = RoundRecord {
             round,
             train_att: explored.metrics.log_att,
             eval_att: eval.metrics.log_att,
             eval_engine_att: eval.metrics.engine_att,
+            eval_throughput: eval.metrics.throughput,
+            noisy_eval_att: noisy.as_ref().map_or(f64::NAN, |n| n.metrics.log_att),
+            noisy_eval_engine_att: noisy.as_ref().map_or(f64::NAN, |n| n.metrics.engine_att),
+            noisy_eval_throughput: noisy.as_ref().map_or(0, |n| n.metrics.throughput),
             mean_duration: eval.mean_green,
             critic_loss: stats.critic_loss,
             actor_loss: stats.actor_loss,
@@ -145,11 +205,15 @@ pub fn train(opts: &TrainOptions) -> Result<Vec<RoundRecord>> {
         };
         writeln!(
             csv,
-            "{},{:.4},{:.4},{:.4},{:.3},{},{},{}",
+            "{},{:.4},{:.4},{:.4},{},{:.4},{:.4},{},{:.3},{},{},{}",
             record.round,
             record.train_att,
             record.eval_att,
             record.eval_engine_att,
+            record.eval_throughput,
+            record.noisy_eval_att,
+            record.noisy_eval_engine_att,
+            record.noisy_eval_throughput,
             record.mean_duration,
             record.critic_loss,
             record.actor_loss,
@@ -159,45 +223,87 @@ pub fn train(opts: &TrainOptions) -> Result<Vec<RoundRecord>> {
         agent
             .save(&opts.out, &name)
             .with_context(|| format!("saving the checkpoint to {}", opts.out.display()))?;
-        bar.set_message(format!("eval ATT {:.2}", record.eval_att));
+        if k + u64::from(opts.keep_last) >= u64::from(opts.rounds) {
+            let dir = opts.out.join(format!("round-{round}"));
+            agent
+                .save(&dir, &name)
+                .with_context(|| format!("saving the checkpoint to {}", dir.display()))?;
+        }
+        let noisy_note = if record.noisy_eval_att.is_finite() {
+            format!(", noisy {:.2}", record.noisy_eval_att)
+        } else {
+            String::new()
+        };
+        bar.set_message(format!("eval ATT {:.2}{noisy_note}", record.eval_att));
         bar.inc(1);
+        if opts.progress == Progress::Lines {
+            let done = k + 1;
+            let per_round = started.elapsed().as_secs_f64() / done as f64;
+            let left = per_round * (u64::from(opts.rounds) - done) as f64;
+            eprintln!(
+                "train {label}: round {round} ({done}/{}): evaluation log-ATT {:.2}{noisy_note} \
+                 (exploring {:.2}); {:.0} s elapsed, about {:.0} s left",
+                opts.rounds,
+                record.eval_att,
+                record.train_att,
+                started.elapsed().as_secs_f64(),
+                left
+            );
+        }
         records.push(record);
     }
     bar.finish();
     let png = opts.out.join("training_curve.png");
-    training_curve(&records, &name, &png).with_context(|| format!("drawing {}", png.display()))?;
+    training_curve(&records, &label, &png).with_context(|| format!("drawing {}", png.display()))?;
     Ok(records)
 }
 
-/// Train and evaluation log-ATT per round, as a PNG.
-pub fn training_curve(records: &[RoundRecord], scenario: &str, out: &Path) -> Result<()> {
+/// Train and evaluation log-ATT per round, as a PNG titled by the dataset's `label`.
+pub fn training_curve(records: &[RoundRecord], label: &str, out: &Path) -> Result<()> {
     let per_round = |att: fn(&RoundRecord) -> f64| {
         records
             .iter()
             .map(|r| (r.round as f64, att(r)))
             .collect::<Vec<_>>()
     };
+    let mut series = vec![
+        Series {
+            label: "train (exploring)",
+            points: per_round(|r| r.train_att),
+        },
+        Series {
+            label: "evaluation, noise-free",
+            points: per_round(|r| r.eval_att),
+        },
+    ];
+    if records.iter().any(|r| r.noisy_eval_att.is_finite()) {
+        series.push(Series {
+            label: "evaluation, noisy",
+            points: per_round(|r| r.noisy_eval_att),
+        });
+    }
     crate::plot::line_chart(
         out,
-        &format!("FuzzyLight training, {scenario}"),
+        &format!("FuzzyLight training, {label}"),
         ("round", "log ATT (s)"),
-        &[
-            Series {
-                label: "train (exploring)",
-                points: per_round(|r| r.train_att),
-            },
-            Series {
-                label: "evaluation",
-                points: per_round(|r| r.eval_att),
-            },
-        ],
+        crate::plot::XAxis::Integer,
+        &series,
     )
 }
 
 /// Mean and standard deviation of the evaluation ATT over the last `n` rounds (the paper's
 /// summary).
 pub fn last_rounds_summary(records: &[RoundRecord], n: usize) -> (f64, f64) {
-    let tail: Vec<f64> = records.iter().rev().take(n).map(|r| r.eval_att).collect();
+    last_rounds_stat(records, n, |r| r.eval_att)
+}
+
+/// Mean and (population) standard deviation of `value` over the last `n` rounds.
+pub fn last_rounds_stat(
+    records: &[RoundRecord],
+    n: usize,
+    value: impl Fn(&RoundRecord) -> f64,
+) -> (f64, f64) {
+    let tail: Vec<f64> = records.iter().rev().take(n).map(value).collect();
     if tail.is_empty() {
         return (f64::NAN, f64::NAN);
     }

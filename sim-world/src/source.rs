@@ -148,6 +148,32 @@ impl Scenario {
         }
     }
 
+    /// The name a reader knows it by, for titles and tables: the paper's dataset name
+    /// (`JiNan1`, …) when the flow file is a benchmark dataset's, `City1` / `City2` for an
+    /// embedded scenario, else [`Self::name`].
+    pub fn label(&self) -> String {
+        match self {
+            Self::Embedded(e) => {
+                let n = e.name();
+                n[..1].to_uppercase() + &n[1..]
+            }
+            _ => {
+                let flow = self.files().map(|(_, f)| f);
+                let file = flow
+                    .as_deref()
+                    .and_then(Path::file_name)
+                    .map(|f| f.to_string_lossy().into_owned());
+                match file
+                    .as_deref()
+                    .and_then(crate::data::Dataset::from_flow_name)
+                {
+                    Some(d) => d.name().to_owned(),
+                    None => self.name(),
+                }
+            }
+        }
+    }
+
     /// The flow file's name without `.gz` and `.json`; a file named just `flow` (as in
     /// CityFlow's examples and the foreign roadnets) is named by its folder.
     fn stem(flow: &Path) -> String {

@@ -9,6 +9,7 @@ pub mod bench_engine;
 pub mod bench_recovery;
 pub mod deployment;
 pub mod layout;
+pub mod paper;
 pub mod provision;
 pub mod replay;
 pub mod scenario;
@@ -37,6 +38,9 @@ pub struct Cli {
 pub enum Command {
     /// Run one episode in one process and report its metrics.
     Bench(bench::BenchArgs),
+    /// The paper's tables (noise-free and under Gaussian s = 1) and FuzzyLight's noise sweeps:
+    /// every method trained and evaluated per dataset; writes tables.md, results.json, charts.
+    Paper(paper::PaperArgs),
     /// Train FuzzyLight's duration agent by the paper's round protocol.
     Train(train::TrainArgs),
     /// Start a whole deployment as separate processes on this machine (world, channel, one
@@ -70,6 +74,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Bench(args) => bench::execute(&args),
         Command::Train(args) => train::execute(&args),
+        Command::Paper(args) => paper::execute(&args),
         Command::Run(args) => deployment::execute(&args),
         Command::BenchEngine(args) => bench_engine::execute(&args),
         Command::BenchRecovery(args) => bench_recovery::execute(args),

@@ -8,7 +8,7 @@ use clap::Args;
 use fuzzylight_channel_sim::NoiseModel;
 use fuzzylight_controller_node::fuzzylight::Variant;
 use fuzzylight_harness::experiment::{EpisodeConfig, NamedStrategy};
-use fuzzylight_harness::train::{TrainOptions, last_rounds_summary, train};
+use fuzzylight_harness::train::{Progress, TrainOptions, last_rounds_stat, train};
 
 use super::args::{ScenarioArgs, noise_config};
 
@@ -24,9 +24,16 @@ pub struct TrainArgs {
     /// Variant: fuzzylight, fuzzylight-cycle, fuzzylight-raw, fuzzylight-no-attention.
     #[arg(long, value_enum, default_value_t = NamedStrategy::FuzzyLight(Variant::Full))]
     pub controller: NamedStrategy,
-    /// Noise on the link (as for bench).
+    /// Noise on the link during the exploring episodes (as for bench).
     #[arg(long, default_value = "none")]
     pub noise: NoiseModel,
+    /// Noise of the second evaluation episode of each round (the first is noise-free).
+    /// Default: the training noise, and none when that is none.
+    #[arg(long)]
+    pub eval_noise: Option<NoiseModel>,
+    /// Also keep the checkpoints of the last K rounds in `OUT/round-<k>/`.
+    #[arg(long, default_value_t = 0, value_name = "K")]
+    pub keep_last: u32,
     /// Seed of the agent, the exploration, the world and the noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -62,23 +69,34 @@ pub fn execute(args: &TrainArgs) -> Result<ExitCode> {
         ..EpisodeConfig::default()
     };
     episode.noise = noise_config(args.noise, 7.0, args.seed)?;
+    let eval_noise = match args.eval_noise.unwrap_or(args.noise) {
+        NoiseModel::None => None,
+        model => Some(noise_config(model, 7.0, args.seed)?),
+    };
     let opts = TrainOptions {
         scenario,
         rounds: args.rounds,
         variant,
         episode,
+        eval_noise,
+        keep_last: args.keep_last,
         seed: args.seed,
         resume: args.resume.clone(),
         out: args.out.clone(),
-        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        progress: Progress::for_stderr(),
     };
     let records = train(&opts)?;
-    let (mean, std) = last_rounds_summary(&records, 10);
+    let last = records.len().min(10);
+    let (mean, std) = last_rounds_stat(&records, 10, |r| r.eval_att);
     println!(
-        "trained {} rounds; evaluation log-ATT over the last {} rounds: {mean:.2} ± {std:.2}",
+        "trained {} rounds; evaluation log-ATT over the last {last} rounds: {mean:.2} ± {std:.2} \
+         noise-free",
         records.len(),
-        records.len().min(10)
     );
+    if let Some(noise) = eval_noise {
+        let (mean, std) = last_rounds_stat(&records, 10, |r| r.noisy_eval_att);
+        println!("  and {mean:.2} ± {std:.2} under {}", noise.model);
+    }
     println!(
         "checkpoint, rounds.csv and training_curve.png in {}",
         args.out.display()

@@ -8,5 +8,6 @@ mod cityflow_config;
 mod cli;
 mod golden;
 mod models;
+mod paper;
 mod recording;
 mod util;

@@ -7,7 +7,7 @@ use fuzzylight_controller_node::fuzzylight::Variant;
 use fuzzylight_harness::experiment::{
     EpisodeConfig, EpisodeResult, Learning, NamedStrategy, run_episode_with,
 };
-use fuzzylight_harness::train::{TrainOptions, train};
+use fuzzylight_harness::train::{Progress, TrainOptions, train};
 use fuzzylight_sim_world::{Scenario, WorldOptions};
 
 fn episode(variant: Variant, noise: NoiseModel, steps: u64, agent: &mut Agent) -> EpisodeResult {
@@ -118,11 +118,13 @@ fn training_writes_checkpoint_csv_and_curve_and_resumes() {
         scenario: Scenario::CITY1,
         rounds: 2,
         variant: Variant::Full,
+        eval_noise: Some(episode.noise),
         episode,
+        keep_last: 1,
         seed: 3,
         resume: None,
         out: out.clone(),
-        progress: false,
+        progress: Progress::Quiet,
     };
     let records = train(&opts).unwrap();
     assert_eq!(records.len(), 2);
@@ -137,30 +139,40 @@ fn training_writes_checkpoint_csv_and_curve_and_resumes() {
         "meta.json",
         "actor.safetensors",
         "critic.safetensors",
+        "round-2/meta.json",
     ] {
         assert!(out.join(file).is_file(), "{file} missing");
     }
+    assert!(!out.join("round-1").exists(), "only the last round is kept");
     let csv = std::fs::read_to_string(out.join("rounds.csv")).unwrap();
     assert_eq!(csv.lines().count(), 3, "{csv}");
-    // The checkpoint reproduces the last evaluation episode exactly.
+    // The checkpoint reproduces the last evaluation episodes exactly, noisy and noise-free.
     let (mut agent, meta) = Agent::load(&out).unwrap();
     assert_eq!(meta.rounds_trained, 2);
-    let mut world = Scenario::CITY1.load(WorldOptions::default()).unwrap();
-    let learning = Learning {
-        agent: &mut agent,
-        explore_seed: None,
-        learn: false,
-    };
-    let r = run_episode_with(
-        &mut world,
-        "city1",
-        3,
-        &NamedStrategy::FuzzyLight(Variant::Full),
-        &opts.episode,
-        Some(learning),
-    )
-    .unwrap();
-    assert_eq!(r.metrics.log_att, records[1].eval_att);
+    let mut clean = opts.episode.clone();
+    clean.noise = Default::default();
+    for (config, want) in [
+        (&opts.episode, records[1].noisy_eval_att),
+        (&clean, records[1].eval_att),
+    ] {
+        let mut world = Scenario::CITY1.load(WorldOptions::default()).unwrap();
+        let learning = Learning {
+            agent: &mut agent,
+            explore_seed: None,
+            learn: false,
+        };
+        let r = run_episode_with(
+            &mut world,
+            "city1",
+            3,
+            &NamedStrategy::FuzzyLight(Variant::Full),
+            config,
+            Some(learning),
+        )
+        .unwrap();
+        assert_eq!(r.metrics.log_att, want);
+    }
+    assert_ne!(records[1].eval_att, records[1].noisy_eval_att);
     // Resuming continues the round count.
     let resumed = train(&TrainOptions {
         rounds: 1,
