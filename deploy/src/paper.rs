@@ -960,6 +960,13 @@ fn tables_md(
             .map(|m| m.name())
             .collect::<Vec<_>>()
             .join(","),
+        match opts.sweeps {
+            Sweeps::Jinan1 => "jinan1",
+            Sweeps::All => "all",
+            Sweeps::None => "none",
+        },
+        opts.steps,
+        opts.seed,
         opts.out.display(),
         opts.jobs
     );
@@ -969,7 +976,7 @@ fn tables_md(
          the mean ± std of its evaluation episodes over the last {} of {} rounds (trained under \
          Gaussian s = 1, seed {}); the other methods are one deterministic episode. The baselines \
          read their features under σ_b = 7 per unit of scale (METHOD.md). In brackets: the \
-         paper's value. **Bold**: the best of the row's dataset column.\n",
+         paper's value. **Bold**: the best of the row's column.\n",
         LAST_ROUNDS.min(opts.rounds),
         opts.rounds,
         opts.seed
