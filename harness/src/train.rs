@@ -205,7 +205,7 @@ pub fn train(opts: &TrainOptions) -> Result<Vec<RoundRecord>> {
         };
         writeln!(
             csv,
-            "{},{:.4},{:.4},{:.4},{},{:.4},{:.4},{},{:.3},{},{},{}",
+            "{},{},{},{},{},{},{},{},{:.3},{},{},{}",
             record.round,
             record.train_att,
             record.eval_att,
