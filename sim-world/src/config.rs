@@ -24,6 +24,8 @@ pub struct WorldOptions {
     /// phases from phase 0 and the signal state machines are off, so read the shown phase with
     /// [`crate::World::engine_phase`]. False: phases change only on request.
     pub roadnet_plan: bool,
+    /// CityFlow's lane-change model (`laneChange: true`, CITYFLOW_MODEL.md §1.12).
+    pub lane_change: bool,
 }
 
 impl Default for WorldOptions {
@@ -33,6 +35,7 @@ impl Default for WorldOptions {
             seed: 0,
             signal: SignalConfig::default(),
             roadnet_plan: false,
+            lane_change: false,
         }
     }
 }
@@ -83,24 +86,14 @@ impl CityFlowConfig {
         parse_config(&read_text(path)?, &path.display().to_string())
     }
 
-    /// The world options it asks for: its interval and seed, and the roadnet's own plan when
-    /// `rlTrafficLight` is false. Refuses `laneChange: true`, which this engine does not
-    /// simulate yet.
+    /// The world options it asks for: its interval and seed, the roadnet's own plan when
+    /// `rlTrafficLight` is false, and the lane-change model when `laneChange` is true.
     pub fn world_options(&self) -> Result<WorldOptions, LoadError> {
-        if self.lane_change {
-            return Err(LoadError::new(
-                &self.file,
-                "laneChange",
-                LoadErrorKind::Unsupported(
-                    "the lane-change model (CITYFLOW_MODEL.md §1.12); set laneChange to false"
-                        .into(),
-                ),
-            ));
-        }
         Ok(WorldOptions {
             interval: self.interval,
             seed: self.seed,
             roadnet_plan: !self.rl_traffic_light,
+            lane_change: self.lane_change,
             signal: crate::SignalConfig::for_interval(self.interval),
         })
     }

@@ -10,6 +10,9 @@ use rand_mt::Mt;
 mod bitset;
 mod crossing;
 mod insertion;
+mod lane_change;
+
+pub use lane_change::LaneChangeCounts;
 
 pub(crate) use bitset::{BitSet, bits_of};
 
@@ -160,6 +163,8 @@ pub struct Engine {
     /// Speed transitions from ≥ 0.1 to < 0.1 m/s.
     pub stops: u64,
     next_serial: u32,
+    /// The lane-change model's state (`laneChange: true`), `None` when off.
+    lc: Option<Box<lane_change::LaneChange>>,
 }
 
 impl Engine {
@@ -271,6 +276,7 @@ impl Engine {
             entered: 0,
             stops: 0,
             next_serial: 0,
+            lc: None,
         }
     }
 
@@ -346,6 +352,11 @@ impl Engine {
         self.generate();
         self.plan_route(net);
         self.handle_waiting();
+        if self.lc.is_some() {
+            // §1.4 step 4: segments, lane-change signals and shadows, then every leader again
+            self.plan_lane_change(net);
+            self.update_leaders();
+        }
         done(StepPart::Insert);
         self.update_link_green(net);
         self.collect_occupied();
@@ -442,7 +453,7 @@ impl Engine {
             return;
         }
         let mut leader = NONE;
-        let mut gap = 0.0;
+        let mut gap = a.gap;
         let mut dis = self.drv_len[a.drivable as usize] - a.x;
         let mut i = 0;
         loop {
@@ -480,13 +491,24 @@ impl Engine {
             }
             i += 1;
         }
+        // (with no leader the gap is left as it was, as CityFlow leaves it: only the
+        // lane-change signal reads it then)
         let a = &mut self.vehicles[vid as usize];
         a.leader = leader;
         a.gap = gap;
     }
 
     /// `vehicleControl` with `getNextSpeed` and `setDeltaDistance`.
+    #[inline]
     fn action(&self, net: &RoadNet, vid: u32) -> Action {
+        let (v, blocker) = self.next_speed(net, vid, 100.0);
+        self.displace(vid, v, blocker)
+    }
+
+    /// `getNextSpeed`, with `yield_v` the lane-change yield speed (100 without lane change):
+    /// the next speed and the blocker found.
+    #[inline]
+    fn next_speed(&self, net: &RoadNet, vid: u32, yield_v: f64) -> (f64, u32) {
         let a = &self.vehicles[vid as usize];
         let t = self.interval;
         let cur = a.drivable;
@@ -528,7 +550,7 @@ impl Engine {
         if related {
             v = min2(v, self.intersection_speed(net, a, next, &mut blocker));
         }
-        v = min2(v, 100.0); // lane-change yield speed, always 100 without lane change
+        v = min2(v, yield_v); // lane-change yield speed, always 100 without lane change
         if next == NONE && !a.path_complete {
             // a lane that cannot continue the route: stop at its end
             let vn = no_collision_speed(
@@ -543,6 +565,15 @@ impl Engine {
             v = min2(v, vn);
         }
         v = max2(v, a.v - a.p.max_neg_acc * t);
+        (v, blocker)
+    }
+
+    /// The displacement part of `vehicleControl` with `setDeltaDistance`, for next speed `v`.
+    #[inline]
+    fn displace(&self, vid: u32, v: f64, blocker: u32) -> Action {
+        let a = &self.vehicles[vid as usize];
+        let t = self.interval;
+        let cur = a.drivable;
         let (speed, delta) = if v < 0.0 {
             (0.0, 0.5 * a.v * a.v / a.p.max_neg_acc)
         } else {
@@ -579,6 +610,10 @@ impl Engine {
             order.extend_from_slice(&self.lists[d as usize]);
         }
         self.order = order;
+        if self.lc.is_some() {
+            self.get_action_lane_change(net);
+            return;
+        }
         // (drivable order: a vehicle's leader and drivable were just visited, so are cached)
         for idx in 0..self.order.len() {
             let vid = self.order[idx];
@@ -587,6 +622,31 @@ impl Engine {
             self.moved[vid as usize] = act.end || act.pos != v.pos;
             v.act = act;
         }
+    }
+
+    /// `getAction` with lane change: every next speed (with the yield speed), the partners'
+    /// shared minimum, the displacements, then the lane-change tail of `vehicleControl`.
+    fn get_action_lane_change(&mut self, net: &RoadNet) {
+        for idx in 0..self.order.len() {
+            let vid = self.order[idx];
+            let y = self.yield_speed(vid);
+            let (v, blocker) = self.next_speed(net, vid, y);
+            let a = &mut self.vehicles[vid as usize].act;
+            a.speed = v;
+            a.blocker = blocker;
+        }
+        let order = std::mem::take(&mut self.order);
+        self.pair_speeds(&order);
+        self.order = order;
+        for idx in 0..self.order.len() {
+            let vid = self.order[idx];
+            let a = self.vehicles[vid as usize].act;
+            let act = self.displace(vid, a.speed, a.blocker);
+            let v = &mut self.vehicles[vid as usize];
+            self.moved[vid as usize] = act.end || act.pos != v.pos;
+            v.act = act;
+        }
+        self.lane_change_control();
     }
 
     /// `updateLocation`: take moved and finished vehicles off their drivables, count the
@@ -609,11 +669,17 @@ impl Engine {
                     self.push.push((vid, v.act.x));
                 } else {
                     // finished (in action order; the lists are filtered on `moved` below, which
-                    // releasing leaves alone)
-                    self.finished += 1;
-                    self.cum_tt += now - v.enter_time;
+                    // releasing leaves alone); an original whose lane change finished is not
+                    // counted, a shadow removed by an abort is
+                    if !self.lc_finished(vid) {
+                        self.finished += 1;
+                        self.cum_tt += now - v.enter_time;
+                        self.finished_now.push(v.serial);
+                        if v.shadow {
+                            self.lc_shadow_counted();
+                        }
+                    }
                     self.running -= 1;
-                    self.finished_now.push(v.serial);
                     self.release(vid);
                 }
             }
@@ -648,9 +714,13 @@ impl Engine {
     /// The vehicles that acted and did not finish are the running ones; each commit reads
     /// only its own buffer and its blocker's status, so they are visited in slot order.
     fn update_action(&mut self) {
+        let lane_change = self.lc.is_some();
         for w in 0..self.running_set.n_words() {
             for vid in bits_of(w, self.running_set.word(w)) {
                 self.commit(vid);
+                if lane_change {
+                    self.clear_signal(vid);
+                }
             }
         }
     }

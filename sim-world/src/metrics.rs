@@ -35,6 +35,14 @@ pub struct Metrics {
     pub vehicles_left: u64,
     /// [`crate::World::state_hash`] now, for determinism checks.
     pub state_hash: StateHash,
+    /// Lane-change shadows created (CityFlow's `insertShadow`; only with `laneChange: true`,
+    /// absent from the JSON otherwise).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub shadows_created: u64,
+}
+
+fn is_zero(x: &u64) -> bool {
+    *x == 0
 }
 
 /// A hash of the world's state ([`crate::World::state_hash`]), shown and serialised as 16
@@ -226,7 +234,9 @@ impl LogTracker {
                     let was = v.log_seen == (step - 1, sig);
                     v.log_seen = (step, sig);
                     cur.push((v.serial, vid));
-                    if !was && self.find(v.serial, sig) == NONE {
+                    // a lane-change shadow counts in the sets but gets no record (the
+                    // FuzzyLight summary drops `*_shadow` ids)
+                    if !was && !v.shadow && self.find(v.serial, sig) == NONE {
                         let serial = v.serial as usize;
                         if self.has_record.len() <= serial {
                             self.has_record.resize(serial + 1, false);
@@ -247,8 +257,15 @@ impl LogTracker {
             let prev = std::mem::replace(&mut self.prev[s], cur);
             for &(serial, vid) in &prev {
                 let v = &e.vehicles[vid as usize];
-                let present =
-                    v.serial == serial && v.log_seen == (step, sig) && v.status == Status::Running;
+                let here = |v: &crate::vehicle::Vehicle| {
+                    v.serial == serial && v.log_seen == (step, sig) && v.status == Status::Running
+                };
+                // a vehicle whose lane change finished this step carries on in its shadow's slot
+                let present = here(v)
+                    || e
+                        .promoted()
+                        .iter()
+                        .any(|&(s2, vid2)| s2 == serial && here(&e.vehicles[vid2 as usize]));
                 if !present {
                     let r = self.find(serial, sig);
                     if r != NONE {

@@ -275,6 +275,7 @@ impl WorldNodeConfig {
             seed: self.seed,
             interval: self.interval,
             roadnet_plan: self.roadnet_plan,
+            lane_change: false,
             signal: SignalConfig {
                 clearance_steps: self.signal.clearance_steps,
                 min_green_steps: opt(self.signal.min_green_steps),

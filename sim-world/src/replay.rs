@@ -211,6 +211,11 @@ pub(crate) struct ReplayVehicle<'a> {
     /// Its length and width.
     pub length: f64,
     pub width: f64,
+    /// Its last lane change's direction (−1 inner, 1 outer, 0 none).
+    pub lane_change: i32,
+    /// While it moves sideways: the points of the lane it moves to and the fraction of the way
+    /// there (`Vehicle::getPoint`).
+    pub toward: Option<(&'a [Point], f64)>,
 }
 
 /// Appends one step's replay line (with its newline): `vehicles` are the running vehicles in
@@ -222,7 +227,14 @@ pub(crate) fn write_step<'a>(
     phase_of: &dyn Fn(usize) -> usize,
 ) {
     for (id, v) in vehicles {
-        let p = point_at(v.points, v.distance);
+        let mut p = point_at(v.points, v.distance);
+        if let Some((points, share)) = v.toward {
+            let q = point_at(points, v.distance);
+            p = Point {
+                x: q.x * share + p.x * (1.0 - share),
+                y: q.y * share + p.y * (1.0 - share),
+            };
+        }
         let d = direction_at(v.points, v.distance);
         write_double(out, p.x);
         out.push(' ');
@@ -231,8 +243,9 @@ pub(crate) fn write_step<'a>(
         write_double(out, d.y.atan2(d.x));
         out.push(' ');
         out.push_str(&id);
-        // No lane change is simulated: the last change's direction is always 0.
-        out.push_str(" 0 ");
+        out.push(' ');
+        let _ = write!(out, "{}", v.lane_change);
+        out.push(' ');
         write_double(out, v.length);
         out.push(' ');
         write_double(out, v.width);

@@ -125,6 +125,9 @@ pub struct Vehicle {
     pub flow: u32,
     /// Sequence number within the flow (the `k`).
     pub seq: u32,
+    /// A lane-change shadow (CityFlow's `partnerType` 2, id `<id>_shadow`): a copy of a
+    /// changing vehicle on its target lane ([`crate::engine`]'s lane-change model).
+    pub shadow: bool,
 }
 
 /// `getNoCollisionSpeed`.
@@ -188,6 +191,7 @@ impl Vehicle {
                 blocker: NONE,
             },
             log_seen: (u64::MAX, NONE),
+            shadow: false,
         }
     }
 
@@ -261,9 +265,13 @@ impl Vehicle {
             || (dist < 0.0 && dist + self.p.len < 0.0)
     }
 
-    /// Printable id `flow_<i>_<k>`.
+    /// Printable id `flow_<i>_<k>`, `flow_<i>_<k>_shadow` for a lane-change shadow.
     pub fn id(&self) -> String {
-        format!("flow_{}_{}", self.flow, self.seq)
+        if self.shadow {
+            format!("flow_{}_{}_shadow", self.flow, self.seq)
+        } else {
+            format!("flow_{}_{}", self.flow, self.seq)
+        }
     }
 }
 

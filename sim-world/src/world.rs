@@ -149,6 +149,9 @@ impl World {
             opts.signal.initial_phase as u32
         };
         let mut engine = Engine::new(&net, flows, opts.interval, opts.seed, initial, timer);
+        if opts.lane_change {
+            engine.enable_lane_change(&net);
+        }
         for (i, _) in &uncontrolled {
             engine.run_own_plan(&net, *i);
         }
@@ -338,7 +341,7 @@ impl World {
             .vehicles
             .iter()
             .enumerate()
-            .filter(|(_, v)| v.status == Status::Running)
+            .filter(|(_, v)| v.status == Status::Running && !v.shadow)
             .map(|(k, v)| (v.priority, k))
             .collect();
         // CityFlow's vehicle pool is ordered by priority.
@@ -351,11 +354,27 @@ impl World {
             } else {
                 net.links[(v.drivable - n) as usize].points.as_slice()
             };
+            let offset = self.engine.lane_change_offset(k as u32);
+            let toward = (offset.abs() >= 1e-8 && v.drivable < n).then(|| {
+                let lane = &net.lanes[v.drivable as usize];
+                let other = if offset > 0.0 {
+                    v.drivable + 1
+                } else {
+                    v.drivable - 1
+                };
+                let o = &net.lanes[other as usize];
+                (
+                    o.points.as_slice(),
+                    2.0 * offset.abs() / (lane.width + o.width),
+                )
+            });
             let shown = crate::replay::ReplayVehicle {
                 points,
                 distance: v.x,
                 length: v.p.len,
                 width: v.p.width,
+                lane_change: self.engine.last_lane_change_direction(k as u32),
+                toward,
             };
             (v.id(), shown)
         });
@@ -507,7 +526,8 @@ impl World {
         Metrics {
             log_att: self.log.log_att(self.time()),
             engine_att: e.average_travel_time(),
-            throughput: e.finished,
+            // (CityFlow's count also holds the shadows that left, the aborted ones among them)
+            throughput: e.finished - e.lane_change_counts().shadows_counted_finished,
             vehicles: e.generated,
             stops_per_vehicle: if e.entered == 0 {
                 0.0
@@ -519,7 +539,18 @@ impl World {
             sim_steps: e.step,
             vehicles_left: e.running,
             state_hash: self.state_hash(),
+            shadows_created: e.lane_change_counts().shadows_created,
         }
+    }
+
+    /// Whether CityFlow's lane-change model runs ([`WorldOptions::lane_change`]).
+    pub fn lane_change(&self) -> bool {
+        self.engine.lane_change()
+    }
+
+    /// The lane-change model's counters (all 0 when it is off).
+    pub fn lane_change_counts(&self) -> crate::engine::LaneChangeCounts {
+        self.engine.lane_change_counts()
     }
 
     /// A stable hash of the simulation state (vehicles, signals, counters).
@@ -561,7 +592,7 @@ impl World {
             .engine
             .vehicles
             .iter()
-            .find(|v| v.status == Status::Running && v.flow == f && v.seq == k)?;
+            .find(|v| v.status == Status::Running && !v.shadow && v.flow == f && v.seq == k)?;
         Some(VehicleSnapshot {
             drivable: self.drivable_id(v.drivable),
             distance: v.x,

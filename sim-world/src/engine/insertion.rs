@@ -72,11 +72,15 @@ impl Engine {
                 (self.vehicles.len() - 1) as u32
             }
         };
+        self.lc_reset_slot(vid);
         let road = self.flows[fi].first_road;
         self.plan.push((road, vid));
     }
 
     pub(super) fn release(&mut self, vid: u32) {
+        if self.lc.is_some() {
+            self.lc_unlink(vid);
+        }
         let v = &mut self.vehicles[vid as usize];
         v.status = Status::Gone;
         self.running_set.remove(vid);

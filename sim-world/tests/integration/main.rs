@@ -8,5 +8,6 @@ mod conformance;
 mod errors;
 mod foreign;
 mod junctions;
+mod lane_change;
 mod scenarios;
 mod signals;

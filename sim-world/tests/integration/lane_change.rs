@@ -1,0 +1,101 @@
+//! CityFlow's lane-change model (`laneChange: true`, CITYFLOW_MODEL.md §1.12) through a
+//! CityFlow `config.json` under the roadnets' own plans (`rlTrafficLight: false`), interval 1,
+//! seed 0, 3600 steps: the real CityFlow's engine ATT within 0.005 % and exactly its vehicles
+//! left (shadows included, as `get_vehicle_count()` counts them), from
+//! `data/foreign/README.md`; and the JiNan1 shadow count of §1.12.
+
+use std::path::{Path, PathBuf};
+
+use fuzzylight_sim_world::World;
+use fuzzylight_sim_world::data::{self, Dataset, Foreign};
+
+/// The runs: name, roadnet, flow, CityFlow's engine ATT and `get_vehicle_count()`.
+fn cases() -> Vec<(&'static str, PathBuf, PathBuf, f64, usize)> {
+    vec![
+        (
+            "JiNan1",
+            Dataset::JiNan1.roadnet(),
+            Dataset::JiNan1.flow(),
+            444.64692808382284,
+            912,
+        ),
+        (
+            "HangZhou1",
+            Dataset::HangZhou1.roadnet(),
+            Dataset::HangZhou1.flow(),
+            525.1069034852547,
+            439,
+        ),
+        (
+            "atlanta-1x5",
+            Foreign::Atlanta1x5.roadnet(),
+            Foreign::Atlanta1x5.flow(),
+            1119.2054352832795,
+            56,
+        ),
+    ]
+}
+
+fn config(dir: &Path, name: &str, roadnet: &Path, flow: &Path) -> PathBuf {
+    let config = dir.join(format!("{name}-config.json"));
+    let text = serde_json::json!({
+        "interval": 1.0, "seed": 0, "dir": "",
+        "roadnetFile": roadnet.display().to_string(),
+        "flowFile": flow.display().to_string(),
+        "rlTrafficLight": false, "laneChange": true, "saveReplay": false,
+    });
+    std::fs::write(&config, text.to_string()).unwrap();
+    config
+}
+
+#[test]
+fn lane_change_under_the_roadnets_own_plans_matches_cityflow() {
+    let dir = std::env::temp_dir().join(format!("fl-lane-change-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut failures = Vec::new();
+    for (name, roadnet, flow, att, left) in cases() {
+        let (Some(roadnet), Some(flow)) = (
+            data::require(roadnet, "lane-change roadnet"),
+            data::require(flow, "lane-change flow"),
+        ) else {
+            continue;
+        };
+        let config = config(&dir, name, &roadnet, &flow);
+        let mut w = World::from_cityflow_config(&config).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(w.lane_change(), "{name}");
+        for _ in 0..3600 {
+            w.step();
+        }
+        let m = w.metrics();
+        let c = w.lane_change_counts();
+        let rel = (m.engine_att - att).abs() / att;
+        eprintln!(
+            "{name}: engine ATT {} (CityFlow {att}, {rel:.2e} relative), vehicles left {} \
+             (CityFlow {left}); {c:?}",
+            m.engine_att,
+            w.running_vehicles()
+        );
+        if rel > 5e-5 {
+            failures.push(format!("{name}: engine ATT {} vs {att}", m.engine_att));
+        }
+        if w.running_vehicles() != left {
+            failures.push(format!(
+                "{name}: vehicles left {} vs {left}",
+                w.running_vehicles()
+            ));
+        }
+        assert_eq!(m.shadows_created, c.shadows_created);
+        if name == "JiNan1" {
+            // §1.12: 2258 shadows, 2245 of them on last roads
+            let ok = |n: u64, r: f64| (n as f64 - r).abs() <= 0.01 * r;
+            if !ok(c.shadows_created, 2258.0) || !ok(c.shadows_on_last_road, 2245.0) {
+                failures.push(format!(
+                    "{name}: {} shadows, {} on last roads (CityFlow 2258, 2245)",
+                    c.shadows_created, c.shadows_on_last_road
+                ));
+            }
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+    assert!(failures.is_empty(), "{failures:#?}");
+}
