@@ -115,10 +115,17 @@ impl Default for LcVehicle {
 /// Counters of the lane-change model.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct LaneChangeCounts {
-    /// Shadows created (lane changes started).
+    /// Shadows created (lane changes started, CityFlow's `insertShadow` calls).
     pub shadows_created: u64,
     /// Of them, those created on the last road of the vehicle's route.
     pub shadows_on_last_road: u64,
+    /// Distinct shadow ids (`<id>_shadow`): the vehicles that started at least one lane
+    /// change, the count a log of `get_lane_vehicles` sees (CITYFLOW_MODEL.md §1.12's 2258 for
+    /// JiNan1).
+    pub shadow_ids: u64,
+    /// Of them, those with a shadow on a road that leaves the network (ends at a virtual
+    /// intersection; §1.12's 2245 "on last roads").
+    pub shadow_ids_on_exit_roads: u64,
     /// Lane changes finished (the shadow took over).
     pub changes_finished: u64,
     /// Lane changes aborted (the shadow would have moved onto another drivable).
@@ -145,6 +152,11 @@ pub(crate) struct LaneChange {
     paths: HashMap<(u32, u32, u32), (u32, u32, bool)>,
     buffer: Vec<u32>,
     involved: Vec<u32>,
+    /// Per lane: its road ends at a virtual intersection.
+    exit_lane: Vec<bool>,
+    /// The vehicles (flow, seq) with a shadow so far, and those with one on an exit road.
+    shadow_ids: std::collections::HashSet<(u32, u32)>,
+    shadow_ids_exit: std::collections::HashSet<(u32, u32)>,
     /// The lane changes finished this step: (serial, slot of the vehicle that carries on).
     pub(crate) promoted: Vec<(u32, u32)>,
     pub(crate) counts: LaneChangeCounts,
@@ -171,6 +183,16 @@ impl LaneChange {
                 .collect(),
             lane_index: net.lanes.iter().map(|l| l.index).collect(),
             lane_width: net.lanes.iter().map(|l| l.width).collect(),
+            exit_lane: net
+                .lanes
+                .iter()
+                .map(|l| {
+                    let end = net.roads[l.road as usize].end;
+                    net.intersections[end as usize].is_virtual
+                })
+                .collect(),
+            shadow_ids: Default::default(),
+            shadow_ids_exit: Default::default(),
             paths: HashMap::new(),
             buffer: Vec::new(),
             involved: Vec::new(),
@@ -580,6 +602,10 @@ impl Engine {
         };
         self.lc_reset_slot(sid);
         let last = self.on_last_road(vid, k);
+        let key = (
+            self.vehicles[vid as usize].flow,
+            self.vehicles[vid as usize].seq,
+        );
         {
             let lc = self.lc_mut();
             let o = &mut lc.veh[vid as usize];
@@ -596,6 +622,12 @@ impl Engine {
             lc.counts.shadows_created += 1;
             if last {
                 lc.counts.shadows_on_last_road += 1;
+            }
+            if lc.shadow_ids.insert(key) {
+                lc.counts.shadow_ids += 1;
+            }
+            if lc.exit_lane[target as usize] && lc.shadow_ids_exit.insert(key) {
+                lc.counts.shadow_ids_on_exit_roads += 1;
             }
         }
         self.running_set.insert(sid);

@@ -86,12 +86,13 @@ fn lane_change_under_the_roadnets_own_plans_matches_cityflow() {
         }
         assert_eq!(m.shadows_created, c.shadows_created);
         if name == "JiNan1" {
-            // §1.12: 2258 shadows, 2245 of them on last roads
+            // §1.12: 2258 shadows (distinct `*_shadow` ids), 2245 of them on last roads (the
+            // roads that leave the network)
             let ok = |n: u64, r: f64| (n as f64 - r).abs() <= 0.01 * r;
-            if !ok(c.shadows_created, 2258.0) || !ok(c.shadows_on_last_road, 2245.0) {
+            if !ok(c.shadow_ids, 2258.0) || !ok(c.shadow_ids_on_exit_roads, 2245.0) {
                 failures.push(format!(
-                    "{name}: {} shadows, {} on last roads (CityFlow 2258, 2245)",
-                    c.shadows_created, c.shadows_on_last_road
+                    "{name}: {} shadow ids, {} on exit roads (CityFlow 2258, 2245)",
+                    c.shadow_ids, c.shadow_ids_on_exit_roads
                 ));
             }
         }
