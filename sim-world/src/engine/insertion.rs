@@ -62,7 +62,15 @@ impl Engine {
         self.next_serial += 1;
         let vid = match self.free.pop() {
             Some(slot) => {
+                let old_gap = self.vehicles[slot as usize].gap;
                 self.vehicles[slot as usize] = vehicle;
+                if self.lc.is_some() {
+                    // CityFlow leaves a new vehicle's gap uninitialised, and the lane-change
+                    // signal reads it while the vehicle has no leader: like the memory of the
+                    // vehicle freed last that malloc hands out again, the slot keeps the gap of
+                    // its previous vehicle (a fresh slot starts at 0)
+                    self.vehicles[slot as usize].gap = old_gap;
+                }
                 slot
             }
             None => {

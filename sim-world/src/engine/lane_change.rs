@@ -22,7 +22,9 @@
 //! - [`Engine::clear_signal`]: `LaneChange::clearSignal`, run by `threadUpdateAction`.
 //!
 //! Quirks kept: a vehicle's gap is left as it was when it finds no leader, and `makeSignal`
-//! reads it anyway; a vehicle that makes a signal without a target still holds a signal and so
+//! reads it anyway (a new vehicle's gap is uninitialised memory in CityFlow: here it is the
+//! gap of the vehicle that last held the slot, as malloc hands out the memory freed last; with
+//! this, JiNan1 gets 2257 shadow ids against CityFlow's 2258, with 0 it gets 2236); a vehicle that makes a signal without a target still holds a signal and so
 //! only accepts signals of higher priority; the cooling time is kept on the original
 //! vehicle's lane-change state, which is deleted with it, so the vehicle that carries on (the
 //! former shadow) may signal again at once; a shadow that leaves the network at the end of
