@@ -607,6 +607,7 @@ impl Deployment {
                         }
                     });
                 c.interval = o.scenario.options().interval;
+                c.lane_change = o.scenario.options().lane_change;
                 c.decision_steps = decision_steps_for(c.interval);
                 c.roadnet_plan = o.controller == SignalControl::RoadnetPlan;
                 // The recorder takes the detections from zenoh.

@@ -1,4 +1,4 @@
-//! The engine: CityFlow's `nextStep` (flows, route planning, insertion, cross notification, synchronous action, location and leader updates) over index-based state.
+//! The engine: CityFlow's `nextStep` (flows, route planning, insertion, lane change when on, cross notification, synchronous action, location and leader updates) over index-based state.
 //!
 //! The engine owns only mutable state and takes the static [`RoadNet`] by reference.
 //! Drivables are numbered lanes first (`0..n_lanes`), then lane links (`n_lanes + link`).

@@ -1,4 +1,4 @@
-//! A CityFlow-compatible microscopic traffic simulator (lane change off): roadnet and flow loading, dynamics, signals with clearance, metrics.
+//! A CityFlow-compatible microscopic traffic simulator (with CityFlow's lane-change model on request): roadnet and flow loading, dynamics, signals with clearance, metrics.
 //!
 //! It ports CityFlow's engine (`/work/shared/docs/CITYFLOW_MODEL.md`) rule by rule, quirks
 //! included, so that runs reproduce the reference engine's traces and benchmark numbers.

@@ -262,8 +262,7 @@ impl LogTracker {
                 };
                 // a vehicle whose lane change finished this step carries on in its shadow's slot
                 let present = here(v)
-                    || e
-                        .promoted()
+                    || e.promoted()
                         .iter()
                         .any(|&(s2, vid2)| s2 == serial && here(&e.vehicles[vid2 as usize]));
                 if !present {

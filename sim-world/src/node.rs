@@ -169,6 +169,10 @@ pub struct WorldNodeConfig {
     /// `rlTrafficLight: false`): no controller commands a signal, and the world serves no
     /// intersection, so it waits for no sensor, channel or controller.
     pub roadnet_plan: bool,
+    /// CityFlow's lane-change model (`laneChange: true`, CITYFLOW_MODEL.md §1.12). Absent
+    /// from a written config when off.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub lane_change: bool,
     /// Steps to run.
     pub steps: u64,
     /// Steps between decisions of the fixed-grid controllers (told to nodes with the layout).
@@ -215,6 +219,7 @@ impl Default for WorldNodeConfig {
             seed: 0,
             interval: 1.0,
             roadnet_plan: false,
+            lane_change: false,
             steps: 3600,
             decision_steps: 15,
             lockstep: LockstepConfig::default(),
@@ -275,7 +280,7 @@ impl WorldNodeConfig {
             seed: self.seed,
             interval: self.interval,
             roadnet_plan: self.roadnet_plan,
-            lane_change: false,
+            lane_change: self.lane_change,
             signal: SignalConfig {
                 clearance_steps: self.signal.clearance_steps,
                 min_green_steps: opt(self.signal.min_green_steps),

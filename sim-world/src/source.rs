@@ -53,7 +53,7 @@ pub enum SourceError {
         #[source]
         source: Box<LoadError>,
     },
-    /// The CityFlow config does not load, or asks for what this engine does not simulate.
+    /// The CityFlow config does not load.
     #[error("reading the CityFlow config")]
     Config(#[source] Box<LoadError>),
     /// The embedded default does not load (a bug of this build).

@@ -234,7 +234,8 @@ impl World {
     /// Builds a world from a CityFlow `config.json`: honours `interval`, `seed`, `dir`,
     /// `roadnetFile`, `flowFile` and `rlTrafficLight` (false: the built-in timer cycles through
     /// all phases from phase 0 and the signal state machines are off, so read the shown phase
-    /// with [`World::engine_phase`]); `laneChange` must be false. Each of the three files may be
+    /// with [`World::engine_phase`]) and `laneChange` (CityFlow's lane-change model,
+    /// [`WorldOptions::lane_change`]). Each of the three files may be
     /// gzip-compressed (a name ending in `.gz`).
     pub fn from_cityflow_config(config_json: &Path) -> Result<World, LoadError> {
         let c = CityFlowConfig::from_file(config_json)?;

@@ -115,14 +115,12 @@ fn flags_override_the_config_and_the_roadnet_plan_is_a_controller() {
 fn a_config_cityflow_refuses_or_this_engine_cannot_run_is_named() {
     let dir = temp_dir("cityflow-config-bad");
     let f = Foreign::CityFlowExample;
+    // laneChange: true is CityFlow's lane-change model, which runs (it is no refusal)
     let Some(lane_change) = config(&dir, f, serde_json::json!({ "laneChange": true })) else {
         return;
     };
-    let out = run(fuzzylight()
-        .args(["bench", "--cityflow-config"])
-        .arg(&lane_change));
-    assert_eq!(out.status.code(), Some(2));
-    assert_stderr_has(&out, "laneChange");
+    let v = bench_json(&["--steps", "300"], &lane_change);
+    assert_eq!(v["sim_steps"], 300, "{v}");
     let Some(replay) = config(&dir, f, serde_json::json!({ "saveReplay": true })) else {
         return;
     };

@@ -640,7 +640,9 @@ impl Engine {
         let at = if follower == NONE {
             list.len()
         } else {
-            list.iter().position(|&f| f == follower).unwrap_or(list.len())
+            list.iter()
+                .position(|&f| f == follower)
+                .unwrap_or(list.len())
         };
         list.insert(at, sid);
         self.occupied.insert(target);
@@ -744,9 +746,8 @@ impl Engine {
                 } else {
                     4.0
                 };
-                let max_offset = (lc.lane_width.get(target as usize).copied().unwrap_or(0.0)
-                    + cur_w)
-                    / 2.0;
+                let max_offset =
+                    (lc.lane_width.get(target as usize).copied().unwrap_or(0.0) + cur_w) / 2.0;
                 let mut new_offset =
                     (s.offset + max2(0.2 * v.act.speed, 1.0) * self.interval * dir).abs();
                 new_offset = min2(new_offset, max_offset);

@@ -208,12 +208,11 @@ fn missing_files_and_config() {
                "flowFile": "flow.json", "rlTrafficLight": rl, "laneChange": lane_change, "saveReplay": false})
     };
     let p = dir.join("config.json");
+    // laneChange: true runs CityFlow's lane-change model
     std::fs::write(&p, cfg(true, true).to_string()).unwrap();
-    let e = World::from_cityflow_config(&p).err().unwrap().to_string();
-    assert!(
-        e.contains("config.json: at laneChange") && e.contains("unsupported"),
-        "{e}"
-    );
+    assert!(World::from_cityflow_config(&p).unwrap().lane_change());
+    std::fs::write(&p, cfg(false, true).to_string()).unwrap();
+    assert!(!World::from_cityflow_config(&p).unwrap().lane_change());
     std::fs::write(&p, cfg(false, false).to_string()).unwrap();
     let mut w = World::from_cityflow_config(&p).unwrap();
     // built-in timer: starts in phase 0 (5 s), then phase 1
