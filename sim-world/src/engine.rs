@@ -743,7 +743,8 @@ impl Engine {
             (v.drivable, v.next)
         };
         let v = &mut self.vehicles[vid as usize];
-        if v.v >= 0.1 && v.act.speed < 0.1 {
+        // (a lane-change shadow's speed is its original's: its stops are not counted again)
+        if v.v >= 0.1 && v.act.speed < 0.1 && !v.shadow {
             self.stops += 1;
         }
         v.x = v.act.x;

@@ -3,9 +3,10 @@
 //! (`src/vehicle/vehicle.cpp`) and of `Engine::nextStep` (`src/engine/engine.cpp`).
 //!
 //! What mirrors what:
-//! - [`Engine::init_segments`]: `Lane::initSegments` (every lane cut into
+//! - [`Engine::ensure_segments`]: `Lane::initSegments` (every lane cut into
 //!   `max(⌈road polyline length / 70⌉, 1)` segments, `Road::buildSegmentationByInterval` with
-//!   `(5 + 2) · MAX_NUM_CARS_ON_SEGMENT`; segment i starts at `i · L / n`), rebuilt every step.
+//!   `(5 + 2) · MAX_NUM_CARS_ON_SEGMENT`; segment i starts at `i · L / n`), rebuilt every step
+//!   (on first use: only the lanes a lane change reads).
 //!   [`Engine::vehicle_after`] and [`Engine::vehicle_before`] are
 //!   `Lane::getVehicleAfterDistance` / `getVehicleBeforeDistance` over those segments.
 //! - [`Engine::plan_lane_change`]: `threadPlanLaneChange` (`makeSignal` for every running real
@@ -145,6 +146,8 @@ pub(crate) struct LaneChange {
     seg_start: Vec<Vec<f64>>,
     /// Per lane: the vehicles of each segment, front first.
     segs: Vec<Vec<Vec<u32>>>,
+    /// Per lane: the step (plus one) its segments were last built for.
+    seg_stamp: Vec<u64>,
     /// Per lane: its road's lane count, its index on the road, its width.
     lane_count: Vec<u32>,
     lane_index: Vec<u32>,
@@ -176,6 +179,7 @@ impl LaneChange {
         }
         LaneChange {
             veh: Vec::new(),
+            seg_stamp: vec![0; net.lanes.len()],
             seg_start,
             segs,
             lane_count: net
@@ -262,22 +266,29 @@ impl Engine {
         self.lc.as_deref_mut().expect("lane change on")
     }
 
-    /// `Lane::initSegments` for every lane.
-    fn init_segments(&mut self) {
+    /// `Lane::initSegments` for `lane`, once a step and only for the lanes a lane change looks
+    /// at: CityFlow rebuilds every lane's segments before the signals, but only the lanes of
+    /// the vehicles that make a signal and of their target lanes are read (and a lane is built
+    /// before any shadow is inserted into it), so building those on first use is the same.
+    fn ensure_segments(&mut self, lane: u32) {
+        let stamp = self.step + 1;
+        let l = lane as usize;
+        if lane >= self.n_lanes || self.lc().seg_stamp[l] == stamp {
+            return;
+        }
         let mut lc = self.lc.take().expect("lane change on");
-        for lane in 0..self.n_lanes as usize {
-            let list = &self.lists[lane];
-            let segs = &mut lc.segs[lane];
-            let mut k = 0;
-            for i in (0..segs.len()).rev() {
-                segs[i].clear();
-                let start = lc.seg_start[lane][i];
-                while k < list.len() && self.vehicles[list[k] as usize].x >= start {
-                    let vid = list[k];
-                    segs[i].push(vid);
-                    lc.veh[vid as usize].segment = i as u32;
-                    k += 1;
-                }
+        lc.seg_stamp[l] = stamp;
+        let list = &self.lists[l];
+        let segs = &mut lc.segs[l];
+        let mut k = 0;
+        for i in (0..segs.len()).rev() {
+            segs[i].clear();
+            let start = lc.seg_start[l][i];
+            while k < list.len() && self.vehicles[list[k] as usize].x >= start {
+                let vid = list[k];
+                segs[i].push(vid);
+                lc.veh[vid as usize].segment = i as u32;
+                k += 1;
             }
         }
         self.lc = Some(lc);
@@ -379,6 +390,7 @@ impl Engine {
                 return early(self, signal);
             }
             let len = v.p.len;
+            self.ensure_segments(cur);
             let k = self.route_index(vid);
             let last = self.on_last_road(vid, k);
             let (index, count) = (
@@ -388,6 +400,7 @@ impl Engine {
             if index + 1 < count {
                 let outer = cur + 1;
                 if last || self.lane_continues(net, vid, k, outer) {
+                    self.ensure_segments(outer);
                     outer_est = self.estimate_gap(vid, outer);
                     if outer_est > cur_est + len {
                         signal.target = outer;
@@ -397,6 +410,7 @@ impl Engine {
             if index > 0 {
                 let inner = cur - 1;
                 if last || self.lane_continues(net, vid, k, inner) {
+                    self.ensure_segments(inner);
                     let inner_est = self.estimate_gap(vid, inner);
                     if inner_est > cur_est + len && inner_est > outer_est {
                         signal.target = inner;
@@ -433,8 +447,11 @@ impl Engine {
         if target == NONE {
             return;
         }
+        let cur = self.vehicles[vid as usize].drivable;
+        self.ensure_segments(cur);
+        self.ensure_segments(target);
         let v = &self.vehicles[vid as usize];
-        let (x, len, cur) = (v.x, v.p.len, v.drivable);
+        let (x, len) = (v.x, v.p.len);
         let seg = self.lc().veh[vid as usize].segment;
         let mut leader = self.vehicle_after(target, x, seg);
         let mut leader_gap;
@@ -504,7 +521,6 @@ impl Engine {
     /// before the extra leader pass).
     pub(super) fn plan_lane_change(&mut self, net: &RoadNet) {
         self.lc_mut().promoted.clear();
-        self.init_segments();
         let mut buffer = std::mem::take(&mut self.lc_mut().buffer);
         buffer.clear();
         for w in 0..self.running_set.n_words() {
