@@ -22,21 +22,42 @@
 //!   would move onto another drivable, the lateral offset growth and `finishChanging`).
 //! - [`Engine::clear_signal`]: `LaneChange::clearSignal`, run by `threadUpdateAction`.
 //!
-//! Quirks kept: a vehicle's gap is left as it was when it finds no leader, and `makeSignal`
-//! reads it anyway (a new vehicle's gap is uninitialised memory in CityFlow: here it is the
-//! gap of the vehicle that last held the slot, as malloc hands out the memory freed last; with
-//! this, JiNan1 gets 2257 shadow ids against CityFlow's 2258, with 0 it gets 2236); a vehicle that makes a signal without a target still holds a signal and so
-//! only accepts signals of higher priority; the cooling time is kept on the original
-//! vehicle's lane-change state, which is deleted with it, so the vehicle that carries on (the
-//! former shadow) may signal again at once; a shadow that leaves the network at the end of
-//! its route is counted as finished, as is one removed by an abort.
+//! The shadow: a copy of the vehicle (speed, distance, gap, previous drivable, parameters,
+//! enter time) with a new priority drawn from the engine's one mt19937 in schedule order
+//! (`while (checkPriority(priority = rnd()))`, no thread draw), its own drivable path from the
+//! target lane on (the router of CityFlow's copy starts again from the target lane), inserted
+//! before the target follower in the lane's list and in its segment by distance. It is in
+//! the vehicle pool: it counts in `get_vehicle_count()` and in the engine ATT (at its
+//! original's age), and its removal by an abort is counted as a finished vehicle; the
+//! original removed by `finishChanging` is not. While it is a shadow its id is `<id>_shadow`
+//! ([`crate::vehicle::Vehicle::shadow`]); when the change finishes it takes the id (and the
+//! serial the log-ATT keys on, [`Engine::promoted`]).
+//!
+//! Quirks kept:
+//! - a vehicle's gap is left as it was when it finds no leader, and `makeSignal` reads it
+//!   anyway; a new vehicle's gap is uninitialised memory in CityFlow: here it is the gap of the
+//!   vehicle that last held the slot, as malloc hands out the memory freed last (with this
+//!   JiNan1 gets 2257 distinct shadow ids against CityFlow's 2258; with 0 it gets 2236);
+//! - a vehicle that makes a signal without a target still holds a signal, and so accepts only
+//!   signals of a higher priority than its own;
+//! - the cooling time is kept in the original's lane-change state, which is deleted with it:
+//!   the former shadow that carries on may signal again at once (on the datasets' last roads a
+//!   vehicle with no leader changes lanes back and forth every two steps until 30 m before
+//!   the end);
+//! - a shadow that leaves the network at the end of its route with its original is counted as
+//!   a finished vehicle, as is one removed by an abort.
 //!
 //! Order. CityFlow walks its vehicles in a `std::set<Vehicle *>`, in pointer order, which no
 //! port can reproduce. Two results depend on that order: the order of the lane-change buffer
 //! (before its unstable sort), and, for a changing vehicle and its shadow, which of the two
 //! runs its `vehicleControl` first when in the same step the shadow would abort and the
-//! original would finish. This port walks vehicles in slot order (a slot is reused last freed
-//! first, as malloc reuses a freed vehicle's memory) for both.
+//! original would finish. This port walks vehicles in slot order for both: a slot is reused
+//! last freed first, as malloc reuses a freed vehicle's memory, and new slots come in
+//! increasing order as memory from the top of the heap does, so slot order stands for
+//! address order. Creation and reversed slot orders were tried too (they also keep JiNan1 and
+//! HangZhou1 within 0.005 % of CityFlow's engine ATT), and priority order (HangZhou1's 439
+//! vehicles left, but its engine ATT 1.3·10⁻⁴ off); none reproduces every reference, and slot
+//! order is the closest on JiNan1 (7·10⁻⁷ relative, 2257 shadow ids).
 
 use std::collections::HashMap;
 
