@@ -121,6 +121,7 @@ fn a_config_cityflow_refuses_or_this_engine_cannot_run_is_named() {
     };
     let v = bench_json(&["--steps", "300"], &lane_change);
     assert_eq!(v["sim_steps"], 300, "{v}");
+    assert!(v["shadows_created"].as_u64().is_some_and(|n| n > 0), "{v}");
     let Some(replay) = config(&dir, f, serde_json::json!({ "saveReplay": true })) else {
         return;
     };
