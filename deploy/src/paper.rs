@@ -500,17 +500,7 @@ fn run_job(opts: &PaperOptions, job: &Job) -> Result<()> {
                 .args(["--keep-last", &LAST_ROUNDS.to_string()])
                 .arg("--out")
                 .arg(&dir);
-            let output = command
-                .output()
-                .with_context(|| format!("starting {}", opts.exe.display()))?;
-            if !output.status.success() {
-                bail!(
-                    "{}: {}\n{}",
-                    job.describe(),
-                    output.status,
-                    tail(&String::from_utf8_lossy(&output.stderr))
-                );
-            }
+            finish(opts, job, &mut command)?;
             let records = read_rounds(&dir.join("rounds.csv"))?;
             let marker = TrainDone {
                 rounds: opts.rounds,
@@ -539,17 +529,7 @@ fn run_job(opts: &PaperOptions, job: &Job) -> Result<()> {
                 let model = train_dir(&opts.out, *dataset, *method).join(format!("round-{r}"));
                 command.arg("--model").arg(model);
             }
-            let output = command
-                .output()
-                .with_context(|| format!("starting {}", opts.exe.display()))?;
-            if !output.status.success() {
-                bail!(
-                    "{}: {}\n{}",
-                    job.describe(),
-                    output.status,
-                    tail(&String::from_utf8_lossy(&output.stderr))
-                );
-            }
+            let output = finish(opts, job, &mut command)?;
             let stdout = String::from_utf8_lossy(&output.stdout);
             let numbers: EpisodeNumbers = serde_json::from_str(stdout.trim())
                 .with_context(|| format!("{}: reading its JSON", job.describe()))?;
@@ -557,6 +537,23 @@ fn run_job(opts: &PaperOptions, job: &Job) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Runs `command` (the job's process) to its end; an error names the job, its exit status
+/// and the end of its stderr.
+fn finish(opts: &PaperOptions, job: &Job, command: &mut Command) -> Result<std::process::Output> {
+    let output = command
+        .output()
+        .with_context(|| format!("starting {}", opts.exe.display()))?;
+    if !output.status.success() {
+        bail!(
+            "{}: {}\n{}",
+            job.describe(),
+            output.status,
+            tail(&String::from_utf8_lossy(&output.stderr))
+        );
+    }
+    Ok(output)
 }
 
 fn tail(text: &str) -> String {
