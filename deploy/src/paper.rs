@@ -721,18 +721,16 @@ fn worker(
                     break Some(i);
                 }
                 // A job whose training failed fails with it.
-                for i in 0..jobs.len() {
+                for (i, job) in jobs.iter().enumerate() {
                     if b.state[i] == JobState::Waiting
-                        && jobs[i]
-                            .after()
-                            .is_some_and(|a| b.state[a] == JobState::Failed)
+                        && job.after().is_some_and(|a| b.state[a] == JobState::Failed)
                     {
                         b.state[i] = JobState::Failed;
-                        let e = format!("{}: its training run failed", jobs[i].describe());
+                        let e = format!("{}: its training run failed", job.describe());
                         b.errors.push(e);
                     }
                 }
-                if !b.state.iter().any(|s| *s == JobState::Waiting) {
+                if !b.state.contains(&JobState::Waiting) {
                     break None;
                 }
                 b = wake
@@ -894,16 +892,13 @@ fn paper_value(dataset: PaperDataset, method: NamedStrategy, noise: CellNoise) -
         (NamedStrategy::FuzzyLight(Variant::Full), NoiseModel::None) => {
             dataset.paper_fuzzylight().map(|p| p.0)
         }
-        (NamedStrategy::FuzzyLight(Variant::Full), NoiseModel::Gaussian { scale })
-            if scale == 1.0 =>
-        {
+        (NamedStrategy::FuzzyLight(Variant::Full), NoiseModel::Gaussian { scale: 1.0 }) => {
             dataset.paper_fuzzylight().map(|p| p.1)
         }
-        (NamedStrategy::Baseline(BaselineKind::MaxPressure), NoiseModel::Gaussian { scale })
-            if scale == 1.0 =>
-        {
-            dataset.paper_max_pressure_noisy()
-        }
+        (
+            NamedStrategy::Baseline(BaselineKind::MaxPressure),
+            NoiseModel::Gaussian { scale: 1.0 },
+        ) => dataset.paper_max_pressure_noisy(),
         _ => None,
     }
 }
