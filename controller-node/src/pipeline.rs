@@ -511,6 +511,7 @@ impl ControllerPipeline {
             return Err(HandshakeError::Shape {
                 n: request.n,
                 m: request.m,
+                lanes: self.layout.entering.len(),
             });
         }
         let epoch = self.epoch + 1;
@@ -858,12 +859,17 @@ pub enum HandshakeError {
     #[error("handshake request for {0}, not this controller's intersection")]
     WrongIntersection(IntersectionId),
     /// A shape this controller does not serve.
-    #[error("handshake request for n = {n}, m = {m}: this controller serves 12 lanes")]
+    #[error(
+        "handshake request for n = {n}, m = {m}: this controller's intersection has {lanes} \
+         entering lanes"
+    )]
     Shape {
         /// Lanes asked for.
         n: u16,
         /// Cells asked for.
         m: u16,
+        /// The entering lanes of this controller's layout.
+        lanes: usize,
     },
     /// The spec makes no matrix.
     #[error(transparent)]
