@@ -47,6 +47,17 @@ pub enum TlsError {
         /// What was looked for (`CERTIFICATE`, `PRIVATE KEY`).
         expected: &'static str,
     },
+    /// The private key is readable by others than its owner (as a pre-shared key must not be).
+    #[error(
+        "zenoh.tls.key: {path} has mode {mode:03o}; a private key must be readable by its owner \
+         only (chmod 600 {path})"
+    )]
+    KeyPermissions {
+        /// The file.
+        path: PathBuf,
+        /// Its permission bits.
+        mode: u32,
+    },
     /// mTLS is on but this node has no certificate or no key.
     #[error("zenoh.tls: mtls is on but {0} is not set (a node needs its own cert and key)")]
     MissingIdentity(&'static str),
@@ -166,6 +177,7 @@ impl TlsConfig {
             (Some(cert), Some(key)) => {
                 check_pem("cert", cert, "CERTIFICATE")?;
                 check_pem("key", key, "PRIVATE KEY")?;
+                check_private(key)?;
                 for side in ["listen", "connect"] {
                     out.push((format!("{base}/{side}_certificate"), path_json(cert)));
                     out.push((format!("{base}/{side}_private_key"), path_json(key)));
@@ -179,6 +191,30 @@ impl TlsConfig {
         }
         Ok(out)
     }
+}
+
+/// Refuses a private key file that its group or others may read, as
+/// [`crate::keys::load_key`] refuses such a pre-shared key.
+fn check_private(path: &Path) -> Result<(), TlsError> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let meta = std::fs::metadata(path).map_err(|source| TlsError::Read {
+            field: "key",
+            path: path.to_owned(),
+            source,
+        })?;
+        let mode = meta.permissions().mode() & 0o777;
+        if mode & 0o077 != 0 {
+            return Err(TlsError::KeyPermissions {
+                path: path.to_owned(),
+                mode,
+            });
+        }
+    }
+    #[cfg(not(unix))]
+    let _ = path;
+    Ok(())
 }
 
 /// The router's access control (`[zenoh.access_control]`): `file`, or `scope` and
@@ -648,6 +684,21 @@ mod tests {
             err.contains("zenoh.tls.key") && err.contains("PRIVATE KEY"),
             "{err}"
         );
+
+        // A private key others may read is refused, like a pre-shared key (issue 18).
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let key = good.key.clone().unwrap();
+            std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o644)).unwrap();
+            let err = good.zenoh_settings().unwrap_err().to_string();
+            assert!(
+                err.contains("zenoh.tls.key") && err.contains("644") && err.contains("chmod 600"),
+                "{err}"
+            );
+            std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
+            good.zenoh_settings().unwrap();
+        }
 
         let anonymous = TlsConfig {
             cert: None,
