@@ -96,6 +96,14 @@ where
         };
     }
     crate::telemetry::init_tracing(common.log_json);
+    for (name, meant) in crate::config::unknown_env_vars(std::env::vars().map(|(n, _)| n)) {
+        match meant {
+            Some(meant) => {
+                tracing::warn!(variable = %name, did_you_mean = %meant, "unknown FUZZYLIGHT_ variable ignored")
+            }
+            None => tracing::warn!(variable = %name, "unknown FUZZYLIGHT_ variable ignored"),
+        }
+    }
     let config: T = match common.load(env_prefix, flags) {
         Ok(c) => c,
         Err(e) => {

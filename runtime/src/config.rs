@@ -140,6 +140,98 @@ pub fn env_overrides(
     out
 }
 
+/// The node configs' variable prefixes (`<PREFIX>__KEY=value`, `<PREFIX>_CONFIG=file`): the
+/// world, the sensor, the controller and the channel (each node crate's `ENV_PREFIX`).
+pub const NODE_ENV_PREFIXES: [&str; 4] = [
+    "FUZZYLIGHT_WORLD",
+    "FUZZYLIGHT_SENSOR",
+    "FUZZYLIGHT_CONTROLLER",
+    "FUZZYLIGHT_CHANNEL",
+];
+
+/// The other `FUZZYLIGHT_*` variables something reads: the heartbeat file
+/// ([`crate::notify::HEALTH_FILE_ENV`]), JSON logs, the datasets and conformance folders (tests
+/// and benches), and the deploy scripts' binary, image and bench-report variables; plus
+/// `FUZZYLIGHT_KEY_<id>` (a pre-shared key, [`crate::keys::key_var`]).
+pub const OTHER_ENV_VARS: [&str; 7] = [
+    crate::notify::HEALTH_FILE_ENV,
+    "FUZZYLIGHT_LOG_JSON",
+    "FUZZYLIGHT_DATASETS",
+    "FUZZYLIGHT_CONFORMANCE",
+    "FUZZYLIGHT_BIN",
+    "FUZZYLIGHT_IMAGE",
+    "FUZZYLIGHT_BENCH_REPORTS",
+];
+
+/// The `FUZZYLIGHT_*` variables among `names` that nothing reads (a mistyped prefix such as
+/// `FUZZYLIGHT_CONTROLER__STRATEGY` would otherwise be ignored in silence), each with the
+/// known prefix or name it most likely meant, if one is close. Sorted by name.
+pub fn unknown_env_vars(names: impl IntoIterator<Item = String>) -> Vec<(String, Option<String>)> {
+    let mut out: Vec<(String, Option<String>)> = names
+        .into_iter()
+        .filter(|n| n.starts_with("FUZZYLIGHT_"))
+        .filter(|n| !is_known_var(n))
+        .map(|n| {
+            let meant = meant_var(&n);
+            (n, meant)
+        })
+        .collect();
+    out.sort();
+    out
+}
+
+fn is_known_var(name: &str) -> bool {
+    let node = NODE_ENV_PREFIXES.iter().any(|p| {
+        name.strip_prefix(p)
+            .is_some_and(|rest| rest == "_CONFIG" || rest.starts_with("__"))
+    });
+    let key = name
+        .strip_prefix("FUZZYLIGHT_KEY_")
+        .is_some_and(|id| !id.is_empty() && id.bytes().all(|b| b.is_ascii_digit()));
+    node || key || OTHER_ENV_VARS.contains(&name)
+}
+
+/// The known name `name` is closest to (at most 3 edits away): for `<X>__KEY`, the node
+/// prefix nearest `<X>` with the same rest; else the nearest whole known name.
+fn meant_var(name: &str) -> Option<String> {
+    let (head, rest) = match name.find("__") {
+        Some(i) => (&name[..i], &name[i..]),
+        None => match name.strip_suffix("_CONFIG") {
+            Some(head) => (head, "_CONFIG"),
+            None => (name, ""),
+        },
+    };
+    let mut candidates: Vec<(usize, String)> = Vec::new();
+    if !rest.is_empty() {
+        for p in NODE_ENV_PREFIXES {
+            candidates.push((edit_distance(head, p), format!("{p}{rest}")));
+        }
+    }
+    for v in OTHER_ENV_VARS {
+        candidates.push((edit_distance(name, v), v.to_owned()));
+    }
+    candidates
+        .into_iter()
+        .filter(|(d, _)| *d <= 3)
+        .min_by_key(|(d, _)| *d)
+        .map(|(_, v)| v)
+}
+
+/// Levenshtein distance (names are short ASCII; bytes are compared).
+fn edit_distance(a: &str, b: &str) -> usize {
+    let (a, b) = (a.as_bytes(), b.as_bytes());
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    for (i, &ca) in a.iter().enumerate() {
+        let mut cur = vec![i + 1; b.len() + 1];
+        for (j, &cb) in b.iter().enumerate() {
+            let cost = usize::from(ca != cb);
+            cur[j + 1] = (prev[j] + cost).min(prev[j + 1] + 1).min(cur[j] + 1);
+        }
+        prev = cur;
+    }
+    prev[b.len()]
+}
+
 /// Builds a config: defaults, then `file`, then `overrides` in order.
 pub fn load_config<T>(file: Option<&Path>, overrides: &[Override]) -> Result<T, ConfigError>
 where
@@ -255,6 +347,44 @@ mod tests {
     use serde::Deserialize;
 
     use super::*;
+
+    #[test]
+    fn unknown_fuzzylight_variables_are_found_with_what_they_likely_meant() {
+        let names = [
+            "FUZZYLIGHT_CONTROLER__STRATEGY",
+            "FUZZYLIGHT_CONTROLLER__STRATEGY",
+            "FUZZYLIGHT_SENSOR_CONFIG",
+            "FUZZYLIGHT_SENSR_CONFIG",
+            "FUZZYLIGHT_KEY_12",
+            "FUZZYLIGHT_KEY_x",
+            "FUZZYLIGHT_LOG_JSON",
+            "FUZZYLIGHT_LOGJSON",
+            "FUZZYLIGHT_SOMETHING_ELSE_ENTIRELY",
+            "PATH",
+        ]
+        .map(String::from);
+        let unknown = unknown_env_vars(names);
+        assert_eq!(
+            unknown,
+            vec![
+                (
+                    "FUZZYLIGHT_CONTROLER__STRATEGY".to_owned(),
+                    Some("FUZZYLIGHT_CONTROLLER__STRATEGY".to_owned())
+                ),
+                ("FUZZYLIGHT_KEY_x".to_owned(), None),
+                (
+                    "FUZZYLIGHT_LOGJSON".to_owned(),
+                    Some("FUZZYLIGHT_LOG_JSON".to_owned())
+                ),
+                (
+                    "FUZZYLIGHT_SENSR_CONFIG".to_owned(),
+                    Some("FUZZYLIGHT_SENSOR_CONFIG".to_owned())
+                ),
+                ("FUZZYLIGHT_SOMETHING_ELSE_ENTIRELY".to_owned(), None),
+            ]
+        );
+        assert_eq!(edit_distance("kitten", "sitting"), 3);
+    }
 
     #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
     #[serde(default, deny_unknown_fields)]

@@ -209,6 +209,37 @@ fn print_config_shows_the_effective_layers() {
 }
 
 #[test]
+fn a_mistyped_variable_prefix_is_warned_about_with_the_name_it_likely_meant() {
+    // Issue 18: `FUZZYLIGHT_CONTROLER__STRATEGY` was ignored in silence.
+    let out = node("controller-node")
+        .args(["--print-config", "--log-json"])
+        .env("FUZZYLIGHT_CONTROLER__STRATEGY", "fixed-time")
+        .env("FUZZYLIGHT_CONTROLLER__STRATEGY", "max-pressure")
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let warnings: Vec<serde_json::Value> = stderr
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v["fields"]["message"] == "unknown FUZZYLIGHT_ variable ignored")
+        .collect();
+    assert_eq!(warnings.len(), 1, "{stderr}");
+    assert_eq!(warnings[0]["level"], "WARN");
+    let fields = &warnings[0]["fields"];
+    assert_eq!(
+        fields["variable"], "FUZZYLIGHT_CONTROLER__STRATEGY",
+        "{stderr}"
+    );
+    assert_eq!(
+        fields["did_you_mean"], "FUZZYLIGHT_CONTROLLER__STRATEGY",
+        "{stderr}"
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("max-pressure"), "{stdout}");
+}
+
+#[test]
 fn realtime_run_completes_and_counts() {
     let mut o = options(20, "max-pressure");
     o.mode = fuzzylight_proto::TimeMode::Realtime;
