@@ -72,10 +72,7 @@ impl PaperDataset {
     pub fn label(self) -> String {
         match self {
             Self::Benchmark(d) => d.name().to_owned(),
-            Self::City(e) => {
-                let n = e.name();
-                n[..1].to_uppercase() + &n[1..]
-            }
+            Self::City(e) => e.label().to_owned(),
         }
     }
 

@@ -1542,6 +1542,14 @@ impl Embedded {
         }
     }
 
+    /// `City1` or `City2`, for titles and tables.
+    pub fn label(self) -> &'static str {
+        match self {
+            Embedded::City1 => "City1",
+            Embedded::City2 => "City2",
+        }
+    }
+
     /// The parts of its network.
     pub fn parts(self) -> Vec<NetSpec> {
         match self {

@@ -153,10 +153,7 @@ impl Scenario {
     /// embedded scenario, else [`Self::name`].
     pub fn label(&self) -> String {
         match self {
-            Self::Embedded(e) => {
-                let n = e.name();
-                n[..1].to_uppercase() + &n[1..]
-            }
+            Self::Embedded(e) => e.label().to_owned(),
             _ => {
                 let flow = self.files().map(|(_, f)| f);
                 let file = flow
