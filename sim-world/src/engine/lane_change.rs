@@ -58,6 +58,49 @@
 //! HangZhou1 within 0.005 % of CityFlow's engine ATT), and priority order (HangZhou1's 439
 //! vehicles left, but its engine ATT 1.3·10⁻⁴ off); none reproduces every reference, and slot
 //! order is the closest on JiNan1 (7·10⁻⁷ relative, 2257 shadow ids).
+//!
+//! What CityFlow counts. `get_vehicle_count()` is `activeVehicleCount`: +1 when a vehicle
+//! leaves its waiting buffer and at every `insertShadow`, −1 at every removal in
+//! `threadUpdateLocation` (a finished vehicle, the original of a finished change, an aborted
+//! shadow), so it holds the shadows alive, as [`Engine::running`] does. The engine ATT averages
+//! over `finishedVehicleCnt` (the shadows removed while still shadows among them) plus the whole
+//! vehicle pool (waiting vehicles and shadows included). With interval 1 every travel time is
+//! a whole number of seconds, so CityFlow's ATT gives its denominator away (the n with ATT · n
+//! an integer): JiNan1 6299 = 6295 vehicles + 4 shadows alive (here too; travel-time sum
+//! 2800829 against 2800831, and 2800820 in CityFlow's third run), HangZhou1 2984 = 2983 + 1
+//! shadow (here 2986: 3 shadows), atlanta-1x5 2171, its vehicles and no shadow (here too).
+//!
+//! Why two targets are not reached. Both depend on the state of CityFlow's heap, which decides
+//! the two things above that a port must guess: the pointer order of the vehicle set, and the
+//! gap a new vehicle reads before any leader was ever found (`makeSignal` reads the
+//! uninitialised `ControllerInfo::gap`; a vehicle that enters with nothing within its look-ahead
+//! keeps it). Measured with three other models of the allocator (reversed slot order; reuse
+//! of the slot freed first instead of last; a new vehicle's gap 0), each alone, and reversed
+//! with first freed:
+//!
+//! | run | here | reversed | first freed | gap 0 | reversed + first freed | CityFlow |
+//! |---|---|---|---|---|---|---|
+//! | JiNan1 ATT | 444.64661 | 444.64836 | 444.64502 | 444.64566 | 444.64883 | 444.64693 |
+//! | HangZhou1 ATT | 525.08942 | 525.08707 | 525.08841 | 525.09207 | 525.09307 | 525.10690 |
+//! | HangZhou1 left (real + shadows) | 438 + 3 | 438 + 3 | 438 + 3 | 438 + 4 | 438 + 4 | 439 |
+//! | atlanta-1x5 ATT | 1112.17 | 1112.29 | 1119.41 | 1111.70 | 1120.61 | 1119.21 |
+//! | atlanta-1x5 left | 53 | 57 | 53 | 55 | 55 | 56 |
+//!
+//! HangZhou1 ends with 438 real vehicles in every model; the shadows after the last step were
+//! all started in that step by a platoon at 11 m/s on one exit road that hops between its three
+//! lanes every two steps (vehicles with a leader 25 m ahead, a gap inside the signal's window),
+//! so the count is the phase of that hopping: 0 to 9 shadows alive at the end of a step in the
+//! last 100 steps, alternating step by step. atlanta-1x5 departs from the other models at step
+//! 168 (`flow_308_0`, just entered with no leader in reach: its uninitialised gap, 14.1 m
+//! here, lets it signal; with 0 it does not) or 209 (`flow_147_0`, the same case, its slot's
+//! gap differing under the other models), long before the last vehicle departs (t = 912);
+//! 364 of its 2171 vehicles draw their first lane from the engine's random stream, which
+//! every shadow's priority also draws from, so one shadow more or less moves every later lane
+//! choice. Giving the shadows' priorities a stream of their own (not CityFlow) still leaves
+//! 1113.5–1117.6 across the models: 1100 of atlanta's 2676 shadows are not on a last road, so
+//! its lane changes change what reaches the next signal, and its ATT moves by 0.4 % with
+//! them, against a 0.005 % target; JiNan1 and HangZhou1, whose changes are all on last roads,
+//! move by 10⁻⁵.
 
 use std::collections::HashMap;
 

@@ -2,7 +2,8 @@
 //! CityFlow `config.json` under the roadnets' own plans (`rlTrafficLight: false`), interval 1,
 //! seed 0, 3600 steps: the real CityFlow's engine ATT within 0.005 % and exactly its vehicles
 //! left (shadows included, as `get_vehicle_count()` counts them), from
-//! `data/foreign/README.md`; and the JiNan1 shadow count of §1.12.
+//! `data/foreign/README.md`; the JiNan1 shadow count of §1.12; and the number of vehicles in
+//! CityFlow's engine-ATT average, which its ATT gives away ([`cityflow_denominator`]).
 
 use std::path::{Path, PathBuf};
 
@@ -60,6 +61,21 @@ enum Check {
     Att,
     Left,
     Shadows,
+    /// The engine-ATT denominator: finished vehicles (with the shadows CityFlow counts among
+    /// them) plus every vehicle still in its pool (running, waiting, shadows).
+    Denominator,
+}
+
+/// The number of vehicles CityFlow's `get_average_travel_time()` averaged over. With interval 1
+/// every travel time it sums is a whole number of seconds, so ATT · n is an integer for its n:
+/// the first n from `at_least` (the vehicles generated) with that property. The references give
+/// JiNan1 6299 (its 6295 vehicles and 4 shadows), HangZhou1 2984 (2983 and 1), atlanta-1x5 2171
+/// (its 2171 vehicles, no shadow).
+fn cityflow_denominator(att: f64, at_least: u64) -> Option<u64> {
+    (at_least..at_least + 1000).find(|&n| {
+        let sum = att * n as f64;
+        (sum - sum.round()).abs() < 1e-6
+    })
 }
 
 /// Runs each case for 3600 steps and returns the checks that fail.
@@ -89,6 +105,25 @@ fn run(tag: &str, cases: &[(Case, &[Check])]) -> Vec<String> {
             m.engine_att,
             w.running_vehicles()
         );
+        // the port's own denominator, and CityFlow's as its ATT gives it away
+        let n = m.throughput + c.shadows_counted_finished + w.live_vehicles() as u64;
+        let sum = m.engine_att * n as f64;
+        assert!(
+            (sum - sum.round()).abs() < 1e-6,
+            "{name}: ATT · {n} = {sum}"
+        );
+        let n_cityflow = cityflow_denominator(*att, m.vehicles)
+            .unwrap_or_else(|| panic!("{name}: no denominator for CityFlow's ATT {att}"));
+        eprintln!(
+            "{name}: ATT denominator {n} (CityFlow {n_cityflow}), travel-time sum {} (CityFlow {})",
+            sum.round(),
+            (att * n_cityflow as f64).round()
+        );
+        if checks.contains(&Check::Denominator) && n != n_cityflow {
+            failures.push(format!(
+                "{name}: {n} vehicles in the ATT average vs CityFlow's {n_cityflow}"
+            ));
+        }
         assert_eq!(m.shadows_created, c.shadows_created);
         assert!(c.shadows_created > 0, "{name}");
         if checks.contains(&Check::Att) && rel > 5e-5 {
@@ -121,23 +156,41 @@ fn lane_change_under_the_roadnets_own_plans_matches_cityflow() {
     use Check::*;
     let failures = run(
         "reached",
-        &[(jinan1(), &[Att, Left, Shadows]), (hangzhou1(), &[Att])],
+        &[
+            (jinan1(), &[Att, Left, Shadows, Denominator]),
+            (hangzhou1(), &[Att]),
+            // CityFlow ends atlanta-1x5 with no shadow alive and none counted as finished
+            (atlanta(), &[Denominator]),
+        ],
     );
     assert!(failures.is_empty(), "{failures:#?}");
 }
 
-/// The targets this port does not reach (yet): HangZhou1's vehicles left (441 against 439:
-/// the shadows alive at the last step) and atlanta-1x5, whose random first-lane choices share
-/// the engine's random stream with the shadows' priorities, so that the order CityFlow walks
-/// its pointer-ordered vehicle set in (which no port reproduces) changes every later lane
-/// choice, as a different seed would. `cargo test -- --ignored` shows the gaps.
+/// The targets this port does not reach, both decided by CityFlow's heap (see the module doc
+/// of `sim-world/src/engine/lane_change.rs`, "Why two targets are not reached"):
+/// - HangZhou1's vehicles left: 441 against 439. Both runs end with 438 real vehicles; the rest
+///   are shadows alive after the last step, 3 here and 1 in CityFlow (the denominator of its
+///   ATT is 2984 = 2983 vehicles + 1), all started in that step by a platoon that hops between
+///   the three lanes of an exit road every two steps, so the count is the phase of that
+///   hopping.
+/// - atlanta-1x5: engine ATT 1112.17 against 1119.21, 53 vehicles left against 56. The run
+///   first departs from every other model of CityFlow's memory at step 168 (a vehicle that
+///   never found a leader reads its uninitialised gap) or 209 (pointer order), before the last
+///   vehicle departs (t = 912), and 364 of its 2171 vehicles draw their first lane from the
+///   random stream the shadows' priorities also draw from; plausible models of CityFlow's
+///   allocator spread the ATT over 1111.7–1120.6 and the vehicles left over 53–57.
+///
+/// `cargo test -- --ignored` shows the gaps.
 #[test]
 #[ignore = "targets not reached: HangZhou1 vehicles left, atlanta-1x5 (see the doc)"]
 fn lane_change_targets_not_reached() {
     use Check::*;
     let failures = run(
         "unreached",
-        &[(hangzhou1(), &[Left]), (atlanta(), &[Att, Left])],
+        &[
+            (hangzhou1(), &[Left, Denominator]),
+            (atlanta(), &[Att, Left]),
+        ],
     );
     assert!(failures.is_empty(), "{failures:#?}");
 }
