@@ -39,7 +39,10 @@ mod replay;
 #[cfg(test)]
 mod ddpg_tests;
 
-pub use checkpoint::{CHECKPOINT_FORMAT_VERSION, CheckpointError, CheckpointMeta};
+pub use checkpoint::{
+    CHECKPOINT_FORMAT_VERSION, CHECKPOINT_FORMAT_VERSIONS_READ, CheckpointError, CheckpointMeta,
+    Provenance, load_meta, set_provenance,
+};
 pub use config::PhaseLanes;
 pub use config::{ConfigError, DdpgConfig, OuConfig};
 pub use ddpg::{Agent, TrainStats};

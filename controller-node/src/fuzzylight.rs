@@ -30,6 +30,11 @@ pub enum Variant {
     /// The full method with the attention replaced by the mean of the two lane vectors (the
     /// agent's `no_attention`; the strategy itself runs as `Full`).
     NoAttention,
+    /// FuzzyLight-Plus (docs/FUZZYLIGHT_PLUS.md): the full method's controller, unchanged — the
+    /// same recovery, fuzzy phase rule and DDPG actor for the green — whose agent is trained
+    /// with an exploration wide enough to try the whole green range and a faster actor
+    /// ([`Variant::training_config`]). It runs as `Full`.
+    Plus,
 }
 
 impl Variant {
@@ -41,12 +46,14 @@ impl Variant {
             Self::Phase => "fuzzylight-phase",
             Self::Raw => "fuzzylight-raw",
             Self::NoAttention => "fuzzylight-no-attention",
+            Self::Plus => "fuzzylight-plus",
         }
     }
 
     /// All variants.
-    pub const ALL: [Variant; 5] = [
+    pub const ALL: [Variant; 6] = [
         Self::Full,
+        Self::Plus,
         Self::Cycle,
         Self::Phase,
         Self::Raw,
@@ -57,7 +64,34 @@ impl Variant {
     pub fn learns(self) -> bool {
         !matches!(self, Self::Phase)
     }
+
+    /// The agent a new training run of this variant starts from: METHOD.md's values
+    /// ([`duration::DdpgConfig::default`]); `no_attention` for the no-attention ablation; for
+    /// FuzzyLight-Plus, exploration noise of σ = [`PLUS_OU_SIGMA`] s instead of 2 s and an actor
+    /// learning rate of [`PLUS_ACTOR_LR`].
+    pub fn training_config(self) -> duration::DdpgConfig {
+        let mut config = duration::DdpgConfig {
+            no_attention: self == Self::NoAttention,
+            ..duration::DdpgConfig::default()
+        };
+        if self == Self::Plus {
+            config.ou.sigma = PLUS_OU_SIGMA;
+            config.actor_lr = PLUS_ACTOR_LR;
+        }
+        config
+    }
 }
+
+/// FuzzyLight-Plus's exploration: σ of the Ornstein–Uhlenbeck noise on the green, seconds.
+/// With METHOD.md's θ = 0.15 and dt = 0.01 the paper's σ = 2 moves the green by about 0.2 s per
+/// decision and rarely more than ±3 s over an episode, too little for DDPG's critic to see
+/// what a green 10 s longer or shorter does in a 5–40 s range; σ = 20 spreads the explored
+/// greens over about ±20 s (docs/FUZZYLIGHT_PLUS.md has the measurements).
+pub const PLUS_OU_SIGMA: f64 = 20.0;
+
+/// FuzzyLight-Plus's actor learning rate (METHOD.md's is 1e-5): with the wider exploration the
+/// critic's gradient is informative, and the actor follows it in 20 rounds.
+pub const PLUS_ACTOR_LR: f64 = 1e-4;
 
 /// Configuration of the strategy (the agent has its own, [`duration::DdpgConfig`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -38,12 +38,13 @@ pub struct UnknownStrategy {
 
 impl NamedStrategy {
     /// Every strategy: the baselines, then FuzzyLight and its ablations.
-    pub const ALL: [Self; 9] = [
+    pub const ALL: [Self; 10] = [
         Self::Baseline(BaselineKind::FixedTime),
         Self::Baseline(BaselineKind::MaxPressure),
         Self::Baseline(BaselineKind::EfficientMp),
         Self::Baseline(BaselineKind::AdvancedMp),
         Self::FuzzyLight(Variant::Full),
+        Self::FuzzyLight(Variant::Plus),
         Self::FuzzyLight(Variant::Cycle),
         Self::FuzzyLight(Variant::Phase),
         Self::FuzzyLight(Variant::Raw),

@@ -433,7 +433,8 @@ impl Deployment {
         std::fs::create_dir_all(&log_dir)
             .with_context(|| format!("creating {}", log_dir.display()))?;
         if needs_agent(&spec) && options.model.is_none() {
-            let dir = crate::models::write_shipped_model(&options.scenario, &log_dir)?;
+            let method = spec.strategy().map_or("fuzzylight", NamedStrategy::name);
+            let dir = crate::models::write_shipped_model(&options.scenario, method, &log_dir)?;
             options.model = Some(dir);
         }
         let ids: Vec<u32> = (0..n).collect();
@@ -1016,7 +1017,7 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
                         .0
                 }
                 None => {
-                    let dir = crate::models::write_shipped_model(&scenario, &log_dir)?;
+                    let dir = crate::models::write_shipped_model(&scenario, spec.name(), &log_dir)?;
                     Agent::load(&dir)
                         .with_context(|| format!("loading the model {}", dir.display()))?
                         .0

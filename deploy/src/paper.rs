@@ -23,6 +23,8 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use fuzzylight_channel_sim::NoiseModel;
+use fuzzylight_controller_node::duration::{Provenance, set_provenance};
+use fuzzylight_controller_node::fuzzylight::Variant;
 use fuzzylight_harness::experiment::NamedStrategy;
 use fuzzylight_harness::plot::{self, Bars, Series, XAxis};
 use fuzzylight_harness::train::Progress;
@@ -38,6 +40,9 @@ pub const LAST_ROUNDS: u32 = 10;
 pub const GAUSSIAN_SWEEP: [f64; 6] = [0.5, 1.0, 1.5, 2.0, 3.0, 5.0];
 /// The uniform scales of the paper's sweep.
 pub const UNIFORM_SWEEP: [f64; 5] = [0.5, 1.0, 3.0, 5.0, 7.0];
+
+/// The noise every learning method trains under, and the tables' noisy column.
+pub const TRAIN_NOISE: &str = "gaussian:1";
 
 /// A dataset of the tables: a benchmark dataset or an embedded city.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -491,7 +496,7 @@ fn run_job(opts: &PaperOptions, job: &Job) -> Result<()> {
                 .args(dataset.scenario_args()?)
                 .args(["--controller", method.name()])
                 .args(["--rounds", &opts.rounds.to_string()])
-                .args(["--noise", "gaussian:1.0", "--eval-noise", "gaussian:1.0"])
+                .args(["--noise", TRAIN_NOISE, "--eval-noise", TRAIN_NOISE])
                 .args(["--seed", &opts.seed.to_string()])
                 .args(["--steps", &opts.steps.to_string()])
                 .args(["--keep-last", &LAST_ROUNDS.to_string()])
@@ -675,12 +680,84 @@ pub fn paper(opts: &PaperOptions) -> Result<PaperSummary> {
     std::fs::write(opts.out.join("tables.md"), tables)
         .with_context(|| format!("writing {}", opts.out.join("tables.md").display()))?;
     charts(opts, &cells)?;
+    export_models(opts)?;
     Ok(PaperSummary {
         ran: todo,
         reused,
         wall_seconds,
         cells,
     })
+}
+
+/// The methods whose last-round agent `paper` exports as a shipped checkpoint.
+pub const EXPORTED_METHODS: [Variant; 2] = [Variant::Full, Variant::Plus];
+
+/// Writes `DIR/models/<dataset>-<method>-gaussian1/` for every benchmark dataset and every
+/// method of [`EXPORTED_METHODS`] that ran: the last round's agent of the training run (its
+/// networks and `meta.json`, with `rounds.csv` and `training_curve.png`), its `meta.json`
+/// carrying the [`Provenance`]: the dataset's decompressed SHA-256s, the seeds, and the last
+/// round's two evaluation log-ATTs, which `bench --model` reproduces exactly. Copy a folder
+/// into `deploy/models/` (and list it in `deploy/src/models.rs`) to ship it.
+fn export_models(opts: &PaperOptions) -> Result<()> {
+    for &dataset in &opts.datasets {
+        let PaperDataset::Benchmark(d) = dataset else {
+            continue;
+        };
+        for &method in &opts.methods {
+            let NamedStrategy::FuzzyLight(variant) = method else {
+                continue;
+            };
+            if !EXPORTED_METHODS.contains(&variant) {
+                continue;
+            }
+            let run = train_dir(&opts.out, dataset, method);
+            let records = read_rounds(&run.join("rounds.csv"))?;
+            let Some(last) = records.last() else {
+                bail!("{}: rounds.csv holds no round", run.display());
+            };
+            let out = opts.out.join("models").join(format!(
+                "{}-{}-gaussian1",
+                dataset.key(),
+                method.name()
+            ));
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            for file in [
+                "meta.json",
+                "actor.safetensors",
+                "critic.safetensors",
+                "target_actor.safetensors",
+                "target_critic.safetensors",
+                "rounds.csv",
+                "training_curve.png",
+            ] {
+                std::fs::copy(run.join(file), out.join(file)).with_context(|| {
+                    format!("copying {} to {}", run.join(file).display(), out.display())
+                })?;
+            }
+            let scenario =
+                fuzzylight_sim_world::Scenario::from_args(Some(&d.roadnet()), Some(&d.flow()))?;
+            let (roadnet_sha256, flow_sha256) = crate::models::scenario_digests(&scenario)?
+                .context("a benchmark dataset is given by files")?;
+            let provenance = Provenance {
+                method: method.name().to_owned(),
+                dataset: dataset.key(),
+                roadnet_sha256,
+                flow_sha256,
+                noise: TRAIN_NOISE.to_owned(),
+                noise_seed: opts.seed,
+                seed: opts.seed,
+                rounds: u64::from(opts.rounds),
+                decoder: "fista".to_owned(),
+                fused_steps: 1,
+                inference: "candle".to_owned(),
+                eval_log_att_noise_free: last.eval_att,
+                eval_log_att_noisy: last.noisy_eval_att,
+            };
+            set_provenance(&out, provenance)
+                .with_context(|| format!("writing the provenance into {}", out.display()))?;
+        }
+    }
+    Ok(())
 }
 
 /// A finished training run counts only for the same number of rounds.
@@ -1019,6 +1096,7 @@ fn tables_md(
             }
             let _ = writeln!(md, "{row}");
         }
+        margin_rows(&mut md, opts, cells, table);
         let _ = writeln!(md);
     }
     let swept: Vec<&PaperDataset> = opts
@@ -1064,6 +1142,38 @@ fn tables_md(
         let _ = writeln!(md);
     }
     md
+}
+
+/// Below a table: for the faithful method and FuzzyLight-Plus (those that ran), the margin
+/// of its mean to the best baseline of each column (negative: ahead) and that baseline.
+fn margin_rows(md: &mut String, opts: &PaperOptions, cells: &[CellResult], table: &str) {
+    use std::fmt::Write as _;
+    for variant in EXPORTED_METHODS {
+        let method = NamedStrategy::FuzzyLight(variant);
+        if !opts.methods.contains(&method) {
+            continue;
+        }
+        let mut row = format!("| *{} − best baseline* |", method.name());
+        let mut any = false;
+        for d in &opts.datasets {
+            let best = opts
+                .methods
+                .iter()
+                .filter(|m| matches!(m, NamedStrategy::Baseline(_)))
+                .filter_map(|m| find(cells, table, &d.key(), m.name()).map(|c| (m, c.log_att_mean)))
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            match (find(cells, table, &d.key(), method.name()), best) {
+                (Some(c), Some((baseline, b))) => {
+                    any = true;
+                    let _ = write!(row, " {:+.2} ({}) |", c.log_att_mean - b, baseline.name());
+                }
+                _ => row.push_str(" – |"),
+            }
+        }
+        if any {
+            let _ = writeln!(md, "{row}");
+        }
+    }
 }
 
 /// The PNG charts: a bar chart per table, a line chart per swept dataset.

@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use fuzzylight_channel_sim::Relay;
 use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
-use fuzzylight_controller_node::fuzzylight::{DurationContext, Variant};
+use fuzzylight_controller_node::fuzzylight::DurationContext;
 use fuzzylight_controller_node::{ControllerPipeline, FallbackPlan};
 use fuzzylight_proto::recording::{
     Damage, Decision, OpenError, Reader, ReceivedStream, Record, RecordBody, RecordedIntersection,
@@ -172,11 +172,8 @@ pub fn agent_for(
             (agent, source)
         }
         None => {
-            let no_attention = *variant == Variant::NoAttention;
-            let cfg = DdpgConfig {
-                no_attention,
-                ..DdpgConfig::default()
-            };
+            let cfg = variant.training_config();
+            let no_attention = cfg.no_attention;
             (
                 Agent::new(cfg, seed)?,
                 AgentSource::Untrained { seed, no_attention },

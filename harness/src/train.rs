@@ -25,6 +25,9 @@ use crate::plot::Series;
 pub struct TrainOptions {
     /// The scenario.
     pub scenario: Scenario,
+    /// The agent's hyperparameters for a new agent (a resumed one keeps its checkpoint's):
+    /// the variant's [`Variant::training_config`], or that with a `--ddpg` file's keys over it.
+    pub ddpg: DdpgConfig,
     /// Rounds to train.
     pub rounds: u32,
     /// The variant trained (fuzzylight, fuzzylight-cycle, fuzzylight-no-attention, fuzzylight-raw).
@@ -108,10 +111,7 @@ pub fn train(opts: &TrainOptions) -> Result<Vec<RoundRecord>> {
             (agent, meta.rounds_trained + 1)
         }
         None => {
-            let config = DdpgConfig {
-                no_attention: opts.variant == Variant::NoAttention,
-                ..DdpgConfig::default()
-            };
+            let config = opts.ddpg.clone();
             (
                 Agent::new(config, opts.seed).context("creating the agent")?,
                 1,

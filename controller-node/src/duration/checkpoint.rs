@@ -6,7 +6,7 @@
 //! |---|---|
 //! | `actor.safetensors`, `critic.safetensors` | the online networks |
 //! | `target_actor.safetensors`, `target_critic.safetensors` | their targets |
-//! | `meta.json` | [`CheckpointMeta`]: format version, scenario, seed, rounds trained, config, sampler position |
+//! | `meta.json` | [`CheckpointMeta`]: format version, scenario, seed, rounds trained, config, sampler position, and (format 2, shipped checkpoints) its [`Provenance`] |
 //!
 //! Tensors are named after their layer (`nnfm.embed.weight`, `hidden1.bias`, …), f32.
 //! Every file is written to `<name>.tmp` and renamed; `meta.json` last.
@@ -28,8 +28,15 @@ use super::critic::Critic;
 use super::ddpg::{Agent, sampler};
 use super::params::{ParamError, Params, Source};
 
-/// The format version this build writes and reads.
-pub const CHECKPOINT_FORMAT_VERSION: u32 = 1;
+/// The format version this build writes. It reads this one and
+/// [`CHECKPOINT_FORMAT_VERSIONS_READ`].
+///
+/// Version 2 added [`CheckpointMeta::provenance`] (optional); version 1 files are read as
+/// version 2 files without it.
+pub const CHECKPOINT_FORMAT_VERSION: u32 = 2;
+
+/// Every format version this build reads.
+pub const CHECKPOINT_FORMAT_VERSIONS_READ: [u32; 2] = [1, 2];
 
 const META_FILE: &str = "meta.json";
 const ACTOR_FILE: &str = "actor.safetensors";
@@ -55,6 +62,45 @@ pub struct CheckpointMeta {
     pub sampler_stream: u64,
     /// ChaCha8 word position of the replay sampler (a decimal `u128`).
     pub sampler_word_pos: String,
+    /// Where a shipped checkpoint comes from and what it measured (format 2; absent in what
+    /// `fuzzylight train` writes, present in the checkpoints `fuzzylight paper` exports).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<Provenance>,
+}
+
+/// The provenance of a checkpoint exported by `fuzzylight paper`: what it was trained on and
+/// how, and the two evaluation log-ATTs that `bench --model` reproduces exactly with the
+/// decoder, fused steps and inference path recorded here.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Provenance {
+    /// The controller (`fuzzylight`, `fuzzylight-plus`, ...), as `bench --controller` names it.
+    pub method: String,
+    /// The dataset's name (`jinan1`, ...).
+    pub dataset: String,
+    /// SHA-256 (hex) of the roadnet's decompressed bytes: a gzipped or moved copy matches.
+    pub roadnet_sha256: String,
+    /// SHA-256 (hex) of the flow's decompressed bytes.
+    pub flow_sha256: String,
+    /// The training noise (`gaussian:1`).
+    pub noise: String,
+    /// Seed of the link noise draws in training and in the noisy evaluation.
+    pub noise_seed: u64,
+    /// Seed of the agent, the exploration and the world.
+    pub seed: u64,
+    /// Rounds trained.
+    pub rounds: u64,
+    /// The recovery decoder of the evaluations (`fista`, `bpdn`, `least-squares`).
+    pub decoder: String,
+    /// Measurements fused per decision in the evaluations (1: the newest only).
+    pub fused_steps: u32,
+    /// The actor's inference path in the evaluations (`candle`).
+    pub inference: String,
+    /// Evaluation log-ATT without noise (s): `bench --model DIR --noise none`.
+    pub eval_log_att_noise_free: f64,
+    /// Evaluation log-ATT under the training noise (s): `bench --model DIR --noise NOISE
+    /// --noise-seed NOISE_SEED`.
+    pub eval_log_att_noisy: f64,
 }
 
 /// Why a checkpoint could not be written or read. Every variant names the file.
@@ -294,7 +340,10 @@ pub(crate) fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
     let found = value
         .get("format_version")
         .and_then(serde_json::Value::as_u64);
-    if found != Some(u64::from(CHECKPOINT_FORMAT_VERSION)) {
+    let readable = found
+        .and_then(|v| u32::try_from(v).ok())
+        .is_some_and(|v| CHECKPOINT_FORMAT_VERSIONS_READ.contains(&v));
+    if !readable {
         return Err(CheckpointError::Version {
             path,
             found,
@@ -310,6 +359,33 @@ pub(crate) fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
         .validate()
         .map_err(|source| CheckpointError::Config { path, source })?;
     Ok(meta)
+}
+
+/// Writes `meta.json` into `dir`, atomically.
+fn write_meta(dir: &Path, meta: &CheckpointMeta) -> Result<(), CheckpointError> {
+    let path = dir.join(META_FILE);
+    let json = serde_json::to_string_pretty(meta).expect("CheckpointMeta serialises to JSON");
+    write_atomically(&path, |tmp| {
+        std::fs::write(tmp, json).map_err(|source| CheckpointError::Write {
+            path: path.clone(),
+            source,
+        })
+    })
+}
+
+/// Reads a checkpoint's `meta.json` (any version this build reads), checked as
+/// [`Agent::load`] checks it.
+pub fn load_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
+    read_meta(dir)
+}
+
+/// Records `provenance` in the checkpoint in `dir`: its `meta.json` is rewritten in the
+/// current format version, the networks are not touched.
+pub fn set_provenance(dir: &Path, provenance: Provenance) -> Result<(), CheckpointError> {
+    let mut meta = read_meta(dir)?;
+    meta.format_version = CHECKPOINT_FORMAT_VERSION;
+    meta.provenance = Some(provenance);
+    write_meta(dir, &meta)
 }
 
 impl Agent {
@@ -332,15 +408,9 @@ impl Agent {
             config: self.config.clone(),
             sampler_stream: self.sampler.get_stream(),
             sampler_word_pos: self.sampler.get_word_pos().to_string(),
+            provenance: None,
         };
-        let path = dir.join(META_FILE);
-        let json = serde_json::to_string_pretty(&meta).expect("CheckpointMeta serialises to JSON");
-        write_atomically(&path, |tmp| {
-            std::fs::write(tmp, json).map_err(|source| CheckpointError::Write {
-                path: path.clone(),
-                source,
-            })
-        })
+        write_meta(dir, &meta)
     }
 
     /// Restores an agent from a checkpoint directory, ready to act and to continue training.
@@ -405,7 +475,7 @@ mod tests {
         assert_eq!(meta.scenario, "JiNan1");
         assert_eq!(
             (meta.seed, meta.rounds_trained, meta.format_version),
-            (17, 1, 1)
+            (17, 1, CHECKPOINT_FORMAT_VERSION)
         );
         assert_eq!(&meta.config, agent.config());
         assert_eq!(loaded.all_weights(), agent.all_weights());
@@ -447,16 +517,56 @@ mod tests {
     }
 
     #[test]
+    fn version_1_loads_and_provenance_round_trips() {
+        let dir = scratch_dir("provenance");
+        let agent = Agent::new(small(), 4).unwrap();
+        agent.save(&dir, "toy").unwrap();
+        // A version-1 file (no provenance field) still loads.
+        let meta_path = dir.join(META_FILE);
+        let text = std::fs::read_to_string(&meta_path).unwrap();
+        std::fs::write(
+            &meta_path,
+            text.replace("\"format_version\": 2", "\"format_version\": 1"),
+        )
+        .unwrap();
+        let (_, meta) = Agent::load(&dir).unwrap();
+        assert_eq!((meta.format_version, meta.provenance), (1, None));
+        let provenance = Provenance {
+            method: "fuzzylight".into(),
+            dataset: "jinan1".into(),
+            roadnet_sha256: "ab".repeat(32),
+            flow_sha256: "cd".repeat(32),
+            noise: "gaussian:1".into(),
+            noise_seed: 0,
+            seed: 0,
+            rounds: 20,
+            decoder: "fista".into(),
+            fused_steps: 1,
+            inference: "candle".into(),
+            eval_log_att_noise_free: 250.5,
+            eval_log_att_noisy: 260.25,
+        };
+        let before = std::fs::read(dir.join(ACTOR_FILE)).unwrap();
+        set_provenance(&dir, provenance.clone()).unwrap();
+        let (loaded, meta) = Agent::load(&dir).unwrap();
+        assert_eq!(meta.format_version, CHECKPOINT_FORMAT_VERSION);
+        assert_eq!(meta.provenance, Some(provenance));
+        assert_eq!(std::fs::read(dir.join(ACTOR_FILE)).unwrap(), before);
+        assert_eq!(loaded.all_weights(), agent.all_weights());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn wrong_version_is_a_typed_error_naming_the_file() {
         let dir = scratch_dir("version");
         Agent::new(small(), 1).unwrap().save(&dir, "toy").unwrap();
         let meta_path = dir.join(META_FILE);
         let text = std::fs::read_to_string(&meta_path).unwrap();
-        let text = text.replace("\"format_version\": 1", "\"format_version\": 99");
+        let text = text.replace("\"format_version\": 2", "\"format_version\": 99");
         std::fs::write(&meta_path, text).unwrap();
         let err = Agent::load(&dir).err().unwrap();
         assert!(
-            matches!(&err, CheckpointError::Version { path, found: Some(99), expected: 1 } if *path == meta_path),
+            matches!(&err, CheckpointError::Version { path, found: Some(99), expected: 2 } if *path == meta_path),
             "{err:?}"
         );
         assert!(err.to_string().contains("meta.json"), "{err}");

@@ -96,7 +96,8 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
     if let Some(method) = args.recovery {
         config.fuzzy.recovery.method = method;
     }
-    let mut agent = agent_for(&controller, args.model.as_deref(), u64::from(seed))?;
+    let (model, model_json) = model_for(&scenario, &controller, args.model.as_deref())?;
+    let mut agent = agent_for(&controller, model.as_deref(), u64::from(seed))?;
     let mut recorder = args.record.as_deref().map(|path| {
         let source = agent
             .as_ref()
@@ -123,7 +124,52 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
         eprintln!("recorded {records} records to {}", path.display());
     }
     finish_replay(&scenario, &mut world)?;
-    print_result(args.json, result)
+    if !args.json
+        && let Some(note) = model_json.get("note").and_then(serde_json::Value::as_str)
+    {
+        eprintln!("model: {note}");
+    }
+    print_result_with(args.json, result, Some(model_json))
+}
+
+/// The checkpoint a FuzzyLight bench loads, and what the JSON report says of it (`model`):
+/// `--model DIR`; else the shipped checkpoint of this dataset (roadnet and flow by their
+/// decompressed SHA-256) for exactly this method; else an untrained agent, saying so.
+fn model_for(
+    scenario: &fuzzylight_sim_world::Scenario,
+    controller: &NamedStrategy,
+    model: Option<&std::path::Path>,
+) -> Result<(Option<std::path::PathBuf>, serde_json::Value)> {
+    use serde_json::json;
+    if !controller.needs_agent() {
+        return Ok((None, serde_json::Value::Null));
+    }
+    if let Some(dir) = model {
+        return Ok((
+            Some(dir.to_owned()),
+            json!({"source": "path", "dir": dir.display().to_string()}),
+        ));
+    }
+    match crate::models::dataset_model(scenario, controller.name())? {
+        Some(shipped) => {
+            let dir = crate::models::materialise(shipped)?;
+            Ok((
+                Some(dir.clone()),
+                json!({"source": "shipped", "name": shipped.name, "dir": dir.display().to_string()}),
+            ))
+        }
+        None => Ok((
+            None,
+            json!({
+                "source": "untrained",
+                "note": format!(
+                    "no shipped checkpoint of {} for this roadnet and flow: an untrained agent \
+                     (initialised from --seed) decides the greens; pass --model DIR",
+                    controller.name()
+                ),
+            }),
+        )),
+    }
 }
 
 /// `bench` under the roadnet's own plan: the world alone, nothing on the link.
@@ -148,8 +194,21 @@ fn bench_roadnet_plan(args: &BenchArgs, scenario: &Scenario, seed: u32) -> Resul
 }
 
 fn print_result(json: bool, result: EpisodeResult) -> Result<ExitCode> {
+    print_result_with(json, result, None)
+}
+
+/// Prints the result; with JSON, `model` (when given) is added as the report's `model` key.
+fn print_result_with(
+    json: bool,
+    result: EpisodeResult,
+    model: Option<serde_json::Value>,
+) -> Result<ExitCode> {
     if json {
-        println!("{}", serde_json::to_string(&result)?);
+        let mut value = serde_json::to_value(&result)?;
+        if let (Some(model), Some(object)) = (model, value.as_object_mut()) {
+            object.insert("model".into(), model);
+        }
+        println!("{}", serde_json::to_string(&value)?);
     } else {
         print_table(&[result]);
     }

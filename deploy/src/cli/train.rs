@@ -3,9 +3,10 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
 use fuzzylight_channel_sim::NoiseModel;
+use fuzzylight_controller_node::duration::DdpgConfig;
 use fuzzylight_controller_node::fuzzylight::Variant;
 use fuzzylight_harness::experiment::{EpisodeConfig, NamedStrategy};
 use fuzzylight_harness::train::{Progress, TrainOptions, last_rounds_stat, train};
@@ -21,7 +22,8 @@ pub struct TrainArgs {
     /// Rounds (exploring episode + training pass + evaluation episode each).
     #[arg(long, default_value_t = 50)]
     pub rounds: u32,
-    /// Variant: fuzzylight, fuzzylight-cycle, fuzzylight-raw, fuzzylight-no-attention.
+    /// Variant: fuzzylight, fuzzylight-plus, fuzzylight-cycle, fuzzylight-raw,
+    /// fuzzylight-no-attention.
     #[arg(long, value_enum, default_value_t = NamedStrategy::FuzzyLight(Variant::Full))]
     pub controller: NamedStrategy,
     /// Noise on the link during the exploring episodes (as for bench).
@@ -41,8 +43,12 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 3600)]
     pub steps: u64,
     /// Continue training from this checkpoint.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "ddpg")]
     pub resume: Option<PathBuf>,
+    /// DDPG hyperparameters to change (a TOML file of `DdpgConfig` keys: `actor_lr`,
+    /// `batch_size`, `ou.sigma`, ...; unknown keys are an error). Default: METHOD.md's values.
+    #[arg(long, value_name = "FILE.toml")]
+    pub ddpg: Option<PathBuf>,
     /// Output directory: checkpoint, rounds.csv, training_curve.png.
     #[arg(long)]
     pub out: PathBuf,
@@ -73,8 +79,13 @@ pub fn execute(args: &TrainArgs) -> Result<ExitCode> {
         NoiseModel::None => None,
         model => Some(noise_config(model, 7.0, args.seed)?),
     };
+    let ddpg = match &args.ddpg {
+        Some(path) => load_ddpg(path, variant.training_config())?,
+        None => variant.training_config(),
+    };
     let opts = TrainOptions {
         scenario,
+        ddpg,
         rounds: args.rounds,
         variant,
         episode,
@@ -102,4 +113,34 @@ pub fn execute(args: &TrainArgs) -> Result<ExitCode> {
         args.out.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// Reads a `--ddpg` file: a TOML table of [`DdpgConfig`] keys over `base` (the variant's
+/// training configuration), validated; an unknown key is an error naming it.
+pub fn load_ddpg(path: &std::path::Path, base: DdpgConfig) -> Result<DdpgConfig> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("--ddpg: reading {}", path.display()))?;
+    let file: toml::Table =
+        toml::from_str(&text).map_err(|e| anyhow::anyhow!("--ddpg: {}: {e}", path.display()))?;
+    let mut merged = toml::Table::try_from(&base).context("--ddpg: encoding the defaults")?;
+    merge(&mut merged, file);
+    let config: DdpgConfig = merged
+        .try_into()
+        .map_err(|e| anyhow::anyhow!("--ddpg: {}: {e}", path.display()))?;
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--ddpg: {}: {e}", path.display()))?;
+    Ok(config)
+}
+
+/// `over`'s keys into `base`, tables merged key by key.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
 }

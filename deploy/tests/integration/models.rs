@@ -36,3 +36,120 @@ fn the_city2_checkpoint_is_ahead_of_every_baseline_on_city2_clean_and_noisy() {
         }
     }
 }
+
+/// Every shipped checkpoint with a provenance (`deploy/models/<dataset>-<method>-gaussian1/`,
+/// exported by `fuzzylight paper`): `bench --controller METHOD` on its dataset, without
+/// `--model`, picks it (the JSON's `model` names it) and reproduces both evaluation log-ATTs
+/// its `meta.json` records exactly, noise-free and under the training noise with its seed,
+/// with the decoder it records.
+#[test]
+fn each_dataset_checkpoint_is_picked_by_bench_and_reproduces_its_recorded_numbers() {
+    use fuzzylight_sim_world::data::{self, Dataset};
+    let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+    let mut checked = 0;
+    for entry in std::fs::read_dir(&models).unwrap() {
+        let dir = entry.unwrap().path();
+        let meta: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join("meta.json")).unwrap()).unwrap();
+        let Some(p) = meta.get("provenance") else {
+            continue;
+        };
+        let name = dir.file_name().unwrap().to_string_lossy().into_owned();
+        let method = p["method"].as_str().unwrap();
+        assert_eq!(
+            name,
+            format!("{}-{method}-gaussian1", p["dataset"].as_str().unwrap()),
+            "{name}: the folder is named after the dataset and method it records"
+        );
+        let dataset = Dataset::ALL
+            .into_iter()
+            .find(|d| d.name().to_lowercase() == p["dataset"].as_str().unwrap())
+            .unwrap_or_else(|| panic!("{name}: unknown dataset {}", p["dataset"]));
+        let (Some(roadnet), Some(flow)) = (
+            data::require(dataset.roadnet(), "dataset roadnet"),
+            data::require(dataset.flow(), "dataset flow"),
+        ) else {
+            continue;
+        };
+        for (noise, key) in [
+            ("none".to_owned(), "eval_log_att_noise_free"),
+            (
+                p["noise"].as_str().unwrap().to_owned(),
+                "eval_log_att_noisy",
+            ),
+        ] {
+            let out = run_ok(
+                fuzzylight()
+                    .args(["bench", "--json", "--controller", method])
+                    .arg("--roadnet")
+                    .arg(&roadnet)
+                    .arg("--flow")
+                    .arg(&flow)
+                    .args(["--noise", &noise])
+                    .args(["--noise-seed", &p["noise_seed"].to_string()])
+                    .args(["--seed", &p["seed"].to_string()])
+                    .args(["--recovery", p["decoder"].as_str().unwrap()]),
+            );
+            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+            assert_eq!(v["model"]["source"], "shipped", "{name} {noise}: {v}");
+            assert_eq!(v["model"]["name"], name.as_str(), "{name} {noise}");
+            assert_eq!(
+                v["log_att"].as_f64().unwrap(),
+                p[key].as_f64().unwrap(),
+                "{name} under {noise}: bench does not reproduce the recorded {key}"
+            );
+            assert_eq!(v["clearance_violations"], 0, "{name} {noise}");
+        }
+        checked += 1;
+    }
+    assert!(checked > 0, "no dataset checkpoint with a provenance ships");
+}
+
+/// A method with no shipped checkpoint for the dataset gets an untrained agent, and the JSON
+/// says so (never another method's checkpoint).
+#[test]
+fn bench_says_when_no_checkpoint_of_the_method_ships_for_the_dataset() {
+    use fuzzylight_sim_world::data::{self, Dataset};
+    let (Some(roadnet), Some(flow)) = (
+        data::require(Dataset::JiNan1.roadnet(), "dataset roadnet"),
+        data::require(Dataset::JiNan1.flow(), "dataset flow"),
+    ) else {
+        return;
+    };
+    let out = run_ok(
+        fuzzylight()
+            .args(["bench", "--json", "--controller", "fuzzylight-no-attention"])
+            .args(["--steps", "60"])
+            .arg("--roadnet")
+            .arg(&roadnet)
+            .arg("--flow")
+            .arg(&flow),
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["model"]["source"], "untrained", "{v}");
+    assert!(
+        v["model"]["note"]
+            .as_str()
+            .unwrap()
+            .contains("no shipped checkpoint of fuzzylight-no-attention"),
+        "{v}"
+    );
+    // A baseline has no model at all.
+    let out = run_ok(
+        fuzzylight()
+            .args([
+                "bench",
+                "--json",
+                "--controller",
+                "max-pressure",
+                "--steps",
+                "60",
+            ])
+            .arg("--roadnet")
+            .arg(&roadnet)
+            .arg("--flow")
+            .arg(&flow),
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["model"].is_null(), "{v}");
+}

@@ -116,6 +116,7 @@ fn training_writes_checkpoint_csv_and_curve_and_resumes() {
     episode.noise.model = NoiseModel::Gaussian { scale: 1.0 };
     let opts = TrainOptions {
         scenario: Scenario::CITY1,
+        ddpg: Variant::Full.training_config(),
         rounds: 2,
         variant: Variant::Full,
         eval_noise: Some(episode.noise),
