@@ -187,9 +187,20 @@ pub async fn run(
         mode = ?config.mode,
         "channel ready"
     );
+    // The keys of the intersections it is configured for are loaded now: one it cannot use
+    // is the node's configuration (exit 2), not something to find out at the first message.
+    let mut known = std::collections::BTreeSet::new();
+    for &i in &config.intersections {
+        let id = fuzzylight_proto::IntersectionId(i);
+        let key = fuzzylight_runtime::keys::load_key(config.key_dir.as_deref(), id)
+            .map_err(|e| anyhow::Error::new(fuzzylight_runtime::cli::BadInput(e.into())))?;
+        if let Some(k) = key {
+            relay.add_key(id, k);
+        }
+        known.insert(id);
+    }
     fuzzylight_runtime::notify::ready("channel relaying");
     let mut stats = ChannelStats::default();
-    let mut known = std::collections::BTreeSet::new();
     let mut bad = RateLimited::default();
     let realtime = config.mode == TimeMode::Realtime && relay.has_faults();
     let mut release =

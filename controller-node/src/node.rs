@@ -336,7 +336,10 @@ async fn control(site: Site, config: ControllerNodeConfig) -> Result<()> {
         strategy,
         decision_steps,
     };
-    let agent = config.load_agent(id)?;
+    // A model directory it cannot load is the node's configuration: exit 2.
+    let agent = config
+        .load_agent(id)
+        .map_err(|e| anyhow::Error::new(fuzzylight_runtime::cli::BadInput(e)))?;
     let explore = match (&agent, config.learning.enabled && config.learning.explore) {
         (Some(agent), true) => Some(
             agent.noise(

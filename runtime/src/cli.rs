@@ -7,7 +7,7 @@ use clap::Args;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use crate::config::{ConfigError, Override, env_overrides, load_config};
+use crate::config::{ConfigError, Override, env_overrides};
 
 /// Arguments shared by the node binaries (flatten into the node's parser).
 #[derive(Debug, Clone, Default, Args)]
@@ -18,9 +18,16 @@ pub struct CommonArgs {
     /// Override one config key, e.g. `--set zenoh.mode=client` (repeatable, applied last).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// Print the effective configuration as TOML and exit.
+    /// Print the effective configuration as TOML, each value with its source (default, the
+    /// file, an environment variable, a flag), and exit.
     #[arg(long)]
     pub print_config: bool,
+    /// Read `NAME=value` lines from FILE as environment variables (as a systemd unit's
+    /// `EnvironmentFile=`; a leading `-` ignores a missing file), under the process's own
+    /// environment (repeatable, later files win): `--print-config` with the unit's env files
+    /// shows what the unit's node runs with.
+    #[arg(long = "env-file", value_name = "FILE")]
+    pub env_files: Vec<PathBuf>,
     /// Log JSON lines (journald, containers) instead of plain text.
     #[arg(long, env = "FUZZYLIGHT_LOG_JSON")]
     pub log_json: bool,
@@ -44,11 +51,48 @@ impl CommonArgs {
     where
         T: Default + Serialize + DeserializeOwned,
     {
+        self.load_with_sources(env_prefix, flags).map(|(c, _)| c)
+    }
+
+    /// The environment the config is read under: the `--env-file` files in order, then the
+    /// process's own variables (which win).
+    pub fn environment(&self) -> Result<Vec<(String, String)>, ConfigError> {
+        let mut vars: Vec<(String, String)> = Vec::new();
+        for f in &self.env_files {
+            vars.extend(crate::config::read_env_file(f)?);
+        }
+        vars.extend(std::env::vars());
+        // The last setting of a name wins, as in the unit.
+        let mut seen = std::collections::BTreeMap::new();
+        for (name, value) in vars {
+            seen.insert(name, value);
+        }
+        Ok(seen.into_iter().collect())
+    }
+
+    /// [`Self::load`], with where each set key came from ([`crate::config::sources`]). The
+    /// file: `--config`, else `<env_prefix>_CONFIG`, else the installed node's file if it
+    /// exists ([`crate::config::default_config_file`]).
+    pub fn load_with_sources<T>(
+        &self,
+        env_prefix: &str,
+        flags: Vec<Override>,
+    ) -> Result<(T, Vec<(String, String)>), ConfigError>
+    where
+        T: Default + Serialize + DeserializeOwned,
+    {
+        let env = self.environment()?;
+        let config_var = format!("{env_prefix}_CONFIG");
         let file = self
             .config
             .clone()
-            .or_else(|| std::env::var_os(format!("{env_prefix}_CONFIG")).map(PathBuf::from));
-        let mut overrides = env_overrides(env_prefix, std::env::vars());
+            .or_else(|| {
+                env.iter()
+                    .find(|(n, _)| *n == config_var)
+                    .map(|(_, v)| PathBuf::from(v))
+            })
+            .or_else(|| crate::config::default_config_file(env_prefix));
+        let mut overrides = env_overrides(env_prefix, env);
         overrides.extend(
             Flags::default()
                 .value("scope", self.scope.as_ref(), "--scope")
@@ -59,7 +103,18 @@ impl CommonArgs {
         for s in &self.set {
             overrides.push(Override::parse(s, "--set")?);
         }
-        load_config(file.as_deref(), &overrides)
+        let text = match &file {
+            Some(path) => Some(std::fs::read_to_string(path).map_err(|source| {
+                ConfigError::Read {
+                    path: path.clone(),
+                    source,
+                }
+            })?),
+            None => None,
+        };
+        let layered = text.as_deref().zip(file.as_deref());
+        let config = crate::config::config_from_text(layered, &overrides)?;
+        Ok((config, crate::config::sources(layered, &overrides)))
     }
 }
 
@@ -96,7 +151,14 @@ where
         };
     }
     crate::telemetry::init_tracing(common.log_json);
-    for (name, meant) in crate::config::unknown_env_vars(std::env::vars().map(|(n, _)| n)) {
+    let names: Vec<String> = match common.environment() {
+        Ok(env) => env.into_iter().map(|(n, _)| n).collect(),
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_BAD_CONFIG);
+        }
+    };
+    for (name, meant) in crate::config::unknown_env_vars(names) {
         match meant {
             Some(meant) => {
                 tracing::warn!(variable = %name, did_you_mean = %meant, "unknown FUZZYLIGHT_ variable ignored")
@@ -104,7 +166,7 @@ where
             None => tracing::warn!(variable = %name, "unknown FUZZYLIGHT_ variable ignored"),
         }
     }
-    let config: T = match common.load(env_prefix, flags) {
+    let (config, sources): (T, _) = match common.load_with_sources(env_prefix, flags) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: {e}");
@@ -116,7 +178,7 @@ where
         return ExitCode::from(EXIT_BAD_CONFIG);
     }
     if common.print_config {
-        print!("{}", crate::config::to_toml(&config));
+        print!("{}", crate::config::to_annotated_toml(&config, &sources));
         return ExitCode::SUCCESS;
     }
     let rt = match tokio::runtime::Builder::new_multi_thread()
@@ -147,18 +209,37 @@ where
         result
     });
     // zenoh's runtime threads must not outlive a failed run by long.
-    rt.shutdown_timeout(std::time::Duration::from_secs(2));
+    // A stop must end the process within 2 s, even while zenoh still retries an unreachable
+    // router on a worker thread.
+    rt.shutdown_timeout(std::time::Duration::from_millis(500));
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            if e.chain().any(|c| c.is::<BadInput>()) {
+            if is_bad_input(&e) {
                 ExitCode::from(EXIT_BAD_CONFIG)
             } else {
                 ExitCode::from(EXIT_FAILURE)
             }
         }
     }
+}
+
+/// True when `e` comes from what the node was given rather than from running: a
+/// [`BadInput`], a key file it cannot use ([`crate::keys::KeyLoadError`]), TLS files or
+/// settings zenoh refuses ([`crate::tls::TlsError`], a [`crate::session::SessionError`] other
+/// than failing to open), a config layer ([`ConfigError`]). Such a node exits 2.
+pub fn is_bad_input(e: &anyhow::Error) -> bool {
+    use crate::session::SessionError;
+    e.chain().any(|c| {
+        c.is::<BadInput>()
+            || c.is::<crate::keys::KeyLoadError>()
+            || c.is::<crate::tls::TlsError>()
+            || c.is::<ConfigError>()
+            || c
+                .downcast_ref::<SessionError>()
+                .is_some_and(|s| !matches!(s, SessionError::Open { .. }))
+    })
 }
 
 /// A file or value the node was given that it cannot use (a missing roadnet, a truncated
@@ -223,9 +304,15 @@ where
         cli.flags(),
         T::validate,
         |config: T, shutdown| async move {
-            let session = crate::open_session(config.zenoh()).await?;
+            // A router that is not up yet (or never: `connect_timeout_ms = -1`) is waited for
+            // aloud, and a stop while waiting ends the node at once.
+            let Some(session) = crate::session::open_session_until(config.zenoh(), &shutdown).await?
+            else {
+                return Ok(());
+            };
             let result = serve(session.clone(), config, shutdown).await;
-            let _ = session.close().await;
+            // Closing tells the router at once; one that is gone does not hold the stop up.
+            let _ = tokio::time::timeout(std::time::Duration::from_secs(1), session.close()).await;
             result
         },
     )

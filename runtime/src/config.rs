@@ -63,6 +63,14 @@ pub enum ConfigError {
     /// The defaults could not be turned into TOML (a bug in the config type).
     #[error("config defaults are not representable as TOML: {0}")]
     Defaults(String),
+    /// A line of an environment file is not `NAME=value`.
+    #[error("environment file {path}, line {line}: not NAME=value")]
+    EnvFile {
+        /// The file.
+        path: PathBuf,
+        /// The line (from 1).
+        line: usize,
+    },
 }
 
 /// One override: a dotted key, its raw text, and where it came from (for error messages).
@@ -150,11 +158,13 @@ pub const NODE_ENV_PREFIXES: [&str; 4] = [
 ];
 
 /// The other `FUZZYLIGHT_*` variables something reads: the heartbeat file
-/// ([`crate::notify::HEALTH_FILE_ENV`]), JSON logs, the datasets and conformance folders (tests
+/// ([`crate::notify::HEALTH_FILE_ENV`]), the configuration directory ([`CONFIG_DIR_ENV`]),
+/// JSON logs, the datasets and conformance folders (tests
 /// and benches), and the deploy scripts' binary, image and bench-report variables; plus
 /// `FUZZYLIGHT_KEY_<id>` (a pre-shared key, [`crate::keys::key_var`]).
-pub const OTHER_ENV_VARS: [&str; 7] = [
+pub const OTHER_ENV_VARS: [&str; 8] = [
     crate::notify::HEALTH_FILE_ENV,
+    CONFIG_DIR_ENV,
     "FUZZYLIGHT_LOG_JSON",
     "FUZZYLIGHT_DATASETS",
     "FUZZYLIGHT_CONFORMANCE",
@@ -274,6 +284,174 @@ where
         path: e.path().to_string(),
         message: e.inner().message().to_owned(),
     })
+}
+
+/// Where each set value of a layered config came from: dotted key → `file PATH`, `env NAME`,
+/// `--set`, a flag's name (the last layer that set it). Keys nobody set are the defaults.
+pub fn sources(file: Option<(&str, &Path)>, overrides: &[Override]) -> Vec<(String, String)> {
+    let mut out: Vec<(String, String)> = Vec::new();
+    if let Some((text, path)) = file
+        && let Ok(table) = toml::from_str::<Table>(text)
+    {
+        let origin = format!("file {}", path.display());
+        leaves(&Value::Table(table), "", &mut |key| {
+            out.push((key, origin.clone()))
+        });
+    }
+    for o in overrides {
+        out.push((o.key.clone(), o.origin.clone()));
+    }
+    out
+}
+
+fn leaves(value: &Value, prefix: &str, f: &mut impl FnMut(String)) {
+    match value {
+        Value::Table(t) => {
+            for (k, v) in t {
+                let key = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                leaves(v, &key, f);
+            }
+        }
+        _ => f(prefix.to_owned()),
+    }
+}
+
+/// The source of `key` in `sources` (the last entry naming it or a table above it), else
+/// `default`.
+fn source_of<'a>(sources: &'a [(String, String)], key: &str) -> &'a str {
+    sources
+        .iter()
+        .rev()
+        .find(|(k, _)| {
+            k == key
+                || key
+                    .strip_prefix(k.as_str())
+                    .is_some_and(|r| r.starts_with('.'))
+                || k.strip_prefix(key).is_some_and(|r| r.starts_with('.'))
+        })
+        .map_or("default", |(_, origin)| origin.as_str())
+}
+
+/// The effective config as TOML with each value's source as a comment after it (`# default`,
+/// `# file /etc/fuzzylight/controller-node.toml`, `# env FUZZYLIGHT_CONTROLLER__STRATEGY`,
+/// `# --intersections`, `# --set`): what `--print-config` prints. It parses back to the same
+/// config.
+pub fn to_annotated_toml<T: Serialize>(config: &T, sources: &[(String, String)]) -> String {
+    let value = match Value::try_from(config) {
+        Ok(v) => v,
+        Err(e) => return format!("# config not representable as TOML: {e}\n"),
+    };
+    let mut out = String::new();
+    if let Value::Table(t) = &value {
+        write_table(&mut out, t, "", sources);
+    }
+    out
+}
+
+fn toml_key(k: &str) -> String {
+    if !k.is_empty()
+        && k
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+    {
+        k.to_owned()
+    } else {
+        Value::String(k.to_owned()).to_string()
+    }
+}
+
+fn write_table(out: &mut String, t: &Table, prefix: &str, sources: &[(String, String)]) {
+    use std::fmt::Write;
+    let path = |k: &str| {
+        if prefix.is_empty() {
+            k.to_owned()
+        } else {
+            format!("{prefix}.{k}")
+        }
+    };
+    for (k, v) in t.iter().filter(|(_, v)| !v.is_table()) {
+        let _ = writeln!(
+            out,
+            "{} = {}  # {}",
+            toml_key(k),
+            v,
+            source_of(sources, &path(k))
+        );
+    }
+    for (k, v) in t {
+        if let Value::Table(sub) = v {
+            let key = path(k);
+            let header: Vec<String> = key.split('.').map(toml_key).collect();
+            let _ = writeln!(out, "\n[{}]", header.join("."));
+            write_table(out, sub, &key, sources);
+        }
+    }
+}
+
+/// The configuration directory of an installed node (`/etc/fuzzylight`), or the variable
+/// [`CONFIG_DIR_ENV`] when set.
+pub fn config_dir() -> PathBuf {
+    std::env::var_os(CONFIG_DIR_ENV)
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("/etc/fuzzylight"))
+}
+
+/// Names another configuration directory than `/etc/fuzzylight` (tests, staging roots).
+pub const CONFIG_DIR_ENV: &str = "FUZZYLIGHT_CONFIG_DIR";
+
+/// The file a node of `env_prefix` reads when neither `--config` nor `<PREFIX>_CONFIG` names
+/// one: `<config dir>/<node>.toml`, the file its systemd unit names, if it exists; so a node
+/// started by hand (`controller-node --print-config`) reads what the unit's node reads.
+pub fn default_config_file(env_prefix: &str) -> Option<PathBuf> {
+    let node = match env_prefix {
+        "FUZZYLIGHT_WORLD" => "sim-world",
+        "FUZZYLIGHT_SENSOR" => "sensor-node",
+        "FUZZYLIGHT_CONTROLLER" => "controller-node",
+        "FUZZYLIGHT_CHANNEL" => "channel-sim",
+        _ => return None,
+    };
+    let path = config_dir().join(format!("{node}.toml"));
+    path.is_file().then_some(path)
+}
+
+/// Reads a systemd `EnvironmentFile`: `NAME=value` lines, `#`/`;` comments, blank lines, a
+/// value optionally in single or double quotes. A leading `-` on the path (as in the units)
+/// makes a missing file empty instead of an error.
+pub fn read_env_file(path: &Path) -> Result<Vec<(String, String)>, ConfigError> {
+    let (path, optional) = match path.to_str().and_then(|p| p.strip_prefix('-')) {
+        Some(rest) => (PathBuf::from(rest), true),
+        None => (path.to_owned(), false),
+    };
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if optional && e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(source) => return Err(ConfigError::Read { path, source }),
+    };
+    let mut out = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') || line.starts_with(';') {
+            continue;
+        }
+        let Some((name, value)) = line.split_once('=') else {
+            return Err(ConfigError::EnvFile {
+                path: path.clone(),
+                line: n + 1,
+            });
+        };
+        let value = value.trim();
+        let value = value
+            .strip_prefix('"')
+            .and_then(|v| v.strip_suffix('"'))
+            .or_else(|| value.strip_prefix('\'').and_then(|v| v.strip_suffix('\'')))
+            .unwrap_or(value);
+        out.push((name.trim().to_owned(), value.to_owned()));
+    }
+    Ok(out)
 }
 
 /// The effective config as TOML (for `--print-config`).
@@ -496,6 +674,51 @@ mod tests {
             load_config::<Cfg>(Some(&f.0), &[]),
             Err(ConfigError::Parse { .. })
         ));
+    }
+
+    #[test]
+    fn the_annotated_config_names_each_values_source_and_parses_back() {
+        let text = "steps = 600\n[inner]\nmode = \"client\"\n";
+        let path = Path::new("/etc/fuzzylight/x.toml");
+        let overrides = [
+            Override::parse("inner.endpoints=[\"a\"]", "env FL__INNER__ENDPOINTS").unwrap(),
+            Override::flag("scope", "7", "--scope"),
+        ];
+        let cfg: Cfg = config_from_text(Some((text, path)), &overrides).unwrap();
+        let printed = to_annotated_toml(&cfg, &sources(Some((text, path)), &overrides));
+        for line in [
+            "scope = \"7\"  # --scope",
+            "steps = 600  # file /etc/fuzzylight/x.toml",
+            "verbose = false  # default",
+            "mode = \"client\"  # file /etc/fuzzylight/x.toml",
+            "endpoints = [\"a\"]  # env FL__INNER__ENDPOINTS",
+        ] {
+            assert!(printed.lines().any(|l| l == line), "{line:?} in\n{printed}");
+        }
+        let f = file(&printed);
+        assert_eq!(load_config::<Cfg>(Some(&f.0), &[]).unwrap(), cfg);
+    }
+
+    #[test]
+    fn env_files_read_as_systemd_does() {
+        let f = file("# comment\n\nA=1\nB=\"two words\"\n; other\nC='x'\n");
+        assert_eq!(
+            read_env_file(&f.0).unwrap(),
+            vec![
+                ("A".to_owned(), "1".to_owned()),
+                ("B".to_owned(), "two words".to_owned()),
+                ("C".to_owned(), "x".to_owned())
+            ]
+        );
+        let missing = Path::new("/nonexistent/fuzzylight.env");
+        assert!(matches!(
+            read_env_file(missing),
+            Err(ConfigError::Read { .. })
+        ));
+        assert!(read_env_file(Path::new("-/nonexistent/fuzzylight.env")).unwrap().is_empty());
+        let bad = file("A=1\nnot a setting\n");
+        let err = read_env_file(&bad.0).unwrap_err().to_string();
+        assert!(err.contains("line 2"), "{err}");
     }
 
     #[test]

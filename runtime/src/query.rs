@@ -26,7 +26,20 @@ pub enum AskError {
     /// Shut down while asking.
     #[error("shut down while asking {0}")]
     Shutdown(String),
+    /// The queryable answered that it never will (an error reply starting with [`REFUSAL`]):
+    /// asking again cannot help, so the asker stops at once instead of at its deadline.
+    #[error("{key} refused: {reason}")]
+    Refused {
+        /// The key asked.
+        key: String,
+        /// The queryable's reason.
+        reason: String,
+    },
 }
+
+/// The start of an error reply that is final: e.g. the world asked for the layout of an
+/// intersection it does not have. Other error replies are retried until the deadline.
+pub const REFUSAL: &str = "refused: ";
 
 /// Asks `key` (with `payload`) every `retry` until `accept` takes one of the answers (returns
 /// `Ok`), at most `total`. `accept` returns `Err(reason)` to refuse an answer.
@@ -61,10 +74,14 @@ pub async fn ask_until<T>(
                         Err(why) => last = why,
                     },
                     Err(e) => {
-                        last = format!(
-                            "error reply: {}",
-                            String::from_utf8_lossy(&e.payload().to_bytes())
-                        )
+                        let text = String::from_utf8_lossy(&e.payload().to_bytes()).into_owned();
+                        if let Some(reason) = text.strip_prefix(REFUSAL) {
+                            return Err(AskError::Refused {
+                                key: key.to_owned(),
+                                reason: reason.to_owned(),
+                            });
+                        }
+                        last = format!("error reply: {text}")
                     }
                 }
             },

@@ -13,9 +13,10 @@ use fuzzylight_proto::topics::{Stream, Topics};
 use tracing::{Instrument, info_span};
 
 use crate::Shutdown;
+use crate::cli::BadInput;
 use crate::notify::ReadyGate;
 use crate::presence::Presence;
-use crate::query::ask_until;
+use crate::query::{AskError, ask_until};
 
 /// Where one intersection's task of a node runs: the node's session, topics and shutdown, the
 /// intersection, the node's presence view and its ready gate (the node says READY once every
@@ -39,8 +40,10 @@ pub struct Site {
 impl Site {
     /// Fetches this intersection's layout from the world, asking every `retry_ms` for at most
     /// `timeout_ms`.
+    /// Once it has it, the task's span names the intersection by its roadnet id too
+    /// (`roadnet_id`, beside the index `intersection`), so every later log line does.
     pub async fn fetch_layout(&self, retry_ms: u64, timeout_ms: u64) -> Result<LayoutReply> {
-        fetch_layout(
+        let reply = fetch_layout(
             &self.session,
             &self.topics,
             self.id,
@@ -48,7 +51,14 @@ impl Site {
             Duration::from_millis(timeout_ms),
             &self.shutdown,
         )
-        .await
+        .await?;
+        tracing::Span::current().record("roadnet_id", reply.layout.name.as_str());
+        tracing::info!(
+            intersection = self.id.0,
+            roadnet_id = %reply.layout.name,
+            "layout fetched"
+        );
+        Ok(reply)
     }
 }
 
@@ -88,12 +98,22 @@ where
         let task = serve(site, config.clone());
         tasks.spawn(
             async move { task.await.with_context(|| format!("{role} of {id}")) }
-                .instrument(info_span!("serve", role, intersection = id.0)),
+                .instrument(info_span!(
+                    "serve",
+                    role,
+                    intersection = id.0,
+                    roadnet_id = tracing::field::Empty
+                )),
         );
     }
     let mut result = Ok(());
     while let Some(joined) = tasks.join_next().await {
         if let Err(e) = joined.map_err(anyhow::Error::from).and_then(|r| r) {
+            if stopped_while_asking(&e) {
+                // Stopped while waiting for the world or a handshake: a clean stop.
+                tracing::info!("{e:#}");
+                continue;
+            }
             shutdown.trigger();
             if result.is_ok() {
                 result = Err(e);
@@ -101,6 +121,13 @@ where
         }
     }
     result
+}
+
+/// True when `e` is a shutdown that came while the node was still asking (for its layout or
+/// a handshake).
+fn stopped_while_asking(e: &anyhow::Error) -> bool {
+    e.chain()
+        .any(|c| matches!(c.downcast_ref::<AskError>(), Some(AskError::Shutdown(_))))
 }
 
 /// Checks a per-intersection node's `intersections`: at least one, none twice.
@@ -125,7 +152,7 @@ pub async fn fetch_layout(
     shutdown: &Shutdown,
 ) -> Result<LayoutReply> {
     let key = topics.intersection(id, Stream::Layout);
-    Ok(ask_until(
+    ask_until(
         session,
         &key,
         None,
@@ -138,5 +165,11 @@ pub async fn fetch_layout(
             Err(e) => Err(e.to_string()),
         },
     )
-    .await?)
+    .await
+    .map_err(|e| match e {
+        // An index the world does not have is the node's configuration: exit 2, not a
+        // restart into the same refusal.
+        AskError::Refused { .. } => anyhow::Error::new(BadInput(anyhow::Error::new(e))),
+        e => anyhow::Error::new(e),
+    })
 }

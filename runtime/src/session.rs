@@ -234,6 +234,79 @@ pub async fn open_session(config: &ZenohConfig) -> Result<zenoh::Session, Sessio
     })
 }
 
+/// How often a node still waiting for its router says so again.
+pub const WAITING_NOTICE_PERIOD: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// [`open_session`], said aloud and stoppable: a node that connects to endpoints logs at once
+/// that it is waiting for them (`waiting for the zenoh router`, with the endpoints and the
+/// timeout), then every [`WAITING_NOTICE_PERIOD`] while it still waits, and `Ok(None)` when
+/// `shutdown` comes first (a SIGTERM to a node whose router is unreachable under
+/// `connect_timeout_ms = -1` stops it at once instead of never).
+pub async fn open_session_until(
+    config: &ZenohConfig,
+    shutdown: &crate::Shutdown,
+) -> Result<Option<zenoh::Session>, SessionError> {
+    let started = std::time::Instant::now();
+    let timeout = match config.connect_timeout_ms {
+        t if t < 0 => "forever".to_owned(),
+        t => format!("{t} ms"),
+    };
+    // Its own task: zenoh's open can hold the thread that polls it while it retries, so the
+    // stop must not wait on the same task.
+    let owned = config.clone();
+    let mut open = tokio::spawn(async move { open_session(&owned).await });
+    let waiting = !config.connect.is_empty();
+    if waiting {
+        tracing::info!(
+            connect = ?config.connect,
+            mode = config.mode.as_str(),
+            timeout = %timeout,
+            "waiting for the zenoh router"
+        );
+    }
+    let mut notices = tokio::time::interval_at(
+        tokio::time::Instant::now() + WAITING_NOTICE_PERIOD,
+        WAITING_NOTICE_PERIOD,
+    );
+    loop {
+        tokio::select! {
+            opened = &mut open => {
+                let opened = opened.unwrap_or_else(|e| {
+                    Err(SessionError::Open {
+                        mode: config.mode.as_str(),
+                        connect: config.connect.clone(),
+                        listen: config.listen.clone(),
+                        message: format!("the opening task failed: {e}"),
+                    })
+                });
+                if waiting && opened.is_ok() {
+                    tracing::info!(
+                        connect = ?config.connect,
+                        waited_ms = started.elapsed().as_millis() as u64,
+                        "zenoh session open"
+                    );
+                }
+                return opened.map(Some);
+            }
+            _ = shutdown.wait() => {
+                tracing::info!(
+                    connect = ?config.connect,
+                    waited_ms = started.elapsed().as_millis() as u64,
+                    "stopped while waiting for the zenoh router"
+                );
+                open.abort();
+                return Ok(None);
+            }
+            _ = notices.tick(), if waiting => tracing::warn!(
+                connect = ?config.connect,
+                timeout = %timeout,
+                waited_s = started.elapsed().as_secs(),
+                "still waiting for the zenoh router: no connect endpoint reachable"
+            ),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

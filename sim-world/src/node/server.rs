@@ -82,6 +82,17 @@ pub fn emit(event: &WorldEvent) {
     }
 }
 
+/// The intersections' indices with their roadnet ids, `0 = intersection_1_1, 1 = ...` (what
+/// `%i` of the units and `intersections` of the node configs count).
+pub fn index_map(layouts: &[SensorLayout]) -> String {
+    let pairs: Vec<String> = layouts
+        .iter()
+        .enumerate()
+        .map(|(i, l)| format!("{i} = {}", l.name))
+        .collect();
+    pairs.join(", ")
+}
+
 /// The world node's state.
 pub struct Server {
     /// Its config.
@@ -179,6 +190,20 @@ impl Server {
                         return;
                     };
                     let Some(layout) = layouts.get(id.index()) else {
+                        // Final: the asker stops at once, naming what the world has.
+                        let why = format!(
+                            "{}intersection {} is not in this world: it has {} signalised \
+                             intersections, 0..={} ({})",
+                            fuzzylight_runtime::query::REFUSAL,
+                            id.0,
+                            layouts.len(),
+                            layouts.len().saturating_sub(1),
+                            index_map(&layouts),
+                        );
+                        warn!(%key, "layout asked for an intersection not in the world");
+                        if let Err(e) = query.reply_err(why).wait() {
+                            warn!(%key, "could not answer a layout query: {e}");
+                        }
                         return;
                     };
                     let reply = Coordination::Layout(LayoutReply {
@@ -205,6 +230,9 @@ impl Server {
         let scenario = config.scenario()?.name();
         let report = WorldReport::new(scenario, config.seed, config.mode);
         info!(scope = %topics.scope(), intersections = n, mode = %report.mode, "world node up");
+        for (i, l) in layouts.iter().enumerate() {
+            info!(intersection = i, roadnet_id = %l.name, "serving intersection");
+        }
         emit(&WorldEvent::Serving {
             scope: topics.scope().to_owned(),
             intersections: n as u32,

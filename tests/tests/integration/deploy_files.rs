@@ -387,3 +387,33 @@ fn systemd_accepts_the_units_with_the_binaries_installed() {
     );
     let _ = std::fs::remove_dir_all(&tmp);
 }
+
+#[test]
+fn every_unit_does_not_restart_on_the_exit_code_of_bad_input() {
+    // A node refusing its configuration or a file exits 2 (`EXIT_BAD_CONFIG`); a unit that
+    // restarted on it would loop on the same failure.
+    let dir = deploy_dir().join("systemd");
+    let mut units = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "service") {
+            continue;
+        }
+        units += 1;
+        let text = std::fs::read_to_string(&path).unwrap();
+        let values = |key: &str| -> Vec<String> {
+            text.lines()
+                .filter_map(|l| l.strip_prefix(key))
+                .map(|v| v.trim().to_owned())
+                .collect()
+        };
+        assert_eq!(
+            values("RestartPreventExitStatus="),
+            vec![fuzzylight_runtime::cli::EXIT_BAD_CONFIG.to_string()],
+            "{}",
+            path.display()
+        );
+        assert_eq!(values("Restart="), vec!["on-failure"], "{}", path.display());
+    }
+    assert_eq!(units, 4, "the four node units in {}", dir.display());
+}

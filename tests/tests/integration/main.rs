@@ -4,6 +4,8 @@
 //! - `e2e`: end-to-end runs across real node processes (world, channel, sensors, controllers);
 //! - `recording`: `fuzzylight run --record` across processes, replayed to the same decisions;
 //! - `notify`: the nodes' systemd notifications (READY, WATCHDOG, STOPPING);
+//! - `operator`: the faults an operator met (waiting for a router, stopping, exit 2 on bad
+//!   input, `--print-config`'s sources, an intersection the world does not have);
 //! - `deploy_files`: the operators' files under `deploy/` parse, validate and verify;
 //! - `common`: what they share (the node binary, launch options, waits, comparisons).
 //!
@@ -18,4 +20,5 @@ mod common;
 mod deploy_files;
 mod e2e;
 mod notify;
+mod operator;
 mod recording;
