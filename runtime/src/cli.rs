@@ -104,12 +104,14 @@ impl CommonArgs {
             overrides.push(Override::parse(s, "--set")?);
         }
         let text = match &file {
-            Some(path) => Some(std::fs::read_to_string(path).map_err(|source| {
-                ConfigError::Read {
-                    path: path.clone(),
-                    source,
-                }
-            })?),
+            Some(path) => {
+                Some(
+                    std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+                        path: path.clone(),
+                        source,
+                    })?,
+                )
+            }
             None => None,
         };
         let layered = text.as_deref().zip(file.as_deref());
@@ -236,8 +238,7 @@ pub fn is_bad_input(e: &anyhow::Error) -> bool {
             || c.is::<crate::keys::KeyLoadError>()
             || c.is::<crate::tls::TlsError>()
             || c.is::<ConfigError>()
-            || c
-                .downcast_ref::<SessionError>()
+            || c.downcast_ref::<SessionError>()
                 .is_some_and(|s| !matches!(s, SessionError::Open { .. }))
     })
 }
@@ -306,7 +307,8 @@ where
         |config: T, shutdown| async move {
             // A router that is not up yet (or never: `connect_timeout_ms = -1`) is waited for
             // aloud, and a stop while waiting ends the node at once.
-            let Some(session) = crate::session::open_session_until(config.zenoh(), &shutdown).await?
+            let Some(session) =
+                crate::session::open_session_until(config.zenoh(), &shutdown).await?
             else {
                 return Ok(());
             };

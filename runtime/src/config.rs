@@ -354,8 +354,7 @@ pub fn to_annotated_toml<T: Serialize>(config: &T, sources: &[(String, String)])
 
 fn toml_key(k: &str) -> String {
     if !k.is_empty()
-        && k
-            .bytes()
+        && k.bytes()
             .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
     {
         k.to_owned()
@@ -715,7 +714,11 @@ mod tests {
             read_env_file(missing),
             Err(ConfigError::Read { .. })
         ));
-        assert!(read_env_file(Path::new("-/nonexistent/fuzzylight.env")).unwrap().is_empty());
+        assert!(
+            read_env_file(Path::new("-/nonexistent/fuzzylight.env"))
+                .unwrap()
+                .is_empty()
+        );
         let bad = file("A=1\nnot a setting\n");
         let err = read_env_file(&bad.0).unwrap_err().to_string();
         assert!(err.contains("line 2"), "{err}");

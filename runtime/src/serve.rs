@@ -97,13 +97,14 @@ where
         };
         let task = serve(site, config.clone());
         tasks.spawn(
-            async move { task.await.with_context(|| format!("{role} of {id}")) }
-                .instrument(info_span!(
+            async move { task.await.with_context(|| format!("{role} of {id}")) }.instrument(
+                info_span!(
                     "serve",
                     role,
                     intersection = id.0,
                     roadnet_id = tracing::field::Empty
-                )),
+                ),
+            ),
         );
     }
     let mut result = Ok(());

@@ -75,7 +75,11 @@ impl Watched {
                 if let Some(l) = self.lines.lock().unwrap().iter().find(|l| f(l)) {
                     return l.clone();
                 }
-                panic!("{}: exited ({status}) before {what}:\n{}", self.name, self.text());
+                panic!(
+                    "{}: exited ({status}) before {what}:\n{}",
+                    self.name,
+                    self.text()
+                );
             }
             assert!(
                 Instant::now() < deadline,
@@ -165,7 +169,11 @@ fn a_node_waiting_for_an_unreachable_router_says_so_and_stops_within_2_s() {
     // logged nothing and outlived SIGTERM by 10 minutes.
     for (name, extra, signal) in [
         ("sensor-node", &["--intersections", "0"][..], libc::SIGTERM),
-        ("controller-node", &["--intersections", "0"][..], libc::SIGINT),
+        (
+            "controller-node",
+            &["--intersections", "0"][..],
+            libc::SIGINT,
+        ),
         ("channel-sim", &[][..], libc::SIGTERM),
     ] {
         let port = free_port();
@@ -183,7 +191,8 @@ fn a_node_waiting_for_an_unreachable_router_says_so_and_stops_within_2_s() {
         assert_eq!(code, Some(0), "{name}: {}", n.text());
         assert!(took < Duration::from_secs(2), "{name}: {took:?}");
         assert!(
-            n.text().contains("stopped while waiting for the zenoh router"),
+            n.text()
+                .contains("stopped while waiting for the zenoh router"),
             "{name}: {}",
             n.text()
         );
@@ -197,8 +206,12 @@ fn a_node_stops_within_2_s_waiting_for_the_world_for_a_handshake_and_serving() {
     // Serving: intersection 0's controller (its handshake queryable is up).
     let mut serving = Watched::spawn(
         "controller-node 0",
-        client("controller-node", scope, port)
-            .args(["--intersections", "0", "--strategy", "max-pressure"]),
+        client("controller-node", scope, port).args([
+            "--intersections",
+            "0",
+            "--strategy",
+            "max-pressure",
+        ]),
     );
     let fetched = serving.wait_line(Duration::from_secs(30), "layout fetched", |l| {
         l.contains("layout fetched")
@@ -304,7 +317,10 @@ fn every_node_exits_2_for_files_and_settings_it_cannot_use() {
     let endpoint = format!("quic/127.0.0.1:{port}");
     for (name, extra) in [
         ("sim-world", vec!["--listen", &endpoint]),
-        ("sensor-node", vec!["--intersections", "0", "--connect", &endpoint]),
+        (
+            "sensor-node",
+            vec!["--intersections", "0", "--connect", &endpoint],
+        ),
         (
             "controller-node",
             vec!["--intersections", "0", "--connect", &endpoint],
@@ -319,7 +335,10 @@ fn every_node_exits_2_for_files_and_settings_it_cannot_use() {
             .unwrap();
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
-        assert!(stderr.contains("/nonexistent/tls/ca.pem"), "{name}: {stderr}");
+        assert!(
+            stderr.contains("/nonexistent/tls/ca.pem"),
+            "{name}: {stderr}"
+        );
     }
     // A pre-shared key others may read: the channel (which relayed such a pair unkeyed, with
     // a warning) refuses it at start, exit 2, naming the file.
@@ -335,7 +354,11 @@ fn every_node_exits_2_for_files_and_settings_it_cannot_use() {
     );
     let (code, _) = c.exit(Duration::from_secs(30));
     assert_eq!(code, Some(2), "{}", c.text());
-    assert!(c.text().contains("0.key") && c.text().contains("chmod 600"), "{}", c.text());
+    assert!(
+        c.text().contains("0.key") && c.text().contains("chmod 600"),
+        "{}",
+        c.text()
+    );
 }
 
 #[test]
@@ -344,11 +367,19 @@ fn print_config_reads_the_installed_file_and_env_files_and_names_each_source() {
     // was read only when the unit's variable was set.
     let dir = scratch_dir("ops-print-config");
     let file = dir.join("controller-node.toml");
-    std::fs::write(&file, "strategy = \"fixed-time\"\n[fallback]\nstale_after_s = 4.5\n").unwrap();
+    std::fs::write(
+        &file,
+        "strategy = \"fixed-time\"\n[fallback]\nstale_after_s = 4.5\n",
+    )
+    .unwrap();
     let env = dir.join("fuzzylight.env");
     std::fs::write(&env, "# all units\nFUZZYLIGHT_CONTROLLER__SCOPE=city9\n").unwrap();
     let unit_env = dir.join("controller-node@3.env");
-    std::fs::write(&unit_env, "FUZZYLIGHT_CONTROLLER__FALLBACK__STALE_AFTER_S=5.0\n").unwrap();
+    std::fs::write(
+        &unit_env,
+        "FUZZYLIGHT_CONTROLLER__FALLBACK__STALE_AFTER_S=5.0\n",
+    )
+    .unwrap();
     let out = node("controller-node")
         .args(["--intersections", "3", "--print-config"])
         .arg("--env-file")
@@ -361,7 +392,11 @@ fn print_config_reads_the_installed_file_and_env_files_and_names_each_source() {
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let from_file = format!("# file {}", file.display());
     for line in [
         format!("strategy = \"fixed-time\"  {from_file}"),
@@ -381,16 +416,27 @@ fn print_config_reads_the_installed_file_and_env_files_and_names_each_source() {
         .env("FUZZYLIGHT_CONFIG_DIR", Path::new("/nonexistent"))
         .output()
         .unwrap();
-    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
     let strip = |t: &str| -> Vec<String> {
         t.lines()
             .map(|l| l.split("  # ").next().unwrap_or("").to_owned())
             .collect()
     };
-    assert_eq!(strip(&String::from_utf8_lossy(&again.stdout)), strip(&stdout));
+    assert_eq!(
+        strip(&String::from_utf8_lossy(&again.stdout)),
+        strip(&stdout)
+    );
     // A missing env file (without `-`) is a refused configuration naming it.
     let out = node("controller-node")
-        .args(["--print-config", "--env-file", "/nonexistent/controller.env"])
+        .args([
+            "--print-config",
+            "--env-file",
+            "/nonexistent/controller.env",
+        ])
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
