@@ -209,12 +209,6 @@ impl LaunchOptions {
             .scenario
             .load(self.scenario.controlled_options(self.seed))?;
         let layouts = sensor_layouts(&world)?;
-        if self.key_dir.is_some() {
-            anyhow::bail!(
-                "--record does not record keyed runs yet: a replay would need the pairs' keys to \
-                 open the sealed messages, and a recording must not hold them"
-            );
-        }
         let Some(controller) = self.controller.strategy() else {
             anyhow::bail!(
                 "--record: under the roadnet's own plan no sensor or controller runs, so there \
@@ -239,6 +233,9 @@ impl LaunchOptions {
             _ => AgentSource::None,
         };
         let mut setup = RecordedSetup::of_episode(&controller, self.seed, &config, agent);
+        // Keyed: the recorder opens what the controllers accept with the pairs' keys and
+        // records it opened; the file holds no key, a replay runs under fresh keys.
+        setup.keyed = self.key_dir.is_some();
         setup.node_overrides = self
             .extra
             .iter()
@@ -485,8 +482,9 @@ impl Deployment {
         }
         if let Some(path) = d.options.record.clone() {
             let header = d.options.recording_header()?;
+            let keys = d.recorder_keys()?;
             let recorder =
-                crate::run_recorder::RunRecorder::start(&path, d.port, &d.scope, &header);
+                crate::run_recorder::RunRecorder::start(&path, d.port, &d.scope, &header, keys);
             d.recorder = Some(recorder.inspect_err(|_| d.stop_all())?);
         }
         if d.intersections > 0 {
@@ -695,6 +693,20 @@ impl Deployment {
                 fuzzylight_runtime::tls::common_name(Role::Controller, first(g))
             }
         }
+    }
+
+    /// The pairs' keys the recorder opens the sealed streams with (none for an unkeyed run).
+    fn recorder_keys(&self) -> Result<BTreeMap<IntersectionId, fuzzylight_proto::Key>> {
+        let mut keys = BTreeMap::new();
+        if let Some(dir) = &self.options.key_dir {
+            for i in 0..self.intersections {
+                let id = IntersectionId(i);
+                if let Some(k) = fuzzylight_runtime::keys::load_key(Some(dir), id)? {
+                    keys.insert(id, k);
+                }
+            }
+        }
+        Ok(keys)
     }
 
     /// Makes the CA and every child's certificate in `<log_dir>/tls`.

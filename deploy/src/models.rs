@@ -77,6 +77,24 @@ pub fn write_shipped_model(scenario: &Scenario, dir: &Path) -> Result<std::path:
     Ok(out)
 }
 
+/// The shipped checkpoint whose [`fuzzylight_harness::recording::model_digest`] is `digest`,
+/// written into `dir/<name>`: a run of a shipped model (`run` writes it into its temporary
+/// directory, removed after the run) replays without that directory. `None` when no shipped
+/// checkpoint has that digest.
+pub fn write_shipped_model_with_digest(
+    digest: &[u8; 32],
+    dir: &Path,
+) -> Result<Option<std::path::PathBuf>> {
+    for name in ["city1-gaussian1", "city2-gaussian1"] {
+        let out = dir.join(name);
+        write_files(&out, files(name))?;
+        if fuzzylight_harness::recording::model_digest(&out)? == *digest {
+            return Ok(Some(out));
+        }
+    }
+    Ok(None)
+}
+
 fn write_files(dir: &Path, files: &Files) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     for (name, bytes) in files {

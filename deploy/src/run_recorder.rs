@@ -7,6 +7,11 @@
 //! file's header (the layouts and the configuration the nodes run with) is the launcher's to
 //! write: it knows what it launched.
 //!
+//! A keyed run's streams are sealed: the recorder holds the pairs' keys (in memory, from the
+//! run's key directory) and records what opens with them, opened — what the controllers
+//! accepted after authentication. The file holds no key; a replay runs its fresh pairs under
+//! fresh keys ([`fuzzylight_harness::recording::fresh_key`]).
+//!
 //! Records are written in arrival order; the replay groups them by step (a lockstep controller
 //! decides at step s on the newest message of step ≤ s, and the world does not run step s + 1
 //! before every answer for s is in), so the recording replays to the same decisions. In
@@ -24,10 +29,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use fuzzylight_harness::recording::RecordWriter;
+use fuzzylight_proto::auth::{self, MessageKey};
 use fuzzylight_proto::lockstep::{self, Coordination};
 use fuzzylight_proto::recording::{Decision, ReceivedStream, RecordBody, RecordingHeader};
 use fuzzylight_proto::topics::{Stream, Topics};
-use fuzzylight_proto::{Envelope, IntersectionId, Message, Seconds, SignalStatus};
+use fuzzylight_proto::{Envelope, IntersectionId, Key, Message, Seconds, SignalStatus};
 use fuzzylight_runtime::{ZenohConfig, ZenohMode};
 use zenoh::Wait;
 
@@ -52,7 +58,19 @@ pub struct RunRecorder {
 impl RunRecorder {
     /// Connects to the router on `127.0.0.1:port`, creates the file with `header`, and
     /// subscribes; returns once the subscriptions are declared.
-    pub fn start(path: &Path, port: u16, scope: &str, header: &RecordingHeader) -> Result<Self> {
+    ///
+    /// `keys` (a keyed run): the pairs' pre-shared keys, held in memory only. The recorder
+    /// opens each sealed message with the key the controller opens it with (the epoch's key
+    /// for y and features, the world's for statuses and detections, the command key for the
+    /// decisions in the answers) and records what opens, as plain messages: what the
+    /// controllers accepted after authentication. What does not open is not recorded.
+    pub fn start(
+        path: &Path,
+        port: u16,
+        scope: &str,
+        header: &RecordingHeader,
+        keys: BTreeMap<IntersectionId, Key>,
+    ) -> Result<Self> {
         let topics = Topics::new(scope).context("recorder scope")?;
         let writer = RecordWriter::create(path, header)?;
         let config = ZenohConfig::loopback(ZenohMode::Client, port)
@@ -105,7 +123,7 @@ impl RunRecorder {
         let (req, last) = (requests.clone(), last_sample.clone());
         let handle = std::thread::Builder::new()
             .name("recorder".into())
-            .spawn(move || write_loop(writer, rx, req, last, started))
+            .spawn(move || write_loop(writer, rx, req, last, started, keys))
             .context("starting the recorder thread")?;
         Ok(Self {
             tx,
@@ -163,9 +181,40 @@ struct State {
     decided: BTreeMap<u32, u64>,
     /// Phase requests recorded.
     requests: Arc<AtomicU64>,
+    /// The pairs' keys of a keyed run (never written).
+    keys: BTreeMap<IntersectionId, Key>,
+    /// Sealed messages that did not open (not recorded).
+    unopened: u64,
 }
 
 impl State {
+    /// What a controller of `id` accepts of `envelope`: a plain message of an unkeyed pair,
+    /// the opened message of a keyed one (`key` picks the message key from the pair's key and
+    /// the sealed epoch); `None` for what it would refuse.
+    fn accepted(
+        &mut self,
+        id: IntersectionId,
+        envelope: Envelope,
+        key: impl Fn(&Key, u32) -> MessageKey,
+    ) -> Option<Message> {
+        match (self.keys.get(&id), envelope) {
+            (None, Envelope::Plain(m)) => Some(m),
+            (Some(k), Envelope::Sealed(sealed)) if sealed.intersection == id => {
+                match auth::open(&key(k, sealed.epoch), &sealed, b"") {
+                    Ok(m) => Some(m),
+                    Err(_) => {
+                        self.unopened += 1;
+                        None
+                    }
+                }
+            }
+            _ => {
+                self.unopened += 1;
+                None
+            }
+        }
+    }
+
     fn at(&self, id: IntersectionId) -> (u64, Seconds) {
         self.newest.get(&id.0).copied().unwrap_or((0, Seconds(0.0)))
     }
@@ -177,8 +226,17 @@ impl State {
         }
     }
 
-    fn decision(&mut self, ack: fuzzylight_proto::lockstep::ControllerAck) -> Result<()> {
+    fn decision(&mut self, mut ack: fuzzylight_proto::lockstep::ControllerAck) -> Result<()> {
         let id = ack.intersection;
+        if let Some(sealed) = ack.command.take() {
+            // A keyed pair's decision travels sealed with its command key.
+            match self.accepted(id, Envelope::Sealed(sealed), |k, _| {
+                MessageKey::commands(k, id)
+            }) {
+                Some(Message::PhaseRequest(r)) => ack.request = Some(r),
+                _ => return Ok(()),
+            }
+        }
         if self.decided.get(&id.0).is_some_and(|&d| d >= ack.step) {
             return Ok(());
         }
@@ -207,7 +265,30 @@ impl State {
     fn on(&mut self, sample: Sample) -> Result<()> {
         match sample {
             Sample::Intersection(id, stream, bytes) => {
+                let keyed = self.keys.contains_key(&id);
                 let decoded = fuzzylight_proto::decode(&bytes);
+                // A keyed pair's messages, opened as its controller (or sensor) opens them.
+                let opened = match decoded {
+                    Ok(envelope) if keyed => {
+                        let world = |k: &Key, _| MessageKey::world(k, id);
+                        let epoch = |k: &Key, e| MessageKey::for_epoch(k, id, e);
+                        let message = match stream {
+                            Stream::Status | Stream::Detections => {
+                                self.accepted(id, envelope, world)
+                            }
+                            _ => self.accepted(id, envelope, epoch),
+                        };
+                        match message {
+                            Some(m) => Ok(Envelope::Plain(m)),
+                            None => return Ok(()),
+                        }
+                    }
+                    other => other,
+                };
+                let (decoded, bytes) = match (&opened, keyed) {
+                    (Ok(envelope), true) => (opened.clone(), fuzzylight_proto::encode(envelope)),
+                    _ => (opened, bytes),
+                };
                 match stream {
                     Stream::Status => {
                         if let Ok(Envelope::Plain(Message::SignalStatus(s))) = decoded {
@@ -270,6 +351,7 @@ fn write_loop(
     requests: Arc<AtomicU64>,
     last_sample: Arc<AtomicU64>,
     started: Instant,
+    keys: BTreeMap<IntersectionId, Key>,
 ) -> Result<u64> {
     let mut state = State {
         writer,
@@ -278,6 +360,8 @@ fn write_loop(
         newest: BTreeMap::new(),
         decided: BTreeMap::new(),
         requests,
+        keys,
+        unopened: 0,
     };
     while let Ok(sample) = rx.recv() {
         if matches!(sample, Sample::Stop) {
@@ -285,6 +369,12 @@ fn write_loop(
         }
         last_sample.store(started.elapsed().as_millis() as u64, Ordering::Relaxed);
         state.on(sample)?;
+    }
+    if state.unopened > 0 {
+        tracing::info!(
+            messages = state.unopened,
+            "recorder: sealed messages that did not authenticate were not recorded"
+        );
     }
     if !state.waiting.is_empty() {
         tracing::warn!(

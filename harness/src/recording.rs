@@ -23,12 +23,13 @@ use fuzzylight_channel_sim::Relay;
 use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
 use fuzzylight_controller_node::fuzzylight::{DurationContext, Variant};
 use fuzzylight_controller_node::{ControllerPipeline, FallbackPlan};
+use fuzzylight_proto::auth::{self, MessageKey};
 use fuzzylight_proto::recording::{
     Damage, Decision, OpenError, Reader, ReceivedStream, Record, RecordBody, RecordedIntersection,
     RecordingHeader, encode_header, encode_record,
 };
 use fuzzylight_proto::{
-    Detections, Envelope, HandshakeReply, IntersectionId, Message, PhaseRequest, Seconds,
+    Detections, Envelope, HandshakeReply, IntersectionId, Key, Message, PhaseRequest, Seconds,
     SensorLayout, SignalStatus,
 };
 use fuzzylight_sensor_node::SensorPipeline;
@@ -72,6 +73,40 @@ pub struct RecordedSetup {
     pub agent: AgentSource,
     /// Node settings (`--set key=value`) of a distributed run, which a replay does not apply.
     pub node_overrides: Vec<String>,
+    /// The recorded pairs were keyed: the recording holds what the controllers accepted after
+    /// authentication, opened (never a key), and a replay runs its fresh pairs under fresh
+    /// keys. A keyed pair's A is derived from its key, so its y cannot be replayed as received.
+    #[serde(default)]
+    pub keyed: bool,
+}
+
+/// [`RecordedSetup`] as recordings before keyed runs encoded it (no `keyed`).
+#[derive(Deserialize)]
+struct SetupWithoutKeyed {
+    controller: String,
+    world_seed: u32,
+    episode: EpisodeConfig,
+    agent: AgentSource,
+    node_overrides: Vec<String>,
+}
+
+impl RecordedSetup {
+    /// Decodes a header's `config`: this build's encoding, or the one before `keyed` (unkeyed).
+    pub fn decode(config: &[u8]) -> Result<Self> {
+        if let Ok(setup) = postcard::from_bytes::<Self>(config) {
+            return Ok(setup);
+        }
+        let old: SetupWithoutKeyed = postcard::from_bytes(config)
+            .context("the recorded setup does not decode (written by another version?)")?;
+        Ok(Self {
+            controller: old.controller,
+            world_seed: old.world_seed,
+            episode: old.episode,
+            agent: old.agent,
+            node_overrides: old.node_overrides,
+            keyed: false,
+        })
+    }
 }
 
 impl RecordedSetup {
@@ -91,6 +126,7 @@ impl RecordedSetup {
             },
             agent,
             node_overrides: Vec::new(),
+            keyed: false,
         }
     }
 
@@ -362,6 +398,9 @@ pub enum Pace {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum ReplayFrom {
+    /// `received`, except for a keyed recording of a controller that reads y: `detections`
+    /// (a keyed pair's A is derived from its key, which a recording does not hold).
+    Auto,
     /// The sensor messages as the controllers received them (y and features after the link).
     Received,
     /// The detections, through a fresh sensor and the recorded link's keyed noise.
@@ -461,6 +500,19 @@ struct Replayed {
     fresh: (u32, [u8; 32]),
     /// Step of the previous decision, when it was adaptive (for the between-decisions check).
     adaptive_since: Option<u64>,
+    /// The fresh key of a keyed recording's pair ([`fresh_key`]).
+    fresh_key: Option<Key>,
+}
+
+/// The fresh pre-shared key a replay gives intersection `id` of a keyed recording: derived from
+/// the recording's setup digest and the intersection (SHA-256), so a replay is repeatable and
+/// shares nothing with the recorded deployment's keys, which the recording does not hold.
+pub fn fresh_key(setup_digest: &[u8; 32], id: IntersectionId) -> Key {
+    let mut h = Sha256::new();
+    h.update(b"fuzzylight replay: fresh pre-shared key\0");
+    h.update(setup_digest);
+    h.update(id.0.to_le_bytes());
+    Key::from_bytes(h.finalize().into())
 }
 
 fn setup_error(e: anyhow::Error) -> ReplayError {
@@ -479,9 +531,7 @@ pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayRepo
         source,
     })?;
     let header = reader.header().clone();
-    let setup: RecordedSetup = postcard::from_bytes(&header.config)
-        .context("the recorded setup does not decode (written by another version?)")
-        .map_err(setup_error)?;
+    let setup = RecordedSetup::decode(&header.config).map_err(setup_error)?;
     if header.protocol_version != fuzzylight_proto::PROTOCOL_VERSION {
         return Err(setup_error(anyhow::anyhow!(
             "the recording's messages are of protocol version {}, this build speaks {}",
@@ -511,6 +561,23 @@ pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayRepo
         }
     }
     let clean_end = reader.ended_cleanly();
+    let reads_y = controller.reads_measurements();
+    let from = match options.from {
+        ReplayFrom::Auto if setup.keyed && reads_y => ReplayFrom::Detections,
+        ReplayFrom::Auto => ReplayFrom::Received,
+        other => other,
+    };
+    if setup.keyed && reads_y && from == ReplayFrom::Received {
+        return Err(setup_error(anyhow::anyhow!(
+            "a keyed recording's y was measured with its pair's A, which is derived from the \
+             pair's key, and a recording holds no key: replay it --from detections (a fresh \
+             keyed sensor measures the recorded detections)"
+        )));
+    }
+    let options = &ReplayOptions {
+        from,
+        ..options.clone()
+    };
     if options.from == ReplayFrom::Detections
         && !records
             .iter()
@@ -525,7 +592,12 @@ pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayRepo
     let mut relay = Relay::new(config.noise, config.link.clone())
         .context("recorded link configuration")
         .map_err(setup_error)?;
-    let mut nodes = build_controllers(&header, &controller, &config, options)?;
+    let mut nodes = build_controllers(&header, &setup, &controller, &config, options)?;
+    for node in nodes.iter().flatten() {
+        if let Some(key) = &node.fresh_key {
+            relay.add_key(node.id, key.clone());
+        }
+    }
     check_matrices(&mut nodes, &records, options.from)?;
 
     // Group by step, then intersection, then kind (detections, messages, decision): the order
@@ -613,6 +685,12 @@ pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayRepo
                 match fuzzylight_proto::decode(bytes) {
                     Ok(mut message) => {
                         rewrap(node, &mut message);
+                        if let (Some(key), Envelope::Plain(inner)) = (&node.fresh_key, &message) {
+                            // Accepted after authentication when recorded; sealed again under
+                            // the fresh pair's key, so the replay authenticates it too.
+                            let mk = MessageKey::for_epoch(key, node.id, node.fresh.0);
+                            message = Envelope::Sealed(auth::seal(&mk, inner, b""));
+                        }
                         if node.ctrl.on_message(&message).is_err() {
                             report.rejected += 1;
                         }
@@ -726,6 +804,7 @@ fn hex(bytes: &[u8]) -> String {
 
 fn build_controllers(
     header: &RecordingHeader,
+    setup: &RecordedSetup,
     controller: &NamedStrategy,
     config: &EpisodeConfig,
     options: &ReplayOptions,
@@ -757,21 +836,47 @@ fn build_controllers(
         // recorded one when the configuration is; a controller that had rotated its epoch
         // before the recording is followed by rotating as often.
         let target = rec.handshake.map_or(1, |h| h.epoch).clamp(1, 1000);
-        let mut reply;
-        loop {
-            let request = sensor.handshake_request();
-            reply = ctrl
-                .handshake(&request)
+        let fresh_key = setup
+            .keyed
+            .then(|| fresh_key(&header.config_digest, rec.id));
+        let fresh = if let Some(key) = &fresh_key {
+            // A keyed pair under a fresh key: the sealed handshake, A derived from that key.
+            ctrl = ctrl.with_key(key.clone());
+            sensor = sensor.with_key(key.clone());
+            loop {
+                let request = sensor.handshake_message();
+                let reply = ctrl
+                    .handshake_message(&request)
+                    .with_context(|| format!("fresh keyed handshake of {name}"))
+                    .map_err(setup_error)?;
+                sensor
+                    .accept_handshake_message(&reply)
+                    .with_context(|| format!("fresh keyed handshake of {name}"))
+                    .map_err(setup_error)?;
+                if ctrl.epoch() >= target {
+                    break;
+                }
+            }
+            let fingerprint = ctrl.matrix().map_or([0; 32], |a| a.fingerprint());
+            (ctrl.epoch(), fingerprint)
+        } else {
+            let mut reply;
+            loop {
+                let request = sensor.handshake_request();
+                reply = ctrl
+                    .handshake(&request)
+                    .with_context(|| format!("fresh handshake of {name}"))
+                    .map_err(setup_error)?;
+                if reply.epoch >= target {
+                    break;
+                }
+            }
+            sensor
+                .accept_handshake(&reply)
                 .with_context(|| format!("fresh handshake of {name}"))
                 .map_err(setup_error)?;
-            if reply.epoch >= target {
-                break;
-            }
-        }
-        sensor
-            .accept_handshake(&reply)
-            .with_context(|| format!("fresh handshake of {name}"))
-            .map_err(setup_error)?;
+            (reply.epoch, reply.fingerprint)
+        };
         let fixed = FallbackPlan::new(config.baselines.clone(), &rec.layout);
         nodes.push(Some(Replayed {
             id: rec.id,
@@ -779,8 +884,9 @@ fn build_controllers(
             sensor: Some(sensor),
             fixed,
             recorded: rec.handshake.map(|h| (h.epoch, h.fingerprint)),
-            fresh: (reply.epoch, reply.fingerprint),
+            fresh,
             adaptive_since: None,
+            fresh_key,
         }));
     }
     Ok(nodes)
@@ -796,7 +902,8 @@ fn check_matrices(
     if from != ReplayFrom::Received {
         return Ok(());
     }
-    for node in nodes.iter_mut().flatten() {
+    // A keyed pair's y is not replayed as received (refused above); its features need no A.
+    for node in nodes.iter_mut().flatten().filter(|n| n.fresh_key.is_none()) {
         let first = records.iter().find_map(|(_, r)| match &r.body {
             RecordBody::Received {
                 intersection,

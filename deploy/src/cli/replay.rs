@@ -32,8 +32,10 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// What to feed the controllers: `received` (the messages as received: y and features
-    /// after the link) or `detections` (through a fresh sensor and the recorded link noise).
-    #[arg(long, value_enum, default_value_t = ReplayFrom::Received)]
+    /// after the link) or `detections` (through a fresh sensor and the recorded link noise);
+    /// `auto`: `received`, but `detections` for a keyed recording of a controller that reads y
+    /// (its A came from the pair's key, which a recording does not hold).
+    #[arg(long, value_enum, default_value_t = ReplayFrom::Auto)]
     pub from: ReplayFrom,
     /// Print only the summary, not every decision.
     #[arg(long)]
@@ -50,18 +52,31 @@ pub fn execute(args: &ReplayArgs) -> Result<ExitCode> {
     } else {
         anyhow::bail!("--speed {}: expected a positive factor", args.speed)
     };
+    // A run of a shipped checkpoint recorded the temporary directory `run` wrote it into and
+    // removed: the same checkpoint, compiled into this binary, stands in for it.
+    let shipped = match &args.model {
+        Some(_) => None,
+        None => shipped_stand_in(&args.file)?,
+    };
     let options = ReplayOptions {
         path: args.file.clone(),
         pace,
         compare: args.compare,
         intersection: args.intersection,
-        model: args.model.clone(),
+        model: args
+            .model
+            .clone()
+            .or_else(|| shipped.as_ref().map(|(_, dir)| dir.clone())),
         from: args.from,
         print: !args.quiet,
     };
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
-    match replay(&options, &mut out) {
+    let result = replay(&options, &mut out);
+    if let Some((tmp, _)) = shipped {
+        let _ = std::fs::remove_dir_all(tmp);
+    }
+    match result {
         Ok(report) => {
             let _ = out.flush();
             summarise(&report, &options, &mut std::io::stderr());
@@ -74,6 +89,42 @@ pub fn execute(args: &ReplayArgs) -> Result<ExitCode> {
             };
             eprintln!("error: {what}: {e}");
             Ok(ExitCode::from(2))
+        }
+    }
+}
+
+/// When the recording's checkpoint directory is gone and its digest is a shipped checkpoint's:
+/// a temporary directory holding that checkpoint (removed after the replay) and the model in it.
+fn shipped_stand_in(file: &std::path::Path) -> Result<Option<(PathBuf, PathBuf)>> {
+    use fuzzylight_harness::recording::{AgentSource, RecordedSetup};
+    // Unreadable files are the replay's to report, with its exit code.
+    let Ok(bytes) = std::fs::read(file) else {
+        return Ok(None);
+    };
+    let Ok(reader) = fuzzylight_proto::recording::Reader::open(&bytes) else {
+        return Ok(None);
+    };
+    let Ok(setup) = RecordedSetup::decode(&reader.header().config) else {
+        return Ok(None);
+    };
+    let AgentSource::Checkpoint { dir, digest } = &setup.agent else {
+        return Ok(None);
+    };
+    if std::path::Path::new(dir).exists() {
+        return Ok(None);
+    }
+    let tmp = std::env::temp_dir().join(format!("fuzzylight-replay-{}", std::process::id()));
+    match crate::models::write_shipped_model_with_digest(digest, &tmp)? {
+        Some(model) => {
+            eprintln!(
+                "note: the recorded model {dir} is gone; its checkpoint is the shipped one \
+                 (same digest), which this replay uses"
+            );
+            Ok(Some((tmp, model)))
+        }
+        None => {
+            let _ = std::fs::remove_dir_all(&tmp);
+            Ok(None)
         }
     }
 }
