@@ -371,3 +371,84 @@ fn run_refuses_to_record_a_realtime_run() {
     assert_eq!(out.status.code(), Some(2));
     assert_stderr_has(&out, "lockstep runs only");
 }
+
+/// Issue 18, Done when 5: a keyed deployment (`run --key-dir K --record F`) is recorded as
+/// what its controllers accepted after authentication, and `replay F --compare` under fresh
+/// keys gives identical decisions; the file holds none of the keys.
+#[test]
+fn a_keyed_run_is_recorded_without_its_keys_and_replays_to_identical_decisions() {
+    let dir = temp_dir("keyed-run-record");
+    let keys = dir.join("keys");
+    run_ok(
+        fuzzylight()
+            .args(["keygen", "--intersections", "4", "--out"])
+            .arg(&keys),
+    );
+    for (controller, noise, steps, from) in [
+        ("max-pressure", "gaussian:1", "300", None),
+        ("fuzzylight", "none", "300", Some("detections")),
+    ] {
+        let file = dir.join(format!("{controller}.rec"));
+        let out = run_ok(
+            fuzzylight()
+                .args(["run", "--controller", controller, "--noise", noise])
+                .args(["--steps", steps, "--json", "--key-dir"])
+                .arg(&keys)
+                .arg("--record")
+                .arg(&file)
+                .env("RAYON_NUM_THREADS", "1"),
+        );
+        let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let applied = report["decisions"].as_u64().unwrap();
+        assert!(applied > 10, "{controller}: {report}");
+
+        // No key, as bytes or as the hex of the key files, is in the recording.
+        let bytes = std::fs::read(&file).unwrap();
+        for i in 0..4 {
+            let hex = std::fs::read_to_string(keys.join(format!("{i}.key"))).unwrap();
+            let hex = hex.trim();
+            let raw: Vec<u8> = (0..hex.len() / 2)
+                .map(|k| u8::from_str_radix(&hex[2 * k..2 * k + 2], 16).unwrap())
+                .collect();
+            assert_eq!(raw.len(), 32);
+            assert!(!bytes.windows(32).any(|w| w == raw), "key {i} in the file");
+            assert!(!text(&bytes).contains(hex), "key {i} (hex) in the file");
+        }
+        // What it holds is plain: opened after authentication.
+        let records: Vec<_> = Reader::open(&bytes)
+            .unwrap()
+            .map(|r| r.unwrap().1)
+            .collect();
+        let requests = records
+            .iter()
+            .filter(|r| matches!(&r.body, RecordBody::Decision(d) if d.request.is_some()))
+            .count() as u64;
+        assert_eq!(requests, applied, "{controller}");
+        assert!(
+            records
+                .iter()
+                .any(|r| matches!(r.body, RecordBody::Detections(_)))
+        );
+
+        let extra: Vec<&str> = from.map(|f| vec!["--from", f]).unwrap_or_default();
+        let out = replay(&file, &extra);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(0), "{controller}: {stderr}");
+        assert!(stderr.contains("identical"), "{controller}: {stderr}");
+        assert!(
+            stderr.contains("0 messages rejected"),
+            "{controller}: {stderr}"
+        );
+        let (equal, differ) = decision_lines(&out);
+        assert_eq!(differ, 0, "{controller}");
+        assert!(equal as u64 >= applied, "{controller}: {equal} < {applied}");
+    }
+    // y of a keyed pair cannot be replayed as received (its A came from the key): refused
+    // with the way that works; the default (`auto`) takes the detections.
+    let file = dir.join("fuzzylight.rec");
+    let out = replay(&file, &["--from", "received"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert_stderr_has(&out, "--from detections");
+    let out = replay(&file, &[]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+}
