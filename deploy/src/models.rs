@@ -223,6 +223,25 @@ pub fn materialise(model: &ShippedModel) -> Result<std::path::PathBuf> {
         );
     }
     Ok(dir)
+/// The shipped checkpoint whose [`fuzzylight_harness::recording::model_digest`] is `digest`,
+/// written into `dir/<name>`: a run of a shipped model (`run` writes it into its temporary
+/// directory, removed after the run) replays without that directory. `None` when no shipped
+/// checkpoint has that digest.
+pub fn write_shipped_model_with_digest(
+    digest: &[u8; 32],
+    dir: &Path,
+) -> Result<Option<std::path::PathBuf>> {
+    for model in SHIPPED {
+        let out = dir.join(model.name);
+        model.write(&out)?;
+        if fuzzylight_harness::recording::model_digest(&out)? == *digest {
+            return Ok(Some(out));
+        }
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    Ok(None)
+}
+
 }
 
 fn write_files(dir: &Path, files: &Files) -> Result<()> {
