@@ -158,6 +158,9 @@ pub struct LaunchOptions {
     pub extra: BTreeMap<String, Vec<String>>,
     /// Record the run to this file (lockstep only; see [`crate::run_recorder`]).
     pub record: Option<PathBuf>,
+    /// The world node writes the hi-res event log here, its step 0 at this time (ms since
+    /// the epoch, UTC), in one file (no rotation).
+    pub event_log: Option<(PathBuf, i64)>,
 }
 
 impl LaunchOptions {
@@ -193,6 +196,7 @@ impl LaunchOptions {
             min_step_ms: 0.0,
             extra: BTreeMap::new(),
             record: None,
+            event_log: None,
         }
     }
 
@@ -610,6 +614,13 @@ impl Deployment {
                 c.lane_change = o.scenario.options().lane_change;
                 c.decision_steps = decision_steps_for(c.interval);
                 c.roadnet_plan = o.controller == SignalControl::RoadnetPlan;
+                if let Some((path, start_ms)) = &o.event_log {
+                    let mut start = String::new();
+                    fuzzylight_sim_world::event_log::format_timestamp(*start_ms, &mut start);
+                    c.event_log.path = Some(absolute(path.clone()));
+                    c.event_log.start = start;
+                    c.event_log.max_bytes = 0;
+                }
                 // The recorder takes the detections from zenoh.
                 c.feed.zenoh |= o.record.is_some();
                 c.zenoh = ZenohConfig {

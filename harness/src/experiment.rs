@@ -115,12 +115,26 @@ pub fn run_roadnet_plan(
     seed: u32,
     steps: u64,
 ) -> Result<EpisodeResult> {
+    run_roadnet_plan_tapped(world, scenario, seed, steps, None)
+}
+
+/// [`run_roadnet_plan`] shown to a tap (only [`EpisodeTap::after_step`] applies).
+pub fn run_roadnet_plan_tapped(
+    world: &mut World,
+    scenario: &str,
+    seed: u32,
+    steps: u64,
+    mut tap: Option<&mut dyn EpisodeTap>,
+) -> Result<EpisodeResult> {
     if !world.runs_roadnet_plan() {
         bail!("the world was not built to run the roadnet's own plan (WorldOptions::roadnet_plan)");
     }
     let started = Instant::now();
     while world.step_count() < steps {
         world.step();
+        if let Some(tap) = tap.as_deref_mut() {
+            tap.after_step(world, &[])?;
+        }
     }
     Ok(EpisodeResult {
         scenario: scenario.to_owned(),
@@ -337,6 +351,11 @@ pub trait EpisodeTap {
     ) -> Result<()> {
         Ok(())
     }
+    /// After each world step: the world as the step left it, and the signal side's events
+    /// of the step (the event log, [`fuzzylight_sim_world::event_log`]).
+    fn after_step(&mut self, _world: &World, _events: &[SignalEvent]) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// [`run_episode_with`] shown to a tap (e.g. `bench --record`, or an attacker in the tests).
@@ -439,6 +458,7 @@ pub fn run_episode_tapped(
         ..SignalSideConfig::default()
     };
     let mut signals = SignalSides::new(world, side_config, &keys);
+    let mut step_events = Vec::new();
     for _ in 0..config.steps {
         let step = world.step_count();
         let now = Seconds(world.time());
@@ -508,7 +528,8 @@ pub fn run_episode_tapped(
                 greens += 1;
             }
             signals.answer(world, i, &decision.ack);
-            if let Some(refused) = signals.take_events().into_iter().find_map(|e| match e {
+            let events = signals.take_events();
+            if let Some(refused) = events.iter().find_map(|e| match e {
                 SignalEvent::Refused { reason, .. } => Some(reason),
                 _ => None,
             }) {
@@ -517,9 +538,15 @@ pub fn run_episode_tapped(
                     layouts[i].name
                 );
             }
+            step_events.extend(events);
         }
         signals.run_local_plans(world);
+        step_events.extend(signals.take_events());
         world.step();
+        if let Some(tap) = tap.as_deref_mut() {
+            tap.after_step(world, &step_events)?;
+        }
+        step_events.clear();
     }
     let decisions = signals.counts().decisions;
     Ok(EpisodeResult {

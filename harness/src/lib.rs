@@ -12,6 +12,7 @@
 //!   controller → phase request, the same path the distributed nodes take.
 
 pub mod engine_bench;
+pub mod event_log;
 pub mod experiment;
 pub mod plot;
 pub mod recording;

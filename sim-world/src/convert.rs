@@ -11,9 +11,9 @@ use crate::{IntersectionLayout, IntersectionObservation, LaneInfo, SignalConfig,
 
 /// The layouts sensors and controllers share, one per signal of `world` (the intersections a
 /// controller takes; the others run their own plan, [`World::uncontrolled`]). Under the
-/// world's `clearance_steps` (the signal config's).
+/// world's signal timing.
 pub fn sensor_layouts(world: &World) -> Result<Vec<SensorLayout>> {
-    let clearance_steps = world.signal_config().clearance_steps;
+    let cfg = world.signal_config();
     if world.signals().is_empty() && !world.uncontrolled().is_empty() {
         let reasons: Vec<String> = world.uncontrolled().iter().map(|e| e.to_string()).collect();
         bail!(
@@ -26,14 +26,14 @@ pub fn sensor_layouts(world: &World) -> Result<Vec<SensorLayout>> {
     world
         .signals()
         .iter()
-        .map(|layout| sensor_layout(layout, clearance_steps))
+        .map(|layout| sensor_layout(layout, cfg))
         .collect::<Result<Vec<_>>>()
         .context("building the intersection layouts")
 }
 
-/// The layout sensors and controllers share, from the world's layout of one intersection whose
-/// last clearance phase lasts `clearance_steps`.
-pub fn sensor_layout(layout: &IntersectionLayout, clearance_steps: u32) -> Result<SensorLayout> {
+/// The layout sensors and controllers share, from the world's layout of one intersection
+/// whose clearances are timed by `cfg` (each green's yellow change and red clearance).
+pub fn sensor_layout(layout: &IntersectionLayout, cfg: &SignalConfig) -> Result<SensorLayout> {
     let lanes = |infos: &[LaneInfo]| {
         infos
             .iter()
@@ -53,10 +53,6 @@ pub fn sensor_layout(layout: &IntersectionLayout, clearance_steps: u32) -> Resul
         .iter()
         .map(|d| d.iter().map(|&x| to_u8(x)).collect::<Result<Vec<_>>>())
         .collect::<Result<Vec<_>>>()?;
-    let cfg = SignalConfig {
-        clearance_steps,
-        ..SignalConfig::default()
-    };
     let phases = layout
         .plan
         .greens()
@@ -68,7 +64,7 @@ pub fn sensor_layout(layout: &IntersectionLayout, clearance_steps: u32) -> Resul
                     .iter()
                     .map(|&l| to_u8(l))
                     .collect::<Result<Vec<_>>>()?,
-                clearance_steps: layout.plan.clearance_steps_after(p, &cfg),
+                clearance_steps: layout.plan.clearance_steps_after(p, cfg),
             })
         })
         .collect::<Result<Vec<_>>>()?;

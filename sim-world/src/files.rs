@@ -119,3 +119,118 @@ mod tests {
         );
     }
 }
+
+/// Writes a hi-res event log ([`crate::event_log`]) to a file, with its phase and detector
+/// maps beside it (`PATH.phases.csv`, `PATH.detectors.csv`), rotating on size: when a line
+/// would take the file past `max_bytes`, `PATH.k` becomes `PATH.k+1` (the oldest beyond `keep`
+/// is removed), `PATH` becomes `PATH.1`, and a new `PATH` starts with the header.
+pub struct EventLogWriter {
+    path: std::path::PathBuf,
+    out: std::io::BufWriter<std::fs::File>,
+    written: u64,
+    max_bytes: u64,
+    keep: u32,
+    line: String,
+}
+
+impl EventLogWriter {
+    /// Creates `path` (truncating it) and writes the maps of `log` over `world` beside it;
+    /// `max_bytes` 0 never rotates. Errors name the file.
+    pub fn create(
+        path: &Path,
+        log: &crate::event_log::EventLog,
+        world: &crate::World,
+        max_bytes: u64,
+        keep: u32,
+    ) -> Result<Self, String> {
+        let beside = |ext: &str| {
+            let mut p = path.as_os_str().to_owned();
+            p.push(ext);
+            std::path::PathBuf::from(p)
+        };
+        for (p, text) in [
+            (
+                beside(".phases.csv"),
+                crate::event_log::EventLog::phases_csv(world),
+            ),
+            (beside(".detectors.csv"), log.detectors_csv(world)),
+        ] {
+            std::fs::write(&p, text).map_err(|e| format!("writing {}: {e}", p.display()))?;
+        }
+        let out = Self::open(path)?;
+        Ok(Self {
+            path: path.to_owned(),
+            out,
+            written: crate::event_log::EventLog::HEADER.len() as u64,
+            max_bytes,
+            keep: keep.max(1),
+            line: String::new(),
+        })
+    }
+
+    fn open(path: &Path) -> Result<std::io::BufWriter<std::fs::File>, String> {
+        use std::io::Write;
+        let f = std::fs::File::create(path)
+            .map_err(|e| format!("creating the event log {}: {e}", path.display()))?;
+        let mut out = std::io::BufWriter::new(f);
+        out.write_all(crate::event_log::EventLog::HEADER.as_bytes())
+            .map_err(|e| format!("writing the event log {}: {e}", path.display()))?;
+        Ok(out)
+    }
+
+    /// Appends `records`, rotating when the file would pass its size.
+    pub fn write(
+        &mut self,
+        log: &crate::event_log::EventLog,
+        records: &[crate::event_log::EventRecord],
+    ) -> Result<(), String> {
+        use std::io::Write;
+        let header = crate::event_log::EventLog::HEADER.len() as u64;
+        for r in records {
+            self.line.clear();
+            log.write_line(r, &mut self.line);
+            let n = self.line.len() as u64;
+            if self.max_bytes > 0 && self.written > header && self.written + n > self.max_bytes {
+                self.rotate()?;
+                self.written = header;
+            }
+            self.out
+                .write_all(self.line.as_bytes())
+                .map_err(|e| format!("writing the event log {}: {e}", self.path.display()))?;
+            self.written += n;
+        }
+        Ok(())
+    }
+
+    fn rotate(&mut self) -> Result<(), String> {
+        use std::io::Write;
+        self.out
+            .flush()
+            .map_err(|e| format!("writing the event log {}: {e}", self.path.display()))?;
+        let numbered = |k: u32| {
+            let mut p = self.path.as_os_str().to_owned();
+            p.push(format!(".{k}"));
+            std::path::PathBuf::from(p)
+        };
+        let _ = std::fs::remove_file(numbered(self.keep));
+        for k in (1..self.keep).rev() {
+            let from = numbered(k);
+            if from.exists() {
+                std::fs::rename(&from, numbered(k + 1))
+                    .map_err(|e| format!("rotating {}: {e}", from.display()))?;
+            }
+        }
+        std::fs::rename(&self.path, numbered(1))
+            .map_err(|e| format!("rotating {}: {e}", self.path.display()))?;
+        self.out = Self::open(&self.path)?;
+        Ok(())
+    }
+
+    /// Flushes the file.
+    pub fn finish(mut self) -> Result<(), String> {
+        use std::io::Write;
+        self.out
+            .flush()
+            .map_err(|e| format!("writing the event log {}: {e}", self.path.display()))
+    }
+}

@@ -31,6 +31,7 @@ pub mod cxx;
 pub mod data;
 pub mod engine;
 pub mod error;
+pub mod event_log;
 pub mod files;
 pub mod fixed_plan;
 pub mod flow;
@@ -60,7 +61,9 @@ pub use layout::{IntersectionLayout, JunctionReport};
 pub use metrics::{BadStateHash, Metrics, StateHash};
 pub use observation::{IntersectionObservation, LaneObservation, VehicleObservation};
 pub use report::WorldReport;
-pub use signal::{SignalConfig, SignalPlan, SignalState};
-pub use signal_side::{Command, SignalCounts, SignalEvent, SignalSideConfig, SignalSides};
+pub use signal::{PhaseTiming, SignalConfig, SignalPlan, SignalState, Termination};
+pub use signal_side::{
+    Command, PlanReason, Refusal, SignalCounts, SignalEvent, SignalSideConfig, SignalSides,
+};
 pub use source::{Scenario, SourceError};
 pub use world::{GeometryReport, LaneGeometry, LinkGeometry, VehicleSnapshot, World, WorldOptions};

@@ -121,17 +121,42 @@ impl Default for StartConfig {
     }
 }
 
-/// The signal side's timing (the benchmark protocol's by default: 5 s clearance, no minimum
-/// or maximum green; deployments set e.g. 7 s and 120 s).
+/// One phase's timing in NTCIP 1202 terms, seconds (rounded to whole steps of `interval`; a
+/// positive time is at least one step). Under `[signal]` the defaults of every phase; under
+/// `[signal.phase.N]` phase N's own (N: the phase number of the event log,
+/// `crate::SignalPlan::phase_number`), each field defaulting to `[signal]`'s.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PhaseTimingSeconds {
+    /// Minimum green (0: off).
+    pub min_green_s: Option<f64>,
+    /// Maximum green (0: off): a green that lasts it ends by itself (a max out).
+    pub max_green_s: Option<f64>,
+    /// Yellow change.
+    pub yellow_change_s: Option<f64>,
+    /// Red clearance.
+    pub red_clearance_s: Option<f64>,
+}
+
+/// The signal side's timing in NTCIP 1202 terms. The defaults are the benchmark protocol's
+/// (the paper's): 3 s yellow change + 2 s red clearance (its 5 s clearance), no minimum or
+/// maximum green, so `fuzzylight run` and `fuzzylight bench` time signals alike; the shipped
+/// city config sets a deployment's (7 s minimum, 120 s maximum green).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SignalTiming {
-    /// Clearance steps between two greens.
-    pub clearance_steps: u32,
-    /// Minimum green, steps (0: off).
-    pub min_green_steps: u32,
-    /// Maximum green, steps (0: off).
-    pub max_green_steps: u32,
+    /// Minimum green, seconds (0: off).
+    pub min_green_s: f64,
+    /// Maximum green, seconds (0: off).
+    pub max_green_s: f64,
+    /// Yellow change, seconds.
+    pub yellow_change_s: f64,
+    /// Red clearance, seconds (yellow + red: the clearance between two greens; both 0
+    /// switch greens directly).
+    pub red_clearance_s: f64,
+    /// Per phase number (`"1"`, `"2"`, …: TOML's keys are text): that phase's own timing.
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub phase: std::collections::BTreeMap<String, PhaseTimingSeconds>,
     /// The signal's own fixed plan, used while its controller is gone: green steps per phase.
     pub fixed_plan_green_steps: u32,
 }
@@ -139,11 +164,127 @@ pub struct SignalTiming {
 impl Default for SignalTiming {
     fn default() -> Self {
         Self {
-            clearance_steps: 5,
-            min_green_steps: 0,
-            max_green_steps: 0,
+            min_green_s: 0.0,
+            max_green_s: 0.0,
+            yellow_change_s: 3.0,
+            red_clearance_s: 2.0,
+            phase: std::collections::BTreeMap::new(),
             fixed_plan_green_steps: 15,
         }
+    }
+}
+
+impl SignalTiming {
+    /// Every time is finite and not negative, and the phase numbers start at 1.
+    pub fn validate(&self) -> Result<()> {
+        let check = |name: &str, v: f64| {
+            if !(v.is_finite() && v >= 0.0) {
+                bail!("{name} must be a number of seconds, 0 or more, got {v}");
+            }
+            Ok(())
+        };
+        check("signal.min_green_s", self.min_green_s)?;
+        check("signal.max_green_s", self.max_green_s)?;
+        check("signal.yellow_change_s", self.yellow_change_s)?;
+        check("signal.red_clearance_s", self.red_clearance_s)?;
+        for (n, t) in &self.phase {
+            match n.parse::<u32>() {
+                Ok(k) if k >= 1 => {}
+                _ => bail!("signal.phase.{n}: a phase number is 1, 2, … (the event log's)"),
+            }
+            for (name, v) in [
+                ("min_green_s", t.min_green_s),
+                ("max_green_s", t.max_green_s),
+                ("yellow_change_s", t.yellow_change_s),
+                ("red_clearance_s", t.red_clearance_s),
+            ] {
+                if let Some(v) = v {
+                    check(&format!("signal.phase.{n}.{name}"), v)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The world's signal configuration at steps of `interval` seconds.
+    pub fn signal_config(&self, interval: f64) -> SignalConfig {
+        let steps = |s: f64| crate::signal::steps_of_seconds(s, interval);
+        let opt = |s: f64| (steps(s) > 0).then(|| steps(s));
+        let yellow = steps(self.yellow_change_s);
+        let red = steps(self.red_clearance_s);
+        let phases = self
+            .phase
+            .iter()
+            .filter_map(|(n, t)| Some((n.parse::<u32>().ok()?, t)))
+            .map(|(n, t)| {
+                let or = |v: Option<f64>, d: f64| v.unwrap_or(d);
+                (
+                    n,
+                    crate::PhaseTiming {
+                        min_green_steps: opt(or(t.min_green_s, self.min_green_s)),
+                        max_green_steps: opt(or(t.max_green_s, self.max_green_s)),
+                        yellow_steps: steps(or(t.yellow_change_s, self.yellow_change_s)),
+                        red_clearance_steps: steps(or(t.red_clearance_s, self.red_clearance_s)),
+                    },
+                )
+            })
+            .collect();
+        SignalConfig {
+            clearance_steps: yellow + red,
+            yellow_steps: yellow,
+            min_green_steps: opt(self.min_green_s),
+            max_green_steps: opt(self.max_green_s),
+            phases,
+            ..SignalConfig::default()
+        }
+    }
+}
+
+/// The hi-res event log (`docs/EVENT_LOG.md`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EventLogSettings {
+    /// The log file (`PATH.phases.csv` and `PATH.detectors.csv` beside it); unset: no log.
+    pub path: Option<PathBuf>,
+    /// The time of step 0 in lockstep (UTC, `2026-01-01T00:00:00[.000]`); in real time the
+    /// log shows the wall clock.
+    pub start: String,
+    /// Rotate when the file would pass this many bytes (0: never): `PATH` becomes `PATH.1`,
+    /// `PATH.1` becomes `PATH.2`, … up to `keep`.
+    pub max_bytes: u64,
+    /// Rotated files kept.
+    pub keep: u32,
+    /// Length of each detector channel's stop-bar zone, metres.
+    pub zone_m: f64,
+}
+
+impl Default for EventLogSettings {
+    fn default() -> Self {
+        Self {
+            path: None,
+            start: "2026-01-01T00:00:00".into(),
+            max_bytes: 64 * 1024 * 1024,
+            keep: 5,
+            zone_m: 10.0,
+        }
+    }
+}
+
+impl EventLogSettings {
+    /// The derivation's configuration (start in lockstep); the error names the bad field.
+    pub fn config(&self) -> Result<crate::event_log::EventLogConfig> {
+        let start_ms = crate::event_log::parse_timestamp(&self.start)
+            .map_err(|e| anyhow::anyhow!("event_log.start: {e}"))?;
+        if !(self.zone_m.is_finite() && self.zone_m > 0.0) {
+            bail!(
+                "event_log.zone_m must be a positive number of metres, got {}",
+                self.zone_m
+            );
+        }
+        Ok(crate::event_log::EventLogConfig {
+            start_ms,
+            zone_m: self.zone_m,
+        })
     }
 }
 
@@ -187,6 +328,8 @@ pub struct WorldNodeConfig {
     pub start: StartConfig,
     /// Signal timing.
     pub signal: SignalTiming,
+    /// The hi-res event log.
+    pub event_log: EventLogSettings,
     /// Also write the final report (JSON) here.
     pub report_file: Option<PathBuf>,
     /// Write CityFlow's replay (its viewer's roadnet log and one line per step) here.
@@ -227,6 +370,7 @@ impl Default for WorldNodeConfig {
             feed: FeedConfig::default(),
             start: StartConfig::default(),
             signal: SignalTiming::default(),
+            event_log: EventLogSettings::default(),
             report_file: None,
             replay: None,
             key_dir: None,
@@ -270,23 +414,19 @@ impl WorldNodeConfig {
         if self.signal.fixed_plan_green_steps == 0 {
             bail!("signal.fixed_plan_green_steps must be at least 1");
         }
+        self.signal.validate()?;
+        self.event_log.config()?;
         Ok(())
     }
 
     /// The engine options this config asks for.
     pub fn world_options(&self) -> WorldOptions {
-        let opt = |v: u32| (v > 0).then_some(v);
         WorldOptions {
             seed: self.seed,
             interval: self.interval,
             roadnet_plan: self.roadnet_plan,
             lane_change: self.lane_change,
-            signal: SignalConfig {
-                clearance_steps: self.signal.clearance_steps,
-                min_green_steps: opt(self.signal.min_green_steps),
-                max_green_steps: opt(self.signal.max_green_steps),
-                ..SignalConfig::default()
-            },
+            signal: self.signal.signal_config(self.interval),
         }
     }
 
@@ -406,4 +546,57 @@ pub async fn run(
         TimeMode::Realtime => realtime::run(&mut server, &shutdown).await?,
     }
     server.finish().await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_signal_timing_is_the_benchmarks() {
+        let c = WorldNodeConfig::default();
+        assert_eq!(c.world_options().signal, SignalConfig::default());
+        let t = c.world_options().signal.timing(Some(1));
+        assert_eq!((t.yellow_steps, t.red_clearance_steps), (3, 2));
+    }
+
+    #[test]
+    fn ntcip_timing_in_seconds_becomes_whole_steps_per_phase() {
+        let mut c = WorldNodeConfig::default();
+        c.interval = 0.5;
+        c.signal.min_green_s = 7.0;
+        c.signal.max_green_s = 120.0;
+        c.signal.phase.insert(
+            "2".into(),
+            PhaseTimingSeconds {
+                min_green_s: None,
+                max_green_s: Some(60.0),
+                yellow_change_s: Some(4.0),
+                red_clearance_s: None,
+            },
+        );
+        let s = c.world_options().signal;
+        assert_eq!((s.clearance_steps, s.yellow_steps), (10, 6));
+        assert_eq!(
+            (s.min_green_steps, s.max_green_steps),
+            (Some(14), Some(240))
+        );
+        let t = s.timing(Some(2));
+        assert_eq!(
+            (
+                t.min_green_steps,
+                t.max_green_steps,
+                t.yellow_steps,
+                t.red_clearance_steps
+            ),
+            (Some(14), Some(120), 8, 4)
+        );
+        c.signal.phase.get_mut("2").unwrap().red_clearance_s = Some(-1.0);
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("signal.phase.2.red_clearance_s"), "{e}");
+        c.signal.phase.clear();
+        c.event_log.start = "yesterday".into();
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("event_log.start"), "{e}");
+    }
 }

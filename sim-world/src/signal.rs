@@ -3,12 +3,49 @@
 use crate::junction::{JunctionPhase, PhaseKind};
 use crate::roadnet::RoadNet;
 
+/// One phase's timing in NTCIP 1202 terms (`phaseMinimumGreen`, `phaseMaximum1`,
+/// `phaseYellowChange`, `phaseRedClear`), in whole steps.
+///
+/// The signal runs the yellow change and the red clearance as one clearance of
+/// `yellow_steps + red_clearance_steps` steps after the green it ends (the roadnet's clearance
+/// phase shows all of it: CityFlow has no amber); the event log ([`crate::event_log`]) splits it
+/// back into yellow (codes 8/9) and red clearance (10/11).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PhaseTiming {
+    /// A change request is held until the green has lasted this many steps (`None`: off).
+    pub min_green_steps: Option<u32>,
+    /// After this many steps of the same green the signal moves on to the next of its
+    /// controller's greens by itself (a max-out; `None`: off).
+    pub max_green_steps: Option<u32>,
+    /// Yellow change, steps.
+    pub yellow_steps: u32,
+    /// Red clearance, steps.
+    pub red_clearance_steps: u32,
+}
+
+impl PhaseTiming {
+    /// Yellow change plus red clearance: the steps of the last clearance phase after this
+    /// phase's green.
+    pub fn clearance_steps(&self) -> u32 {
+        self.yellow_steps.saturating_add(self.red_clearance_steps)
+    }
+}
+
 /// How the signal side times changes.
+///
+/// Every phase has the timing [`SignalConfig::timing`] gives: its entry in `phases` (keyed by
+/// the NTCIP phase number, [`SignalPlan::phase_number`]), or else the defaults here — minimum
+/// and maximum green as given, `yellow_steps` of yellow change and the rest of
+/// `clearance_steps` as red clearance. The defaults are the benchmark's (and the paper's):
+/// 5 s of clearance, logged as 3 s yellow change + 2 s red clearance, no minimum or maximum
+/// green.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SignalConfig {
     /// Steps of the last clearance phase between two greens, after which the next green
     /// starts (5: the benchmark's phase 0); 0 switches greens directly. See [`SignalPlan`].
     pub clearance_steps: u32,
+    /// Of `clearance_steps`, the steps that are yellow change (3); the rest is red clearance.
+    pub yellow_steps: u32,
     /// A change request is held until the green has lasted this many steps (off).
     pub min_green_steps: Option<u32>,
     /// After this many steps of the same green the signal moves on to the next of its
@@ -17,27 +54,67 @@ pub struct SignalConfig {
     /// The green every signal starts in (1), when it is one of the signal's greens; otherwise
     /// the signal starts in its first green.
     pub initial_phase: usize,
+    /// Per NTCIP phase number: that phase's own timing, in place of the defaults above.
+    pub phases: std::collections::BTreeMap<u32, PhaseTiming>,
 }
 
 impl Default for SignalConfig {
     fn default() -> Self {
         SignalConfig {
             clearance_steps: 5,
+            yellow_steps: 3,
             min_green_steps: None,
             max_green_steps: None,
             initial_phase: 1,
+            phases: std::collections::BTreeMap::new(),
         }
     }
 }
 
 impl SignalConfig {
-    /// The defaults under steps of `interval` seconds: the 5 s clearance in whole steps (at
-    /// least one); the rest as [`SignalConfig::default`]. At `interval` 1 it is the default.
+    /// The defaults under steps of `interval` seconds: the 5 s clearance and its 3 s yellow in
+    /// whole steps (at least one); the rest as [`SignalConfig::default`]. At `interval` 1 it is
+    /// the default.
     pub fn for_interval(interval: f64) -> Self {
+        let clearance_steps = whole_steps(5.0, interval);
         Self {
-            clearance_steps: whole_steps(5.0, interval),
+            clearance_steps,
+            yellow_steps: whole_steps(3.0, interval).min(clearance_steps),
             ..Self::default()
         }
+    }
+
+    /// The timing of the phase numbered `number` (NTCIP, 1-based; `None`: a phase without a
+    /// number, which gets the defaults).
+    pub fn timing(&self, number: Option<u32>) -> PhaseTiming {
+        if let Some(t) = number.and_then(|n| self.phases.get(&n)) {
+            return *t;
+        }
+        let yellow = self.yellow_steps.min(self.clearance_steps);
+        PhaseTiming {
+            min_green_steps: self.min_green_steps,
+            max_green_steps: self.max_green_steps,
+            yellow_steps: yellow,
+            red_clearance_steps: self.clearance_steps - yellow,
+        }
+    }
+
+    /// The shortest clearance any phase runs (the conflict monitor's window).
+    pub fn shortest_clearance_steps(&self) -> u32 {
+        self.phases
+            .values()
+            .map(PhaseTiming::clearance_steps)
+            .fold(self.clearance_steps, u32::min)
+    }
+}
+
+/// Steps of `seconds` at `interval` seconds a step: rounded, at least one for a positive
+/// time, 0 for 0 (a timing of the signal side given in seconds).
+pub fn steps_of_seconds(seconds: f64, interval: f64) -> u32 {
+    if seconds <= 0.0 {
+        0
+    } else {
+        whole_steps(seconds, interval)
     }
 }
 
@@ -135,6 +212,16 @@ impl SignalPlan {
         &self.all_greens
     }
 
+    /// The NTCIP phase number of green `p`: its place among [`SignalPlan::all_greens`],
+    /// from 1 (on the benchmark it equals the roadnet index: phases 1–8 are 1–8); `None` for a
+    /// clearance phase.
+    pub fn phase_number(&self, p: usize) -> Option<u32> {
+        self.all_greens
+            .iter()
+            .position(|&g| g == p)
+            .map(|k| k as u32 + 1)
+    }
+
     /// True when phase `p` is a clearance phase.
     pub fn is_clearance(&self, p: usize) -> bool {
         self.clearance.get(p).copied().unwrap_or(false)
@@ -156,20 +243,25 @@ impl SignalPlan {
     }
 
     /// Steps stage `k` of the clearance after green `p` lasts under `cfg`: a partial clearance
-    /// its roadnet time, the last one `cfg.clearance_steps`.
+    /// its roadnet time, the last one green `p`'s yellow change and red clearance.
     fn stage_steps(&self, p: usize, k: usize, cfg: &SignalConfig) -> u32 {
         let seq = self.clearance_after(p);
         if k + 1 >= seq.len() {
-            cfg.clearance_steps
+            self.timing(p, cfg).clearance_steps()
         } else {
             self.steps(seq[k])
         }
     }
 
+    /// Green `p`'s timing under `cfg`.
+    pub fn timing(&self, p: usize, cfg: &SignalConfig) -> PhaseTiming {
+        cfg.timing(self.phase_number(p))
+    }
+
     /// The steps a change away from green `p` runs clearance phases, under `cfg`.
     pub fn clearance_steps_after(&self, p: usize, cfg: &SignalConfig) -> u32 {
         let seq = self.clearance_after(p);
-        if cfg.clearance_steps == 0 || seq.is_empty() {
+        if self.timing(p, cfg).clearance_steps() == 0 || seq.is_empty() {
             return 0;
         }
         (0..seq.len())
@@ -197,6 +289,17 @@ pub(crate) struct SignalMachine {
     /// The clearance phase of [`SignalPlan::clearance_after`] now showing, and the elapsed
     /// steps when it began.
     stage: (usize, u32),
+    /// What ended the last green.
+    pub last_termination: Termination,
+}
+
+/// What ended a green (the hi-res log's 5 and 6).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Termination {
+    /// A request of the controller (or of the signal's own plan): a force off.
+    ForceOff,
+    /// The phase's maximum green: a max out.
+    MaxOut,
 }
 
 impl SignalMachine {
@@ -218,6 +321,7 @@ impl SignalMachine {
             num_phases,
             plan,
             stage: (0, 0),
+            last_termination: Termination::ForceOff,
         }
     }
 
@@ -225,18 +329,26 @@ impl SignalMachine {
     pub fn before_step(&mut self, cfg: &SignalConfig) -> Option<usize> {
         let s = &mut self.state;
         if !s.in_clearance {
-            if let Some(max) = cfg.max_green_steps
+            let timing = self.plan.timing(s.current_green, cfg);
+            let mut max_out = false;
+            if let Some(max) = timing.max_green_steps
                 && s.requested == s.current_green
                 && s.elapsed_steps >= max
                 && self.plan.greens.len() > 1
             {
                 s.requested = self.plan.next_green(s.current_green);
+                max_out = true;
             }
-            let held = cfg.min_green_steps.is_some_and(|m| s.elapsed_steps < m);
+            let held = timing.min_green_steps.is_some_and(|m| s.elapsed_steps < m);
             if s.requested != s.current_green && !held {
+                self.last_termination = if max_out {
+                    Termination::MaxOut
+                } else {
+                    Termination::ForceOff
+                };
                 s.elapsed_steps = 0;
                 let seq = self.plan.clearance_after(s.current_green);
-                if cfg.clearance_steps == 0 || seq.is_empty() {
+                if timing.clearance_steps() == 0 || seq.is_empty() {
                     s.current_green = s.requested;
                     return Some(s.requested);
                 }

@@ -67,6 +67,56 @@ impl<'a> Command<'a> {
     }
 }
 
+/// Why a signal changed hands (printed as the event line's `reason`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum PlanReason {
+    /// To its own plan: the controller missed its lockstep deadline.
+    #[serde(rename = "controller missed its deadline")]
+    MissedDeadline,
+    /// To its own plan: the controller's presence vanished.
+    #[serde(rename = "controller gone")]
+    ControllerGone,
+    /// To its own plan: no command for `controller_silence_s` (real time).
+    #[serde(rename = "controller silent")]
+    ControllerSilent,
+    /// Back: a late answer came (lockstep).
+    #[serde(rename = "controller answers again")]
+    AnswersAgain,
+    /// Back: the controller's presence returned.
+    #[serde(rename = "controller back")]
+    ControllerBack,
+    /// Back: a command came (real time).
+    #[serde(rename = "controller speaks again")]
+    SpeaksAgain,
+}
+
+impl std::fmt::Display for PlanReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::MissedDeadline => "controller missed its deadline",
+            Self::ControllerGone => "controller gone",
+            Self::ControllerSilent => "controller silent",
+            Self::AnswersAgain => "controller answers again",
+            Self::ControllerBack => "controller back",
+            Self::SpeaksAgain => "controller speaks again",
+        })
+    }
+}
+
+/// What kind of command was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Refusal {
+    /// Plain for a keyed signal, or sealed for an unkeyed one.
+    Unauthenticated,
+    /// A seal that does not open (wrong key, replayed, tampered).
+    BadSeal,
+    /// A command or answer for another intersection.
+    OtherIntersection,
+    /// Refused by the signal's state machine (no such phase, a clearance phase).
+    BySignal,
+}
+
 /// What the signal side reports as it happens (the world node prints them as event lines).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
@@ -89,7 +139,7 @@ pub enum SignalEvent {
         /// True: the signal's own fixed plan.
         local: bool,
         /// Why.
-        reason: String,
+        reason: PlanReason,
     },
     /// A command was refused (counted in [`SignalCounts::rejected_requests`]).
     Refused {
@@ -97,8 +147,20 @@ pub enum SignalEvent {
         intersection: u32,
         /// Step.
         step: u64,
+        /// What kind of refusal.
+        kind: Refusal,
         /// Why.
         reason: String,
+    },
+    /// The link to a controller that was present went down (`up: false`: its presence
+    /// vanished) or came back.
+    Link {
+        /// Intersection.
+        intersection: u32,
+        /// Step.
+        step: u64,
+        /// True: back.
+        up: bool,
     },
     /// A controller missed its lockstep deadline.
     MissedDeadline {
@@ -153,6 +215,8 @@ struct Side {
     next_due: u64,
     poked: bool,
     gate: Option<Gate>,
+    /// The controller's presence as last seen (`None`: not yet seen).
+    present: Option<bool>,
 }
 
 /// Every signal's side of a world.
@@ -191,6 +255,7 @@ impl SignalSides {
                     .get(i)
                     .and_then(Option::as_ref)
                     .map(|k| Gate::commands(k, IntersectionId(i as u32))),
+                present: None,
             })
             .collect();
         Self {
@@ -293,7 +358,7 @@ impl SignalSides {
         });
         side.next_due = (s + 1).div_ceil(grid) * grid;
         if side.misses >= self.config.misses_to_fallback {
-            self.set_local_plan(i, s, true, "controller missed its deadline");
+            self.set_local_plan(i, s, true, PlanReason::MissedDeadline);
         }
     }
 
@@ -301,18 +366,26 @@ impl SignalSides {
     /// `s`: a present controller gets its signal back and is due at once.
     pub fn late_answer(&mut self, i: usize, s: u64, controller_present: bool) {
         if self.sides[i].local_plan && controller_present {
-            self.set_local_plan(i, s, false, "controller answers again");
+            self.set_local_plan(i, s, false, PlanReason::AnswersAgain);
             self.sides[i].next_due = s;
         }
     }
 
     /// Controller `i` appeared (`present`) or vanished at step `s`.
     pub fn controller_presence(&mut self, i: usize, s: u64, present: bool) {
+        if self.sides[i].present.is_some_and(|was| was != present) {
+            self.events.push(SignalEvent::Link {
+                intersection: i as u32,
+                step: s,
+                up: present,
+            });
+        }
+        self.sides[i].present = Some(present);
         if present {
-            self.set_local_plan(i, s, false, "controller back");
+            self.set_local_plan(i, s, false, PlanReason::ControllerBack);
             self.poke(i);
         } else {
-            self.set_local_plan(i, s, true, "controller gone");
+            self.set_local_plan(i, s, true, PlanReason::ControllerGone);
         }
     }
 
@@ -344,7 +417,7 @@ impl SignalSides {
             if !controller_present {
                 return false;
             }
-            self.set_local_plan(i, s, false, "controller speaks again");
+            self.set_local_plan(i, s, false, PlanReason::SpeaksAgain);
         }
         let applied = self.apply_checked(world, i, &request);
         if applied {
@@ -361,7 +434,7 @@ impl SignalSides {
                 .last_command
                 .is_none_or(|t| now - t > self.config.controller_silence_s);
             if !self.sides[i].local_plan && silent {
-                self.set_local_plan(i, s, true, "controller silent");
+                self.set_local_plan(i, s, true, PlanReason::ControllerSilent);
             }
         }
     }
@@ -423,18 +496,22 @@ impl SignalSides {
     fn check(&mut self, i: usize, s: u64, command: Command<'_>) -> Option<PhaseRequest> {
         let result = match (self.sides[i].gate.as_mut(), command) {
             (None, Command::Plain(r)) => Ok(*r),
-            (None, Command::Sealed(_)) => {
-                Err("a sealed command for an unkeyed intersection".to_owned())
-            }
+            (None, Command::Sealed(_)) => Err((
+                Refusal::Unauthenticated,
+                "a sealed command for an unkeyed intersection".to_owned(),
+            )),
             (Some(g), Command::Sealed(s)) => g
                 .open_command(s)
-                .map_err(|e| format!("command refused: {e}")),
-            (Some(_), Command::Plain(_)) => Err("an unauthenticated command".to_owned()),
+                .map_err(|e| (Refusal::BadSeal, format!("command refused: {e}"))),
+            (Some(_), Command::Plain(_)) => Err((
+                Refusal::Unauthenticated,
+                "an unauthenticated command".to_owned(),
+            )),
         };
         match result {
             Ok(r) => Some(r),
-            Err(why) => {
-                self.refuse(i, s, why);
+            Err((kind, why)) => {
+                self.refuse(i, s, kind, why);
                 None
             }
         }
@@ -443,7 +520,12 @@ impl SignalSides {
     fn apply_checked(&mut self, world: &mut World, i: usize, request: &PhaseRequest) -> bool {
         let s = world.step_count();
         if request.header.intersection.index() != i {
-            self.refuse(i, s, "request names another intersection".into());
+            self.refuse(
+                i,
+                s,
+                Refusal::OtherIntersection,
+                "request names another intersection".into(),
+            );
             return false;
         }
         match world.request_phase(i, usize::from(request.phase.0)) {
@@ -452,7 +534,7 @@ impl SignalSides {
                 true
             }
             Err(e) => {
-                self.refuse(i, s, e.to_string());
+                self.refuse(i, s, Refusal::BySignal, e.to_string());
                 false
             }
         }
@@ -460,16 +542,17 @@ impl SignalSides {
 
     /// Counts a refused command of intersection `i` at step `s` (also one the caller could
     /// not decode).
-    pub fn refuse(&mut self, i: usize, s: u64, reason: String) {
+    pub fn refuse(&mut self, i: usize, s: u64, kind: Refusal, reason: String) {
         self.counts.rejected_requests += 1;
         self.events.push(SignalEvent::Refused {
             intersection: i as u32,
             step: s,
+            kind,
             reason,
         });
     }
 
-    fn set_local_plan(&mut self, i: usize, s: u64, local: bool, reason: &str) {
+    fn set_local_plan(&mut self, i: usize, s: u64, local: bool, reason: PlanReason) {
         let side = &mut self.sides[i];
         if side.local_plan == local {
             return;
@@ -483,7 +566,7 @@ impl SignalSides {
             intersection: i as u32,
             step: s,
             local,
-            reason: reason.into(),
+            reason,
         });
     }
 }

@@ -199,7 +199,7 @@ impl World {
             &net,
             &signalised,
             &initial_phases,
-            opts.signal.clearance_steps,
+            opts.signal.shortest_clearance_steps(),
         );
         Ok(World {
             engine,
@@ -459,6 +459,24 @@ impl World {
     /// The state of signal `i`. Panics if `i` is not a signal index.
     pub fn signal_state(&self, i: usize) -> SignalState {
         self.machines[self.controlled[i]].state
+    }
+
+    /// What ended signal `i`'s last green (a request: force off; its maximum green: max out).
+    /// Panics if `i` is not a signal index.
+    pub fn signal_termination(&self, i: usize) -> crate::signal::Termination {
+        self.machines[self.controlled[i]].last_termination
+    }
+
+    /// True while signal `i`'s state machine runs its changes (off under the roadnet's own
+    /// plan or after [`World::set_raw_phase`]). Panics if `i` is not a signal index.
+    pub fn signal_machine_on(&self, i: usize) -> bool {
+        self.machines[self.controlled[i]].on
+    }
+
+    /// The engine phase signal `i` shows (its entry in [`World::engine_phase`]'s index space).
+    /// Panics if `i` is not a signal index.
+    pub fn signal_phase(&self, i: usize) -> usize {
+        self.engine_phase(self.controlled[i])
     }
 
     /// Signalised (non-virtual) intersections, controlled or not: the index space of

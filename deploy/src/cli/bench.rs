@@ -9,12 +9,14 @@ use clap::Args;
 use fuzzylight_channel_sim::NoiseModel;
 use fuzzylight_controller_node::BaselineKind;
 use fuzzylight_controller_node::recovery::Method as RecoveryMethod;
+use fuzzylight_harness::event_log::EventLogTap;
 use fuzzylight_harness::experiment::{
     EpisodeConfig, EpisodeResult, EpisodeTap, Learning, NamedStrategy, SignalControl,
-    decision_steps_for, run_episode_tapped, run_roadnet_plan,
+    decision_steps_for, run_episode_tapped, run_roadnet_plan_tapped,
 };
 use fuzzylight_harness::recording::{AgentSource, BenchRecorder, RecordedSetup, agent_for};
 use fuzzylight_sim_world::Scenario;
+use fuzzylight_sim_world::event_log::EventLogConfig;
 
 use super::args::{
     LinkArgs, ScenarioArgs, finish_replay, noise_config, signal_control, start_replay,
@@ -70,6 +72,114 @@ pub struct BenchArgs {
     /// in-process twin of a keyed deployment).
     #[arg(long)]
     pub key_dir: Option<PathBuf>,
+    /// Write every signal's hi-res event log (UDOT ATSPM's CSV: Indiana codes, the project's
+    /// own from 240; docs/EVENT_LOG.md) to FILE, with FILE.phases.csv and FILE.detectors.csv
+    /// beside it.
+    #[arg(long, value_name = "FILE")]
+    pub event_log: Option<PathBuf>,
+    /// The event log's time of step 0 (UTC).
+    #[arg(long, value_name = "TIME", default_value = "2026-01-01T00:00:00", value_parser = parse_start)]
+    pub event_log_start: i64,
+}
+
+/// `--event-log-start`: `YYYY-MM-DDTHH:MM:SS[.mmm]` in milliseconds since the epoch.
+pub fn parse_start(s: &str) -> Result<i64, String> {
+    fuzzylight_sim_world::event_log::parse_timestamp(s)
+}
+
+/// The taps of a bench episode: the recorder and the event log, each if asked for.
+struct BenchTaps {
+    recorder: Option<BenchRecorder>,
+    events: Option<EventLogTap>,
+}
+
+impl EpisodeTap for BenchTaps {
+    fn start(
+        &mut self,
+        layouts: &[fuzzylight_proto::SensorLayout],
+        handshakes: &[fuzzylight_proto::HandshakeReply],
+    ) -> Result<()> {
+        match &mut self.recorder {
+            Some(r) => r.start(layouts, handshakes),
+            None => Ok(()),
+        }
+    }
+    fn detections(
+        &mut self,
+        step: u64,
+        now: fuzzylight_proto::Seconds,
+        detections: &fuzzylight_proto::Detections,
+    ) -> Result<()> {
+        match &mut self.recorder {
+            Some(r) => r.detections(step, now, detections),
+            None => Ok(()),
+        }
+    }
+    fn received(
+        &mut self,
+        step: u64,
+        now: fuzzylight_proto::Seconds,
+        message: &fuzzylight_proto::Envelope,
+    ) -> Result<()> {
+        match &mut self.recorder {
+            Some(r) => r.received(step, now, message),
+            None => Ok(()),
+        }
+    }
+    fn inject(
+        &mut self,
+        step: u64,
+        intersection: usize,
+        delivered: &fuzzylight_proto::Envelope,
+    ) -> Vec<fuzzylight_proto::Envelope> {
+        match &mut self.recorder {
+            Some(r) => r.inject(step, intersection, delivered),
+            None => Vec::new(),
+        }
+    }
+    fn decision(
+        &mut self,
+        step: u64,
+        now: fuzzylight_proto::Seconds,
+        status: &fuzzylight_proto::SignalStatus,
+        request: Option<&fuzzylight_proto::PhaseRequest>,
+        fallback: bool,
+    ) -> Result<()> {
+        match &mut self.recorder {
+            Some(r) => r.decision(step, now, status, request, fallback),
+            None => Ok(()),
+        }
+    }
+    fn after_step(
+        &mut self,
+        world: &fuzzylight_sim_world::World,
+        events: &[fuzzylight_sim_world::SignalEvent],
+    ) -> Result<()> {
+        if let Some(r) = &mut self.recorder {
+            r.after_step(world, events)?;
+        }
+        match &mut self.events {
+            Some(e) => e.after_step(world, events),
+            None => Ok(()),
+        }
+    }
+}
+
+/// The event log `--event-log` asks for, of `world` from its current step.
+fn event_log_tap(
+    args: &BenchArgs,
+    world: &fuzzylight_sim_world::World,
+) -> Result<Option<EventLogTap>> {
+    args.event_log
+        .as_deref()
+        .map(|path| {
+            let config = EventLogConfig {
+                start_ms: args.event_log_start,
+                ..EventLogConfig::default()
+            };
+            EventLogTap::create(path, world, config)
+        })
+        .transpose()
 }
 
 /// Runs `fuzzylight bench`.
@@ -97,7 +207,7 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
         config.fuzzy.recovery.method = method;
     }
     let mut agent = agent_for(&controller, args.model.as_deref(), u64::from(seed))?;
-    let mut recorder = args.record.as_deref().map(|path| {
+    let recorder = args.record.as_deref().map(|path| {
         let source = agent
             .as_ref()
             .map_or(AgentSource::None, |(_, source)| source.clone());
@@ -109,6 +219,11 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
         explore_seed: None,
         learn: false,
     });
+    let mut taps = BenchTaps {
+        recorder,
+        events: event_log_tap(args, &world)?,
+    };
+    let tapped = taps.recorder.is_some() || taps.events.is_some();
     let result = run_episode_tapped(
         &mut world,
         &scenario.name(),
@@ -116,9 +231,12 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
         &controller,
         &config,
         learning,
-        recorder.as_mut().map(|r| r as &mut dyn EpisodeTap),
+        tapped.then_some(&mut taps as &mut dyn EpisodeTap),
     )?;
-    if let (Some(recorder), Some(path)) = (recorder, &args.record) {
+    if let Some(events) = taps.events {
+        events.finish(&world)?;
+    }
+    if let (Some(recorder), Some(path)) = (taps.recorder, &args.record) {
         let records = recorder.finish()?;
         eprintln!("recorded {records} records to {}", path.display());
     }
@@ -142,7 +260,17 @@ fn bench_roadnet_plan(args: &BenchArgs, scenario: &Scenario, seed: u32) -> Resul
     }
     let mut world = scenario.load(scenario.roadnet_plan_options(seed))?;
     start_replay(scenario, &mut world)?;
-    let result = run_roadnet_plan(&mut world, &scenario.name(), seed, args.steps)?;
+    let mut events = event_log_tap(args, &world)?;
+    let result = run_roadnet_plan_tapped(
+        &mut world,
+        &scenario.name(),
+        seed,
+        args.steps,
+        events.as_mut().map(|e| e as &mut dyn EpisodeTap),
+    )?;
+    if let Some(events) = events {
+        events.finish(&world)?;
+    }
     finish_replay(scenario, &mut world)?;
     print_result(args.json, result)
 }

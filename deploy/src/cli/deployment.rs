@@ -65,6 +65,13 @@ pub struct RunArgs {
     /// decisions) to FILE; lockstep only.
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
+    /// Write every signal's hi-res event log to FILE (the world node writes it; as `bench
+    /// --event-log`, the same lines for the same episode; docs/EVENT_LOG.md).
+    #[arg(long, value_name = "FILE")]
+    pub event_log: Option<PathBuf>,
+    /// The event log's time of step 0 (UTC; in real time the log shows the wall clock).
+    #[arg(long, value_name = "TIME", default_value = "2026-01-01T00:00:00", value_parser = super::bench::parse_start)]
+    pub event_log_start: i64,
     /// Keep the nodes' logs and configs in this directory. Default: a temporary directory,
     /// removed after a run that succeeds and kept when it fails (the error names it).
     #[arg(long, value_name = "DIR")]
@@ -98,6 +105,7 @@ pub fn execute(args: &RunArgs) -> Result<ExitCode> {
     opts.seed = args.seed.unwrap_or(opts.scenario.options().seed);
     opts.group_size = args.group_size;
     opts.record = args.record.clone();
+    opts.event_log = args.event_log.clone().map(|p| (p, args.event_log_start));
     if opts.record.is_some() && opts.mode != TimeMode::Lockstep {
         anyhow::bail!(
             "--record records lockstep runs only: in real time, when a controller's timer fired \

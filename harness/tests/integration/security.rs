@@ -147,11 +147,9 @@ fn a_keyed_controller_refuses_a_plain_handshake_and_the_seed_never_travels() {
     use fuzzylight_controller_node::{ControllerConfig, ControllerPipeline};
     use fuzzylight_sensor_node::{SensorConfig, SensorPipeline};
     let world = Scenario::CITY1.load(WorldOptions::default()).unwrap();
-    let layout = fuzzylight_harness::experiment::sensor_layout(
-        &world.signals()[0],
-        world.signal_config().clearance_steps,
-    )
-    .unwrap();
+    let layout =
+        fuzzylight_harness::experiment::sensor_layout(&world.signals()[0], world.signal_config())
+            .unwrap();
     let id = fuzzylight_proto::IntersectionId(0);
     let key = keys(1, 3).remove(0);
     let mut ctrl = ControllerPipeline::new(id, layout.clone(), ControllerConfig::default())

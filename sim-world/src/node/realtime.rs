@@ -25,6 +25,7 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
     let start = Instant::now();
     let t0 = server.world.time();
     server.signals.start_realtime(t0);
+    server.start_event_clock();
     while server.world.step_count() < server.config.steps {
         let s = server.world.step_count();
         let now = server.world.time();
@@ -85,7 +86,7 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
         }
         server.signals.run_local_plans(&mut server.world);
         server.publish_signal_events();
-        server.world.step();
+        server.step_world()?;
         server.progress();
         let due = start + step_wall.mul_f64((s + 1) as f64);
         tokio::select! {

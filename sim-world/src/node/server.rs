@@ -118,6 +118,8 @@ pub struct Server {
     presence_rx: tokio::sync::watch::Receiver<BTreeSet<Member>>,
     obs: IntersectionObservation,
     started: Instant,
+    /// The hi-res event log and its file (`event_log.path`).
+    event_log: Option<(crate::event_log::EventLog, crate::files::EventLogWriter)>,
     _layouts: zenoh::query::Queryable<()>,
     _token: zenoh::liveliness::LivelinessToken,
 }
@@ -170,7 +172,7 @@ impl Server {
             let topics = topics.clone();
             let layouts = layouts.clone();
             let decision_steps = config.decision_steps;
-            let clearance_steps = config.signal.clearance_steps;
+            let clearance_steps = world.signal_config().clearance_steps;
             session
                 .declare_queryable(topics.every_intersection(Stream::Layout))
                 .callback(move |query| {
@@ -235,8 +237,26 @@ impl Server {
             .iter()
             .map(|k| k.as_ref().map(|(k, id)| MessageKey::world(k, *id)))
             .collect();
+        let event_log = match &config.event_log.path {
+            Some(path) => {
+                let bad =
+                    |e: anyhow::Error| anyhow::Error::new(fuzzylight_runtime::cli::BadInput(e));
+                let log = crate::event_log::EventLog::new(&world, config.event_log.config()?);
+                let writer = crate::files::EventLogWriter::create(
+                    path,
+                    &log,
+                    &world,
+                    config.event_log.max_bytes,
+                    config.event_log.keep,
+                )
+                .map_err(|e| bad(anyhow::Error::msg(e).context("event_log.path")))?;
+                Some((log, writer))
+            }
+            None => None,
+        };
         fuzzylight_runtime::notify::ready(&format!("world serving {n} intersections"));
         Ok(Self {
+            event_log,
             undecodable: 0,
             world_keys,
             config,
@@ -431,9 +451,34 @@ impl Server {
             .map_err(anyhow::Error::from_boxed)
     }
 
+    /// Real time: the event log's timestamps are the wall clock from now on.
+    pub fn start_event_clock(&mut self) {
+        if let Some((log, _)) = &mut self.event_log {
+            let now = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_millis() as i64);
+            log.set_start_ms(now - (self.world.time() * 1000.0).round() as i64);
+        }
+    }
+
+    /// One world step, and the event log's records of it.
+    pub fn step_world(&mut self) -> Result<()> {
+        self.world.step();
+        if let Some((log, writer)) = &mut self.event_log {
+            log.after_step(&self.world);
+            let ready = log.take_ready(&self.world);
+            writer.write(log, &ready).map_err(anyhow::Error::msg)?;
+        }
+        Ok(())
+    }
+
     /// Logs the signal side's events and prints the event lines of those that are.
     pub fn publish_signal_events(&mut self) {
-        for event in self.signals.take_events() {
+        let events = self.signals.take_events();
+        if let Some((log, _)) = &mut self.event_log {
+            log.signal_events(&events);
+        }
+        for event in events {
             match &event {
                 &SignalEvent::ControllerMode {
                     intersection,
@@ -454,11 +499,11 @@ impl Server {
                     reason,
                 } => {
                     if *local {
-                        warn!(intersection, step, reason, "signal runs its own fixed plan");
+                        warn!(intersection, step, %reason, "signal runs its own fixed plan");
                     } else {
                         info!(
                             intersection,
-                            step, reason, "signal back under its controller"
+                            step, %reason, "signal back under its controller"
                         );
                     }
                     emit(&WorldEvent::Signal(event.clone()));
@@ -474,6 +519,17 @@ impl Server {
                             occurrences = n,
                             "phase request refused: {reason}"
                         );
+                    }
+                }
+                &SignalEvent::Link {
+                    intersection,
+                    step,
+                    up,
+                } => {
+                    if up {
+                        info!(intersection, step, "link to the controller back");
+                    } else {
+                        warn!(intersection, step, "link to the controller lost");
                     }
                 }
                 SignalEvent::MissedDeadline { intersection, step } => {
@@ -503,7 +559,8 @@ impl Server {
                 if on != Some(a.intersection) || i >= self.intersections() {
                     let s = self.world.step_count();
                     let why = "an answer for another intersection than its key's";
-                    self.signals.refuse(i, s, why.into());
+                    self.signals
+                        .refuse(i, s, crate::Refusal::OtherIntersection, why.into());
                     self.publish_signal_events();
                     return None;
                 }
@@ -540,6 +597,13 @@ impl Server {
     /// Ends the episode: tells the nodes, fills the report, prints it.
     pub async fn finish(mut self) -> Result<WorldReport> {
         self.publish_signal_events();
+        if let Some((mut log, mut writer)) = self.event_log.take() {
+            let rest = log.finish(&self.world);
+            writer
+                .write(&log, &rest)
+                .and_then(|()| writer.finish())
+                .map_err(anyhow::Error::msg)?;
+        }
         let c = self.signals.counts();
         self.world
             .finish_replay()

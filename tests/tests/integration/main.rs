@@ -17,5 +17,6 @@ mod any_intersection;
 mod common;
 mod deploy_files;
 mod e2e;
+mod event_log;
 mod notify;
 mod recording;
