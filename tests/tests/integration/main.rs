@@ -19,6 +19,7 @@ mod any_intersection;
 mod common;
 mod deploy_files;
 mod e2e;
+mod event_log;
 mod notify;
 mod operator;
 mod recording;
