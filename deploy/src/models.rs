@@ -223,6 +223,8 @@ pub fn materialise(model: &ShippedModel) -> Result<std::path::PathBuf> {
         );
     }
     Ok(dir)
+}
+
 /// The shipped checkpoint whose [`fuzzylight_harness::recording::model_digest`] is `digest`,
 /// written into `dir/<name>`: a run of a shipped model (`run` writes it into its temporary
 /// directory, removed after the run) replays without that directory. `None` when no shipped
@@ -240,8 +242,6 @@ pub fn write_shipped_model_with_digest(
         let _ = std::fs::remove_dir_all(&out);
     }
     Ok(None)
-}
-
 }
 
 fn write_files(dir: &Path, files: &Files) -> Result<()> {

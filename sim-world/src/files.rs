@@ -50,76 +50,6 @@ pub fn start_replay_files(
         .map_err(|e| format!("writing {}: {e}", roadnet_log.display()))
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use std::io::Write;
-
-    fn gzip(bytes: &[u8]) -> Vec<u8> {
-        let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
-        e.write_all(bytes).unwrap();
-        e.finish().unwrap()
-    }
-
-    fn temp(name: &str, bytes: &[u8]) -> std::path::PathBuf {
-        let dir = std::env::temp_dir().join(format!("fuzzylight-files-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join(name);
-        std::fs::write(&path, bytes).unwrap();
-        path
-    }
-
-    #[test]
-    fn plain_and_gzip_files_read_to_the_same_text() {
-        let text = "{\"a\": [1, 2, 3], \"ü\": \"x\"}\n";
-        let plain = temp("same.json", text.as_bytes());
-        let packed = temp("same.json.gz", &gzip(text.as_bytes()));
-        let upper = temp("same.json.GZ", &gzip(text.as_bytes()));
-        assert_eq!(read_text(&plain).unwrap(), text);
-        assert_eq!(read_text(&packed).unwrap(), text);
-        assert_eq!(read_text(&upper).unwrap(), text);
-        // Two members, as `cat a.gz b.gz` makes them.
-        let mut two = gzip(b"ab");
-        two.extend(gzip(b"cd"));
-        assert_eq!(read_text(&temp("two.txt.gz", &two)).unwrap(), "abcd");
-    }
-
-    #[test]
-    fn bad_files_give_errors_that_name_the_file_and_the_fault() {
-        let not_gzip = temp("plain-inside.json.gz", b"{\"a\": 1}");
-        let e = read_text(&not_gzip).unwrap_err();
-        assert!(matches!(e.kind, LoadErrorKind::Gzip(_)), "{e}");
-        let msg = e.to_string();
-        assert!(
-            msg.contains("plain-inside.json.gz") && msg.contains("not valid gzip"),
-            "{msg}"
-        );
-
-        let full = gzip(&[b'x'; 4000]);
-        let cut = temp("cut.json.gz", &full[..full.len() / 2]);
-        let e = read_text(&cut).unwrap_err();
-        assert!(matches!(e.kind, LoadErrorKind::Gzip(_)), "{e}");
-
-        let mut flipped = full.clone();
-        let n = flipped.len();
-        flipped[n - 6] ^= 0xff; // the CRC-32 of the trailer
-        let e = read_text(&temp("crc.json.gz", &flipped)).unwrap_err();
-        assert!(matches!(e.kind, LoadErrorKind::Gzip(_)), "{e}");
-
-        let e = read_text(&temp("latin1.json.gz", &gzip(b"\xff\xfe"))).unwrap_err();
-        assert!(matches!(e.kind, LoadErrorKind::NotUtf8(_)), "{e}");
-        assert!(e.to_string().contains("latin1.json.gz"), "{e}");
-
-        let missing = std::env::temp_dir().join("fuzzylight-no-such-file.json.gz");
-        let e = read_text(&missing).unwrap_err();
-        assert!(matches!(e.kind, LoadErrorKind::Io(_)), "{e}");
-        assert!(
-            e.to_string().contains("fuzzylight-no-such-file.json.gz"),
-            "{e}"
-        );
-    }
-}
-
 /// Writes a hi-res event log ([`crate::event_log`]) to a file, with its phase and detector
 /// maps beside it (`PATH.phases.csv`, `PATH.detectors.csv`), rotating on size: when a line
 /// would take the file past `max_bytes`, `PATH.k` becomes `PATH.k+1` (the oldest beyond `keep`
@@ -232,5 +162,75 @@ impl EventLogWriter {
         self.out
             .flush()
             .map_err(|e| format!("writing the event log {}: {e}", self.path.display()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    fn gzip(bytes: &[u8]) -> Vec<u8> {
+        let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+        e.write_all(bytes).unwrap();
+        e.finish().unwrap()
+    }
+
+    fn temp(name: &str, bytes: &[u8]) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("fuzzylight-files-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(name);
+        std::fs::write(&path, bytes).unwrap();
+        path
+    }
+
+    #[test]
+    fn plain_and_gzip_files_read_to_the_same_text() {
+        let text = "{\"a\": [1, 2, 3], \"ü\": \"x\"}\n";
+        let plain = temp("same.json", text.as_bytes());
+        let packed = temp("same.json.gz", &gzip(text.as_bytes()));
+        let upper = temp("same.json.GZ", &gzip(text.as_bytes()));
+        assert_eq!(read_text(&plain).unwrap(), text);
+        assert_eq!(read_text(&packed).unwrap(), text);
+        assert_eq!(read_text(&upper).unwrap(), text);
+        // Two members, as `cat a.gz b.gz` makes them.
+        let mut two = gzip(b"ab");
+        two.extend(gzip(b"cd"));
+        assert_eq!(read_text(&temp("two.txt.gz", &two)).unwrap(), "abcd");
+    }
+
+    #[test]
+    fn bad_files_give_errors_that_name_the_file_and_the_fault() {
+        let not_gzip = temp("plain-inside.json.gz", b"{\"a\": 1}");
+        let e = read_text(&not_gzip).unwrap_err();
+        assert!(matches!(e.kind, LoadErrorKind::Gzip(_)), "{e}");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("plain-inside.json.gz") && msg.contains("not valid gzip"),
+            "{msg}"
+        );
+
+        let full = gzip(&[b'x'; 4000]);
+        let cut = temp("cut.json.gz", &full[..full.len() / 2]);
+        let e = read_text(&cut).unwrap_err();
+        assert!(matches!(e.kind, LoadErrorKind::Gzip(_)), "{e}");
+
+        let mut flipped = full.clone();
+        let n = flipped.len();
+        flipped[n - 6] ^= 0xff; // the CRC-32 of the trailer
+        let e = read_text(&temp("crc.json.gz", &flipped)).unwrap_err();
+        assert!(matches!(e.kind, LoadErrorKind::Gzip(_)), "{e}");
+
+        let e = read_text(&temp("latin1.json.gz", &gzip(b"\xff\xfe"))).unwrap_err();
+        assert!(matches!(e.kind, LoadErrorKind::NotUtf8(_)), "{e}");
+        assert!(e.to_string().contains("latin1.json.gz"), "{e}");
+
+        let missing = std::env::temp_dir().join("fuzzylight-no-such-file.json.gz");
+        let e = read_text(&missing).unwrap_err();
+        assert!(matches!(e.kind, LoadErrorKind::Io(_)), "{e}");
+        assert!(
+            e.to_string().contains("fuzzylight-no-such-file.json.gz"),
+            "{e}"
+        );
     }
 }

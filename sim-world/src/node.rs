@@ -562,8 +562,10 @@ mod tests {
 
     #[test]
     fn ntcip_timing_in_seconds_becomes_whole_steps_per_phase() {
-        let mut c = WorldNodeConfig::default();
-        c.interval = 0.5;
+        let mut c = WorldNodeConfig {
+            interval: 0.5,
+            ..WorldNodeConfig::default()
+        };
         c.signal.min_green_s = 7.0;
         c.signal.max_green_s = 120.0;
         c.signal.phase.insert(
