@@ -162,7 +162,7 @@ pub const NODE_ENV_PREFIXES: [&str; 4] = [
 /// JSON logs, the datasets and conformance folders (tests
 /// and benches), and the deploy scripts' binary, image and bench-report variables; plus
 /// `FUZZYLIGHT_KEY_<id>` (a pre-shared key, [`crate::keys::key_var`]).
-pub const OTHER_ENV_VARS: [&str; 8] = [
+pub const OTHER_ENV_VARS: [&str; 10] = [
     crate::notify::HEALTH_FILE_ENV,
     CONFIG_DIR_ENV,
     "FUZZYLIGHT_LOG_JSON",
@@ -171,6 +171,9 @@ pub const OTHER_ENV_VARS: [&str; 8] = [
     "FUZZYLIGHT_BIN",
     "FUZZYLIGHT_IMAGE",
     "FUZZYLIGHT_BENCH_REPORTS",
+    // The event log test's Python interpreter and `.ci/run`'s venv for it.
+    "FUZZYLIGHT_PYTHON",
+    "FUZZYLIGHT_ATSPM_VENV",
 ];
 
 /// The `FUZZYLIGHT_*` variables among `names` that nothing reads (a mistyped prefix such as
