@@ -23,6 +23,7 @@ use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_proto::{Envelope, IntersectionId, StreamKind, TimeMode};
 use fuzzylight_runtime::cli::{Flags, NodeCli};
 use fuzzylight_runtime::config::Override;
+use fuzzylight_runtime::metrics;
 use fuzzylight_runtime::ports::{self, Urgency};
 use fuzzylight_runtime::presence::announce;
 use fuzzylight_runtime::{CommonArgs, RateLimited, Shutdown, ZenohConfig, ZenohMode};
@@ -59,6 +60,8 @@ pub struct ChannelNodeConfig {
     pub key_dir: Option<std::path::PathBuf>,
     /// zenoh session (default: a client of `tcp/127.0.0.1:7447`).
     pub zenoh: ZenohConfig,
+    /// `/metrics`, `/healthz` and `/readyz` (`listen` unset: off).
+    pub metrics: fuzzylight_runtime::http::MetricsConfig,
 }
 
 impl Default for ChannelNodeConfig {
@@ -74,6 +77,7 @@ impl Default for ChannelNodeConfig {
             release_period_ms: 20,
             key_dir: None,
             zenoh: ZenohConfig::loopback(ZenohMode::Client, 7447),
+            metrics: Default::default(),
         }
     }
 }
@@ -209,6 +213,7 @@ pub async fn run(
     // Real time: (newest message time, when it was seen).
     let mut clock: Option<(f64, std::time::Instant)> = None;
     loop {
+        export(&stats, &relay);
         let sample = tokio::select! {
             s = y_in.recv_async() => s,
             s = f_in.recv_async() => s,
@@ -301,6 +306,59 @@ pub async fn run(
         "channel stopped"
     );
     Ok(())
+}
+
+/// The channel's `/metrics` families: totals over the intersections, so that ids an input
+/// names cannot grow them (names in the operator's guide).
+struct Metrics {
+    relayed: metrics::Counters,
+    perturbed: metrics::Counters,
+    dropped: metrics::Counters,
+    gaps: metrics::Counters,
+    lost: metrics::Counters,
+    duplicated: metrics::Counters,
+    disconnected: metrics::Counters,
+}
+
+fn exported() -> &'static Metrics {
+    static METRICS: std::sync::OnceLock<Metrics> = std::sync::OnceLock::new();
+    METRICS.get_or_init(|| Metrics {
+        relayed: metrics::counters(
+            "fuzzylight_channel_relayed",
+            "Messages delivered to the controllers' side.",
+        ),
+        perturbed: metrics::counters("fuzzylight_channel_perturbed", "Values given noise."),
+        dropped: metrics::counters(
+            "fuzzylight_channel_dropped",
+            "Messages dropped as undecodable, off their key or inconsistent.",
+        ),
+        gaps: metrics::counters(
+            "fuzzylight_channel_gaps",
+            "Gap notices sent for steps not delivered (lockstep).",
+        ),
+        lost: metrics::counters("fuzzylight_channel_lost", "Messages the link lost."),
+        duplicated: metrics::counters(
+            "fuzzylight_channel_duplicated",
+            "Messages the link duplicated.",
+        ),
+        disconnected: metrics::counters(
+            "fuzzylight_channel_disconnected",
+            "Messages not delivered during a disconnection.",
+        ),
+    })
+}
+
+fn export(stats: &ChannelStats, relay: &Relay) {
+    let m = exported();
+    let link = relay.stats();
+    let none = metrics::Labels::new();
+    metrics::raise_to(&m.relayed.get_or_create(&none), stats.relayed);
+    metrics::raise_to(&m.perturbed.get_or_create(&none), link.perturbed);
+    metrics::raise_to(&m.dropped.get_or_create(&none), stats.dropped);
+    metrics::raise_to(&m.gaps.get_or_create(&none), stats.gaps);
+    metrics::raise_to(&m.lost.get_or_create(&none), link.link.lost);
+    metrics::raise_to(&m.duplicated.get_or_create(&none), link.link.duplicated);
+    metrics::raise_to(&m.disconnected.get_or_create(&none), link.link.disconnected);
 }
 
 /// The channel's publishers, one per (intersection, output stream), declared on first use.

@@ -122,6 +122,33 @@ pub struct TrainedPass {
     pub stats: TrainStats,
 }
 
+/// A snapshot of a controller's counters ([`Control::counters`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ControlCounters {
+    /// Sensor messages accepted.
+    pub accepted: u64,
+    /// Sensor messages rejected, by reason ([`crate::pipeline::Rejection::NAMES`]).
+    pub rejected: [u64; crate::pipeline::Rejection::KINDS],
+    /// Undecodable messages and refused handshakes.
+    pub undecodable: u64,
+    /// Duplicates of an accepted message (unkeyed pairs).
+    pub duplicates: u64,
+    /// Decisions by the strategy.
+    pub adaptive_decisions: u64,
+    /// Decisions by the fixed plan.
+    pub fallback_decisions: u64,
+    /// Entries into the fallback.
+    pub fallbacks: u64,
+    /// Deciding by the fixed plan now.
+    pub in_fallback: bool,
+    /// Link gaps the channel announced.
+    pub link_gaps: u64,
+    /// Handshakes answered.
+    pub handshakes: u64,
+    /// The current handshake epoch.
+    pub epoch: u64,
+}
+
 /// On-board training: a pass after every `train_every` new transitions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct TrainSchedule {
@@ -150,6 +177,8 @@ pub struct Control {
     fallback_decisions: u64,
     undecodable: u64,
     duplicates: u64,
+    /// Link gaps announced by the channel and accepted.
+    link_gaps: u64,
     /// Lockstep: the step waiting for an answer, and the last answer sent.
     pending: Option<SignalStatus>,
     last_answer: Option<ControllerAck>,
@@ -182,6 +211,7 @@ impl Control {
             fallback_decisions: 0,
             undecodable: 0,
             duplicates: 0,
+            link_gaps: 0,
             pending: None,
             last_answer: None,
             agent: None,
@@ -230,6 +260,24 @@ impl Control {
     /// Messages rejected so far, undecodable ones included.
     pub fn rejected(&self) -> u64 {
         self.pipeline.stats().rejected_total() + self.undecodable
+    }
+
+    /// Everything this controller has counted so far (the node's `/metrics`).
+    pub fn counters(&self) -> ControlCounters {
+        let stats = self.pipeline.stats();
+        ControlCounters {
+            accepted: stats.accepted,
+            rejected: stats.rejected,
+            undecodable: self.undecodable,
+            duplicates: self.duplicates,
+            adaptive_decisions: stats.decisions,
+            fallback_decisions: self.fallback_decisions,
+            fallbacks: self.fallbacks,
+            in_fallback: self.in_fallback,
+            link_gaps: self.link_gaps,
+            handshakes: stats.handshakes,
+            epoch: u64::from(self.pipeline.epoch()),
+        }
     }
 
     /// Lockstep: the step waiting for an answer.
@@ -301,6 +349,7 @@ impl Control {
     fn on_gap(&mut self, message: &Envelope) -> Handled {
         match self.pipeline.link_gap(message) {
             Ok(seq) => {
+                self.link_gaps += 1;
                 self.gap_seq = Some(self.gap_seq.map_or(seq, |g| g.max(seq)));
                 Handled::Gap(seq)
             }

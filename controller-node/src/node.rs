@@ -20,6 +20,7 @@ use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_proto::{Header, IntersectionId, PhaseRequest, SignalStatus, TimeMode};
 use fuzzylight_runtime::cli::{Flags, NodeCli};
 use fuzzylight_runtime::config::Override;
+use fuzzylight_runtime::metrics;
 use fuzzylight_runtime::ports::{self, Urgency};
 use fuzzylight_runtime::presence::{Presence, announce};
 use fuzzylight_runtime::serve::{Site, check_intersections, serve_each};
@@ -133,6 +134,8 @@ pub struct ControllerNodeConfig {
     pub layout_timeout_ms: u64,
     /// zenoh session (default: a client of `tcp/127.0.0.1:7447`).
     pub zenoh: ZenohConfig,
+    /// `/metrics`, `/healthz` and `/readyz` (`listen` unset: off).
+    pub metrics: fuzzylight_runtime::http::MetricsConfig,
 }
 
 impl Default for ControllerNodeConfig {
@@ -154,6 +157,7 @@ impl Default for ControllerNodeConfig {
             layout_retry_ms: 500,
             layout_timeout_ms: 60_000,
             zenoh: ZenohConfig::loopback(ZenohMode::Client, 7447),
+            metrics: Default::default(),
         }
     }
 }
@@ -377,7 +381,9 @@ async fn control(site: Site, config: ControllerNodeConfig) -> Result<()> {
         presence: &presence,
         shutdown: &shutdown,
         bad: RateLimited::default(),
+        last_status: None,
     };
+    export(node.c, None);
     let mode = match config.mode {
         TimeMode::Lockstep => Mode::Lockstep { wait_until: None },
         TimeMode::Realtime => Mode::Realtime(RealtimeClock::new(&config, decision_steps)),
@@ -443,6 +449,8 @@ struct Node<'a> {
     presence: &'a Presence,
     shutdown: &'a Shutdown,
     bad: RateLimited,
+    /// The newest status opened (the signal's phase on `/metrics`).
+    last_status: Option<SignalStatus>,
 }
 
 impl Node<'_> {
@@ -490,6 +498,12 @@ impl Node<'_> {
                     let Some(status) = self.open_status(&bytes) else {
                         continue;
                     };
+                    if self
+                        .last_status
+                        .is_none_or(|l| status.header.seq >= l.header.seq)
+                    {
+                        self.last_status = Some(status);
+                    }
                     match &mut mode {
                         Mode::Lockstep { wait_until } => {
                             let before = self.c.pending_step();
@@ -522,6 +536,7 @@ impl Node<'_> {
                 Mode::Lockstep { wait_until } => self.lockstep_step(wait_until).await?,
                 Mode::Realtime(clock) => self.realtime_step(clock, decide_now).await?,
             }
+            export(self.c, self.last_status.as_ref());
         }
     }
 
@@ -531,6 +546,7 @@ impl Node<'_> {
             present: self.presence.contains(Role::Sensor, self.c.id().0),
             wait_over: wait_until.is_some_and(|t| Instant::now() >= t),
         };
+        let started = std::time::Instant::now();
         match self.c.poll(view, None) {
             Poll::Idle => {}
             Poll::Wait => {
@@ -541,6 +557,7 @@ impl Node<'_> {
                 }
             }
             Poll::Answer(decision) => {
+                observe_latency(self.c.id(), started);
                 *wait_until = None;
                 let step = decision.ack.step;
                 log_mode_change(step, decision.mode_change);
@@ -575,6 +592,7 @@ impl Node<'_> {
             // The fixed-grid strategies decide on their grid: number decisions on it, so each
             // is due. FuzzyLight decides on the world's steps and says when its green ends.
             clock.decisions += 1;
+            let started = std::time::Instant::now();
             let event_driven = self.c.pipeline().reads_measurements() && fresh;
             let pipeline_step = if event_driven {
                 status.header.seq
@@ -582,6 +600,7 @@ impl Node<'_> {
                 clock.decisions * self.c.decision_steps()
             };
             let (request, next_due, change) = self.c.decide(pipeline_step, &status, fresh, None);
+            observe_latency(self.c.id(), started);
             log_mode_change(status.header.seq, change);
             clock.next_decision_at = if event_driven {
                 let steps = next_due.saturating_sub(pipeline_step).max(1);
@@ -739,6 +758,131 @@ async fn next_input(ports: &Ports) -> Result<Event> {
             Ok(Event::Status(s.payload().to_bytes().into_owned()))
         }
     }
+}
+
+/// The controller's `/metrics` families (names in the operator's guide).
+struct Metrics {
+    decisions: metrics::Counters,
+    latency: metrics::Histograms,
+    accepted: metrics::Counters,
+    rejected: metrics::Counters,
+    duplicates: metrics::Counters,
+    fallback: metrics::Gauges,
+    fallbacks: metrics::Counters,
+    link_gaps: metrics::Counters,
+    handshakes: metrics::Counters,
+    epoch: metrics::Gauges,
+    phase: metrics::Gauges,
+    in_clearance: metrics::Gauges,
+}
+
+fn exported() -> &'static Metrics {
+    static METRICS: std::sync::OnceLock<Metrics> = std::sync::OnceLock::new();
+    METRICS.get_or_init(|| Metrics {
+        decisions: metrics::counters(
+            "fuzzylight_controller_decisions",
+            "Decisions answered, by mode (adaptive: the strategy; fixed_plan: the fallback).",
+        ),
+        latency: metrics::latencies(
+            "fuzzylight_controller_decision_seconds",
+            "Wall time of a decision, from the step being answerable to the answer.",
+        ),
+        accepted: metrics::counters(
+            "fuzzylight_controller_accepted",
+            "Sensor messages (y, features) accepted.",
+        ),
+        rejected: metrics::counters(
+            "fuzzylight_controller_rejected",
+            "Sensor messages and handshakes refused, by reason.",
+        ),
+        duplicates: metrics::counters(
+            "fuzzylight_controller_duplicates",
+            "Duplicates of an accepted message (unkeyed pairs).",
+        ),
+        fallback: metrics::gauges(
+            "fuzzylight_controller_fallback",
+            "1 while the controller decides by its fixed plan.",
+        ),
+        fallbacks: metrics::counters(
+            "fuzzylight_controller_fallbacks",
+            "Entries into the fixed-plan fallback.",
+        ),
+        link_gaps: metrics::counters(
+            "fuzzylight_controller_link_gaps",
+            "Steps the channel announced as not delivered.",
+        ),
+        handshakes: metrics::counters(
+            "fuzzylight_controller_handshakes",
+            "Handshakes answered (each starts an epoch).",
+        ),
+        epoch: metrics::gauges(
+            "fuzzylight_controller_handshake_epoch",
+            "The current handshake epoch.",
+        ),
+        phase: metrics::gauges(
+            "fuzzylight_controller_signal_phase",
+            "The signal's current (or last) green, roadnet phase index, per its newest status.",
+        ),
+        in_clearance: metrics::gauges(
+            "fuzzylight_controller_signal_in_clearance",
+            "1 while the signal shows its clearance, per its newest status.",
+        ),
+    })
+}
+
+/// Brings intersection `id`'s metrics up to its controller's counters.
+fn export(c: &Control, status: Option<&SignalStatus>) {
+    let m = exported();
+    let id = c.id().0;
+    let n = c.counters();
+    let raise = |family: &metrics::Counters, labels: metrics::Labels, total: u64| {
+        metrics::raise_to(&family.get_or_create(&labels), total);
+    };
+    raise(
+        &m.decisions,
+        metrics::of_with(id, "mode", "adaptive"),
+        n.adaptive_decisions,
+    );
+    raise(
+        &m.decisions,
+        metrics::of_with(id, "mode", "fixed_plan"),
+        n.fallback_decisions,
+    );
+    raise(&m.accepted, metrics::of(id), n.accepted);
+    for (name, total) in crate::pipeline::Rejection::NAMES.iter().zip(n.rejected) {
+        raise(&m.rejected, metrics::of_with(id, "reason", *name), total);
+    }
+    raise(
+        &m.rejected,
+        metrics::of_with(id, "reason", "undecodable"),
+        n.undecodable,
+    );
+    raise(&m.duplicates, metrics::of(id), n.duplicates);
+    raise(&m.fallbacks, metrics::of(id), n.fallbacks);
+    raise(&m.link_gaps, metrics::of(id), n.link_gaps);
+    raise(&m.handshakes, metrics::of(id), n.handshakes);
+    m.fallback
+        .get_or_create(&metrics::of(id))
+        .set(i64::from(n.in_fallback));
+    m.epoch
+        .get_or_create(&metrics::of(id))
+        .set(i64::try_from(n.epoch).unwrap_or(i64::MAX));
+    if let Some(s) = status {
+        m.phase
+            .get_or_create(&metrics::of(id))
+            .set(i64::from(s.current_green.0));
+        m.in_clearance
+            .get_or_create(&metrics::of(id))
+            .set(i64::from(s.in_clearance));
+    }
+}
+
+/// Records the wall time of one decision of intersection `id`.
+fn observe_latency(id: IntersectionId, started: std::time::Instant) {
+    exported()
+        .latency
+        .get_or_create(&metrics::of(id.0))
+        .observe(started.elapsed().as_secs_f64());
 }
 
 fn log_mode_change(step: u64, change: Option<bool>) {

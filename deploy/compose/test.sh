@@ -9,7 +9,8 @@
 #   2. on a fresh, paced topology: a container without a certificate cannot join; `docker kill` of controller 2 puts signal 2 on its own fixed
 #      plan; `docker network disconnect` of sensor 1 puts controller 1 on its fixed plan;
 #      `docker network connect` brings adaptive control back; the episode still completes
-#      with no clearance violation and the fallbacks counted.
+#      with no clearance violation and the fallbacks counted; controller 0's /healthz, /readyz
+#      and /metrics, scraped from another container, answer and its decision counter rises.
 # Every wait has a deadline; the topologies are torn down on exit, failure included.
 # Without a Docker engine (or compose) it says SKIPPED and exits 0, or, under CI=true, fails.
 #
@@ -174,6 +175,23 @@ fi
 log "ok: it could not open a session: $(grep -v '^\s*$' <<< "$rogue" | tail -n 1 | cut -c1-200)"
 wait_event "$p2" 60 '"event":"progress","step":([3-9][0-9]{2}|[0-9]{4,})[,}]' "step 300 reached"
 
+# decisions_of TEXT: controller 0's decisions (both modes) in a /metrics text.
+decisions_of() {
+  grep -E '^fuzzylight_controller_decisions_total\{intersection="0",' <<< "$1" | awk '{s += $NF} END {print s + 0}'
+}
+# scrape URL: GET from a fresh container on the topology's network (the image has no curl:
+# the node binary's --scrape is the client).
+scrape() {
+  timeout 60 docker run --rm --network "$net" --user "${FL_UID:-10001}:${FL_GID:-10001}" \
+    --entrypoint /usr/local/bin/controller-node "$FL_IMAGE" --scrape "$1"
+}
+log "METRICS: /healthz, /readyz and /metrics of controller-0, from another container"
+expect "controller-0 /healthz" "$(scrape http://controller-0:9464/healthz | tr -d '\n')" = ok
+expect "controller-0 /readyz" "$(scrape http://controller-0:9464/readyz | tr -d '\n')" = ready
+metrics_before="$(scrape http://controller-0:9464/metrics)" || fail "scraping controller-0's /metrics"
+decisions_before="$(decisions_of "$metrics_before")"
+expect "controller-0 decisions at step 300+" "$decisions_before" -ge 1
+
 victim="$(cid "$p2" controller-2)"
 log "FAULT: docker kill controller-2 ($victim)"
 docker kill "$victim" > /dev/null
@@ -196,6 +214,9 @@ wait_event "$p2" 60 '"event":"presence","role":"sensor","id":1,"present":true' "
 wait_event "$p2" 60 '"event":"controller_mode","intersection":1,"step":[0-9]+,"fallback":false' "controller 1 adaptive again"
 back_at="$(field "$line" step)"
 log "controller 1 ran its fixed plan from step $fell_back_at to step $back_at"
+metrics_after="$(scrape http://controller-0:9464/metrics)" || fail "scraping controller-0's /metrics"
+decisions_after="$(decisions_of "$metrics_after")"
+expect "controller-0 decisions rose past $decisions_before" "$decisions_after" -ge $((decisions_before + 1))
 
 wait_event "$p2" 180 '"event":"report"' "report"
 report=$line

@@ -161,6 +161,11 @@ pub struct LaunchOptions {
     /// The world node writes the hi-res event log here, its step 0 at this time (ms since
     /// the epoch, UTC), in one file (no rotation).
     pub event_log: Option<(PathBuf, i64)>,
+    /// Every node serves `/metrics`, `/healthz` and `/readyz` on a loopback port of its own
+    /// (listed in the report under `metrics`).
+    pub metrics: bool,
+    /// The world node serves the live dashboard here.
+    pub ui: Option<std::net::SocketAddr>,
 }
 
 impl LaunchOptions {
@@ -193,6 +198,8 @@ impl LaunchOptions {
             port: None,
             log_dir: None,
             startup_timeout: Duration::from_secs(60),
+            metrics: false,
+            ui: None,
             min_step_ms: 0.0,
             extra: BTreeMap::new(),
             record: None,
@@ -268,6 +275,10 @@ pub struct DeploymentReport {
     /// What the world reported.
     #[serde(flatten)]
     pub world: WorldReport,
+    /// `run --metrics`: each node's `/metrics` address (`host:port`), by node name
+    /// (`sim-world`, `channel-sim`, `sensor-node-<g>`, `controller-node-<g>`).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub metrics: BTreeMap<String, String>,
 }
 
 /// What a run produced.
@@ -355,6 +366,8 @@ pub struct Deployment {
     seen: Vec<WorldLine>,
     intersections: u32,
     recorder: Option<crate::run_recorder::RunRecorder>,
+    /// `run --metrics`: each child's metrics address.
+    metrics: BTreeMap<ChildRole, std::net::SocketAddr>,
 }
 
 /// A free port below Linux's ephemeral range (32768–60999), so the outgoing connections of
@@ -464,6 +477,7 @@ impl Deployment {
             seen: Vec::new(),
             intersections: n,
             recorder: None,
+            metrics: BTreeMap::new(),
         };
         if d.options.tls {
             d.make_certificates()?;
@@ -558,7 +572,22 @@ impl Deployment {
     /// A child's command line: `--scope`, `--config <log_dir>/<role>.toml` (the typed config
     /// this launcher writes for it: its links, its intersections and the run's settings), then
     /// the user's `--set` overrides for its role.
-    fn args_for(&self, role: ChildRole) -> Result<Vec<OsString>> {
+    fn args_for(&mut self, role: ChildRole) -> Result<Vec<OsString>> {
+        let metrics = if self.options.metrics {
+            let addr = match self.metrics.get(&role) {
+                Some(a) => *a,
+                None => {
+                    let taken = self.metrics.len() as u32 + 1;
+                    let port = free_port(taken.wrapping_mul(31).wrapping_add(self.port.into()))?;
+                    let a = std::net::SocketAddr::from(([127, 0, 0, 1], port));
+                    self.metrics.insert(role, a);
+                    a
+                }
+            };
+            fuzzylight_runtime::http::MetricsConfig { listen: Some(addr) }
+        } else {
+            fuzzylight_runtime::http::MetricsConfig::default()
+        };
         let o = &self.options;
         // TLS 1.3 in QUIC: zenoh's tls/ link is unsound under load (deploy/TLS.md).
         let proto = if o.tls { "quic" } else { "tcp" };
@@ -589,8 +618,10 @@ impl Deployment {
                     steps: o.steps,
                     seed: o.seed,
                     key_dir,
+                    metrics,
                     ..WorldNodeConfig::default()
                 };
+                c.ui.listen = o.ui;
                 c.realtime.speed = o.speed;
                 c.lockstep.min_step_ms = o.min_step_ms;
                 c.start.timeout_ms = o.startup_timeout.as_millis() as u64;
@@ -643,6 +674,7 @@ impl Deployment {
                     speed: o.speed,
                     link: o.link.clone(),
                     key_dir,
+                    metrics,
                     ..ChannelNodeConfig::default()
                 };
                 c.zenoh = client(c.zenoh);
@@ -655,6 +687,7 @@ impl Deployment {
                     scope: self.scope.clone(),
                     intersections: ids(g),
                     key_dir,
+                    metrics,
                     ..SensorNodeConfig::default()
                 };
                 c.zenoh = client(c.zenoh);
@@ -670,6 +703,7 @@ impl Deployment {
                     mode: o.mode,
                     model: o.model.clone(),
                     key_dir,
+                    metrics,
                     ..ControllerNodeConfig::default()
                 };
                 c.zenoh = client(c.zenoh);
@@ -874,6 +908,11 @@ impl Deployment {
         &self.seen
     }
 
+    /// `run --metrics`: where a child serves `/metrics`, `/healthz` and `/readyz`.
+    pub fn metrics_addr(&self, role: ChildRole) -> Option<std::net::SocketAddr> {
+        self.metrics.get(&role).copied()
+    }
+
     /// Kills a child with SIGKILL (a crash, for fault tests) and reaps it.
     pub fn kill(&mut self, role: ChildRole) -> Result<()> {
         let c = self
@@ -952,6 +991,14 @@ impl Deployment {
             serde_json::from_value(serde_json::Value::Object(line.fields))
                 .context("reading the world's report")?;
         report.controller = self.options.controller.name().to_owned();
+        report.metrics = self
+            .metrics
+            .iter()
+            .map(|(role, addr)| {
+                let name = Self::log_name(*role).trim_end_matches(".log").to_owned();
+                (name, addr.to_string())
+            })
+            .collect();
         if let Some(recorder) = self.recorder.take() {
             let records =
                 recorder.finish(report.world.signals.decisions, Duration::from_secs(10))?;

@@ -35,6 +35,10 @@ pub struct CommonArgs {
     /// its heartbeat is fresh, else 1 (a container healthcheck).
     #[arg(long)]
     pub healthcheck: bool,
+    /// Print what `GET URL` answers (e.g. `http://controller-0:9464/metrics`) and exit 0 for
+    /// 200, 1 otherwise: a scrape or probe from a container with no HTTP client of its own.
+    #[arg(long, value_name = "URL")]
+    pub scrape: Option<String>,
     /// Deployment scope (`scope`).
     #[arg(long)]
     pub scope: Option<String>,
@@ -143,6 +147,23 @@ where
     Fut: std::future::Future<Output = anyhow::Result<()>>,
 {
     use std::process::ExitCode;
+    if let Some(url) = &common.scrape {
+        return match crate::http::get(url, std::time::Duration::from_secs(5)) {
+            Ok((status, body)) => {
+                print!("{body}");
+                if status == 200 {
+                    ExitCode::SUCCESS
+                } else {
+                    eprintln!("{url}: HTTP {status}");
+                    ExitCode::from(EXIT_FAILURE)
+                }
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(EXIT_FAILURE)
+            }
+        };
+    }
     if common.healthcheck {
         return match crate::notify::check_health() {
             Ok(()) => ExitCode::SUCCESS,
@@ -272,6 +293,8 @@ pub trait NodeConfig: Default + Serialize + DeserializeOwned + Send + 'static {
     /// Its zenoh session settings.
     fn zenoh(&self) -> &crate::ZenohConfig;
     /// Checks what the types cannot (a refusal exits 2).
+    /// Its `[metrics]`: where `/metrics`, `/healthz` and `/readyz` are served.
+    fn metrics(&self) -> &crate::http::MetricsConfig;
     fn validate(&self) -> anyhow::Result<()>;
 }
 
@@ -305,6 +328,17 @@ where
         cli.flags(),
         T::validate,
         |config: T, shutdown| async move {
+            // Health answers while the node waits for its router (`/readyz` says not ready).
+            if let Some(addr) = config.metrics().listen {
+                crate::http::serve(
+                    "metrics.listen",
+                    addr,
+                    crate::http::health_routes(),
+                    shutdown.clone(),
+                )
+                .await
+                .map_err(|e| anyhow::Error::new(BadInput(anyhow::Error::new(e))))?;
+            }
             // A router that is not up yet (or never: `connect_timeout_ms = -1`) is waited for
             // aloud, and a stop while waiting ends the node at once.
             let Some(session) =
@@ -374,7 +408,7 @@ impl Flags {
 }
 
 /// Implements [`NodeConfig`] for a node's config type `$config` whose `zenoh` field holds its
-/// session settings and whose inherent `validate` checks it; `$prefix` is its environment
+/// session settings, whose `metrics` field its HTTP face and whose inherent `validate` checks it; `$prefix` is its environment
 /// prefix.
 #[macro_export]
 macro_rules! impl_node_config {
@@ -384,6 +418,10 @@ macro_rules! impl_node_config {
 
             fn zenoh(&self) -> &$crate::ZenohConfig {
                 &self.zenoh
+            }
+
+            fn metrics(&self) -> &$crate::http::MetricsConfig {
+                &self.metrics
             }
 
             fn validate(&self) -> anyhow::Result<()> {

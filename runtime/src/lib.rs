@@ -16,6 +16,8 @@
 //!   only its own keys; [`tls::CertAuthority`] makes the certificates ([`tls`]).
 //! - **readiness**: READY/WATCHDOG/STOPPING to systemd and a heartbeat file for container
 //!   healthchecks ([`notify`]).
+//! - **metrics and health**: `/metrics`, `/healthz`, `/readyz` on `metrics.listen`, bounded
+//!   ([`http`]); the process's registry ([`metrics`]).
 //! - **layered config**: defaults, then a TOML file, then environment, then flags
 //!   ([`config`]); unknown keys are errors.
 //!
@@ -24,7 +26,9 @@
 pub mod cli;
 pub mod config;
 pub mod detector;
+pub mod http;
 pub mod keys;
+pub mod metrics;
 pub mod notify;
 pub mod ports;
 pub mod presence;

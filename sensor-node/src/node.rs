@@ -19,6 +19,7 @@ use fuzzylight_proto::{Detections, Envelope, IntersectionId, Key, Message, Strea
 use fuzzylight_runtime::cli::{Flags, NodeCli};
 use fuzzylight_runtime::config::Override;
 use fuzzylight_runtime::detector::DetectorReader;
+use fuzzylight_runtime::metrics;
 use fuzzylight_runtime::ports::{self, Urgency};
 use fuzzylight_runtime::presence::announce;
 use fuzzylight_runtime::query::ask_until;
@@ -81,6 +82,8 @@ pub struct SensorNodeConfig {
     pub key_dir: Option<std::path::PathBuf>,
     /// zenoh session (default: a client of `tcp/127.0.0.1:7447`).
     pub zenoh: ZenohConfig,
+    /// `/metrics`, `/healthz` and `/readyz` (`listen` unset: off).
+    pub metrics: fuzzylight_runtime::http::MetricsConfig,
 }
 
 impl Default for SensorNodeConfig {
@@ -94,6 +97,7 @@ impl Default for SensorNodeConfig {
             sensor: SensorConfig::default(),
             key_dir: None,
             zenoh: ZenohConfig::loopback(ZenohMode::Client, 7447),
+            metrics: Default::default(),
         }
     }
 }
@@ -412,6 +416,11 @@ async fn serve(site: Site, config: SensorNodeConfig) -> Result<()> {
         .await
         .map_err(anyhow::Error::from_boxed)?;
     info!(source = ?config.source, via_channel = config.via_channel, "sensor ready");
+    exported()
+        .handshakes
+        .get_or_create(&metrics::of(id.0))
+        .inc();
+    export(&pipeline);
     gate.arrive();
     let mut controller = presence.subscribe();
     // The controller just answered the handshake, so it is up, whether or not its liveliness
@@ -442,7 +451,10 @@ async fn serve(site: Site, config: SensorNodeConfig) -> Result<()> {
                 for (is_y, bytes) in outputs {
                     let publisher = if is_y { &y_pub } else { &features_pub };
                     publisher.put(bytes).await.map_err(anyhow::Error::from_boxed)?;
+                    let stream = if is_y { "y" } else { "features" };
+                    exported().published.get_or_create(&metrics::of_with(id.0, "stream", stream)).inc();
                 }
+                export(&pipeline);
                 debug!(seq, "published");
             }
             changed = controller.changed() => {
@@ -454,11 +466,74 @@ async fn serve(site: Site, config: SensorNodeConfig) -> Result<()> {
                     info!("controller (re)appeared: new handshake");
                     handshake(&session, &topics, &mut pipeline, &config.handshake, &shutdown).await?;
                     cache = None;
+                    exported().handshakes.get_or_create(&metrics::of(id.0)).inc();
+                    export(&pipeline);
                 }
             }
             _ = shutdown.wait() => return Ok(()),
         }
     }
+}
+
+/// The sensor's `/metrics` families (names in the operator's guide).
+struct Metrics {
+    observations: metrics::Counters,
+    published: metrics::Counters,
+    detections_counted: metrics::Counters,
+    detections_rejected: metrics::Counters,
+    without_matrix: metrics::Counters,
+    handshakes: metrics::Counters,
+    epoch: metrics::Gauges,
+}
+
+fn exported() -> &'static Metrics {
+    static METRICS: std::sync::OnceLock<Metrics> = std::sync::OnceLock::new();
+    METRICS.get_or_init(|| Metrics {
+        observations: metrics::counters(
+            "fuzzylight_sensor_observations",
+            "Detection frames measured.",
+        ),
+        published: metrics::counters(
+            "fuzzylight_sensor_published",
+            "Messages published, by stream (y, features).",
+        ),
+        detections_counted: metrics::counters(
+            "fuzzylight_sensor_detections_counted",
+            "Waiting vehicles counted into X.",
+        ),
+        detections_rejected: metrics::counters(
+            "fuzzylight_sensor_detections_rejected",
+            "Detections skipped as unusable (unknown lane, out of range, non-finite).",
+        ),
+        without_matrix: metrics::counters(
+            "fuzzylight_sensor_measurements_without_matrix",
+            "Measurements not sent because no handshake had completed.",
+        ),
+        handshakes: metrics::counters(
+            "fuzzylight_sensor_handshakes",
+            "Handshakes completed with the controller.",
+        ),
+        epoch: metrics::gauges(
+            "fuzzylight_sensor_handshake_epoch",
+            "The current handshake epoch (-1 before the first).",
+        ),
+    })
+}
+
+fn export(p: &SensorPipeline) {
+    let m = exported();
+    let labels = metrics::of(p.id().0);
+    let s = p.stats();
+    metrics::raise_to(&m.observations.get_or_create(&labels), s.observations);
+    metrics::raise_to(&m.detections_counted.get_or_create(&labels), s.counted);
+    metrics::raise_to(&m.detections_rejected.get_or_create(&labels), s.rejected);
+    metrics::raise_to(
+        &m.without_matrix.get_or_create(&labels),
+        s.measurements_without_matrix + s.unsealed_dropped,
+    );
+    m.epoch
+        .get_or_create(&labels)
+        .set(p.epoch().map_or(-1, i64::from));
 }
 
 /// What the sensor knows of its controller's liveliness token after the first handshake. The

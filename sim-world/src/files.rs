@@ -233,4 +233,51 @@ mod tests {
             "{e}"
         );
     }
+
+    #[test]
+    fn the_event_log_rotates_on_size_keeps_its_files_and_loses_no_line() {
+        let mut world = crate::Scenario::CITY1
+            .load(crate::Scenario::CITY1.controlled_options(0))
+            .unwrap();
+        let mut log = crate::event_log::EventLog::new(&world, Default::default());
+        let dir = std::env::temp_dir().join(format!("fuzzylight-rotate-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (path, whole) = (dir.join("events.csv"), dir.join("whole.csv"));
+        let (max_bytes, keep) = (4000, 3);
+        let mut rotating = EventLogWriter::create(&path, &log, &world, max_bytes, keep).unwrap();
+        let mut unrotated = EventLogWriter::create(&whole, &log, &world, 0, keep).unwrap();
+        for step in 0..900u64 {
+            if step % 20 == 0 {
+                for i in 0..world.signals().len() {
+                    let greens = world.signals()[i].plan.greens().to_vec();
+                    let _ = world.request_phase(i, greens[(step / 20) as usize % greens.len()]);
+                }
+            }
+            world.step();
+            log.after_step(&world);
+            let ready = log.take_ready(&world);
+            rotating.write(&log, &ready).unwrap();
+            unrotated.write(&log, &ready).unwrap();
+        }
+        rotating.finish().unwrap();
+        unrotated.finish().unwrap();
+        let header = crate::event_log::EventLog::HEADER;
+        let numbered = |k: u32| dir.join(format!("events.csv.{k}"));
+        let mut kept = String::new();
+        for p in (1..=keep).rev().map(numbered).chain([path.clone()]) {
+            let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            assert!(text.starts_with(header), "{} starts with the header", p.display());
+            assert!(text.len() as u64 <= max_bytes, "{}: {} bytes", p.display(), text.len());
+            kept.push_str(&text[header.len()..]);
+        }
+        assert!(!numbered(keep + 1).exists(), "only {keep} rotated files are kept");
+        let all = std::fs::read_to_string(&whole).unwrap();
+        assert!(all.len() as u64 > 5 * max_bytes, "the run wrote enough to rotate often");
+        assert!(
+            all.ends_with(&kept),
+            "the kept files are the log's last lines, in order, none lost or repeated"
+        );
+        assert!(kept.lines().count() > 50);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -38,6 +38,7 @@ pub mod flow;
 pub mod geometry;
 pub mod junction;
 pub mod layout;
+pub mod live;
 pub mod metrics;
 #[cfg(feature = "node")]
 pub mod node;

@@ -9,6 +9,7 @@
 //!
 //! The engine stays IO-free: this module only calls the public [`World`] API.
 
+pub mod dashboard;
 pub mod lockstep;
 pub mod realtime;
 mod server;
@@ -339,6 +340,10 @@ pub struct WorldNodeConfig {
     pub key_dir: Option<PathBuf>,
     /// zenoh session (default: a router on `tcp/127.0.0.1:7447`).
     pub zenoh: ZenohConfig,
+    /// `/metrics`, `/healthz` and `/readyz` (`listen` unset: off).
+    pub metrics: fuzzylight_runtime::http::MetricsConfig,
+    /// The live dashboard (`listen` unset: off).
+    pub ui: dashboard::UiConfig,
 }
 
 /// The files of CityFlow's replay output (`saveReplay`: `roadnetLogFile`, `replayLogFile`).
@@ -375,6 +380,8 @@ impl Default for WorldNodeConfig {
             replay: None,
             key_dir: None,
             zenoh: ZenohConfig::loopback(ZenohMode::Router, 7447),
+            metrics: Default::default(),
+            ui: dashboard::UiConfig::default(),
         }
     }
 }
@@ -415,6 +422,7 @@ impl WorldNodeConfig {
             bail!("signal.fixed_plan_green_steps must be at least 1");
         }
         self.signal.validate()?;
+        self.ui.validate()?;
         self.event_log.config()?;
         Ok(())
     }
@@ -540,6 +548,9 @@ pub async fn run(
     shutdown: Shutdown,
 ) -> Result<WorldReport> {
     let mut server = server::Server::start(session, config, world).await?;
+    server.dashboard =
+        dashboard::Dashboard::start(&server.config.ui, &server.world, &server.signals, shutdown.clone())
+            .await?;
     server.wait_for_nodes(&shutdown).await?;
     match server.config.mode {
         TimeMode::Lockstep => lockstep::run(&mut server, &shutdown).await?,

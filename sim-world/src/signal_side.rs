@@ -202,6 +202,19 @@ pub struct SignalCounts {
     pub controller_rejected: u64,
 }
 
+/// What a signal's side knows of its controller ([`SignalSides::controller_view`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ControllerView {
+    /// The signal runs its own fixed plan (its controller is gone, late or silent).
+    pub signal_plan: bool,
+    /// The controller's presence as last seen (`None`: not seen yet).
+    pub present: Option<bool>,
+    /// The controller decides by its fixed plan, as it last said (`None`: no answer yet).
+    pub fallback: Option<bool>,
+    /// Deadlines missed in a row.
+    pub misses: u32,
+}
+
 /// One signal's side.
 #[derive(Debug, Clone)]
 struct Side {
@@ -279,6 +292,18 @@ impl SignalSides {
     /// True while signal `i` runs its own plan.
     pub fn local_plan(&self, i: usize) -> bool {
         self.sides[i].local_plan
+    }
+
+    /// What signal `i`'s side knows of its controller now (the dashboard's link and fallback
+    /// state).
+    pub fn controller_view(&self, i: usize) -> ControllerView {
+        let side = &self.sides[i];
+        ControllerView {
+            signal_plan: side.local_plan,
+            present: side.present,
+            fallback: side.controller_fallback,
+            misses: side.misses,
+        }
     }
 
     /// The counts so far (the controllers' as last reported).

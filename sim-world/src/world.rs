@@ -409,6 +409,11 @@ impl World {
         &self.public_layouts
     }
 
+    /// Signal `i`'s entering lanes (roadnet lane indices, in its layout's order).
+    pub(crate) fn entering_lanes(&self, i: usize) -> &[u32] {
+        self.layouts.get(i).map_or(&[], |l| l.entering.as_slice())
+    }
+
     /// The signalised intersections no controller takes (each runs its roadnet's own plan),
     /// with the reason, in file order.
     pub fn uncontrolled(&self) -> &[LayoutError] {

@@ -72,6 +72,19 @@ pub struct RunArgs {
     /// The event log's time of step 0 (UTC; in real time the log shows the wall clock).
     #[arg(long, value_name = "TIME", default_value = "2026-01-01T00:00:00", value_parser = super::bench::parse_start)]
     pub event_log_start: i64,
+    /// Every node serves `/metrics`, `/healthz` and `/readyz` (Prometheus text format) on a
+    /// loopback port of its own; the JSON report lists them under `metrics`, and the launch
+    /// prints them.
+    #[arg(long)]
+    pub metrics: bool,
+    /// The world node serves the live dashboard at ADDR (e.g. 127.0.0.1:8080): the road
+    /// network, each signal's phase, queues, link and fallback state, a split monitor.
+    #[arg(long, value_name = "ADDR")]
+    pub ui: Option<std::net::SocketAddr>,
+    /// Lockstep: at least this many ms of wall time per step (to watch a run on the
+    /// dashboard); it changes no result.
+    #[arg(long, value_name = "MS", default_value_t = 0.0)]
+    pub pace_ms: f64,
     /// Keep the nodes' logs and configs in this directory. Default: a temporary directory,
     /// removed after a run that succeeds and kept when it fails (the error names it).
     #[arg(long, value_name = "DIR")]
@@ -118,6 +131,18 @@ pub fn execute(args: &RunArgs) -> Result<ExitCode> {
         opts.in_process = Vec::new();
     }
     opts.log_dir = args.log_dir.clone();
+    opts.metrics = args.metrics;
+    opts.ui = args.ui;
+    if !(args.pace_ms.is_finite() && args.pace_ms >= 0.0) {
+        anyhow::bail!(
+            "--pace-ms must be a non-negative number of milliseconds, got {}",
+            args.pace_ms
+        );
+    }
+    opts.min_step_ms = args.pace_ms;
+    if let Some(ui) = args.ui {
+        eprintln!("dashboard: http://{ui}/");
+    }
     let result = run_deployment(opts)?;
     if args.json {
         println!("{}", serde_json::to_string(&result.distributed)?);

@@ -6,6 +6,7 @@
 mod certs;
 mod cityflow_config;
 mod cli;
+mod dashboard;
 mod event_log;
 mod golden;
 mod models;

@@ -16,6 +16,7 @@ use fuzzylight_proto::{
 };
 use fuzzylight_runtime::RateLimited;
 use fuzzylight_runtime::detector::DetectorFeed;
+use fuzzylight_runtime::metrics;
 use fuzzylight_runtime::ports::{self, Urgency};
 use fuzzylight_runtime::presence::{Member, Presence, announce};
 use serde::Serialize;
@@ -93,6 +94,83 @@ pub fn index_map(layouts: &[SensorLayout]) -> String {
     pairs.join(", ")
 }
 
+/// The world's `/metrics` families (names in the operator's guide).
+struct Metrics {
+    step: metrics::Gauges,
+    vehicles: metrics::Gauges,
+    waiting: metrics::Gauges,
+    phase: metrics::Gauges,
+    signal_plan: metrics::Gauges,
+    applied: metrics::Counters,
+    refused: metrics::Counters,
+    missed: metrics::Counters,
+    signal_fallbacks: metrics::Counters,
+}
+
+fn exported() -> &'static Metrics {
+    static METRICS: std::sync::OnceLock<Metrics> = std::sync::OnceLock::new();
+    METRICS.get_or_init(|| Metrics {
+        step: metrics::gauges("fuzzylight_world_step", "Steps simulated."),
+        vehicles: metrics::gauges("fuzzylight_world_vehicles", "Vehicles running."),
+        waiting: metrics::gauges(
+            "fuzzylight_world_waiting_vehicles",
+            "Waiting vehicles (speed below 0.1 m/s) on all lanes.",
+        ),
+        phase: metrics::gauges(
+            "fuzzylight_world_signal_phase",
+            "The roadnet phase each signal shows.",
+        ),
+        signal_plan: metrics::gauges(
+            "fuzzylight_world_signal_own_plan",
+            "1 while a signal runs its own fixed plan (its controller gone, late or silent).",
+        ),
+        applied: metrics::counters(
+            "fuzzylight_world_phase_requests_applied",
+            "Phase requests applied (controllers' and the signals' own plans').",
+        ),
+        refused: metrics::counters(
+            "fuzzylight_world_phase_requests_refused",
+            "Commands refused (wrong intersection, bad seal, replayed, refused by the signal).",
+        ),
+        missed: metrics::counters(
+            "fuzzylight_world_missed_deadlines",
+            "Lockstep deadlines controllers missed.",
+        ),
+        signal_fallbacks: metrics::counters(
+            "fuzzylight_world_signal_fallbacks",
+            "Times a signal switched to its own plan.",
+        ),
+    })
+}
+
+fn export(world: &World, signals: &SignalSides) {
+    let m = exported();
+    let none = metrics::Labels::new();
+    m.step
+        .get_or_create(&none)
+        .set(i64::try_from(world.step_count()).unwrap_or(i64::MAX));
+    m.vehicles
+        .get_or_create(&none)
+        .set(world.running_vehicles() as i64);
+    m.waiting
+        .get_or_create(&none)
+        .set(world.lane_waiting_total() as i64);
+    for i in 0..signals.len() {
+        let labels = metrics::of(i as u32);
+        m.phase
+            .get_or_create(&labels)
+            .set(world.signal_phase(i) as i64);
+        m.signal_plan
+            .get_or_create(&labels)
+            .set(i64::from(signals.local_plan(i)));
+    }
+    let c = signals.counts();
+    metrics::raise_to(&m.applied.get_or_create(&none), c.decisions);
+    metrics::raise_to(&m.refused.get_or_create(&none), c.rejected_requests);
+    metrics::raise_to(&m.missed.get_or_create(&none), c.missed_deadlines);
+    metrics::raise_to(&m.signal_fallbacks.get_or_create(&none), c.signal_fallbacks);
+}
+
 /// The world node's state.
 pub struct Server {
     /// Its config.
@@ -129,6 +207,8 @@ pub struct Server {
     presence_rx: tokio::sync::watch::Receiver<BTreeSet<Member>>,
     obs: IntersectionObservation,
     started: Instant,
+    /// The live dashboard (`ui.listen`).
+    pub dashboard: Option<super::dashboard::Dashboard>,
     /// The hi-res event log and its file (`event_log.path`).
     event_log: Option<(crate::event_log::EventLog, crate::files::EventLogWriter)>,
     _layouts: zenoh::query::Queryable<()>,
@@ -284,6 +364,7 @@ impl Server {
         };
         fuzzylight_runtime::notify::ready(&format!("world serving {n} intersections"));
         Ok(Self {
+            dashboard: None,
             event_log,
             undecodable: 0,
             world_keys,
@@ -497,6 +578,12 @@ impl Server {
             let ready = log.take_ready(&self.world);
             writer.write(log, &ready).map_err(anyhow::Error::msg)?;
         }
+        if let Some(d) = &mut self.dashboard {
+            d.after_step(&self.world, &self.signals, false);
+        }
+        if self.config.metrics.listen.is_some() {
+            export(&self.world, &self.signals);
+        }
         Ok(())
     }
 
@@ -625,6 +712,9 @@ impl Server {
     /// Ends the episode: tells the nodes, fills the report, prints it.
     pub async fn finish(mut self) -> Result<WorldReport> {
         self.publish_signal_events();
+        if let Some(d) = &mut self.dashboard {
+            d.after_step(&self.world, &self.signals, true);
+        }
         if let Some((mut log, mut writer)) = self.event_log.take() {
             let rest = log.finish(&self.world);
             writer

@@ -3,6 +3,7 @@
 //! - `any_intersection`: every controller on the foreign roadnets, across processes;
 //! - `e2e`: end-to-end runs across real node processes (world, channel, sensors, controllers);
 //! - `recording`: `fuzzylight run --record` across processes, replayed to the same decisions;
+//! - `metrics`: every node's `/metrics`, `/healthz`, `/readyz` during a run;
 //! - `notify`: the nodes' systemd notifications (READY, WATCHDOG, STOPPING);
 //! - `operator`: the faults an operator met (waiting for a router, stopping, exit 2 on bad
 //!   input, `--print-config`'s sources, an intersection the world does not have);
@@ -20,6 +21,7 @@ mod common;
 mod deploy_files;
 mod e2e;
 mod event_log;
+mod metrics;
 mod notify;
 mod operator;
 mod recording;
