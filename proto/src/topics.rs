@@ -15,6 +15,7 @@
 //! | `fuzzylight/<scope>/i/<id>/handshake` | the controller's queryable: handshake request → reply |
 //! | `fuzzylight/<scope>/i/<id>/layout` | the world's queryable: the intersection's [`crate::SensorLayout`] |
 //! | `fuzzylight/<scope>/i/<id>/ack` | controller → world: lockstep answers (the world takes an answer only for the intersection of its key, which only that controller may write) |
+//! | `fuzzylight/<scope>/i/<id>/spat` | signal → anyone: SAE J2735 SPaT as JSON, every step (`docs/SPAT.md`; plain JSON, never sealed: a SPaT is broadcast in the clear) |
 //! | `fuzzylight/<scope>/world/tick` | world → everyone: lockstep ticks ([`crate::lockstep`]) |
 //! | `fuzzylight/<scope>/alive/<role>/<id>` | liveliness tokens (presence) |
 //!
@@ -53,11 +54,13 @@ pub enum Stream {
     Layout,
     /// Controller → world: lockstep answers.
     Ack,
+    /// Signal → anyone: SAE J2735 SPaT as JSON (`docs/SPAT.md`).
+    Spat,
 }
 
 impl Stream {
     /// Every stream, in table order.
-    pub const ALL: [Stream; 10] = [
+    pub const ALL: [Stream; 11] = [
         Self::Detections,
         Self::YRaw,
         Self::Y,
@@ -68,6 +71,7 @@ impl Stream {
         Self::Handshake,
         Self::Layout,
         Self::Ack,
+        Self::Spat,
     ];
 
     /// The last chunk of the key.
@@ -83,6 +87,7 @@ impl Stream {
             Self::Handshake => "handshake",
             Self::Layout => "layout",
             Self::Ack => "ack",
+            Self::Spat => "spat",
         }
     }
 
@@ -93,7 +98,8 @@ impl Stream {
 
     /// The stream of the messages this key carries, sealed or plain ([`StreamKind`]; the
     /// channel's gap notices travel on `…/y` and `…/features` too). `None` for the
-    /// queryables and the lockstep answers, which carry no stream message.
+    /// queryables, the lockstep answers and the SPaT (JSON, not the protocol's envelope),
+    /// which carry no stream message.
     pub fn carries(self) -> Option<StreamKind> {
         match self {
             Self::Detections => Some(StreamKind::Detections),
@@ -101,7 +107,7 @@ impl Stream {
             Self::FeaturesRaw | Self::Features => Some(StreamKind::Features),
             Self::Command => Some(StreamKind::PhaseRequest),
             Self::Status => Some(StreamKind::SignalStatus),
-            Self::Handshake | Self::Layout | Self::Ack => None,
+            Self::Handshake | Self::Layout | Self::Ack | Self::Spat => None,
         }
     }
 }
@@ -286,6 +292,11 @@ mod tests {
             t.intersection(IntersectionId(2), Stream::Ack),
             "fuzzylight/city-1/i/2/ack"
         );
+        assert_eq!(
+            t.intersection(IntersectionId(4), Stream::Spat),
+            "fuzzylight/city-1/i/4/spat"
+        );
+        assert_eq!(Stream::Spat.carries(), None);
         assert_eq!(t.alive(Role::Sensor, 2), "fuzzylight/city-1/alive/sensor/2");
         assert_eq!(
             t.detector_service(IntersectionId(0)),

@@ -312,7 +312,7 @@ fn rule(id: &str, flow: &str, messages: &[&str], key_exprs: &[String]) -> Value 
 /// | `sensor-<i>` | i's `y-raw`, `features-raw` (with channels) or `y`, `features` (without) | query i's `layout`, `handshake`; token `alive/sensor/<i>` |
 /// | `controller-<i>` | i's `command`, `ack` | serve and reply on i's `handshake`; query i's `layout`; token `alive/controller/<i>` |
 /// | `channel-<c>` | `y`, `features` of every intersection | token `alive/channel/<c>` |
-/// | `world` | every `status`, `detections`, `world/tick` | serve and reply on every `layout`; token `alive/world/*` |
+/// | `world` | every `status`, `detections`, `spat`, `world/tick` | serve and reply on every `layout`; token `alive/world/*` |
 ///
 /// Every one of them may receive anything of the scope (egress), subscribe within it and
 /// watch liveliness; reading is not what this guards (TLS keeps outsiders out).
@@ -426,6 +426,7 @@ pub fn acl_policy(topics: &Topics, intersections: &[u32], channels: &[u32]) -> V
             &[
                 topics.every_intersection(Stream::Status),
                 topics.every_intersection(Stream::Detections),
+                topics.every_intersection(Stream::Spat),
                 topics.world_tick(),
             ],
         ),
@@ -645,6 +646,15 @@ mod tests {
                 "fuzzylight/city-1/i/3/y-raw",
                 "fuzzylight/city-1/i/3/features-raw"
             ])
+        );
+        // The world publishes every signal's SPaT.
+        let world = rules.iter().find(|r| r["id"] == "world/put").unwrap();
+        assert!(
+            world["key_exprs"]
+                .as_array()
+                .unwrap()
+                .contains(&json!("fuzzylight/city-1/i/*/spat")),
+            "{world}"
         );
         let direct = acl_policy(&topics, &[3], &[]);
         let rules = direct["rules"].as_array().unwrap();
