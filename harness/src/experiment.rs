@@ -356,6 +356,11 @@ pub trait EpisodeTap {
     fn after_step(&mut self, _world: &World, _events: &[SignalEvent]) -> Result<()> {
         Ok(())
     }
+    /// After [`EpisodeTap::after_step`]: the signal side as the step left it (what each
+    /// signal knows of its next change: the SPaT, [`fuzzylight_sim_world::spat`]).
+    fn signal_side(&mut self, _world: &World, _signals: &SignalSides) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// [`run_episode_with`] shown to a tap (e.g. `bench --record`, or an attacker in the tests).
@@ -545,6 +550,7 @@ pub fn run_episode_tapped(
         world.step();
         if let Some(tap) = tap.as_deref_mut() {
             tap.after_step(world, &step_events)?;
+            tap.signal_side(world, &signals)?;
         }
         step_events.clear();
     }

@@ -1,7 +1,8 @@
 //! What researchers run in one process: episodes through the same pipelines the distributed
 //! nodes run (`experiment`), the training protocol and its plot (`train`, `plot`), recording
 //! an episode and replaying a recording (`recording`), and the engine and recovery benchmarks
-//! (`engine_bench`, `recovery_bench`). No network: everything here is library code of the crates
+//! (`engine_bench`, `recovery_bench`), the event log and the SPaT of an episode (`event_log`,
+//! `spat`). No network: everything here is library code of the crates
 //! below, driven in one process.
 //!
 //! Terminology:
@@ -17,4 +18,5 @@ pub mod experiment;
 pub mod plot;
 pub mod recording;
 pub mod recovery_bench;
+pub mod spat;
 pub mod train;

@@ -20,6 +20,16 @@ impl FixedPlan {
         }
     }
 
+    /// Green steps of each phase.
+    pub fn green_steps(&self) -> u32 {
+        self.green_steps
+    }
+
+    /// The green the plan requests after `current`.
+    pub fn next_after(&self, current: usize) -> usize {
+        crate::signal::next_in(&self.greens, current)
+    }
+
     /// The phase to request now, if the plan changes it.
     pub fn decide(&self, state: &SignalState) -> Option<usize> {
         if state.in_clearance || state.elapsed_steps < self.green_steps {

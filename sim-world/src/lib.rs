@@ -50,6 +50,7 @@ pub mod scenario;
 pub mod signal;
 pub mod signal_side;
 pub mod source;
+pub mod spat;
 pub mod vehicle;
 pub mod world;
 

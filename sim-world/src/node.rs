@@ -288,6 +288,21 @@ impl EventLogSettings {
     }
 }
 
+/// Every signal's SAE J2735 SPaT on `…/i/<id>/spat` (`docs/SPAT.md`). Its time base is the
+/// event log's: step 0 at `event_log.start` in lockstep, the wall clock in real time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SpatSettings {
+    /// Publish each signal's SPaT (JSON) every step.
+    pub enabled: bool,
+}
+
+impl Default for SpatSettings {
+    fn default() -> Self {
+        Self { enabled: true }
+    }
+}
+
 /// The world node's configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -330,6 +345,8 @@ pub struct WorldNodeConfig {
     pub signal: SignalTiming,
     /// The hi-res event log.
     pub event_log: EventLogSettings,
+    /// SAE J2735 SPaT.
+    pub spat: SpatSettings,
     /// Also write the final report (JSON) here.
     pub report_file: Option<PathBuf>,
     /// Write CityFlow's replay (its viewer's roadnet log and one line per step) here.
@@ -371,6 +388,7 @@ impl Default for WorldNodeConfig {
             start: StartConfig::default(),
             signal: SignalTiming::default(),
             event_log: EventLogSettings::default(),
+            spat: SpatSettings::default(),
             report_file: None,
             replay: None,
             key_dir: None,

@@ -281,6 +281,17 @@ impl SignalSides {
         self.sides[i].local_plan
     }
 
+    /// The step at which signal `i`'s controller next owes a decision (lockstep; the SPaT's
+    /// likely end of a green, [`crate::spat`]). `None` for a signal the side does not hold.
+    pub fn next_due(&self, i: usize) -> Option<u64> {
+        self.sides.get(i).map(|s| s.next_due)
+    }
+
+    /// Signal `i`'s own fixed plan (`None` for a signal the side does not hold).
+    pub fn fixed_plan(&self, i: usize) -> Option<&FixedPlan> {
+        self.sides.get(i).map(|s| &s.plan)
+    }
+
     /// The counts so far (the controllers' as last reported).
     pub fn counts(&self) -> SignalCounts {
         let mut c = self.counts;

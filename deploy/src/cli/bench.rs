@@ -15,6 +15,7 @@ use fuzzylight_harness::experiment::{
     decision_steps_for, run_episode_tapped, run_roadnet_plan_tapped,
 };
 use fuzzylight_harness::recording::{AgentSource, BenchRecorder, RecordedSetup, agent_for};
+use fuzzylight_harness::spat::SpatTap;
 use fuzzylight_sim_world::Scenario;
 use fuzzylight_sim_world::event_log::EventLogConfig;
 
@@ -77,9 +78,13 @@ pub struct BenchArgs {
     /// beside it.
     #[arg(long, value_name = "FILE")]
     pub event_log: Option<PathBuf>,
-    /// The event log's time of step 0 (UTC).
+    /// The event log's time of step 0 (UTC); also the SPaT's (`--spat`).
     #[arg(long, value_name = "TIME", default_value = "2026-01-01T00:00:00", value_parser = parse_start)]
     pub event_log_start: i64,
+    /// Write every signal's SAE J2735 SPaT (JSON, one message per signal and step, one per
+    /// line; docs/SPAT.md) to FILE: what the world node publishes on `…/i/<id>/spat`.
+    #[arg(long, value_name = "FILE")]
+    pub spat: Option<PathBuf>,
 }
 
 /// `--event-log-start`: `YYYY-MM-DDTHH:MM:SS[.mmm]` in milliseconds since the epoch.
@@ -87,10 +92,11 @@ pub fn parse_start(s: &str) -> Result<i64, String> {
     fuzzylight_sim_world::event_log::parse_timestamp(s)
 }
 
-/// The taps of a bench episode: the recorder and the event log, each if asked for.
+/// The taps of a bench episode: the recorder, the event log and the SPaT, each if asked for.
 struct BenchTaps {
     recorder: Option<BenchRecorder>,
     events: Option<EventLogTap>,
+    spat: Option<SpatTap>,
 }
 
 impl EpisodeTap for BenchTaps {
@@ -163,6 +169,16 @@ impl EpisodeTap for BenchTaps {
             None => Ok(()),
         }
     }
+    fn signal_side(
+        &mut self,
+        world: &fuzzylight_sim_world::World,
+        signals: &fuzzylight_sim_world::SignalSides,
+    ) -> Result<()> {
+        match &mut self.spat {
+            Some(s) => s.signal_side(world, signals),
+            None => Ok(()),
+        }
+    }
 }
 
 /// The event log `--event-log` asks for, of `world` from its current step.
@@ -220,11 +236,23 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
         explore_seed: None,
         learn: false,
     });
+    let spat = args
+        .spat
+        .as_deref()
+        .map(|path| {
+            let config = fuzzylight_sim_world::spat::SpatConfig {
+                start_ms: args.event_log_start,
+                ..Default::default()
+            };
+            SpatTap::create(path, &world, config)
+        })
+        .transpose()?;
     let mut taps = BenchTaps {
         recorder,
         events: event_log_tap(args, &world)?,
+        spat,
     };
-    let tapped = taps.recorder.is_some() || taps.events.is_some();
+    let tapped = taps.recorder.is_some() || taps.events.is_some() || taps.spat.is_some();
     let result = run_episode_tapped(
         &mut world,
         &scenario.name(),
@@ -236,6 +264,9 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
     )?;
     if let Some(events) = taps.events {
         events.finish(&world)?;
+    }
+    if let Some(spat) = taps.spat {
+        spat.finish()?;
     }
     if let (Some(recorder), Some(path)) = (taps.recorder, &args.record) {
         let records = recorder.finish()?;
@@ -297,6 +328,7 @@ fn bench_roadnet_plan(args: &BenchArgs, scenario: &Scenario, seed: u32) -> Resul
         (args.key_dir.is_some(), "--key-dir"),
         (args.model.is_some(), "--model"),
         (args.recovery.is_some(), "--recovery"),
+        (args.spat.is_some(), "--spat"),
     ];
     if let Some((_, flag)) = unused.iter().find(|(given, _)| *given) {
         anyhow::bail!(

@@ -65,7 +65,7 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
         }
         server.signals.run_local_plans(&mut server.world);
         server.publish_signal_events();
-        server.step_world()?;
+        server.step_world().await?;
         server.progress();
         if !pace.is_zero() {
             paced += pace;

@@ -86,7 +86,7 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
         }
         server.signals.run_local_plans(&mut server.world);
         server.publish_signal_events();
-        server.step_world()?;
+        server.step_world().await?;
         server.progress();
         let due = start + step_wall.mul_f64((s + 1) as f64);
         tokio::select! {

@@ -131,6 +131,8 @@ pub struct Server {
     started: Instant,
     /// The hi-res event log and its file (`event_log.path`).
     event_log: Option<(crate::event_log::EventLog, crate::files::EventLogWriter)>,
+    /// The signals' SPaT and its publishers, one per intersection (`spat.enabled`).
+    spat: Option<(crate::spat::SpatFeed, Vec<ports::Publisher>)>,
     _layouts: zenoh::query::Queryable<()>,
     _token: zenoh::liveliness::LivelinessToken,
 }
@@ -282,9 +284,27 @@ impl Server {
             }
             None => None,
         };
+        let spat = if config.spat.enabled && n > 0 {
+            let feed = crate::spat::SpatFeed::new(
+                &world,
+                crate::spat::SpatConfig {
+                    start_ms: config.event_log.config()?.start_ms,
+                    mode: config.mode,
+                },
+            );
+            let mut pubs = Vec::with_capacity(n);
+            for i in 0..n {
+                let key = topics.intersection(IntersectionId(i as u32), Stream::Spat);
+                pubs.push(ports::publisher(&session, key, Urgency::Data).await?);
+            }
+            Some((feed, pubs))
+        } else {
+            None
+        };
         fuzzylight_runtime::notify::ready(&format!("world serving {n} intersections"));
         Ok(Self {
             event_log,
+            spat,
             undecodable: 0,
             world_keys,
             config,
@@ -479,23 +499,39 @@ impl Server {
             .map_err(anyhow::Error::from_boxed)
     }
 
-    /// Real time: the event log's timestamps are the wall clock from now on.
+    /// Real time: the event log's and the SPaT's timestamps are the wall clock from now on.
     pub fn start_event_clock(&mut self) {
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_millis() as i64);
+        let start = now - (self.world.time() * 1000.0).round() as i64;
         if let Some((log, _)) = &mut self.event_log {
-            let now = std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0, |d| d.as_millis() as i64);
-            log.set_start_ms(now - (self.world.time() * 1000.0).round() as i64);
+            log.set_start_ms(start);
+        }
+        if let Some((feed, _)) = &mut self.spat {
+            feed.set_start_ms(start);
         }
     }
 
-    /// One world step, and the event log's records of it.
-    pub fn step_world(&mut self) -> Result<()> {
+    /// One world step, the event log's records of it and every signal's SPaT of it.
+    pub async fn step_world(&mut self) -> Result<()> {
         self.world.step();
         if let Some((log, writer)) = &mut self.event_log {
             log.after_step(&self.world);
             let ready = log.take_ready(&self.world);
             writer.write(log, &ready).map_err(anyhow::Error::msg)?;
+        }
+        if let Some((feed, pubs)) = &mut self.spat {
+            for (i, publisher) in pubs.iter().enumerate() {
+                let Some(message) = feed.message(&self.world, &self.signals, i) else {
+                    continue;
+                };
+                let json = serde_json::to_vec(&message).context("serialising a SPaT")?;
+                publisher
+                    .put(json)
+                    .await
+                    .map_err(anyhow::Error::from_boxed)?;
+            }
         }
         Ok(())
     }

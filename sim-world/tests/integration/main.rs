@@ -11,3 +11,4 @@ mod junctions;
 mod lane_change;
 mod scenarios;
 mod signals;
+mod spat;
