@@ -161,6 +161,11 @@ pub struct LaunchOptions {
     /// The world node writes the hi-res event log here, its step 0 at this time (ms since
     /// the epoch, UTC), in one file (no rotation).
     pub event_log: Option<(PathBuf, i64)>,
+    /// The sensors', channel's and controllers' settings of a recording being replayed into
+    /// the nodes (`replay --into-nodes`: its sensor, matrix, noise, link, baseline and
+    /// FuzzyLight configurations); `None`: the nodes' defaults, with `noise`, `noise_seed`
+    /// and `link` above.
+    pub node_settings: Option<EpisodeConfig>,
 }
 
 impl LaunchOptions {
@@ -197,6 +202,7 @@ impl LaunchOptions {
             extra: BTreeMap::new(),
             record: None,
             event_log: None,
+            node_settings: None,
         }
     }
 
@@ -359,7 +365,7 @@ pub struct Deployment {
 
 /// A free port below Linux's ephemeral range (32768–60999), so the outgoing connections of
 /// other processes cannot take it between this check and the world's bind.
-fn free_port(attempt: u32) -> Result<u16> {
+pub fn free_port(attempt: u32) -> Result<u16> {
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.subsec_nanos())
@@ -414,6 +420,70 @@ impl Deployment {
                 world.signals().len() as u32
             }
         };
+        let fixed_port = options.port.is_some();
+        let mut d = Self::prepare(options, n)?;
+        let deadline = Instant::now() + d.options.startup_timeout;
+        // The port was free when chosen; should something take it before the world binds it,
+        // choose another (a bounded number of times) unless the caller fixed it.
+        for attempt in 1.. {
+            d.start_world()?;
+            match d.wait_line(deadline, |l| l.event == "serving") {
+                Ok(_) => break,
+                Err(e)
+                    if !fixed_port
+                        && attempt < 5
+                        && format!("{e:#}").contains("Address already in use") =>
+                {
+                    d.port = free_port(attempt)?;
+                }
+                Err(e) => return Err(e.context("waiting for sim-world to serve")),
+            }
+        }
+        if let Some(path) = d.options.record.clone() {
+            let header = d.options.recording_header()?;
+            let keys = d.recorder_keys()?;
+            let recorder =
+                crate::run_recorder::RunRecorder::start(&path, d.port, &d.scope, &header, keys);
+            d.recorder = Some(recorder.inspect_err(|_| d.stop_all())?);
+        }
+        d.spawn_nodes()?;
+        d.wait_line(deadline, |l| l.event == "started")
+            .context("waiting for every node to come up")?;
+        Ok(d)
+    }
+
+    /// Starts the channel and every sensor and controller of `intersections` intersections,
+    /// but no world: something else serves the world's part on `options.port` (a router on
+    /// 127.0.0.1 in `options.scope`), as `fuzzylight replay --into-nodes` does from a
+    /// recording. Returns at once; the caller waits for the nodes' presence and checks them
+    /// with [`Self::check_children`].
+    pub fn start_nodes(options: LaunchOptions, intersections: u32) -> Result<Self> {
+        if options.port.is_none() || options.scope.is_none() {
+            bail!("the nodes of a world served elsewhere need its port and scope");
+        }
+        if options.tls {
+            bail!("nodes of a world served elsewhere run without TLS");
+        }
+        let mut d = Self::prepare(options, intersections)?;
+        d.spawn_nodes()?;
+        Ok(d)
+    }
+
+    /// Spawns the channel (when there is an intersection) and each group's controller and
+    /// sensor.
+    fn spawn_nodes(&mut self) -> Result<()> {
+        if self.intersections > 0 {
+            self.spawn(ChildRole::Channel, false)?;
+        }
+        for g in 0..self.groups.len() {
+            self.spawn(ChildRole::Controller(g), false)?;
+            self.spawn(ChildRole::Sensor(g), false)?;
+        }
+        Ok(())
+    }
+
+    /// The deployment's scope, port, log directory, model and groups; no child yet.
+    fn prepare(options: LaunchOptions, n: u32) -> Result<Self> {
         let spec = options.controller;
         let mut options = options;
         let scope = options.scope.clone().unwrap_or_else(|| {
@@ -452,7 +522,6 @@ impl Deployment {
             );
         }
         let (_, lines) = mpsc::channel();
-        let fixed_port = options.port.is_some();
         let mut d = Self {
             options,
             scope,
@@ -468,39 +537,6 @@ impl Deployment {
         if d.options.tls {
             d.make_certificates()?;
         }
-        let deadline = Instant::now() + d.options.startup_timeout;
-        // The port was free when chosen; should something take it before the world binds it,
-        // choose another (a bounded number of times) unless the caller fixed it.
-        for attempt in 1.. {
-            d.start_world()?;
-            match d.wait_line(deadline, |l| l.event == "serving") {
-                Ok(_) => break,
-                Err(e)
-                    if !fixed_port
-                        && attempt < 5
-                        && format!("{e:#}").contains("Address already in use") =>
-                {
-                    d.port = free_port(attempt)?;
-                }
-                Err(e) => return Err(e.context("waiting for sim-world to serve")),
-            }
-        }
-        if let Some(path) = d.options.record.clone() {
-            let header = d.options.recording_header()?;
-            let keys = d.recorder_keys()?;
-            let recorder =
-                crate::run_recorder::RunRecorder::start(&path, d.port, &d.scope, &header, keys);
-            d.recorder = Some(recorder.inspect_err(|_| d.stop_all())?);
-        }
-        if d.intersections > 0 {
-            d.spawn(ChildRole::Channel, false)?;
-        }
-        for g in 0..d.groups.len() {
-            d.spawn(ChildRole::Controller(g), false)?;
-            d.spawn(ChildRole::Sensor(g), false)?;
-        }
-        d.wait_line(deadline, |l| l.event == "started")
-            .context("waiting for every node to come up")?;
         Ok(d)
     }
 
@@ -648,6 +684,10 @@ impl Deployment {
                 c.zenoh = client(c.zenoh);
                 c.noise.model = o.noise;
                 c.noise.seed = o.noise_seed;
+                if let Some(e) = &o.node_settings {
+                    c.noise = e.noise;
+                    c.link = e.link.clone();
+                }
                 ("channel", to_toml(&c))
             }
             ChildRole::Sensor(g) => {
@@ -660,6 +700,9 @@ impl Deployment {
                 c.zenoh = client(c.zenoh);
                 // Only the streams the controller reads, as in the in-process episode.
                 c.sensor.streams = sensor_streams(self.strategy()?);
+                if let Some(e) = &o.node_settings {
+                    c.sensor = e.sensor_config(self.strategy()?);
+                }
                 ("sensor", to_toml(&c))
             }
             ChildRole::Controller(g) => {
@@ -675,6 +718,12 @@ impl Deployment {
                 c.zenoh = client(c.zenoh);
                 // The recovery assumes the link's noise, as in the in-process episode.
                 c.fuzzy.recovery.noise = o.noise;
+                if let Some(e) = &o.node_settings {
+                    c.baselines = e.baselines.clone();
+                    c.matrix = e.matrix.clone();
+                    c.fuzzy = e.fuzzy.clone();
+                    c.fuzzy.recovery.noise = e.noise.model;
+                }
                 c.realtime.decision_period_ms = (15_000.0 / o.speed).round().max(1.0) as u64;
                 ("controller", to_toml(&c))
             }
@@ -812,8 +861,9 @@ impl Deployment {
         Ok(stdout)
     }
 
-    /// Checks that no child has exited; an exited one is an error naming it.
-    fn check_children(&mut self) -> Result<()> {
+    /// Checks that no child has exited; an exited one is an error naming it (and every other
+    /// child is stopped).
+    pub fn check_children(&mut self) -> Result<()> {
         for (role, c) in &mut self.children {
             if let Ok(Some(status)) = c.child.try_wait() {
                 if *role == ChildRole::World && status.success() {

@@ -10,4 +10,5 @@ pub mod keys;
 pub mod launcher;
 pub mod models;
 pub mod paper;
+pub mod node_replay;
 pub mod run_recorder;

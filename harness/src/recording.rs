@@ -516,28 +516,117 @@ fn setup_error(e: anyhow::Error) -> ReplayError {
     ReplayError::Setup(e)
 }
 
+/// A recording read for a replay: its header and setup, the recorded controller, every whole
+/// record with its byte offset, and where reading stopped early.
+#[derive(Debug, Clone)]
+pub struct LoadedRecording {
+    /// The header.
+    pub header: RecordingHeader,
+    /// The setup the header's `config` holds.
+    pub setup: RecordedSetup,
+    /// The recorded controller.
+    pub controller: NamedStrategy,
+    /// Every whole record, with the byte offset of its frame, in file order.
+    pub records: Vec<(u64, Record)>,
+    /// Where reading stopped at damage.
+    pub damage: Option<Damage>,
+    /// The recording ends with its end record.
+    pub clean_end: bool,
+}
+
+impl LoadedRecording {
+    /// Reads `path`: the prefix, the header and every whole record up to the first damage.
+    /// Refuses what this build cannot replay (another protocol version, an unknown
+    /// controller).
+    pub fn read(path: &Path) -> Result<Self, ReplayError> {
+        let bytes = std::fs::read(path).map_err(|source| ReplayError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let mut reader = Reader::open(&bytes).map_err(|source| ReplayError::Open {
+            path: path.to_owned(),
+            source,
+        })?;
+        let header = reader.header().clone();
+        let setup = RecordedSetup::decode(&header.config).map_err(setup_error)?;
+        if header.protocol_version != fuzzylight_proto::PROTOCOL_VERSION {
+            return Err(setup_error(anyhow::anyhow!(
+                "the recording's messages are of protocol version {}, this build speaks {}",
+                header.protocol_version,
+                fuzzylight_proto::PROTOCOL_VERSION
+            )));
+        }
+        let controller =
+            NamedStrategy::from_name(&setup.controller).map_err(|e| setup_error(e.into()))?;
+        // Read every whole record; stop at the first damage.
+        let mut records = Vec::new();
+        let mut damage = None;
+        for item in reader.by_ref() {
+            match item {
+                Ok(r) => records.push(r),
+                Err(d) => damage = Some(d),
+            }
+        }
+        let clean_end = reader.ended_cleanly();
+        Ok(Self {
+            header,
+            setup,
+            controller,
+            records,
+            damage,
+            clean_end,
+        })
+    }
+
+    /// True when the recording holds detections (a replay from detections needs them).
+    pub fn has_detections(&self) -> bool {
+        self.records
+            .iter()
+            .any(|(_, r)| matches!(r.body, RecordBody::Detections(_)))
+    }
+
+    /// The records in replay order, as indices into [`Self::records`]: by step, then
+    /// intersection, then kind (detections, messages, decision) — the order an in-process
+    /// episode has, and the order a lockstep controller sees (a decision at step s is taken on
+    /// the messages of step s and before). The end record is left out.
+    pub fn replay_order(&self) -> Vec<usize> {
+        let rank = |b: &RecordBody| match b {
+            RecordBody::Detections(_) => 0,
+            RecordBody::Received { .. } => 1,
+            RecordBody::Decision(_) => 2,
+            RecordBody::End { .. } => 3,
+        };
+        let mut events: Vec<(u64, u64, u8, usize)> = self
+            .records
+            .iter()
+            .enumerate()
+            .filter_map(|(k, (_, r))| {
+                let id = record_intersection(&r.body)?;
+                Some((r.step, u64::from(id.0), rank(&r.body), k))
+            })
+            .collect();
+        events.sort_by_key(|&(step, id, rank, k)| (step, id, rank, k));
+        events.into_iter().map(|(_, _, _, k)| k).collect()
+    }
+}
+
+/// The intersection a record is about (`None` for the end record).
+pub fn record_intersection(body: &RecordBody) -> Option<IntersectionId> {
+    match body {
+        RecordBody::Detections(d) => Some(d.header.intersection),
+        RecordBody::Received { intersection, .. } => Some(*intersection),
+        RecordBody::Decision(d) => Some(d.intersection),
+        RecordBody::End { .. } => None,
+    }
+}
+
 /// Replays a recording (see the module docs). Prints decisions when asked; returns the report.
 pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayReport, ReplayError> {
     let started = Instant::now();
-    let bytes = std::fs::read(&options.path).map_err(|source| ReplayError::Io {
-        path: options.path.clone(),
-        source,
-    })?;
-    let reader = Reader::open(&bytes).map_err(|source| ReplayError::Open {
-        path: options.path.clone(),
-        source,
-    })?;
-    let header = reader.header().clone();
-    let setup = RecordedSetup::decode(&header.config).map_err(setup_error)?;
-    if header.protocol_version != fuzzylight_proto::PROTOCOL_VERSION {
-        return Err(setup_error(anyhow::anyhow!(
-            "the recording's messages are of protocol version {}, this build speaks {}",
-            header.protocol_version,
-            fuzzylight_proto::PROTOCOL_VERSION
-        )));
-    }
-    let controller =
-        NamedStrategy::from_name(&setup.controller).map_err(|e| setup_error(e.into()))?;
+    let loaded = LoadedRecording::read(&options.path)?;
+    let header = loaded.header.clone();
+    let setup = loaded.setup.clone();
+    let controller = loaded.controller;
     let config = setup.episode_config(header.steps);
     if let Some(id) = options.intersection
         && !header.intersections.iter().any(|r| r.id.0 == id)
@@ -547,17 +636,14 @@ pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayRepo
             header.intersections.len()
         )));
     }
-    // Read every whole record; stop at the first damage.
-    let mut records = Vec::new();
-    let mut damage = None;
-    let mut reader = reader;
-    for item in reader.by_ref() {
-        match item {
-            Ok(r) => records.push(r),
-            Err(d) => damage = Some(d),
-        }
-    }
-    let clean_end = reader.ended_cleanly();
+    let order = loaded.replay_order();
+    let has_detections = loaded.has_detections();
+    let LoadedRecording {
+        records,
+        damage,
+        clean_end,
+        ..
+    } = loaded;
     let reads_y = controller.reads_measurements();
     let from = match options.from {
         ReplayFrom::Auto if setup.keyed && reads_y => ReplayFrom::Detections,
@@ -575,11 +661,7 @@ pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayRepo
         from,
         ..options.clone()
     };
-    if options.from == ReplayFrom::Detections
-        && !records
-            .iter()
-            .any(|(_, r)| matches!(r.body, RecordBody::Detections(_)))
-    {
+    if options.from == ReplayFrom::Detections && !has_detections {
         return Err(setup_error(anyhow::anyhow!(
             "the recording holds no detections (a {} recording): replay the received messages",
             header.source
@@ -597,31 +679,7 @@ pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayRepo
     }
     check_matrices(&mut nodes, &records, options.from)?;
 
-    // Group by step, then intersection, then kind (detections, messages, decision): the order
-    // an in-process episode has, and the order a lockstep controller sees (a decision at step s
-    // is taken on the messages of step s and before).
-    let rank = |b: &RecordBody| match b {
-        RecordBody::Detections(_) => 0,
-        RecordBody::Received { .. } => 1,
-        RecordBody::Decision(_) => 2,
-        RecordBody::End { .. } => 3,
-    };
-    let intersection_of = |b: &RecordBody| match b {
-        RecordBody::Detections(d) => Some(d.header.intersection),
-        RecordBody::Received { intersection, .. } => Some(*intersection),
-        RecordBody::Decision(d) => Some(d.intersection),
-        RecordBody::End { .. } => None,
-    };
     let total_records = records.len() as u64;
-    let mut events: Vec<(u64, u64, u8, usize)> = records
-        .iter()
-        .enumerate()
-        .filter_map(|(k, (_, r))| {
-            let id = intersection_of(&r.body)?;
-            Some((r.step, u64::from(id.0), rank(&r.body), k))
-        })
-        .collect();
-    events.sort_by_key(|&(step, id, rank, k)| (step, id, rank, k));
     let mut report = ReplayReport {
         source: header.source.clone(),
         controller: setup.controller.clone(),
@@ -636,25 +694,19 @@ pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayRepo
         wall_seconds: 0.0,
     };
     let pace_start = Instant::now();
-    let sim_start = events
+    let sim_start = order
         .first()
-        .map(|&(_, _, _, k)| records[k].1.sim_time.0)
+        .map(|&k| records[k].1.sim_time.0)
         .unwrap_or(0.0);
-    for &(_, id, _, k) in &events {
-        let Some(node) = nodes.get_mut(id as usize).and_then(Option::as_mut) else {
+    for &k in &order {
+        let (offset, record) = &records[k];
+        let Some(id) = record_intersection(&record.body) else {
             continue;
         };
-        let (offset, record) = &records[k];
-        if let Pace::Speed(speed) = options.pace {
-            let due = (record.sim_time.0 - sim_start) / speed;
-            let now = pace_start.elapsed().as_secs_f64();
-            // A damaged time (NaN, huge) must not make the replay wait forever or panic.
-            if due > now
-                && let Ok(wait) = Duration::try_from_secs_f64((due - now).min(3600.0))
-            {
-                std::thread::sleep(wait);
-            }
-        }
+        let Some(node) = nodes.get_mut(id.index()).and_then(Option::as_mut) else {
+            continue;
+        };
+        wait_for(options.pace, pace_start, sim_start, record.sim_time.0);
         match &record.body {
             RecordBody::Detections(d) => {
                 if options.from != ReplayFrom::Detections {
@@ -726,6 +778,21 @@ pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayRepo
     Ok(report)
 }
 
+/// Paces a replay: under [`Pace::Speed`], waits until `sim_time` is due, `speed` simulated
+/// seconds per wall second after `started` (simulated `sim_start`).
+pub fn wait_for(pace: Pace, started: Instant, sim_start: f64, sim_time: f64) {
+    if let Pace::Speed(speed) = pace {
+        let due = (sim_time - sim_start) / speed;
+        let now = started.elapsed().as_secs_f64();
+        // A damaged time (NaN, huge) must not make the replay wait forever or panic.
+        if due > now
+            && let Ok(wait) = Duration::try_from_secs_f64((due - now).min(3600.0))
+        {
+            std::thread::sleep(wait);
+        }
+    }
+}
+
 fn agent_for_replay(
     source: &AgentSource,
     model: Option<&Path>,
@@ -753,39 +820,7 @@ fn agent_for_replay(
             Ok(Some(Agent::new(cfg, *seed).map_err(|e| err(e.into()))?))
         }
         AgentSource::Checkpoint { dir, digest } => {
-            let (path, chosen) = match model {
-                Some(m) => (m.to_owned(), true),
-                None => (PathBuf::from(dir), false),
-            };
-            let found = model_digest(&path)
-                .with_context(|| {
-                    if chosen {
-                        format!("--model {}", path.display())
-                    } else {
-                        format!(
-                            "the recording was made with the model {dir}; pass --model DIR if \
-                             it has moved"
-                        )
-                    }
-                })
-                .map_err(err)?;
-            if found != *digest {
-                if !chosen {
-                    return Err(err(anyhow::anyhow!(
-                        "the model in {dir} is not the one the recording was made with \
-                         (digest {} recorded, {} found): pass --model with the recorded model",
-                        hex(&digest[..8]),
-                        hex(&found[..8])
-                    )));
-                }
-                eprintln!(
-                    "note: --model {} is not the recorded model (digest {} recorded, {} \
-                     found): decisions are expected to differ",
-                    path.display(),
-                    hex(&digest[..8]),
-                    hex(&found[..8])
-                );
-            }
+            let path = recorded_checkpoint(dir, digest, model)?;
             let agent = Agent::load(&path)
                 .with_context(|| format!("loading the model {}", path.display()))
                 .map_err(err)?
@@ -793,6 +828,51 @@ fn agent_for_replay(
             Ok(Some(agent))
         }
     }
+}
+
+/// The checkpoint directory a replay of a recording made with the checkpoint `dir` (of
+/// [`model_digest`] `digest`) loads: `model` when given (a note when it is not the recorded
+/// one: decisions are expected to differ), else `dir`, whose digest must be the recorded one.
+pub fn recorded_checkpoint(
+    dir: &str,
+    digest: &[u8; 32],
+    model: Option<&Path>,
+) -> Result<PathBuf, ReplayError> {
+    let err = |e: anyhow::Error| ReplayError::Setup(e);
+    let (path, chosen) = match model {
+        Some(m) => (m.to_owned(), true),
+        None => (PathBuf::from(dir), false),
+    };
+    let found = model_digest(&path)
+        .with_context(|| {
+            if chosen {
+                format!("--model {}", path.display())
+            } else {
+                format!(
+                    "the recording was made with the model {dir}; pass --model DIR if \
+                     it has moved"
+                )
+            }
+        })
+        .map_err(err)?;
+    if found != *digest {
+        if !chosen {
+            return Err(err(anyhow::anyhow!(
+                "the model in {dir} is not the one the recording was made with \
+                 (digest {} recorded, {} found): pass --model with the recorded model",
+                hex(&digest[..8]),
+                hex(&found[..8])
+            )));
+        }
+        eprintln!(
+            "note: --model {} is not the recorded model (digest {} recorded, {} \
+             found): decisions are expected to differ",
+            path.display(),
+            hex(&digest[..8]),
+            hex(&found[..8])
+        );
+    }
+    Ok(path)
 }
 
 fn hex(bytes: &[u8]) -> String {
@@ -1002,7 +1082,9 @@ fn fmt_request(r: Option<&PhaseRequest>) -> String {
     }
 }
 
-fn describe(step: u64, d: &Decision, replayed: Option<&PhaseRequest>, compare: bool) -> String {
+/// One line of a replay's output: the replayed decision at `step` (and with `compare`, how it
+/// compares with the recorded `d`).
+pub fn describe(step: u64, d: &Decision, replayed: Option<&PhaseRequest>, compare: bool) -> String {
     let mut line = format!(
         "step {step:>5} #{:<3} {}{}",
         d.intersection.0,
@@ -1034,7 +1116,9 @@ fn compare_requests(recorded: Option<&PhaseRequest>, replayed: Option<&PhaseRequ
     }
 }
 
-fn compare(step: u64, d: &Decision, replayed: Option<&PhaseRequest>) -> Option<String> {
+/// `None` when the replayed request equals the recorded decision's (phase, green to the bit,
+/// step and intersection), else what differs, in words.
+pub fn compare(step: u64, d: &Decision, replayed: Option<&PhaseRequest>) -> Option<String> {
     if compare_requests(d.request.as_ref(), replayed) {
         return None;
     }

@@ -1,5 +1,7 @@
 //! `fuzzylight replay`: a recording through fresh controllers
-//! ([`fuzzylight_harness::recording::replay`]); the exit code says how it compared.
+//! ([`fuzzylight_harness::recording::replay`]), or with `--into-nodes` its detections through
+//! real sensor, channel and controller node processes over iceoryx2 and zenoh
+//! ([`crate::node_replay`]); the exit code says how it compared.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -40,6 +42,21 @@ pub struct ReplayArgs {
     /// Print only the summary, not every decision.
     #[arg(long)]
     pub quiet: bool,
+    /// Feed the recorded detections to real node processes, as on a roadside unit: each
+    /// intersection's detections into its iceoryx2 detector service, read by a `sensor-node`
+    /// (`source = iceoryx2`), through `channel-sim` to a `controller-node`; this process plays
+    /// the world from the recording (statuses, layouts, due steps). With `--compare` the
+    /// nodes' decisions and the messages the channel delivers are checked against the
+    /// recorded ones. The node binaries are the ones beside this executable.
+    #[arg(long, conflicts_with = "intersection")]
+    pub into_nodes: bool,
+    /// With `--into-nodes`: the nodes' configs and logs go here (kept); default: a fresh
+    /// directory under the temp dir, removed after an identical replay.
+    #[arg(long, requires = "into_nodes")]
+    pub log_dir: Option<PathBuf>,
+    /// With `--into-nodes`: seconds a due controller may take to answer a step.
+    #[arg(long, default_value_t = 10.0, requires = "into_nodes")]
+    pub answer_timeout: f64,
 }
 
 /// Runs `fuzzylight replay`: exit 0 identical, 1 differs, 2 could not replay, 3 stopped at
@@ -58,6 +75,9 @@ pub fn execute(args: &ReplayArgs) -> Result<ExitCode> {
         Some(_) => None,
         None => shipped_stand_in(&args.file)?,
     };
+    if args.into_nodes {
+        return execute_into_nodes(args, pace);
+    }
     let options = ReplayOptions {
         path: args.file.clone(),
         pace,
@@ -125,6 +145,70 @@ fn shipped_stand_in(file: &std::path::Path) -> Result<Option<(PathBuf, PathBuf)>
         None => {
             let _ = std::fs::remove_dir_all(&tmp);
             Ok(None)
+        }
+    }
+}
+
+/// `fuzzylight replay --into-nodes`.
+fn execute_into_nodes(args: &ReplayArgs, pace: Pace) -> Result<ExitCode> {
+    use crate::node_replay::{
+        NodeReplayOptions, exit_code as nodes_exit_code, replay_into_nodes, summarise_nodes,
+    };
+    if args.from == ReplayFrom::Received {
+        eprintln!(
+            "error: --into-nodes feeds the recorded detections to sensor nodes: it replays \
+             --from detections, not --from received"
+        );
+        return Ok(ExitCode::from(2));
+    }
+    if !(args.answer_timeout.is_finite() && args.answer_timeout > 0.0) {
+        eprintln!(
+            "error: --answer-timeout {}: expected a positive number of seconds",
+            args.answer_timeout
+        );
+        return Ok(ExitCode::from(2));
+    }
+    let shipped = match &args.model {
+        Some(_) => None,
+        None => shipped_stand_in(&args.file)?,
+    };
+    let programs = crate::launcher::NodePrograms::beside_current_exe()?;
+    let mut options = NodeReplayOptions::new(&args.file, programs);
+    options.pace = pace;
+    options.compare = args.compare;
+    options.print = !args.quiet;
+    options.model = args
+        .model
+        .clone()
+        .or_else(|| shipped.as_ref().map(|(_, dir)| dir.clone()));
+    options.log_dir = args.log_dir.clone();
+    options.answer_timeout = std::time::Duration::from_secs_f64(args.answer_timeout);
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let result = replay_into_nodes(&options, &mut out);
+    if let Some((tmp, _)) = shipped {
+        let _ = std::fs::remove_dir_all(tmp);
+    }
+    match result {
+        Ok(report) => {
+            let _ = out.flush();
+            summarise_nodes(&report, &options, &mut std::io::stderr());
+            let code = nodes_exit_code(&report);
+            if code == 0 && args.log_dir.is_none() {
+                // Nothing to look at after an identical replay: leave no directory behind.
+                let _ = std::fs::remove_dir_all(&report.log_dir);
+            } else {
+                eprintln!("the nodes' configs and logs: {}", report.log_dir.display());
+            }
+            Ok(ExitCode::from(code))
+        }
+        Err(e) => {
+            let what = match &e {
+                ReplayError::Io { .. } | ReplayError::Open { .. } => "cannot read the recording",
+                ReplayError::Setup(_) => "cannot replay the recording into the nodes",
+            };
+            eprintln!("error: {what}: {e}");
+            Ok(ExitCode::from(2))
         }
     }
 }

@@ -5,8 +5,12 @@
 use std::path::{Path, PathBuf};
 
 use fuzzylight_deploy::launcher::{DeploymentReport, run_deployment};
+use fuzzylight_deploy::node_replay::{
+    NodeReplayOptions, NodeReplayReport, exit_code, replay_into_nodes,
+};
 use fuzzylight_harness::recording::{Pace, ReplayFrom, ReplayOptions, replay};
-use fuzzylight_proto::recording::{Reader, RecordBody};
+use fuzzylight_proto::PhaseIndex;
+use fuzzylight_proto::recording::{Reader, Record, RecordBody, encode_record};
 
 use crate::common::{options, scratch_dir};
 
@@ -139,4 +143,128 @@ fn a_keyed_run_records_no_key_and_replays_under_fresh_keys_to_identical_decision
         assert!(report.decisions >= d.world.signals.decisions && report.decisions > 10);
         assert_eq!(report.equal, report.decisions, "{controller}");
     }
+}
+
+/// Replays `file` into real node processes (the multi-call binary), comparing.
+fn into_nodes(file: &Path, name: &str) -> NodeReplayReport {
+    let mut o = NodeReplayOptions::new(file, crate::common::programs());
+    o.log_dir = Some(scratch_dir(name));
+    replay_into_nodes(&o, &mut Vec::new()).expect("replay into the nodes")
+}
+
+/// `file` with the records `change` returns replaced (each still a whole, valid frame), into
+/// `out`; returns the byte offset and step of the first record changed.
+fn rewritten(
+    file: &Path,
+    out: &Path,
+    mut change: impl FnMut(&Record) -> Option<Record>,
+) -> Option<(u64, u64)> {
+    let bytes = std::fs::read(file).unwrap();
+    let items: Vec<_> = Reader::open(&bytes).unwrap().map(Result::unwrap).collect();
+    let mut first = None;
+    let mut changed = bytes[..items[0].0 as usize].to_vec();
+    for (k, (offset, record)) in items.iter().enumerate() {
+        let end = items.get(k + 1).map_or(bytes.len(), |n| n.0 as usize);
+        match change(record) {
+            Some(new) => {
+                first.get_or_insert((*offset, record.step));
+                changed.extend(encode_record(&new));
+            }
+            None => changed.extend(&bytes[*offset as usize..end]),
+        }
+    }
+    std::fs::write(out, changed).unwrap();
+    first
+}
+
+/// Issue 18, item 7: a recorded lockstep run replays into real node processes as on a roadside
+/// unit — each intersection's recorded detections written into its iceoryx2 detector service,
+/// read by a `sensor-node` with `source = iceoryx2`, relayed by `channel-sim` to a
+/// `controller-node`, the world's part (layouts, statuses, due steps) played from the
+/// recording — and the nodes decide as recorded, on the messages the recording holds. A changed
+/// decision, and changed detections, are reported as differing.
+#[test]
+fn a_recorded_run_replays_into_real_nodes_through_iceoryx2() {
+    let mut files = Vec::new();
+    for controller in ["max-pressure", "fuzzylight"] {
+        let (file, d) = recorded_run(&format!("rec-nodes-{controller}"), 300, controller);
+        files.push(file.clone());
+        let report = into_nodes(&file, &format!("rec-nodes-{controller}-logs"));
+        let r = &report.replay;
+        assert_eq!(r.first_difference, None, "{controller}: {report:?}");
+        assert_eq!(
+            report.measurements.first_difference, None,
+            "{controller}: {report:?}"
+        );
+        assert_eq!(exit_code(&report), 0);
+        assert!(r.clean_end && r.damage.is_none());
+        assert_eq!(r.rejected, 0, "{controller}: {report:?}");
+        assert!(
+            r.decisions >= d.world.signals.decisions && r.decisions > 20,
+            "{controller}: {report:?} {d:?}"
+        );
+        assert_eq!(r.equal, r.decisions, "{controller}");
+        // The detections went through iceoryx2, and what the channel delivered is what the
+        // recorded controllers received, byte for byte.
+        assert!(report.frames >= r.decisions - report.withheld, "{report:?}");
+        let m = &report.measurements;
+        assert!(m.compared >= r.decisions - report.withheld, "{report:?}");
+        assert_eq!((m.equal, m.missing), (m.compared, 0), "{report:?}");
+        assert_eq!(report.processes, 1 + 2 * 4);
+    }
+
+    // A decision the recording has differently: exit 1 at that step and byte.
+    let file = &files[0];
+    let changed = scratch_dir("rec-nodes-changed").join("changed.rec");
+    let mut k = 0;
+    let (offset, step) = rewritten(file, &changed, |r| match &r.body {
+        RecordBody::Decision(d) if d.request.is_some() && !d.fallback => {
+            k += 1;
+            (k == 20).then(|| {
+                let mut r = r.clone();
+                if let RecordBody::Decision(d) = &mut r.body
+                    && let Some(req) = d.request.as_mut()
+                {
+                    req.phase = PhaseIndex(req.phase.0 % 4 + 1);
+                }
+                r
+            })
+        }
+        _ => None,
+    })
+    .expect("a 20th decision");
+    let report = into_nodes(&changed, "rec-nodes-changed-logs");
+    let diff = report.replay.first_difference.clone().expect("a difference");
+    assert_eq!((diff.step, diff.offset), (step, offset), "{diff:?}");
+    assert!(diff.what.contains(&format!("at step {step} ")), "{diff:?}");
+    assert_eq!(exit_code(&report), 1);
+    assert_eq!(report.measurements.first_difference, None, "{report:?}");
+
+    // Detections the recorded sensor did not see: the sensor node measures other features,
+    // which are not the recorded ones.
+    let damaged = scratch_dir("rec-nodes-detections").join("detections.rec");
+    let mut k = 0;
+    let (_, step) = rewritten(file, &damaged, |r| match &r.body {
+        RecordBody::Detections(d) if d.vehicles.len() > 3 => {
+            k += 1;
+            (k == 10).then(|| {
+                let mut r = r.clone();
+                if let RecordBody::Detections(d) = &mut r.body {
+                    d.vehicles.clear();
+                }
+                r
+            })
+        }
+        _ => None,
+    })
+    .expect("a 10th detection frame with vehicles");
+    let report = into_nodes(&damaged, "rec-nodes-detections-logs");
+    let diff = report
+        .measurements
+        .first_difference
+        .clone()
+        .expect("a measurement difference");
+    assert_eq!(diff.step, step, "{diff:?}");
+    assert!(diff.what.contains("not the recorded one"), "{diff:?}");
+    assert_eq!(exit_code(&report), 1);
 }

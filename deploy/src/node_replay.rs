@@ -1,0 +1,1116 @@
+//! `fuzzylight replay FILE --into-nodes`: a recording's detections through real node processes,
+//! as on a roadside unit. The launcher starts a channel, and per intersection a `sensor-node`
+//! (`source = iceoryx2`) and a `controller-node` ([`Deployment::start_nodes`]); this process
+//! plays the world's part from the recording ([`WorldStandIn`]): it is their zenoh router,
+//! serves the recorded layouts, and at each recorded decision step writes the recorded
+//! detections into the intersection's iceoryx2 detector service
+//! ([`fuzzylight_runtime::detector::DetectorFeed`], the service and `#[repr(C)]` frame the
+//! sensor node reads on a roadside unit), publishes the recorded signal status, and waits for
+//! the controllers' lockstep answers, which carry their decisions. Each decision is compared
+//! with the recorded one (phase, green, step), and its next due step with the recording's next
+//! decision; the messages the channel delivers to the controllers are compared with the
+//! recorded ones byte for byte (y and features of an unkeyed recording; the features of a keyed
+//! one, opened under the fresh keys).
+//!
+//! A decision the recording took by the fixed plan (its controller's data was late or missing)
+//! is replayed by withholding that step's detections: the sensor measures nothing, and the
+//! controller waits its `data_wait_ms` and decides by its own fixed plan, as it did.
+//!
+//! A keyed recording runs under fresh keys ([`fresh_key`]), written mode 600 into the replay's
+//! log directory; the stand-in seals the statuses with the world's key and opens the sealed
+//! commands with the command key, as the signal does.
+//!
+//! What it does not do: the nodes run open loop on the recorded statuses (no engine steps, so a
+//! different decision changes no later status), and the run's `--set` overrides of the world
+//! are not applied (those of the sensors, channel and controllers are).
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow};
+use fuzzylight_harness::experiment::SignalControl;
+use fuzzylight_harness::recording::{
+    AgentSource, Difference, LoadedRecording, Pace, ReplayError, ReplayFrom, ReplayOptions,
+    ReplayReport, compare, describe, fresh_key, recorded_checkpoint, summarise, wait_for,
+};
+use fuzzylight_proto::auth::{self, MessageKey};
+use fuzzylight_proto::lockstep::{self, ControllerAck, Coordination, EpisodeEnd, LayoutReply};
+use fuzzylight_proto::recording::{Decision, RecordBody};
+use fuzzylight_proto::topics::{Role, Stream, Topics};
+use fuzzylight_proto::{
+    Detections, Envelope, IntersectionId, Key, Message, PhaseRequest, Seconds, SensorLayout,
+};
+use fuzzylight_runtime::detector::DetectorFeed;
+use fuzzylight_runtime::{ZenohConfig, ZenohMode};
+use zenoh::Wait;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::SampleKind;
+
+use crate::launcher::{Deployment, LaunchOptions, NodePrograms, free_port};
+
+/// `fuzzylight replay --into-nodes` options.
+#[derive(Debug, Clone)]
+pub struct NodeReplayOptions {
+    /// The recording.
+    pub path: PathBuf,
+    /// Pace.
+    pub pace: Pace,
+    /// Compare every decision and delivered message with the recorded ones.
+    pub compare: bool,
+    /// Use this checkpoint instead of the recorded one.
+    pub model: Option<PathBuf>,
+    /// Print every decision on stdout.
+    pub print: bool,
+    /// The node programs.
+    pub programs: NodePrograms,
+    /// The nodes' configs and logs (default: a fresh directory under the temp dir).
+    pub log_dir: Option<PathBuf>,
+    /// How long the nodes may take to come up.
+    pub startup_timeout: Duration,
+    /// How long a due controller may take to answer a step (it waits up to its
+    /// `data_wait_ms`, 1.5 s by default, for its data).
+    pub answer_timeout: Duration,
+}
+
+impl NodeReplayOptions {
+    /// The defaults: node programs `programs`, as fast as possible, comparing, quiet.
+    pub fn new(path: &Path, programs: NodePrograms) -> Self {
+        Self {
+            path: path.to_owned(),
+            pace: Pace::AsFastAsPossible,
+            compare: true,
+            model: None,
+            print: false,
+            programs,
+            log_dir: None,
+            startup_timeout: Duration::from_secs(60),
+            answer_timeout: Duration::from_secs(10),
+        }
+    }
+}
+
+/// The messages the channel delivered to the controllers, against the recorded ones.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MeasurementCheck {
+    /// Delivered messages compared (y, features and gap notices).
+    pub compared: u64,
+    /// Of those, byte for byte a recorded message of the same intersection, stream and step.
+    pub equal: u64,
+    /// Recorded messages of the replayed steps that the replay did not deliver.
+    pub missing: u64,
+    /// The first difference (a message that is not the recorded one, or one not delivered).
+    pub first_difference: Option<Difference>,
+    /// What was not compared, and why (a keyed recording's y).
+    pub not_compared: Option<String>,
+}
+
+/// What a replay into the nodes did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeReplayReport {
+    /// The decisions, as [`fuzzylight_harness::recording::replay`] reports them.
+    pub replay: ReplayReport,
+    /// The delivered messages.
+    pub measurements: MeasurementCheck,
+    /// Recorded fixed-plan decisions replayed by withholding the step's detections.
+    pub withheld: u64,
+    /// Detection frames written into the iceoryx2 detector services (retransmissions too).
+    pub frames: u64,
+    /// Node processes started.
+    pub processes: usize,
+    /// The nodes' configs and logs.
+    pub log_dir: PathBuf,
+}
+
+/// Exit code of a replay into the nodes: 0 identical (or replayed without comparing) to the
+/// end, 1 a decision or a delivered message differs, 3 stopped at damage.
+pub fn exit_code(report: &NodeReplayReport) -> u8 {
+    if report.replay.first_difference.is_some() || report.measurements.first_difference.is_some()
+    {
+        1
+    } else if report.replay.damage.is_some() {
+        3
+    } else {
+        0
+    }
+}
+
+/// Prints the summary (stderr) in words.
+pub fn summarise_nodes(report: &NodeReplayReport, options: &NodeReplayOptions, err: &mut dyn Write) {
+    let _ = writeln!(
+        err,
+        "through {} node processes (sensor-node source = iceoryx2, channel-sim, \
+         controller-node); {} detection frames written to iceoryx2",
+        report.processes, report.frames
+    );
+    if report.withheld > 0 {
+        let _ = writeln!(
+            err,
+            "{} recorded fixed-plan decisions replayed by withholding their detections",
+            report.withheld
+        );
+    }
+    let as_replay = ReplayOptions {
+        path: options.path.clone(),
+        pace: options.pace,
+        compare: options.compare,
+        intersection: None,
+        model: options.model.clone(),
+        from: ReplayFrom::Detections,
+        print: options.print,
+    };
+    summarise(&report.replay, &as_replay, err);
+    if options.compare {
+        let m = &report.measurements;
+        match &m.first_difference {
+            None => {
+                let _ = writeln!(
+                    err,
+                    "measurements identical: all {} messages the channel delivered equal the \
+                     recorded ones",
+                    m.equal
+                );
+            }
+            Some(d) => {
+                let _ = writeln!(
+                    err,
+                    "measurements DIFFER: first difference {} (recorded at byte {}); {} of {} \
+                     delivered messages equal, {} recorded messages not delivered",
+                    d.what, d.offset, m.equal, m.compared, m.missing
+                );
+            }
+        }
+        if let Some(why) = &m.not_compared {
+            let _ = writeln!(err, "note: {why}");
+        }
+    }
+}
+
+/// What reaches the stand-in from its zenoh callbacks.
+enum Event {
+    Alive(Role, u32, bool),
+    Ack(Option<IntersectionId>, Vec<u8>),
+    Data(IntersectionId, Stream, Vec<u8>),
+}
+
+/// The world's part, played from a recording: the deployment's zenoh router, the layout
+/// service, the iceoryx2 detector feeds and the status publishers.
+struct WorldStandIn {
+    session: zenoh::Session,
+    events: mpsc::Receiver<Event>,
+    feeds: Vec<DetectorFeed>,
+    status_pubs: Vec<zenoh::pubsub::Publisher<'static>>,
+    tick_pub: zenoh::pubsub::Publisher<'static>,
+    present: BTreeSet<(Role, u32)>,
+    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    _layouts: zenoh::query::Queryable<()>,
+    _token: zenoh::liveliness::LivelinessToken,
+}
+
+fn boxed(e: zenoh::Error) -> anyhow::Error {
+    anyhow::Error::from_boxed(e)
+}
+
+impl WorldStandIn {
+    /// Opens the router on `127.0.0.1:port`, the layout service, the subscriptions and every
+    /// intersection's detector feed.
+    fn start(port: u16, topics: &Topics, layouts: &[SensorLayout], decision_steps: u64) -> Result<Self> {
+        let config = ZenohConfig::loopback(ZenohMode::Router, port)
+            .to_zenoh()
+            .context("the stand-in's zenoh config")?;
+        let session = zenoh::open(config)
+            .wait()
+            .map_err(boxed)
+            .with_context(|| format!("opening the replay's zenoh router on 127.0.0.1:{port}"))?;
+        let (tx, events) = mpsc::channel();
+        let mut subscribers = Vec::new();
+        let t = topics.clone();
+        let alive_tx = tx.clone();
+        subscribers.push(
+            session
+                .liveliness()
+                .declare_subscriber(topics.alive_all())
+                .history(true)
+                .callback(move |sample| {
+                    if let Some(k) = t.parse_alive(sample.key_expr().as_str()) {
+                        let present = sample.kind() == SampleKind::Put;
+                        let _ = alive_tx.send(Event::Alive(k.role, k.id, present));
+                    }
+                })
+                .wait()
+                .map_err(boxed)
+                .context("following presence")?,
+        );
+        let t = topics.clone();
+        let ack_tx = tx.clone();
+        subscribers.push(
+            session
+                .declare_subscriber(topics.every_intersection(Stream::Ack))
+                .callback(move |sample| {
+                    let on = t
+                        .parse_intersection(sample.key_expr().as_str())
+                        .map(|(id, _)| id);
+                    let _ = ack_tx.send(Event::Ack(on, sample.payload().to_bytes().into_owned()));
+                })
+                .wait()
+                .map_err(boxed)
+                .context("subscribing to the answers")?,
+        );
+        for stream in [Stream::Y, Stream::Features] {
+            let t = topics.clone();
+            let data_tx = tx.clone();
+            subscribers.push(
+                session
+                    .declare_subscriber(topics.every_intersection(stream))
+                    .callback(move |sample| {
+                        if let Some((id, s)) = t.parse_intersection(sample.key_expr().as_str()) {
+                            let bytes = sample.payload().to_bytes().into_owned();
+                            let _ = data_tx.send(Event::Data(id, s, bytes));
+                        }
+                    })
+                    .wait()
+                    .map_err(boxed)
+                    .context("subscribing to the delivered messages")?,
+            );
+        }
+        let layouts_queryable = {
+            let t = topics.clone();
+            let layouts = layouts.to_vec();
+            session
+                .declare_queryable(topics.every_intersection(Stream::Layout))
+                .callback(move |query| {
+                    let key = query.key_expr().as_str().to_owned();
+                    let Some((id, Stream::Layout)) = t.parse_intersection(&key) else {
+                        return;
+                    };
+                    let sent = match layouts.get(id.index()) {
+                        Some(layout) => {
+                            let reply = LayoutReply {
+                                intersection: id,
+                                intersections: layouts.len() as u32,
+                                layout: layout.clone(),
+                                decision_steps,
+                                clearance_steps: layout
+                                    .phases
+                                    .iter()
+                                    .map(|p| p.clearance_steps)
+                                    .max()
+                                    .unwrap_or(5),
+                            };
+                            query
+                                .reply(key, lockstep::encode(&Coordination::Layout(reply)))
+                                .wait()
+                        }
+                        None => query
+                            .reply_err(format!(
+                                "{}intersection {} is not in this recording: it has {} \
+                                 intersections",
+                                fuzzylight_runtime::query::REFUSAL,
+                                id.0,
+                                layouts.len()
+                            ))
+                            .wait(),
+                    };
+                    if let Err(e) = sent {
+                        tracing::warn!("could not answer a layout query: {e}");
+                    }
+                })
+                .wait()
+                .map_err(boxed)
+                .context("declaring the layout service")?
+        };
+        let mut feeds = Vec::new();
+        let mut status_pubs = Vec::new();
+        for i in 0..layouts.len() {
+            let id = IntersectionId(i as u32);
+            feeds.push(
+                DetectorFeed::open(&topics.detector_service(id))
+                    .with_context(|| format!("the iceoryx2 detector feed of {id}"))?,
+            );
+            status_pubs.push(control_publisher(&session, topics.intersection(id, Stream::Status))?);
+        }
+        let tick_pub = control_publisher(&session, topics.world_tick())?;
+        let token = session
+            .liveliness()
+            .declare_token(topics.alive(Role::World, 0))
+            .wait()
+            .map_err(boxed)
+            .context("announcing the stand-in")?;
+        Ok(Self {
+            session,
+            events,
+            feeds,
+            status_pubs,
+            tick_pub,
+            present: BTreeSet::new(),
+            _subscribers: subscribers,
+            _layouts: layouts_queryable,
+            _token: token,
+        })
+    }
+
+    fn close(self) {
+        let _ = self.session.close().wait();
+    }
+}
+
+/// A publisher of what the signals act on and the lockstep clock waits for (as the world's).
+fn control_publisher(
+    session: &zenoh::Session,
+    key: String,
+) -> Result<zenoh::pubsub::Publisher<'static>> {
+    session
+        .declare_publisher(key)
+        .priority(Priority::RealTime)
+        .congestion_control(CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(boxed)
+}
+
+/// One recorded decision to replay.
+struct Due {
+    /// Byte offset of its record.
+    offset: u64,
+    /// The intersection.
+    id: IntersectionId,
+    /// The recorded decision.
+    decision: Decision,
+}
+
+/// A recorded message's key: intersection, stream of its zenoh key, the step it claims.
+type MessageKeyOf = (u32, Stream, u64);
+
+/// The recording, arranged for the stand-in.
+struct Plan {
+    /// Decision steps in order, each with its due intersections in index order.
+    steps: BTreeMap<u64, Vec<Due>>,
+    /// Each intersection's decision steps (status steps) in order.
+    decision_steps: Vec<Vec<u64>>,
+    /// The first detections of (intersection, step).
+    detections: BTreeMap<(u32, u64), usize>,
+    /// The recorded messages to the controllers, with the offset of the first of each.
+    received: BTreeMap<MessageKeyOf, (u64, BTreeSet<Vec<u8>>)>,
+}
+
+impl Plan {
+    fn of(loaded: &LoadedRecording, n: usize) -> Self {
+        let mut steps: BTreeMap<u64, Vec<Due>> = BTreeMap::new();
+        let mut decision_steps = vec![Vec::new(); n];
+        let mut detections = BTreeMap::new();
+        let mut received: BTreeMap<MessageKeyOf, (u64, BTreeSet<Vec<u8>>)> = BTreeMap::new();
+        let mut seen = BTreeSet::new();
+        for k in loaded.replay_order() {
+            let (offset, record) = &loaded.records[k];
+            match &record.body {
+                RecordBody::Detections(d) => {
+                    detections
+                        .entry((d.header.intersection.0, record.step))
+                        .or_insert(k);
+                }
+                RecordBody::Received {
+                    intersection,
+                    stream,
+                    bytes,
+                } => {
+                    let stream = match stream {
+                        fuzzylight_proto::recording::ReceivedStream::Features => Stream::Features,
+                        _ => Stream::Y,
+                    };
+                    let step = match fuzzylight_proto::decode(bytes) {
+                        Ok(m) => m.claims().1,
+                        Err(_) => record.step,
+                    };
+                    received
+                        .entry((intersection.0, stream, step))
+                        .or_insert_with(|| (*offset, BTreeSet::new()))
+                        .1
+                        .insert(bytes.clone());
+                }
+                RecordBody::Decision(d) => {
+                    let i = d.intersection.index();
+                    // The world may send a step again: one decision per intersection and step.
+                    if i >= n || !seen.insert((i, record.step)) {
+                        continue;
+                    }
+                    decision_steps[i].push(d.status.header.seq);
+                    steps.entry(record.step).or_default().push(Due {
+                        offset: *offset,
+                        id: d.intersection,
+                        decision: *d,
+                    });
+                }
+                RecordBody::End { .. } => {}
+            }
+        }
+        for s in &mut decision_steps {
+            s.sort_unstable();
+        }
+        Self {
+            steps,
+            decision_steps,
+            detections,
+            received,
+        }
+    }
+
+    /// The recorded decision of `id` after status step `step`.
+    fn next_decision(&self, id: IntersectionId, step: u64) -> Option<u64> {
+        let steps = self.decision_steps.get(id.index())?;
+        let k = steps.partition_point(|&s| s <= step);
+        steps.get(k).copied()
+    }
+}
+
+/// What one due intersection of the current step still owes.
+struct Pending {
+    due: usize,
+    status: Vec<u8>,
+    detections: Option<Detections>,
+}
+
+/// Replays a recording's detections into real node processes (see the module docs). Prints
+/// decisions when asked; returns the report.
+pub fn replay_into_nodes(
+    options: &NodeReplayOptions,
+    out: &mut dyn Write,
+) -> Result<NodeReplayReport, ReplayError> {
+    let started = Instant::now();
+    let setup_err = ReplayError::Setup;
+    let loaded = LoadedRecording::read(&options.path)?;
+    let header = &loaded.header;
+    let setup = &loaded.setup;
+    let controller = loaded.controller;
+    if !loaded.has_detections() {
+        return Err(setup_err(anyhow!(
+            "the recording holds no detections (a {} recording without them): nothing to feed \
+             the sensor nodes; replay it without --into-nodes",
+            header.source
+        )));
+    }
+    for (i, rec) in header.intersections.iter().enumerate() {
+        if rec.id.index() != i {
+            return Err(setup_err(anyhow!(
+                "the recording's intersections are not numbered 0.. in order"
+            )));
+        }
+    }
+    let n = header.intersections.len();
+    let layouts: Vec<SensorLayout> = header
+        .intersections
+        .iter()
+        .map(|r| r.layout.clone())
+        .collect();
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    let scope = format!("replay-{}-{nanos}", std::process::id());
+    let topics = Topics::new(&scope)
+        .context("replay scope")
+        .map_err(setup_err)?;
+    let log_dir = options
+        .log_dir
+        .clone()
+        .unwrap_or_else(|| std::env::temp_dir().join(format!("fuzzylight-{scope}")));
+    std::fs::create_dir_all(&log_dir)
+        .with_context(|| format!("creating {}", log_dir.display()))
+        .map_err(setup_err)?;
+    let model = node_model(&setup.agent, options.model.as_deref(), &log_dir)?;
+    // A keyed recording: fresh keys, into files the nodes load (mode 600).
+    let keys: Vec<Key> = if setup.keyed {
+        header
+            .intersections
+            .iter()
+            .map(|r| fresh_key(&header.config_digest, r.id))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let key_dir = if keys.is_empty() {
+        None
+    } else {
+        let dir = log_dir.join("keys");
+        crate::keys::write(&dir, &keys).map_err(setup_err)?;
+        Some(dir)
+    };
+    let mut extra: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    for o in &setup.node_overrides {
+        match o.split_once(": ") {
+            Some((role @ ("sensor" | "channel" | "controller"), kv)) => {
+                extra.entry(role.to_owned()).or_default().push(kv.to_owned());
+            }
+            _ => eprintln!("note: the recorded override {o:?} is not applied (not a node's)"),
+        }
+    }
+    if extra
+        .get("controller")
+        .is_some_and(|kvs| kvs.iter().any(|kv| kv.replace(' ', "") == "learning.enabled=true"))
+    {
+        eprintln!(
+            "note: the recorded controllers learned on board, which a replay from their \
+             checkpoint does not reproduce: decisions are expected to differ"
+        );
+    }
+    let plan = Plan::of(&loaded, n);
+    let decision_grid = setup.episode.decision_steps.max(1);
+
+    // The stand-in binds its port first; should something take it meanwhile, choose another.
+    let mut stand_in = None;
+    let mut last = None;
+    for attempt in 0..5 {
+        let port = free_port(attempt).map_err(setup_err)?;
+        match WorldStandIn::start(port, &topics, &layouts, decision_grid) {
+            Ok(w) => {
+                stand_in = Some((w, port));
+                break;
+            }
+            Err(e) => last = Some(e),
+        }
+    }
+    let Some((mut world, port)) = stand_in else {
+        return Err(setup_err(
+            last.unwrap_or_else(|| anyhow!("no port for the replay's router")),
+        ));
+    };
+    let mut launch = LaunchOptions::new(options.programs.clone());
+    launch.controller = SignalControl::Strategy(controller);
+    launch.model = model;
+    launch.noise = setup.episode.noise.model;
+    launch.noise_seed = setup.episode.noise.seed;
+    launch.link = setup.episode.link.clone();
+    launch.key_dir = key_dir;
+    launch.steps = header.steps;
+    launch.seed = setup.world_seed;
+    launch.progress = false;
+    launch.in_process = Vec::new();
+    launch.scope = Some(scope.clone());
+    launch.port = Some(port);
+    launch.log_dir = Some(log_dir.clone());
+    launch.startup_timeout = options.startup_timeout;
+    launch.extra = extra;
+    launch.node_settings = Some(setup.episode_config(header.steps));
+    let mut nodes = match Deployment::start_nodes(launch, n as u32) {
+        Ok(d) => d,
+        Err(e) => {
+            world.close();
+            return Err(setup_err(e));
+        }
+    };
+    let processes = 1 + 2 * nodes.groups().len();
+    let result = drive(
+        &mut world,
+        &mut nodes,
+        &loaded,
+        &plan,
+        &keys,
+        options,
+        out,
+    );
+    nodes.stop_all();
+    world.close();
+    let mut run = result.map_err(setup_err)?;
+    run.replay.wall_seconds = started.elapsed().as_secs_f64();
+    Ok(NodeReplayReport {
+        replay: run.replay,
+        measurements: run.measurements,
+        withheld: run.withheld,
+        frames: run.frames,
+        processes,
+        log_dir,
+    })
+}
+
+/// The checkpoint directory the controller nodes load: the recorded one (its digest checked)
+/// or `--model`; a recorded untrained agent is written into the log directory.
+fn node_model(
+    source: &AgentSource,
+    model: Option<&Path>,
+    log_dir: &Path,
+) -> Result<Option<PathBuf>, ReplayError> {
+    match source {
+        AgentSource::None => Ok(None),
+        AgentSource::Checkpoint { dir, digest } => {
+            recorded_checkpoint(dir, digest, model).map(Some)
+        }
+        AgentSource::Untrained { seed, no_attention } => {
+            if let Some(dir) = model {
+                eprintln!(
+                    "note: replaying with the model {} instead of the recorded untrained agent \
+                     (seed {seed}): decisions are expected to differ",
+                    dir.display()
+                );
+                return Ok(Some(dir.to_owned()));
+            }
+            // The nodes load a checkpoint: the recorded untrained agent, saved.
+            let cfg = fuzzylight_controller_node::duration::DdpgConfig {
+                no_attention: *no_attention,
+                ..Default::default()
+            };
+            let dir = log_dir.join("untrained-model");
+            fuzzylight_controller_node::duration::Agent::new(cfg, *seed)
+                .map_err(anyhow::Error::from)
+                .and_then(|a| a.save(&dir, "untrained").map_err(anyhow::Error::from))
+                .with_context(|| format!("writing the recorded untrained agent into {}", dir.display()))
+                .map_err(ReplayError::Setup)?;
+            Ok(Some(dir))
+        }
+    }
+}
+
+struct Driven {
+    replay: ReplayReport,
+    measurements: MeasurementCheck,
+    withheld: u64,
+    frames: u64,
+}
+
+/// The stand-in's loop: the start barrier, then each recorded decision step in order.
+fn drive(
+    world: &mut WorldStandIn,
+    nodes: &mut Deployment,
+    loaded: &LoadedRecording,
+    plan: &Plan,
+    keys: &[Key],
+    options: &NodeReplayOptions,
+    out: &mut dyn Write,
+) -> Result<Driven> {
+    let n = loaded.header.intersections.len() as u32;
+    let mut report = ReplayReport {
+        source: loaded.header.source.clone(),
+        controller: loaded.setup.controller.clone(),
+        records: loaded.records.len() as u64,
+        decisions: 0,
+        equal: 0,
+        first_difference: None,
+        damage: loaded.damage.clone(),
+        clean_end: loaded.clean_end,
+        rejected: 0,
+        undecodable: 0,
+        wall_seconds: 0.0,
+    };
+    let mut delivered: Vec<(IntersectionId, Stream, Vec<u8>)> = Vec::new();
+    let mut rejected = vec![0u64; n as usize];
+    // The start barrier: every sensor and controller, and the channel.
+    let deadline = Instant::now() + options.startup_timeout;
+    let everyone = |p: &BTreeSet<(Role, u32)>| {
+        (0..n).all(|i| p.contains(&(Role::Sensor, i)) && p.contains(&(Role::Controller, i)))
+            && p.iter().any(|m| m.0 == Role::Channel)
+    };
+    while !everyone(&world.present) {
+        if Instant::now() >= deadline {
+            let missing: Vec<String> = (0..n)
+                .flat_map(|i| [(Role::Sensor, i), (Role::Controller, i)])
+                .filter(|m| !world.present.contains(m))
+                .map(|(r, i)| format!("{} {i}", r.chunk()))
+                .collect();
+            anyhow::bail!(
+                "the nodes did not come up within {} s (missing: {}; logs in {})",
+                options.startup_timeout.as_secs(),
+                if missing.is_empty() { "channel".into() } else { missing.join(", ") },
+                nodes.log_dir().display()
+            );
+        }
+        next_event(world, nodes, Duration::from_millis(100), &mut delivered)?;
+    }
+    let mut withheld = 0u64;
+    let mut frames = 0u64;
+    let pace_start = Instant::now();
+    let sim_start = plan
+        .steps
+        .values()
+        .next()
+        .and_then(|d| d.first())
+        .map_or(0.0, |d| d.decision.status.header.sim_time.0);
+    let mut replayed_steps: BTreeSet<(u32, u64)> = BTreeSet::new();
+    let mut withheld_steps: BTreeSet<(u32, u64)> = BTreeSet::new();
+    let mut stopped = false;
+    let mut last_time = Seconds(0.0);
+    for (&step, dues) in &plan.steps {
+        let decision = |due: &Due| -> (u64, Decision) { (due.offset, due.decision) };
+        let Some(first) = dues.first() else {
+            continue;
+        };
+        let sim_time = first.decision.status.header.sim_time;
+        last_time = sim_time;
+        wait_for(options.pace, pace_start, sim_start, sim_time.0);
+        let mut pending: BTreeMap<u32, Pending> = BTreeMap::new();
+        for (k, due) in dues.iter().enumerate() {
+            let (_, d) = decision(due);
+            let status = Message::SignalStatus(d.status);
+            let status = match keys.get(due.id.index()) {
+                Some(key) => Envelope::Sealed(auth::seal(&MessageKey::world(key, due.id), &status, b"")),
+                None => Envelope::Plain(status),
+            };
+            let detections = if d.fallback {
+                // The recorded controller's data was late or missing: so it is here.
+                withheld += 1;
+                withheld_steps.insert((due.id.0, d.status.header.seq));
+                None
+            } else {
+                plan.detections
+                    .get(&(due.id.0, step))
+                    .and_then(|&k| match &loaded.records[k].1.body {
+                        RecordBody::Detections(x) => Some(x.clone()),
+                        _ => None,
+                    })
+            };
+            replayed_steps.insert((due.id.0, d.status.header.seq));
+            pending.insert(
+                due.id.0,
+                Pending {
+                    due: k,
+                    status: fuzzylight_proto::encode(&status),
+                    detections,
+                },
+            );
+        }
+        for (&i, p) in &pending {
+            frames += send_inputs(world, i, p)?;
+        }
+        let tick = lockstep::WorldTick {
+            step,
+            sim_time,
+            mode: fuzzylight_proto::TimeMode::Lockstep,
+            due: dues.iter().map(|d| d.id).collect(),
+        };
+        world
+            .tick_pub
+            .put(lockstep::encode(&Coordination::Tick(tick)))
+            .wait()
+            .map_err(boxed)?;
+        let give_up = Instant::now() + options.answer_timeout;
+        let mut resend = Instant::now() + Duration::from_millis(250);
+        let mut acks: Vec<(ControllerAck, Option<PhaseRequest>, bool)> = Vec::new();
+        while !pending.is_empty() {
+            let now = Instant::now();
+            if now >= give_up {
+                break;
+            }
+            if now >= resend {
+                for (&i, p) in &pending {
+                    frames += send_inputs(world, i, p)?;
+                }
+                resend = now + Duration::from_millis(250);
+            }
+            let slice = give_up.min(resend).saturating_duration_since(now);
+            let Some((on, bytes)) = next_event(world, nodes, slice, &mut delivered)? else {
+                continue;
+            };
+            let a = match lockstep::decode(&bytes) {
+                Ok(Coordination::Ack(a)) => a,
+                Ok(_) => continue,
+                Err(_) => {
+                    report.undecodable += 1;
+                    continue;
+                }
+            };
+            // Only an intersection's controller writes its key (as the world takes it).
+            if on != Some(a.intersection) {
+                report.undecodable += 1;
+                continue;
+            }
+            let Some(p) = pending.get(&a.intersection.0) else {
+                continue;
+            };
+            let (_, d) = decision(&dues[p.due]);
+            if a.step != d.status.header.seq {
+                continue;
+            }
+            pending.remove(&a.intersection.0);
+            let (request, authentic) = match (&a.command, keys.get(a.intersection.index())) {
+                (Some(sealed), Some(key)) => {
+                    match auth::open(&MessageKey::commands(key, a.intersection), sealed, b"") {
+                        Ok(Message::PhaseRequest(r)) => (Some(r), true),
+                        _ => (None, false),
+                    }
+                }
+                (None, None) => (a.request, true),
+                (None, Some(_)) => (None, a.request.is_none()),
+                (Some(_), None) => (None, false),
+            };
+            acks.push((a, request, authentic));
+        }
+        // In intersection order, as the world applies them.
+        acks.sort_by_key(|(a, _, _)| a.intersection.0);
+        for (a, request, authentic) in &acks {
+            let due = dues
+                .iter()
+                .find(|d| d.id == a.intersection)
+                .context("an answer of an intersection not due")?;
+            let (offset, d) = decision(due);
+            report.decisions += 1;
+            rejected[a.intersection.index()] = a.rejected;
+            if options.print {
+                let shown = Decision {
+                    fallback: a.fallback,
+                    ..d
+                };
+                let _ = writeln!(out, "{}", describe(step, &shown, request.as_ref(), options.compare));
+            }
+            if !options.compare || report.first_difference.is_some() {
+                continue;
+            }
+            let what = if !authentic {
+                Some(format!(
+                    "at step {step} {}: the replayed controller's command does not \
+                     authenticate under the fresh key",
+                    a.intersection
+                ))
+            } else if let Some(what) = compare(step, &d, request.as_ref()) {
+                Some(what)
+            } else if a.fallback != d.fallback {
+                Some(format!(
+                    "at step {step} {} the recording decided {}, the replay {}",
+                    a.intersection,
+                    if d.fallback { "by the fixed plan" } else { "adaptively" },
+                    if a.fallback { "by the fixed plan" } else { "adaptively" },
+                ))
+            } else {
+                let next = a.next_due.max(a.step + 1);
+                match plan.next_decision(a.intersection, a.step) {
+                    Some(r) if r != next => Some(format!(
+                        "after step {step} {} the replayed controller is next due at step \
+                         {next}; the recording's next decision is at step {r}",
+                        a.intersection
+                    )),
+                    _ => None,
+                }
+            };
+            match what {
+                None => report.equal += 1,
+                Some(what) => {
+                    report.first_difference = Some(Difference {
+                        step,
+                        intersection: a.intersection,
+                        offset,
+                        what,
+                    });
+                }
+            }
+        }
+        if !pending.is_empty() {
+            // A controller that does not answer: no later step can be compared.
+            let (&i, p) = pending.iter().next().context("a pending intersection")?;
+            let (offset, _) = decision(&dues[p.due]);
+            if report.first_difference.is_none() {
+                report.first_difference = Some(Difference {
+                    step,
+                    intersection: IntersectionId(i),
+                    offset,
+                    what: format!(
+                        "at step {step} #{i}: the controller node did not answer within {} s \
+                         (logs in {})",
+                        options.answer_timeout.as_secs_f64(),
+                        nodes.log_dir().display()
+                    ),
+                });
+            }
+            stopped = true;
+            break;
+        }
+    }
+    let end = EpisodeEnd {
+        steps: plan.steps.keys().next_back().map_or(0, |s| s + 1),
+        sim_time: last_time,
+    };
+    let _ = world
+        .tick_pub
+        .put(lockstep::encode(&Coordination::End(end)))
+        .wait();
+    // What is still queued was delivered before the last answers.
+    while let Ok(e) = world.events.try_recv() {
+        if let Event::Data(id, s, b) = e {
+            delivered.push((id, s, b));
+        }
+    }
+    report.rejected = rejected.iter().sum();
+    let measurements = check_measurements(
+        plan,
+        &delivered,
+        keys,
+        &replayed_steps,
+        &withheld_steps,
+        stopped,
+    );
+    Ok(Driven {
+        replay: report,
+        measurements,
+        withheld,
+        frames,
+    })
+}
+
+/// Writes one due intersection's detections into its iceoryx2 feed (unless withheld) and
+/// publishes its status; returns the frames written.
+fn send_inputs(world: &WorldStandIn, i: u32, p: &Pending) -> Result<u64> {
+    let mut frames = 0;
+    if let (Some(d), Some(feed)) = (&p.detections, world.feeds.get(i as usize)) {
+        let left_out = feed.publish(d)?;
+        if left_out > 0 {
+            tracing::warn!(intersection = i, left_out, "detections frame full");
+        }
+        frames += 1;
+    }
+    if let Some(publisher) = world.status_pubs.get(i as usize) {
+        publisher.put(p.status.clone()).wait().map_err(boxed)?;
+    }
+    Ok(frames)
+}
+
+/// Waits up to `timeout` for the next event: presence is taken in, delivered messages kept;
+/// returns an answer (the intersection of its key, its bytes). Fails when a node exited.
+fn next_event(
+    world: &mut WorldStandIn,
+    nodes: &mut Deployment,
+    timeout: Duration,
+    delivered: &mut Vec<(IntersectionId, Stream, Vec<u8>)>,
+) -> Result<Option<(Option<IntersectionId>, Vec<u8>)>> {
+    let slice = timeout.min(Duration::from_millis(100));
+    match world.events.recv_timeout(slice) {
+        Ok(Event::Alive(role, id, present)) => {
+            if present {
+                world.present.insert((role, id));
+            } else {
+                world.present.remove(&(role, id));
+            }
+            Ok(None)
+        }
+        Ok(Event::Ack(on, bytes)) => Ok(Some((on, bytes))),
+        Ok(Event::Data(id, s, bytes)) => {
+            delivered.push((id, s, bytes));
+            Ok(None)
+        }
+        Err(mpsc::RecvTimeoutError::Timeout) => {
+            nodes.check_children()?;
+            Ok(None)
+        }
+        Err(mpsc::RecvTimeoutError::Disconnected) => {
+            anyhow::bail!("the replay's zenoh callbacks ended")
+        }
+    }
+}
+
+/// Compares what the channel delivered with the recorded messages of the replayed steps.
+fn check_measurements(
+    plan: &Plan,
+    delivered: &[(IntersectionId, Stream, Vec<u8>)],
+    keys: &[Key],
+    replayed: &BTreeSet<(u32, u64)>,
+    withheld: &BTreeSet<(u32, u64)>,
+    stopped: bool,
+) -> MeasurementCheck {
+    let keyed = !keys.is_empty();
+    let mut check = MeasurementCheck {
+        not_compared: keyed.then(|| {
+            "a keyed pair's y is measured with an A derived from its key, so the replay's y \
+             (under the fresh key's A) is not compared with the recorded y; its features are"
+                .to_owned()
+        }),
+        ..MeasurementCheck::default()
+    };
+    let last_step = replayed.iter().map(|&(_, s)| s).max().unwrap_or(0);
+    let mut seen: BTreeSet<MessageKeyOf> = BTreeSet::new();
+    let differ = |check: &mut MeasurementCheck, step, id: IntersectionId, offset, what: String| {
+        if check.first_difference.is_none() {
+            check.first_difference = Some(Difference {
+                step,
+                intersection: id,
+                offset,
+                what,
+            });
+        }
+    };
+    for (id, stream, bytes) in delivered {
+        let Ok(envelope) = fuzzylight_proto::decode(bytes) else {
+            check.compared += 1;
+            differ(&mut check, 0, *id, 0, format!("{id}: an undecodable message on {}", stream.chunk()));
+            continue;
+        };
+        // A keyed pair's messages, opened under the fresh epoch key as its controller opens
+        // them; a keyed y is not compared.
+        let plain = match (&envelope, keys.get(id.index())) {
+            (Envelope::Sealed(sealed), Some(key)) => {
+                match auth::open(&MessageKey::for_epoch(key, *id, sealed.epoch), sealed, b"") {
+                    Ok(m) => Envelope::Plain(m),
+                    Err(_) => {
+                        check.compared += 1;
+                        differ(&mut check, 0, *id, 0, format!("{id}: a message on {} that does not authenticate", stream.chunk()));
+                        continue;
+                    }
+                }
+            }
+            _ => envelope,
+        };
+        if keyed && matches!(plain, Envelope::Plain(Message::Measurement(_))) {
+            continue;
+        }
+        let step = plain.claims().1;
+        let key = (id.0, *stream, step);
+        seen.insert(key);
+        check.compared += 1;
+        let encoded = if keyed {
+            fuzzylight_proto::encode(&plain)
+        } else {
+            bytes.clone()
+        };
+        match plan.received.get(&key) {
+            Some((_, recorded)) if recorded.contains(&encoded) => check.equal += 1,
+            Some((offset, _)) => differ(
+                &mut check,
+                step,
+                *id,
+                *offset,
+                format!(
+                    "at step {step} {id}: the {} message the channel delivered is not the \
+                     recorded one",
+                    stream.chunk()
+                ),
+            ),
+            None => differ(
+                &mut check,
+                step,
+                *id,
+                0,
+                format!(
+                    "at step {step} {id}: the channel delivered a {} message the recording does \
+                     not have",
+                    stream.chunk()
+                ),
+            ),
+        }
+    }
+    // Recorded messages of the replayed steps that did not come.
+    for (&(i, stream, step), (offset, recorded)) in &plan.received {
+        if seen.contains(&(i, stream, step))
+            || !replayed.contains(&(i, step))
+            || withheld.contains(&(i, step))
+            || (stopped && step >= last_step)
+        {
+            continue;
+        }
+        let only_y = recorded.iter().all(|b| {
+            matches!(
+                fuzzylight_proto::decode(b),
+                Ok(Envelope::Plain(Message::Measurement(_)))
+            )
+        });
+        if keyed && only_y {
+            continue;
+        }
+        check.missing += 1;
+        differ(
+            &mut check,
+            step,
+            IntersectionId(i),
+            *offset,
+            format!(
+                "at step {step} #{i}: the recorded {} message was not delivered by the replay",
+                stream.chunk()
+            ),
+        );
+    }
+    check
+}
