@@ -535,7 +535,7 @@ impl Deployment {
             );
         }
         let (_, lines) = mpsc::channel();
-        let mut d = Self {
+        let d = Self {
             options,
             scope,
             port,

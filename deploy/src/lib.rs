@@ -9,6 +9,6 @@ pub mod cli;
 pub mod keys;
 pub mod launcher;
 pub mod models;
-pub mod paper;
 pub mod node_replay;
+pub mod paper;
 pub mod run_recorder;

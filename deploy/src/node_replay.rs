@@ -127,8 +127,7 @@ pub struct NodeReplayReport {
 /// Exit code of a replay into the nodes: 0 identical (or replayed without comparing) to the
 /// end, 1 a decision or a delivered message differs, 3 stopped at damage.
 pub fn exit_code(report: &NodeReplayReport) -> u8 {
-    if report.replay.first_difference.is_some() || report.measurements.first_difference.is_some()
-    {
+    if report.replay.first_difference.is_some() || report.measurements.first_difference.is_some() {
         1
     } else if report.replay.damage.is_some() {
         3
@@ -138,7 +137,11 @@ pub fn exit_code(report: &NodeReplayReport) -> u8 {
 }
 
 /// Prints the summary (stderr) in words.
-pub fn summarise_nodes(report: &NodeReplayReport, options: &NodeReplayOptions, err: &mut dyn Write) {
+pub fn summarise_nodes(
+    report: &NodeReplayReport,
+    options: &NodeReplayOptions,
+    err: &mut dyn Write,
+) {
     let _ = writeln!(
         err,
         "through {} node processes (sensor-node source = iceoryx2, channel-sim, \
@@ -216,7 +219,12 @@ fn boxed(e: zenoh::Error) -> anyhow::Error {
 impl WorldStandIn {
     /// Opens the router on `127.0.0.1:port`, the layout service, the subscriptions and every
     /// intersection's detector feed.
-    fn start(port: u16, topics: &Topics, layouts: &[SensorLayout], decision_steps: u64) -> Result<Self> {
+    fn start(
+        port: u16,
+        topics: &Topics,
+        layouts: &[SensorLayout],
+        decision_steps: u64,
+    ) -> Result<Self> {
         let config = ZenohConfig::loopback(ZenohMode::Router, port)
             .to_zenoh()
             .context("the stand-in's zenoh config")?;
@@ -329,7 +337,10 @@ impl WorldStandIn {
                 DetectorFeed::open(&topics.detector_service(id))
                     .with_context(|| format!("the iceoryx2 detector feed of {id}"))?,
             );
-            status_pubs.push(control_publisher(&session, topics.intersection(id, Stream::Status))?);
+            status_pubs.push(control_publisher(
+                &session,
+                topics.intersection(id, Stream::Status),
+            )?);
         }
         let tick_pub = control_publisher(&session, topics.world_tick())?;
         let token = session
@@ -540,15 +551,18 @@ pub fn replay_into_nodes(
     for o in &setup.node_overrides {
         match o.split_once(": ") {
             Some((role @ ("sensor" | "channel" | "controller"), kv)) => {
-                extra.entry(role.to_owned()).or_default().push(kv.to_owned());
+                extra
+                    .entry(role.to_owned())
+                    .or_default()
+                    .push(kv.to_owned());
             }
             _ => eprintln!("note: the recorded override {o:?} is not applied (not a node's)"),
         }
     }
-    if extra
-        .get("controller")
-        .is_some_and(|kvs| kvs.iter().any(|kv| kv.replace(' ', "") == "learning.enabled=true"))
-    {
+    if extra.get("controller").is_some_and(|kvs| {
+        kvs.iter()
+            .any(|kv| kv.replace(' ', "") == "learning.enabled=true")
+    }) {
         eprintln!(
             "note: the recorded controllers learned on board, which a replay from their \
              checkpoint does not reproduce: decisions are expected to differ"
@@ -600,15 +614,7 @@ pub fn replay_into_nodes(
         }
     };
     let processes = 1 + 2 * nodes.groups().len();
-    let result = drive(
-        &mut world,
-        &mut nodes,
-        &loaded,
-        &plan,
-        &keys,
-        options,
-        out,
-    );
+    let result = drive(&mut world, &mut nodes, &loaded, &plan, &keys, options, out);
     nodes.stop_all();
     world.close();
     let mut run = result.map_err(setup_err)?;
@@ -653,7 +659,12 @@ fn node_model(
             fuzzylight_controller_node::duration::Agent::new(cfg, *seed)
                 .map_err(anyhow::Error::from)
                 .and_then(|a| a.save(&dir, "untrained").map_err(anyhow::Error::from))
-                .with_context(|| format!("writing the recorded untrained agent into {}", dir.display()))
+                .with_context(|| {
+                    format!(
+                        "writing the recorded untrained agent into {}",
+                        dir.display()
+                    )
+                })
                 .map_err(ReplayError::Setup)?;
             Ok(Some(dir))
         }
@@ -709,7 +720,11 @@ fn drive(
             anyhow::bail!(
                 "the nodes did not come up within {} s (missing: {}; logs in {})",
                 options.startup_timeout.as_secs(),
-                if missing.is_empty() { "channel".into() } else { missing.join(", ") },
+                if missing.is_empty() {
+                    "channel".into()
+                } else {
+                    missing.join(", ")
+                },
                 nodes.log_dir().display()
             );
         }
@@ -741,7 +756,9 @@ fn drive(
             let (_, d) = decision(due);
             let status = Message::SignalStatus(d.status);
             let status = match keys.get(due.id.index()) {
-                Some(key) => Envelope::Sealed(auth::seal(&MessageKey::world(key, due.id), &status, b"")),
+                Some(key) => {
+                    Envelope::Sealed(auth::seal(&MessageKey::world(key, due.id), &status, b""))
+                }
                 None => Envelope::Plain(status),
             };
             let detections = if d.fallback {
@@ -750,12 +767,12 @@ fn drive(
                 withheld_steps.insert((due.id.0, d.status.header.seq));
                 None
             } else {
-                plan.detections
-                    .get(&(due.id.0, step))
-                    .and_then(|&k| match &loaded.records[k].1.body {
+                plan.detections.get(&(due.id.0, step)).and_then(|&k| {
+                    match &loaded.records[k].1.body {
                         RecordBody::Detections(x) => Some(x.clone()),
                         _ => None,
-                    })
+                    }
+                })
             };
             replayed_steps.insert((due.id.0, d.status.header.seq));
             pending.insert(
@@ -848,7 +865,11 @@ fn drive(
                     fallback: a.fallback,
                     ..d
                 };
-                let _ = writeln!(out, "{}", describe(step, &shown, request.as_ref(), options.compare));
+                let _ = writeln!(
+                    out,
+                    "{}",
+                    describe(step, &shown, request.as_ref(), options.compare)
+                );
             }
             if !options.compare || report.first_difference.is_some() {
                 continue;
@@ -865,8 +886,16 @@ fn drive(
                 Some(format!(
                     "at step {step} {} the recording decided {}, the replay {}",
                     a.intersection,
-                    if d.fallback { "by the fixed plan" } else { "adaptively" },
-                    if a.fallback { "by the fixed plan" } else { "adaptively" },
+                    if d.fallback {
+                        "by the fixed plan"
+                    } else {
+                        "adaptively"
+                    },
+                    if a.fallback {
+                        "by the fixed plan"
+                    } else {
+                        "adaptively"
+                    },
                 ))
             } else {
                 let next = a.next_due.max(a.step + 1);
@@ -1026,7 +1055,13 @@ fn check_measurements(
     for (id, stream, bytes) in delivered {
         let Ok(envelope) = fuzzylight_proto::decode(bytes) else {
             check.compared += 1;
-            differ(&mut check, 0, *id, 0, format!("{id}: an undecodable message on {}", stream.chunk()));
+            differ(
+                &mut check,
+                0,
+                *id,
+                0,
+                format!("{id}: an undecodable message on {}", stream.chunk()),
+            );
             continue;
         };
         // A keyed pair's messages, opened under the fresh epoch key as its controller opens
@@ -1037,7 +1072,16 @@ fn check_measurements(
                     Ok(m) => Envelope::Plain(m),
                     Err(_) => {
                         check.compared += 1;
-                        differ(&mut check, 0, *id, 0, format!("{id}: a message on {} that does not authenticate", stream.chunk()));
+                        differ(
+                            &mut check,
+                            0,
+                            *id,
+                            0,
+                            format!(
+                                "{id}: a message on {} that does not authenticate",
+                                stream.chunk()
+                            ),
+                        );
                         continue;
                     }
                 }

@@ -110,11 +110,13 @@ pub async fn serve(
     routes: Router,
     shutdown: Shutdown,
 ) -> Result<Server, ListenError> {
-    let listener = TcpListener::bind(addr).await.map_err(|source| ListenError {
-        what: what.to_owned(),
-        addr,
-        source,
-    })?;
+    let listener = TcpListener::bind(addr)
+        .await
+        .map_err(|source| ListenError {
+            what: what.to_owned(),
+            addr,
+            source,
+        })?;
     let bound = listener.local_addr().map_err(|source| ListenError {
         what: what.to_owned(),
         addr,

@@ -265,14 +265,30 @@ mod tests {
         let numbered = |k: u32| dir.join(format!("events.csv.{k}"));
         let mut kept = String::new();
         for p in (1..=keep).rev().map(numbered).chain([path.clone()]) {
-            let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-            assert!(text.starts_with(header), "{} starts with the header", p.display());
-            assert!(text.len() as u64 <= max_bytes, "{}: {} bytes", p.display(), text.len());
+            let text =
+                std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            assert!(
+                text.starts_with(header),
+                "{} starts with the header",
+                p.display()
+            );
+            assert!(
+                text.len() as u64 <= max_bytes,
+                "{}: {} bytes",
+                p.display(),
+                text.len()
+            );
             kept.push_str(&text[header.len()..]);
         }
-        assert!(!numbered(keep + 1).exists(), "only {keep} rotated files are kept");
+        assert!(
+            !numbered(keep + 1).exists(),
+            "only {keep} rotated files are kept"
+        );
         let all = std::fs::read_to_string(&whole).unwrap();
-        assert!(all.len() as u64 > 5 * max_bytes, "the run wrote enough to rotate often");
+        assert!(
+            all.len() as u64 > 5 * max_bytes,
+            "the run wrote enough to rotate often"
+        );
         assert!(
             all.ends_with(&kept),
             "the kept files are the log's last lines, in order, none lost or repeated"

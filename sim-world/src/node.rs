@@ -566,9 +566,13 @@ pub async fn run(
     shutdown: Shutdown,
 ) -> Result<WorldReport> {
     let mut server = server::Server::start(session, config, world).await?;
-    server.dashboard =
-        dashboard::Dashboard::start(&server.config.ui, &server.world, &server.signals, shutdown.clone())
-            .await?;
+    server.dashboard = dashboard::Dashboard::start(
+        &server.config.ui,
+        &server.world,
+        &server.signals,
+        shutdown.clone(),
+    )
+    .await?;
     server.wait_for_nodes(&shutdown).await?;
     match server.config.mode {
         TimeMode::Lockstep => lockstep::run(&mut server, &shutdown).await?,

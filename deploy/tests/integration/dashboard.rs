@@ -10,7 +10,9 @@ use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use fuzzylight_harness::experiment::{EpisodeConfig, EpisodeTap, NamedStrategy, run_episode_tapped};
+use fuzzylight_harness::experiment::{
+    EpisodeConfig, EpisodeTap, NamedStrategy, run_episode_tapped,
+};
 use fuzzylight_sim_world::observation::IntersectionObservation;
 use fuzzylight_sim_world::{Scenario, SignalEvent, World};
 
@@ -141,7 +143,14 @@ fn the_dashboard_shows_each_signals_phase_and_queues_as_the_world_has_them() {
     let ui: SocketAddr = format!("127.0.0.1:{}", free_port()).parse().unwrap();
     let steps = 1500;
     let mut run = fuzzylight()
-        .args(["run", "--controller", "fixed-time", "--noise", "none", "--json"])
+        .args([
+            "run",
+            "--controller",
+            "fixed-time",
+            "--noise",
+            "none",
+            "--json",
+        ])
         .args(["--steps", &steps.to_string(), "--pace-ms", "20"])
         .args(["--ui", &ui.to_string()])
         .arg("--log-dir")
@@ -159,12 +168,23 @@ fn the_dashboard_shows_each_signals_phase_and_queues_as_the_world_has_them() {
     }
     let page = http_get(ui, "/").unwrap();
     assert!(page.contains("FuzzyLight — live signals"), "{page:.300}");
-    assert!(!page.contains("http://") && !page.contains("https://"), "no CDN");
+    assert!(
+        !page.contains("http://") && !page.contains("https://"),
+        "no CDN"
+    );
     let chrome = |extra: &[&str], url: &str| {
         let out = Command::new(&browser)
-            .args(["--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"])
+            .args([
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-dev-shm-usage",
+            ])
             .args(["--no-first-run", "--window-size=1500,950"])
-            .arg(format!("--user-data-dir={}", dir.join("chromium").display()))
+            .arg(format!(
+                "--user-data-dir={}",
+                dir.join("chromium").display()
+            ))
             .args(extra)
             .arg(url)
             .output()
@@ -180,7 +200,10 @@ fn the_dashboard_shows_each_signals_phase_and_queues_as_the_world_has_them() {
     let url = format!("http://{ui}/?freeze_after=8");
     let dom = chrome(&["--virtual-time-budget=30000", "--dump-dom"], &url);
     let dom = String::from_utf8_lossy(&dom.stdout).into_owned();
-    assert!(dom.contains("data-frozen=\"true\""), "the page took 8 live updates: {dom:.500}");
+    assert!(
+        dom.contains("data-frozen=\"true\""),
+        "the page took 8 live updates: {dom:.500}"
+    );
     let shown = parse_rows(&dom);
     assert!(!shown.is_empty(), "no signal rows: {dom:.800}");
     let step = shown[0].0;
@@ -197,7 +220,11 @@ fn the_dashboard_shows_each_signals_phase_and_queues_as_the_world_has_them() {
     assert!(std::fs::metadata(&screenshot).is_ok_and(|m| m.len() > 10_000));
     eprintln!("dashboard screenshot: {}", screenshot.display());
     let out = run.wait_with_output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 
     // The world at that step, from the same episode in one process.
     let scenario = Scenario::CITY1;
@@ -234,5 +261,8 @@ fn the_dashboard_shows_each_signals_phase_and_queues_as_the_world_has_them() {
         assert_eq!(queues, want_queues, "signal {i}'s queues at step {step}");
         queued += want_queues.iter().map(|q| q.1).sum::<u32>();
     }
-    assert!(queued > 0, "some queue at step {step}, so the check compares numbers");
+    assert!(
+        queued > 0,
+        "some queue at step {step}, so the check compares numbers"
+    );
 }

@@ -163,7 +163,13 @@ fn spat_validates_against_the_schema_and_announces_when_each_state_really_change
             assert_eq!(back, m);
             let x = &m.intersections[0];
             assert_eq!(x.id.id as usize, i);
-            assert_eq!((m.time_stamp, x.moy), (x.moy, ((ms(s) - parse_timestamp("2026-01-01T00:00:00").unwrap()) / 60_000) as u32));
+            assert_eq!(
+                (m.time_stamp, x.moy),
+                (
+                    x.moy,
+                    ((ms(s) - parse_timestamp("2026-01-01T00:00:00").unwrap()) / 60_000) as u32
+                )
+            );
             assert_eq!(i64::from(x.time_stamp), ms(s).rem_euclid(60_000));
             assert_eq!(x.status, if sides.local_plan(i) { "0400" } else { "0200" });
             // What the world shows, by its own timeline.
@@ -226,7 +232,9 @@ fn spat_validates_against_the_schema_and_announces_when_each_state_really_change
             // Each state's run [b, e) that ends within the episode.
             let mut b = 0;
             while b < truth.len() {
-                let e = (b..truth.len()).find(|&k| truth[k] != truth[b]).unwrap_or(truth.len());
+                let e = (b..truth.len())
+                    .find(|&k| truth[k] != truth[b])
+                    .unwrap_or(truth.len());
                 if e == truth.len() {
                     break;
                 }
@@ -235,8 +243,14 @@ fn spat_validates_against_the_schema_and_announces_when_each_state_really_change
                 for k in b..e {
                     let (_, min, max, likely) = seen[k];
                     let at = format!("signal {i} group {group} {state:?} [{b}, {e}) at {k}");
-                    assert!(min.is_some_and(|m| m <= end), "{at}: min {min:?} after {end}");
-                    assert!(max.is_none_or(|m| m >= end), "{at}: max {max:?} before {end}");
+                    assert!(
+                        min.is_some_and(|m| m <= end),
+                        "{at}: min {min:?} after {end}"
+                    );
+                    assert!(
+                        max.is_none_or(|m| m >= end),
+                        "{at}: max {max:?} before {end}"
+                    );
                     if state != MovementPhaseState::StopAndRemain {
                         assert!(likely.is_some(), "{at}: no likely end");
                     }
@@ -269,9 +283,20 @@ fn spat_validates_against_the_schema_and_announces_when_each_state_really_change
             }
         }
     }
-    eprintln!("intervals checked {checked:?}, revisions {revised}, greens announced right from their start {exact_greens}");
-    assert!(checked[&MovementPhaseState::ProtectedMovementAllowed] >= 40, "{checked:?}");
-    assert!(checked[&MovementPhaseState::ProtectedClearance] >= 40, "{checked:?}");
-    assert!(checked[&MovementPhaseState::StopAndRemain] >= 40, "{checked:?}");
+    eprintln!(
+        "intervals checked {checked:?}, revisions {revised}, greens announced right from their start {exact_greens}"
+    );
+    assert!(
+        checked[&MovementPhaseState::ProtectedMovementAllowed] >= 40,
+        "{checked:?}"
+    );
+    assert!(
+        checked[&MovementPhaseState::ProtectedClearance] >= 40,
+        "{checked:?}"
+    );
+    assert!(
+        checked[&MovementPhaseState::StopAndRemain] >= 40,
+        "{checked:?}"
+    );
     assert!(revised > 0 && exact_greens > 0, "{revised} {exact_greens}");
 }

@@ -37,7 +37,9 @@ fn every_node_serves_metrics_and_a_controllers_decisions_rise() {
     o.in_process = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(180);
     let mut d = Deployment::start(o).expect("deployment");
-    let controller = d.metrics_addr(ChildRole::Controller(0)).expect("an address");
+    let controller = d
+        .metrics_addr(ChildRole::Controller(0))
+        .expect("an address");
     d.wait_line(deadline, progress_from(150)).unwrap();
     let first = get(controller, "/metrics");
     d.wait_line(deadline, progress_from(600)).unwrap();
@@ -58,16 +60,27 @@ fn every_node_serves_metrics_and_a_controllers_decisions_rise() {
         let addr = d.metrics_addr(role).unwrap();
         for path in ["/healthz", "/readyz"] {
             let answer = get(addr, path);
-            assert!(answer.starts_with("HTTP/1.1 200"), "{role} {path}: {answer}");
+            assert!(
+                answer.starts_with("HTTP/1.1 200"),
+                "{role} {path}: {answer}"
+            );
         }
     }
     let world = get(d.metrics_addr(ChildRole::World).unwrap(), "/metrics");
     assert!(world.contains("fuzzylight_world_step "), "{world}");
     let sensor = get(d.metrics_addr(ChildRole::Sensor(0)).unwrap(), "/metrics");
-    assert!(total(&sensor, "fuzzylight_sensor_observations_total") > 0, "{sensor}");
+    assert!(
+        total(&sensor, "fuzzylight_sensor_observations_total") > 0,
+        "{sensor}"
+    );
     let report = d.finish(Duration::from_secs(120)).expect("report");
     assert!(report.world.completed);
-    for name in ["sim-world", "channel-sim", "sensor-node-0", "controller-node-0"] {
+    for name in [
+        "sim-world",
+        "channel-sim",
+        "sensor-node-0",
+        "controller-node-0",
+    ] {
         assert!(report.metrics.contains_key(name), "{:?}", report.metrics);
     }
 }

@@ -234,7 +234,11 @@ fn a_recorded_run_replays_into_real_nodes_through_iceoryx2() {
     })
     .expect("a 20th decision");
     let report = into_nodes(&changed, "rec-nodes-changed-logs");
-    let diff = report.replay.first_difference.clone().expect("a difference");
+    let diff = report
+        .replay
+        .first_difference
+        .clone()
+        .expect("a difference");
     assert_eq!((diff.step, diff.offset), (step, offset), "{diff:?}");
     assert!(diff.what.contains(&format!("at step {step} ")), "{diff:?}");
     assert_eq!(exit_code(&report), 1);
