@@ -3,6 +3,7 @@
 //! - `any_intersection`: every controller on the foreign roadnets, across processes;
 //! - `e2e`: end-to-end runs across real node processes (world, channel, sensors, controllers);
 //! - `recording`: `fuzzylight run --record` across processes, replayed to the same decisions;
+//! - `spat`: the world node's SPaT on zenoh, as the in-process run derives it;
 //! - `metrics`: every node's `/metrics`, `/healthz`, `/readyz` during a run;
 //! - `notify`: the nodes' systemd notifications (READY, WATCHDOG, STOPPING);
 //! - `operator`: the faults an operator met (waiting for a router, stopping, exit 2 on bad
@@ -25,3 +26,4 @@ mod metrics;
 mod notify;
 mod operator;
 mod recording;
+mod spat;
