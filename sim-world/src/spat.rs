@@ -412,12 +412,15 @@ pub fn group_states(world: &World, i: usize, decider: Decider<'_>) -> Option<Vec
     )
 }
 
+/// A signal group's state, maxEndTime and likelyTime in a message (what makes its revision).
+type GroupContent = (u8, MovementPhaseState, u16, u16);
+
 /// What the feed remembers of a signal's last message.
 #[derive(Debug, Clone, Default)]
 struct Last {
     revision: u8,
     /// Status, and per group its state, maxEndTime and likelyTime.
-    content: Option<(String, Vec<(u8, MovementPhaseState, u16, u16)>)>,
+    content: Option<(String, Vec<GroupContent>)>,
 }
 
 /// The SPaT of every signal of a world, step by step.

@@ -69,8 +69,11 @@ fn attr<'a>(tag: &'a str, attr: &str) -> Option<&'a str> {
     Some(&tag[start..end])
 }
 
+/// Waiting vehicles per incoming road.
+type Queues = Vec<(String, u32)>;
+
 /// What the page shows: per signal row, (step, roadnet phase, [(road, waiting)]).
-type Shown = Vec<(u64, usize, Vec<(String, u32)>)>;
+type Shown = Vec<(u64, usize, Queues)>;
 
 fn parse_rows(dom: &str) -> Shown {
     let mut rows = Vec::new();
@@ -105,7 +108,7 @@ fn parse_rows(dom: &str) -> Shown {
 /// it shows and the waiting vehicles per incoming road (by lane id, `<road>_<k>`).
 struct Truth {
     at: u64,
-    seen: Option<Vec<(usize, Vec<(String, u32)>)>>,
+    seen: Option<Vec<(usize, Queues)>>,
 }
 
 impl EpisodeTap for Truth {
@@ -120,7 +123,7 @@ impl EpisodeTap for Truth {
             .enumerate()
             .map(|(i, layout)| {
                 world.observe(i, &mut obs);
-                let mut queues: Vec<(String, u32)> = Vec::new();
+                let mut queues: Queues = Vec::new();
                 for (lane, o) in layout.entering.iter().zip(&obs.entering) {
                     let road = lane.lane_id.rsplit_once('_').unwrap().0.to_owned();
                     match queues.iter_mut().find(|(r, _)| *r == road) {

@@ -49,7 +49,7 @@ impl Pseudo {
     fn ack(&mut self, w: &World, i: usize, s: u64) -> ControllerAck {
         let greens = w.signals()[i].plan.greens();
         let current = w.signal_state(i).current_green;
-        let phase = if self.next() % 3 == 0 {
+        let phase = if self.next().is_multiple_of(3) {
             current
         } else {
             greens[(self.next() % greens.len() as u64) as usize]
