@@ -123,6 +123,14 @@ impl ShippedModel {
         serde_json::from_value(value.get("provenance")?.clone()).ok()
     }
 
+    /// Its checkpoint digest, the one a recording names it by
+    /// ([`fuzzylight_harness::recording::checkpoint_digest`], equal to
+    /// [`fuzzylight_harness::recording::model_digest`] of the directory [`ShippedModel::write`]
+    /// makes).
+    pub fn digest(&self) -> [u8; 32] {
+        fuzzylight_harness::recording::checkpoint_digest(self.files.iter().copied())
+    }
+
     /// Writes its files into `dir` (created if needed).
     pub fn write(&self, dir: &Path) -> Result<()> {
         write_files(dir, &self.files)
@@ -198,14 +206,8 @@ pub fn write_shipped_model(
 /// `<temp>/fuzzylight-models/<name>-<digest>/`, written once (into a private directory, then
 /// renamed into place, so parallel runs never see half a checkpoint) and reused.
 pub fn materialise(model: &ShippedModel) -> Result<std::path::PathBuf> {
-    let mut h = Sha256::new();
-    for (name, bytes) in &model.files {
-        h.update(name.as_bytes());
-        h.update((bytes.len() as u64).to_le_bytes());
-        h.update(bytes);
-    }
     let root = std::env::temp_dir().join("fuzzylight-models");
-    let dir = root.join(format!("{}-{}", model.name, &hex(&h.finalize())[..16]));
+    let dir = root.join(format!("{}-{}", model.name, &hex(&model.digest())[..16]));
     if dir.join("meta.json").is_file() {
         return Ok(dir);
     }
@@ -233,15 +235,14 @@ pub fn write_shipped_model_with_digest(
     digest: &[u8; 32],
     dir: &Path,
 ) -> Result<Option<std::path::PathBuf>> {
-    for model in SHIPPED {
-        let out = dir.join(model.name);
-        model.write(&out)?;
-        if fuzzylight_harness::recording::model_digest(&out)? == *digest {
-            return Ok(Some(out));
+    match SHIPPED.iter().find(|m| m.digest() == *digest) {
+        Some(model) => {
+            let out = dir.join(model.name);
+            model.write(&out)?;
+            Ok(Some(out))
         }
-        let _ = std::fs::remove_dir_all(&out);
+        None => Ok(None),
     }
-    Ok(None)
 }
 
 fn write_files(dir: &Path, files: &Files) -> Result<()> {
@@ -288,6 +289,21 @@ mod tests {
                     "{name}/{file}"
                 );
             }
+            // One digest scheme: the shipped bytes' digest is the repository copy's, and a
+            // recording's digest finds the checkpoint again.
+            let digest = model.digest();
+            assert_eq!(
+                fuzzylight_harness::recording::model_digest(&repo).unwrap(),
+                digest,
+                "{name}"
+            );
+            let found = write_shipped_model_with_digest(&digest, &dir).unwrap();
+            assert_eq!(found, Some(dir.join(name)));
         }
+        assert_eq!(
+            write_shipped_model_with_digest(&[0; 32], &dir).unwrap(),
+            None
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -164,23 +164,41 @@ impl RecordedSetup {
 /// SHA-256 over the files an agent is loaded from (`meta.json` and every `*.safetensors`, in
 /// name order, each as its name, its length and its bytes).
 pub fn model_digest(dir: &Path) -> Result<[u8; 32]> {
-    let mut names = Vec::new();
+    let mut files = Vec::new();
     for entry in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
         let name = entry?.file_name().to_string_lossy().into_owned();
-        if name == "meta.json" || name.ends_with(".safetensors") {
-            names.push(name);
+        if is_checkpoint_file(&name) {
+            let bytes = std::fs::read(dir.join(&name))
+                .with_context(|| format!("reading {}", dir.join(&name).display()))?;
+            files.push((name, bytes));
         }
     }
-    names.sort();
+    Ok(checkpoint_digest(
+        files.iter().map(|(n, b)| (n.as_str(), b.as_slice())),
+    ))
+}
+
+/// The files of a checkpoint its digest covers: `meta.json` and the `.safetensors`.
+fn is_checkpoint_file(name: &str) -> bool {
+    name == "meta.json" || name.ends_with(".safetensors")
+}
+
+/// The one digest of a checkpoint, on disk ([`model_digest`]) or in memory (the shipped ones):
+/// SHA-256 over its files in name order, each as name ‖ length (u64 LE) ‖ bytes; files other
+/// than `meta.json` and `*.safetensors` are not part of it.
+pub fn checkpoint_digest<'a>(files: impl IntoIterator<Item = (&'a str, &'a [u8])>) -> [u8; 32] {
+    let mut files: Vec<(&str, &[u8])> = files
+        .into_iter()
+        .filter(|(name, _)| is_checkpoint_file(name))
+        .collect();
+    files.sort_by_key(|f| f.0);
     let mut h = Sha256::new();
-    for name in names {
-        let bytes = std::fs::read(dir.join(&name))
-            .with_context(|| format!("reading {}", dir.join(&name).display()))?;
+    for (name, bytes) in files {
         h.update(name.as_bytes());
         h.update((bytes.len() as u64).to_le_bytes());
-        h.update(&bytes);
+        h.update(bytes);
     }
-    Ok(h.finalize().into())
+    h.finalize().into()
 }
 
 /// The agent of a bench or replay run: loaded from a checkpoint, or fresh from a seed.

@@ -417,3 +417,97 @@ fn every_unit_does_not_restart_on_the_exit_code_of_bad_input() {
     }
     assert_eq!(units, 4, "the four node units in {}", dir.display());
 }
+
+/// The `FUZZYLIGHT_*` names in `text` (a name ending in `_` is a prefix, e.g.
+/// `FUZZYLIGHT_KEY_` of `FUZZYLIGHT_KEY_<id>`; one followed by `.` is a file name).
+fn fuzzylight_names(text: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut rest = text;
+    while let Some(at) = rest.find("FUZZYLIGHT_") {
+        let tail = &rest[at..];
+        let len = tail
+            .bytes()
+            .take_while(|b| b.is_ascii_uppercase() || b.is_ascii_digit() || *b == b'_')
+            .count();
+        // `docs/FUZZYLIGHT_PLUS.md` is a file, not a variable.
+        if !tail[len..].starts_with('.') {
+            out.push(tail[..len].to_owned());
+        }
+        rest = &tail[len..];
+    }
+    out
+}
+
+/// Every `FUZZYLIGHT_*` variable the repository reads or sets — in the crates' code (outside
+/// their unit tests), the operators' files under `deploy/` and `.ci/run` — is one the nodes
+/// know, so none of them warns about a variable its own scripts set (and a new variable cannot
+/// be added without telling [`fuzzylight_runtime::config::OTHER_ENV_VARS`]).
+#[test]
+fn every_fuzzylight_variable_the_repository_uses_is_known_to_the_nodes() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut files = Vec::new();
+    for dir in [
+        "proto",
+        "sim-world",
+        "sensor-node",
+        "channel-sim",
+        "controller-node",
+        "runtime",
+        "harness",
+        "deploy",
+        "tests",
+        ".ci",
+    ] {
+        files_under(&root.join(dir), &mut files);
+    }
+    let mut names: Vec<(String, PathBuf)> = Vec::new();
+    for path in files {
+        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+        let scanned = matches!(
+            ext,
+            "rs" | "sh" | "yaml" | "yml" | "env" | "service" | "toml"
+        ) || path.file_name().is_some_and(|n| n == "run");
+        // Test sources name mistyped variables on purpose; deploy/'s files and the crates'
+        // code do not.
+        let in_tests = path.components().any(|c| c.as_os_str() == "tests");
+        if !scanned || (ext == "rs" && in_tests) {
+            continue;
+        }
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            continue;
+        };
+        let code = match text.find("#[cfg(test)]") {
+            Some(at) if ext == "rs" => &text[..at],
+            _ => &text[..],
+        };
+        for name in fuzzylight_names(code) {
+            names.push((name, path.clone()));
+        }
+    }
+    assert!(
+        names.iter().any(|(n, _)| n == "FUZZYLIGHT_PYTHON")
+            && names
+                .iter()
+                .any(|(n, _)| n.starts_with("FUZZYLIGHT_CONTROLLER__")),
+        "the scan found the variables .ci/run and the env files set: {names:?}"
+    );
+    let unknown: Vec<_> = names
+        .iter()
+        .filter(|(n, _)| n != "FUZZYLIGHT_")
+        .filter(|(n, _)| {
+            // A prefix stands for its variables: `FUZZYLIGHT_KEY_` for `FUZZYLIGHT_KEY_0`, a
+            // A node's prefix (`FUZZYLIGHT_WORLD`, in a comment) for its `__KEY` variables.
+            let full = if n.ends_with('_') {
+                format!("{n}0")
+            } else {
+                n.clone()
+            };
+            let unknown = |v: String| !fuzzylight_runtime::config::unknown_env_vars([v]).is_empty();
+            unknown(full) && unknown(format!("{n}__KEY"))
+        })
+        .collect();
+    assert!(
+        unknown.is_empty(),
+        "variables the nodes would warn about: {unknown:?}"
+    );
+}

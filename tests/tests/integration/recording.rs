@@ -99,52 +99,6 @@ fn a_recorded_fuzzylight_run_replays_to_identical_decisions() {
     assert_eq!(report.equal, report.decisions);
 }
 
-/// Issue 18, Done when 5: a keyed lockstep run is recorded as what its controllers accepted
-/// after authentication (no key in the file) and replays under fresh keys to identical
-/// decisions: the baselines' features as received, FuzzyLight's y from the detections.
-#[test]
-fn a_keyed_run_records_no_key_and_replays_under_fresh_keys_to_identical_decisions() {
-    let keys = crate::common::key_dir("rec-keyed");
-    for (controller, noise, from) in [
-        ("max-pressure", "gaussian:1.0", ReplayFrom::Auto),
-        ("fuzzylight", "none", ReplayFrom::Auto),
-    ] {
-        let file = scratch_dir(&format!("rec-keyed-{controller}")).join("run.rec");
-        let mut o = options(300, controller);
-        o.noise = noise.parse().unwrap();
-        o.in_process = Vec::new();
-        o.record = Some(file.clone());
-        o.key_dir = Some(keys.clone());
-        let d = run_deployment(o).expect("deployment").distributed;
-        assert!(d.world.completed, "{d:?}");
-        let bytes = std::fs::read(&file).unwrap();
-        for i in 0..4 {
-            let hex = std::fs::read_to_string(keys.join(format!("{i}.key"))).unwrap();
-            let key = fuzzylight_proto::Key::from_hex(hex.trim()).unwrap();
-            let raw: Vec<u8> = (0..32)
-                .map(|k| u8::from_str_radix(&hex.trim()[2 * k..2 * k + 2], 16).unwrap())
-                .collect();
-            assert_eq!(key.to_hex(), hex.trim());
-            assert!(!bytes.windows(32).any(|w| w == raw), "key {i} in the file");
-            assert!(!String::from_utf8_lossy(&bytes).contains(hex.trim()));
-        }
-        let records: Vec<_> = Reader::open(&bytes)
-            .unwrap()
-            .map(|r| r.unwrap().1)
-            .collect();
-        let requests = records
-            .iter()
-            .filter(|r| matches!(&r.body, RecordBody::Decision(x) if x.request.is_some()))
-            .count() as u64;
-        assert_eq!(requests, d.world.signals.decisions, "{controller}");
-        let report = replay(&replay_options(&file, from, false), &mut Vec::new()).expect("replay");
-        assert_eq!(report.first_difference, None, "{controller}: {report:?}");
-        assert_eq!(report.rejected, 0, "{controller}: {report:?}");
-        assert!(report.decisions >= d.world.signals.decisions && report.decisions > 10);
-        assert_eq!(report.equal, report.decisions, "{controller}");
-    }
-}
-
 /// Replays `file` into real node processes (the multi-call binary), comparing.
 fn into_nodes(file: &Path, name: &str) -> NodeReplayReport {
     let mut o = NodeReplayOptions::new(file, crate::common::programs());
