@@ -177,6 +177,9 @@ impl ControllerNodeConfig {
                 self.strategy
             );
         }
+        if strategy.reads_measurements() {
+            self.fuzzy.recovery.validate().context("fuzzy.recovery")?;
+        }
         if self.learning.enabled && self.learning.train_every == 0 {
             bail!("learning.train_every must be positive");
         }

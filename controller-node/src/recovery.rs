@@ -65,6 +65,50 @@ pub struct RecoveryConfig {
     pub max_abs_value: f64,
 }
 
+impl RecoveryConfig {
+    /// Checks the settings and the solver parameters they give any A the protocol admits (at
+    /// most [`fuzzylight_proto::matrix::MAX_ENTRIES`] entries, so as many rows at most): a
+    /// noise scale so large that FISTA's λ or BPDN's δ is not finite is refused here, when a
+    /// node or a run is configured, not at its first handshake.
+    pub fn validate(&self) -> Result<(), RecoveryError> {
+        if !(self.max_abs_value.is_finite() && self.max_abs_value > 0.0) {
+            return Err(RecoveryError::BadConfig {
+                what: "max_abs_value",
+                value: self.max_abs_value,
+                expected: "finite and > 0",
+            });
+        }
+        let y_std = self.noise.y_std();
+        if !(y_std.is_finite() && y_std >= 0.0) {
+            return Err(RecoveryError::BadConfig {
+                what: "noise scale",
+                value: y_std,
+                expected: "finite and >= 0",
+            });
+        }
+        let rows = fuzzylight_proto::matrix::MAX_ENTRIES;
+        for (what, value) in [
+            (
+                "FISTA's lambda for this noise scale",
+                self.fista.lambda(rows, y_std),
+            ),
+            (
+                "BPDN's delta for this noise scale",
+                self.bpdn.delta(rows, y_std),
+            ),
+        ] {
+            if !value.is_finite() {
+                return Err(RecoveryError::BadConfig {
+                    what,
+                    value,
+                    expected: "finite: the noise scale is too large",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for RecoveryConfig {
     fn default() -> Self {
         Self {
@@ -308,21 +352,8 @@ impl Recovery {
         a: &SensingMatrix,
         cfg: &RecoveryConfig,
     ) -> Result<Self, RecoveryError> {
-        if !(cfg.max_abs_value.is_finite() && cfg.max_abs_value > 0.0) {
-            return Err(RecoveryError::BadConfig {
-                what: "max_abs_value",
-                value: cfg.max_abs_value,
-                expected: "finite and > 0",
-            });
-        }
+        cfg.validate()?;
         let y_std = cfg.noise.y_std();
-        if !(y_std.is_finite() && y_std >= 0.0) {
-            return Err(RecoveryError::BadConfig {
-                what: "noise scale",
-                value: y_std,
-                expected: "finite and >= 0",
-            });
-        }
         let bad_matrix = |reason: String| RecoveryError::BadMatrix {
             intersection,
             epoch: a.spec().epoch,

@@ -20,12 +20,14 @@ pub struct CertsArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Number of intersections: a `sensor-<i>` and a `controller-<i>` certificate for each i
-    /// in 0..N (as `fuzzylight keygen --intersections N`).
-    #[arg(long, default_value_t = 0)]
+    /// in 0..N (as `fuzzylight keygen --intersections N`), at most 65536.
+    #[arg(long, default_value_t = 0,
+          value_parser = clap::value_parser!(u32).range(0..=i64::from(crate::keys::MAX_PROVISIONED)))]
     pub intersections: u32,
     /// Number of channel simulators: a `channel-<c>` certificate for each c in 0..N (test
-    /// topologies).
-    #[arg(long, default_value_t = 0)]
+    /// topologies), at most 65536.
+    #[arg(long, default_value_t = 0,
+          value_parser = clap::value_parser!(u32).range(0..=i64::from(crate::keys::MAX_PROVISIONED)))]
     pub channels: u32,
     /// More certificates by CN.
     #[arg(long = "node")]

@@ -11,8 +11,16 @@ use fuzzylight_proto::{IntersectionId, Key};
 use rand_chacha::ChaCha20Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
 
+/// The most intersections `keygen` and `certs` provision (a city's signals number in the
+/// thousands; SAE J2735's IntersectionID, the SPaT's, is 16 bits).
+pub const MAX_PROVISIONED: u32 = 65_536;
+
 /// `n` keys: from `/dev/urandom`, or from `seed` (test topologies).
 pub fn generate(n: u32, seed: Option<u64>) -> Result<Vec<Key>> {
+    anyhow::ensure!(
+        n <= MAX_PROVISIONED,
+        "--intersections {n}: at most {MAX_PROVISIONED} intersections are provisioned"
+    );
     let mut seeded = seed.map(ChaCha20Rng::seed_from_u64);
     let mut urandom = match seeded {
         Some(_) => None,

@@ -366,6 +366,8 @@ pub struct Deployment {
     scope: String,
     port: u16,
     log_dir: PathBuf,
+    /// The launcher made `log_dir` for itself (no `log_dir` option): a stop by a signal removes it.
+    owns_log_dir: bool,
     groups: Vec<Vec<u32>>,
     children: BTreeMap<ChildRole, ChildProc>,
     lines: mpsc::Receiver<WorldLine>,
@@ -410,6 +412,102 @@ fn tail(path: &Path, lines: usize) -> String {
 /// True for a controller whose greens come from a DDPG checkpoint.
 fn needs_agent(spec: &SignalControl) -> bool {
     spec.strategy().is_some_and(NamedStrategy::needs_agent)
+}
+
+/// The signal (SIGTERM, SIGINT, SIGHUP) that asked this process to stop; 0 while none has.
+static STOP_SIGNAL: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0);
+
+extern "C" fn note_stop_signal(signal: libc::c_int) {
+    // Async-signal-safe: one atomic store; the launcher's waits look at it.
+    STOP_SIGNAL.store(signal, std::sync::atomic::Ordering::SeqCst);
+}
+
+/// The signal that asked this process to stop, if one has ([`stop_on_signals`]).
+pub fn stop_requested() -> Option<i32> {
+    match STOP_SIGNAL.load(std::sync::atomic::Ordering::SeqCst) {
+        0 => None,
+        signal => Some(signal),
+    }
+}
+
+/// `fuzzylight run`: SIGTERM, SIGINT and SIGHUP stop the deployment — every node it started
+/// is stopped, the directory it made for itself (configs, logs, keys, certificates) removed —
+/// and the launcher exits with 128 + the signal ([`StoppedBySignal`]), instead of dying alone.
+/// (Its children also die with it when it is killed: [`Deployment`] starts them with
+/// `PR_SET_PDEATHSIG`.)
+pub fn stop_on_signals() -> Result<()> {
+    for signal in [libc::SIGTERM, libc::SIGINT, libc::SIGHUP] {
+        // SAFETY: a zeroed sigaction is valid; the handler only stores to an atomic.
+        let failed = unsafe {
+            let mut action: libc::sigaction = std::mem::zeroed();
+            action.sa_sigaction = note_stop_signal as *const () as usize;
+            libc::sigemptyset(&mut action.sa_mask);
+            libc::sigaction(signal, &action, std::ptr::null_mut()) != 0
+        };
+        if failed {
+            bail!(
+                "installing the handler of signal {signal}: {}",
+                std::io::Error::last_os_error()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// A deployment stopped because the launcher was asked to stop (SIGTERM, SIGINT, SIGHUP).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StoppedBySignal(pub i32);
+
+impl StoppedBySignal {
+    /// The exit code of a process stopped by this signal: 128 + its number.
+    pub fn exit_code(self) -> u8 {
+        u8::try_from(128 + self.0).unwrap_or(255)
+    }
+}
+
+impl std::fmt::Display for StoppedBySignal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let name = match self.0 {
+            libc::SIGTERM => "SIGTERM",
+            libc::SIGINT => "SIGINT",
+            libc::SIGHUP => "SIGHUP",
+            _ => "a signal",
+        };
+        write!(
+            f,
+            "stopped by {name} ({}): every node this run started was stopped",
+            self.0
+        )
+    }
+}
+
+impl std::error::Error for StoppedBySignal {}
+
+/// The child gets SIGTERM when the launcher dies, however it dies (`PR_SET_PDEATHSIG`; Linux).
+/// The signal follows the thread that started the child: [`Deployment`] starts and restarts
+/// its children from the thread that owns it.
+fn die_with_launcher(cmd: &mut Command) {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::process::CommandExt;
+        let parent = std::process::id() as libc::pid_t;
+        // SAFETY: between fork and exec the closure calls only prctl(2) and getppid(2), both
+        // async-signal-safe, and allocates nothing.
+        unsafe {
+            cmd.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                // The launcher died before the prctl: do not start an orphan.
+                if libc::getppid() != parent {
+                    return Err(std::io::Error::other("the launcher is gone"));
+                }
+                Ok(())
+            });
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = cmd;
 }
 
 /// Sends SIGTERM to a child.
@@ -535,11 +633,13 @@ impl Deployment {
             );
         }
         let (_, lines) = mpsc::channel();
+        let owns_log_dir = options.log_dir.is_none();
         let d = Self {
             options,
             scope,
             port,
             log_dir,
+            owns_log_dir,
             groups,
             children: BTreeMap::new(),
             lines,
@@ -808,8 +908,9 @@ impl Deployment {
     fn make_certificates(&self) -> Result<()> {
         let dir = self.log_dir.join("tls");
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        // The run's CA signs here, in memory: its private key never reaches the disk.
         let ca = fuzzylight_runtime::tls::CertAuthority::new("fuzzylight run CA")?;
-        ca.write(&dir)?;
+        ca.write_certificate(&dir)?;
         let hosts = vec!["localhost".to_owned(), "127.0.0.1".to_owned()];
         let mut roles = vec![ChildRole::World, ChildRole::Channel];
         for g in 0..self.groups.len() {
@@ -859,6 +960,7 @@ impl Deployment {
             .open(&log)
             .with_context(|| format!("opening {}", log.display()))?;
         let mut cmd = Command::new(&program.exe);
+        die_with_launcher(&mut cmd);
         cmd.args(&program.args)
             .args(&args)
             .stdin(Stdio::null())
@@ -923,6 +1025,13 @@ impl Deployment {
         mut pred: impl FnMut(&WorldLine) -> bool,
     ) -> Result<WorldLine> {
         loop {
+            if let Some(signal) = stop_requested() {
+                self.stop_all();
+                if self.owns_log_dir {
+                    let _ = std::fs::remove_dir_all(&self.log_dir);
+                }
+                return Err(StoppedBySignal(signal).into());
+            }
             let now = Instant::now();
             if now >= deadline {
                 let logs = self.log_dir.display().to_string();
@@ -1103,12 +1212,19 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
         TimeMode::Lockstep => Duration::from_secs(24 * 3600),
         TimeMode::Realtime => Duration::from_secs_f64(steps as f64 / options.speed + 120.0),
     };
+    let owns_log_dir = options.log_dir.is_none();
     let deployment = Deployment::start(options)?;
     let log_dir = deployment.log_dir().to_owned();
     let model = deployment.model().map(Path::to_owned);
     let distributed = deployment.finish(timeout)?;
     let mut in_process = Vec::new();
     for &control in &in_process_names {
+        if let Some(signal) = stop_requested() {
+            if owns_log_dir {
+                let _ = std::fs::remove_dir_all(&log_dir);
+            }
+            return Err(StoppedBySignal(signal).into());
+        }
         let SignalControl::Strategy(spec) = control else {
             let mut world = scenario.load(scenario.roadnet_plan_options(seed))?;
             in_process.push(run_roadnet_plan(&mut world, &scenario.name(), seed, steps)?);

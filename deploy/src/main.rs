@@ -12,7 +12,11 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::from(2)
+            // `run` stopped by SIGTERM/SIGINT/SIGHUP: 128 + the signal, as a shell reports it.
+            match e.downcast_ref::<fuzzylight_deploy::launcher::StoppedBySignal>() {
+                Some(stopped) => ExitCode::from(stopped.exit_code()),
+                None => ExitCode::from(2),
+            }
         }
     }
 }

@@ -563,8 +563,14 @@ impl CertAuthority {
 
     /// Writes `ca.pem` (0644) and `ca.key` (0600) into `dir`.
     pub fn write(&self, dir: &Path) -> Result<(), TlsError> {
-        write_file(&dir.join(CA_CERT_FILE), &self.cert_pem, false)?;
+        self.write_certificate(dir)?;
         write_file(&dir.join(CA_KEY_FILE), &self.key_pem, true)
+    }
+
+    /// Writes only `ca.pem` (0644) into `dir`: what the nodes need to check each other. A CA
+    /// that signs once, in memory (`fuzzylight run --tls`), never puts its key on disk.
+    pub fn write_certificate(&self, dir: &Path) -> Result<(), TlsError> {
+        write_file(&dir.join(CA_CERT_FILE), &self.cert_pem, false)
     }
 
     /// A certificate with CN `name`, valid for TLS client and server use, with `hosts` (DNS

@@ -120,6 +120,22 @@ pub fn noise_config(model: NoiseModel, feature_sigma: f64, seed: u64) -> Result<
     };
     Noise::new(config)
         .with_context(|| format!("--noise {model} --feature-sigma {feature_sigma}"))?;
+    // A scale the channel accepts can still be one no controller can decode under: FuzzyLight's
+    // λ and δ, or the baselines' feature noise σ_b = feature-sigma × scale, would not be finite.
+    let recovery = fuzzylight_controller_node::recovery::RecoveryConfig {
+        noise: model,
+        ..Default::default()
+    };
+    recovery
+        .validate()
+        .with_context(|| format!("--noise {model}"))?;
+    let sigma_b = feature_sigma * model.scale();
+    anyhow::ensure!(
+        sigma_b.is_finite(),
+        "--noise {model} --feature-sigma {feature_sigma}: the baselines' feature noise \
+         σ_b = {feature_sigma} × {} is not finite: the noise scale is too large",
+        model.scale()
+    );
     Ok(config)
 }
 

@@ -35,7 +35,7 @@ pub struct RunArgs {
     /// lockstep (bit-for-bit the in-process run) or realtime.
     #[arg(long, default_value = "lockstep")]
     pub mode: TimeMode,
-    /// Real-time speed factor.
+    /// Real-time speed factor: simulated seconds per wall second, in (0, 1000].
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
     /// Steps.
@@ -91,8 +91,13 @@ pub struct RunArgs {
     pub log_dir: Option<PathBuf>,
 }
 
+/// The fastest real-time factor `run --speed` takes: a step of the benchmark's 1 s every
+/// millisecond (beyond it, a real-time run is a lockstep run without its guarantees).
+pub const MAX_SPEED: f64 = 1000.0;
+
 /// Runs `fuzzylight run`.
 pub fn execute(args: &RunArgs) -> Result<ExitCode> {
+    crate::launcher::stop_on_signals()?;
     let mut opts = LaunchOptions::new(NodePrograms::beside_current_exe()?);
     opts.scenario = args.scenario.scenario()?;
     opts.controller = signal_control(
@@ -113,6 +118,13 @@ pub fn execute(args: &RunArgs) -> Result<ExitCode> {
     opts.key_dir = args.key_dir.clone();
     opts.tls = args.tls;
     opts.mode = args.mode;
+    if !(args.speed.is_finite() && args.speed > 0.0 && args.speed <= MAX_SPEED) {
+        anyhow::bail!(
+            "--speed must be a number in (0, {MAX_SPEED}] (simulated seconds per wall second), \
+             got {}",
+            args.speed
+        );
+    }
     opts.speed = args.speed;
     opts.steps = args.steps;
     opts.seed = args.seed.unwrap_or(opts.scenario.options().seed);

@@ -12,8 +12,8 @@ use crate::certs::CertsArgs;
 /// `fuzzylight keygen`.
 #[derive(Debug, Args)]
 pub struct KeygenArgs {
-    /// Number of intersections (keys 0..N).
-    #[arg(long)]
+    /// Number of intersections (keys 0..N), at most 65536.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=i64::from(crate::keys::MAX_PROVISIONED)))]
     pub intersections: u32,
     /// Directory for the key files (created; files are mode 600).
     #[arg(long)]

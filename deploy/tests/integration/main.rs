@@ -9,6 +9,7 @@ mod cli;
 mod dashboard;
 mod event_log;
 mod golden;
+mod hardening;
 mod models;
 mod paper;
 mod recording;

@@ -516,8 +516,8 @@ fn tls_deployment_with_access_control_equals_the_in_process_run() {
         std::fs::read_dir(result.log_dir.join("tls"))
             .unwrap()
             .count()
-            >= 2 + 2 * 10,
-        "a CA and a certificate and key per node"
+            > 2 * 10,
+        "the CA's certificate and a certificate and key per node"
     );
 }
 
