@@ -35,7 +35,7 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
                 server.signals.controller_presence(i, s, false);
             }
         }
-        while let Ok(Some(sample)) = server.commands.try_recv() {
+        while let Some(Ok(Some(sample))) = server.commands.as_ref().map(|c| c.try_recv()) {
             let key = sample.key_expr().as_str().to_owned();
             let Some((id, Stream::Command)) = server.topics.parse_intersection(&key) else {
                 continue;

@@ -188,7 +188,7 @@ pub struct Server {
     /// Controller answers (lockstep).
     pub acks: ports::Subscriber,
     /// Phase requests (real time).
-    pub commands: ports::Subscriber,
+    pub commands: Option<ports::Subscriber>,
     /// Who is present.
     pub presence: Presence,
     /// Bad input from the network, for rate-limited warnings.
@@ -259,8 +259,15 @@ impl Server {
         }
         let tick_pub = ports::publisher(&session, topics.world_tick(), Urgency::Control).await?;
         let acks = ports::subscriber(&session, topics.every_intersection(Stream::Ack)).await?;
-        let commands =
-            ports::subscriber(&session, topics.every_intersection(Stream::Command)).await?;
+        // Real time only: in lockstep a controller's command travels inside its sealed answer
+        // on `i/<id>/ack`, so nothing would drain `i/<id>/command` and whatever a stranger put
+        // there would pile up.
+        let commands = match config.mode {
+            TimeMode::Realtime => {
+                Some(ports::subscriber(&session, topics.every_intersection(Stream::Command)).await?)
+            }
+            TimeMode::Lockstep => None,
+        };
         let layouts_queryable = {
             let topics = topics.clone();
             let layouts = layouts.clone();

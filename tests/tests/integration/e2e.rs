@@ -601,3 +601,66 @@ fn a_cityflow_config_under_its_own_plan_runs_the_world_alone_and_equals_bench() 
     assert_eq!(result.in_process[0].metrics, w.metrics);
     assert_eq!(result.equal_to_in_process, Some(true));
 }
+
+/// Security issue (#20), item 3: the lockstep world declares no subscriber it does not drain.
+/// A controller's lockstep command travels inside its answer on `i/<id>/ack`, so the world
+/// subscribes to `i/<id>/command` only in real time; before, what a stranger put there piled
+/// up in the world for the whole run (ten 64 MiB puts: 17 MB → 675 MB). A publisher on
+/// `i/0/ack` (the control: the world drains it) matches a subscriber; one on `i/0/command`
+/// matches none in lockstep and one in real time.
+#[test]
+fn the_lockstep_world_subscribes_to_no_command_it_would_not_read() {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    for mode in [
+        fuzzylight_proto::TimeMode::Lockstep,
+        fuzzylight_proto::TimeMode::Realtime,
+    ] {
+        let mut o = options(3600, "max-pressure");
+        o.mode = mode;
+        o.in_process = Vec::new();
+        if mode == fuzzylight_proto::TimeMode::Lockstep {
+            o.min_step_ms = 5.0;
+        }
+        let d = Deployment::start(o).expect("deployment");
+        let topics = fuzzylight_proto::topics::Topics::new(d.scope()).unwrap();
+        let port = d.port();
+        let (ack, command) = rt.block_on(async {
+            let config = fuzzylight_runtime::ZenohConfig::loopback(
+                fuzzylight_runtime::ZenohMode::Client,
+                port,
+            );
+            let session = fuzzylight_runtime::open_session(&config).await.unwrap();
+            let key = |s| topics.intersection(fuzzylight_proto::IntersectionId(0), s);
+            let ack = session
+                .declare_publisher(key(fuzzylight_proto::topics::Stream::Ack))
+                .await
+                .unwrap();
+            let command = session
+                .declare_publisher(key(fuzzylight_proto::topics::Stream::Command))
+                .await
+                .unwrap();
+            // Wait (with a deadline) until the world's declarations reached this session:
+            // the answers' subscriber is there in both modes.
+            let deadline = Instant::now() + Duration::from_secs(20);
+            while !ack.matching_status().await.unwrap().matching() && Instant::now() < deadline {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            let matched = (
+                ack.matching_status().await.unwrap().matching(),
+                command.matching_status().await.unwrap().matching(),
+            );
+            let _ = session.close().await;
+            matched
+        });
+        drop(d);
+        assert!(ack, "{mode:?}: the world's answer subscriber is visible");
+        assert_eq!(
+            command,
+            mode == fuzzylight_proto::TimeMode::Realtime,
+            "{mode:?}: a subscriber on i/0/command"
+        );
+    }
+}
