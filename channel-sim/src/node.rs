@@ -55,6 +55,9 @@ pub struct ChannelNodeConfig {
     pub speed: f64,
     /// Real time: how often delayed messages are released, ms.
     pub release_period_ms: u64,
+    /// With `intersections` empty (all): how long the channel waits for the world's layout,
+    /// which says how many intersections there are (ms; asked again every 250 ms).
+    pub world_timeout_ms: u64,
     /// Directory of the relayed pairs' pre-shared keys (`<id>.key`; `FUZZYLIGHT_KEY_<id>`
     /// takes precedence): the channel checks and renews the tags of keyed pairs.
     pub key_dir: Option<std::path::PathBuf>,
@@ -75,6 +78,7 @@ impl Default for ChannelNodeConfig {
             mode: TimeMode::Lockstep,
             speed: 1.0,
             release_period_ms: 20,
+            world_timeout_ms: 600_000,
             key_dir: None,
             zenoh: ZenohConfig::loopback(ZenohMode::Client, 7447),
             metrics: Default::default(),
@@ -94,6 +98,9 @@ impl ChannelNodeConfig {
         }
         if self.release_period_ms == 0 {
             bail!("release_period_ms must be positive");
+        }
+        if self.world_timeout_ms == 0 {
+            bail!("world_timeout_ms must be positive");
         }
         Ok(())
     }
@@ -191,19 +198,49 @@ pub async fn run(
         mode = ?config.mode,
         "channel ready"
     );
-    // The keys of the intersections it is configured for are loaded now: one it cannot use
-    // is the node's configuration (exit 2), not something to find out at the first message.
+    fuzzylight_runtime::notify::ready("channel relaying");
+    // The intersections it relays are known before the first message: those configured, or
+    // (none configured) the world's, 0..N, from its layout of intersection 0, as the sensors
+    // wait for theirs. A message for any other id is dropped before it makes any state, so a
+    // stranger's made-up ids cost a counter, not a publisher, a key lookup and a warning each.
+    let ids: Vec<u32> = if config.intersections.is_empty() {
+        let layout = fuzzylight_runtime::serve::fetch_layout(
+            &session,
+            &topics,
+            fuzzylight_proto::IntersectionId(0),
+            std::time::Duration::from_millis(250),
+            std::time::Duration::from_millis(config.world_timeout_ms),
+            &shutdown,
+        )
+        .await
+        .context("asking the world how many intersections it has")?;
+        info!(
+            intersections = layout.intersections,
+            "relaying the world's intersections"
+        );
+        (0..layout.intersections).collect()
+    } else {
+        config.intersections.clone()
+    };
+    // Their keys are loaded now: one it cannot use is the node's configuration (exit 2), not
+    // something to find out at the first message.
     let mut known = std::collections::BTreeSet::new();
-    for &i in &config.intersections {
+    for &i in &ids {
         let id = fuzzylight_proto::IntersectionId(i);
-        let key = fuzzylight_runtime::keys::load_key(config.key_dir.as_deref(), id)
-            .map_err(|e| anyhow::Error::new(fuzzylight_runtime::cli::BadInput(e.into())))?;
-        if let Some(k) = key {
-            relay.add_key(id, k);
+        match fuzzylight_runtime::keys::load_key(config.key_dir.as_deref(), id) {
+            Ok(Some(k)) => relay.add_key(id, k),
+            Ok(None) => {}
+            Err(e) if config.intersections.is_empty() => {
+                warn!("{e}: relaying {id} as an unkeyed pair")
+            }
+            Err(e) => {
+                return Err(anyhow::Error::new(fuzzylight_runtime::cli::BadInput(
+                    e.into(),
+                )));
+            }
         }
         known.insert(id);
     }
-    fuzzylight_runtime::notify::ready("channel relaying");
     let mut stats = ChannelStats::default();
     let mut bad = RateLimited::default();
     let realtime = config.mode == TimeMode::Realtime && relay.has_faults();
@@ -236,7 +273,11 @@ pub async fn run(
         let Some((id, stream)) = topics.parse_intersection(&key) else {
             continue;
         };
-        if !config.intersections.is_empty() && !config.intersections.contains(&id.0) {
+        if !known.contains(&id) {
+            stats.dropped += 1;
+            if let Some(n) = bad.hit() {
+                warn!(%key, occurrences = n, "message for an intersection not relayed here: dropped");
+            }
             continue;
         }
         let message = match fuzzylight_proto::decode(&sample.payload().to_bytes()) {
@@ -264,13 +305,6 @@ pub async fn run(
         } else {
             Stream::Features
         };
-        if known.insert(id) {
-            match fuzzylight_runtime::keys::load_key(config.key_dir.as_deref(), id) {
-                Ok(Some(k)) => relay.add_key(id, k),
-                Ok(None) => {}
-                Err(e) => warn!("{e}: relaying {id} as an unkeyed pair"),
-            }
-        }
         let relayed = match relay.relay(message) {
             Ok(r) => r,
             Err(e) => {

@@ -534,8 +534,252 @@ fn setup_error(e: anyhow::Error) -> ReplayError {
     ReplayError::Setup(e)
 }
 
-/// A recording read for a replay: its header and setup, the recorded controller, every whole
-/// record with its byte offset, and where reading stopped early.
+/// Opens a recording file to read as it goes (one frame at a time, through a buffer). The
+/// file must be a regular file: a FIFO or a device is refused before anything is read (it is
+/// opened without blocking, so a FIFO with no writer cannot hang the open).
+pub fn open_recording(
+    path: &Path,
+) -> Result<Reader<std::io::BufReader<std::fs::File>>, ReplayError> {
+    use std::os::unix::fs::OpenOptionsExt;
+    let io = |source| ReplayError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .map_err(io)?;
+    let meta = file.metadata().map_err(io)?;
+    if !meta.is_file() {
+        return Err(io(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "not a regular file (a recording is a file, not a FIFO, device or directory)",
+        )));
+    }
+    Reader::from_source(std::io::BufReader::with_capacity(1 << 16, file)).map_err(|source| {
+        ReplayError::Open {
+            path: path.to_owned(),
+            source,
+        }
+    })
+}
+
+/// Bytes of records a streaming replay may hold while it puts them in step order. A recorder
+/// of a distributed run writes in arrival order, a few steps out of order at most; a file
+/// further out of order than this is refused, so no file can make a replay hold it whole.
+pub const MAX_REORDER_BYTES: u64 = 64 << 20;
+
+/// A recording's first pass, read as it goes (nothing of it is kept but these facts): the
+/// header and setup, the recorded controller, and what the replay needs before the first
+/// record.
+#[derive(Debug, Clone)]
+pub struct RecordingSummary {
+    /// The header.
+    pub header: RecordingHeader,
+    /// The setup the header's `config` holds.
+    pub setup: RecordedSetup,
+    /// The recorded controller.
+    pub controller: NamedStrategy,
+    /// Whole records before the end or the first damage.
+    pub records: u64,
+    /// The recording holds detections.
+    pub has_detections: bool,
+    /// Epoch and fingerprint of each intersection's first plain recorded y (by index).
+    pub first_y: Vec<Option<(u32, [u8; 32])>>,
+    /// Simulation time of the first record in replay order.
+    pub sim_start: f64,
+    /// How far out of step order the records are: the largest `s − step` of a record read
+    /// when a record of step `s` was already read (0 for an in-process recording).
+    pub lateness: u64,
+    /// Where reading stopped at damage.
+    pub damage: Option<Damage>,
+    /// The recording ends with its end record.
+    pub clean_end: bool,
+}
+
+/// Replay order: by step, then intersection, then kind (detections, messages, decision), then
+/// file order — the order an in-process episode has, and the order a lockstep controller sees
+/// (a decision at step s is taken on the messages of step s and before).
+type OrderKey = (u64, u32, u8, u64);
+
+fn order_key(k: u64, r: &Record) -> Option<OrderKey> {
+    let rank = match &r.body {
+        RecordBody::Detections(_) => 0,
+        RecordBody::Received { .. } => 1,
+        RecordBody::Decision(_) => 2,
+        RecordBody::End { .. } => return None,
+    };
+    Some((r.step, record_intersection(&r.body)?.0, rank, k))
+}
+
+fn decode_header(header: &RecordingHeader) -> Result<(RecordedSetup, NamedStrategy), ReplayError> {
+    let setup = RecordedSetup::decode(&header.config).map_err(setup_error)?;
+    if header.protocol_version != fuzzylight_proto::PROTOCOL_VERSION {
+        return Err(setup_error(anyhow::anyhow!(
+            "the recording's messages are of protocol version {}, this build speaks {}",
+            header.protocol_version,
+            fuzzylight_proto::PROTOCOL_VERSION
+        )));
+    }
+    let controller =
+        NamedStrategy::from_name(&setup.controller).map_err(|e| setup_error(e.into()))?;
+    Ok((setup, controller))
+}
+
+impl RecordingSummary {
+    /// Reads `path` once, as it goes. Refuses what this build cannot replay (another protocol
+    /// version, an unknown controller).
+    pub fn scan(path: &Path) -> Result<Self, ReplayError> {
+        let mut reader = open_recording(path)?;
+        let header = reader.header().clone();
+        let (setup, controller) = decode_header(&header)?;
+        let n = header.intersections.len();
+        let mut summary = Self {
+            header,
+            setup,
+            controller,
+            records: 0,
+            has_detections: false,
+            first_y: vec![None; n],
+            sim_start: 0.0,
+            lateness: 0,
+            damage: None,
+            clean_end: false,
+        };
+        let mut first: Option<OrderKey> = None;
+        let mut newest: Option<u64> = None;
+        for item in reader.by_ref() {
+            let (_, r) = match item {
+                Ok(r) => r,
+                Err(d) => {
+                    summary.damage = Some(d);
+                    break;
+                }
+            };
+            let k = summary.records;
+            summary.records += 1;
+            let Some(key) = order_key(k, &r) else {
+                continue;
+            };
+            if first.is_none_or(|f| key < f) {
+                first = Some(key);
+                summary.sim_start = r.sim_time.0;
+            }
+            let newest = newest.get_or_insert(r.step);
+            summary.lateness = summary.lateness.max(newest.saturating_sub(r.step));
+            *newest = (*newest).max(r.step);
+            match &r.body {
+                RecordBody::Detections(_) => summary.has_detections = true,
+                RecordBody::Received {
+                    intersection,
+                    stream: ReceivedStream::Y,
+                    bytes,
+                } => {
+                    if let Some(slot @ None) = summary.first_y.get_mut(intersection.index())
+                        && let Ok(Envelope::Plain(Message::Measurement(m))) =
+                            fuzzylight_proto::decode(bytes)
+                    {
+                        *slot = Some((m.header.epoch, m.fingerprint));
+                    }
+                }
+                _ => {}
+            }
+        }
+        summary.clean_end = reader.ended_cleanly();
+        Ok(summary)
+    }
+}
+
+/// A recording's records in replay order ([`OrderKey`]), read as they go: a record waits in a
+/// buffer until no record of its step can follow (the summary's lateness says how long), so
+/// the buffer holds a few steps' records, at most [`MAX_REORDER_BYTES`]. The end record and
+/// what follows damage are left out.
+pub struct Ordered {
+    reader: Reader<std::io::BufReader<std::fs::File>>,
+    lateness: u64,
+    limit: u64,
+    pending: std::collections::BTreeMap<OrderKey, (u64, Record, u64)>,
+    held: u64,
+    newest: u64,
+    read: u64,
+    records: u64,
+    exhausted: bool,
+}
+
+impl Ordered {
+    /// Opens `path` again for the replay of `summary`.
+    pub fn open(path: &Path, summary: &RecordingSummary) -> Result<Self, ReplayError> {
+        Ok(Self {
+            reader: open_recording(path)?,
+            lateness: summary.lateness,
+            limit: MAX_REORDER_BYTES,
+            pending: Default::default(),
+            held: 0,
+            newest: 0,
+            read: 0,
+            records: summary.records,
+            exhausted: false,
+        })
+    }
+
+    /// Bytes of encoded records the buffer holds now.
+    pub fn held_bytes(&self) -> u64 {
+        self.held
+    }
+
+    fn ready(&self) -> bool {
+        self.pending
+            .first_key_value()
+            .is_some_and(|(k, _)| self.exhausted || k.0.saturating_add(self.lateness) < self.newest)
+    }
+}
+
+impl Iterator for Ordered {
+    type Item = Result<(u64, Record), ReplayError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        while !self.ready() {
+            if self.exhausted {
+                return None;
+            }
+            // The first pass's records only: the file may have grown or been damaged since.
+            if self.read >= self.records {
+                self.exhausted = true;
+                continue;
+            }
+            match self.reader.next() {
+                Some(Ok((offset, r))) => {
+                    let k = self.read;
+                    self.read += 1;
+                    let Some(key) = order_key(k, &r) else {
+                        continue;
+                    };
+                    let size = self.reader.offset() - offset;
+                    self.newest = self.newest.max(r.step);
+                    self.held += size;
+                    if self.held > self.limit {
+                        return Some(Err(setup_error(anyhow::anyhow!(
+                            "the records at byte {offset} are further out of step order than a \
+                             replay holds ({} MiB of records wait for earlier steps)",
+                            self.limit >> 20
+                        ))));
+                    }
+                    self.pending.insert(key, (offset, r, size));
+                }
+                _ => self.exhausted = true,
+            }
+        }
+        let (_, (offset, record, size)) = self.pending.pop_first()?;
+        self.held -= size;
+        Some(Ok((offset, record)))
+    }
+}
+
+/// A recording read whole into memory for a replay into real nodes: its header and setup, the
+/// recorded controller, every whole record with its byte offset, and where reading stopped
+/// early. (`fuzzylight replay` without `--into-nodes` streams instead: [`RecordingSummary`],
+/// [`Ordered`].)
 #[derive(Debug, Clone)]
 pub struct LoadedRecording {
     /// The header.
@@ -557,26 +801,9 @@ impl LoadedRecording {
     /// Refuses what this build cannot replay (another protocol version, an unknown
     /// controller).
     pub fn read(path: &Path) -> Result<Self, ReplayError> {
-        let bytes = std::fs::read(path).map_err(|source| ReplayError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
-        let mut reader = Reader::open(&bytes).map_err(|source| ReplayError::Open {
-            path: path.to_owned(),
-            source,
-        })?;
+        let mut reader = open_recording(path)?;
         let header = reader.header().clone();
-        let setup = RecordedSetup::decode(&header.config).map_err(setup_error)?;
-        if header.protocol_version != fuzzylight_proto::PROTOCOL_VERSION {
-            return Err(setup_error(anyhow::anyhow!(
-                "the recording's messages are of protocol version {}, this build speaks {}",
-                header.protocol_version,
-                fuzzylight_proto::PROTOCOL_VERSION
-            )));
-        }
-        let controller =
-            NamedStrategy::from_name(&setup.controller).map_err(|e| setup_error(e.into()))?;
-        // Read every whole record; stop at the first damage.
+        let (setup, controller) = decode_header(&header)?;
         let mut records = Vec::new();
         let mut damage = None;
         for item in reader.by_ref() {
@@ -603,28 +830,17 @@ impl LoadedRecording {
             .any(|(_, r)| matches!(r.body, RecordBody::Detections(_)))
     }
 
-    /// The records in replay order, as indices into [`Self::records`]: by step, then
-    /// intersection, then kind (detections, messages, decision) — the order an in-process
-    /// episode has, and the order a lockstep controller sees (a decision at step s is taken on
-    /// the messages of step s and before). The end record is left out.
+    /// The records in replay order ([`OrderKey`]), as indices into [`Self::records`]. The end
+    /// record is left out.
     pub fn replay_order(&self) -> Vec<usize> {
-        let rank = |b: &RecordBody| match b {
-            RecordBody::Detections(_) => 0,
-            RecordBody::Received { .. } => 1,
-            RecordBody::Decision(_) => 2,
-            RecordBody::End { .. } => 3,
-        };
-        let mut events: Vec<(u64, u64, u8, usize)> = self
+        let mut events: Vec<(OrderKey, usize)> = self
             .records
             .iter()
             .enumerate()
-            .filter_map(|(k, (_, r))| {
-                let id = record_intersection(&r.body)?;
-                Some((r.step, u64::from(id.0), rank(&r.body), k))
-            })
+            .filter_map(|(k, (_, r))| Some((order_key(k as u64, r)?, k)))
             .collect();
-        events.sort_by_key(|&(step, id, rank, k)| (step, id, rank, k));
-        events.into_iter().map(|(_, _, _, k)| k).collect()
+        events.sort_by_key(|&(key, _)| key);
+        events.into_iter().map(|(_, k)| k).collect()
     }
 }
 
@@ -641,10 +857,10 @@ pub fn record_intersection(body: &RecordBody) -> Option<IntersectionId> {
 /// Replays a recording (see the module docs). Prints decisions when asked; returns the report.
 pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayReport, ReplayError> {
     let started = Instant::now();
-    let loaded = LoadedRecording::read(&options.path)?;
-    let header = loaded.header.clone();
-    let setup = loaded.setup.clone();
-    let controller = loaded.controller;
+    let summary = RecordingSummary::scan(&options.path)?;
+    let header = summary.header.clone();
+    let setup = summary.setup.clone();
+    let controller = summary.controller;
     let config = setup.episode_config(header.steps);
     if let Some(id) = options.intersection
         && !header.intersections.iter().any(|r| r.id.0 == id)
@@ -654,14 +870,7 @@ pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayRepo
             header.intersections.len()
         )));
     }
-    let order = loaded.replay_order();
-    let has_detections = loaded.has_detections();
-    let LoadedRecording {
-        records,
-        damage,
-        clean_end,
-        ..
-    } = loaded;
+    let has_detections = summary.has_detections;
     let reads_y = controller.reads_measurements();
     let from = match options.from {
         ReplayFrom::Auto if setup.keyed && reads_y => ReplayFrom::Detections,
@@ -695,9 +904,9 @@ pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayRepo
             relay.add_key(node.id, key.clone());
         }
     }
-    check_matrices(&mut nodes, &records, options.from)?;
+    check_matrices(&mut nodes, &summary.first_y, options.from)?;
 
-    let total_records = records.len() as u64;
+    let total_records = summary.records;
     let mut report = ReplayReport {
         source: header.source.clone(),
         controller: setup.controller.clone(),
@@ -705,19 +914,18 @@ pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayRepo
         decisions: 0,
         equal: 0,
         first_difference: None,
-        damage: damage.clone(),
-        clean_end,
+        damage: summary.damage.clone(),
+        clean_end: summary.clean_end,
         rejected: 0,
         undecodable: 0,
         wall_seconds: 0.0,
     };
     let pace_start = Instant::now();
-    let sim_start = order
-        .first()
-        .map(|&k| records[k].1.sim_time.0)
-        .unwrap_or(0.0);
-    for &k in &order {
-        let (offset, record) = &records[k];
+    let sim_start = summary.sim_start;
+    for item in Ordered::open(&options.path, &summary)? {
+        let (offset, record) = item?;
+        let offset = &offset;
+        let record = &record;
         let Some(id) = record_intersection(&record.body) else {
             continue;
         };
@@ -991,7 +1199,7 @@ fn build_controllers(
 /// recorded values cannot be interpreted and the replay refuses to run.
 fn check_matrices(
     nodes: &mut [Option<Replayed>],
-    records: &[(u64, Record)],
+    first_y: &[Option<(u32, [u8; 32])>],
     from: ReplayFrom,
 ) -> Result<(), ReplayError> {
     if from != ReplayFrom::Received {
@@ -999,19 +1207,7 @@ fn check_matrices(
     }
     // A keyed pair's y is not replayed as received (refused above); its features need no A.
     for node in nodes.iter_mut().flatten().filter(|n| n.fresh_key.is_none()) {
-        let first = records.iter().find_map(|(_, r)| match &r.body {
-            RecordBody::Received {
-                intersection,
-                stream: ReceivedStream::Y,
-                bytes,
-            } if *intersection == node.id => match fuzzylight_proto::decode(bytes) {
-                Ok(Envelope::Plain(Message::Measurement(m))) => {
-                    Some((m.header.epoch, m.fingerprint))
-                }
-                _ => None,
-            },
-            _ => None,
-        });
+        let first = first_y.get(node.id.index()).copied().flatten();
         let recorded = match (node.recorded, first) {
             (Some(h), _) => h,
             (None, Some(m)) => m,

@@ -15,6 +15,8 @@
 //! one the postcard encoding of a [`Record`]. A writer appends whole frames, one write each, so a
 //! recorder killed mid-write leaves at most one partial frame at the end; the [`Reader`] returns
 //! every whole frame before it and then says, with the byte offset, that the file is truncated.
+//! The reader is generic over [`std::io::Read`] and holds one frame at a time: the caller opens
+//! the file (or passes a slice); this module does no IO of its own.
 //! A frame whose checksum or encoding is wrong stops reading as *corrupt* at its offset.
 //! Nothing here panics on any input.
 
@@ -244,26 +246,50 @@ pub enum OpenError {
     Header(Damage),
 }
 
-enum Frame<'a> {
-    Payload(&'a [u8]),
-    End,
+/// Reads until `buf` is full or the source ends; returns how many bytes it holds.
+fn fill<R: std::io::Read>(source: &mut R, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut have = 0;
+    while have < buf.len() {
+        match source.read(&mut buf[have..]) {
+            Ok(0) => break,
+            Ok(n) => have += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(have)
 }
 
-fn read_frame(bytes: &[u8], pos: usize) -> Result<Frame<'_>, Damage> {
-    let offset = pos as u64;
-    let rest = bytes.get(pos..).unwrap_or_default();
-    if rest.is_empty() {
-        return Ok(Frame::End);
+fn read_error(offset: u64, e: &std::io::Error) -> Damage {
+    Damage::Corrupt {
+        offset,
+        reason: format!("reading failed ({e})"),
     }
-    if rest.len() < FRAME_HEADER_LEN {
+}
+
+/// Reads the frame at `offset` from `source` into `payload` (cleared first). `Ok(false)`: the
+/// source ended cleanly before it. The payload grows only with bytes actually read, so a
+/// length field that passes its checksum but lies costs no more than the bytes that are there.
+fn read_frame<R: std::io::Read>(
+    source: &mut R,
+    offset: u64,
+    payload: &mut Vec<u8>,
+) -> Result<bool, Damage> {
+    payload.clear();
+    let mut head = [0u8; FRAME_HEADER_LEN];
+    let have = fill(source, &mut head).map_err(|e| read_error(offset, &e))?;
+    if have == 0 {
+        return Ok(false);
+    }
+    if have < FRAME_HEADER_LEN {
         return Err(Damage::Truncated {
             offset,
             what: "frame header",
             need: FRAME_HEADER_LEN as u64,
-            have: rest.len() as u64,
+            have: have as u64,
         });
     }
-    let word = |i: usize| [rest[i], rest[i + 1], rest[i + 2], rest[i + 3]];
+    let word = |i: usize| [head[i], head[i + 1], head[i + 2], head[i + 3]];
     let len_bytes = word(0);
     if crc32fast::hash(&len_bytes) != u32::from_le_bytes(word(4)) {
         return Err(Damage::Corrupt {
@@ -278,23 +304,23 @@ fn read_frame(bytes: &[u8], pos: usize) -> Result<Frame<'_>, Damage> {
             reason: format!("frame of {len} bytes exceeds the limit of {MAX_FRAME_BYTES}"),
         });
     }
-    let body = &rest[FRAME_HEADER_LEN..];
-    if body.len() < len {
+    let got = std::io::Read::read_to_end(&mut std::io::Read::take(source, len as u64), payload)
+        .map_err(|e| read_error(offset, &e))?;
+    if got < len {
         return Err(Damage::Truncated {
             offset,
             what: "record",
             need: (FRAME_HEADER_LEN + len) as u64,
-            have: rest.len() as u64,
+            have: (FRAME_HEADER_LEN + got) as u64,
         });
     }
-    let payload = &body[..len];
     if crc32fast::hash(payload) != u32::from_le_bytes(word(8)) {
         return Err(Damage::Corrupt {
             offset,
             reason: "frame content fails its checksum".into(),
         });
     }
-    Ok(Frame::Payload(payload))
+    Ok(true)
 }
 
 fn decode_payload<'de, T: Deserialize<'de>>(payload: &'de [u8], offset: u64) -> Result<T, Damage> {
@@ -311,35 +337,48 @@ fn decode_payload<'de, T: Deserialize<'de>>(payload: &'de [u8], offset: u64) -> 
     }
 }
 
-/// Reads a recording held in memory: the header, then the records one by one.
+/// Reads a recording from any byte source (a slice in memory, or a file the caller opened):
+/// the header, then the records one by one, as it goes. It holds one frame at a time, so its
+/// memory is bounded by the largest frame ([`MAX_FRAME_BYTES`]), not by the source.
 ///
 /// Iterating yields `Ok((offset, record))` for every whole record; at the first damaged frame it
 /// yields one `Err(Damage)` and then ends.
 #[derive(Debug, Clone)]
-pub struct Reader<'a> {
-    bytes: &'a [u8],
-    pos: usize,
+pub struct Reader<R> {
+    source: R,
+    pos: u64,
     header: RecordingHeader,
+    payload: Vec<u8>,
     done: bool,
     clean_end: bool,
 }
 
-impl<'a> Reader<'a> {
-    /// Checks the prefix and decodes the header.
+impl<'a> Reader<&'a [u8]> {
+    /// Checks the prefix of a recording held in memory and decodes its header.
     pub fn open(bytes: &'a [u8]) -> Result<Self, OpenError> {
-        let have = bytes.len().min(PREFIX_LEN);
-        if bytes[..have.min(MAGIC.len())] != MAGIC[..have.min(MAGIC.len())] {
+        Self::from_source(bytes)
+    }
+}
+
+impl<R: std::io::Read> Reader<R> {
+    /// Checks the prefix of what `source` holds and decodes the header.
+    pub fn from_source(mut source: R) -> Result<Self, OpenError> {
+        let mut prefix = [0u8; PREFIX_LEN];
+        let have =
+            fill(&mut source, &mut prefix).map_err(|e| OpenError::Header(read_error(0, &e)))?;
+        let magic = have.min(MAGIC.len());
+        if prefix[..magic] != MAGIC[..magic] {
             return Err(OpenError::NotARecording);
         }
-        if bytes.len() < PREFIX_LEN {
+        if have < PREFIX_LEN {
             return Err(OpenError::Header(Damage::Truncated {
                 offset: 0,
                 what: "prefix",
                 need: PREFIX_LEN as u64,
-                have: bytes.len() as u64,
+                have: have as u64,
             }));
         }
-        let version = u16::from_le_bytes([bytes[8], bytes[9]]);
+        let version = u16::from_le_bytes([prefix[8], prefix[9]]);
         if version > FORMAT_VERSION {
             return Err(OpenError::NewerVersion {
                 found: version,
@@ -357,29 +396,29 @@ impl<'a> Reader<'a> {
                 supported: FORMAT_VERSION,
             });
         }
-        let header = match read_frame(bytes, PREFIX_LEN).map_err(OpenError::Header)? {
-            Frame::Payload(p) => decode_payload::<RecordingHeader>(p, PREFIX_LEN as u64)
-                .map_err(OpenError::Header)?,
-            Frame::End => {
-                return Err(OpenError::Header(Damage::Truncated {
-                    offset: PREFIX_LEN as u64,
-                    what: "frame header",
-                    need: FRAME_HEADER_LEN as u64,
-                    have: 0,
-                }));
-            }
-        };
+        let at = PREFIX_LEN as u64;
+        let mut payload = Vec::new();
+        if !read_frame(&mut source, at, &mut payload).map_err(OpenError::Header)? {
+            return Err(OpenError::Header(Damage::Truncated {
+                offset: at,
+                what: "frame header",
+                need: FRAME_HEADER_LEN as u64,
+                have: 0,
+            }));
+        }
+        let header = decode_payload::<RecordingHeader>(&payload, at).map_err(OpenError::Header)?;
         if RecordingHeader::digest(&header.config) != header.config_digest {
             return Err(OpenError::Header(Damage::Corrupt {
-                offset: PREFIX_LEN as u64,
+                offset: at,
                 reason: "configuration does not match its digest".into(),
             }));
         }
-        let pos = PREFIX_LEN + FRAME_HEADER_LEN + frame_len(bytes, PREFIX_LEN);
+        let pos = at + (FRAME_HEADER_LEN + payload.len()) as u64;
         Ok(Self {
-            bytes,
+            source,
             pos,
             header,
+            payload,
             done: false,
             clean_end: false,
         })
@@ -392,7 +431,7 @@ impl<'a> Reader<'a> {
 
     /// Offset of the next frame.
     pub fn offset(&self) -> u64 {
-        self.pos as u64
+        self.pos
     }
 
     /// True once an [`RecordBody::End`] record has been read whose count matches.
@@ -401,26 +440,21 @@ impl<'a> Reader<'a> {
     }
 }
 
-fn frame_len(bytes: &[u8], pos: usize) -> usize {
-    let b = &bytes[pos..pos + 4];
-    u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize
-}
-
-impl Iterator for Reader<'_> {
+impl<R: std::io::Read> Iterator for Reader<R> {
     type Item = Result<(u64, Record), Damage>;
 
     fn next(&mut self) -> Option<Self::Item> {
         if self.done {
             return None;
         }
-        let offset = self.pos as u64;
-        let result = match read_frame(self.bytes, self.pos) {
-            Ok(Frame::End) => {
+        let offset = self.pos;
+        let result = match read_frame(&mut self.source, offset, &mut self.payload) {
+            Ok(false) => {
                 self.done = true;
                 return None;
             }
-            Ok(Frame::Payload(p)) => decode_payload::<Record>(p, offset).map(|r| {
-                self.pos += FRAME_HEADER_LEN + p.len();
+            Ok(true) => decode_payload::<Record>(&self.payload, offset).map(|r| {
+                self.pos += (FRAME_HEADER_LEN + self.payload.len()) as u64;
                 (offset, r)
             }),
             Err(d) => Err(d),
@@ -612,6 +646,56 @@ mod tests {
             assert_eq!(d.offset(), starts[frame] as u64);
             assert!(d.to_string().contains("corrupt"));
         }
+    }
+
+    /// A source that yields one byte per read (a slow pipe, a file read in small pieces).
+    struct Trickle<'a>(&'a [u8]);
+
+    impl std::io::Read for Trickle<'_> {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            match (self.0.split_first(), buf.first_mut()) {
+                (Some((&b, rest)), Some(slot)) => {
+                    *slot = b;
+                    self.0 = rest;
+                    Ok(1)
+                }
+                _ => Ok(0),
+            }
+        }
+    }
+
+    #[test]
+    fn any_source_reads_as_the_slice_does_even_one_byte_at_a_time() {
+        let (bytes, starts) = file(9);
+        for cut in [bytes.len(), starts[4] + 3, starts[2] + FRAME_HEADER_LEN + 1] {
+            let whole: Vec<_> = Reader::open(&bytes[..cut]).unwrap().collect();
+            let trickled: Vec<_> = Reader::from_source(Trickle(&bytes[..cut])).unwrap().collect();
+            assert_eq!(whole, trickled, "cut at {cut}");
+        }
+    }
+
+    #[test]
+    fn a_length_beyond_the_limit_is_refused_before_anything_is_read_for_it() {
+        // A frame whose length passes its checksum but claims 4 GiB − 1 bytes.
+        let (mut bytes, starts) = file(3);
+        let at = starts[1];
+        let len = u32::MAX.to_le_bytes();
+        bytes[at..at + 4].copy_from_slice(&len);
+        bytes[at + 4..at + 8].copy_from_slice(&crc32fast::hash(&len).to_le_bytes());
+        let (got, damage) = read_all(&bytes).unwrap();
+        assert_eq!(got, records(1));
+        let d = damage.unwrap();
+        assert_eq!(d.offset(), at as u64);
+        assert!(d.to_string().contains("exceeds the limit"), "{d}");
+        // A length under the limit but beyond the data is a truncation, and the reader holds
+        // only what is there.
+        let len = (MAX_FRAME_BYTES as u32).to_le_bytes();
+        bytes[at..at + 4].copy_from_slice(&len);
+        bytes[at + 4..at + 8].copy_from_slice(&crc32fast::hash(&len).to_le_bytes());
+        let mut reader = Reader::open(&bytes).unwrap();
+        assert!(reader.next().unwrap().is_ok());
+        assert!(matches!(reader.next(), Some(Err(Damage::Truncated { .. }))));
+        assert!(reader.payload.capacity() < 1 << 20, "{}", reader.payload.capacity());
     }
 
     #[test]

@@ -406,8 +406,15 @@ pub fn acl_policy(topics: &Topics, intersections: &[u32], channels: &[u32]) -> V
             .iter()
             .flat_map(|&i| [key(i, Stream::Y), key(i, Stream::Features)])
             .collect();
+        // The layouts: with no intersections configured, the channel asks the world how many
+        // there are (intersection 0's layout) before it relays.
+        let layouts: Vec<String> = intersections
+            .iter()
+            .map(|&i| key(i, Stream::Layout))
+            .collect();
         let r = vec![
             rule(&format!("{name}/put"), "ingress", &["put"], &relayed),
+            rule(&format!("{name}/query"), "ingress", &["query"], &layouts),
             rule(
                 &format!("{name}/token"),
                 "ingress",

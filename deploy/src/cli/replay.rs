@@ -118,10 +118,7 @@ pub fn execute(args: &ReplayArgs) -> Result<ExitCode> {
 fn shipped_stand_in(file: &std::path::Path) -> Result<Option<(PathBuf, PathBuf)>> {
     use fuzzylight_harness::recording::{AgentSource, RecordedSetup};
     // Unreadable files are the replay's to report, with its exit code.
-    let Ok(bytes) = std::fs::read(file) else {
-        return Ok(None);
-    };
-    let Ok(reader) = fuzzylight_proto::recording::Reader::open(&bytes) else {
+    let Ok(reader) = fuzzylight_harness::recording::open_recording(file) else {
         return Ok(None);
     };
     let Ok(setup) = RecordedSetup::decode(&reader.header().config) else {

@@ -452,3 +452,129 @@ fn a_keyed_run_is_recorded_without_its_keys_and_replays_to_identical_decisions()
     let out = replay(&file, &[]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
 }
+
+/// Peak resident memory (VmHWM) of a command's process, in bytes, with its output.
+fn peak_memory(cmd: &mut std::process::Command) -> (Output, u64) {
+    use std::os::unix::process::ExitStatusExt;
+    let child = cmd
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id() as libc::pid_t;
+    let stderr = child.stderr.unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut s = Vec::new();
+        let _ = std::io::Read::read_to_end(&mut { stderr }, &mut s);
+        s
+    });
+    let mut status = 0;
+    // SAFETY: an all-zero rusage is a valid value for wait4 to overwrite.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: pid is our child's; status and usage are valid for writes.
+    let r = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
+    assert_eq!(r, pid, "wait4: {}", std::io::Error::last_os_error());
+    let stderr = reader.join().unwrap();
+    let out = Output {
+        status: std::process::ExitStatus::from_raw(status),
+        stdout: Vec::new(),
+        stderr,
+    };
+    // ru_maxrss is in kilobytes on Linux.
+    (out, usage.ru_maxrss as u64 * 1024)
+}
+
+/// Security issue (#20), item 4: `replay` reads a recording as it goes. A recording of over
+/// 100 MB (a 19 × 19 grid's detections, messages and decisions for an hour) replays to
+/// identical decisions with a peak resident memory under 64 MB; before, replay read the
+/// whole file and decoded every record first (96 MB of records → 573 MB resident).
+#[test]
+fn a_large_recording_replays_in_bounded_memory() {
+    let dir = temp_dir("rec-large");
+    let grid = dir.join("grid");
+    run_ok(
+        fuzzylight()
+            .args([
+                "scenario", "grid", "--rows", "19", "--cols", "19", "--seed", "7", "--out",
+            ])
+            .arg(&grid),
+    );
+    let file = dir.join("grid.rec");
+    let mut cmd = fuzzylight();
+    cmd.args([
+        "bench",
+        "--controller",
+        "max-pressure",
+        "--noise",
+        "gaussian:1",
+        "--json",
+    ])
+    .arg("--roadnet")
+    .arg(grid.join("roadnet.json"))
+    .arg("--flow")
+    .arg(grid.join("flow.json"))
+    .arg("--record")
+    .arg(&file);
+    let bench: serde_json::Value = serde_json::from_slice(&run_ok(&mut cmd).stdout).unwrap();
+    let size = std::fs::metadata(&file).unwrap().len();
+    assert!(
+        size > 100 << 20,
+        "the recording is {size} bytes: too small for this test"
+    );
+    let (out, peak) = peak_memory(fuzzylight().arg("replay").arg(&file).args([
+        "--as-fast-as-possible",
+        "--compare",
+        "--quiet",
+    ]));
+    let stderr = text(&out.stderr);
+    eprintln!(
+        "replay of {} MB ({} decisions): peak resident {} MB",
+        size >> 20,
+        bench["decisions"],
+        peak >> 20
+    );
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(peak < 64 << 20, "peak resident memory {} MB", peak >> 20);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Security issue (#20), item 5 for recordings: a FIFO, a device or a directory given as the
+/// recording is refused (exit 2, naming it) without reading from it — a FIFO with no writer
+/// does not hang the replay.
+#[test]
+fn a_recording_that_is_not_a_regular_file_is_refused() {
+    let dir = temp_dir("rec-fifo");
+    let fifo = dir.join("fifo.rec");
+    let c = std::ffi::CString::new(fifo.as_os_str().as_encoded_bytes()).unwrap();
+    // SAFETY: a valid NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    for path in [fifo.as_path(), Path::new("/dev/zero"), dir.as_path()] {
+        // A replay that blocked on the FIFO would never exit: it is killed at a generous
+        // deadline and the test fails saying so, rather than hanging.
+        let mut child = fuzzylight()
+            .arg("replay")
+            .arg(path)
+            .arg("--as-fast-as-possible")
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let deadline = Instant::now() + Duration::from_secs(120);
+        while child.try_wait().unwrap().is_none() {
+            if Instant::now() > deadline {
+                let _ = child.kill();
+                panic!(
+                    "replay of {} did not exit: it blocked reading it",
+                    path.display()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let out = child.wait_with_output().unwrap();
+        assert_no_panic(&out);
+        assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+        assert_stderr_has(&out, "not a regular file");
+        assert_stderr_has(&out, &path.display().to_string());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

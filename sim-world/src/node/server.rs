@@ -258,16 +258,17 @@ impl Server {
             });
         }
         let tick_pub = ports::publisher(&session, topics.world_tick(), Urgency::Control).await?;
-        let acks = ports::subscriber(&session, topics.every_intersection(Stream::Ack)).await?;
         // Real time only: in lockstep a controller's command travels inside its sealed answer
         // on `i/<id>/ack`, so nothing would drain `i/<id>/command` and whatever a stranger put
-        // there would pile up.
+        // there would pile up. Declared before the answers' subscriber, so a peer that sees
+        // that one has seen this one too.
         let commands = match config.mode {
             TimeMode::Realtime => {
                 Some(ports::subscriber(&session, topics.every_intersection(Stream::Command)).await?)
             }
             TimeMode::Lockstep => None,
         };
+        let acks = ports::subscriber(&session, topics.every_intersection(Stream::Ack)).await?;
         let layouts_queryable = {
             let topics = topics.clone();
             let layouts = layouts.clone();

@@ -643,9 +643,14 @@ fn the_lockstep_world_subscribes_to_no_command_it_would_not_read() {
                 .await
                 .unwrap();
             // Wait (with a deadline) until the world's declarations reached this session:
-            // the answers' subscriber is there in both modes.
+            // the answers' subscriber is there in both modes, and the world declares the
+            // commands' (real time) before it; in real time wait for that one too.
             let deadline = Instant::now() + Duration::from_secs(20);
-            while !ack.matching_status().await.unwrap().matching() && Instant::now() < deadline {
+            let realtime = mode == fuzzylight_proto::TimeMode::Realtime;
+            while Instant::now() < deadline
+                && !(ack.matching_status().await.unwrap().matching()
+                    && (!realtime || command.matching_status().await.unwrap().matching()))
+            {
                 tokio::time::sleep(Duration::from_millis(20)).await;
             }
             let matched = (
@@ -663,4 +668,99 @@ fn the_lockstep_world_subscribes_to_no_command_it_would_not_read() {
             "{mode:?}: a subscriber on i/0/command"
         );
     }
+}
+
+/// Security issue (#20), item 3: the channel relays the world's intersections only. Plain,
+/// well-formed measurements for 10 000 intersection ids the world does not have, put on the
+/// channel's input keys while it relays City1 under noise, are dropped before they make any
+/// state (no publisher, key lookup or warning each: before, 50 000 such ids stalled the
+/// channel and the controllers ran their fixed plans): the run equals the in-process one, and
+/// the channel counts them.
+#[test]
+fn messages_for_intersections_the_world_does_not_have_change_nothing() {
+    let steps = 1200;
+    let mut o = options(steps, "max-pressure");
+    o.noise = "gaussian:1.0".parse().unwrap();
+    o.min_step_ms = 2.0; // the episode outlasts the attack
+    let d = Deployment::start(o).expect("deployment");
+    let topics = fuzzylight_proto::topics::Topics::new(d.scope()).unwrap();
+    let port = d.port();
+    let log_dir = d.log_dir().to_owned();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let unknown = 10_000u32;
+    rt.block_on(async move {
+        let config =
+            fuzzylight_runtime::ZenohConfig::loopback(fuzzylight_runtime::ZenohMode::Client, port);
+        let session = fuzzylight_runtime::open_session(&config).await.unwrap();
+        let mut tick = tokio::time::interval(Duration::from_millis(1));
+        for k in 0..unknown {
+            if k % 10 == 0 {
+                tick.tick().await; // 10 per millisecond
+            }
+            let id = fuzzylight_proto::IntersectionId(4 + k);
+            let m = fuzzylight_proto::Message::Measurement(fuzzylight_proto::Measurement {
+                header: fuzzylight_proto::Header {
+                    intersection: id,
+                    seq: 1,
+                    sim_time: fuzzylight_proto::Seconds(1.0),
+                    epoch: 1,
+                },
+                fingerprint: [0; 32],
+                z: 1,
+                m: 1,
+                values: vec![0.0],
+            });
+            let bytes = fuzzylight_proto::encode(&fuzzylight_proto::Envelope::Plain(m));
+            session
+                .put(
+                    topics.intersection(id, fuzzylight_proto::topics::Stream::YRaw),
+                    bytes,
+                )
+                .await
+                .unwrap();
+        }
+        let _ = session.close().await;
+    });
+    let report = d.finish(Duration::from_secs(300)).unwrap();
+    let (reference, hash) = in_process("max-pressure", &episode(steps, "gaussian:1.0"));
+    assert_completed_safely(&report);
+    assert_eq!(report.world.signals.missed_deadlines, 0, "{report:?}");
+    assert_eq!(report.world.signals.controller_fallbacks, 0, "{report:?}");
+    assert_same_metrics(&report.world.metrics, &reference.metrics);
+    assert_eq!(report.world.metrics.state_hash, hash);
+    // The channel's log: its final counts and few warnings.
+    let log = std::fs::read_to_string(log_dir.join("channel-sim.log")).unwrap_or_else(|e| {
+        panic!("{}: {e}", log_dir.join("channel-sim.log").display());
+    });
+    // Without the terminal's colour codes, if the log has them.
+    let mut plain = String::with_capacity(log.len());
+    let mut chars = log.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for c in chars.by_ref() {
+                if c.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            plain.push(c);
+        }
+    }
+    let stopped = plain
+        .lines()
+        .find(|l| l.contains("channel stopped"))
+        .unwrap_or_else(|| panic!("no 'channel stopped' in the channel's log:\n{log}"));
+    let dropped: u64 = stopped
+        .split("dropped=")
+        .nth(1)
+        .and_then(|s| s.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no dropped count in {stopped}"));
+    let warnings = plain.matches("not relayed here").count();
+    eprintln!("unknown ids: channel dropped {dropped}, {warnings} warning lines");
+    assert!(dropped >= u64::from(unknown), "{stopped}");
+    assert!(warnings <= 20, "{warnings} warning lines: not rate-limited");
 }
