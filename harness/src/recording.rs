@@ -540,23 +540,13 @@ fn setup_error(e: anyhow::Error) -> ReplayError {
 pub fn open_recording(
     path: &Path,
 ) -> Result<Reader<std::io::BufReader<std::fs::File>>, ReplayError> {
-    use std::os::unix::fs::OpenOptionsExt;
-    let io = |source| ReplayError::Io {
-        path: path.to_owned(),
-        source,
-    };
-    let file = std::fs::OpenOptions::new()
-        .read(true)
-        .custom_flags(libc::O_NONBLOCK)
-        .open(path)
-        .map_err(io)?;
-    let meta = file.metadata().map_err(io)?;
-    if !meta.is_file() {
-        return Err(io(std::io::Error::new(
-            std::io::ErrorKind::InvalidInput,
-            "not a regular file (a recording is a file, not a FIFO, device or directory)",
-        )));
-    }
+    // No bound on the size: a replay holds one frame at a time, not the file.
+    let file = fuzzylight_proto::input::open_regular(path, u64::MAX).map_err(|source| {
+        ReplayError::Io {
+            path: path.to_owned(),
+            source,
+        }
+    })?;
     Reader::from_source(std::io::BufReader::with_capacity(1 << 16, file)).map_err(|source| {
         ReplayError::Open {
             path: path.to_owned(),

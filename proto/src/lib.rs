@@ -25,6 +25,7 @@ pub mod auth;
 pub mod codec;
 pub mod envelope;
 pub mod ids;
+pub mod input;
 pub mod layout;
 pub mod lockstep;
 pub mod matrix;

@@ -669,7 +669,9 @@ mod tests {
         let (bytes, starts) = file(9);
         for cut in [bytes.len(), starts[4] + 3, starts[2] + FRAME_HEADER_LEN + 1] {
             let whole: Vec<_> = Reader::open(&bytes[..cut]).unwrap().collect();
-            let trickled: Vec<_> = Reader::from_source(Trickle(&bytes[..cut])).unwrap().collect();
+            let trickled: Vec<_> = Reader::from_source(Trickle(&bytes[..cut]))
+                .unwrap()
+                .collect();
             assert_eq!(whole, trickled, "cut at {cut}");
         }
     }
@@ -695,7 +697,11 @@ mod tests {
         let mut reader = Reader::open(&bytes).unwrap();
         assert!(reader.next().unwrap().is_ok());
         assert!(matches!(reader.next(), Some(Err(Damage::Truncated { .. }))));
-        assert!(reader.payload.capacity() < 1 << 20, "{}", reader.payload.capacity());
+        assert!(
+            reader.payload.capacity() < 1 << 20,
+            "{}",
+            reader.payload.capacity()
+        );
     }
 
     #[test]

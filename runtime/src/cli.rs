@@ -108,14 +108,14 @@ impl CommonArgs {
             overrides.push(Override::parse(s, "--set")?);
         }
         let text = match &file {
-            Some(path) => {
-                Some(
-                    std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            Some(path) => Some(
+                crate::files::read_text(path, crate::files::MAX_CONFIG_BYTES).map_err(
+                    |source| ConfigError::Read {
                         path: path.clone(),
                         source,
-                    })?,
-                )
-            }
+                    },
+                )?,
+            ),
             None => None,
         };
         let layered = text.as_deref().zip(file.as_deref());

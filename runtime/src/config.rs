@@ -252,9 +252,11 @@ where
 {
     let text = match file {
         Some(path) => Some(
-            std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-                path: path.to_owned(),
-                source,
+            crate::files::read_text(path, crate::files::MAX_CONFIG_BYTES).map_err(|source| {
+                ConfigError::Read {
+                    path: path.to_owned(),
+                    source,
+                }
             })?,
         ),
         None => None,
@@ -428,7 +430,7 @@ pub fn read_env_file(path: &Path) -> Result<Vec<(String, String)>, ConfigError> 
         Some(rest) => (PathBuf::from(rest), true),
         None => (path.to_owned(), false),
     };
-    let text = match std::fs::read_to_string(&path) {
+    let text = match crate::files::read_text(&path, crate::files::MAX_CONFIG_BYTES) {
         Ok(t) => t,
         Err(e) if optional && e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
         Err(source) => return Err(ConfigError::Read { path, source }),

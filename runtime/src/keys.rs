@@ -33,6 +33,16 @@ pub enum KeyLoadError {
         /// Its mode bits.
         mode: u32,
     },
+    /// Another user owns the file.
+    #[error("key of intersection {id}: {path} is {reason}; chown it to the node's user")]
+    Owner {
+        /// Intersection.
+        id: u32,
+        /// File.
+        path: PathBuf,
+        /// Whose it is.
+        reason: String,
+    },
     /// Not 64 hex digits.
     #[error("key of intersection {id} from {origin}: {source}")]
     Format {
@@ -77,22 +87,25 @@ pub fn load_key(key_dir: Option<&Path>, id: IntersectionId) -> Result<Option<Key
         path: path.clone(),
         source,
     };
-    let meta = std::fs::metadata(&path).map_err(read)?;
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        let mode = meta.permissions().mode() & 0o777;
-        if mode & 0o077 != 0 {
+    // Checked on the opened file: its type, size, owner and mode, not the path's.
+    let text = match crate::files::read_private(&path, crate::files::MAX_KEY_BYTES) {
+        Ok(text) => text,
+        Err(crate::files::PrivateFileError::Read(source)) => return Err(read(source)),
+        Err(crate::files::PrivateFileError::Mode(mode)) => {
             return Err(KeyLoadError::Permissions {
                 id: id.0,
                 path,
                 mode,
             });
         }
-    }
-    #[cfg(not(unix))]
-    let _ = meta;
-    let text = std::fs::read_to_string(&path).map_err(read)?;
+        Err(e @ crate::files::PrivateFileError::Owner { .. }) => {
+            return Err(KeyLoadError::Owner {
+                id: id.0,
+                path,
+                reason: e.to_string(),
+            });
+        }
+    };
     Key::from_hex(&text)
         .map(Some)
         .map_err(|source| KeyLoadError::Format {

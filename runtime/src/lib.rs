@@ -26,6 +26,7 @@
 pub mod cli;
 pub mod config;
 pub mod detector;
+pub mod files;
 pub mod http;
 pub mod keys;
 pub mod metrics;

@@ -58,6 +58,14 @@ pub enum TlsError {
         /// Its permission bits.
         mode: u32,
     },
+    /// The private key belongs to another user.
+    #[error("zenoh.tls.key: {path} is {reason}; a node's private key must be its own")]
+    KeyOwner {
+        /// The file.
+        path: PathBuf,
+        /// Whose it is.
+        reason: String,
+    },
     /// mTLS is on but this node has no certificate or no key.
     #[error("zenoh.tls: mtls is on but {0} is not set (a node needs its own cert and key)")]
     MissingIdentity(&'static str),
@@ -124,10 +132,12 @@ pub struct TlsConfig {
 }
 
 fn check_pem(field: &'static str, path: &Path, expected: &'static str) -> Result<String, TlsError> {
-    let text = std::fs::read_to_string(path).map_err(|source| TlsError::Read {
-        field,
-        path: path.to_owned(),
-        source,
+    let text = crate::files::read_text(path, crate::files::MAX_PEM_BYTES).map_err(|source| {
+        TlsError::Read {
+            field,
+            path: path.to_owned(),
+            source,
+        }
     })?;
     // `-----BEGIN CERTIFICATE-----`, `-----BEGIN PRIVATE KEY-----`, `... EC PRIVATE KEY ...`.
     let found = text
@@ -193,28 +203,27 @@ impl TlsConfig {
     }
 }
 
-/// Refuses a private key file that its group or others may read, as
-/// [`crate::keys::load_key`] refuses such a pre-shared key.
+/// Refuses a private key file that its group or others may read, or that another user owns,
+/// as [`crate::keys::load_key`] refuses such a pre-shared key (checked on the opened file:
+/// [`crate::files::read_private`]).
 fn check_private(path: &Path) -> Result<(), TlsError> {
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        let meta = std::fs::metadata(path).map_err(|source| TlsError::Read {
+    use crate::files::PrivateFileError;
+    match crate::files::read_private(path, crate::files::MAX_PEM_BYTES) {
+        Ok(_) => Ok(()),
+        Err(PrivateFileError::Read(source)) => Err(TlsError::Read {
             field: "key",
             path: path.to_owned(),
             source,
-        })?;
-        let mode = meta.permissions().mode() & 0o777;
-        if mode & 0o077 != 0 {
-            return Err(TlsError::KeyPermissions {
-                path: path.to_owned(),
-                mode,
-            });
-        }
+        }),
+        Err(PrivateFileError::Mode(mode)) => Err(TlsError::KeyPermissions {
+            path: path.to_owned(),
+            mode,
+        }),
+        Err(e @ PrivateFileError::Owner { .. }) => Err(TlsError::KeyOwner {
+            path: path.to_owned(),
+            reason: e.to_string(),
+        }),
     }
-    #[cfg(not(unix))]
-    let _ = path;
-    Ok(())
 }
 
 /// The router's access control (`[zenoh.access_control]`): `file`, or `scope` and
@@ -247,9 +256,11 @@ impl AccessControl {
                             .into(),
                     ));
                 }
-                std::fs::read_to_string(path).map_err(|source| TlsError::AclFile {
-                    path: path.clone(),
-                    source,
+                crate::files::read_text(path, crate::files::MAX_CONFIG_BYTES).map_err(|source| {
+                    TlsError::AclFile {
+                        path: path.clone(),
+                        source,
+                    }
                 })
             }
             (None, Some(scope)) => {

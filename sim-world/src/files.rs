@@ -1,24 +1,54 @@
-//! Reading the input files: plain text, or gzip-compressed when the name ends in `.gz`.
+//! Reading the input files: plain text, or gzip-compressed when the name ends in `.gz`; regular
+//! files of bounded size ([`MAX_INPUT_BYTES`], for `.gz` on the decompressed text).
 
 use std::io::Read;
 use std::path::Path;
 
 use crate::error::{LoadError, LoadErrorKind};
 
+/// Largest roadnet, flow or config the world reads, in bytes (512 MiB; for a `.gz` file, of
+/// the decompressed text). The largest public CityFlow roadnets and flows are tens of MB.
+pub const MAX_INPUT_BYTES: u64 = 512 << 20;
+
 /// Reads a roadnet, flow, config or conformance file to a string. A path ending in `.gz` is
 /// gunzipped (all members of a multi-member file); any other path is read as it is.
 ///
-/// Errors name the file: it cannot be read ([`LoadErrorKind::Io`]), it is not valid gzip
-/// ([`LoadErrorKind::Gzip`]: a bad header, a corrupt or truncated stream), or its text is not
+/// Errors name the file: it cannot be read, is not a regular file (a FIFO, a device, a
+/// directory: refused before anything is read, [`fuzzylight_proto::input::open_regular`]) or is
+/// larger than [`MAX_INPUT_BYTES`] ([`LoadErrorKind::Io`]); it is not valid gzip
+/// ([`LoadErrorKind::Gzip`]: a bad header, a corrupt or truncated stream); or its text is not
 /// UTF-8 ([`LoadErrorKind::NotUtf8`]).
 pub fn read_text(path: &Path) -> Result<String, LoadError> {
+    read_text_within(path, MAX_INPUT_BYTES)
+}
+
+/// [`read_text`] with the bound `limit` (bytes of the file, and of its decompressed text).
+pub fn read_text_within(path: &Path, limit: u64) -> Result<String, LoadError> {
     let fail = |kind| LoadError::new(&path.display().to_string(), "", kind);
-    let bytes = std::fs::read(path).map_err(|e| fail(LoadErrorKind::Io(e)))?;
+    let too_large = |what: &str| {
+        fail(LoadErrorKind::Io(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("{what} more than the {limit} bytes an input file may have"),
+        )))
+    };
+    let file = fuzzylight_proto::input::open_regular(path, limit)
+        .map_err(|e| fail(LoadErrorKind::Io(e)))?;
+    let mut bytes = Vec::new();
+    file.take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| fail(LoadErrorKind::Io(e)))?;
+    if bytes.len() as u64 > limit {
+        return Err(too_large("it grew to"));
+    }
     let bytes = if is_gzip_name(path) {
-        let mut text = Vec::with_capacity(bytes.len() * 8);
+        let mut text = Vec::new();
         flate2::read::MultiGzDecoder::new(bytes.as_slice())
+            .take(limit + 1)
             .read_to_end(&mut text)
             .map_err(|e| fail(LoadErrorKind::Gzip(e)))?;
+        if text.len() as u64 > limit {
+            return Err(too_large("its decompressed text is"));
+        }
         text
     } else {
         bytes
@@ -197,6 +227,46 @@ mod tests {
         let mut two = gzip(b"ab");
         two.extend(gzip(b"cd"));
         assert_eq!(read_text(&temp("two.txt.gz", &two)).unwrap(), "abcd");
+    }
+
+    /// Security issue (#20), item 5: a FIFO, a device or a directory as a roadnet is refused
+    /// before anything is read (a FIFO with no writer does not hang the load, `/dev/zero` is
+    /// not read until allocation fails), and so is a file over the bound, or a `.gz` whose
+    /// text decompresses past it.
+    #[test]
+    fn only_regular_files_within_the_bound_are_read() {
+        let dir = temp("kinds-probe", b"").parent().unwrap().join("kinds");
+        std::fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("roadnet.json");
+        let _ = std::fs::remove_file(&fifo);
+        let c = std::ffi::CString::new(fifo.as_os_str().as_encoded_bytes()).unwrap();
+        // SAFETY: a valid NUL-terminated path.
+        assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+        for (path, kind) in [
+            (fifo.as_path(), "a FIFO"),
+            (Path::new("/dev/zero"), "a character device"),
+            (dir.as_path(), "a directory"),
+        ] {
+            let e = read_text(path).unwrap_err().to_string();
+            assert!(e.contains("not a regular file") && e.contains(kind), "{e}");
+            assert!(e.contains(&path.display().to_string()), "{e}");
+        }
+        let sparse = dir.join("huge.json");
+        std::fs::File::create(&sparse)
+            .unwrap()
+            .set_len(MAX_INPUT_BYTES + 1)
+            .unwrap();
+        let e = read_text(&sparse).unwrap_err().to_string();
+        assert!(e.contains("more than the"), "{e}");
+        // 1 MiB of zeros gzips to about 1 KiB: under a 64 KiB bound as a file, over it as text.
+        let bomb = temp("bomb.json.gz", &gzip(&vec![b' '; 1 << 20]));
+        let e = read_text_within(&bomb, 64 << 10).unwrap_err().to_string();
+        assert!(
+            e.contains("decompressed text is more than the 65536 bytes"),
+            "{e}"
+        );
+        assert_eq!(read_text_within(&bomb, 2 << 20).unwrap().len(), 1 << 20);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
