@@ -512,6 +512,11 @@ impl Control {
         }
     }
 
+    /// An answer as it travels to the world (sealed whole for a keyed pair).
+    pub fn answer_message(&self, ack: &ControllerAck) -> fuzzylight_proto::lockstep::Coordination {
+        self.pipeline.answer_message(ack)
+    }
+
     /// The command message of a request (sealed for a keyed pair), for real time.
     pub fn command_message(&self, request: PhaseRequest) -> Envelope {
         self.pipeline.command_message(request)

@@ -15,7 +15,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use fuzzylight_proto::lockstep::{self, ControllerAck, Coordination};
+use fuzzylight_proto::lockstep::{self, Coordination};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_proto::{Header, IntersectionId, PhaseRequest, SignalStatus, TimeMode};
 use fuzzylight_runtime::cli::{Flags, NodeCli};
@@ -303,9 +303,10 @@ impl Ports {
         })
     }
 
-    async fn put_ack(&self, ack: &ControllerAck) -> Result<()> {
+    /// Publishes an answer ([`Control::answer_message`]: sealed whole for a keyed pair).
+    async fn put_ack(&self, answer: &Coordination) -> Result<()> {
         self.ack_pub
-            .put(lockstep::encode(&Coordination::Ack(ack.clone())))
+            .put(lockstep::encode(answer))
             .await
             .map_err(anyhow::Error::from_boxed)
     }
@@ -513,7 +514,7 @@ impl Node<'_> {
                             match self.c.handle(Input::Status(status)) {
                                 Handled::AnswerAgain(ack) => {
                                     // The world sent the step again: answer again, identically.
-                                    self.ports.put_ack(&ack).await?;
+                                    self.ports.put_ack(&self.c.answer_message(&ack)).await?;
                                     continue;
                                 }
                                 Handled::Stale => continue,
@@ -564,7 +565,9 @@ impl Node<'_> {
                 *wait_until = None;
                 let step = decision.ack.step;
                 log_mode_change(step, decision.mode_change);
-                self.ports.put_ack(&decision.ack).await?;
+                self.ports
+                    .put_ack(&self.c.answer_message(&decision.ack))
+                    .await?;
                 debug!(
                     step,
                     adaptive = decision.adaptive,
@@ -636,7 +639,9 @@ impl Node<'_> {
         }
         self.train_if_due();
         // Tell the world how we decide (it records mode changes and counts).
-        self.ports.put_ack(&self.c.ack(ack_step, None, 0)).await
+        self.ports
+            .put_ack(&self.c.answer_message(&self.c.ack(ack_step, None, 0)))
+            .await
     }
 
     fn answer_handshake(&mut self, query: &zenoh::query::Query) {

@@ -429,6 +429,21 @@ impl ControllerPipeline {
         }
     }
 
+    /// A lockstep answer as it travels to the world: plain for an unkeyed controller, sealed
+    /// whole with the pair's answer key for a keyed one (so no field of it can be forged).
+    pub fn answer_message(
+        &self,
+        ack: &fuzzylight_proto::lockstep::ControllerAck,
+    ) -> fuzzylight_proto::lockstep::Coordination {
+        use fuzzylight_proto::lockstep::{Coordination, SealedAck};
+        match &self.key {
+            None => Coordination::Ack(ack.clone()),
+            Some(key) => {
+                Coordination::SealedAck(SealedAck::seal(&MessageKey::answers(key, self.id), ack))
+            }
+        }
+    }
+
     /// True for a keyed controller.
     pub fn is_keyed(&self) -> bool {
         self.key.is_some()

@@ -787,12 +787,17 @@ fn drive(
         for (&i, p) in &pending {
             frames += send_inputs(world, i, p)?;
         }
-        let tick = lockstep::WorldTick {
+        let mut tick = lockstep::WorldTick {
             step,
             sim_time,
             mode: fuzzylight_proto::TimeMode::Lockstep,
             due: dues.iter().map(|d| d.id).collect(),
+            tags: Vec::new(),
         };
+        // As the world tags it: once per keyed intersection, with its world key.
+        for (i, key) in keys.iter().enumerate() {
+            tick.add_tag(&MessageKey::world(key, IntersectionId(i as u32)));
+        }
         world
             .tick_pub
             .put(lockstep::encode(&Coordination::Tick(tick)))
@@ -817,7 +822,25 @@ fn drive(
                 continue;
             };
             let a = match lockstep::decode(&bytes) {
-                Ok(Coordination::Ack(a)) => a,
+                Ok(Coordination::Ack(a)) if keys.get(a.intersection.index()).is_none() => a,
+                // A keyed pair's answer is sealed whole (as the world takes it).
+                Ok(Coordination::SealedAck(sealed)) => {
+                    let id = sealed.intersection;
+                    match keys
+                        .get(id.index())
+                        .map(|k| sealed.open(&MessageKey::answers(k, id)))
+                    {
+                        Some(Ok(a)) => a,
+                        _ => {
+                            report.rejected += 1;
+                            continue;
+                        }
+                    }
+                }
+                Ok(Coordination::Ack(_)) => {
+                    report.rejected += 1;
+                    continue;
+                }
                 Ok(_) => continue,
                 Err(_) => {
                     report.undecodable += 1;

@@ -37,6 +37,9 @@ use fuzzylight_proto::{Envelope, IntersectionId, Key, Message, Seconds, SignalSt
 use fuzzylight_runtime::{ZenohConfig, ZenohMode};
 use zenoh::Wait;
 
+/// Samples the recorder's queue holds at most between zenoh's callbacks and the writer.
+const RECORDER_QUEUE: usize = 4096;
+
 enum Sample {
     Intersection(IntersectionId, Stream, Vec<u8>),
     Ack(Vec<u8>),
@@ -45,7 +48,7 @@ enum Sample {
 
 /// A running recorder.
 pub struct RunRecorder {
-    tx: mpsc::Sender<Sample>,
+    tx: mpsc::SyncSender<Sample>,
     writer: Option<JoinHandle<Result<u64>>>,
     session: zenoh::Session,
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
@@ -80,7 +83,9 @@ impl RunRecorder {
             .wait()
             .map_err(anyhow::Error::from_boxed)
             .context("recorder: opening a zenoh session to the world's router")?;
-        let (tx, rx) = mpsc::channel();
+        // Bounded, as zenoh's own subscriber queues are: when the writer falls behind, the
+        // callbacks wait (zenoh then holds what follows in its bounded link buffers).
+        let (tx, rx) = mpsc::sync_channel(RECORDER_QUEUE);
         let requests = Arc::new(AtomicU64::new(0));
         let last_sample = Arc::new(AtomicU64::new(0));
         let started = Instant::now();
@@ -337,7 +342,28 @@ impl State {
                 }
             }
             Sample::Ack(bytes) => match lockstep::decode(&bytes) {
-                Ok(Coordination::Ack(ack)) => self.decision(ack),
+                Ok(Coordination::Ack(ack)) if !self.keys.contains_key(&ack.intersection) => {
+                    self.decision(ack)
+                }
+                // A keyed pair's answer is sealed whole: recorded when it opens.
+                Ok(Coordination::SealedAck(sealed)) => {
+                    let id = sealed.intersection;
+                    match self
+                        .keys
+                        .get(&id)
+                        .map(|k| sealed.open(&MessageKey::answers(k, id)))
+                    {
+                        Some(Ok(ack)) => self.decision(ack),
+                        _ => {
+                            self.unopened += 1;
+                            Ok(())
+                        }
+                    }
+                }
+                Ok(Coordination::Ack(_)) => {
+                    self.unopened += 1;
+                    Ok(())
+                }
                 _ => Ok(()),
             },
             Sample::Stop => Ok(()),

@@ -136,6 +136,9 @@ pub const COMMAND_EPOCH: u32 = u32::MAX;
 /// The epoch value of the world's keys (detections and signal status).
 pub const WORLD_EPOCH: u32 = u32::MAX - 1;
 
+/// The epoch value of the keys of the controllers' lockstep answers.
+pub const ANSWER_EPOCH: u32 = u32::MAX - 2;
+
 impl MessageKey {
     /// The key derived from `key` for `label`, intersection `id` and (where the label is per
     /// epoch) `epoch`.
@@ -167,6 +170,41 @@ impl MessageKey {
     /// epochs, like the commands.
     pub fn world(key: &Key, id: IntersectionId) -> Self {
         Self::derive(key, b"world", id, WORLD_EPOCH, false)
+    }
+
+    /// The key of the lockstep answers of intersection `id`'s controller to the world (one for
+    /// all epochs: a controller answers before any handshake, in its fallback).
+    pub fn answers(key: &Key, id: IntersectionId) -> Self {
+        Self::derive(key, b"answers", id, ANSWER_EPOCH, false)
+    }
+
+    /// A tag under this key over `body` in the domain `label` (a coordination message: a
+    /// lockstep answer, a tick), bound to the key's intersection and epoch.
+    pub fn tag(&self, label: &[u8], body: &[u8]) -> [u8; 32] {
+        self.coordination_mac(label, body)
+            .finalize()
+            .into_bytes()
+            .into()
+    }
+
+    /// Checks a [`Self::tag`] in constant time.
+    pub fn verify(&self, label: &[u8], body: &[u8], tag: &[u8; 32]) -> Result<(), AuthError> {
+        self.coordination_mac(label, body)
+            .verify_slice(tag)
+            .map_err(|_| AuthError::BadTag)
+    }
+
+    fn coordination_mac(&self, label: &[u8], body: &[u8]) -> Hmac<Sha256> {
+        let mut mac = <Hmac<Sha256> as Mac>::new_from_slice(&self.bytes)
+            .expect("HMAC takes keys of any length");
+        mac.update(b"fuzzylight-edge/coordination/v1");
+        mac.update(&(label.len() as u64).to_le_bytes());
+        mac.update(label);
+        mac.update(&self.id.0.to_le_bytes());
+        mac.update(&self.epoch.to_le_bytes());
+        mac.update(&(body.len() as u64).to_le_bytes());
+        mac.update(body);
+        mac
     }
 
     /// The key of the handshake messages of intersection `id`.

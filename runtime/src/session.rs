@@ -57,6 +57,12 @@ pub struct ZenohConfig {
     /// scope and intersections, or a zenoh json5 file.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub access_control: Option<AccessControl>,
+    /// Largest zenoh message this node takes from a link, bytes (zenoh's
+    /// `transport/link/rx/max_message_size`; zenoh's own default is 1 GiB): a larger one is
+    /// dropped as it arrives, so no peer can make a process buffer more per link. The default,
+    /// 2 MiB, is twice the largest message the protocol accepts
+    /// (`fuzzylight_proto::MAX_MESSAGE_BYTES`); 64 KiB to 1 GiB.
+    pub max_message_size: u64,
     /// Extra zenoh settings as `path=json5` pairs (e.g. `transport/link/tls/so_sndbuf=65536`),
     /// applied last; for what this struct does not name.
     pub extra: Vec<String>,
@@ -75,10 +81,17 @@ impl Default for ZenohConfig {
             connect_timeout_ms: 30_000,
             tls: None,
             access_control: None,
+            max_message_size: DEFAULT_MAX_MESSAGE_SIZE,
             extra: Vec::new(),
         }
     }
 }
+
+/// The default of [`ZenohConfig::max_message_size`]: twice the largest protocol message.
+pub const DEFAULT_MAX_MESSAGE_SIZE: u64 = 2 * fuzzylight_proto::MAX_MESSAGE_BYTES as u64;
+
+/// The range [`ZenohConfig::max_message_size`] may take.
+pub const MAX_MESSAGE_SIZE_RANGE: std::ops::RangeInclusive<u64> = (64 << 10)..=(1 << 30);
 
 /// Why a zenoh config or session could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -124,6 +137,17 @@ impl ZenohConfig {
     /// (preferred) or `tls/...` (nodes call this when their config is loaded, so a mismatch is
     /// a refused configuration).
     pub fn check(&self) -> Result<(), SessionError> {
+        if !MAX_MESSAGE_SIZE_RANGE.contains(&self.max_message_size) {
+            return Err(SessionError::Setting {
+                key: "zenoh.max_message_size".into(),
+                value: self.max_message_size.to_string(),
+                message: format!(
+                    "must be {} to {} bytes",
+                    MAX_MESSAGE_SIZE_RANGE.start(),
+                    MAX_MESSAGE_SIZE_RANGE.end()
+                ),
+            });
+        }
         if self.tls.is_some() {
             let endpoints: Vec<String> = self.listen.iter().chain(&self.connect).cloned().collect();
             if !endpoints.iter().any(|e| is_secured(e)) {
@@ -160,6 +184,10 @@ impl ZenohConfig {
         set("scouting/gossip/enabled", self.gossip.to_string())?;
         set("transport/link/tx/lease", self.lease_ms.to_string())?;
         set("transport/link/tx/keep_alive", self.keep_alive.to_string())?;
+        set(
+            "transport/link/rx/max_message_size",
+            self.max_message_size.to_string(),
+        )?;
         if let Some(tls) = &self.tls {
             for (key, value) in tls.zenoh_settings()? {
                 set(&key, value)?;
@@ -332,6 +360,34 @@ mod tests {
             ..ZenohConfig::default()
         };
         assert!(matches!(c.to_zenoh(), Err(SessionError::BadExtra(_))));
+        for size in [0, (64 << 10) - 1, (1 << 30) + 1] {
+            let c = ZenohConfig {
+                max_message_size: size,
+                ..ZenohConfig::default()
+            };
+            let err = c.to_zenoh().unwrap_err().to_string();
+            assert!(err.contains("zenoh.max_message_size"), "{err}");
+        }
+    }
+
+    /// Security issue (#20), item 3: every session bounds what it reassembles from a link.
+    #[test]
+    fn every_session_bounds_the_messages_it_takes() {
+        let c = ZenohConfig::loopback(ZenohMode::Router, 7447)
+            .to_zenoh()
+            .unwrap();
+        let value = c.get_json("transport/link/rx/max_message_size").unwrap();
+        assert_eq!(value, DEFAULT_MAX_MESSAGE_SIZE.to_string());
+        let c = ZenohConfig {
+            max_message_size: 1 << 20,
+            ..ZenohConfig::default()
+        }
+        .to_zenoh()
+        .unwrap();
+        assert_eq!(
+            c.get_json("transport/link/rx/max_message_size").unwrap(),
+            (1u64 << 20).to_string()
+        );
     }
 
     #[test]

@@ -200,6 +200,28 @@ pub struct SignalCounts {
     pub controller_fallback_decisions: u64,
     /// Sensor messages they rejected.
     pub controller_rejected: u64,
+    /// Lockstep answers refused (none of them counted as the answer), by reason.
+    #[serde(default)]
+    pub rejected_answers: RejectedAnswers,
+}
+
+/// Lockstep answers the world refused, by reason. A refused answer is not the answer: the
+/// world keeps waiting for a valid one until the deadline.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RejectedAnswers {
+    /// Plain answers for a keyed intersection (or sealed ones for an unkeyed one).
+    pub unauthenticated: u64,
+    /// Sealed answers whose seal does not open (forged, tampered, another key).
+    pub bad_seal: u64,
+    /// Answers for another intersection than the key they came on.
+    pub other_intersection: u64,
+}
+
+impl RejectedAnswers {
+    /// All of them.
+    pub fn total(&self) -> u64 {
+        self.unauthenticated + self.bad_seal + self.other_intersection
+    }
 }
 
 /// What a signal's side knows of its controller ([`SignalSides::controller_view`]).
@@ -239,6 +261,8 @@ pub struct SignalSides {
     sides: Vec<Side>,
     counts: SignalCounts,
     events: Vec<SignalEvent>,
+    /// The step of the answer refusals logged and the intersections logged at it.
+    answer_events: (u64, std::collections::BTreeSet<usize>),
 }
 
 impl SignalSides {
@@ -276,6 +300,7 @@ impl SignalSides {
             sides,
             counts: SignalCounts::default(),
             events: Vec::new(),
+            answer_events: Default::default(),
         }
     }
 
@@ -586,6 +611,32 @@ impl SignalSides {
             kind,
             reason,
         });
+    }
+
+    /// Counts a refused lockstep answer for intersection `i` (any index: it is what the
+    /// answer claimed) at step `s`. One event per intersection and step at most, so a flood
+    /// of forged answers is counted, not logged line by line.
+    pub fn refuse_answer(&mut self, i: usize, s: u64, kind: Refusal, reason: String) {
+        let r = &mut self.counts.rejected_answers;
+        match kind {
+            Refusal::Unauthenticated => r.unauthenticated += 1,
+            Refusal::BadSeal => r.bad_seal += 1,
+            Refusal::OtherIntersection | Refusal::BySignal => r.other_intersection += 1,
+        }
+        if self.answer_events.0 != s {
+            self.answer_events = (s, Default::default());
+        }
+        // Bounded: the intersections an answer may claim are the world's (and one slot for
+        // any other index).
+        let slot = i.min(self.sides.len());
+        if self.answer_events.1.insert(slot) {
+            self.events.push(SignalEvent::Refused {
+                intersection: i as u32,
+                step: s,
+                kind,
+                reason,
+            });
+        }
     }
 
     fn set_local_plan(&mut self, i: usize, s: u64, local: bool, reason: PlanReason) {

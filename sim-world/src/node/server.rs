@@ -199,6 +199,8 @@ pub struct Server {
     undecodable: u64,
     /// Keyed intersections' keys of what the world publishes (status; detections on zenoh).
     world_keys: Vec<Option<MessageKey>>,
+    /// Keyed intersections' keys of their controllers' lockstep answers.
+    answer_keys: Vec<Option<MessageKey>>,
     feeds: Vec<Option<DetectorFeed>>,
     status_pubs: Vec<ports::Publisher>,
     detection_pubs: Vec<Option<ports::Publisher>>,
@@ -355,6 +357,10 @@ impl Server {
             .iter()
             .map(|k| k.as_ref().map(|(k, id)| MessageKey::world(k, *id)))
             .collect();
+        let answer_keys = keys
+            .iter()
+            .map(|k| k.as_ref().map(|(k, id)| MessageKey::answers(k, *id)))
+            .collect();
         let event_log = match &config.event_log.path {
             Some(path) => {
                 let bad =
@@ -396,6 +402,7 @@ impl Server {
             spat,
             undecodable: 0,
             world_keys,
+            answer_keys,
             config,
             world,
             topics,
@@ -574,14 +581,18 @@ impl Server {
         Ok(())
     }
 
-    /// Publishes a tick.
+    /// Publishes a tick, tagged for every keyed intersection with its world key.
     pub async fn tick(&self, mode: TimeMode, due: Vec<IntersectionId>) -> Result<()> {
-        let tick = WorldTick {
+        let mut tick = WorldTick {
             step: self.world.step_count(),
             sim_time: Seconds(self.world.time()),
             mode,
             due,
+            tags: Vec::new(),
         };
+        for key in self.world_keys.iter().flatten() {
+            tick.add_tag(key);
+        }
         self.tick_pub
             .put(lockstep::encode(&Coordination::Tick(tick)))
             .await
@@ -703,34 +714,55 @@ impl Server {
         }
     }
 
-    /// The answer in `sample`: decoded, and naming the intersection of the key it came on
-    /// (only that intersection's controller may write the key). Anything else is counted
-    /// and `None`.
+    /// The answer in `sample`: decoded, naming the intersection of the key it came on (only
+    /// that intersection's controller may write the key), and for a keyed intersection sealed
+    /// whole with its answer key and opening. Anything else is refused, counted by reason and
+    /// `None`: it is not the answer, and the world goes on waiting for a valid one.
     pub fn answer_of(&mut self, sample: &zenoh::sample::Sample) -> Option<ControllerAck> {
         let bytes = sample.payload().to_bytes();
-        match lockstep::decode(&bytes) {
-            Ok(Coordination::Ack(a)) => {
-                let on = self
-                    .topics
-                    .parse_intersection(sample.key_expr().as_str())
-                    .map(|(id, _)| id);
-                let i = a.intersection.index();
-                if on != Some(a.intersection) || i >= self.intersections() {
-                    let s = self.world.step_count();
-                    let why = "an answer for another intersection than its key's";
-                    self.signals
-                        .refuse(i, s, crate::Refusal::OtherIntersection, why.into());
-                    self.publish_signal_events();
-                    return None;
-                }
-                Some(a)
-            }
-            Ok(_) => None,
+        let on = self
+            .topics
+            .parse_intersection(sample.key_expr().as_str())
+            .map(|(id, _)| id);
+        let s = self.world.step_count();
+        let (claimed, answer) = match lockstep::decode(&bytes) {
+            Ok(Coordination::Ack(a)) => (a.intersection, Ok(a)),
+            Ok(Coordination::SealedAck(sealed)) => (sealed.intersection, Err(sealed)),
+            Ok(_) => return None,
             Err(e) => {
                 self.undecodable("answer", &e);
-                None
+                return None;
             }
+        };
+        let i = claimed.index();
+        if on != Some(claimed) || i >= self.intersections() {
+            let why = "an answer for another intersection than its key's";
+            self.signals
+                .refuse_answer(i, s, crate::Refusal::OtherIntersection, why.into());
+            self.publish_signal_events();
+            return None;
         }
+        let refused = match (answer, &self.answer_keys[i]) {
+            (Ok(a), None) => return Some(a),
+            (Err(sealed), Some(key)) => match sealed.open(key) {
+                Ok(a) => return Some(a),
+                Err(e) => (
+                    crate::Refusal::BadSeal,
+                    format!("a sealed answer that does not open: {e}"),
+                ),
+            },
+            (Ok(_), Some(_)) => (
+                crate::Refusal::Unauthenticated,
+                "a plain answer for a keyed intersection".to_owned(),
+            ),
+            (Err(_), None) => (
+                crate::Refusal::Unauthenticated,
+                "a sealed answer for an unkeyed intersection".to_owned(),
+            ),
+        };
+        self.signals.refuse_answer(i, s, refused.0, refused.1);
+        self.publish_signal_events();
+        None
     }
 
     /// Counts undecodable input.

@@ -764,3 +764,286 @@ fn messages_for_intersections_the_world_does_not_have_change_nothing() {
     assert!(dropped >= u64::from(unknown), "{stopped}");
     assert!(warnings <= 20, "{warnings} warning lines: not rate-limited");
 }
+
+/// Security issue (#20), item 1: in a keyed lockstep run the answer is sealed whole. An
+/// attacker on the port follows the world's ticks and answers every due intersection before
+/// its controller can — plain answers with `next_due = 2^63` and a plain request (before: every
+/// signal frozen for the episode, log ATT 172.76 → 1515.25, 0 rejected), sealed answers with
+/// forged tags, answers for later steps — and publishes forged ticks. Every forged answer is
+/// refused and counted by reason, none displaces the genuine one (the world waits for a valid
+/// answer), and the run equals the keyed in-process run: log ATT, decisions and state hash.
+#[test]
+fn forged_lockstep_answers_and_ticks_change_nothing_in_a_keyed_run() {
+    use fuzzylight_proto::lockstep::{self, ControllerAck, Coordination, SealedAck, WorldTick};
+    use fuzzylight_proto::{Header, IntersectionId, PhaseIndex, PhaseRequest, Seconds};
+    let steps = 1200;
+    let mut o = options(steps, "max-pressure");
+    o.noise = "gaussian:1.0".parse().unwrap();
+    o.key_dir = Some(key_dir("forged-answers"));
+    let keys = o.key_dir.clone();
+    let d = Deployment::start(o).expect("deployment");
+    let topics = fuzzylight_proto::topics::Topics::new(d.scope()).unwrap();
+    let port = d.port();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop2 = stop.clone();
+    let attack = rt.spawn(async move {
+        let config =
+            fuzzylight_runtime::ZenohConfig::loopback(fuzzylight_runtime::ZenohMode::Client, port);
+        let session = fuzzylight_runtime::open_session(&config).await.unwrap();
+        let ticks = session
+            .declare_subscriber(topics.world_tick())
+            .await
+            .unwrap();
+        let acks: Vec<_> = futures_acks(&session, &topics).await;
+        let tick_pub = session
+            .declare_publisher(topics.world_tick())
+            .await
+            .unwrap();
+        let mut sent = 0u64;
+        let forged = |id: IntersectionId, step: u64| {
+            let header = Header {
+                intersection: id,
+                seq: step,
+                sim_time: Seconds(step as f64),
+                epoch: 1,
+            };
+            ControllerAck {
+                intersection: id,
+                step,
+                request: Some(PhaseRequest {
+                    header,
+                    phase: PhaseIndex(0),
+                    green: None,
+                }),
+                command: None,
+                next_due: 1 << 63,
+                fallback: false,
+                fallbacks: 0,
+                fallback_decisions: 0,
+                rejected: 0,
+            }
+        };
+        while !stop2.load(std::sync::atomic::Ordering::Relaxed) {
+            let Ok(Ok(sample)) =
+                tokio::time::timeout(Duration::from_millis(50), ticks.recv_async()).await
+            else {
+                continue;
+            };
+            let Ok(Coordination::Tick(tick)) = lockstep::decode(&sample.payload().to_bytes())
+            else {
+                continue; // our own forged ticks come back too
+            };
+            if tick.tags.is_empty() || tick.step >= 1 << 40 {
+                continue;
+            }
+            for &id in &tick.due {
+                let ack = forged(id, tick.step);
+                let sealed = SealedAck {
+                    intersection: id,
+                    step: tick.step,
+                    body: lockstep::encode(&Coordination::Ack(ack.clone())),
+                    tag: [7; 32],
+                };
+                for m in [
+                    Coordination::Ack(ack.clone()),
+                    Coordination::SealedAck(sealed),
+                    Coordination::Ack(forged(id, tick.step + 1)),
+                ] {
+                    acks[id.index()].put(lockstep::encode(&m)).await.unwrap();
+                    sent += 1;
+                }
+            }
+            let fake = WorldTick {
+                step: 1 << 40,
+                tags: tick.tags.iter().map(|&(i, _)| (i, [9; 32])).collect(),
+                ..tick
+            };
+            tick_pub
+                .put(lockstep::encode(&Coordination::Tick(fake)))
+                .await
+                .unwrap();
+        }
+        let _ = session.close().await;
+        sent
+    });
+    let report = d.finish(Duration::from_secs(300)).unwrap();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let sent = rt.block_on(attack).unwrap();
+    let config = fuzzylight_harness::experiment::EpisodeConfig {
+        keys: fuzzylight_deploy::keys::load(keys.as_deref().unwrap(), 4).unwrap(),
+        ..episode(steps, "gaussian:1.0")
+    };
+    let (reference, hash) = in_process("max-pressure", &config);
+    let w = &report.world;
+    let r = w.signals.rejected_answers;
+    eprintln!(
+        "forged answers: sent {sent}; refused {r:?}; decisions {} (in one process {}); log ATT \
+         {} ({}); missed deadlines {}",
+        w.signals.decisions,
+        reference.decisions,
+        w.metrics.log_att,
+        reference.metrics.log_att,
+        w.signals.missed_deadlines
+    );
+    assert_completed_safely(&report);
+    assert_eq!(
+        w.signals.missed_deadlines, 0,
+        "a missed deadline: {report:?}"
+    );
+    // Three forged answers for every due intersection at (nearly) every tick.
+    assert!(
+        sent >= 2 * w.signals.decisions,
+        "the attack sent only {sent} for {} decisions",
+        w.signals.decisions
+    );
+    assert!(r.unauthenticated > 0 && r.bad_seal > 0, "{r:?}");
+    assert!(r.total() * 2 >= sent, "{r:?} of {sent} refused");
+    assert_same_metrics(&w.metrics, &reference.metrics);
+    assert_eq!(w.signals.decisions, reference.decisions);
+    assert_eq!(w.metrics.state_hash, hash, "final world state differs");
+}
+
+/// The attacker's publishers on every intersection's answer key.
+async fn futures_acks(
+    session: &zenoh::Session,
+    topics: &fuzzylight_proto::topics::Topics,
+) -> Vec<zenoh::pubsub::Publisher<'static>> {
+    let mut out = Vec::new();
+    for i in 0..4 {
+        let key = topics.intersection(
+            fuzzylight_proto::IntersectionId(i),
+            fuzzylight_proto::topics::Stream::Ack,
+        );
+        out.push(session.declare_publisher(key).await.unwrap());
+    }
+    out
+}
+
+/// Peak resident memory (VmHWM, bytes) of each process this test started, by name.
+fn children_peak_memory() -> Vec<(String, u64)> {
+    let me = std::process::id().to_string();
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(status) = std::fs::read_to_string(entry.path().join("status")) else {
+            continue;
+        };
+        let field = |name: &str| {
+            status
+                .lines()
+                .find_map(|l| l.strip_prefix(name))
+                .map(|v| v.trim().to_owned())
+        };
+        if field("PPid:").as_deref() != Some(me.as_str()) {
+            continue;
+        }
+        let name = field("Name:").unwrap_or_default();
+        let kb: u64 = field("VmHWM:")
+            .and_then(|v| v.trim_end_matches("kB").trim().parse().ok())
+            .unwrap_or(0);
+        out.push((name, kb * 1024));
+    }
+    out.sort();
+    out
+}
+
+/// Security issue (#20), items 2–3 of "Done when": a stranger on the port puts a 64 MiB payload
+/// on every key a node subscribes to (each intersection's raw and relayed y and features,
+/// status, detections, answers and commands, and the world's tick) and plain messages for
+/// 10 000 intersection ids the world does not have. zenoh drops every message larger than
+/// `zenoh.max_message_size` (2 MiB) as it arrives, so no process buffers the payloads: every
+/// node's peak resident memory stays under the bound documented in SECURITY.md (256 MiB), and
+/// the run equals the in-process one.
+#[test]
+fn huge_payloads_on_every_subscribed_key_leave_every_process_bounded_and_change_nothing() {
+    use fuzzylight_proto::topics::Stream;
+    const BOUND: u64 = 256 << 20;
+    let steps = 1200;
+    let mut o = options(steps, "max-pressure");
+    o.noise = "gaussian:1.0".parse().unwrap();
+    o.min_step_ms = 5.0; // the episode outlasts the attack
+    let d = Deployment::start(o).expect("deployment");
+    let topics = fuzzylight_proto::topics::Topics::new(d.scope()).unwrap();
+    let port = d.port();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let (huge, small) = rt.block_on(async move {
+        let config =
+            fuzzylight_runtime::ZenohConfig::loopback(fuzzylight_runtime::ZenohMode::Client, port);
+        let session = fuzzylight_runtime::open_session(&config).await.unwrap();
+        let payload = zenoh::bytes::ZBytes::from(vec![0x5a_u8; 64 << 20]);
+        let mut keys = vec![topics.world_tick()];
+        for i in 0..4 {
+            for s in [
+                Stream::YRaw,
+                Stream::FeaturesRaw,
+                Stream::Y,
+                Stream::Features,
+                Stream::Status,
+                Stream::Detections,
+                Stream::Ack,
+                Stream::Command,
+            ] {
+                keys.push(topics.intersection(fuzzylight_proto::IntersectionId(i), s));
+            }
+        }
+        let mut huge = 0u64;
+        for key in &keys {
+            session.put(key, payload.clone()).await.unwrap();
+            huge += 1;
+        }
+        let mut small = 0u64;
+        for k in 0..10_000u32 {
+            let id = fuzzylight_proto::IntersectionId(4 + k);
+            let m = fuzzylight_proto::Message::Measurement(fuzzylight_proto::Measurement {
+                header: fuzzylight_proto::Header {
+                    intersection: id,
+                    seq: 1,
+                    sim_time: fuzzylight_proto::Seconds(1.0),
+                    epoch: 1,
+                },
+                fingerprint: [0; 32],
+                z: 1,
+                m: 1,
+                values: vec![0.0],
+            });
+            let bytes = fuzzylight_proto::encode(&fuzzylight_proto::Envelope::Plain(m));
+            session
+                .put(topics.intersection(id, Stream::YRaw), bytes)
+                .await
+                .unwrap();
+            small += 1;
+        }
+        let _ = session.close().await;
+        (huge, small)
+    });
+    // The high-water marks, read while every node still runs.
+    let peaks = children_peak_memory();
+    let report = d.finish(Duration::from_secs(600)).unwrap();
+    let (reference, hash) = in_process("max-pressure", &episode(steps, "gaussian:1.0"));
+    eprintln!(
+        "huge payloads: {huge} × 64 MiB and {small} unknown ids sent; peak resident memory: {}",
+        peaks
+            .iter()
+            .map(|(n, b)| format!("{n} {} MiB", b >> 20))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    assert!(peaks.len() >= 4, "the nodes' processes: {peaks:?}");
+    for (name, peak) in &peaks {
+        assert!(
+            *peak < BOUND,
+            "{name}: peak resident memory {} MiB",
+            peak >> 20
+        );
+    }
+    assert_completed_safely(&report);
+    assert_eq!(report.world.signals.missed_deadlines, 0, "{report:?}");
+    assert_same_metrics(&report.world.metrics, &reference.metrics);
+    assert_eq!(report.world.metrics.state_hash, hash);
+}
