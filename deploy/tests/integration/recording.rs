@@ -456,6 +456,8 @@ fn a_keyed_run_is_recorded_without_its_keys_and_replays_to_identical_decisions()
 /// Peak resident memory (VmHWM) of a command's process, in bytes, with its output.
 fn peak_memory(cmd: &mut std::process::Command) -> (Output, u64) {
     use std::os::unix::process::ExitStatusExt;
+    // Reaped by wait4 below, which also gives its peak memory.
+    #[allow(clippy::zombie_processes)]
     let child = cmd
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())

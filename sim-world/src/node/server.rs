@@ -67,7 +67,7 @@ pub enum WorldEvent {
         step: u64,
     },
     /// The final report.
-    Report(WorldReport),
+    Report(Box<WorldReport>),
     /// A controller's decisions switched between adaptive and its fixed plan, or a signal
     /// between its controller and its own plan (`controller_mode`, `signal_plan`: the signal
     /// side's own events, [`SignalEvent`]).
@@ -840,7 +840,7 @@ impl Server {
             controller_fallbacks = r.signals.controller_fallbacks,
             "episode done"
         );
-        emit(&WorldEvent::Report(r.clone()));
+        emit(&WorldEvent::Report(Box::new(r.clone())));
         Ok(self.report)
     }
 }
