@@ -61,9 +61,17 @@ pub enum PrivateFileError {
     },
 }
 
+/// Whether a private file owned by `owner` may be used by a process of effective uid `me`:
+/// its own, root's, or — for root, who administers the service users' secrets (the compose
+/// and systemd deployments provision them for the nodes' user) — anyone's. The nodes
+/// themselves never run as root (their units and images run them as their own user).
+fn owner_may_be(owner: u32, me: u32) -> bool {
+    owner == me || owner == 0 || me == 0
+}
+
 /// Reads a private file (a pre-shared key, a TLS private key): a regular file of at most
-/// `limit` bytes, owned by this process's user or root, with no permission for group or
-/// others — all checked on the opened file.
+/// `limit` bytes, owned by this process's user or root ([`owner_may_be`]), with no permission
+/// for group or others — all checked on the opened file.
 pub fn read_private(path: &Path, limit: u64) -> Result<String, PrivateFileError> {
     use std::os::unix::fs::MetadataExt;
     let file = open_regular(path, limit)?;
@@ -74,7 +82,7 @@ pub fn read_private(path: &Path, limit: u64) -> Result<String, PrivateFileError>
     }
     // SAFETY: geteuid has no preconditions and cannot fail.
     let me = unsafe { libc::geteuid() };
-    if meta.uid() != me && meta.uid() != 0 {
+    if !owner_may_be(meta.uid(), me) {
         return Err(PrivateFileError::Owner {
             owner: meta.uid(),
             me,
@@ -147,22 +155,19 @@ mod tests {
         std::os::unix::fs::symlink(&open, &link2).unwrap();
         let e = read_private(&link2, MAX_KEY_BYTES).unwrap_err();
         assert!(matches!(e, PrivateFileError::Mode(0o644)), "{e}");
-        // Someone else's file (as root, chown makes one; as another user it cannot be made).
-        let theirs = d.join("theirs");
-        std::fs::write(&theirs, "secret").unwrap();
-        std::fs::set_permissions(&theirs, std::fs::Permissions::from_mode(0o600)).unwrap();
-        match std::os::unix::fs::chown(&theirs, Some(54_321), None) {
-            Ok(()) => {
-                let e = read_private(&theirs, MAX_KEY_BYTES).unwrap_err();
-                assert!(
-                    matches!(e, PrivateFileError::Owner { owner: 54_321, .. }),
-                    "{e}"
-                );
-            }
-            Err(e) => assert!(
-                std::env::var_os("CI").is_none_or(|v| v != "true"),
-                "CI runs as root, so the owner check must be tested: chown failed: {e}"
-            ),
+        // Someone else's file: a node (not root) refuses it; root, administering the nodes'
+        // secrets, may read them.
+        assert!(!owner_may_be(54_321, 1000));
+        assert!(owner_may_be(1000, 1000));
+        assert!(owner_may_be(0, 1000));
+        assert!(owner_may_be(54_321, 0));
+        // SAFETY: geteuid has no preconditions and cannot fail.
+        if unsafe { libc::geteuid() } == 0 {
+            let theirs = d.join("theirs");
+            std::fs::write(&theirs, "secret").unwrap();
+            std::fs::set_permissions(&theirs, std::fs::Permissions::from_mode(0o600)).unwrap();
+            std::os::unix::fs::chown(&theirs, Some(54_321), None).unwrap();
+            assert_eq!(read_private(&theirs, MAX_KEY_BYTES).unwrap(), "secret");
         }
         // A FIFO as a key: refused at once.
         let fifo = d.join("fifo.key");
