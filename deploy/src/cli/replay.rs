@@ -100,6 +100,10 @@ pub fn execute(args: &ReplayArgs) -> Result<ExitCode> {
         Ok(report) => {
             let _ = out.flush();
             summarise(&report, &options, &mut std::io::stderr());
+            if let Some(kb) = peak_resident_kb() {
+                // The replay holds a few steps of records, not the file: this says how much.
+                eprintln!("peak resident memory: {} MB", kb / 1024);
+            }
             Ok(ExitCode::from(exit_code(&report)))
         }
         Err(e) => {
@@ -111,6 +115,19 @@ pub fn execute(args: &ReplayArgs) -> Result<ExitCode> {
             Ok(ExitCode::from(2))
         }
     }
+}
+
+/// This process's peak resident memory (`VmHWM` of /proc/self/status), kB.
+fn peak_resident_kb() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))?
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()
 }
 
 /// When the recording's checkpoint directory is gone and its digest is a shipped checkpoint's:

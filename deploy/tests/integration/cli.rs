@@ -268,6 +268,8 @@ fn run_leaves_no_temporary_directory_and_keeps_logs_on_request() {
         "30",
         "--json",
     ];
+    // Directories of earlier runs whose pid this one reuses (pids wrap) are not this run's.
+    let started = std::time::SystemTime::now() - std::time::Duration::from_secs(1);
     let child = fuzzylight()
         .args(args)
         .env("RAYON_NUM_THREADS", "1")
@@ -282,6 +284,11 @@ fn run_leaves_no_temporary_directory_and_keeps_logs_on_request() {
     let left: Vec<String> = std::fs::read_dir(std::env::temp_dir())
         .unwrap()
         .filter_map(|e| e.ok())
+        .filter(|e| {
+            e.metadata()
+                .and_then(|m| m.modified())
+                .is_ok_and(|t| t >= started)
+        })
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .filter(|n| n.starts_with(&prefix))
         .collect();

@@ -453,39 +453,6 @@ fn a_keyed_run_is_recorded_without_its_keys_and_replays_to_identical_decisions()
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
 }
 
-/// Peak resident memory (VmHWM) of a command's process, in bytes, with its output.
-fn peak_memory(cmd: &mut std::process::Command) -> (Output, u64) {
-    use std::os::unix::process::ExitStatusExt;
-    // Reaped by wait4 below, which also gives its peak memory.
-    #[allow(clippy::zombie_processes)]
-    let child = cmd
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let pid = child.id() as libc::pid_t;
-    let stderr = child.stderr.unwrap();
-    let reader = std::thread::spawn(move || {
-        let mut s = Vec::new();
-        let _ = std::io::Read::read_to_end(&mut { stderr }, &mut s);
-        s
-    });
-    let mut status = 0;
-    // SAFETY: an all-zero rusage is a valid value for wait4 to overwrite.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: pid is our child's; status and usage are valid for writes.
-    let r = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
-    assert_eq!(r, pid, "wait4: {}", std::io::Error::last_os_error());
-    let stderr = reader.join().unwrap();
-    let out = Output {
-        status: std::process::ExitStatus::from_raw(status),
-        stdout: Vec::new(),
-        stderr,
-    };
-    // ru_maxrss is in kilobytes on Linux.
-    (out, usage.ru_maxrss as u64 * 1024)
-}
-
 /// Security issue (#20), item 4: `replay` reads a recording as it goes. A recording of over
 /// 100 MB (a 19 × 19 grid's detections, messages and decisions for an hour) replays to
 /// identical decisions with a peak resident memory under 64 MB; before, replay read the
@@ -523,12 +490,21 @@ fn a_large_recording_replays_in_bounded_memory() {
         size > 100 << 20,
         "the recording is {size} bytes: too small for this test"
     );
-    let (out, peak) = peak_memory(fuzzylight().arg("replay").arg(&file).args([
+    let out = run(fuzzylight().arg("replay").arg(&file).args([
         "--as-fast-as-possible",
         "--compare",
         "--quiet",
     ]));
     let stderr = text(&out.stderr);
+    // The replay's own VmHWM (its address space after exec; the rusage a parent gets also
+    // counts the test process the child was spawned from, up to hundreds of MB under
+    // `cargo test`).
+    let peak: u64 = stderr
+        .lines()
+        .find_map(|l| l.strip_prefix("peak resident memory: "))
+        .and_then(|v| v.trim_end_matches(" MB").parse::<u64>().ok())
+        .map(|mb| mb << 20)
+        .unwrap_or_else(|| panic!("no peak memory line in: {stderr}"));
     eprintln!(
         "replay of {} MB ({} decisions): peak resident {} MB",
         size >> 20,
