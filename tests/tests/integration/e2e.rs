@@ -701,19 +701,7 @@ fn messages_for_intersections_the_world_does_not_have_change_nothing() {
                 tick.tick().await; // 10 per millisecond
             }
             let id = fuzzylight_proto::IntersectionId(4 + k);
-            let m = fuzzylight_proto::Message::Measurement(fuzzylight_proto::Measurement {
-                header: fuzzylight_proto::Header {
-                    intersection: id,
-                    seq: 1,
-                    sim_time: fuzzylight_proto::Seconds(1.0),
-                    epoch: 1,
-                },
-                fingerprint: [0; 32],
-                z: 1,
-                m: 1,
-                values: vec![0.0],
-            });
-            let bytes = fuzzylight_proto::encode(&fuzzylight_proto::Envelope::Plain(m));
+            let bytes = plain_measurement(id);
             session
                 .put(
                     topics.intersection(id, fuzzylight_proto::topics::Stream::YRaw),
@@ -1000,19 +988,7 @@ fn huge_payloads_on_every_subscribed_key_leave_every_process_bounded_and_change_
         let mut small = 0u64;
         for k in 0..10_000u32 {
             let id = fuzzylight_proto::IntersectionId(4 + k);
-            let m = fuzzylight_proto::Message::Measurement(fuzzylight_proto::Measurement {
-                header: fuzzylight_proto::Header {
-                    intersection: id,
-                    seq: 1,
-                    sim_time: fuzzylight_proto::Seconds(1.0),
-                    epoch: 1,
-                },
-                fingerprint: [0; 32],
-                z: 1,
-                m: 1,
-                values: vec![0.0],
-            });
-            let bytes = fuzzylight_proto::encode(&fuzzylight_proto::Envelope::Plain(m));
+            let bytes = plain_measurement(id);
             session
                 .put(topics.intersection(id, Stream::YRaw), bytes)
                 .await
@@ -1046,4 +1022,22 @@ fn huge_payloads_on_every_subscribed_key_leave_every_process_bounded_and_change_
     assert_eq!(report.world.signals.missed_deadlines, 0, "{report:?}");
     assert_same_metrics(&report.world.metrics, &reference.metrics);
     assert_eq!(report.world.metrics.state_hash, hash);
+}
+
+/// A plain, well-formed measurement of intersection `id`, encoded (what a stranger can put on
+/// the channel's input keys of an unkeyed run).
+fn plain_measurement(id: fuzzylight_proto::IntersectionId) -> Vec<u8> {
+    let m = fuzzylight_proto::Message::Measurement(fuzzylight_proto::Measurement {
+        header: fuzzylight_proto::Header {
+            intersection: id,
+            seq: 1,
+            sim_time: fuzzylight_proto::Seconds(1.0),
+            epoch: 1,
+        },
+        fingerprint: [0; 32],
+        z: 1,
+        m: 1,
+        values: vec![0.0],
+    });
+    fuzzylight_proto::encode(&fuzzylight_proto::Envelope::Plain(m))
 }
