@@ -345,14 +345,9 @@ fn a_flood_of_invalid_messages_misses_no_deadline_and_changes_nothing() {
     let d = Deployment::start(o).expect("deployment");
     let topics = fuzzylight_proto::topics::Topics::new(d.scope()).unwrap();
     let port = d.port();
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = attacker_runtime();
     let sent = rt.block_on(async move {
-        let config =
-            fuzzylight_runtime::ZenohConfig::loopback(fuzzylight_runtime::ZenohMode::Client, port);
-        let session = fuzzylight_runtime::open_session(&config).await.unwrap();
+        let session = stranger(port).await;
         let forged = fuzzylight_proto::encode(&fuzzylight_proto::Envelope::Sealed(
             fuzzylight_proto::Sealed {
                 intersection: fuzzylight_proto::IntersectionId(0),
@@ -610,10 +605,7 @@ fn a_cityflow_config_under_its_own_plan_runs_the_world_alone_and_equals_bench() 
 /// matches none in lockstep and one in real time.
 #[test]
 fn the_lockstep_world_subscribes_to_no_command_it_would_not_read() {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = attacker_runtime();
     for mode in [
         fuzzylight_proto::TimeMode::Lockstep,
         fuzzylight_proto::TimeMode::Realtime,
@@ -628,11 +620,7 @@ fn the_lockstep_world_subscribes_to_no_command_it_would_not_read() {
         let topics = fuzzylight_proto::topics::Topics::new(d.scope()).unwrap();
         let port = d.port();
         let (ack, command) = rt.block_on(async {
-            let config = fuzzylight_runtime::ZenohConfig::loopback(
-                fuzzylight_runtime::ZenohMode::Client,
-                port,
-            );
-            let session = fuzzylight_runtime::open_session(&config).await.unwrap();
+            let session = stranger(port).await;
             let key = |s| topics.intersection(fuzzylight_proto::IntersectionId(0), s);
             let ack = session
                 .declare_publisher(key(fuzzylight_proto::topics::Stream::Ack))
@@ -686,15 +674,10 @@ fn messages_for_intersections_the_world_does_not_have_change_nothing() {
     let topics = fuzzylight_proto::topics::Topics::new(d.scope()).unwrap();
     let port = d.port();
     let log_dir = d.log_dir().to_owned();
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = attacker_runtime();
     let unknown = 10_000u32;
     rt.block_on(async move {
-        let config =
-            fuzzylight_runtime::ZenohConfig::loopback(fuzzylight_runtime::ZenohMode::Client, port);
-        let session = fuzzylight_runtime::open_session(&config).await.unwrap();
+        let session = stranger(port).await;
         let mut tick = tokio::time::interval(Duration::from_millis(1));
         for k in 0..unknown {
             if k % 10 == 0 {
@@ -772,21 +755,16 @@ fn forged_lockstep_answers_and_ticks_change_nothing_in_a_keyed_run() {
     let d = Deployment::start(o).expect("deployment");
     let topics = fuzzylight_proto::topics::Topics::new(d.scope()).unwrap();
     let port = d.port();
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = attacker_runtime();
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let stop2 = stop.clone();
     let attack = rt.spawn(async move {
-        let config =
-            fuzzylight_runtime::ZenohConfig::loopback(fuzzylight_runtime::ZenohMode::Client, port);
-        let session = fuzzylight_runtime::open_session(&config).await.unwrap();
+        let session = stranger(port).await;
         let ticks = session
             .declare_subscriber(topics.world_tick())
             .await
             .unwrap();
-        let acks: Vec<_> = futures_acks(&session, &topics).await;
+        let acks: Vec<_> = answer_publishers(&session, &topics).await;
         let tick_pub = session
             .declare_publisher(topics.world_tick())
             .await
@@ -896,7 +874,7 @@ fn forged_lockstep_answers_and_ticks_change_nothing_in_a_keyed_run() {
 }
 
 /// The attacker's publishers on every intersection's answer key.
-async fn futures_acks(
+async fn answer_publishers(
     session: &zenoh::Session,
     topics: &fuzzylight_proto::topics::Topics,
 ) -> Vec<zenoh::pubsub::Publisher<'static>> {
@@ -956,14 +934,9 @@ fn huge_payloads_on_every_subscribed_key_leave_every_process_bounded_and_change_
     let d = Deployment::start(o).expect("deployment");
     let topics = fuzzylight_proto::topics::Topics::new(d.scope()).unwrap();
     let port = d.port();
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = attacker_runtime();
     let (huge, small) = rt.block_on(async move {
-        let config =
-            fuzzylight_runtime::ZenohConfig::loopback(fuzzylight_runtime::ZenohMode::Client, port);
-        let session = fuzzylight_runtime::open_session(&config).await.unwrap();
+        let session = stranger(port).await;
         let payload = zenoh::bytes::ZBytes::from(vec![0x5a_u8; 64 << 20]);
         let mut keys = vec![topics.world_tick()];
         for i in 0..4 {
@@ -1040,4 +1013,20 @@ fn plain_measurement(id: fuzzylight_proto::IntersectionId) -> Vec<u8> {
         values: vec![0.0],
     });
     fuzzylight_proto::encode(&fuzzylight_proto::Envelope::Plain(m))
+}
+
+/// The multi-threaded runtime an attacker's zenoh session runs on (zenoh needs one).
+fn attacker_runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+/// A stranger's zenoh session: a client of the deployment's router on `127.0.0.1:port`, with
+/// no key and no certificate.
+async fn stranger(port: u16) -> zenoh::Session {
+    let config =
+        fuzzylight_runtime::ZenohConfig::loopback(fuzzylight_runtime::ZenohMode::Client, port);
+    fuzzylight_runtime::open_session(&config).await.unwrap()
 }
