@@ -36,6 +36,17 @@ pub struct FallbackConfig {
     pub gaps_to_fallback: u64,
 }
 
+impl FallbackConfig {
+    /// Real time: whether a decision at `now` (simulated seconds) is adaptive — the sensor's
+    /// liveliness token is there *and* the newest data the controller accepted (sealed, in a
+    /// keyed pair) is at most [`Self::stale_after_s`] old. Liveliness alone never makes data
+    /// fresh: a token without data, or one forged for a silent sensor, leaves the controller
+    /// on its fixed plan once the data is stale; a token that goes moves it there at once.
+    pub fn realtime_fresh(&self, present: bool, newest_data_time: Option<f64>, now: f64) -> bool {
+        present && newest_data_time.is_some_and(|t| now - t <= self.stale_after_s)
+    }
+}
+
 impl Default for FallbackConfig {
     fn default() -> Self {
         Self {

@@ -586,10 +586,11 @@ impl Node<'_> {
         let Some(status) = clock.latest else {
             return Ok(());
         };
-        let fresh = self.presence.contains(Role::Sensor, self.c.id().0)
-            && self.c.newest_data_time().is_some_and(|t| {
-                status.header.sim_time.0 - t <= self.config.fallback.stale_after_s
-            });
+        let fresh = self.config.fallback.realtime_fresh(
+            self.presence.contains(Role::Sensor, self.c.id().0),
+            self.c.newest_data_time(),
+            status.header.sim_time.0,
+        );
         let changed_mode = fresh == self.c.in_fallback();
         if !decide_now && !changed_mode {
             return Ok(());

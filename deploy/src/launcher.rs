@@ -4,8 +4,10 @@
 //! episode, then shut down. [`run_deployment`] is `fuzzylight run`; [`Deployment`] is the same
 //! machinery with handles on each child, for tests that kill and restart nodes.
 //!
-//! Children talk over zenoh on `tcp/127.0.0.1:<free port>` with multicast scouting off, in a
-//! scope of their own, so runs side by side do not meet. Each child's stderr goes to a log file;
+//! Children talk over zenoh through a Unix socket in the run's private directory (mode 0700:
+//! no other local user can connect; [`crate::isolation`]) with multicast scouting off, in a
+//! scope of their own, so runs side by side do not meet; `--tcp` uses `tcp/127.0.0.1:<free
+//! port>` instead and `--tls` `quic/127.0.0.1:<free port>`. Each child's stderr goes to a log file;
 //! the world's stdout carries JSON event lines (progress, presence, fallbacks, the report).
 //! A child that cannot be spawned, or exits before the end, is reported by name with its error
 //! (and the tail of its log), and every other child is stopped.
@@ -128,6 +130,9 @@ pub struct LaunchOptions {
     /// zenoh over TLS with mutual authentication and the router's access control: a CA and a
     /// certificate per node are made in the log directory (one process per intersection).
     pub tls: bool,
+    /// zenoh over TCP on 127.0.0.1 (`run --tcp`), which any local user can reach; the default
+    /// is a Unix socket only the running user can open.
+    pub tcp: bool,
     /// Lockstep or real time.
     pub mode: TimeMode,
     /// Real-time speed factor.
@@ -146,8 +151,12 @@ pub struct LaunchOptions {
     pub programs: NodePrograms,
     /// Scope (default: unique per run).
     pub scope: Option<String>,
-    /// zenoh port on 127.0.0.1 (default: a free one).
+    /// zenoh port on 127.0.0.1 under `tcp` or `tls` (default: a free one).
     pub port: Option<u16>,
+    /// The run's private directory, socket and shared-memory prefix, when the caller made
+    /// them (`replay --into-nodes`, whose stand-in world serves the socket); default: made in
+    /// the log directory. The caller then removes the shared memory itself.
+    pub isolation: Option<crate::isolation::RunIsolation>,
     /// Directory for the children's logs (default: a fresh one under the temp dir).
     pub log_dir: Option<PathBuf>,
     /// How long the nodes may take to come up.
@@ -166,6 +175,10 @@ pub struct LaunchOptions {
     pub metrics: bool,
     /// The world node serves the live dashboard here.
     pub ui: Option<std::net::SocketAddr>,
+    /// The access token of the metrics and dashboard endpoints of a private run (not `tcp`):
+    /// default, a fresh one ([`crate::isolation::new_token`]) when either is on. Under `tcp`
+    /// the endpoints take no token, as zenoh is open to local users anyway.
+    pub http_token: Option<String>,
     /// The sensors', channel's and controllers' settings of a recording being replayed into
     /// the nodes (`replay --into-nodes`: its sensor, matrix, noise, link, baseline and
     /// FuzzyLight configurations); `None`: the nodes' defaults, with `noise`, `noise_seed`
@@ -185,6 +198,7 @@ impl LaunchOptions {
             link: fuzzylight_channel_sim::LinkConfig::default(),
             key_dir: None,
             tls: false,
+            tcp: false,
             mode: TimeMode::Lockstep,
             speed: 1.0,
             steps: 3600,
@@ -201,10 +215,12 @@ impl LaunchOptions {
             programs,
             scope: None,
             port: None,
+            isolation: None,
             log_dir: None,
             startup_timeout: Duration::from_secs(60),
             metrics: false,
             ui: None,
+            http_token: None,
             min_step_ms: 0.0,
             extra: BTreeMap::new(),
             record: None,
@@ -364,7 +380,13 @@ struct ChildProc {
 pub struct Deployment {
     options: LaunchOptions,
     scope: String,
+    /// The port of the `tcp`/`tls` router (unused on the Unix socket).
     port: u16,
+    /// The run's private resources (the default run's socket; every run's iceoryx2 root and
+    /// shared-memory prefix).
+    isolation: crate::isolation::RunIsolation,
+    /// The launcher made `isolation`: it removes the run's shared memory when it stops.
+    owns_isolation: bool,
     log_dir: PathBuf,
     /// The launcher made `log_dir` for itself (no `log_dir` option): a stop by a signal removes it.
     owns_log_dir: bool,
@@ -376,6 +398,8 @@ pub struct Deployment {
     recorder: Option<crate::run_recorder::RunRecorder>,
     /// `run --metrics`: each child's metrics address.
     metrics: BTreeMap<ChildRole, std::net::SocketAddr>,
+    /// The file of the HTTP endpoints' access token (private runs with metrics or the UI).
+    http_token: Option<PathBuf>,
 }
 
 /// A free port below Linux's ephemeral range (32768–60999), so the outgoing connections of
@@ -531,7 +555,7 @@ impl Deployment {
                 world.signals().len() as u32
             }
         };
-        let fixed_port = options.port.is_some();
+        let fixed_port = options.port.is_some() || !(options.tcp || options.tls);
         let mut d = Self::prepare(options, n)?;
         let deadline = Instant::now() + d.options.startup_timeout;
         // The port was free when chosen; should something take it before the world binds it,
@@ -553,8 +577,13 @@ impl Deployment {
         if let Some(path) = d.options.record.clone() {
             let header = d.options.recording_header()?;
             let keys = d.recorder_keys()?;
-            let recorder =
-                crate::run_recorder::RunRecorder::start(&path, d.port, &d.scope, &header, keys);
+            let recorder = crate::run_recorder::RunRecorder::start(
+                &path,
+                d.client_config(),
+                &d.scope,
+                &header,
+                keys,
+            );
             d.recorder = Some(recorder.inspect_err(|_| d.stop_all())?);
         }
         d.spawn_nodes()?;
@@ -564,16 +593,16 @@ impl Deployment {
     }
 
     /// Starts the channel and every sensor and controller of `intersections` intersections,
-    /// but no world: something else serves the world's part on `options.port` (a router on
-    /// 127.0.0.1 in `options.scope`), as `fuzzylight replay --into-nodes` does from a
-    /// recording. Returns at once; the caller waits for the nodes' presence and checks them
+    /// but no world: something else serves the world's part (a router on the socket of
+    /// `options.isolation`, in `options.scope`), as `fuzzylight replay --into-nodes` does from
+    /// a recording. Returns at once; the caller waits for the nodes' presence and checks them
     /// with [`Self::check_children`].
     pub fn start_nodes(options: LaunchOptions, intersections: u32) -> Result<Self> {
-        if options.port.is_none() || options.scope.is_none() {
-            bail!("the nodes of a world served elsewhere need its port and scope");
+        if options.isolation.is_none() || options.scope.is_none() {
+            bail!("the nodes of a world served elsewhere need its socket and scope");
         }
-        if options.tls {
-            bail!("nodes of a world served elsewhere run without TLS");
+        if options.tls || options.tcp {
+            bail!("nodes of a world served elsewhere reach it on its Unix socket");
         }
         let mut d = Self::prepare(options, intersections)?;
         d.spawn_nodes()?;
@@ -604,16 +633,32 @@ impl Deployment {
                 .unwrap_or(0);
             format!("run-{}-{nanos}", std::process::id())
         });
+        if options.port.is_some() && !(options.tcp || options.tls) {
+            bail!("a zenoh port is for --tcp or --tls runs; the default run uses a Unix socket");
+        }
         let port = match options.port {
             Some(p) => p,
-            None => free_port(0)?,
+            None if options.tcp || options.tls => free_port(0)?,
+            None => 0,
         };
+        let owns_log_dir = options.log_dir.is_none();
         let log_dir = match &options.log_dir {
-            Some(d) => d.clone(),
-            None => std::env::temp_dir().join(format!("fuzzylight-{scope}")),
+            Some(d) => {
+                std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+                d.clone()
+            }
+            None => {
+                // Configs, logs, keys and certificates: the run's user's alone.
+                let d = std::env::temp_dir().join(format!("fuzzylight-{scope}"));
+                crate::isolation::private_dir(&d)?;
+                d
+            }
         };
-        std::fs::create_dir_all(&log_dir)
-            .with_context(|| format!("creating {}", log_dir.display()))?;
+        let owns_isolation = options.isolation.is_none();
+        let isolation = match options.isolation.take() {
+            Some(i) => i,
+            None => crate::isolation::RunIsolation::create(&log_dir)?,
+        };
         if needs_agent(&spec) && options.model.is_none() {
             let method = spec.strategy().map_or("fuzzylight", NamedStrategy::name);
             let dir = crate::models::write_shipped_model(&options.scenario, method, &log_dir)?;
@@ -632,12 +677,26 @@ impl Deployment {
                  (--group-size 1): a certificate names one node to the access control"
             );
         }
+        let http_token = if (options.metrics || options.ui.is_some()) && !options.tcp {
+            let token = match &options.http_token {
+                Some(t) => t.clone(),
+                None => crate::isolation::new_token()?,
+            };
+            Some(crate::isolation::write_private(
+                &isolation.dir.join("http.token"),
+                &token,
+            )?)
+        } else {
+            None
+        };
         let (_, lines) = mpsc::channel();
-        let owns_log_dir = options.log_dir.is_none();
         let d = Self {
+            http_token,
             options,
             scope,
             port,
+            isolation,
+            owns_isolation,
             log_dir,
             owns_log_dir,
             groups,
@@ -680,9 +739,28 @@ impl Deployment {
             .context("the roadnet's own plan runs no sensor or controller")
     }
 
-    /// The zenoh port of the world's router on 127.0.0.1.
-    pub fn port(&self) -> u16 {
-        self.port
+    /// The zenoh endpoint of the world's router: its Unix socket by default,
+    /// `tcp/127.0.0.1:<port>` under `tcp`, `quic/127.0.0.1:<port>` under `tls`.
+    pub fn endpoint(&self) -> String {
+        if self.options.tls {
+            format!("quic/127.0.0.1:{}", self.port)
+        } else if self.options.tcp {
+            format!("tcp/127.0.0.1:{}", self.port)
+        } else {
+            // Checked when the isolation was made.
+            self.isolation.endpoint().unwrap_or_default()
+        }
+    }
+
+    /// A plain zenoh client of the world's router (no certificate): what the recorder uses,
+    /// and a test's stranger of the same user.
+    pub fn client_config(&self) -> ZenohConfig {
+        ZenohConfig::on_endpoint(ZenohMode::Client, self.endpoint())
+    }
+
+    /// The run's private directory, socket and shared-memory prefix.
+    pub fn isolation(&self) -> &crate::isolation::RunIsolation {
+        &self.isolation
     }
 
     /// The scope.
@@ -720,14 +798,17 @@ impl Deployment {
                     a
                 }
             };
-            fuzzylight_runtime::http::MetricsConfig { listen: Some(addr) }
+            fuzzylight_runtime::http::MetricsConfig {
+                listen: Some(addr),
+                token_file: self.http_token.clone(),
+            }
         } else {
             fuzzylight_runtime::http::MetricsConfig::default()
         };
         let o = &self.options;
         // TLS 1.3 in QUIC: zenoh's tls/ link is unsound under load (deploy/TLS.md).
-        let proto = if o.tls { "quic" } else { "tcp" };
-        let endpoint = format!("{proto}/127.0.0.1:{}", self.port);
+        let endpoint = self.endpoint();
+        let detector = self.isolation.detector.clone();
         let tls = o.tls.then(|| {
             let dir = self.log_dir.join("tls");
             let name = self.cert_name(role);
@@ -755,9 +836,13 @@ impl Deployment {
                     seed: o.seed,
                     key_dir,
                     metrics,
+                    detector,
                     ..WorldNodeConfig::default()
                 };
                 c.ui.listen = o.ui;
+                if o.ui.is_some() {
+                    c.ui.token_file = self.http_token.clone();
+                }
                 c.realtime.speed = o.speed;
                 c.lockstep.min_step_ms = o.min_step_ms;
                 c.start.timeout_ms = o.startup_timeout.as_millis() as u64;
@@ -828,6 +913,7 @@ impl Deployment {
                     intersections: ids(g),
                     key_dir,
                     metrics,
+                    detector,
                     ..SensorNodeConfig::default()
                 };
                 c.zenoh = client(c.zenoh);
@@ -1067,6 +1153,15 @@ impl Deployment {
         &self.seen
     }
 
+    /// The access token the metrics and dashboard endpoints require (a private run with
+    /// either on), as `Authorization: Bearer <token>` or `?token=<token>`.
+    pub fn http_token(&self) -> Option<String> {
+        let path = self.http_token.as_ref()?;
+        std::fs::read_to_string(path)
+            .ok()
+            .map(|t| t.trim().to_owned())
+    }
+
     /// `run --metrics`: where a child serves `/metrics`, `/healthz` and `/readyz`.
     pub fn metrics_addr(&self, role: ChildRole) -> Option<std::net::SocketAddr> {
         self.metrics.get(&role).copied()
@@ -1115,6 +1210,9 @@ impl Deployment {
             }
         }
         self.children.clear();
+        if self.owns_isolation {
+            self.isolation.release_memory();
+        }
     }
 
     /// Waits for the report (showing progress if asked), then stops everything.
@@ -1175,6 +1273,14 @@ impl Deployment {
         }
         self.stop_all();
         Ok(report)
+    }
+
+    /// The process id of each running child.
+    pub fn child_pids(&self) -> Vec<(ChildRole, u32)> {
+        self.children
+            .iter()
+            .map(|(role, c)| (*role, c.child.id()))
+            .collect()
     }
 
     /// The arguments a child was started with (for reports).

@@ -6,6 +6,7 @@
 
 pub mod certs;
 pub mod cli;
+pub mod isolation;
 pub mod keys;
 pub mod launcher;
 pub mod models;

@@ -49,7 +49,8 @@ use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::SampleKind;
 
-use crate::launcher::{Deployment, LaunchOptions, NodePrograms, free_port};
+use crate::isolation::RunIsolation;
+use crate::launcher::{Deployment, LaunchOptions, NodePrograms};
 
 /// `fuzzylight replay --into-nodes` options.
 #[derive(Debug, Clone)]
@@ -217,21 +218,22 @@ fn boxed(e: zenoh::Error) -> anyhow::Error {
 }
 
 impl WorldStandIn {
-    /// Opens the router on `127.0.0.1:port`, the layout service, the subscriptions and every
-    /// intersection's detector feed.
+    /// Opens the router on the run's Unix socket, the layout service, the subscriptions and
+    /// every intersection's detector feed (in the run's iceoryx2 root and prefix).
     fn start(
-        port: u16,
+        isolation: &RunIsolation,
         topics: &Topics,
         layouts: &[SensorLayout],
         decision_steps: u64,
     ) -> Result<Self> {
-        let config = ZenohConfig::loopback(ZenohMode::Router, port)
+        let endpoint = isolation.endpoint()?;
+        let config = ZenohConfig::on_endpoint(ZenohMode::Router, endpoint.clone())
             .to_zenoh()
             .context("the stand-in's zenoh config")?;
         let session = zenoh::open(config)
             .wait()
             .map_err(boxed)
-            .with_context(|| format!("opening the replay's zenoh router on 127.0.0.1:{port}"))?;
+            .with_context(|| format!("opening the replay's zenoh router on {endpoint}"))?;
         let (tx, events) = mpsc::channel();
         let mut subscribers = Vec::new();
         let t = topics.clone();
@@ -334,7 +336,7 @@ impl WorldStandIn {
         for i in 0..layouts.len() {
             let id = IntersectionId(i as u32);
             feeds.push(
-                DetectorFeed::open(&topics.detector_service(id))
+                DetectorFeed::open(&topics.detector_service(id), &isolation.detector)
                     .with_context(|| format!("the iceoryx2 detector feed of {id}"))?,
             );
             status_pubs.push(control_publisher(
@@ -571,24 +573,13 @@ pub fn replay_into_nodes(
     let plan = Plan::of(&loaded, n);
     let decision_grid = setup.episode.decision_steps.max(1);
 
-    // The stand-in binds its port first; should something take it meanwhile, choose another.
-    let mut stand_in = None;
-    let mut last = None;
-    for attempt in 0..5 {
-        let port = free_port(attempt).map_err(setup_err)?;
-        match WorldStandIn::start(port, &topics, &layouts, decision_grid) {
-            Ok(w) => {
-                stand_in = Some((w, port));
-                break;
-            }
-            Err(e) => last = Some(e),
-        }
-    }
-    let Some((mut world, port)) = stand_in else {
-        return Err(setup_err(
-            last.unwrap_or_else(|| anyhow!("no port for the replay's router")),
-        ));
-    };
+    // The stand-in serves the run's private socket (no other local user can reach it).
+    let isolation = RunIsolation::create(&log_dir).map_err(setup_err)?;
+    let mut world =
+        WorldStandIn::start(&isolation, &topics, &layouts, decision_grid).map_err(|e| {
+            isolation.release_memory();
+            setup_err(e)
+        })?;
     let mut launch = LaunchOptions::new(options.programs.clone());
     launch.controller = SignalControl::Strategy(controller);
     launch.model = model;
@@ -601,7 +592,7 @@ pub fn replay_into_nodes(
     launch.progress = false;
     launch.in_process = Vec::new();
     launch.scope = Some(scope.clone());
-    launch.port = Some(port);
+    launch.isolation = Some(isolation.clone());
     launch.log_dir = Some(log_dir.clone());
     launch.startup_timeout = options.startup_timeout;
     launch.extra = extra;
@@ -610,6 +601,7 @@ pub fn replay_into_nodes(
         Ok(d) => d,
         Err(e) => {
             world.close();
+            isolation.release_memory();
             return Err(setup_err(e));
         }
     };
@@ -617,6 +609,7 @@ pub fn replay_into_nodes(
     let result = drive(&mut world, &mut nodes, &loaded, &plan, &keys, options, out);
     nodes.stop_all();
     world.close();
+    isolation.release_memory();
     let mut run = result.map_err(setup_err)?;
     run.replay.wall_seconds = started.elapsed().as_secs_f64();
     Ok(NodeReplayReport {

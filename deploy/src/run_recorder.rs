@@ -34,7 +34,7 @@ use fuzzylight_proto::lockstep::{self, Coordination};
 use fuzzylight_proto::recording::{Decision, ReceivedStream, RecordBody, RecordingHeader};
 use fuzzylight_proto::topics::{Stream, Topics};
 use fuzzylight_proto::{Envelope, IntersectionId, Key, Message, Seconds, SignalStatus};
-use fuzzylight_runtime::{ZenohConfig, ZenohMode};
+use fuzzylight_runtime::ZenohConfig;
 use zenoh::Wait;
 
 /// Samples the recorder's queue holds at most between zenoh's callbacks and the writer.
@@ -59,7 +59,7 @@ pub struct RunRecorder {
 }
 
 impl RunRecorder {
-    /// Connects to the router on `127.0.0.1:port`, creates the file with `header`, and
+    /// Connects to the router as `client` says, creates the file with `header`, and
     /// subscribes; returns once the subscriptions are declared.
     ///
     /// `keys` (a keyed run): the pairs' pre-shared keys, held in memory only. The recorder
@@ -69,16 +69,14 @@ impl RunRecorder {
     /// controllers accepted after authentication. What does not open is not recorded.
     pub fn start(
         path: &Path,
-        port: u16,
+        client: ZenohConfig,
         scope: &str,
         header: &RecordingHeader,
         keys: BTreeMap<IntersectionId, Key>,
     ) -> Result<Self> {
         let topics = Topics::new(scope).context("recorder scope")?;
         let writer = RecordWriter::create(path, header)?;
-        let config = ZenohConfig::loopback(ZenohMode::Client, port)
-            .to_zenoh()
-            .context("recorder's zenoh config")?;
+        let config = client.to_zenoh().context("recorder's zenoh config")?;
         let session = zenoh::open(config)
             .wait()
             .map_err(anyhow::Error::from_boxed)

@@ -330,10 +330,14 @@ where
         |config: T, shutdown| async move {
             // Health answers while the node waits for its router (`/readyz` says not ready).
             if let Some(addr) = config.metrics().listen {
+                let token = config
+                    .metrics()
+                    .token()
+                    .map_err(|e| anyhow::Error::new(BadInput(anyhow::Error::msg(e))))?;
                 crate::http::serve(
                     "metrics.listen",
                     addr,
-                    crate::http::health_routes(),
+                    crate::http::guarded(crate::http::health_routes(), token),
                     shutdown.clone(),
                 )
                 .await

@@ -10,6 +10,11 @@
 //!
 //! iceoryx2 ports here use the thread-safe service flavour so they can live in async tasks.
 //! Its own signal handling is disabled: the node's [`crate::Shutdown`] owns SIGTERM/SIGINT.
+//!
+//! Where the resources live is a [`DetectorConfig`] (the `detector` table of the world's and
+//! the sensor's configs): iceoryx2's defaults (`/tmp/iceoryx2/`, `/dev/shm/iox2_*`) unless
+//! set. `fuzzylight run` gives each run a root inside its private directory and a prefix of
+//! its own ([`run_prefix`]), and removes what a killed run left ([`reclaim_stale_runs`]).
 
 use std::time::Duration;
 
@@ -156,6 +161,203 @@ pub enum DetectorError {
     },
 }
 
+/// Where one deployment's detector resources live. Both ends of a feed must agree.
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DetectorConfig {
+    /// iceoryx2's root directory (its node and service files). Unset: iceoryx2's default,
+    /// `/tmp/iceoryx2/`. A directory only the running user can open keeps those files private.
+    pub root: Option<std::path::PathBuf>,
+    /// The prefix of the shared-memory names in `/dev/shm` (letters, digits, `_`, `-`, `.`;
+    /// at most [`MAX_PREFIX`] bytes). Unset: iceoryx2's default, `iox2_`.
+    pub prefix: Option<String>,
+}
+
+/// The longest [`DetectorConfig::prefix`].
+pub const MAX_PREFIX: usize = 48;
+
+impl DetectorConfig {
+    /// Checks the values (the node's configuration: exit 2 on error).
+    pub fn validate(&self) -> Result<(), String> {
+        self.iceoryx2().map(|_| ())
+    }
+
+    /// The iceoryx2 configuration with this root and prefix.
+    pub fn iceoryx2(&self) -> Result<Config, String> {
+        let mut config = Config::default();
+        if let Some(root) = &self.root {
+            let Some(text) = root.to_str() else {
+                return Err(format!("detector.root {}: not UTF-8", root.display()));
+            };
+            if !root.is_absolute() {
+                return Err(format!("detector.root {text:?}: must be an absolute path"));
+            }
+            let with_slash = if text.ends_with('/') {
+                text.to_owned()
+            } else {
+                format!("{text}/")
+            };
+            let path = Path::new(with_slash.as_bytes()).map_err(|e| {
+                format!("detector.root {text:?}: not a path iceoryx2 takes ({e:?})")
+            })?;
+            config.global.set_root_path(&path);
+        }
+        if let Some(prefix) = &self.prefix {
+            let valid = !prefix.is_empty()
+                && prefix.len() <= MAX_PREFIX
+                && prefix
+                    .bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'_' | b'-' | b'.'));
+            if !valid {
+                return Err(format!(
+                    "detector.prefix {prefix:?}: 1 to {MAX_PREFIX} letters, digits, '_', '-' or '.'"
+                ));
+            }
+            config.global.prefix = FileName::new(prefix.as_bytes())
+                .map_err(|e| format!("detector.prefix {prefix:?}: {e:?}"))?;
+        }
+        let long = config.global.root_path().len() + config.global.prefix.len();
+        if long > MAX_ROOT_AND_PREFIX {
+            return Err(format!(
+                "detector.root and detector.prefix: {long} bytes together; iceoryx2 puts its \
+                 event sockets there, whose paths must fit a Unix socket address: at most \
+                 {MAX_ROOT_AND_PREFIX}"
+            ));
+        }
+        Ok(config)
+    }
+}
+
+/// The prefix `fuzzylight run` gives one run's shared memory: `flrun<pid>x<nonce>_`, so a
+/// later run can tell whether the launcher that made a segment is still alive.
+pub fn run_prefix(launcher_pid: u32, nonce: u32) -> String {
+    format!("flrun{launcher_pid}x{nonce:08x}_")
+}
+
+/// The launcher pid of a [`run_prefix`]'d name, if `name` is one.
+fn run_prefix_pid(name: &str) -> Option<u32> {
+    let rest = name.strip_prefix("flrun")?;
+    let (pid, rest) = rest.split_once('x')?;
+    let nonce = rest.get(..8)?;
+    if !matches!(rest.as_bytes().get(8), Some(&b'_') | None)
+        || !nonce.bytes().all(|b| b.is_ascii_hexdigit())
+    {
+        return None;
+    }
+    pid.parse().ok()
+}
+
+/// Where `fuzzylight run` puts a run's iceoryx2 root: `/tmp/<prefix without its '_'>/`, as
+/// short as iceoryx2's own `/tmp/iceoryx2/` because its event sockets live there and a Unix
+/// socket's path holds 107 bytes (`<root><prefix><30 digits>.event`).
+pub fn run_root(prefix: &str) -> std::path::PathBuf {
+    std::path::Path::new(RUN_ROOT_PARENT).join(prefix.trim_end_matches('_'))
+}
+
+/// The directory the run roots are made in.
+pub const RUN_ROOT_PARENT: &str = "/tmp";
+
+/// The longest root + prefix whose event sockets fit a Unix socket address.
+pub const MAX_ROOT_AND_PREFIX: usize = 107 - 37;
+
+/// The shared-memory directory iceoryx2 uses on Linux.
+pub const SHM_DIR: &str = "/dev/shm";
+
+/// Removes what runs whose launcher is gone left (killed runs leave theirs: iceoryx2's own
+/// reclaim of dead nodes works within one root and prefix, which a new run does not share):
+/// this user's segments in `shm_dir` and run roots ([`run_root`]) in `roots_dir`. A name goes
+/// only if it has a [`run_prefix`], belongs to the running user and no process has the
+/// launcher's pid. Returns the names removed.
+pub fn reclaim_stale_runs(shm_dir: &std::path::Path, roots_dir: &std::path::Path) -> Vec<String> {
+    let mut removed = reclaim_in(shm_dir, false);
+    removed.extend(reclaim_in(roots_dir, true));
+    removed
+}
+
+fn reclaim_in(dir: &std::path::Path, roots: bool) -> Vec<String> {
+    use std::os::unix::fs::MetadataExt;
+    let uid = unsafe { libc::geteuid() };
+    let mut removed = Vec::new();
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return removed;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Some(pid) = run_prefix_pid(&name) else {
+            continue;
+        };
+        // Not followed: a link is not a run's.
+        let Ok(meta) = std::fs::symlink_metadata(entry.path()) else {
+            continue;
+        };
+        let kind_ok = if roots { meta.is_dir() } else { meta.is_file() };
+        if meta.uid() != uid || !kind_ok || process_alive(pid) {
+            continue;
+        }
+        let gone = if roots {
+            std::fs::remove_dir_all(entry.path())
+        } else {
+            std::fs::remove_file(entry.path())
+        };
+        if gone.is_ok() {
+            removed.push(name);
+        }
+    }
+    removed.sort();
+    removed
+}
+
+/// Removes the shared memory of one run (`prefix`), e.g. once all its nodes have stopped:
+/// iceoryx2 keeps its per-prefix management segment when the last node goes. Returns the
+/// names removed.
+pub fn remove_run_memory(shm_dir: &std::path::Path, prefix: &str) -> Vec<String> {
+    let mut removed = Vec::new();
+    let Ok(entries) = std::fs::read_dir(shm_dir) else {
+        return removed;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if name.starts_with(prefix) && std::fs::remove_file(entry.path()).is_ok() {
+            removed.push(name);
+        }
+    }
+    removed.sort();
+    removed
+}
+
+/// Closes this user's shared memory of `prefix` to other users (mode 0600): iceoryx2 makes its
+/// per-prefix management segment readable and writable by everyone (for multi-user setups);
+/// a run's own prefix needs no such sharing. Returns the names changed.
+pub fn close_run_memory(shm_dir: &std::path::Path, prefix: &str) -> Vec<String> {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let uid = unsafe { libc::geteuid() };
+    let mut changed = Vec::new();
+    let Ok(entries) = std::fs::read_dir(shm_dir) else {
+        return changed;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Ok(meta) = entry.metadata() else { continue };
+        if !name.starts_with(prefix) || meta.uid() != uid || meta.mode() & 0o077 == 0 {
+            continue;
+        }
+        let perms = std::fs::Permissions::from_mode(meta.mode() & 0o700);
+        if std::fs::set_permissions(entry.path(), perms).is_ok() {
+            changed.push(name);
+        }
+    }
+    changed
+}
+
+fn process_alive(pid: u32) -> bool {
+    let Ok(pid) = libc::pid_t::try_from(pid) else {
+        return false;
+    };
+    // SAFETY: kill(2) with signal 0 sends nothing; it only checks that the pid exists.
+    let r = unsafe { libc::kill(pid, 0) };
+    r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+}
+
 struct Services {
     node: Node<DetectorService>,
     data: iceoryx2::service::port_factory::publish_subscribe::PortFactory<
@@ -166,16 +368,27 @@ struct Services {
     event: iceoryx2::service::port_factory::event::PortFactory<DetectorService>,
 }
 
-fn open_services(name: &str) -> Result<Services, DetectorError> {
+fn open_services(name: &str, where_: &DetectorConfig) -> Result<Services, DetectorError> {
     let setup = |what: &'static str| move |e: &dyn std::fmt::Debug| setup_error(name, what, e);
     let service_name: ServiceName = name.try_into().map_err(|e| DetectorError::Name {
         name: name.to_owned(),
         message: format!("{e:?}"),
     })?;
+    let config = where_.iceoryx2().map_err(|message| DetectorError::Setup {
+        name: name.to_owned(),
+        what: "the detector configuration",
+        message,
+    })?;
     let node = NodeBuilder::new()
+        .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<DetectorService>()
         .map_err(|e| setup("creating the iceoryx2 node")(&e))?;
+    // A prefix of a deployment's own needs none of the sharing iceoryx2 gives the management
+    // segment it has just made (world-writable): close it to other users at once.
+    if let Some(prefix) = &where_.prefix {
+        close_run_memory(std::path::Path::new(SHM_DIR), prefix);
+    }
     // Ports left behind by a killed process would otherwise count against the limits.
     let _ = node.try_cleanup_dead_nodes();
     let data = node
@@ -218,9 +431,9 @@ pub struct DetectorFeed {
 }
 
 impl DetectorFeed {
-    /// Opens (or creates) the feed `name`.
-    pub fn open(name: &str) -> Result<Self, DetectorError> {
-        let services = open_services(name)?;
+    /// Opens (or creates) the feed `name`, its resources where `config` says.
+    pub fn open(name: &str, config: &DetectorConfig) -> Result<Self, DetectorError> {
+        let services = open_services(name, config)?;
         let err = |what, e: &dyn std::fmt::Debug| setup_error(name, what, e);
         let publisher = services
             .data
@@ -270,9 +483,9 @@ pub struct DetectorReader {
 }
 
 impl DetectorReader {
-    /// Opens (or creates) the feed `name`.
-    pub fn open(name: &str) -> Result<Self, DetectorError> {
-        let services = open_services(name)?;
+    /// Opens (or creates) the feed `name`, its resources where `config` says.
+    pub fn open(name: &str, config: &DetectorConfig) -> Result<Self, DetectorError> {
+        let services = open_services(name, config)?;
         let err = |what, e: &dyn std::fmt::Debug| setup_error(name, what, e);
         let subscriber = services
             .data
@@ -370,10 +583,72 @@ mod tests {
     }
 
     #[test]
+    fn feed_to_reader_in_a_root_and_prefix_of_their_own() {
+        use std::os::unix::fs::MetadataExt;
+        let root = std::env::temp_dir().join(format!("flrun{}x0000feed", std::process::id()));
+        std::fs::create_dir_all(&root).unwrap();
+        let prefix = run_prefix(std::process::id(), 0xfeed);
+        let config = DetectorConfig {
+            root: Some(root.clone()),
+            prefix: Some(prefix.clone()),
+        };
+        let name = format!(
+            "fuzzylight/run-{}-123456789/detector/11",
+            std::process::id()
+        );
+        let feed = DetectorFeed::open(&name, &config).unwrap();
+        let reader = DetectorReader::open(&name, &config).unwrap();
+        let d = sample(9);
+        feed.publish(&d).unwrap();
+        assert_eq!(reader.wait(Duration::from_secs(5)).unwrap(), vec![d]);
+        let shm = std::path::Path::new(SHM_DIR);
+        let ours: Vec<_> = std::fs::read_dir(shm)
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+            .collect();
+        assert!(!ours.is_empty(), "no segment under /dev/shm/{prefix}*");
+        for e in &ours {
+            let mode = e.metadata().unwrap().mode() & 0o777;
+            assert_eq!(mode & 0o077, 0, "{:?} has mode {mode:o}", e.file_name());
+        }
+        drop((feed, reader));
+        remove_run_memory(shm, &prefix);
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn only_a_dead_launchers_run_prefix_is_reclaimed() {
+        assert_eq!(run_prefix_pid(&run_prefix(4242, 7)), Some(4242));
+        assert_eq!(run_prefix_pid("iox2_abc"), None);
+        assert_eq!(run_prefix_pid("flrun12x123_"), None);
+        let dir = std::env::temp_dir().join(format!("fuzzylight-shm-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // pid 2^22 + 1 is above Linux's pid_max limit: no such process.
+        let dead = format!("{}data", run_prefix(4_194_305, 1));
+        let alive = format!("{}data", run_prefix(std::process::id(), 1));
+        for n in [&dead, &alive, &"iox2_other".to_owned()] {
+            std::fs::write(dir.join(n), b"x").unwrap();
+        }
+        let roots = dir.join("roots");
+        let dead_root = run_root(&run_prefix(4_194_305, 2));
+        let dead_root = roots.join(dead_root.file_name().unwrap());
+        std::fs::create_dir_all(dead_root.join("nodes")).unwrap();
+        let removed = reclaim_stale_runs(&dir, &roots);
+        assert_eq!(
+            removed,
+            vec![dead.clone(), "flrun4194305x00000002".to_owned()]
+        );
+        assert!(!dead_root.exists());
+        assert!(dir.join(&alive).exists() && dir.join("iox2_other").exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn feed_to_reader_through_shared_memory() {
         let name = format!("fuzzylight/unit-{}/detector/3", std::process::id());
-        let reader = DetectorReader::open(&name).unwrap();
-        let feed = DetectorFeed::open(&name).unwrap();
+        let reader = DetectorReader::open(&name, &DetectorConfig::default()).unwrap();
+        let feed = DetectorFeed::open(&name, &DetectorConfig::default()).unwrap();
         let d = sample(7);
         feed.publish(&d).unwrap();
         let got = reader.wait(Duration::from_secs(5)).unwrap();

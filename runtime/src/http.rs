@@ -7,6 +7,12 @@
 //! [`HEAD_TIMEOUT`], HTTP/1.1 only, one request per connection (nothing idles on an open one),
 //! GET only (a body is never read). Long-lived responses (the dashboard's event stream) count
 //! against the connection limit like any other.
+//!
+//! With an [`AccessToken`] (`token_file`), every route answers 401 to a request that does not
+//! carry it — as `Authorization: Bearer <token>`, as `?token=<token>` (a browser's first visit;
+//! the answer then sets an `HttpOnly`, `SameSite=Strict` cookie that carries it after) or as
+//! that cookie. `fuzzylight run` makes one per run, in its private directory, so that its
+//! loopback ports are no more open to other local users than its zenoh socket.
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -39,6 +45,142 @@ pub struct MetricsConfig {
     /// Serve `/metrics`, `/healthz` and `/readyz` on this address (e.g. `127.0.0.1:9464`;
     /// port 0 picks one and logs it). Unset: no HTTP server.
     pub listen: Option<SocketAddr>,
+    /// A file holding the access token every request must carry (a private file: mode 0600,
+    /// the node's user's; at least [`MIN_TOKEN_CHARS`] characters). Unset: no token.
+    pub token_file: Option<std::path::PathBuf>,
+}
+
+impl MetricsConfig {
+    /// The access token, if `token_file` is set (an error names the file and the fault).
+    pub fn token(&self) -> Result<Option<AccessToken>, String> {
+        self.token_file
+            .as_deref()
+            .map(|p| AccessToken::load(p, "metrics.token_file"))
+            .transpose()
+    }
+}
+
+/// The shortest access token taken.
+pub const MIN_TOKEN_CHARS: usize = 16;
+/// The longest token file read.
+const MAX_TOKEN_FILE: u64 = 4096;
+/// The cookie that carries the token after a `?token=` visit.
+const TOKEN_COOKIE: &str = "fuzzylight_token";
+
+/// The secret an HTTP server requires of every request.
+#[derive(Clone)]
+pub struct AccessToken(Arc<str>);
+
+impl std::fmt::Debug for AccessToken {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("AccessToken(<hidden>)")
+    }
+}
+
+/// How a request showed the token.
+enum Shown {
+    /// It did not.
+    No,
+    /// In the `Authorization` header or the cookie.
+    Header,
+    /// In the query: the answer sets the cookie.
+    Query,
+}
+
+impl AccessToken {
+    /// A token from its text (trimmed): printable ASCII without spaces, at least
+    /// [`MIN_TOKEN_CHARS`] characters.
+    pub fn new(text: &str) -> Result<Self, String> {
+        let t = text.trim();
+        if t.len() < MIN_TOKEN_CHARS || !t.bytes().all(|b| b.is_ascii_graphic() && b != b';') {
+            return Err(format!(
+                "an access token is at least {MIN_TOKEN_CHARS} printable characters without \
+                 spaces or ';'"
+            ));
+        }
+        Ok(Self(t.into()))
+    }
+
+    /// Reads the token from a private file; `what` names the setting in errors.
+    pub fn load(path: &std::path::Path, what: &str) -> Result<Self, String> {
+        let text = crate::files::read_private(path, MAX_TOKEN_FILE)
+            .map_err(|e| format!("{what} {}: {e}", path.display()))?;
+        Self::new(&text).map_err(|e| format!("{what} {}: {e}", path.display()))
+    }
+
+    /// The token's text (to hand to a client).
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    fn equals(&self, candidate: &str) -> bool {
+        let (a, b) = (self.0.as_bytes(), candidate.as_bytes());
+        // Constant time in the candidate's content.
+        a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+    }
+
+    fn shown(&self, req: &axum::extract::Request) -> Shown {
+        let headers = req.headers();
+        let bearer = headers
+            .get_all(header::AUTHORIZATION)
+            .iter()
+            .filter_map(|v| v.to_str().ok())
+            .filter_map(|v| v.strip_prefix("Bearer "))
+            .any(|t| self.equals(t.trim()));
+        let cookie = headers
+            .get_all(header::COOKIE)
+            .iter()
+            .filter_map(|v| v.to_str().ok())
+            .flat_map(|v| v.split(';'))
+            .filter_map(|kv| kv.trim().strip_prefix(TOKEN_COOKIE)?.strip_prefix('='))
+            .any(|t| self.equals(t));
+        if bearer || cookie {
+            return Shown::Header;
+        }
+        let query = req
+            .uri()
+            .query()
+            .unwrap_or("")
+            .split('&')
+            .filter_map(|kv| kv.strip_prefix("token="))
+            .any(|t| self.equals(t));
+        if query { Shown::Query } else { Shown::No }
+    }
+}
+
+/// `routes`, each answering 401 to a request without `token` (none: `routes` unchanged).
+pub fn guarded(routes: Router, token: Option<AccessToken>) -> Router {
+    let Some(token) = token else {
+        return routes;
+    };
+    routes.layer(axum::middleware::from_fn(
+        move |req: axum::extract::Request, next: axum::middleware::Next| {
+            let token = token.clone();
+            async move {
+                match token.shown(&req) {
+                    Shown::No => (
+                        StatusCode::UNAUTHORIZED,
+                        [(header::WWW_AUTHENTICATE, "Bearer")],
+                        "401: this server needs its access token (Authorization: Bearer, or \
+                         ?token=)\n",
+                    )
+                        .into_response(),
+                    Shown::Header => next.run(req).await,
+                    Shown::Query => {
+                        let mut answer = next.run(req).await;
+                        let cookie = format!(
+                            "{TOKEN_COOKIE}={}; HttpOnly; SameSite=Strict; Path=/",
+                            token.as_str()
+                        );
+                        if let Ok(v) = header::HeaderValue::from_str(&cookie) {
+                            answer.headers_mut().insert(header::SET_COOKIE, v);
+                        }
+                        answer
+                    }
+                }
+            }
+        },
+    ))
 }
 
 /// Why the server could not start (the node's configuration: exit 2).

@@ -208,7 +208,12 @@ impl ZenohConfig {
     /// A config for one-box tests and the launcher: `mode` with multicast off, connecting to
     /// or listening on `tcp/127.0.0.1:<port>`.
     pub fn loopback(mode: ZenohMode, port: u16) -> Self {
-        let endpoint = format!("tcp/127.0.0.1:{port}");
+        Self::on_endpoint(mode, format!("tcp/127.0.0.1:{port}"))
+    }
+
+    /// `mode` with multicast off, connecting to (client, peer) or listening on (router) the
+    /// one `endpoint`, e.g. a [`unix_socket_endpoint`].
+    pub fn on_endpoint(mode: ZenohMode, endpoint: String) -> Self {
         let mut c = Self {
             mode,
             ..Self::default()
@@ -230,6 +235,35 @@ impl ZenohConfig {
         c.tls = Some(tls);
         c
     }
+}
+
+/// The longest path a Unix socket address holds (`sun_path` is 108 bytes with its NUL).
+pub const MAX_UNIX_SOCKET_PATH: usize = 107;
+
+/// The zenoh endpoint of a Unix socket at `path` (`unixsock-stream/<path>`), checked: an
+/// absolute path of at most [`MAX_UNIX_SOCKET_PATH`] bytes, UTF-8, without the characters
+/// that end an endpoint's address (`?`, `#`, `;`).
+pub fn unix_socket_endpoint(path: &std::path::Path) -> Result<String, String> {
+    let Some(text) = path.to_str() else {
+        return Err(format!("{}: not UTF-8", path.display()));
+    };
+    if !path.is_absolute() {
+        return Err(format!(
+            "{text}: a Unix socket endpoint needs an absolute path"
+        ));
+    }
+    if text.len() > MAX_UNIX_SOCKET_PATH {
+        return Err(format!(
+            "{text}: {} bytes, longer than a Unix socket address holds ({MAX_UNIX_SOCKET_PATH})",
+            text.len()
+        ));
+    }
+    if let Some(c) = text.chars().find(|c| matches!(c, '?' | '#' | ';')) {
+        return Err(format!(
+            "{text}: {c:?} cannot appear in a zenoh endpoint's address"
+        ));
+    }
+    Ok(format!("unixsock-stream/{text}"))
 }
 
 /// True for an endpoint TLS secures: `quic/` (TLS 1.3 inside QUIC) or `tls/` (over TCP).

@@ -84,6 +84,8 @@ pub struct SensorNodeConfig {
     pub zenoh: ZenohConfig,
     /// `/metrics`, `/healthz` and `/readyz` (`listen` unset: off).
     pub metrics: fuzzylight_runtime::http::MetricsConfig,
+    /// Where the iceoryx2 detector feeds live (the world's `detector` must say the same).
+    pub detector: fuzzylight_runtime::detector::DetectorConfig,
 }
 
 impl Default for SensorNodeConfig {
@@ -98,6 +100,7 @@ impl Default for SensorNodeConfig {
             key_dir: None,
             zenoh: ZenohConfig::loopback(ZenohMode::Client, 7447),
             metrics: Default::default(),
+            detector: Default::default(),
         }
     }
 }
@@ -109,6 +112,7 @@ impl SensorNodeConfig {
         Topics::new(&self.scope).context("scope")?;
         check_intersections(&self.intersections, "a sensor node")?;
         self.sensor.sparse.cells().context("sensor.sparse")?;
+        self.detector.validate().map_err(anyhow::Error::msg)?;
         Ok(())
     }
 }
@@ -314,6 +318,7 @@ async fn detector_source(
     match config.source {
         DetectorSource::Iceoryx2 => {
             let name = topics.detector_service(id);
+            let detector = config.detector.clone();
             let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
             let stop = Arc::new(AtomicBool::new(false));
             let stop_thread = stop.clone();
@@ -325,7 +330,7 @@ async fn detector_source(
             std::thread::Builder::new()
                 .name(format!("detector-{}", id.0))
                 .spawn(move || {
-                    let reader = match DetectorReader::open(&name) {
+                    let reader = match DetectorReader::open(&name, &detector) {
                         Ok(r) => {
                             let _ = ready_tx.send(Ok(()));
                             r

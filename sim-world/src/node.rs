@@ -361,6 +361,8 @@ pub struct WorldNodeConfig {
     pub metrics: fuzzylight_runtime::http::MetricsConfig,
     /// The live dashboard (`listen` unset: off).
     pub ui: dashboard::UiConfig,
+    /// Where the iceoryx2 detector feeds live (each sensor's `detector` must say the same).
+    pub detector: fuzzylight_runtime::detector::DetectorConfig,
 }
 
 /// The files of CityFlow's replay output (`saveReplay`: `roadnetLogFile`, `replayLogFile`).
@@ -400,6 +402,7 @@ impl Default for WorldNodeConfig {
             zenoh: ZenohConfig::loopback(ZenohMode::Router, 7447),
             metrics: Default::default(),
             ui: dashboard::UiConfig::default(),
+            detector: Default::default(),
         }
     }
 }
@@ -442,6 +445,7 @@ impl WorldNodeConfig {
         self.signal.validate()?;
         self.ui.validate()?;
         self.event_log.config()?;
+        self.detector.validate().map_err(anyhow::Error::msg)?;
         Ok(())
     }
 

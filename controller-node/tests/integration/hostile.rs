@@ -14,7 +14,7 @@ use proptest::prelude::*;
 
 const CELLS: u16 = 12;
 
-fn controller() -> ControllerPipeline {
+pub(crate) fn controller() -> ControllerPipeline {
     let config = ControllerConfig {
         strategy: StrategyConfig::FuzzyLight(Variant::Phase, FuzzyConfig::default()),
         ..ControllerConfig::default()
@@ -31,7 +31,7 @@ fn controller() -> ControllerPipeline {
 }
 
 /// y = A·X for a queue of `queue[l]` vehicles at the front of lane `l`.
-fn measurement(c: &ControllerPipeline, seq: u64, queue: &[u8; 12]) -> Measurement {
+pub(crate) fn measurement(c: &ControllerPipeline, seq: u64, queue: &[u8; 12]) -> Measurement {
     let a = c.matrix().unwrap();
     let (z, n, m) = (a.rows(), a.cols(), usize::from(CELLS));
     let mut x = vec![0f32; n * m];
@@ -60,7 +60,7 @@ fn measurement(c: &ControllerPipeline, seq: u64, queue: &[u8; 12]) -> Measuremen
     }
 }
 
-fn status() -> SignalStatus {
+pub(crate) fn status() -> SignalStatus {
     SignalStatus {
         header: Header {
             intersection: IntersectionId(0),

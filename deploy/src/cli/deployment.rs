@@ -61,6 +61,11 @@ pub struct RunArgs {
     /// CA and per-node certificates made for the run; deploy/TLS.md).
     #[arg(long)]
     pub tls: bool,
+    /// zenoh over TCP on 127.0.0.1 instead of the run's private Unix socket: any local user
+    /// can then connect (and, without --key-dir, publish measurements and commands); for
+    /// tools that speak zenoh over TCP only. Warns.
+    #[arg(long, conflicts_with = "tls")]
+    pub tcp: bool,
     /// Record the run (y and features as the controllers receive them, detections, statuses,
     /// decisions) to FILE; lockstep only.
     #[arg(long, value_name = "FILE")]
@@ -117,6 +122,19 @@ pub fn execute(args: &RunArgs) -> Result<ExitCode> {
     opts.link = args.link.config()?;
     opts.key_dir = args.key_dir.clone();
     opts.tls = args.tls;
+    opts.tcp = args.tcp;
+    if args.tcp {
+        eprintln!(
+            "warning: --tcp: the nodes talk zenoh on tcp/127.0.0.1, where any local user can \
+             connect{}",
+            if args.key_dir.is_some() {
+                " (--key-dir: what they send unsealed is refused)"
+            } else {
+                " and publish measurements, answers and commands the nodes accept (add \
+                 --key-dir to refuse them)"
+            }
+        );
+    }
     opts.mode = args.mode;
     if !(args.speed.is_finite() && args.speed > 0.0 && args.speed <= MAX_SPEED) {
         anyhow::bail!(
@@ -152,7 +170,18 @@ pub fn execute(args: &RunArgs) -> Result<ExitCode> {
         );
     }
     opts.min_step_ms = args.pace_ms;
-    if let Some(ui) = args.ui {
+    if (args.metrics || args.ui.is_some()) && !args.tcp {
+        // A private run's HTTP endpoints are no more open than its socket: a token each
+        // request carries (Authorization: Bearer, or ?token= once in a browser).
+        let token = crate::isolation::new_token()?;
+        if args.metrics {
+            eprintln!("metrics: every node's /metrics needs `Authorization: Bearer {token}`");
+        }
+        if let Some(ui) = args.ui {
+            eprintln!("dashboard: http://{ui}/?token={token}");
+        }
+        opts.http_token = Some(token);
+    } else if let Some(ui) = args.ui {
         eprintln!("dashboard: http://{ui}/");
     }
     let result = run_deployment(opts)?;

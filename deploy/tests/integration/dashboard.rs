@@ -162,14 +162,42 @@ fn the_dashboard_shows_each_signals_phase_and_queues_as_the_world_has_them() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("fuzzylight run");
+    // A private run's dashboard needs the run's token: the launcher prints the URL with it.
+    let stderr = run.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if let Some(t) = line.split_once("?token=").map(|(_, t)| t.trim().to_owned()) {
+                let _ = tx.send(t);
+            }
+        }
+    });
+    let token = rx
+        .recv_timeout(Duration::from_secs(60))
+        .expect("the launcher prints the dashboard's URL with its token");
     // The page is up once the world serves it.
     let deadline = Instant::now() + Duration::from_secs(120);
-    while http_get(ui, "/api/state").is_none_or(|a| !a.contains("\"signals\"")) {
+    let with_token = |path: &str| {
+        let sep = if path.contains('?') { '&' } else { '?' };
+        format!("{path}{sep}token={token}")
+    };
+    while http_get(ui, &with_token("/api/state")).is_none_or(|a| !a.contains("\"signals\"")) {
         assert!(Instant::now() < deadline, "the dashboard never answered");
         assert!(run.try_wait().unwrap().is_none(), "the run ended early");
         std::thread::sleep(Duration::from_millis(200));
     }
-    let page = http_get(ui, "/").unwrap();
+    for path in ["/", "/api/state", "/api/roadnet", "/api/events"] {
+        let refused = http_get(ui, path).unwrap_or_default();
+        assert!(
+            refused.starts_with("HTTP/1.1 401"),
+            "{path} without the token: {refused:.200}"
+        );
+    }
+    let page = http_get(ui, &with_token("/")).unwrap();
     assert!(page.contains("FuzzyLight — live signals"), "{page:.300}");
     assert!(
         !page.contains("http://") && !page.contains("https://"),
@@ -200,7 +228,7 @@ fn the_dashboard_shows_each_signals_phase_and_queues_as_the_world_has_them() {
         out
     };
     // Live updates: the page shows the 8th snapshot the events stream sent, then freezes.
-    let url = format!("http://{ui}/?freeze_after=8");
+    let url = format!("http://{ui}/?token={token}&freeze_after=8");
     let dom = chrome(&["--virtual-time-budget=30000", "--dump-dom"], &url);
     let dom = String::from_utf8_lossy(&dom.stdout).into_owned();
     assert!(

@@ -140,6 +140,73 @@ fn the_nodes_die_with_a_launcher_killed_outright() {
     eprintln!("the nodes were gone {took:?} after the launcher");
 }
 
+/// The shared-memory segments (prefix `flrun<pid>x`) and iceoryx2 roots (`/tmp/flrun<pid>x…`)
+/// of the runs `launcher` started.
+fn segments_of(launcher: u32) -> Vec<std::path::PathBuf> {
+    let marker = format!("flrun{launcher}x");
+    let mut out: Vec<_> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .chain(std::fs::read_dir("/tmp").unwrap())
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&marker))
+        .map(|e| e.path())
+        .collect();
+    out.sort();
+    out
+}
+
+#[test]
+fn the_shared_memory_of_a_killed_run_is_removed_at_the_next_start() {
+    let tmp = temp_dir("killed-run-memory");
+    let mut launcher = long_run(&tmp);
+    let pid = launcher.id();
+    let nodes = nodes_of(&mut launcher);
+    // The run's root, the world's feeds and the four sensors' readers are up once a step has run.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while segments_of(pid).len() < 9 {
+        assert!(
+            Instant::now() < deadline,
+            "segments: {:?}",
+            segments_of(pid)
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // Killed with every node, nodes first, so that nothing cleans up.
+    for &n in &nodes {
+        signal(n, libc::SIGKILL);
+    }
+    signal(pid, libc::SIGKILL);
+    let _ = launcher.wait();
+    all_gone(&nodes, Duration::from_secs(10));
+    let left = segments_of(pid);
+    assert!(
+        left.len() >= 9 && left.iter().any(|p| p.starts_with("/tmp")),
+        "a killed run leaves its segments (else this test shows nothing): {left:?}"
+    );
+    // The next run's start removes them: their launcher is gone.
+    let out = run_ok(
+        fuzzylight()
+            .args(["run", "--controller", "max-pressure", "--noise", "none"])
+            .args(["--steps", "30", "--json"])
+            .env("TMPDIR", &tmp),
+    );
+    assert!(
+        text(&out.stdout).contains("\"completed\":true"),
+        "{}",
+        text(&out.stdout)
+    );
+    let still: Vec<_> = left.iter().filter(|p| p.exists()).collect();
+    assert!(
+        still.is_empty(),
+        "the next run left the killed run's {still:?}"
+    );
+    eprintln!(
+        "the killed run (launcher {pid}) left {} segments in /dev/shm and its root in /tmp; the \
+         next run removed them",
+        left.len() - 1
+    );
+}
+
 #[test]
 fn a_tls_run_puts_no_ca_private_key_on_disk() {
     let logs = temp_dir("tls-run-logs");

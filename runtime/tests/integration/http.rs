@@ -161,3 +161,65 @@ async fn an_address_in_use_is_a_listen_error_naming_the_key() {
     );
     stop.trigger();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_server_with_a_token_answers_only_requests_that_carry_it() {
+    let stop = Shutdown::new();
+    let token = http::AccessToken::new("0123456789abcdef0123456789abcdef").unwrap();
+    let server = http::serve(
+        "metrics.listen",
+        "127.0.0.1:0".parse().unwrap(),
+        http::guarded(http::health_routes(), Some(token)),
+        stop.clone(),
+    )
+    .await
+    .expect("serve");
+    let addr = server.addr;
+    let with = move |headers: &str, path: &str| {
+        exchange(
+            addr,
+            format!("GET {path} HTTP/1.1\r\nHost: x\r\n{headers}\r\n").as_bytes(),
+        )
+        .unwrap()
+    };
+    let answers = tokio::task::spawn_blocking(move || {
+        let good = "0123456789abcdef0123456789abcdef";
+        (
+            with("", "/healthz"),
+            with(
+                "Authorization: Bearer 0123456789abcdef0123456789abcdeX\r\n",
+                "/metrics",
+            ),
+            with("Authorization: Bearer 0123456789abcdef\r\n", "/metrics"),
+            with(&format!("Authorization: Bearer {good}\r\n"), "/metrics"),
+            with("", &format!("/healthz?token={good}")),
+            with(
+                &format!("Cookie: a=b; fuzzylight_token={good}\r\n"),
+                "/readyz",
+            ),
+            with("Cookie: fuzzylight_token=nope\r\n", "/healthz"),
+        )
+    })
+    .await
+    .unwrap();
+    let (none, wrong, short, bearer, query, cookie, bad_cookie) = answers;
+    for refused in [&none, &wrong, &short, &bad_cookie] {
+        assert_eq!(status(refused), 401, "{refused}");
+        assert!(refused.contains("access token"), "{refused}");
+        assert!(!refused.contains("ok\n"), "{refused}");
+    }
+    assert_eq!(status(&bearer), 200, "{bearer}");
+    assert!(bearer.contains("text/plain; version=0.0.4"), "{bearer}");
+    assert_eq!(status(&query), 200, "{query}");
+    assert!(
+        query
+            .to_ascii_lowercase()
+            .contains("set-cookie: fuzzylight_token=0123456789abcdef0123456789abcdef; httponly; samesite=strict"),
+        "{query}"
+    );
+    assert_ne!(status(&cookie), 401, "{cookie}");
+    // Tokens too short or with spaces are refused when configured.
+    assert!(http::AccessToken::new("short").is_err());
+    assert!(http::AccessToken::new("0123456789 abcdef0123").is_err());
+    stop.trigger();
+}

@@ -36,6 +36,9 @@ pub struct UiConfig {
     pub listen: Option<std::net::SocketAddr>,
     /// Snapshots sent a second at most (the page shows the newest).
     pub updates_per_s: f64,
+    /// A file holding the access token every request must carry (open the page as
+    /// `http://ADDR/?token=<token>`; a private file, mode 0600). Unset: no token.
+    pub token_file: Option<std::path::PathBuf>,
 }
 
 impl Default for UiConfig {
@@ -43,6 +46,7 @@ impl Default for UiConfig {
         Self {
             listen: None,
             updates_per_s: 10.0,
+            token_file: None,
         }
     }
 }
@@ -83,7 +87,15 @@ impl Dashboard {
         let first = serde_json::to_string(&live.snapshot(world, sides))?;
         let (tx, rx) = watch::channel(Arc::new(first));
         let roadnet = Arc::new(crate::replay::roadnet_log(world.roadnet()));
-        let routes = routes(roadnet, rx);
+        let token = config
+            .token_file
+            .as_deref()
+            .map(|p| fuzzylight_runtime::http::AccessToken::load(p, "ui.token_file"))
+            .transpose()
+            .map_err(|e| {
+                anyhow::Error::new(fuzzylight_runtime::cli::BadInput(anyhow::Error::msg(e)))
+            })?;
+        let routes = fuzzylight_runtime::http::guarded(routes(roadnet, rx), token);
         let server = fuzzylight_runtime::http::serve("ui.listen", addr, routes, shutdown)
             .await
             .map_err(|e| {

@@ -244,7 +244,7 @@ impl Server {
             let id = IntersectionId(i as u32);
             feeds.push(if config.feed.iceoryx2 {
                 Some(
-                    DetectorFeed::open(&topics.detector_service(id))
+                    DetectorFeed::open(&topics.detector_service(id), &config.detector)
                         .with_context(|| format!("detector feed of {id}"))?,
                 )
             } else {

@@ -344,10 +344,10 @@ fn a_flood_of_invalid_messages_misses_no_deadline_and_changes_nothing() {
     let keys = o.key_dir.clone();
     let d = Deployment::start(o).expect("deployment");
     let topics = fuzzylight_proto::topics::Topics::new(d.scope()).unwrap();
-    let port = d.port();
+    let client = d.client_config();
     let rt = attacker_runtime();
     let sent = rt.block_on(async move {
-        let session = stranger(port).await;
+        let session = stranger(client.clone()).await;
         let forged = fuzzylight_proto::encode(&fuzzylight_proto::Envelope::Sealed(
             fuzzylight_proto::Sealed {
                 intersection: fuzzylight_proto::IntersectionId(0),
@@ -618,9 +618,9 @@ fn the_lockstep_world_subscribes_to_no_command_it_would_not_read() {
         }
         let d = Deployment::start(o).expect("deployment");
         let topics = fuzzylight_proto::topics::Topics::new(d.scope()).unwrap();
-        let port = d.port();
+        let client = d.client_config();
         let (ack, command) = rt.block_on(async {
-            let session = stranger(port).await;
+            let session = stranger(client.clone()).await;
             let key = |s| topics.intersection(fuzzylight_proto::IntersectionId(0), s);
             let ack = session
                 .declare_publisher(key(fuzzylight_proto::topics::Stream::Ack))
@@ -672,12 +672,12 @@ fn messages_for_intersections_the_world_does_not_have_change_nothing() {
     o.min_step_ms = 2.0; // the episode outlasts the attack
     let d = Deployment::start(o).expect("deployment");
     let topics = fuzzylight_proto::topics::Topics::new(d.scope()).unwrap();
-    let port = d.port();
+    let client = d.client_config();
     let log_dir = d.log_dir().to_owned();
     let rt = attacker_runtime();
     let unknown = 10_000u32;
     rt.block_on(async move {
-        let session = stranger(port).await;
+        let session = stranger(client.clone()).await;
         let mut tick = tokio::time::interval(Duration::from_millis(1));
         for k in 0..unknown {
             if k % 10 == 0 {
@@ -754,12 +754,12 @@ fn forged_lockstep_answers_and_ticks_change_nothing_in_a_keyed_run() {
     let keys = o.key_dir.clone();
     let d = Deployment::start(o).expect("deployment");
     let topics = fuzzylight_proto::topics::Topics::new(d.scope()).unwrap();
-    let port = d.port();
+    let client = d.client_config();
     let rt = attacker_runtime();
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let stop2 = stop.clone();
     let attack = rt.spawn(async move {
-        let session = stranger(port).await;
+        let session = stranger(client.clone()).await;
         let ticks = session
             .declare_subscriber(topics.world_tick())
             .await
@@ -933,10 +933,10 @@ fn huge_payloads_on_every_subscribed_key_leave_every_process_bounded_and_change_
     o.min_step_ms = 5.0; // the episode outlasts the attack
     let d = Deployment::start(o).expect("deployment");
     let topics = fuzzylight_proto::topics::Topics::new(d.scope()).unwrap();
-    let port = d.port();
+    let client = d.client_config();
     let rt = attacker_runtime();
     let (huge, small) = rt.block_on(async move {
-        let session = stranger(port).await;
+        let session = stranger(client.clone()).await;
         let payload = zenoh::bytes::ZBytes::from(vec![0x5a_u8; 64 << 20]);
         let mut keys = vec![topics.world_tick()];
         for i in 0..4 {
@@ -1023,10 +1023,9 @@ fn attacker_runtime() -> tokio::runtime::Runtime {
         .unwrap()
 }
 
-/// A stranger's zenoh session: a client of the deployment's router on `127.0.0.1:port`, with
-/// no key and no certificate.
-async fn stranger(port: u16) -> zenoh::Session {
-    let config =
-        fuzzylight_runtime::ZenohConfig::loopback(fuzzylight_runtime::ZenohMode::Client, port);
-    fuzzylight_runtime::open_session(&config).await.unwrap()
+/// A stranger's zenoh session: a client of the deployment's router (`client`: its
+/// [`Deployment::client_config`]), with no key and no certificate — a process of the run's own
+/// user, who alone can reach the default run's socket.
+async fn stranger(client: fuzzylight_runtime::ZenohConfig) -> zenoh::Session {
+    fuzzylight_runtime::open_session(&client).await.unwrap()
 }

@@ -8,6 +8,7 @@
 //! - `notify`: the nodes' systemd notifications (READY, WATCHDOG, STOPPING);
 //! - `operator`: the faults an operator met (waiting for a router, stopping, exit 2 on bad
 //!   input, `--print-config`'s sources, an intersection the world does not have);
+//! - `privacy`: the default run is closed to a second local user (socket, files, memory);
 //! - `deploy_files`: the operators' files under `deploy/` parse, validate and verify;
 //! - `common`: what they share (the node binary, launch options, waits, comparisons).
 //!
@@ -25,5 +26,6 @@ mod event_log;
 mod metrics;
 mod notify;
 mod operator;
+mod privacy;
 mod recording;
 mod spat;

@@ -1,6 +1,7 @@
 //! `/metrics`, `/healthz` and `/readyz` of every node of a real deployment (`run --metrics`):
 //! scraped while the run goes on, a controller's decision counter rises, and the report lists
-//! every node's address.
+//! every node's address. In a private run (the default) each request needs the run's access
+//! token: one without it gets 401.
 
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
@@ -10,11 +11,13 @@ use fuzzylight_deploy::launcher::{ChildRole, Deployment};
 
 use crate::common::{options, progress_from};
 
-fn get(addr: SocketAddr, path: &str) -> String {
+/// `GET path` with the access token `token` (none: without one).
+fn get_with(addr: SocketAddr, path: &str, token: Option<&str>) -> String {
     let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(2))
         .unwrap_or_else(|e| panic!("connecting to {addr}: {e}"));
     s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-    s.write_all(format!("GET {path} HTTP/1.1\r\nHost: x\r\n\r\n").as_bytes())
+    let auth = token.map_or(String::new(), |t| format!("Authorization: Bearer {t}\r\n"));
+    s.write_all(format!("GET {path} HTTP/1.1\r\nHost: x\r\n{auth}\r\n").as_bytes())
         .unwrap();
     let mut out = String::new();
     s.read_to_string(&mut out).unwrap();
@@ -40,6 +43,8 @@ fn every_node_serves_metrics_and_a_controllers_decisions_rise() {
     let controller = d
         .metrics_addr(ChildRole::Controller(0))
         .expect("an address");
+    let token = d.http_token().expect("a private run's access token");
+    let get = |addr: SocketAddr, path: &str| get_with(addr, path, Some(&token));
     d.wait_line(deadline, progress_from(150)).unwrap();
     let first = get(controller, "/metrics");
     d.wait_line(deadline, progress_from(600)).unwrap();
@@ -58,6 +63,15 @@ fn every_node_serves_metrics_and_a_controllers_decisions_rise() {
         ChildRole::Controller(0),
     ] {
         let addr = d.metrics_addr(role).unwrap();
+        for path in ["/metrics", "/healthz", "/readyz"] {
+            let refused = get_with(addr, path, None);
+            assert!(
+                refused.starts_with("HTTP/1.1 401"),
+                "{role} {path} without the token: {refused}"
+            );
+            let wrong = get_with(addr, path, Some("0123456789abcdef0123456789abcdef"));
+            assert!(wrong.starts_with("HTTP/1.1 401"), "{role} {path}: {wrong}");
+        }
         for path in ["/healthz", "/readyz"] {
             let answer = get(addr, path);
             assert!(

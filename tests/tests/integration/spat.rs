@@ -57,15 +57,14 @@ fn the_world_node_publishes_each_signals_spat_as_the_in_process_run_derives_it()
     o.in_process = Vec::new();
     let d = Deployment::start(o).expect("deployment");
     let topics = Topics::new(d.scope()).unwrap();
-    let port = d.port();
+    let client = d.client_config();
     let got: Arc<Mutex<BTreeMap<u32, Vec<String>>>> = Arc::default();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .unwrap();
     let session = rt.block_on(async {
-        let config =
-            fuzzylight_runtime::ZenohConfig::loopback(fuzzylight_runtime::ZenohMode::Client, port);
+        let config = client;
         fuzzylight_runtime::open_session(&config).await.unwrap()
     });
     let sink = got.clone();
