@@ -33,12 +33,13 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, anyhow};
 use fuzzylight_harness::experiment::SignalControl;
 use fuzzylight_harness::recording::{
-    AgentSource, Difference, LoadedRecording, Pace, ReplayError, ReplayFrom, ReplayOptions,
-    ReplayReport, compare, describe, fresh_key, recorded_checkpoint, summarise, wait_for,
+    AgentSource, Difference, Ordered, Pace, RecordingSummary, ReplayError, ReplayFrom,
+    ReplayOptions, ReplayReport, compare, describe, fresh_key, recorded_checkpoint, summarise,
+    wait_for,
 };
 use fuzzylight_proto::auth::{self, MessageKey};
 use fuzzylight_proto::lockstep::{self, ControllerAck, Coordination, EpisodeEnd, LayoutReply};
-use fuzzylight_proto::recording::{Decision, RecordBody};
+use fuzzylight_proto::recording::{Decision, Record, RecordBody};
 use fuzzylight_proto::topics::{Role, Stream, Topics};
 use fuzzylight_proto::{
     Detections, Envelope, IntersectionId, Key, Message, PhaseRequest, Seconds, SensorLayout,
@@ -217,6 +218,9 @@ fn boxed(e: zenoh::Error) -> anyhow::Error {
     anyhow::Error::from_boxed(e)
 }
 
+/// Events (presence, answers, delivered messages) the stand-in's callbacks queue at most.
+const STAND_IN_QUEUE: usize = 4096;
+
 impl WorldStandIn {
     /// Opens the router on the run's Unix socket, the layout service, the subscriptions and
     /// every intersection's detector feed (in the run's iceoryx2 root and prefix).
@@ -234,7 +238,9 @@ impl WorldStandIn {
             .wait()
             .map_err(boxed)
             .with_context(|| format!("opening the replay's zenoh router on {endpoint}"))?;
-        let (tx, events) = mpsc::channel();
+        // Bounded, as zenoh's own queues are: should the replay fall behind, the callbacks wait
+        // (zenoh then holds what follows in its bounded link buffers).
+        let (tx, events) = mpsc::sync_channel(STAND_IN_QUEUE);
         let mut subscribers = Vec::new();
         let t = topics.clone();
         let alive_tx = tx.clone();
@@ -396,84 +402,185 @@ struct Due {
 /// A recorded message's key: intersection, stream of its zenoh key, the step it claims.
 type MessageKeyOf = (u32, Stream, u64);
 
-/// The recording, arranged for the stand-in.
-struct Plan {
-    /// Decision steps in order, each with its due intersections in index order.
-    steps: BTreeMap<u64, Vec<Due>>,
-    /// Each intersection's decision steps (status steps) in order.
-    decision_steps: Vec<Vec<u64>>,
-    /// The first detections of (intersection, step).
-    detections: BTreeMap<(u32, u64), usize>,
-    /// The recorded messages to the controllers, with the offset of the first of each.
+/// One recorded decision step, as the replay reaches it.
+struct StepGroup {
+    /// The step.
+    step: u64,
+    /// Its due intersections, in index order (one decision each).
+    dues: Vec<Due>,
+    /// The first detections of each intersection at this step.
+    detections: BTreeMap<u32, Detections>,
+    /// Each due intersection's next recorded decision (its status step), when the look-ahead
+    /// found one.
+    next_decision: BTreeMap<u32, u64>,
+}
+
+/// Records of steps read ahead at most (encoded size, roughly) while looking for each due
+/// intersection's next decision; beyond it, that next decision is not compared.
+const MAX_LOOK_AHEAD_BYTES: u64 = 32 << 20;
+
+/// The recording read as it goes ([`Ordered`]: replay order, a few steps out of file order
+/// held), one decision step at a time, with a look-ahead to each due intersection's next
+/// decision (a few steps' records: a signal's longest green). The recorded messages to the
+/// controllers wait in `received` until the delivered ones of their step are checked
+/// ([`MeasurementChecker`]). So memory is bounded by a few steps' records, not by the file.
+struct Steps {
+    ordered: Ordered,
+    peeked: Option<(u64, Record)>,
+    ahead: std::collections::VecDeque<(StepGroup, u64)>,
+    ahead_bytes: u64,
+    exhausted: bool,
+    n: usize,
+    /// Each intersection's last decision step read (the world may send a step again: one
+    /// decision per intersection and step).
+    last_decision: Vec<Option<u64>>,
+    /// The recorded messages to the controllers not yet checked, with the offset of the
+    /// first of each key.
     received: BTreeMap<MessageKeyOf, (u64, BTreeSet<Vec<u8>>)>,
 }
 
-impl Plan {
-    fn of(loaded: &LoadedRecording, n: usize) -> Self {
-        let mut steps: BTreeMap<u64, Vec<Due>> = BTreeMap::new();
-        let mut decision_steps = vec![Vec::new(); n];
-        let mut detections = BTreeMap::new();
-        let mut received: BTreeMap<MessageKeyOf, (u64, BTreeSet<Vec<u8>>)> = BTreeMap::new();
-        let mut seen = BTreeSet::new();
-        for k in loaded.replay_order() {
-            let (offset, record) = &loaded.records[k];
-            match &record.body {
-                RecordBody::Detections(d) => {
-                    detections
-                        .entry((d.header.intersection.0, record.step))
-                        .or_insert(k);
-                }
-                RecordBody::Received {
-                    intersection,
-                    stream,
-                    bytes,
-                } => {
-                    let stream = match stream {
-                        fuzzylight_proto::recording::ReceivedStream::Features => Stream::Features,
-                        _ => Stream::Y,
-                    };
-                    let step = match fuzzylight_proto::decode(bytes) {
-                        Ok(m) => m.claims().1,
-                        Err(_) => record.step,
-                    };
-                    received
-                        .entry((intersection.0, stream, step))
-                        .or_insert_with(|| (*offset, BTreeSet::new()))
-                        .1
-                        .insert(bytes.clone());
-                }
-                RecordBody::Decision(d) => {
-                    let i = d.intersection.index();
-                    // The world may send a step again: one decision per intersection and step.
-                    if i >= n || !seen.insert((i, record.step)) {
-                        continue;
-                    }
-                    decision_steps[i].push(d.status.header.seq);
-                    steps.entry(record.step).or_default().push(Due {
-                        offset: *offset,
-                        id: d.intersection,
-                        decision: *d,
-                    });
-                }
-                RecordBody::End { .. } => {}
-            }
-        }
-        for s in &mut decision_steps {
-            s.sort_unstable();
-        }
+impl Steps {
+    fn new(ordered: Ordered, n: usize) -> Self {
         Self {
-            steps,
-            decision_steps,
-            detections,
-            received,
+            ordered,
+            peeked: None,
+            ahead: Default::default(),
+            ahead_bytes: 0,
+            exhausted: false,
+            n,
+            last_decision: vec![None; n],
+            received: BTreeMap::new(),
         }
     }
 
-    /// The recorded decision of `id` after status step `step`.
-    fn next_decision(&self, id: IntersectionId, step: u64) -> Option<u64> {
-        let steps = self.decision_steps.get(id.index())?;
-        let k = steps.partition_point(|&s| s <= step);
-        steps.get(k).copied()
+    fn next_record(&mut self) -> Result<Option<(u64, Record)>> {
+        if let Some(r) = self.peeked.take() {
+            return Ok(Some(r));
+        }
+        match self.ordered.next() {
+            Some(Ok(r)) => Ok(Some(r)),
+            Some(Err(e)) => Err(anyhow!("{e}")),
+            None => Ok(None),
+        }
+    }
+
+    /// Reads the records of the next step that has a decision; `None` at the end.
+    fn read_group(&mut self) -> Result<Option<(StepGroup, u64)>> {
+        loop {
+            let Some((offset, first)) = self.next_record()? else {
+                return Ok(None);
+            };
+            let step = first.step;
+            let mut group = StepGroup {
+                step,
+                dues: Vec::new(),
+                detections: BTreeMap::new(),
+                next_decision: BTreeMap::new(),
+            };
+            let mut bytes = 0;
+            let mut record = Some((offset, first));
+            while let Some((offset, r)) = record.take() {
+                if r.step != step {
+                    self.peeked = Some((offset, r));
+                    break;
+                }
+                bytes += self.take(&mut group, offset, r);
+                record = self.next_record()?;
+            }
+            if !group.dues.is_empty() {
+                return Ok(Some((group, bytes)));
+            }
+        }
+    }
+
+    /// Files one record of `group`'s step; returns its rough size.
+    fn take(&mut self, group: &mut StepGroup, offset: u64, record: Record) -> u64 {
+        match record.body {
+            RecordBody::Detections(d) => {
+                let size = 64 + 24 * d.vehicles.len() as u64;
+                group.detections.entry(d.header.intersection.0).or_insert(d);
+                size
+            }
+            RecordBody::Received {
+                intersection,
+                stream,
+                bytes,
+            } => {
+                let stream = match stream {
+                    fuzzylight_proto::recording::ReceivedStream::Features => Stream::Features,
+                    _ => Stream::Y,
+                };
+                let step = match fuzzylight_proto::decode(&bytes) {
+                    Ok(m) => m.claims().1,
+                    Err(_) => record.step,
+                };
+                let size = 32 + bytes.len() as u64;
+                self.received
+                    .entry((intersection.0, stream, step))
+                    .or_insert_with(|| (offset, BTreeSet::new()))
+                    .1
+                    .insert(bytes);
+                size
+            }
+            RecordBody::Decision(d) => {
+                let i = d.intersection.index();
+                if i < self.n && self.last_decision[i] != Some(record.step) {
+                    self.last_decision[i] = Some(record.step);
+                    group.dues.push(Due {
+                        offset,
+                        id: d.intersection,
+                        decision: d,
+                    });
+                }
+                128
+            }
+            RecordBody::End { .. } => 0,
+        }
+    }
+
+    /// The next decision step, with each due intersection's next recorded decision.
+    fn next_group(&mut self) -> Result<Option<StepGroup>> {
+        if self.ahead.is_empty() && !self.exhausted {
+            match self.read_group()? {
+                Some((g, bytes)) => {
+                    self.ahead_bytes += bytes;
+                    self.ahead.push_back((g, bytes));
+                }
+                None => self.exhausted = true,
+            }
+        }
+        let Some((front, _)) = self.ahead.front() else {
+            return Ok(None);
+        };
+        let mut wanted: BTreeSet<u32> = front.dues.iter().map(|d| d.id.0).collect();
+        let mut found: BTreeMap<u32, u64> = BTreeMap::new();
+        let mut scanned = 1;
+        loop {
+            for (g, _) in self.ahead.iter().skip(scanned) {
+                for d in &g.dues {
+                    if wanted.remove(&d.id.0) {
+                        found.insert(d.id.0, d.decision.status.header.seq);
+                    }
+                }
+            }
+            scanned = self.ahead.len();
+            if wanted.is_empty() || self.exhausted || self.ahead_bytes > MAX_LOOK_AHEAD_BYTES {
+                break;
+            }
+            match self.read_group()? {
+                Some((g, bytes)) => {
+                    self.ahead_bytes += bytes;
+                    self.ahead.push_back((g, bytes));
+                }
+                None => self.exhausted = true,
+            }
+        }
+        let Some((mut group, bytes)) = self.ahead.pop_front() else {
+            return Ok(None);
+        };
+        self.ahead_bytes -= bytes;
+        group.next_decision = found;
+        Ok(Some(group))
     }
 }
 
@@ -492,11 +599,12 @@ pub fn replay_into_nodes(
 ) -> Result<NodeReplayReport, ReplayError> {
     let started = Instant::now();
     let setup_err = ReplayError::Setup;
-    let loaded = LoadedRecording::read(&options.path)?;
-    let header = &loaded.header;
-    let setup = &loaded.setup;
-    let controller = loaded.controller;
-    if !loaded.has_detections() {
+    // Two passes, each as it goes: the summary, then the records in replay order.
+    let summary = RecordingSummary::scan(&options.path)?;
+    let header = &summary.header;
+    let setup = &summary.setup;
+    let controller = summary.controller;
+    if !summary.has_detections {
         return Err(setup_err(anyhow!(
             "the recording holds no detections (a {} recording without them): nothing to feed \
              the sensor nodes; replay it without --into-nodes",
@@ -570,7 +678,7 @@ pub fn replay_into_nodes(
              checkpoint does not reproduce: decisions are expected to differ"
         );
     }
-    let plan = Plan::of(&loaded, n);
+    let mut steps = Steps::new(Ordered::open(&options.path, &summary)?, n);
     let decision_grid = setup.episode.decision_steps.max(1);
 
     // The stand-in serves the run's private socket (no other local user can reach it).
@@ -606,7 +714,9 @@ pub fn replay_into_nodes(
         }
     };
     let processes = 1 + 2 * nodes.groups().len();
-    let result = drive(&mut world, &mut nodes, &loaded, &plan, &keys, options, out);
+    let result = drive(
+        &mut world, &mut nodes, &summary, &mut steps, &keys, options, out,
+    );
     nodes.stop_all();
     world.close();
     isolation.release_memory();
@@ -675,22 +785,22 @@ struct Driven {
 fn drive(
     world: &mut WorldStandIn,
     nodes: &mut Deployment,
-    loaded: &LoadedRecording,
-    plan: &Plan,
+    summary: &RecordingSummary,
+    steps: &mut Steps,
     keys: &[Key],
     options: &NodeReplayOptions,
     out: &mut dyn Write,
 ) -> Result<Driven> {
-    let n = loaded.header.intersections.len() as u32;
+    let n = summary.header.intersections.len() as u32;
     let mut report = ReplayReport {
-        source: loaded.header.source.clone(),
-        controller: loaded.setup.controller.clone(),
-        records: loaded.records.len() as u64,
+        source: summary.header.source.clone(),
+        controller: summary.setup.controller.clone(),
+        records: summary.records,
         decisions: 0,
         equal: 0,
         first_difference: None,
-        damage: loaded.damage.clone(),
-        clean_end: loaded.clean_end,
+        damage: summary.damage.clone(),
+        clean_end: summary.clean_end,
         rejected: 0,
         undecodable: 0,
         wall_seconds: 0.0,
@@ -726,23 +836,25 @@ fn drive(
     let mut withheld = 0u64;
     let mut frames = 0u64;
     let pace_start = Instant::now();
-    let sim_start = plan
-        .steps
-        .values()
-        .next()
-        .and_then(|d| d.first())
-        .map_or(0.0, |d| d.decision.status.header.sim_time.0);
-    let mut replayed_steps: BTreeSet<(u32, u64)> = BTreeSet::new();
-    let mut withheld_steps: BTreeSet<(u32, u64)> = BTreeSet::new();
+    let mut sim_start = None;
+    let mut checker = MeasurementChecker::new(keys);
+    let mut previous_step = None;
+    let mut last_step = 0;
     let mut stopped = false;
     let mut last_time = Seconds(0.0);
-    for (&step, dues) in &plan.steps {
+    while let Some(group) = steps
+        .next_group()
+        .map_err(|e| anyhow!("reading the recording: {e}"))?
+    {
+        let (step, dues) = (group.step, &group.dues);
+        last_step = step;
         let decision = |due: &Due| -> (u64, Decision) { (due.offset, due.decision) };
         let Some(first) = dues.first() else {
             continue;
         };
         let sim_time = first.decision.status.header.sim_time;
         last_time = sim_time;
+        let sim_start = *sim_start.get_or_insert(sim_time.0);
         wait_for(options.pace, pace_start, sim_start, sim_time.0);
         let mut pending: BTreeMap<u32, Pending> = BTreeMap::new();
         for (k, due) in dues.iter().enumerate() {
@@ -757,17 +869,12 @@ fn drive(
             let detections = if d.fallback {
                 // The recorded controller's data was late or missing: so it is here.
                 withheld += 1;
-                withheld_steps.insert((due.id.0, d.status.header.seq));
+                checker.withheld.insert((due.id.0, d.status.header.seq));
                 None
             } else {
-                plan.detections.get(&(due.id.0, step)).and_then(|&k| {
-                    match &loaded.records[k].1.body {
-                        RecordBody::Detections(x) => Some(x.clone()),
-                        _ => None,
-                    }
-                })
+                group.detections.get(&due.id.0).cloned()
             };
-            replayed_steps.insert((due.id.0, d.status.header.seq));
+            checker.replayed.insert((due.id.0, d.status.header.seq));
             pending.insert(
                 due.id.0,
                 Pending {
@@ -915,7 +1022,7 @@ fn drive(
                 ))
             } else {
                 let next = a.next_due.max(a.step + 1);
-                match plan.next_decision(a.intersection, a.step) {
+                match group.next_decision.get(&a.intersection.0).copied() {
                     Some(r) if r != next => Some(format!(
                         "after step {step} {} the replayed controller is next due at step \
                          {next}; the recording's next decision is at step {r}",
@@ -936,6 +1043,13 @@ fn drive(
                 }
             }
         }
+        // The messages delivered so far are checked; the recorded ones of the steps before the
+        // previous one, which no delivery can still match, are let go.
+        checker.check(keys, &steps.received, delivered.drain(..));
+        if let Some(before) = previous_step {
+            checker.evict(&mut steps.received, before, false);
+        }
+        previous_step = Some(step);
         if !pending.is_empty() {
             // A controller that does not answer: no later step can be compared.
             let (&i, p) = pending.iter().next().context("a pending intersection")?;
@@ -958,7 +1072,7 @@ fn drive(
         }
     }
     let end = EpisodeEnd {
-        steps: plan.steps.keys().next_back().map_or(0, |s| s + 1),
+        steps: last_step + 1,
         sim_time: last_time,
     };
     let _ = world
@@ -972,14 +1086,9 @@ fn drive(
         }
     }
     report.rejected = rejected.iter().sum();
-    let measurements = check_measurements(
-        plan,
-        &delivered,
-        keys,
-        &replayed_steps,
-        &withheld_steps,
-        stopped,
-    );
+    checker.check(keys, &steps.received, delivered.drain(..));
+    checker.evict(&mut steps.received, u64::MAX, stopped);
+    let measurements = checker.check;
     Ok(Driven {
         replay: report,
         measurements,
@@ -1038,139 +1147,161 @@ fn next_event(
     }
 }
 
-/// Compares what the channel delivered with the recorded messages of the replayed steps.
-fn check_measurements(
-    plan: &Plan,
-    delivered: &[(IntersectionId, Stream, Vec<u8>)],
-    keys: &[Key],
-    replayed: &BTreeSet<(u32, u64)>,
-    withheld: &BTreeSet<(u32, u64)>,
-    stopped: bool,
-) -> MeasurementCheck {
-    let keyed = !keys.is_empty();
-    let mut check = MeasurementCheck {
-        not_compared: keyed.then(|| {
-            "a keyed pair's y is measured with an A derived from its key, so the replay's y \
-             (under the fresh key's A) is not compared with the recorded y; its features are"
-                .to_owned()
-        }),
-        ..MeasurementCheck::default()
-    };
-    let last_step = replayed.iter().map(|&(_, s)| s).max().unwrap_or(0);
-    let mut seen: BTreeSet<MessageKeyOf> = BTreeSet::new();
-    let differ = |check: &mut MeasurementCheck, step, id: IntersectionId, offset, what: String| {
-        if check.first_difference.is_none() {
-            check.first_difference = Some(Difference {
+/// Compares what the channel delivered with the recorded messages of the replayed steps, a
+/// few steps at a time (the recorded ones wait in [`Steps::received`]).
+struct MeasurementChecker {
+    keyed: bool,
+    check: MeasurementCheck,
+    /// Keys of delivered messages whose recorded ones are still held.
+    seen: BTreeSet<MessageKeyOf>,
+    /// Intersection and status step of each replayed decision still held.
+    replayed: BTreeSet<(u32, u64)>,
+    /// Of those, the ones replayed by withholding the detections.
+    withheld: BTreeSet<(u32, u64)>,
+}
+
+impl MeasurementChecker {
+    fn new(keys: &[Key]) -> Self {
+        let keyed = !keys.is_empty();
+        Self {
+            keyed,
+            check: MeasurementCheck {
+                not_compared: keyed.then(|| {
+                    "a keyed pair's y is measured with an A derived from its key, so the \
+                     replay's y (under the fresh key's A) is not compared with the recorded y; \
+                     its features are"
+                        .to_owned()
+                }),
+                ..MeasurementCheck::default()
+            },
+            seen: BTreeSet::new(),
+            replayed: BTreeSet::new(),
+            withheld: BTreeSet::new(),
+        }
+    }
+
+    fn differ(&mut self, step: u64, id: IntersectionId, offset: u64, what: String) {
+        if self.check.first_difference.is_none() {
+            self.check.first_difference = Some(Difference {
                 step,
                 intersection: id,
                 offset,
                 what,
             });
         }
-    };
-    for (id, stream, bytes) in delivered {
-        let Ok(envelope) = fuzzylight_proto::decode(bytes) else {
-            check.compared += 1;
-            differ(
-                &mut check,
-                0,
-                *id,
-                0,
-                format!("{id}: an undecodable message on {}", stream.chunk()),
-            );
-            continue;
-        };
-        // A keyed pair's messages, opened under the fresh epoch key as its controller opens
-        // them; a keyed y is not compared.
-        let plain = match (&envelope, keys.get(id.index())) {
-            (Envelope::Sealed(sealed), Some(key)) => {
-                match auth::open(&MessageKey::for_epoch(key, *id, sealed.epoch), sealed, b"") {
-                    Ok(m) => Envelope::Plain(m),
-                    Err(_) => {
-                        check.compared += 1;
-                        differ(
-                            &mut check,
-                            0,
-                            *id,
-                            0,
-                            format!(
+    }
+
+    /// Checks delivered messages against the recorded ones of their intersection, stream
+    /// and step.
+    fn check(
+        &mut self,
+        keys: &[Key],
+        received: &BTreeMap<MessageKeyOf, (u64, BTreeSet<Vec<u8>>)>,
+        delivered: impl Iterator<Item = (IntersectionId, Stream, Vec<u8>)>,
+    ) {
+        for (id, stream, bytes) in delivered {
+            let Ok(envelope) = fuzzylight_proto::decode(&bytes) else {
+                self.check.compared += 1;
+                let what = format!("{id}: an undecodable message on {}", stream.chunk());
+                self.differ(0, id, 0, what);
+                continue;
+            };
+            // A keyed pair's messages, opened under the fresh epoch key as its controller
+            // opens them; a keyed y is not compared.
+            let plain = match (&envelope, keys.get(id.index())) {
+                (Envelope::Sealed(sealed), Some(key)) => {
+                    match auth::open(&MessageKey::for_epoch(key, id, sealed.epoch), sealed, b"") {
+                        Ok(m) => Envelope::Plain(m),
+                        Err(_) => {
+                            self.check.compared += 1;
+                            let what = format!(
                                 "{id}: a message on {} that does not authenticate",
                                 stream.chunk()
-                            ),
-                        );
-                        continue;
+                            );
+                            self.differ(0, id, 0, what);
+                            continue;
+                        }
                     }
                 }
+                _ => envelope,
+            };
+            if self.keyed && matches!(plain, Envelope::Plain(Message::Measurement(_))) {
+                continue;
             }
-            _ => envelope,
-        };
-        if keyed && matches!(plain, Envelope::Plain(Message::Measurement(_))) {
-            continue;
-        }
-        let step = plain.claims().1;
-        let key = (id.0, *stream, step);
-        seen.insert(key);
-        check.compared += 1;
-        let encoded = if keyed {
-            fuzzylight_proto::encode(&plain)
-        } else {
-            bytes.clone()
-        };
-        match plan.received.get(&key) {
-            Some((_, recorded)) if recorded.contains(&encoded) => check.equal += 1,
-            Some((offset, _)) => differ(
-                &mut check,
-                step,
-                *id,
-                *offset,
-                format!(
-                    "at step {step} {id}: the {} message the channel delivered is not the \
-                     recorded one",
-                    stream.chunk()
-                ),
-            ),
-            None => differ(
-                &mut check,
-                step,
-                *id,
-                0,
-                format!(
-                    "at step {step} {id}: the channel delivered a {} message the recording does \
-                     not have",
-                    stream.chunk()
-                ),
-            ),
+            let step = plain.claims().1;
+            let key = (id.0, stream, step);
+            self.seen.insert(key);
+            self.check.compared += 1;
+            let encoded = if self.keyed {
+                fuzzylight_proto::encode(&plain)
+            } else {
+                bytes
+            };
+            match received.get(&key) {
+                Some((_, recorded)) if recorded.contains(&encoded) => self.check.equal += 1,
+                Some((offset, _)) => {
+                    let what = format!(
+                        "at step {step} {id}: the {} message the channel delivered is not the \
+                         recorded one",
+                        stream.chunk()
+                    );
+                    self.differ(step, id, *offset, what);
+                }
+                None => {
+                    let what = format!(
+                        "at step {step} {id}: the channel delivered a {} message the recording \
+                         does not have",
+                        stream.chunk()
+                    );
+                    self.differ(step, id, 0, what);
+                }
+            }
         }
     }
-    // Recorded messages of the replayed steps that did not come.
-    for (&(i, stream, step), (offset, recorded)) in &plan.received {
-        if seen.contains(&(i, stream, step))
-            || !replayed.contains(&(i, step))
-            || withheld.contains(&(i, step))
-            || (stopped && step >= last_step)
-        {
-            continue;
-        }
-        let only_y = recorded.iter().all(|b| {
-            matches!(
-                fuzzylight_proto::decode(b),
-                Ok(Envelope::Plain(Message::Measurement(_)))
-            )
-        });
-        if keyed && only_y {
-            continue;
-        }
-        check.missing += 1;
-        differ(
-            &mut check,
-            step,
-            IntersectionId(i),
-            *offset,
-            format!(
+
+    /// Lets go of the recorded messages of steps below `below`, counting those of replayed
+    /// steps that were not delivered (after a stop, `stopped`: not those of its last step).
+    fn evict(
+        &mut self,
+        received: &mut BTreeMap<MessageKeyOf, (u64, BTreeSet<Vec<u8>>)>,
+        below: u64,
+        stopped: bool,
+    ) {
+        let last_step = self.replayed.iter().map(|&(_, s)| s).max().unwrap_or(0);
+        let old: Vec<MessageKeyOf> = received
+            .keys()
+            .filter(|&&(_, _, step)| step < below)
+            .copied()
+            .collect();
+        for key @ (i, stream, step) in old {
+            let Some((offset, recorded)) = received.remove(&key) else {
+                continue;
+            };
+            if self.seen.contains(&key)
+                || !self.replayed.contains(&(i, step))
+                || self.withheld.contains(&(i, step))
+                || (stopped && step >= last_step)
+            {
+                continue;
+            }
+            let only_y = recorded.iter().all(|b| {
+                matches!(
+                    fuzzylight_proto::decode(b),
+                    Ok(Envelope::Plain(Message::Measurement(_)))
+                )
+            });
+            if self.keyed && only_y {
+                continue;
+            }
+            self.check.missing += 1;
+            let what = format!(
                 "at step {step} #{i}: the recorded {} message was not delivered by the replay",
                 stream.chunk()
-            ),
-        );
+            );
+            self.differ(step, IntersectionId(i), offset, what);
+        }
+        self.seen.retain(|&(_, _, step)| step >= below);
+        self.replayed.retain(|&(_, step)| step >= below);
+        self.withheld.retain(|&(_, step)| step >= below);
     }
-    check
 }

@@ -713,11 +713,6 @@ impl Ordered {
         })
     }
 
-    /// Bytes of encoded records the buffer holds now.
-    pub fn held_bytes(&self) -> u64 {
-        self.held
-    }
-
     fn ready(&self) -> bool {
         self.pending
             .first_key_value()
@@ -763,74 +758,6 @@ impl Iterator for Ordered {
         let (_, (offset, record, size)) = self.pending.pop_first()?;
         self.held -= size;
         Some(Ok((offset, record)))
-    }
-}
-
-/// A recording read whole into memory for a replay into real nodes: its header and setup, the
-/// recorded controller, every whole record with its byte offset, and where reading stopped
-/// early. (`fuzzylight replay` without `--into-nodes` streams instead: [`RecordingSummary`],
-/// [`Ordered`].)
-#[derive(Debug, Clone)]
-pub struct LoadedRecording {
-    /// The header.
-    pub header: RecordingHeader,
-    /// The setup the header's `config` holds.
-    pub setup: RecordedSetup,
-    /// The recorded controller.
-    pub controller: NamedStrategy,
-    /// Every whole record, with the byte offset of its frame, in file order.
-    pub records: Vec<(u64, Record)>,
-    /// Where reading stopped at damage.
-    pub damage: Option<Damage>,
-    /// The recording ends with its end record.
-    pub clean_end: bool,
-}
-
-impl LoadedRecording {
-    /// Reads `path`: the prefix, the header and every whole record up to the first damage.
-    /// Refuses what this build cannot replay (another protocol version, an unknown
-    /// controller).
-    pub fn read(path: &Path) -> Result<Self, ReplayError> {
-        let mut reader = open_recording(path)?;
-        let header = reader.header().clone();
-        let (setup, controller) = decode_header(&header)?;
-        let mut records = Vec::new();
-        let mut damage = None;
-        for item in reader.by_ref() {
-            match item {
-                Ok(r) => records.push(r),
-                Err(d) => damage = Some(d),
-            }
-        }
-        let clean_end = reader.ended_cleanly();
-        Ok(Self {
-            header,
-            setup,
-            controller,
-            records,
-            damage,
-            clean_end,
-        })
-    }
-
-    /// True when the recording holds detections (a replay from detections needs them).
-    pub fn has_detections(&self) -> bool {
-        self.records
-            .iter()
-            .any(|(_, r)| matches!(r.body, RecordBody::Detections(_)))
-    }
-
-    /// The records in replay order ([`OrderKey`]), as indices into [`Self::records`]. The end
-    /// record is left out.
-    pub fn replay_order(&self) -> Vec<usize> {
-        let mut events: Vec<(OrderKey, usize)> = self
-            .records
-            .iter()
-            .enumerate()
-            .filter_map(|(k, (_, r))| Some((order_key(k as u64, r)?, k)))
-            .collect();
-        events.sort_by_key(|&(key, _)| key);
-        events.into_iter().map(|(_, k)| k).collect()
     }
 }
 

@@ -207,6 +207,10 @@ fn execute_into_nodes(args: &ReplayArgs, pace: Pace) -> Result<ExitCode> {
         Ok(report) => {
             let _ = out.flush();
             summarise_nodes(&report, &options, &mut std::io::stderr());
+            if let Some(kb) = peak_resident_kb() {
+                // This process (the stand-in world), not the nodes it started.
+                eprintln!("peak resident memory: {} MB", kb / 1024);
+            }
             let code = nodes_exit_code(&report);
             if code == 0 && args.log_dir.is_none() {
                 // Nothing to look at after an identical replay: leave no directory behind.

@@ -516,6 +516,71 @@ fn a_large_recording_replays_in_bounded_memory() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Security issue (#20), item 4, for `replay --into-nodes`: a 2 × 2 grid jammed for ten hours
+/// records over 100 MB (9 600 decisions with their detections, y and features); replayed into
+/// real sensor, channel and controller nodes through iceoryx2, every decision and delivered
+/// message equals the recorded one and the replaying process (the stand-in world) stays under
+/// 64 MB peak resident memory: it reads the file as it goes, a few steps at a time.
+#[test]
+fn a_large_recording_replays_into_the_nodes_in_bounded_memory() {
+    let dir = temp_dir("rec-large-nodes");
+    let grid = dir.join("grid");
+    run_ok(
+        fuzzylight()
+            .args(["scenario", "grid", "--rows", "2", "--cols", "2"])
+            .args(["--demand", "0-36000:900", "--seed", "7", "--out"])
+            .arg(&grid),
+    );
+    let file = dir.join("grid.rec");
+    run_ok(
+        fuzzylight()
+            .args([
+                "bench",
+                "--controller",
+                "max-pressure",
+                "--noise",
+                "gaussian:1",
+            ])
+            .args(["--steps", "36000", "--json", "--roadnet"])
+            .arg(grid.join("roadnet.json"))
+            .arg("--flow")
+            .arg(grid.join("flow.json"))
+            .arg("--record")
+            .arg(&file),
+    );
+    let size = std::fs::metadata(&file).unwrap().len();
+    assert!(size > 100 << 20, "the recording is {size} bytes: too small");
+    let out = run(fuzzylight()
+        .arg("replay")
+        .arg(&file)
+        .args([
+            "--into-nodes",
+            "--as-fast-as-possible",
+            "--compare",
+            "--quiet",
+        ])
+        .arg("--log-dir")
+        .arg(dir.join("logs")));
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(
+        stderr.contains("identical: all 9600 decisions equal the recorded ones")
+            && stderr.contains("measurements identical"),
+        "{stderr}"
+    );
+    let peak: u64 = stderr
+        .lines()
+        .find_map(|l| l.strip_prefix("peak resident memory: "))
+        .and_then(|v| v.trim_end_matches(" MB").parse::<u64>().ok())
+        .unwrap_or_else(|| panic!("no peak memory line in: {stderr}"));
+    eprintln!(
+        "replay --into-nodes of {} MB: peak resident {peak} MB",
+        size >> 20
+    );
+    assert!(peak < 64, "peak resident memory {peak} MB");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Security issue (#20), item 5 for recordings: a FIFO, a device or a directory given as the
 /// recording is refused (exit 2, naming it) without reading from it — a FIFO with no writer
 /// does not hang the replay.
