@@ -171,7 +171,9 @@ fn the_shared_memory_of_a_killed_run_is_removed_at_the_next_start() {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
-    // Killed with every node, nodes first, so that nothing cleans up.
+    // Killed with every node so that nothing cleans up: the launcher stopped first (else it
+    // would see a node die, stop the rest and clean up), then the nodes, then the launcher.
+    signal(pid, libc::SIGSTOP);
     for &n in &nodes {
         signal(n, libc::SIGKILL);
     }

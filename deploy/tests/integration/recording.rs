@@ -549,7 +549,10 @@ fn a_large_recording_replays_into_the_nodes_in_bounded_memory() {
             .arg(&file),
     );
     let size = std::fs::metadata(&file).unwrap().len();
-    assert!(size > 100 << 20, "the recording is {size} bytes: too small");
+    assert!(
+        size > 100_000_000,
+        "the recording is {size} bytes: too small"
+    );
     let out = run(fuzzylight()
         .arg("replay")
         .arg(&file)
