@@ -34,6 +34,7 @@ mod ddpg;
 mod nnfm;
 mod ou_noise;
 mod params;
+mod plain;
 mod replay;
 
 #[cfg(test)]
@@ -48,6 +49,31 @@ pub use config::{ConfigError, DdpgConfig, OuConfig};
 pub use ddpg::{Agent, TrainStats};
 pub use ou_noise::OuNoise;
 pub use replay::Transition;
+
+/// How the actor infers a green outside training updates.
+///
+/// Both read the same weights and compute the same function (`plain` follows candle's
+/// structure op for op, so the two agree to float rounding); training always runs on candle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+pub enum Inference {
+    /// candle's tensors (the training path; about 0.45 ms per decision on one core).
+    #[default]
+    Candle,
+    /// A plain-Rust forward pass over candle's weights (tens of microseconds).
+    Plain,
+}
+
+impl Inference {
+    /// The name `meta.json` and `--inference` use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Candle => "candle",
+            Self::Plain => "plain",
+        }
+    }
+}
 
 /// Number of entering lanes of a benchmark intersection (W, E, N, S × left, through, right).
 pub const NUM_LANES: usize = 12;

@@ -67,8 +67,8 @@ impl Variant {
 
     /// The agent a new training run of this variant starts from: METHOD.md's values
     /// ([`duration::DdpgConfig::default`]); `no_attention` for the no-attention ablation; for
-    /// FuzzyLight-Plus, exploration noise of σ = [`PLUS_OU_SIGMA`] s instead of 2 s and an actor
-    /// learning rate of [`PLUS_ACTOR_LR`].
+    /// FuzzyLight-Plus, exploration noise of σ = [`PLUS_OU_SIGMA`] s instead of 2 s, an actor
+    /// learning rate of [`PLUS_ACTOR_LR`] and batches of [`PLUS_BATCH_SIZE`] transitions.
     pub fn training_config(self) -> duration::DdpgConfig {
         let mut config = duration::DdpgConfig {
             no_attention: self == Self::NoAttention,
@@ -77,6 +77,7 @@ impl Variant {
         if self == Self::Plus {
             config.ou.sigma = PLUS_OU_SIGMA;
             config.actor_lr = PLUS_ACTOR_LR;
+            config.batch_size = PLUS_BATCH_SIZE;
         }
         config
     }
@@ -92,6 +93,12 @@ pub const PLUS_OU_SIGMA: f64 = 20.0;
 /// FuzzyLight-Plus's actor learning rate (METHOD.md's is 1e-5): with the wider exploration the
 /// critic's gradient is informative, and the actor follows it in 20 rounds.
 pub const PLUS_ACTOR_LR: f64 = 1e-4;
+
+/// FuzzyLight-Plus's batch (METHOD.md's is 20): with the faster actor, a batch of 20 makes
+/// the policy gradient so noisy that the evaluation moves by up to 10 s of log-ATT from one
+/// round to the next (HangZhou2: 296–306); 128 transitions per update step halve the spread
+/// and lower the mean on every dataset it was tuned on (docs/FUZZYLIGHT_PLUS.md).
+pub const PLUS_BATCH_SIZE: usize = 128;
 
 /// Configuration of the strategy (the agent has its own, [`duration::DdpgConfig`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

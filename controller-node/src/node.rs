@@ -32,7 +32,7 @@ use zenoh::Wait;
 
 use crate::baselines::{BaselineConfig, FallbackPlan};
 use crate::control::{Control, Handled, Input, Poll, SensorView, TrainSchedule};
-use crate::duration::{Agent, DdpgConfig};
+use crate::duration::{Agent, DdpgConfig, Inference};
 use crate::fuzzylight::{FuzzyConfig, Variant};
 use crate::pipeline::{ControllerConfig, ControllerPipeline, MatrixConfig, StrategyConfig};
 
@@ -115,6 +115,10 @@ pub struct ControllerNodeConfig {
     /// FuzzyLight: the DDPG checkpoint directory (`fuzzylight train --out`); required by the
     /// variants with a learned green unless online learning starts from a fresh agent.
     pub model: Option<PathBuf>,
+    /// FuzzyLight: how the actor infers its greens, `candle` (default) or `plain` (a
+    /// plain-Rust forward pass over the same weights: the same greens at a fraction of the
+    /// CPU). Training passes run on candle either way.
+    pub inference: Inference,
     /// FuzzyLight: on-board training.
     pub learning: OnlineLearning,
     /// Directory of the intersections' pre-shared keys (`<id>.key`, mode 600); the variable
@@ -148,6 +152,7 @@ impl Default for ControllerNodeConfig {
             baselines: BaselineConfig::default(),
             fuzzy: FuzzyConfig::default(),
             model: None,
+            inference: Inference::Candle,
             learning: OnlineLearning::default(),
             key_dir: None,
             matrix: MatrixConfig::default(),
@@ -196,7 +201,7 @@ impl ControllerNodeConfig {
         if !strategy.needs_agent() {
             return Ok(None);
         }
-        let agent = match &self.model {
+        let mut agent = match &self.model {
             Some(dir) => {
                 Agent::load(dir)
                     .with_context(|| format!("loading model {}", dir.display()))?
@@ -210,6 +215,7 @@ impl ControllerNodeConfig {
                 Agent::new(cfg, self.learning.seed.wrapping_add(u64::from(id.0)))?
             }
         };
+        agent.set_inference(self.inference);
         Ok(Some(agent))
     }
 }

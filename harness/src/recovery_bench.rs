@@ -24,7 +24,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use fuzzylight_channel_sim::{Noise, NoiseConfig};
 use fuzzylight_controller_node::BaselineKind;
-use fuzzylight_controller_node::duration::{Agent, DdpgConfig, phase_state};
+use fuzzylight_controller_node::duration::{Agent, DdpgConfig, Inference, phase_state};
 use fuzzylight_controller_node::phase_rule::{SEGMENTS, choose_phase, segment_state};
 use fuzzylight_controller_node::recovery::{
     BpdnConfig, FistaConfig, Method, Recovery, RecoveryConfig, RecoveryStats,
@@ -140,6 +140,8 @@ pub struct Cell {
 pub struct Latency {
     /// Recovery method.
     pub method: Method,
+    /// How the actor inferred (candle or the plain-Rust forward pass).
+    pub inference: Inference,
     /// Noise the recovery assumed and the link added.
     pub noise: String,
     /// Decisions timed.
@@ -487,8 +489,14 @@ fn evaluate(
 }
 
 /// Times FuzzyLight's whole decision: recovery + phase rule + segment state + actor forward.
-fn latency(samples: &[Sample], method: Method, model: NoiseModel) -> Result<Latency> {
-    let agent = Agent::new(DdpgConfig::default(), 0)?;
+fn latency(
+    samples: &[Sample],
+    method: Method,
+    model: NoiseModel,
+    inference: Inference,
+) -> Result<Latency> {
+    let mut agent = Agent::new(DdpgConfig::default(), 0)?;
+    agent.set_inference(inference);
     let noise = Noise::new(NoiseConfig {
         model,
         ..NoiseConfig::default()
@@ -535,6 +543,7 @@ fn latency(samples: &[Sample], method: Method, model: NoiseModel) -> Result<Late
     all_t.sort_by(f64::total_cmp);
     Ok(Latency {
         method,
+        inference,
         noise: noise_label(&model),
         decisions: rec_t.len(),
         recovery_ms_mean: rm,
@@ -747,18 +756,22 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
     );
     let mut lat = Vec::new();
     for method in METHODS {
-        lat.push(latency(
-            &samples,
-            method,
-            NoiseModel::Gaussian { scale: 1.0 },
-        )?);
+        for inference in [Inference::Candle, Inference::Plain] {
+            lat.push(latency(
+                &samples,
+                method,
+                NoiseModel::Gaussian { scale: 1.0 },
+                inference,
+            )?);
+        }
     }
     println!(
         "\nFuzzyLight per-decision latency (z = 20, gaussian:1; recovery + phase rule + segment state + actor forward), single thread:"
     );
     println!(
-        "{:<6} {:>6} {:>12} {:>12} {:>12} {:>13} {:>13} {:>10}",
+        "{:<6} {:<7} {:>6} {:>12} {:>12} {:>12} {:>13} {:>13} {:>10}",
         "method",
+        "actor",
         "n",
         "recov mean",
         "recov p99",
@@ -769,8 +782,9 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
     );
     for l in &lat {
         println!(
-            "{:<6} {:>6} {:>9.4} ms {:>9.4} ms {:>9.4} ms {:>10.4} ms {:>10.4} ms {:>7.2} ms",
+            "{:<6} {:<7} {:>6} {:>9.4} ms {:>9.4} ms {:>9.4} ms {:>10.4} ms {:>10.4} ms {:>7.2} ms",
             method_name(l.method),
+            l.inference.name(),
             l.decisions,
             l.recovery_ms_mean,
             l.recovery_ms_p99,

@@ -11,8 +11,9 @@ use super::critic::Critic;
 use super::nnfm::LaneBatch;
 use super::ou_noise::OuNoise;
 use super::params::{ParamError, Source};
+use super::plain::PlainActor;
 use super::replay::{ReplayBuffer, Transition};
-use super::{MAX_PHASE_LANES, PhaseState, green_seconds};
+use super::{Inference, MAX_PHASE_LANES, PhaseState, green_seconds};
 
 /// ChaCha8 stream of the replay sampler of a fresh agent (streams of the weights are hashes of
 /// the tensor names).
@@ -46,6 +47,9 @@ pub struct Agent {
     critic_opt: AdamW,
     replay: ReplayBuffer,
     pub(crate) sampler: ChaCha8Rng,
+    /// The plain-Rust copy of the actor, when [`Inference::Plain`] is set (rebuilt after every
+    /// training pass).
+    plain: Option<PlainActor>,
 }
 
 impl std::fmt::Debug for Agent {
@@ -168,7 +172,33 @@ impl Agent {
             actor_opt,
             critic_opt,
             sampler,
+            plain: None,
         }
+    }
+
+    /// Chooses how the actor infers ([`Inference`]); training passes keep a plain copy up to
+    /// date.
+    pub fn set_inference(&mut self, inference: Inference) {
+        self.plain = match inference {
+            Inference::Candle => None,
+            Inference::Plain => Some(self.plain_actor()),
+        };
+    }
+
+    /// How the actor infers.
+    pub fn inference(&self) -> Inference {
+        if self.plain.is_some() {
+            Inference::Plain
+        } else {
+            Inference::Candle
+        }
+    }
+
+    fn plain_actor(&self) -> PlainActor {
+        PlainActor::from_tensors(&self.actor.params.tensors(), self.config.no_attention)
+            .unwrap_or_else(|e| {
+                panic!("duration agent: reading the actor's own weights failed: {e}")
+            })
     }
 
     /// The configuration the agent was built with.
@@ -249,6 +279,9 @@ impl Agent {
     /// The actor's outputs `h`; a state with no lane (or more than [`MAX_PHASE_LANES`]) gets
     /// 0, the minimum green.
     pub(crate) fn actor_h(&self, states: &[PhaseState]) -> Vec<f32> {
+        if let Some(plain) = &self.plain {
+            return states.iter().map(|s| plain.h(s)).collect();
+        }
         let usable = |s: &PhaseState| !s.is_empty() && s.len() <= MAX_PHASE_LANES;
         let kept: Vec<&[super::PhaseLane]> = states
             .iter()
@@ -318,6 +351,9 @@ impl Agent {
             steps += 1;
         }
         self.rounds_trained += 1;
+        if self.plain.is_some() {
+            self.plain = Some(self.plain_actor());
+        }
         let n = steps as f64;
         TrainStats {
             critic_loss: (critic_sum / n) as f32,

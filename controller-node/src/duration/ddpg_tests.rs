@@ -359,3 +359,39 @@ fn critic_loss_falls_on_a_fixed_batch() {
         "critic loss {first} -> {last}: {losses:?}"
     );
 }
+
+#[test]
+fn plain_inference_follows_the_actor_through_training_and_gives_candles_greens() {
+    use crate::duration::{Inference, PhaseState, benchmark_phase_state};
+    let mut candle = Agent::new(DdpgConfig::default(), 11).unwrap();
+    let mut plain = Agent::new(DdpgConfig::default(), 11).unwrap();
+    plain.set_inference(Inference::Plain);
+    assert_eq!(
+        (candle.inference(), plain.inference()),
+        (Inference::Candle, Inference::Plain)
+    );
+    let states: Vec<PhaseState> = (0..40)
+        .map(|i| benchmark_phase_state(&random_state(100 + i), i as usize % 4))
+        .collect();
+    let compare = |a: &Agent, b: &Agent| {
+        let (ha, hb) = (a.actor_h(&states), b.actor_h(&states));
+        for (x, y) in ha.iter().zip(&hb) {
+            assert!((x - y).abs() <= 1e-6, "candle {x} plain {y}");
+        }
+        ha
+    };
+    let before = compare(&candle, &plain);
+    for t in toy_transitions(200, 3, |_, a| -a) {
+        candle.store(t.clone());
+        plain.store(t);
+    }
+    // Training runs on candle in both: the same updates; the plain copy is refreshed.
+    candle.train_pass();
+    plain.train_pass();
+    let after = compare(&candle, &plain);
+    assert_ne!(before, after, "the training pass changed the actor");
+    for s in &states {
+        let (c, p) = (candle.act(s, None).1, plain.act(s, None).1);
+        assert!((c - p).abs() <= 40e-6, "green: candle {c} s, plain {p} s");
+    }
+}

@@ -8,6 +8,7 @@ use anyhow::Result;
 use clap::Args;
 use fuzzylight_channel_sim::NoiseModel;
 use fuzzylight_controller_node::BaselineKind;
+use fuzzylight_controller_node::duration::Inference;
 use fuzzylight_controller_node::recovery::Method as RecoveryMethod;
 use fuzzylight_harness::event_log::EventLogTap;
 use fuzzylight_harness::experiment::{
@@ -62,6 +63,10 @@ pub struct BenchArgs {
     /// Recovery decoder of FuzzyLight: fista (default), bpdn (clarabel), least-squares.
     #[arg(long, value_enum)]
     pub recovery: Option<RecoveryMethod>,
+    /// How FuzzyLight's actor infers its greens: candle (default, the training path) or plain
+    /// (a plain-Rust forward pass over the same weights; the same greens, ~20× less CPU).
+    #[arg(long, value_enum)]
+    pub inference: Option<Inference>,
     /// Link faults of the channel.
     #[command(flatten)]
     pub link: LinkArgs,
@@ -222,8 +227,14 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
     if let Some(method) = args.recovery {
         config.fuzzy.recovery.method = method;
     }
-    let (model, model_json) = model_for(&scenario, &controller, args.model.as_deref())?;
+    let (model, mut model_json) = model_for(&scenario, &controller, args.model.as_deref())?;
     let mut agent = agent_for(&controller, model.as_deref(), u64::from(seed))?;
+    if let (Some(inference), Some((agent, _))) = (args.inference, agent.as_mut()) {
+        agent.set_inference(inference);
+    }
+    if let (Some((agent, _)), Some(obj)) = (agent.as_ref(), model_json.as_object_mut()) {
+        obj.insert("inference".into(), agent.inference().name().into());
+    }
     let recorder = args.record.as_deref().map(|path| {
         let source = agent
             .as_ref()
@@ -328,6 +339,7 @@ fn bench_roadnet_plan(args: &BenchArgs, scenario: &Scenario, seed: u32) -> Resul
         (args.key_dir.is_some(), "--key-dir"),
         (args.model.is_some(), "--model"),
         (args.recovery.is_some(), "--recovery"),
+        (args.inference.is_some(), "--inference"),
         (args.spat.is_some(), "--spat"),
     ];
     if let Some((_, flag)) = unused.iter().find(|(given, _)| *given) {

@@ -47,7 +47,7 @@ pub struct TrainArgs {
     pub resume: Option<PathBuf>,
     /// DDPG hyperparameters to change (a TOML file of `DdpgConfig` keys: `actor_lr`,
     /// `batch_size`, `ou.sigma`, ...; unknown keys are an error), over the variant's own
-    /// (METHOD.md's values; fuzzylight-plus: σ = 20, actor lr 1e-4).
+    /// (METHOD.md's values; fuzzylight-plus: σ = 20, actor lr 1e-4, batch 128).
     #[arg(long, value_name = "FILE.toml")]
     pub ddpg: Option<PathBuf>,
     /// Output directory: checkpoint, rounds.csv, training_curve.png.

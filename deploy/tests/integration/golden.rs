@@ -34,14 +34,33 @@ fn every_golden_cell_is_reproduced_exactly() {
     let cells: Vec<Value> = serde_json::from_str(GOLDEN).expect("golden.json");
     let mut failures = Vec::new();
     let mut checked = 0;
-    for cell in cells.iter().filter(|c| c["command"] == "bench") {
-        let name = cell["name"].as_str().unwrap();
-        let args: Vec<String> = cell["args"]
+    // The FuzzyLight cells run twice: on candle (as recorded) and on the plain-Rust actor.
+    let runs = cells
+        .iter()
+        .filter(|c| c["command"] == "bench")
+        .flat_map(|c| {
+            let fuzzy = c["args"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|a| a == "fuzzylight");
+            let plain = fuzzy.then_some((c, Some("plain")));
+            std::iter::once((c, None)).chain(plain)
+        });
+    for (cell, inference) in runs {
+        let name = match inference {
+            Some(i) => format!("{} (--inference {i})", cell["name"].as_str().unwrap()),
+            None => cell["name"].as_str().unwrap().to_owned(),
+        };
+        let mut args: Vec<String> = cell["args"]
             .as_array()
             .unwrap()
             .iter()
             .map(|a| resolve(a.as_str().unwrap()))
             .collect();
+        if let Some(i) = inference {
+            args.extend(["--inference".to_owned(), i.to_owned()]);
+        }
         for path in args
             .iter()
             .filter(|a| a.ends_with(".gz") || a.ends_with(".json"))
@@ -75,7 +94,11 @@ fn every_golden_cell_is_reproduced_exactly() {
         }
         checked += 1;
     }
-    assert_eq!(checked, 24, "golden bench cells");
+    assert_eq!(
+        checked,
+        24 + 2,
+        "golden bench cells (and the two on the plain actor)"
+    );
     assert!(
         failures.is_empty(),
         "golden values changed:\n{}",

@@ -41,7 +41,8 @@ fn the_city2_checkpoint_is_ahead_of_every_baseline_on_city2_clean_and_noisy() {
 /// exported by `fuzzylight paper`): `bench --controller METHOD` on its dataset, without
 /// `--model`, picks it (the JSON's `model` names it) and reproduces both evaluation log-ATTs
 /// its `meta.json` records exactly, noise-free and under the training noise with its seed,
-/// with the decoder it records.
+/// with the decoder it records — on the inference path it records and on the plain-Rust
+/// actor.
 #[test]
 fn each_dataset_checkpoint_is_picked_by_bench_and_reproduces_its_recorded_numbers() {
     use fuzzylight_sim_world::data::{self, Dataset};
@@ -78,27 +79,34 @@ fn each_dataset_checkpoint_is_picked_by_bench_and_reproduces_its_recorded_number
                 "eval_log_att_noisy",
             ),
         ] {
-            let out = run_ok(
-                fuzzylight()
-                    .args(["bench", "--json", "--controller", method])
-                    .arg("--roadnet")
-                    .arg(&roadnet)
-                    .arg("--flow")
-                    .arg(&flow)
-                    .args(["--noise", &noise])
-                    .args(["--noise-seed", &p["noise_seed"].to_string()])
-                    .args(["--seed", &p["seed"].to_string()])
-                    .args(["--recovery", p["decoder"].as_str().unwrap()]),
-            );
-            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-            assert_eq!(v["model"]["source"], "shipped", "{name} {noise}: {v}");
-            assert_eq!(v["model"]["name"], name.as_str(), "{name} {noise}");
-            assert_eq!(
-                v["log_att"].as_f64().unwrap(),
-                p[key].as_f64().unwrap(),
-                "{name} under {noise}: bench does not reproduce the recorded {key}"
-            );
-            assert_eq!(v["clearance_violations"], 0, "{name} {noise}");
+            // The recorded inference path, and the plain-Rust actor: the same greens, so the
+            // same log-ATT to the last digit.
+            for inference in [p["inference"].as_str().unwrap(), "plain"] {
+                let out = run_ok(
+                    fuzzylight()
+                        .args(["bench", "--json", "--controller", method])
+                        .arg("--roadnet")
+                        .arg(&roadnet)
+                        .arg("--flow")
+                        .arg(&flow)
+                        .args(["--noise", &noise])
+                        .args(["--noise-seed", &p["noise_seed"].to_string()])
+                        .args(["--seed", &p["seed"].to_string()])
+                        .args(["--recovery", p["decoder"].as_str().unwrap()])
+                        .args(["--inference", inference]),
+                );
+                let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+                assert_eq!(v["model"]["source"], "shipped", "{name} {noise}: {v}");
+                assert_eq!(v["model"]["name"], name.as_str(), "{name} {noise}");
+                assert_eq!(v["model"]["inference"], inference, "{name} {noise}");
+                assert_eq!(
+                    v["log_att"].as_f64().unwrap(),
+                    p[key].as_f64().unwrap(),
+                    "{name} under {noise}, {inference} inference: bench does not reproduce the \
+                     recorded {key}"
+                );
+                assert_eq!(v["clearance_violations"], 0, "{name} {noise}");
+            }
         }
         checked += 1;
     }
@@ -152,4 +160,71 @@ fn bench_says_when_no_checkpoint_of_the_method_ships_for_the_dataset() {
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["model"].is_null(), "{v}");
+}
+
+/// Issue 15's bar, on the shipped checkpoints (`bench --controller M` without `--model`, as a
+/// user runs them): on every benchmark dataset the better of `fuzzylight` and
+/// `fuzzylight-plus` is ahead of every baseline noise-free and under Gaussian s = 1, beats the
+/// paper's noisy FuzzyLight cell on all five and its noise-free cell on at least four.
+#[test]
+fn on_every_benchmark_dataset_a_shipped_fuzzylight_is_ahead_of_every_baseline_and_of_the_paper() {
+    use fuzzylight_deploy::paper::PaperDataset;
+    use fuzzylight_sim_world::data::{self, Dataset};
+    let mut clean_beats_paper = Vec::new();
+    for dataset in Dataset::ALL {
+        let (Some(roadnet), Some(flow)) = (
+            data::require(dataset.roadnet(), "dataset roadnet"),
+            data::require(dataset.flow(), "dataset flow"),
+        ) else {
+            continue;
+        };
+        let att = |controller: &str, noise: &str| {
+            let out = run_ok(
+                fuzzylight()
+                    .args(["bench", "--json", "--controller", controller])
+                    .arg("--roadnet")
+                    .arg(&roadnet)
+                    .arg("--flow")
+                    .arg(&flow)
+                    .args(["--noise", noise, "--noise-seed", "0", "--seed", "0"]),
+            );
+            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+            if controller.starts_with("fuzzylight") {
+                assert_eq!(v["model"]["source"], "shipped", "{controller}: {v}");
+            }
+            assert_eq!(v["clearance_violations"], 0, "{controller} {noise}: {v}");
+            v["log_att"].as_f64().unwrap()
+        };
+        let (paper_clean, paper_noisy) = PaperDataset::Benchmark(dataset)
+            .paper_fuzzylight()
+            .expect("the paper has a FuzzyLight cell for every benchmark dataset");
+        for (noise, paper) in [("none", paper_clean), ("gaussian:1", paper_noisy)] {
+            let best = att("fuzzylight", noise).min(att("fuzzylight-plus", noise));
+            for baseline in ["fixed-time", "max-pressure", "efficient-mp", "advanced-mp"] {
+                let b = att(baseline, noise);
+                assert!(
+                    best < b,
+                    "{} {noise}: the best shipped FuzzyLight {best:.2} is not ahead of {baseline} {b:.2}",
+                    dataset.name()
+                );
+            }
+            if noise == "none" {
+                clean_beats_paper.push((dataset.name(), best, paper, best < paper));
+            } else {
+                assert!(
+                    best < paper,
+                    "{} under {noise}: the best shipped FuzzyLight {best:.2} does not beat the paper's {paper:.2}",
+                    dataset.name()
+                );
+            }
+        }
+    }
+    if clean_beats_paper.len() < Dataset::ALL.len() {
+        return; // a dataset is missing (outside CI; `data::require` fails under CI=true)
+    }
+    let beaten = clean_beats_paper.iter().filter(|c| c.3).count();
+    assert!(
+        beaten >= 4,
+        "noise-free, the paper's FuzzyLight cell is beaten on {beaten} datasets only: {clean_beats_paper:?}"
+    );
 }
