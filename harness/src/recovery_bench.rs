@@ -25,7 +25,9 @@ use anyhow::{Context, Result};
 use fuzzylight_channel_sim::{Noise, NoiseConfig};
 use fuzzylight_controller_node::BaselineKind;
 use fuzzylight_controller_node::duration::{Agent, DdpgConfig, Inference, phase_state};
-use fuzzylight_controller_node::phase_rule::{SEGMENTS, choose_phase, segment_state};
+use fuzzylight_controller_node::phase_rule::{
+    SEGMENTS, choose_phase, queue_per_lane, segment_state,
+};
 use fuzzylight_controller_node::recovery::{
     BpdnConfig, FistaConfig, Method, Recovery, RecoveryConfig, RecoveryStats,
 };
@@ -62,6 +64,95 @@ pub struct BenchOptions {
     pub tune_samples: usize,
     /// Where the JSON report goes.
     pub out: PathBuf,
+    /// Also print the rows ([`Row`]) as JSON on stdout; the human report then goes to stderr.
+    pub json: bool,
+}
+
+/// The human report: on stdout, or on stderr when stdout carries the JSON rows.
+macro_rules! say {
+    ($json:expr) => {
+        if $json { eprintln!() } else { println!() }
+    };
+    ($json:expr, $($arg:tt)*) => {
+        if $json { eprintln!($($arg)*) } else { println!($($arg)*) }
+    };
+}
+
+/// One row of `bench-recovery --json`: an accuracy cell (a decoder at one z and noise) or a
+/// latency row (FuzzyLight's whole decision; its `decision_ms_*` are the whole decision's and
+/// the accuracy fields are null).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Row {
+    /// `accuracy` or `latency`.
+    pub kind: &'static str,
+    /// Rows of A.
+    pub z: u16,
+    /// `none`, `gaussian` or `uniform`.
+    pub noise: &'static str,
+    /// The noise scale (0 for none).
+    pub scale: f64,
+    /// The decoder: `bpdn`, `fista`, `least_squares`.
+    pub solver: &'static str,
+    /// The actor's inference path (latency rows).
+    pub inference: Option<&'static str>,
+    /// True on the rows of the decoder (and, on latency rows, the inference path) controllers
+    /// use by default.
+    pub default: bool,
+    /// Measurements fused into one decision (1: single-shot recovery).
+    pub fuse: u32,
+    /// Share of X's entries recovered exactly.
+    pub entry_exact: Option<f64>,
+    /// Mean |q̂(l) − q(l)| per lane and decision, vehicles.
+    pub queue_error: Option<f64>,
+    /// Share of decisions whose phase equals the noise-free choice.
+    pub phase_agree: Option<f64>,
+    /// Mean waiting vehicles lost to a wrong phase.
+    pub phase_regret: Option<f64>,
+    /// Mean time of the recovery (accuracy rows) or the whole decision (latency rows), ms.
+    pub decision_ms_mean: f64,
+    /// Its 99th percentile, ms.
+    pub decision_ms_p99: f64,
+}
+
+/// The rows of `bench-recovery --json`: every default-setting cell, then the latency rows.
+pub fn rows(report: &Report) -> Vec<Row> {
+    let accuracy = report
+        .cells
+        .iter()
+        .filter(|c| c.setting == "default")
+        .map(|c| Row {
+            kind: "accuracy",
+            z: c.z,
+            noise: c.noise_kind,
+            scale: c.scale,
+            solver: method_name(c.method),
+            inference: None,
+            default: c.method == Method::default(),
+            fuse: 1,
+            entry_exact: Some(c.entry_exact),
+            queue_error: Some(c.queue_error),
+            phase_agree: Some(c.phase_agree),
+            phase_regret: Some(c.phase_regret),
+            decision_ms_mean: c.decision_ms_mean,
+            decision_ms_p99: c.decision_ms_p99,
+        });
+    let latency = report.latency.iter().map(|l| Row {
+        kind: "latency",
+        z: 20,
+        noise: l.noise_kind,
+        scale: l.scale,
+        solver: method_name(l.method),
+        inference: Some(l.inference.name()),
+        default: l.method == Method::default() && l.inference == Inference::default(),
+        fuse: 1,
+        entry_exact: None,
+        queue_error: None,
+        phase_agree: None,
+        phase_regret: None,
+        decision_ms_mean: l.decision_ms_mean,
+        decision_ms_p99: l.decision_ms_p99,
+    });
+    accuracy.chain(latency).collect()
 }
 
 /// One sampled X with what its phase rule needs.
@@ -127,6 +218,13 @@ pub struct Cell {
     pub phase_regret: f64,
     /// Mean (Σ X_defuzi − Σ X) per decision: negative = counts shrunk.
     pub count_bias: f64,
+    /// Mean over decisions and lanes of |q̂(l) − q(l)|, the error of each lane's recovered
+    /// queue length, vehicles (a decoder that shrinks everything toward zero shows here).
+    pub queue_error: f64,
+    /// The noise: `none`, `gaussian` or `uniform`.
+    pub noise_kind: &'static str,
+    /// Its scale (0 for none).
+    pub scale: f64,
     /// Mean time of one decision (20 columns), ms.
     pub decision_ms_mean: f64,
     /// 99th percentile of the decision time, ms.
@@ -144,6 +242,10 @@ pub struct Latency {
     pub inference: Inference,
     /// Noise the recovery assumed and the link added.
     pub noise: String,
+    /// `none`, `gaussian` or `uniform`.
+    pub noise_kind: &'static str,
+    /// Its scale.
+    pub scale: f64,
     /// Decisions timed.
     pub decisions: usize,
     /// Recovery only: mean, ms.
@@ -198,6 +300,23 @@ pub fn noise_models() -> Vec<NoiseModel> {
         .into_iter()
         .map(|scale| NoiseModel::Uniform { scale });
     g.chain(u).collect()
+}
+
+/// `none`, `gaussian` or `uniform` (a zero scale is none).
+fn noise_kind(n: &NoiseModel) -> &'static str {
+    match n {
+        NoiseModel::None => "none",
+        NoiseModel::Gaussian { scale } | NoiseModel::Uniform { scale } if *scale == 0.0 => "none",
+        NoiseModel::Gaussian { .. } => "gaussian",
+        NoiseModel::Uniform { .. } => "uniform",
+    }
+}
+
+fn noise_scale(n: &NoiseModel) -> f64 {
+    match n {
+        NoiseModel::None => 0.0,
+        NoiseModel::Gaussian { scale } | NoiseModel::Uniform { scale } => *scale,
+    }
 }
 
 fn noise_label(n: &NoiseModel) -> String {
@@ -279,7 +398,7 @@ pub fn collect_samples(datasets: &Path, wanted: usize) -> Result<(Vec<Sample>, S
             "NOTE: {} not found (set FUZZYLIGHT_DATASETS or --datasets); using the embedded City1 default",
             roadnet.display()
         );
-        println!("{note}");
+        eprintln!("{note}");
         (Scenario::CITY1, Scenario::CITY1.name(), note)
     };
     let mut world = scenario.load(WorldOptions::default())?;
@@ -383,6 +502,8 @@ struct Acc {
     agree: u64,
     regret: f64,
     bias: f64,
+    queue_error: f64,
+    lanes: u64,
     times: Vec<f64>,
     stats: RecoveryStats,
 }
@@ -401,6 +522,9 @@ impl Acc {
             phase_agree: self.agree as f64 / d,
             phase_regret: self.regret / d,
             count_bias: self.bias / d,
+            queue_error: self.queue_error / self.lanes.max(1) as f64,
+            noise_kind: noise_kind(noise),
+            scale: noise_scale(noise),
             decision_ms_mean: self.times.iter().sum::<f64>() / d,
             decision_ms_p99: percentile(&self.times, 0.99),
             stats: self.stats,
@@ -441,6 +565,7 @@ fn evaluate(
         let true_decision = choose_phase(&truth, &sample.phase_lanes)?;
         let best_wv = true_decision.wv[usize::from(true_decision.phase.0 - 1)];
         let true_total = sample.x.total() as f64;
+        let true_queues = queue_per_lane(&truth);
         for (ni, model) in noises.iter().enumerate() {
             let noise = Noise::new(NoiseConfig {
                 model: *model,
@@ -475,6 +600,13 @@ fn evaluate(
                 }
                 acc.regret += f64::from(best_wv - true_decision.wv[usize::from(d.phase.0 - 1)]);
                 acc.bias += got.iter().map(|&c| f64::from(c)).sum::<f64>() - true_total;
+                let queues = queue_per_lane(&out.x_defuzi);
+                acc.queue_error += queues
+                    .iter()
+                    .zip(&true_queues)
+                    .map(|(&a, &b)| f64::from(a.abs_diff(b)))
+                    .sum::<f64>();
+                acc.lanes += queues.len() as u64;
                 add_stats(&mut acc.stats, &out.stats);
             }
         }
@@ -545,6 +677,8 @@ fn latency(
         method,
         inference,
         noise: noise_label(&model),
+        noise_kind: noise_kind(&model),
+        scale: noise_scale(&model),
         decisions: rec_t.len(),
         recovery_ms_mean: rm,
         recovery_ms_p99: percentile(&rec_t, 0.99),
@@ -651,10 +785,11 @@ pub fn checks(cells: &[Cell]) -> Vec<Check> {
     out
 }
 
-fn print_cells(title: &str, cells: &[Cell]) {
-    println!("\n{title}");
-    println!(
-        "{:>3} {:<12} {:<6} {:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>7} {:>6}",
+fn print_cells(json: bool, title: &str, cells: &[Cell]) {
+    say!(json, "\n{title}");
+    say!(
+        json,
+        "{:>3} {:<12} {:<6} {:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>7} {:>6}",
         "z",
         "noise",
         "method",
@@ -664,14 +799,16 @@ fn print_cells(title: &str, cells: &[Cell]) {
         "agree",
         "regret",
         "bias",
+        "qerr",
         "ms mean",
         "ms p99",
         "retry",
         "fallb"
     );
     for c in cells {
-        println!(
-            "{:>3} {:<12} {:<6} {:<16} {:>6} {:>8.4} {:>8.4} {:>8.3} {:>8.2} {:>9.4} {:>9.4} {:>7} {:>6}",
+        say!(
+            json,
+            "{:>3} {:<12} {:<6} {:<16} {:>6} {:>8.4} {:>8.4} {:>8.3} {:>8.2} {:>8.4} {:>9.4} {:>9.4} {:>7} {:>6}",
             c.z,
             c.noise,
             method_name(c.method),
@@ -681,6 +818,7 @@ fn print_cells(title: &str, cells: &[Cell]) {
             c.phase_agree,
             c.phase_regret,
             c.count_bias,
+            c.queue_error,
             c.decision_ms_mean,
             c.decision_ms_p99,
             c.stats.bpdn_retries,
@@ -720,7 +858,8 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
     let started = Instant::now();
     let (samples, summary) = collect_samples(&opts.datasets, opts.samples)?;
     anyhow::ensure!(!samples.is_empty(), "no nonzero vehicle matrix was sampled");
-    println!(
+    say!(
+        opts.json,
         "sampled X from {} under max-pressure: {} observed every {SAMPLE_EVERY} s over {} steps, {} all-zero ({:.1} %, skipped), {} used; mean {:.2} vehicles (max {}), {:.2} nonzero entries, {:.4} of entries >= 2 ({:.1} s)",
         summary.scenario,
         summary.observed,
@@ -748,8 +887,9 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
         cells.extend(c);
     }
     print_cells(
+        opts.json,
         &format!(
-            "recovery on realistic X ({} decisions per cell; exact = entry_exact, agree = phase_agree, regret = phase_regret in vehicles, bias = mean(sum X_defuzi - sum X))",
+            "recovery on realistic X ({} decisions per cell; exact = entry_exact, agree = phase_agree, regret = phase_regret in vehicles, bias = mean(sum X_defuzi - sum X), qerr = mean |q(l) - q_true(l)| per lane)",
             samples.len()
         ),
         &cells,
@@ -765,10 +905,12 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
             )?);
         }
     }
-    println!(
+    say!(
+        opts.json,
         "\nFuzzyLight per-decision latency (z = 20, gaussian:1; recovery + phase rule + segment state + actor forward), single thread:"
     );
-    println!(
+    say!(
+        opts.json,
         "{:<6} {:<7} {:>6} {:>12} {:>12} {:>12} {:>13} {:>13} {:>10}",
         "method",
         "actor",
@@ -781,7 +923,8 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
         "paper"
     );
     for l in &lat {
-        println!(
+        say!(
+            opts.json,
             "{:<6} {:<7} {:>6} {:>9.4} ms {:>9.4} ms {:>9.4} ms {:>10.4} ms {:>10.4} ms {:>7.2} ms",
             method_name(l.method),
             l.inference.name(),
@@ -795,9 +938,10 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
         );
     }
     let checks = checks(&cells);
-    println!();
+    say!(opts.json);
     for c in &checks {
-        println!(
+        say!(
+            opts.json,
             "{} {}: {}",
             if c.pass { "PASS" } else { "FAIL" },
             c.target,
@@ -814,6 +958,7 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
         tuning = tune(&subset)?;
         eprintln!("tuning: {:.1} s", t.elapsed().as_secs_f64());
         print_cells(
+            opts.json,
             &format!("knob sweep at z = 20 on {n} of the samples (a target failed)"),
             &tuning,
         );
@@ -833,10 +978,14 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
     }
     std::fs::write(&opts.out, serde_json::to_string_pretty(&report)?)
         .with_context(|| format!("writing {}", opts.out.display()))?;
-    println!(
+    say!(
+        opts.json,
         "\nwrote {} ({:.1} s)",
         opts.out.display(),
         report.wall_seconds
     );
+    if opts.json {
+        println!("{}", serde_json::to_string_pretty(&rows(&report))?);
+    }
     Ok(report)
 }

@@ -27,6 +27,12 @@ pub struct BenchRecoveryArgs {
     /// Where the JSON report goes.
     #[arg(long, default_value = "target/bench-recovery.json")]
     pub out: PathBuf,
+    /// Also print the report's rows as JSON on stdout (one object per row: z, noise, scale,
+    /// solver, default, fuse, entry_exact, queue_error, phase_agree, phase_regret,
+    /// decision_ms_mean, decision_ms_p99; latency rows carry the whole decision's times); the
+    /// human report then goes to stderr.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Runs `fuzzylight bench-recovery`.
@@ -39,6 +45,7 @@ pub fn execute(args: BenchRecoveryArgs) -> Result<ExitCode> {
         sweep: args.sweep,
         tune_samples: args.tune_samples,
         out: args.out,
+        json: args.json,
     })?;
     Ok(ExitCode::SUCCESS)
 }

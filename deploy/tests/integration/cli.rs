@@ -298,3 +298,75 @@ fn run_leaves_no_temporary_directory_and_keeps_logs_on_request() {
     assert!(logs.join("sim-world.log").is_file());
     assert!(logs.join("sim-world.toml").is_file());
 }
+
+/// `bench-recovery --json`: the rows on stdout (the human report on stderr), one object per
+/// row with the documented keys, the default decoder marked, the file written as well; the
+/// numbers are those of the recovery (noise-free FISTA recovers nearly everything, noise makes
+/// queue lengths worse).
+#[test]
+fn bench_recovery_json_prints_one_row_per_cell_and_latency_row() {
+    let dir = temp_dir("bench-recovery-json");
+    let file = dir.join("report.json");
+    let out = run_ok(
+        fuzzylight()
+            .args(["bench-recovery", "--samples", "40", "--json", "--out"])
+            .arg(&file),
+    );
+    let rows: Vec<serde_json::Value> =
+        serde_json::from_slice(&out.stdout).expect("stdout is the JSON rows alone");
+    assert!(
+        text(&out.stderr).contains("per-decision latency"),
+        "the human report on stderr"
+    );
+    assert!(file.is_file(), "the report file is written too");
+    let keys = [
+        "z",
+        "noise",
+        "scale",
+        "solver",
+        "default",
+        "fuse",
+        "entry_exact",
+        "queue_error",
+        "phase_agree",
+        "phase_regret",
+        "decision_ms_mean",
+        "decision_ms_p99",
+    ];
+    for r in &rows {
+        for k in keys {
+            assert!(r.get(k).is_some(), "row without `{k}`: {r}");
+        }
+        assert!(
+            ["none", "gaussian", "uniform"].contains(&r["noise"].as_str().unwrap()),
+            "{r}"
+        );
+        // The default decoder, and on latency rows the default inference path.
+        let default =
+            r["solver"] == "fista" && (r["kind"] == "accuracy" || r["inference"] == "candle");
+        assert_eq!(r["default"], default, "{r}");
+    }
+    let accuracy: Vec<&serde_json::Value> =
+        rows.iter().filter(|r| r["kind"] == "accuracy").collect();
+    let latency: Vec<&serde_json::Value> = rows.iter().filter(|r| r["kind"] == "latency").collect();
+    assert_eq!(latency.len(), 6, "three decoders × two inference paths");
+    assert!(
+        latency
+            .iter()
+            .all(|r| r["entry_exact"].is_null() && r["decision_ms_p99"].as_f64().unwrap() > 0.0)
+    );
+    let cell = |noise: &str, scale: f64, solver: &str| {
+        accuracy
+            .iter()
+            .find(|r| r["noise"] == noise && r["scale"] == scale && r["solver"] == solver)
+            .unwrap_or_else(|| panic!("no {noise} {scale} {solver} row"))
+    };
+    let clean = cell("none", 0.0, "fista");
+    assert!(clean["entry_exact"].as_f64().unwrap() > 0.99, "{clean}");
+    let noisy = cell("gaussian", 5.0, "fista");
+    assert!(
+        noisy["queue_error"].as_f64().unwrap() > clean["queue_error"].as_f64().unwrap(),
+        "{clean} {noisy}"
+    );
+    assert!(accuracy.iter().all(|r| r["fuse"] == 1));
+}
