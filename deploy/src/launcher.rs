@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 use fuzzylight_channel_sim::NoiseModel;
 use fuzzylight_channel_sim::node::ChannelNodeConfig;
 use fuzzylight_controller_node::BaselineKind;
-use fuzzylight_controller_node::duration::Agent;
+use fuzzylight_controller_node::duration::{Agent, Inference};
 use fuzzylight_controller_node::fuzzylight::Variant;
 use fuzzylight_controller_node::node::ControllerNodeConfig;
 use fuzzylight_runtime::config::to_toml;
@@ -119,6 +119,8 @@ pub struct LaunchOptions {
     /// The DDPG checkpoint of the FuzzyLight controllers (default: the shipped one,
     /// [`crate::models`], written into the log directory).
     pub model: Option<PathBuf>,
+    /// How the FuzzyLight actors infer (the controller nodes and the in-process runs alike).
+    pub inference: Inference,
     /// Channel noise.
     pub noise: NoiseModel,
     /// Seed of the channel's noise draws.
@@ -193,6 +195,7 @@ impl LaunchOptions {
             scenario: Scenario::CITY1,
             controller: SignalControl::Strategy(NamedStrategy::FuzzyLight(Variant::Full)),
             model: None,
+            inference: Inference::Candle,
             noise: NoiseModel::Gaussian { scale: 1.0 },
             noise_seed: 0,
             link: fuzzylight_channel_sim::LinkConfig::default(),
@@ -931,6 +934,7 @@ impl Deployment {
                     strategy: self.strategy()?,
                     mode: o.mode,
                     model: o.model.clone(),
+                    inference: o.inference,
                     key_dir,
                     metrics,
                     ..ControllerNodeConfig::default()
@@ -1309,6 +1313,7 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
     let (steps, seed, controller) = (options.steps, options.seed, options.controller);
     let link = options.link.clone();
     let key_dir = options.key_dir.clone();
+    let inference = options.inference;
     let noise = fuzzylight_channel_sim::NoiseConfig {
         model: options.noise,
         seed: options.noise_seed,
@@ -1365,6 +1370,7 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
                         .0
                 }
             };
+            agent.set_inference(inference);
             let learning = Learning {
                 agent: &mut agent,
                 explore_seed: None,

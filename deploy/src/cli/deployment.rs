@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use anyhow::Result;
 use clap::Args;
 use fuzzylight_channel_sim::NoiseModel;
+use fuzzylight_controller_node::duration::Inference;
 use fuzzylight_controller_node::fuzzylight::Variant;
 use fuzzylight_harness::experiment::{NamedStrategy, SignalControl};
 use fuzzylight_proto::TimeMode;
@@ -29,6 +30,11 @@ pub struct RunArgs {
     /// city2-gaussian1 under --scenario city2, city1-gaussian1 otherwise).
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// How the FuzzyLight actors infer: candle (default) or plain (a plain-Rust forward pass
+    /// over the same weights; the same greens at a fraction of the CPU), in the controller
+    /// nodes and the in-process runs alike.
+    #[arg(long, value_enum, default_value = "candle")]
+    pub inference: Inference,
     /// Noise on the link.
     #[arg(long, default_value = "gaussian:1.0")]
     pub noise: NoiseModel,
@@ -111,6 +117,7 @@ pub fn execute(args: &RunArgs) -> Result<ExitCode> {
         NamedStrategy::FuzzyLight(Variant::Full),
     );
     opts.model = args.model.clone();
+    opts.inference = args.inference;
     if opts.controller == SignalControl::RoadnetPlan {
         // The strategies need controllable layouts the scenario may not have.
         opts.in_process.clear();

@@ -278,6 +278,22 @@ fn fuzzylight_controller_nodes_equal_the_in_process_run_bit_for_bit() {
 }
 
 #[test]
+fn controller_nodes_on_the_plain_actor_equal_the_in_process_run_bit_for_bit() {
+    // `run --inference plain`: the controller nodes (their config's `inference`) and the
+    // in-process run infer through the plain-Rust actor; the lockstep run stays bit-identical.
+    let mut o = options(600, "fuzzylight");
+    o.noise = "gaussian:1.0".parse().unwrap();
+    o.inference = fuzzylight_controller_node::duration::Inference::Plain;
+    let result = run_deployment(o).expect("deployment");
+    let (d, r) = (&result.distributed, &result.in_process[0]);
+    assert!(r.mean_green.is_finite() && r.mean_green != 15.0, "{r:?}");
+    assert_completed_safely(d);
+    assert_same_metrics(&d.world.metrics, &r.metrics);
+    assert_eq!(d.world.signals.decisions, r.decisions);
+    assert_eq!(result.equal_to_in_process, Some(true));
+}
+
+#[test]
 fn an_outage_on_the_link_makes_controllers_fall_back_and_recover() {
     // Loss, duplication and an outage of every link from 300 s to 450 s, in lockstep: the
     // channel announces each undelivered step, so the controllers neither wait nor miss a
