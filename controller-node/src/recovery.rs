@@ -24,6 +24,7 @@
 pub mod bpdn;
 pub mod fista;
 pub mod least_squares;
+pub mod queue_prior;
 #[cfg(test)]
 mod tests;
 
@@ -33,6 +34,7 @@ use serde::{Deserialize, Serialize};
 pub use bpdn::{Bpdn, BpdnConfig};
 pub use fista::{Fista, FistaConfig};
 pub use least_squares::LeastSquares;
+pub use queue_prior::QueuePrior;
 
 /// Which decoder to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -63,6 +65,10 @@ pub struct RecoveryConfig {
     /// Largest |y| accepted; a larger value is rejected as implausible (|A·X| is a few
     /// hundred at most for real queues).
     pub max_abs_value: f64,
+    /// Refine the decoder's X_defuzi under the queue-structure prior ([`QueuePrior`]: one
+    /// contiguous block of waiting vehicles per lane); `None` (the default) keeps the
+    /// column decoder's result.
+    pub queue_prior: Option<QueuePrior>,
 }
 
 impl RecoveryConfig {
@@ -85,6 +91,33 @@ impl RecoveryConfig {
                 value: y_std,
                 expected: "finite and >= 0",
             });
+        }
+        if let Some(p) = &self.queue_prior {
+            for (what, value) in [
+                ("queue_prior.enter", p.enter),
+                ("queue_prior.enter_later", p.enter_later),
+                ("queue_prior.empty", p.empty),
+                ("queue_prior.stay", p.stay),
+                ("queue_prior.double", p.double),
+                ("queue_prior.exit", p.exit),
+                ("queue_prior.second_block", p.second_block),
+                ("queue_prior.sigma_floor", p.sigma_floor),
+            ] {
+                if !(value.is_finite() && value >= 0.0) {
+                    return Err(RecoveryError::BadConfig {
+                        what,
+                        value,
+                        expected: "finite and >= 0",
+                    });
+                }
+            }
+            if p.sigma_floor == 0.0 {
+                return Err(RecoveryError::BadConfig {
+                    what: "queue_prior.sigma_floor",
+                    value: 0.0,
+                    expected: "> 0",
+                });
+            }
         }
         let rows = fuzzylight_proto::matrix::MAX_ENTRIES;
         for (what, value) in [
@@ -117,6 +150,7 @@ impl Default for RecoveryConfig {
             bpdn: BpdnConfig::default(),
             fista: FistaConfig::default(),
             max_abs_value: 1e6,
+            queue_prior: None,
         }
     }
 }
@@ -338,6 +372,8 @@ pub struct Recovery {
     max_abs_value: f64,
     solver: Solver,
     totals: RecoveryStats,
+    /// The queue-structure refinement, with A (z × n) and the assumed σ of y it needs.
+    refine: Option<(QueuePrior, Vec<f64>, f64)>,
 }
 
 /// A's entries as `f64`, row-major z × n (exact: every `f32` is an `f64`).
@@ -380,6 +416,7 @@ impl Recovery {
             max_abs_value: cfg.max_abs_value,
             solver,
             totals: RecoveryStats::default(),
+            refine: cfg.queue_prior.clone().map(|p| (p, a_f64(a), y_std)),
         })
     }
 
@@ -466,7 +503,11 @@ impl Recovery {
             cells: m,
             values: x,
         };
-        let x_defuzi = x_hat.defuzzify();
+        let mut x_defuzi = x_hat.defuzzify();
+        if let Some((prior, a, sigma)) = &self.refine {
+            let y: Vec<f64> = values.iter().map(|&v| f64::from(v)).collect();
+            prior.refine(a, &y, (z, n, m), *sigma, x_defuzi.counts_mut());
+        }
         Ok(Recovered {
             x_hat,
             x_defuzi,

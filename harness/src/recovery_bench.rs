@@ -29,7 +29,7 @@ use fuzzylight_controller_node::phase_rule::{
     SEGMENTS, choose_phase, queue_per_lane, segment_state,
 };
 use fuzzylight_controller_node::recovery::{
-    BpdnConfig, FistaConfig, Method, Recovery, RecoveryConfig, RecoveryStats,
+    BpdnConfig, FistaConfig, Method, QueuePrior, Recovery, RecoveryConfig, RecoveryStats,
 };
 use fuzzylight_proto::{
     Detections, HandshakeReply, Header, IntersectionId, MatrixSpec, NoiseModel, Seconds,
@@ -119,15 +119,19 @@ pub fn rows(report: &Report) -> Vec<Row> {
     let accuracy = report
         .cells
         .iter()
-        .filter(|c| c.setting == "default")
+        .filter(|c| c.setting == "default" || c.setting == QUEUE_SETTING)
         .map(|c| Row {
             kind: "accuracy",
             z: c.z,
             noise: c.noise_kind,
             scale: c.scale,
-            solver: method_name(c.method),
+            solver: match (c.method, c.setting == QUEUE_SETTING) {
+                (Method::Fista, true) => "fista+queue",
+                (Method::Bpdn, true) => "bpdn+queue",
+                (m, _) => method_name(m),
+            },
             inference: None,
-            default: c.method == Method::default(),
+            default: c.method == Method::default() && c.setting == "default",
             fuse: 1,
             entry_exact: Some(c.entry_exact),
             queue_error: Some(c.queue_error),
@@ -482,6 +486,7 @@ struct Setting {
     method: Method,
     bpdn: BpdnConfig,
     fista: FistaConfig,
+    queue_prior: Option<QueuePrior>,
 }
 
 impl Setting {
@@ -491,9 +496,22 @@ impl Setting {
             method,
             bpdn: BpdnConfig::default(),
             fista: FistaConfig::default(),
+            queue_prior: None,
+        }
+    }
+
+    /// `method` with the queue-structure refinement (`--recovery … ` + `queue_prior`).
+    fn queue(method: Method) -> Self {
+        Self {
+            label: QUEUE_SETTING.into(),
+            queue_prior: Some(QueuePrior::default()),
+            ..Self::default_for(method)
         }
     }
 }
+
+/// The label of the settings with the queue-structure refinement.
+const QUEUE_SETTING: &str = "queue";
 
 #[derive(Default)]
 struct Acc {
@@ -579,6 +597,7 @@ fn evaluate(
                     noise: *model,
                     bpdn: s.bpdn.clone(),
                     fista: s.fista.clone(),
+                    queue_prior: s.queue_prior.clone(),
                     ..RecoveryConfig::default()
                 };
                 let mut rec = Recovery::new(id, &a, &cfg)?;
@@ -878,7 +897,11 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
     } else {
         vec![20]
     };
-    let settings: Vec<Setting> = METHODS.iter().map(|&m| Setting::default_for(m)).collect();
+    let settings: Vec<Setting> = METHODS
+        .iter()
+        .map(|&m| Setting::default_for(m))
+        .chain([Method::Fista, Method::Bpdn].map(Setting::queue))
+        .collect();
     let mut cells = Vec::new();
     for &z in &zs {
         let t = Instant::now();

@@ -63,6 +63,10 @@ pub struct BenchArgs {
     /// Recovery decoder of FuzzyLight: fista (default), bpdn (clarabel), least-squares.
     #[arg(long, value_enum)]
     pub recovery: Option<RecoveryMethod>,
+    /// Refine FuzzyLight's recovered X under the queue-structure prior (one contiguous block
+    /// of waiting vehicles per lane; `recovery::QueuePrior`'s defaults).
+    #[arg(long)]
+    pub queue_prior: bool,
     /// How FuzzyLight's actor infers its greens: candle (default, the training path) or plain
     /// (a plain-Rust forward pass over the same weights; the same greens, ~20× less CPU).
     #[arg(long, value_enum)]
@@ -227,6 +231,10 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
     if let Some(method) = args.recovery {
         config.fuzzy.recovery.method = method;
     }
+    if args.queue_prior {
+        config.fuzzy.recovery.queue_prior =
+            Some(fuzzylight_controller_node::recovery::QueuePrior::default());
+    }
     let (model, mut model_json) = model_for(&scenario, &controller, args.model.as_deref())?;
     let mut agent = agent_for(&controller, model.as_deref(), u64::from(seed))?;
     if let (Some(inference), Some((agent, _))) = (args.inference, agent.as_mut()) {
@@ -340,6 +348,7 @@ fn bench_roadnet_plan(args: &BenchArgs, scenario: &Scenario, seed: u32) -> Resul
         (args.model.is_some(), "--model"),
         (args.recovery.is_some(), "--recovery"),
         (args.inference.is_some(), "--inference"),
+        (args.queue_prior, "--queue-prior"),
         (args.spat.is_some(), "--spat"),
     ];
     if let Some((_, flag)) = unused.iter().find(|(given, _)| *given) {

@@ -228,3 +228,37 @@ fn on_every_benchmark_dataset_a_shipped_fuzzylight_is_ahead_of_every_baseline_an
         "noise-free, the paper's FuzzyLight cell is beaten on {beaten} datasets only: {clean_beats_paper:?}"
     );
 }
+
+/// `bench --queue-prior`: the queue-structure refinement of the recovered X makes JiNan1's
+/// shipped FuzzyLight-Plus lose less to noise (measured 257.32 → 251.50 under Gaussian s = 1)
+/// and changes nothing without noise.
+#[test]
+fn the_queue_prior_makes_the_shipped_checkpoint_lose_less_to_noise() {
+    use fuzzylight_sim_world::data::{self, Dataset};
+    let (Some(roadnet), Some(flow)) = (
+        data::require(Dataset::JiNan1.roadnet(), "dataset roadnet"),
+        data::require(Dataset::JiNan1.flow(), "dataset flow"),
+    ) else {
+        return;
+    };
+    let att = |noise: &str, prior: bool| {
+        let mut cmd = fuzzylight();
+        cmd.args(["bench", "--json", "--controller", "fuzzylight-plus"])
+            .arg("--roadnet")
+            .arg(&roadnet)
+            .arg("--flow")
+            .arg(&flow)
+            .args(["--noise", noise]);
+        if prior {
+            cmd.arg("--queue-prior");
+        }
+        let v: serde_json::Value = serde_json::from_slice(&run_ok(&mut cmd).stdout).unwrap();
+        v["log_att"].as_f64().unwrap()
+    };
+    assert_eq!(att("none", true), att("none", false));
+    let (with, without) = (att("gaussian:1", true), att("gaussian:1", false));
+    assert!(
+        with < without - 2.0,
+        "with the prior {with:.2}, without {without:.2}"
+    );
+}
