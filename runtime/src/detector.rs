@@ -276,6 +276,7 @@ pub fn reclaim_stale_runs(shm_dir: &std::path::Path, roots_dir: &std::path::Path
 
 fn reclaim_in(dir: &std::path::Path, roots: bool) -> Vec<String> {
     use std::os::unix::fs::MetadataExt;
+    // SAFETY: geteuid(2) has no preconditions and cannot fail.
     let uid = unsafe { libc::geteuid() };
     let mut removed = Vec::new();
     let Ok(entries) = std::fs::read_dir(dir) else {
@@ -330,6 +331,7 @@ pub fn remove_run_memory(shm_dir: &std::path::Path, prefix: &str) -> Vec<String>
 /// a run's own prefix needs no such sharing. Returns the names changed.
 pub fn close_run_memory(shm_dir: &std::path::Path, prefix: &str) -> Vec<String> {
     use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    // SAFETY: geteuid(2) has no preconditions and cannot fail.
     let uid = unsafe { libc::geteuid() };
     let mut changed = Vec::new();
     let Ok(entries) = std::fs::read_dir(shm_dir) else {
