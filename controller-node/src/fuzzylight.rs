@@ -241,6 +241,21 @@ impl FuzzyLight {
         Ok(())
     }
 
+    /// Adds an accepted measurement to the decoder's fusion window (a sensor measures
+    /// between decisions); before the first matrix, nothing happens. A decision re-pushing
+    /// the same measurement replaces it, so with one fused step this changes nothing.
+    pub fn push_measurement(&mut self, m: &Measurement) -> Result<(), RecoveryError> {
+        match self.recovery.as_mut() {
+            Some(r) => r.push(m),
+            None => Ok(()),
+        }
+    }
+
+    /// How many successive measurements a decision fuses (1 = single-shot).
+    pub fn fuse_steps(&self) -> u32 {
+        self.config.recovery.fuse.steps
+    }
+
     /// The step of the next event-driven decision (`None` for the `phase` variant, which
     /// decides on its grid).
     pub fn next_decision(&self) -> Option<u64> {
@@ -357,7 +372,7 @@ impl FuzzyLight {
     /// split into the networks' segments) and the total queue (for the reward).
     fn observe(&mut self, m: &Measurement) -> Option<(Vec<f64>, Option<Vec<PhaseLane>>, f32)> {
         let recovery = self.recovery.as_mut()?;
-        let recovered = match recovery.recover(m) {
+        let recovered = match recovery.push(m).and_then(|()| recovery.recover_fused()) {
             Ok(r) => r,
             Err(_) => {
                 self.stats.recovery_errors += 1;

@@ -678,6 +678,10 @@ impl ControllerPipeline {
                     return Err(Rejection::NonFinite);
                 }
                 self.measurement = Some(m.clone());
+                if let Strategy::FuzzyLight(f, _) = &mut self.strategy {
+                    // Fused at the next decision; a decoder error is counted there.
+                    let _ = f.push_measurement(m);
+                }
                 Ok(())
             }
             _ => Err(Rejection::UnexpectedKind),

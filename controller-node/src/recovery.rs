@@ -17,6 +17,15 @@
 //! [`RecoveryConfig::max_abs_value`] in magnitude; otherwise a typed [`RecoveryError`] comes
 //! back, never a panic or a decision built on garbage.
 //!
+//! **Fusion.** A sensor measures every sensing period, a controller decides every few
+//! seconds: [`Recovery::push`] keeps the last [`Fusion::steps`] measurements (by sequence
+//! number) and [`Recovery::recover_fused`] decodes their weighted mean
+//! `ȳ = Σ w_k y_k / Σ w_k`, `w_k = decay^(newest − seq_k)`, whose noise has the standard
+//! deviation `σ · √(Σ w²) / Σ w` (that σ sets FISTA's λ and BPDN's δ for a full window and
+//! the queue prior's likelihood for the window at hand). Waiting vehicles stand still, so
+//! their cells add up coherently while the independent noise of each measurement averages
+//! out; `steps = 1` is the paper's single-shot decoder, bit for bit.
+//!
 //! All arithmetic on the decision path is plain `f64` loops in a fixed order (no BLAS, no
 //! runtime CPU dispatch), so FISTA and least squares give the same bits on every machine;
 //! clarabel is deterministic on one build.
@@ -34,7 +43,81 @@ use serde::{Deserialize, Serialize};
 pub use bpdn::{Bpdn, BpdnConfig};
 pub use fista::{Fista, FistaConfig};
 pub use least_squares::LeastSquares;
-pub use queue_prior::QueuePrior;
+pub use queue_prior::{QueuePrior, QueueRefiner};
+
+use std::collections::VecDeque;
+
+/// Largest [`Fusion::steps`] accepted (a window longer than a few minutes of one-second
+/// measurements describes another traffic state).
+pub const MAX_FUSE_STEPS: u32 = 600;
+
+/// How many successive measurements one recovery fuses, and how fast older ones fade.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Fusion {
+    /// Measurements fused: those with a sequence number greater than the newest's minus
+    /// `steps` (1 = single-shot, the paper's decoder).
+    pub steps: u32,
+    /// Weight factor per step of age, in (0, 1] (1 = a plain mean).
+    pub decay: f64,
+}
+
+impl Default for Fusion {
+    fn default() -> Self {
+        Self {
+            steps: 1,
+            decay: 1.0,
+        }
+    }
+}
+
+impl Fusion {
+    /// Single-shot decoding (the paper's).
+    pub const SINGLE: Fusion = Fusion {
+        steps: 1,
+        decay: 1.0,
+    };
+
+    /// The weight of a measurement `age` sequence numbers older than the newest.
+    pub fn weight(&self, age: u64) -> f64 {
+        if age == 0 {
+            1.0
+        } else {
+            self.decay.powi(i32::try_from(age).unwrap_or(i32::MAX))
+        }
+    }
+
+    /// The factor `√(Σ w²) / Σ w` by which a full window reduces the noise's standard
+    /// deviation (exactly 1 for one step).
+    pub fn full_window_std_factor(&self) -> f64 {
+        std_factor((0..u64::from(self.steps)).map(|age| self.weight(age)))
+    }
+
+    /// Checks the ranges (a [`RecoveryError::BadConfig`] naming the field).
+    pub fn validate(&self) -> Result<(), RecoveryError> {
+        if !(1..=MAX_FUSE_STEPS).contains(&self.steps) {
+            return Err(RecoveryError::BadConfig {
+                what: "fuse.steps",
+                value: f64::from(self.steps),
+                expected: "1 ..= 600",
+            });
+        }
+        if !(self.decay.is_finite() && self.decay > 0.0 && self.decay <= 1.0) {
+            return Err(RecoveryError::BadConfig {
+                what: "fuse.decay",
+                value: self.decay,
+                expected: "in (0, 1]",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// `√(Σ w²) / Σ w` over the weights.
+fn std_factor(weights: impl Iterator<Item = f64>) -> f64 {
+    let (sum, sq) = weights.fold((0.0, 0.0), |(s, q), w| (s + w, q + w * w));
+    sq.sqrt() / sum
+}
 
 /// Which decoder to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -69,6 +152,8 @@ pub struct RecoveryConfig {
     /// contiguous block of waiting vehicles per lane); `None` (the default) keeps the
     /// column decoder's result.
     pub queue_prior: Option<QueuePrior>,
+    /// How many successive measurements a recovery fuses ([`Fusion`]; one by default).
+    pub fuse: Fusion,
 }
 
 impl RecoveryConfig {
@@ -92,6 +177,7 @@ impl RecoveryConfig {
                 expected: "finite and >= 0",
             });
         }
+        self.fuse.validate()?;
         if let Some(p) = &self.queue_prior {
             for (what, value) in [
                 ("queue_prior.enter", p.enter),
@@ -151,6 +237,7 @@ impl Default for RecoveryConfig {
             fista: FistaConfig::default(),
             max_abs_value: 1e6,
             queue_prior: None,
+            fuse: Fusion::SINGLE,
         }
     }
 }
@@ -235,6 +322,14 @@ pub enum RecoveryError {
         value: f32,
         /// The magnitude limit.
         max: f64,
+    },
+    /// [`Recovery::recover_fused`] before any measurement was pushed.
+    #[error("{intersection}: no measurement to recover from (epoch {epoch})")]
+    NoMeasurement {
+        /// The intersection.
+        intersection: IntersectionId,
+        /// A's epoch.
+        epoch: u32,
     },
 }
 
@@ -372,8 +467,15 @@ pub struct Recovery {
     max_abs_value: f64,
     solver: Solver,
     totals: RecoveryStats,
-    /// The queue-structure refinement, with A (z × n) and the assumed σ of y it needs.
-    refine: Option<(QueuePrior, Vec<f64>, f64)>,
+    /// The queue-structure refinement (A's columns precomputed).
+    refine: Option<QueueRefiner>,
+    /// σ of one measurement's noise on y.
+    y_std: f64,
+    fuse: Fusion,
+    /// The fused measurements, oldest first: (seq, y as f64, z × m row-major).
+    window: VecDeque<(u64, Vec<f64>)>,
+    /// Scratch: the fused ȳ.
+    y_fused: Vec<f64>,
 }
 
 /// A's entries as `f64`, row-major z × n (exact: every `f32` is an `f64`).
@@ -389,7 +491,9 @@ impl Recovery {
         cfg: &RecoveryConfig,
     ) -> Result<Self, RecoveryError> {
         cfg.validate()?;
-        let y_std = cfg.noise.y_std();
+        let single_std = cfg.noise.y_std();
+        // The decoders are tuned to the noise of a full window's mean (σ itself for one step).
+        let y_std = single_std * cfg.fuse.full_window_std_factor();
         let bad_matrix = |reason: String| RecoveryError::BadMatrix {
             intersection,
             epoch: a.spec().epoch,
@@ -416,13 +520,29 @@ impl Recovery {
             max_abs_value: cfg.max_abs_value,
             solver,
             totals: RecoveryStats::default(),
-            refine: cfg.queue_prior.clone().map(|p| (p, a_f64(a), y_std)),
+            refine: cfg.queue_prior.clone().map(|p| {
+                QueueRefiner::new(p, &a_f64(a), (a.rows(), a.cols(), usize::from(a.spec().m)))
+            }),
+            y_std: single_std,
+            fuse: cfg.fuse,
+            window: VecDeque::with_capacity(cfg.fuse.steps as usize),
+            y_fused: Vec::new(),
         })
     }
 
     /// Recovers X from a received measurement after checking intersection, epoch, fingerprint,
-    /// shape and values.
+    /// shape and values: [`Self::push`] then [`Self::recover_fused`] (with one fused step,
+    /// exactly the single-shot decoder).
     pub fn recover(&mut self, msg: &Measurement) -> Result<Recovered, RecoveryError> {
+        self.push(msg)?;
+        self.recover_fused()
+    }
+
+    /// Adds a received measurement to the fusion window after the checks of
+    /// [`Self::recover`]; a rejected one changes nothing. Measurements older than the window
+    /// (by sequence number, against the newest) are dropped; a repeated sequence number
+    /// replaces the earlier values.
+    pub fn push(&mut self, msg: &Measurement) -> Result<(), RecoveryError> {
         let h = &msg.header;
         if h.intersection != self.intersection {
             return Err(RecoveryError::WrongIntersection {
@@ -445,7 +565,85 @@ impl Recovery {
             });
         }
         self.check_shape(usize::from(msg.z), usize::from(msg.m), msg.values.len())?;
-        self.recover_values(&msg.values)
+        self.push_values(h.seq, &msg.values)
+    }
+
+    /// Adds raw y values (z × m row-major) of sequence number `seq` to the fusion window
+    /// after checking length and values.
+    pub fn push_values(&mut self, seq: u64, values: &[f32]) -> Result<(), RecoveryError> {
+        self.check_values(values)?;
+        let steps = u64::from(self.fuse.steps);
+        if let Some(&(newest, _)) = self.window.back() {
+            if newest >= seq.saturating_add(steps) {
+                return Ok(()); // older than the window
+            }
+        }
+        // Reuse the buffer of the entry that leaves (or of a replaced one).
+        let at = self.window.partition_point(|(s, _)| *s < seq);
+        if self.window.get(at).is_some_and(|(s, _)| *s == seq) {
+            let slot = &mut self.window[at].1;
+            slot.clear();
+            slot.extend(values.iter().map(|&v| f64::from(v)));
+            return Ok(());
+        }
+        let newest = self.window.back().map_or(seq, |&(s, _)| s.max(seq));
+        let mut buf = Vec::new();
+        while let Some(&(oldest, _)) = self.window.front() {
+            if newest - oldest < steps {
+                break;
+            }
+            if let Some((_, b)) = self.window.pop_front() {
+                buf = b;
+            }
+        }
+        buf.clear();
+        buf.extend(values.iter().map(|&v| f64::from(v)));
+        let at = self.window.partition_point(|(s, _)| *s < seq);
+        self.window.insert(at, (seq, buf));
+        Ok(())
+    }
+
+    /// The measurements in the fusion window, oldest first (sequence numbers).
+    pub fn window(&self) -> impl Iterator<Item = u64> + '_ {
+        self.window.iter().map(|(s, _)| *s)
+    }
+
+    /// Recovers X from the fused measurements of the window; the window stays (a later
+    /// measurement slides it).
+    pub fn recover_fused(&mut self) -> Result<Recovered, RecoveryError> {
+        let Some(&(newest, _)) = self.window.back() else {
+            return Err(RecoveryError::NoMeasurement {
+                intersection: self.intersection,
+                epoch: self.epoch,
+            });
+        };
+        let mut fused = std::mem::take(&mut self.y_fused);
+        let sigma = if self.window.len() == 1 {
+            fused.clear();
+            fused.extend_from_slice(&self.window[0].1);
+            self.y_std
+        } else {
+            fused.clear();
+            fused.resize(self.z * self.m, 0.0);
+            let mut sum = 0.0;
+            let mut sq = 0.0;
+            for (seq, y) in &self.window {
+                let w = self.fuse.weight(newest - seq);
+                sum += w;
+                sq += w * w;
+                for (f, v) in fused.iter_mut().zip(y) {
+                    *f += w * v;
+                }
+            }
+            let inv = 1.0 / sum;
+            for f in &mut fused {
+                *f *= inv;
+            }
+            self.y_std * sq.sqrt() / sum
+        };
+        let out = self.decode(&fused, sigma);
+        self.y_fused = fused;
+        Ok(out)
     }
 
     fn check_shape(&self, z: usize, m: usize, len: usize) -> Result<(), RecoveryError> {
@@ -462,8 +660,15 @@ impl Recovery {
         Ok(())
     }
 
-    /// Recovers X from raw y values (z × m row-major) after checking length and values.
+    /// Recovers X from raw y values (z × m row-major) after checking length and values,
+    /// single-shot (the fusion window is neither used nor changed).
     pub fn recover_values(&mut self, values: &[f32]) -> Result<Recovered, RecoveryError> {
+        self.check_values(values)?;
+        let y: Vec<f64> = values.iter().map(|&v| f64::from(v)).collect();
+        Ok(self.decode(&y, self.y_std))
+    }
+
+    fn check_values(&self, values: &[f32]) -> Result<(), RecoveryError> {
         self.check_shape(self.z, self.m, values.len())?;
         if let Some((index, &value)) = values
             .iter()
@@ -477,6 +682,11 @@ impl Recovery {
                 max: self.max_abs_value,
             });
         }
+        Ok(())
+    }
+
+    /// Decodes validated y (z × m, row-major) whose noise has standard deviation `sigma`.
+    fn decode(&mut self, y: &[f64], sigma: f64) -> Recovered {
         let (z, n, m) = (self.z, self.n, self.m);
         let mut stats = RecoveryStats {
             measurements: 1,
@@ -487,8 +697,8 @@ impl Recovery {
         let mut x_col = vec![0.0; n];
         let solver = self.solver.column();
         for j in 0..m {
-            for (r, y) in y_col.iter_mut().enumerate() {
-                *y = f64::from(values[r * m + j]);
+            for (r, yc) in y_col.iter_mut().enumerate() {
+                *yc = y[r * m + j];
             }
             solver.solve_column(&y_col, &mut x_col, &mut stats);
             stats.columns += 1;
@@ -504,15 +714,14 @@ impl Recovery {
             values: x,
         };
         let mut x_defuzi = x_hat.defuzzify();
-        if let Some((prior, a, sigma)) = &self.refine {
-            let y: Vec<f64> = values.iter().map(|&v| f64::from(v)).collect();
-            prior.refine(a, &y, (z, n, m), *sigma, x_defuzi.counts_mut());
+        if let Some(refiner) = &mut self.refine {
+            refiner.refine(y, sigma, x_defuzi.counts_mut());
         }
-        Ok(Recovered {
+        Recovered {
             x_hat,
             x_defuzi,
             stats,
-        })
+        }
     }
 
     /// Counters since this recovery was built.

@@ -464,11 +464,50 @@ pub fn run_episode_tapped(
     };
     let mut signals = SignalSides::new(world, side_config, &keys);
     let mut step_events = Vec::new();
+    // Controllers that fuse measurements between decisions: their sensors measure every step.
+    let fusing: Vec<bool> = controls
+        .iter()
+        .map(|c| {
+            c.pipeline()
+                .fuzzylight()
+                .is_some_and(|f| f.fuse_steps() > 1)
+        })
+        .collect();
+    let any_fusing = fusing.iter().any(|&f| f);
     for _ in 0..config.steps {
         let step = world.step_count();
         let now = Seconds(world.time());
         signals.begin_step(step);
-        for i in signals.due(step) {
+        let due = signals.due(step);
+        if any_fusing {
+            // Between decisions every measurement crosses the channel under its own sequence
+            // number (its own noise) and joins the controller's fusion window; a lost one only
+            // thins the fusion (its gap notice matters only for a decision's own step).
+            for i in (0..controls.len()).filter(|i| fusing[*i] && !due.contains(i)) {
+                world.observe(i, &mut obs);
+                detections_of(&obs, &mut detections);
+                if let Some(tap) = tap.as_deref_mut() {
+                    let header = Header {
+                        intersection: controls[i].id(),
+                        seq: step,
+                        sim_time: now,
+                        epoch: 0,
+                    };
+                    let vehicles = detections.clone();
+                    tap.detections(step, now, &Detections { header, vehicles })?;
+                }
+                for message in sensors[i].process(step, now, &detections) {
+                    let relayed = relay.relay(message).context("relaying a sensor message")?;
+                    for delivered in &relayed.delivered {
+                        if let Some(tap) = tap.as_deref_mut() {
+                            tap.received(step, now, delivered)?;
+                        }
+                        controls[i].handle(Input::Sensor(delivered));
+                    }
+                }
+            }
+        }
+        for i in due {
             let (sensor, control) = (&mut sensors[i], &mut controls[i]);
             let header = Header {
                 intersection: control.id(),

@@ -29,16 +29,18 @@ use fuzzylight_controller_node::phase_rule::{
     SEGMENTS, choose_phase, queue_per_lane, segment_state,
 };
 use fuzzylight_controller_node::recovery::{
-    BpdnConfig, FistaConfig, Method, QueuePrior, Recovery, RecoveryConfig, RecoveryStats,
+    BpdnConfig, FistaConfig, Fusion, Method, QueuePrior, Recovery, RecoveryConfig, RecoveryStats,
 };
 use fuzzylight_proto::{
-    Detections, HandshakeReply, Header, IntersectionId, MatrixSpec, NoiseModel, Seconds,
+    Detection, Detections, HandshakeReply, Header, IntersectionId, MatrixSpec, NoiseModel, Seconds,
     SensingMatrix, SensorLayout,
 };
 use fuzzylight_sensor_node::sparse::{SparseConfig, VehicleMatrix, build_x, measurement};
+use fuzzylight_sim_world::convert::detections_of;
 use fuzzylight_sim_world::data::Dataset;
-use fuzzylight_sim_world::{Scenario, WorldOptions};
+use fuzzylight_sim_world::{IntersectionObservation, Scenario, SignalEvent, World, WorldOptions};
 use serde::Serialize;
+use std::collections::VecDeque;
 
 use crate::experiment::{EpisodeConfig, EpisodeTap, NamedStrategy, run_episode_tapped};
 
@@ -46,6 +48,9 @@ use crate::experiment::{EpisodeConfig, EpisodeTap, NamedStrategy, run_episode_ta
 pub const LANES: usize = 12;
 /// Seconds between samples of X.
 pub const SAMPLE_EVERY: u64 = 15;
+/// Steps of X kept before each sample (the measurements a fused decoder may use: one per
+/// second since the last 15 s decision).
+pub const HISTORY: usize = SAMPLE_EVERY as usize;
 /// The paper's per-decision running time of FuzzyLight (Python), ms.
 pub const PAPER_DECISION_MS: f64 = 10.34;
 /// The methods compared.
@@ -62,6 +67,8 @@ pub struct BenchOptions {
     pub sweep: bool,
     /// Samples of the knob sweep run when a target fails (0: none).
     pub tune_samples: usize,
+    /// Also sweep the fusion window (steps × decay) of FISTA and BPDN with the queue prior.
+    pub fuse_sweep: bool,
     /// Where the JSON report goes.
     pub out: PathBuf,
     /// Also print the rows ([`Row`]) as JSON on stdout; the human report then goes to stderr.
@@ -132,7 +139,7 @@ pub fn rows(report: &Report) -> Vec<Row> {
             },
             inference: None,
             default: c.method == Method::default() && c.setting == "default",
-            fuse: 1,
+            fuse: c.fuse,
             entry_exact: Some(c.entry_exact),
             queue_error: Some(c.queue_error),
             phase_agree: Some(c.phase_agree),
@@ -168,6 +175,9 @@ pub struct Sample {
     pub step: u64,
     /// X.
     pub x: VehicleMatrix,
+    /// X at the steps before and at `step`, oldest first (at most [`HISTORY`]; the last is
+    /// `x`): what a sensor measuring every second measured since the last decision.
+    pub history: Vec<VehicleMatrix>,
     /// The phases' lane pairs of its intersection.
     pub phase_lanes: Vec<Vec<u8>>,
 }
@@ -212,6 +222,8 @@ pub struct Cell {
     pub method: Method,
     /// A setting label (`default`, or the knob for a tuning run).
     pub setting: String,
+    /// Measurements fused per decision (1: single-shot).
+    pub fuse: u32,
     /// Decisions.
     pub decisions: usize,
     /// Share of entries of X_defuzi equal to X.
@@ -290,6 +302,8 @@ pub struct Report {
     pub checks: Vec<Check>,
     /// Knob sweep cells (only when a target failed).
     pub tuning: Vec<Cell>,
+    /// Fusion sweep cells (`--fuse-sweep`).
+    pub fusion: Vec<Cell>,
     /// Wall seconds of the whole benchmark.
     pub wall_seconds: f64,
 }
@@ -347,6 +361,10 @@ struct Sampler {
     samples: Vec<Sample>,
     observed: usize,
     all_zero: usize,
+    /// Per intersection, X after each of the last [`HISTORY`] steps, oldest first.
+    rings: Vec<VecDeque<VehicleMatrix>>,
+    obs: IntersectionObservation,
+    scratch: Vec<Detection>,
 }
 
 impl EpisodeTap for Sampler {
@@ -362,6 +380,20 @@ impl EpisodeTap for Sampler {
             .iter()
             .map(|l| l.phases.iter().map(|p| p.lanes.clone()).collect())
             .collect();
+        self.rings = vec![VecDeque::with_capacity(HISTORY); layouts.len()];
+        Ok(())
+    }
+
+    fn after_step(&mut self, world: &World, _events: &[SignalEvent]) -> Result<()> {
+        for (i, ring) in self.rings.iter_mut().enumerate() {
+            world.observe(i, &mut self.obs);
+            detections_of(&self.obs, &mut self.scratch);
+            let (x, _) = build_x(&self.scratch, LANES, LANES, &self.sparse)?;
+            if ring.len() == HISTORY {
+                ring.pop_front();
+            }
+            ring.push_back(x);
+        }
         Ok(())
     }
 
@@ -376,10 +408,24 @@ impl EpisodeTap for Sampler {
             return Ok(());
         }
         let id = detections.header.intersection;
+        // The ring's newest X is of the world state these detections were taken from.
+        let mut history: Vec<VehicleMatrix> = self
+            .rings
+            .get(id.index())
+            .map(|r| r.iter().cloned().collect())
+            .unwrap_or_default();
+        match history.last() {
+            Some(last) if *last == x => {}
+            _ => history.push(x.clone()),
+        }
+        if history.len() > HISTORY {
+            history.remove(0);
+        }
         self.samples.push(Sample {
             intersection: id.0,
             step,
             x,
+            history,
             phase_lanes: self.phase_lanes[id.index()].clone(),
         });
         Ok(())
@@ -487,6 +533,7 @@ struct Setting {
     bpdn: BpdnConfig,
     fista: FistaConfig,
     queue_prior: Option<QueuePrior>,
+    fuse: Fusion,
 }
 
 impl Setting {
@@ -497,6 +544,16 @@ impl Setting {
             bpdn: BpdnConfig::default(),
             fista: FistaConfig::default(),
             queue_prior: None,
+            fuse: Fusion::SINGLE,
+        }
+    }
+
+    /// `self` fusing `steps` measurements with weight `decay` per second of age.
+    fn fused(self, steps: u32, decay: f64) -> Self {
+        Self {
+            label: format!("{}+fuse{steps}d{decay}", self.label),
+            fuse: Fusion { steps, decay },
+            ..self
         }
     }
 
@@ -535,6 +592,7 @@ impl Acc {
             noise: noise_label(noise),
             method: s.method,
             setting: s.label.clone(),
+            fuse: s.fuse.steps,
             decisions: self.times.len(),
             entry_exact: self.exact as f64 / self.entries.max(1) as f64,
             phase_agree: self.agree as f64 / d,
@@ -558,13 +616,25 @@ fn add_stats(total: &mut RecoveryStats, s: &RecoveryStats) {
     total.fista_unconverged += s.fista_unconverged;
 }
 
-/// Evaluates `settings` on every sample at `z` under every noise model.
+/// Sequence numbers of the older measurements of a sample (their noise): far above the
+/// samples' own (`k`).
+const HISTORY_SEQ: u64 = 1 << 40;
+/// The fusion window's sequence number of a sample's newest measurement.
+const WINDOW_SEQ: u64 = 1 << 20;
+
+/// Evaluates `settings` on every sample at `z` under every noise model (a fused setting
+/// recovers from the sample's last `fuse.steps` measurements, each with its own noise).
 fn evaluate(
     samples: &[Sample],
     z: u16,
     noises: &[NoiseModel],
     settings: &[Setting],
 ) -> Result<Vec<Cell>> {
+    let max_fuse = settings
+        .iter()
+        .map(|s| s.fuse.steps as usize)
+        .max()
+        .unwrap_or(1);
     let mut accs: Vec<Vec<Acc>> = noises
         .iter()
         .map(|_| settings.iter().map(|_| Acc::default()).collect())
@@ -591,6 +661,27 @@ fn evaluate(
             })?;
             let mut msg = clean.clone();
             noise.corrupt_measurement(&mut msg);
+            // The measurements of the steps before: each under its own sequence number (its
+            // own noise); pushed with consecutive window numbers, the newest (`msg`) last.
+            let older: Vec<Vec<f32>> = if max_fuse > 1 {
+                let hist = &sample.history[..sample.history.len().saturating_sub(1)];
+                hist.iter()
+                    .rev()
+                    .take(max_fuse - 1)
+                    .enumerate()
+                    .map(|(age, x)| {
+                        let h = Header {
+                            seq: HISTORY_SEQ + (k as u64) * 64 + age as u64 + 1,
+                            ..header
+                        };
+                        let mut m = measurement(h, &a, x)?;
+                        noise.corrupt_measurement(&mut m);
+                        Ok(m.values)
+                    })
+                    .collect::<Result<_>>()?
+            } else {
+                Vec::new()
+            };
             for (si, s) in settings.iter().enumerate() {
                 let cfg = RecoveryConfig {
                     method: s.method,
@@ -598,11 +689,21 @@ fn evaluate(
                     bpdn: s.bpdn.clone(),
                     fista: s.fista.clone(),
                     queue_prior: s.queue_prior.clone(),
+                    fuse: s.fuse,
                     ..RecoveryConfig::default()
                 };
                 let mut rec = Recovery::new(id, &a, &cfg)?;
                 let t0 = Instant::now();
-                let out = rec.recover(&msg)?;
+                let out = if s.fuse.steps == 1 {
+                    rec.recover(&msg)?
+                } else {
+                    let n_old = (s.fuse.steps as usize - 1).min(older.len());
+                    for age in (1..=n_old).rev() {
+                        rec.push_values(WINDOW_SEQ - age as u64, &older[age - 1])?;
+                    }
+                    rec.push_values(WINDOW_SEQ, &msg.values)?;
+                    rec.recover_fused()?
+                };
                 let ms = t0.elapsed().as_secs_f64() * 1e3;
                 let acc = &mut accs[ni][si];
                 acc.times.push(ms);
@@ -808,7 +909,7 @@ fn print_cells(json: bool, title: &str, cells: &[Cell]) {
     say!(json, "\n{title}");
     say!(
         json,
-        "{:>3} {:<12} {:<6} {:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>7} {:>6}",
+        "{:>3} {:<12} {:<6} {:<22} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>7} {:>6}",
         "z",
         "noise",
         "method",
@@ -827,7 +928,7 @@ fn print_cells(json: bool, title: &str, cells: &[Cell]) {
     for c in cells {
         say!(
             json,
-            "{:>3} {:<12} {:<6} {:<16} {:>6} {:>8.4} {:>8.4} {:>8.3} {:>8.2} {:>8.4} {:>9.4} {:>9.4} {:>7} {:>6}",
+            "{:>3} {:<12} {:<6} {:<22} {:>6} {:>8.4} {:>8.4} {:>8.3} {:>8.2} {:>8.4} {:>9.4} {:>9.4} {:>7} {:>6}",
             c.z,
             c.noise,
             method_name(c.method),
@@ -986,12 +1087,30 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
             &tuning,
         );
     }
+    let mut fusion = Vec::new();
+    if opts.fuse_sweep {
+        let mut settings = Vec::new();
+        for steps in [3, 5, 8, 12, 15] {
+            for decay in [1.0, 0.9, 0.8, 0.7] {
+                settings.push(Setting::queue(Method::Fista).fused(steps, decay));
+            }
+        }
+        let t = Instant::now();
+        fusion = evaluate(&samples, 20, &noise_models(), &settings)?;
+        eprintln!("fusion sweep: {:.1} s", t.elapsed().as_secs_f64());
+        print_cells(
+            opts.json,
+            "fusion sweep at z = 20 (fista + queue prior; fuseS dD = S measurements, weight D per second of age)",
+            &fusion,
+        );
+    }
     let report = Report {
         samples: summary,
         cells,
         latency: lat,
         checks,
         tuning,
+        fusion,
         wall_seconds: started.elapsed().as_secs_f64(),
     };
     if let Some(dir) = opts.out.parent()

@@ -101,7 +101,8 @@ impl QueuePrior {
 
     /// Refines `x` (n × m counts, row-major, lane-major) in place against `y` (z × m,
     /// row-major) and `a` (z × n, row-major), assuming noise of standard deviation `sigma` on
-    /// each y entry. Returns the sweeps run.
+    /// each y entry. Returns the sweeps run. A one-off convenience: a decoder that refines
+    /// many measurements against one A builds a [`QueueRefiner`] once.
     ///
     /// # Panics
     /// If the slices do not have the lengths `z`, `n` and `m` imply (a caller bug).
@@ -113,56 +114,115 @@ impl QueuePrior {
         sigma: f64,
         x: &mut [u32],
     ) -> usize {
-        assert_eq!(
-            (a.len(), y.len(), x.len()),
-            (z * n, z * m, n * m),
-            "queue prior: shapes"
-        );
+        QueueRefiner::new(self.clone(), a, (z, n, m)).refine(y, sigma, x)
+    }
+}
+
+/// [`QueuePrior::refine`] for one A: the columns of A and their squared norms computed once
+/// (per epoch), the scratch of the dynamic programme kept between calls, so refining one
+/// measurement allocates nothing.
+#[derive(Debug, Clone)]
+pub struct QueueRefiner {
+    prior: QueuePrior,
+    z: usize,
+    n: usize,
+    m: usize,
+    /// Column l of A (length z) at `cols[l * z..(l + 1) * z]`.
+    cols: Vec<f64>,
+    norms: Vec<f64>,
+    res: Vec<f64>,
+    cost: Vec<[f64; STATES]>,
+    back: Vec<[usize; STATES]>,
+    g: Vec<f64>,
+}
+
+impl QueueRefiner {
+    /// The refiner of `prior` for `a` (z × n, row-major) and measurements of m columns.
+    ///
+    /// # Panics
+    /// If `a` does not hold z·n entries (a caller bug).
+    pub fn new(prior: QueuePrior, a: &[f64], (z, n, m): (usize, usize, usize)) -> Self {
+        assert_eq!(a.len(), z * n, "queue prior: A's shape");
+        let mut cols = vec![0.0; z * n];
+        for l in 0..n {
+            for r in 0..z {
+                cols[l * z + r] = a[r * n + l];
+            }
+        }
+        let norms = (0..n)
+            .map(|l| cols[l * z..(l + 1) * z].iter().map(|v| v * v).sum())
+            .collect();
+        Self {
+            prior,
+            z,
+            n,
+            m,
+            cols,
+            norms,
+            res: vec![0.0; z * m],
+            cost: vec![[0.0; STATES]; m],
+            back: vec![[0; STATES]; m],
+            g: vec![0.0; m],
+        }
+    }
+
+    /// Refines `x` (n × m counts) in place against `y` (z × m) assuming noise of standard
+    /// deviation `sigma` on each y entry; returns the sweeps run.
+    ///
+    /// # Panics
+    /// If `y` or `x` do not have the lengths z·m and n·m (a caller bug).
+    pub fn refine(&mut self, y: &[f64], sigma: f64, x: &mut [u32]) -> usize {
+        let (z, n, m) = (self.z, self.n, self.m);
+        assert_eq!((y.len(), x.len()), (z * m, n * m), "queue prior: shapes");
         if m == 0 || n == 0 {
             return 0;
         }
-        let sigma = sigma.max(self.sigma_floor);
+        let prior = &self.prior;
+        let sigma = sigma.max(prior.sigma_floor);
         let inv = 1.0 / (2.0 * sigma * sigma);
-        // Residual R = Y − A X, z × m row-major; the columns of A, and their squared norms.
-        let col = |l: usize| -> Vec<f64> { (0..z).map(|r| a[r * n + l]).collect() };
-        let cols: Vec<Vec<f64>> = (0..n).map(col).collect();
-        let norms: Vec<f64> = cols.iter().map(|c| c.iter().map(|v| v * v).sum()).collect();
-        let mut res = y.to_vec();
+        // Residual R = Y − A X, z × m row-major.
+        let res = &mut self.res;
+        res.copy_from_slice(y);
         for l in 0..n {
+            let col = &self.cols[l * z..(l + 1) * z];
             for j in 0..m {
                 let s = f64::from(x[l * m + j]);
                 if s != 0.0 {
-                    for r in 0..z {
-                        res[r * m + j] -= cols[l][r] * s;
+                    for (r, &c) in col.iter().enumerate() {
+                        res[r * m + j] -= c * s;
                     }
                 }
             }
         }
-        let mut cost = vec![[0.0f64; STATES]; m];
-        let mut back = vec![[0usize; STATES]; m];
-        let mut g = vec![0.0f64; m];
+        let (cost, back, g) = (&mut self.cost, &mut self.back, &mut self.g);
         let mut sweeps = 0;
-        while sweeps < self.sweeps {
+        while sweeps < prior.sweeps {
             sweeps += 1;
             let mut changed = false;
             for l in 0..n {
+                let col = &self.cols[l * z..(l + 1) * z];
+                let norm = self.norms[l];
                 // g_j = a_lᵀ r_j without lane l.
                 for (j, gj) in g.iter_mut().enumerate() {
                     let s = f64::from(x[l * m + j]);
-                    let dot: f64 = (0..z).map(|r| cols[l][r] * res[r * m + j]).sum();
-                    *gj = dot + norms[l] * s;
+                    let dot: f64 = col
+                        .iter()
+                        .enumerate()
+                        .map(|(r, &c)| c * res[r * m + j])
+                        .sum();
+                    *gj = dot + norm * s;
                 }
                 let data = |j: usize, state: usize| {
                     let s = f64::from(count(state));
-                    (s * s * norms[l] - 2.0 * s * g[j]) * inv
+                    (s * s * norm - 2.0 * s * g[j]) * inv
                 };
                 for (b, c) in cost[0].iter_mut().enumerate() {
-                    *c = self.first(b) + data(0, b);
+                    *c = prior.first(b) + data(0, b);
                 }
                 for j in 1..m {
                     for b in 0..STATES {
                         let (best, arg) = (0..STATES)
-                            .map(|p| (cost[j - 1][p] + self.step(p, b), p))
+                            .map(|p| (cost[j - 1][p] + prior.step(p, b), p))
                             .fold(
                                 (f64::INFINITY, 0),
                                 |acc, c| if c.0 < acc.0 { c } else { acc },
@@ -186,8 +246,8 @@ impl QueuePrior {
                     if new != old {
                         changed = true;
                         let d = f64::from(new) - f64::from(old);
-                        for r in 0..z {
-                            res[r * m + j] -= cols[l][r] * d;
+                        for (r, &c) in col.iter().enumerate() {
+                            res[r * m + j] -= c * d;
                         }
                         x[l * m + j] = new;
                     }

@@ -370,3 +370,211 @@ fn accuracy_sweep_lower_bounds() {
         assert_eq!(r.bpdn.fallbacks, 0, "z={z} {noise}");
     }
 }
+
+// ------------------------------------------------------------------ fusion
+
+fn measured(a: &SensingMatrix, x: &[u32], seq: u64, noise: NoiseModel) -> Measurement {
+    let mut values = measure(a, x);
+    let mut rng = ChaCha8Rng::seed_from_u64(0xF05E ^ seq);
+    crate::testing::add_noise(&mut values, noise, &mut rng);
+    Measurement {
+        header: header(seq, a.spec().epoch),
+        fingerprint: a.fingerprint(),
+        z: a.rows() as u16,
+        m: M as u16,
+        values,
+    }
+}
+
+/// With one fused step, `recover` through the window gives the bits of single-shot
+/// `recover_values`, for every method, with and without the queue prior.
+#[test]
+fn one_fused_step_is_single_shot_bit_for_bit() {
+    let a = matrix(20, 1);
+    let noise = NoiseModel::Gaussian { scale: 2.0 };
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for method in [Method::Fista, Method::Bpdn, Method::LeastSquares] {
+        for prior in [None, Some(QueuePrior::default())] {
+            let cfg = RecoveryConfig {
+                queue_prior: prior,
+                ..config(method, noise)
+            };
+            let mut fused = Recovery::new(ID, &a, &cfg).unwrap();
+            let mut single = Recovery::new(ID, &a, &cfg).unwrap();
+            for seq in 0..6 {
+                let msg = measured(&a, &random_x(&mut rng), seq, noise);
+                let f = fused.recover(&msg).unwrap();
+                let s = single.recover_values(&msg.values).unwrap();
+                assert_eq!(f, s, "{method:?} seq {seq}");
+                assert_eq!(fused.window().collect::<Vec<_>>(), vec![seq]);
+            }
+        }
+    }
+}
+
+/// On a queue that stands still, fusing more measurements recovers it better under heavy
+/// noise: over the same 40 queues, 8 fused steps get more entries right than 1.
+#[test]
+fn fusion_of_a_standing_queue_beats_single_shot() {
+    let a = matrix(20, 1);
+    let noise = NoiseModel::Gaussian { scale: 3.0 };
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let xs: Vec<Vec<u32>> = (0..40).map(|_| random_x(&mut rng)).collect();
+    let exact = |steps: u32| -> usize {
+        let cfg = RecoveryConfig {
+            queue_prior: Some(QueuePrior::default()),
+            fuse: Fusion { steps, decay: 0.9 },
+            ..config(Method::Fista, noise)
+        };
+        let mut total = 0;
+        for (k, x) in xs.iter().enumerate() {
+            let mut rec = Recovery::new(ID, &a, &cfg).unwrap();
+            for t in 0..steps as u64 {
+                rec.push(&measured(&a, x, (k as u64) * 100 + t, noise))
+                    .unwrap();
+            }
+            let out = rec.recover_fused().unwrap();
+            total += out
+                .x_defuzi
+                .counts()
+                .iter()
+                .zip(x)
+                .filter(|(g, t)| g == t)
+                .count();
+        }
+        total
+    };
+    let (one, eight) = (exact(1), exact(8));
+    assert!(eight > one, "fused 8: {eight} exact entries, single: {one}");
+    assert!(eight as f64 / (40 * N * M) as f64 > 0.97, "{eight}");
+}
+
+/// The window keeps the last `steps` sequence numbers: older ones are dropped, a late
+/// arrival inside the window is placed in order, a repeat replaces, one too old is ignored;
+/// a rejected measurement changes nothing; an empty window is an error.
+#[test]
+fn the_window_slides_by_sequence_number() {
+    let a = matrix(20, 1);
+    let cfg = RecoveryConfig {
+        fuse: Fusion {
+            steps: 3,
+            decay: 0.5,
+        },
+        ..RecoveryConfig::default()
+    };
+    let mut rec = Recovery::new(ID, &a, &cfg).unwrap();
+    assert_eq!(
+        rec.recover_fused(),
+        Err(RecoveryError::NoMeasurement {
+            intersection: ID,
+            epoch: 1
+        })
+    );
+    let x = vec![0u32; N * M];
+    let push = |rec: &mut Recovery, seq| rec.push(&measured(&a, &x, seq, NoiseModel::None));
+    for seq in [10, 11, 12, 13] {
+        push(&mut rec, seq).unwrap();
+    }
+    assert_eq!(rec.window().collect::<Vec<_>>(), vec![11, 12, 13]);
+    push(&mut rec, 15).unwrap();
+    assert_eq!(rec.window().collect::<Vec<_>>(), vec![13, 15]);
+    push(&mut rec, 14).unwrap();
+    assert_eq!(rec.window().collect::<Vec<_>>(), vec![13, 14, 15]);
+    push(&mut rec, 12).unwrap();
+    push(&mut rec, 14).unwrap();
+    assert_eq!(rec.window().collect::<Vec<_>>(), vec![13, 14, 15]);
+    let mut bad = measured(&a, &x, 16, NoiseModel::None);
+    bad.values[3] = f32::NAN;
+    assert!(matches!(
+        rec.push(&bad),
+        Err(RecoveryError::BadValue { index: 3, .. })
+    ));
+    assert_eq!(rec.window().collect::<Vec<_>>(), vec![13, 14, 15]);
+    assert!(rec.recover_fused().is_ok());
+}
+
+/// The fused ȳ is the weighted mean: a plain mean of −y and y is zero, and with weight ½ on
+/// the older, 3y then 0 average to y (so X comes back).
+#[test]
+fn the_fused_measurement_is_the_weighted_mean() {
+    let a = matrix(20, 1);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let x = random_x(&mut rng);
+    let y = measure(&a, &x);
+    let neg: Vec<f32> = y.iter().map(|v| -v).collect();
+    let triple: Vec<f32> = y.iter().map(|v| 3.0 * v).collect();
+    let zero = vec![0f32; y.len()];
+    assert!(x.iter().any(|&v| v > 0));
+    for (decay, older, newer, expect) in [(1.0, &neg, &y, None), (0.5, &triple, &zero, Some(&x))] {
+        let cfg = RecoveryConfig {
+            fuse: Fusion { steps: 2, decay },
+            ..RecoveryConfig::default()
+        };
+        let mut rec = Recovery::new(ID, &a, &cfg).unwrap();
+        rec.push_values(1, older).unwrap();
+        rec.push_values(2, newer).unwrap();
+        let out = rec.recover_fused().unwrap();
+        match expect {
+            None => assert_eq!(out.x_defuzi.total(), 0, "decay {decay}"),
+            Some(x) => assert_eq!(out.x_defuzi.counts(), &x[..], "decay {decay}"),
+        }
+    }
+    let f = Fusion {
+        steps: 4,
+        decay: 0.5,
+    };
+    let w: Vec<f64> = (0..4).map(|k| f.weight(k)).collect();
+    assert_eq!(w, vec![1.0, 0.5, 0.25, 0.125]);
+    let expect = w.iter().map(|v| v * v).sum::<f64>().sqrt() / w.iter().sum::<f64>();
+    assert!((f.full_window_std_factor() - expect).abs() < 1e-15);
+    assert_eq!(Fusion::SINGLE.full_window_std_factor(), 1.0);
+}
+
+#[test]
+fn bad_fusion_settings_are_config_errors() {
+    for (fuse, what) in [
+        (
+            Fusion {
+                steps: 0,
+                decay: 1.0,
+            },
+            "fuse.steps",
+        ),
+        (
+            Fusion {
+                steps: MAX_FUSE_STEPS + 1,
+                decay: 1.0,
+            },
+            "fuse.steps",
+        ),
+        (
+            Fusion {
+                steps: 3,
+                decay: 0.0,
+            },
+            "fuse.decay",
+        ),
+        (
+            Fusion {
+                steps: 3,
+                decay: 1.5,
+            },
+            "fuse.decay",
+        ),
+        (
+            Fusion {
+                steps: 3,
+                decay: f64::NAN,
+            },
+            "fuse.decay",
+        ),
+    ] {
+        let cfg = RecoveryConfig {
+            fuse,
+            ..RecoveryConfig::default()
+        };
+        let e = cfg.validate().unwrap_err().to_string();
+        assert!(e.contains(what), "{e}");
+        assert!(Recovery::new(ID, &matrix(20, 1), &cfg).is_err());
+    }
+}

@@ -67,6 +67,14 @@ pub struct BenchArgs {
     /// of waiting vehicles per lane; `recovery::QueuePrior`'s defaults).
     #[arg(long)]
     pub queue_prior: bool,
+    /// Measurements FuzzyLight's decoder fuses (`recovery::Fusion`): with more than one the
+    /// sensors measure every step and a decision decodes the weighted mean of the last
+    /// STEPS measurements (1: the paper's single-shot decoder).
+    #[arg(long, value_name = "STEPS")]
+    pub fuse: Option<u32>,
+    /// Weight factor per step of age among the fused measurements, in (0, 1].
+    #[arg(long, value_name = "FACTOR", requires = "fuse")]
+    pub fuse_decay: Option<f64>,
     /// How FuzzyLight's actor infers its greens: candle (default, the training path) or plain
     /// (a plain-Rust forward pass over the same weights; the same greens, ~20× less CPU).
     #[arg(long, value_enum)]
@@ -235,6 +243,15 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
         config.fuzzy.recovery.queue_prior =
             Some(fuzzylight_controller_node::recovery::QueuePrior::default());
     }
+    if let Some(steps) = args.fuse {
+        let fuse = &mut config.fuzzy.recovery.fuse;
+        fuse.steps = steps;
+        if let Some(decay) = args.fuse_decay {
+            fuse.decay = decay;
+        }
+        fuse.validate()
+            .map_err(|e| anyhow::anyhow!("--fuse/--fuse-decay: {e}"))?;
+    }
     let (model, mut model_json) = model_for(&scenario, &controller, args.model.as_deref())?;
     let mut agent = agent_for(&controller, model.as_deref(), u64::from(seed))?;
     if let (Some(inference), Some((agent, _))) = (args.inference, agent.as_mut()) {
@@ -349,6 +366,7 @@ fn bench_roadnet_plan(args: &BenchArgs, scenario: &Scenario, seed: u32) -> Resul
         (args.recovery.is_some(), "--recovery"),
         (args.inference.is_some(), "--inference"),
         (args.queue_prior, "--queue-prior"),
+        (args.fuse.is_some(), "--fuse"),
         (args.spat.is_some(), "--spat"),
     ];
     if let Some((_, flag)) = unused.iter().find(|(given, _)| *given) {

@@ -24,6 +24,10 @@ pub struct BenchRecoveryArgs {
     /// Samples of the knob sweep (kappa, lambda) that runs when a target fails (0, the default, disables it).
     #[arg(long, default_value_t = 0)]
     pub tune_samples: usize,
+    /// Also sweep the fusion window (fused steps 3..15 × decay 1..0.7) of FISTA with the queue
+    /// prior at z = 20 (slower).
+    #[arg(long)]
+    pub fuse_sweep: bool,
     /// Where the JSON report goes.
     #[arg(long, default_value = "target/bench-recovery.json")]
     pub out: PathBuf,
@@ -44,6 +48,7 @@ pub fn execute(args: BenchRecoveryArgs) -> Result<ExitCode> {
         samples: args.samples,
         sweep: args.sweep,
         tune_samples: args.tune_samples,
+        fuse_sweep: args.fuse_sweep,
         out: args.out,
         json: args.json,
     })?;

@@ -183,3 +183,74 @@ fn training_writes_checkpoint_csv_and_curve_and_resumes() {
     .unwrap();
     assert_eq!(resumed[0].round, 3);
 }
+
+/// Counts the measurements each controller receives.
+struct MeasurementCount(Vec<u64>);
+
+impl fuzzylight_harness::experiment::EpisodeTap for MeasurementCount {
+    fn received(
+        &mut self,
+        _step: u64,
+        _now: fuzzylight_proto::Seconds,
+        message: &fuzzylight_proto::Envelope,
+    ) -> anyhow::Result<()> {
+        if message.stream() == fuzzylight_proto::StreamKind::Measurement {
+            let i = message.claims().0.index();
+            if self.0.len() <= i {
+                self.0.resize(i + 1, 0);
+            }
+            self.0[i] += 1;
+        }
+        Ok(())
+    }
+}
+
+fn fused_episode(steps: u32, agent: &mut Agent) -> (EpisodeResult, Vec<u64>) {
+    let mut world = Scenario::CITY1.load(WorldOptions::default()).unwrap();
+    let mut config = EpisodeConfig {
+        steps: 600,
+        ..EpisodeConfig::default()
+    };
+    config.noise.model = NoiseModel::Gaussian { scale: 3.0 };
+    config.fuzzy.recovery.fuse.steps = steps;
+    config.fuzzy.recovery.fuse.decay = 0.9;
+    let learning = Learning {
+        agent,
+        explore_seed: None,
+        learn: false,
+    };
+    let mut count = MeasurementCount(Vec::new());
+    let mut r = fuzzylight_harness::experiment::run_episode_tapped(
+        &mut world,
+        "city1",
+        0,
+        &NamedStrategy::FuzzyLight(Variant::Full),
+        &config,
+        Some(learning),
+        Some(&mut count),
+    )
+    .unwrap();
+    r.wall_seconds = 0.0;
+    (r, count.0)
+}
+
+#[test]
+fn a_fusing_controller_gets_a_measurement_every_step_and_stays_deterministic() {
+    let mut a = Agent::new(DdpgConfig::default(), 3).unwrap();
+    let mut b = Agent::new(DdpgConfig::default(), 3).unwrap();
+    let (single, single_count) = fused_episode(1, &mut a);
+    let (fused, fused_count) = fused_episode(8, &mut b);
+    // Single-shot: one measurement per decision; fused: one per step (no link faults).
+    assert_eq!(single_count.iter().sum::<u64>(), single.decisions);
+    assert!(
+        fused_count.iter().all(|&c| c == 600),
+        "measurements per intersection: {fused_count:?}"
+    );
+    assert_eq!(fused.rejected_messages, 0);
+    assert_eq!(fused.metrics.clearance_violations, 0);
+    let mut c = Agent::new(DdpgConfig::default(), 3).unwrap();
+    let (again, _) = fused_episode(8, &mut c);
+    assert_eq!(format!("{fused:?}"), format!("{again:?}"));
+    // Fusion changes what the decoder sees, so the episode differs from single-shot.
+    assert_ne!(format!("{fused:?}"), format!("{single:?}"));
+}
