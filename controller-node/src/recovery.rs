@@ -60,14 +60,18 @@ pub struct Fusion {
     pub steps: u32,
     /// Weight factor per step of age, in (0, 1] (1 = a plain mean).
     pub decay: f64,
+    /// The change test, per column of y (one cell position across the lanes): κ > 0 fuses
+    /// only the newest measurements that agree with each other — the longest run from the
+    /// newest whose residual sum of squares about its mean stays within
+    /// `σ² (d + κ √(2d))`, `d = (L − 1) z` its degrees of freedom — so a column whose queue
+    /// edge moved uses the measurements since, a standing one the whole window; each column is
+    /// then decoded for the noise of its own mean. 0 fuses the whole window in every column.
+    pub change_test: f64,
 }
 
 impl Default for Fusion {
     fn default() -> Self {
-        Self {
-            steps: 1,
-            decay: 1.0,
-        }
+        Self::SINGLE
     }
 }
 
@@ -76,7 +80,17 @@ impl Fusion {
     pub const SINGLE: Fusion = Fusion {
         steps: 1,
         decay: 1.0,
+        change_test: 0.0,
     };
+
+    /// A window of `steps` measurements, weight `decay` per step of age, no change test.
+    pub const fn window(steps: u32, decay: f64) -> Fusion {
+        Fusion {
+            steps,
+            decay,
+            change_test: 0.0,
+        }
+    }
 
     /// The weight of a measurement `age` sequence numbers older than the newest.
     pub fn weight(&self, age: u64) -> f64 {
@@ -107,6 +121,13 @@ impl Fusion {
                 what: "fuse.decay",
                 value: self.decay,
                 expected: "in (0, 1]",
+            });
+        }
+        if !(self.change_test.is_finite() && self.change_test >= 0.0) {
+            return Err(RecoveryError::BadConfig {
+                what: "fuse.change_test",
+                value: self.change_test,
+                expected: "finite and >= 0",
             });
         }
         Ok(())
@@ -435,6 +456,9 @@ pub struct Recovered {
 pub trait ColumnDecoder {
     /// Recovers one column.
     fn solve_column(&mut self, y: &[f64], out: &mut [f64], stats: &mut RecoveryStats);
+    /// Tunes the decoder to noise of standard deviation `y_std` on y (FISTA's λ, BPDN's δ)
+    /// for the columns that follow; a decoder without such a knob ignores it.
+    fn set_noise_std(&mut self, _y_std: f64) {}
 }
 
 #[derive(Debug)]
@@ -476,6 +500,10 @@ pub struct Recovery {
     window: VecDeque<(u64, Vec<f64>)>,
     /// Scratch: the fused ȳ.
     y_fused: Vec<f64>,
+    /// Scratch: each column's noise σ after the change test.
+    col_std: Vec<f64>,
+    /// σ the decoders were built for (one measurement's times the full window's factor).
+    tuned_std: f64,
 }
 
 /// A's entries as `f64`, row-major z × n (exact: every `f32` is an `f64`).
@@ -527,6 +555,8 @@ impl Recovery {
             fuse: cfg.fuse,
             window: VecDeque::with_capacity(cfg.fuse.steps as usize),
             y_fused: Vec::new(),
+            col_std: Vec::new(),
+            tuned_std: y_std,
         })
     }
 
@@ -618,6 +648,14 @@ impl Recovery {
             });
         };
         let mut fused = std::mem::take(&mut self.y_fused);
+        if self.window.len() > 1 && self.fuse.change_test > 0.0 {
+            let mut col_std = std::mem::take(&mut self.col_std);
+            self.fuse_by_column(newest, &mut fused, &mut col_std);
+            let out = self.decode_columns(&fused, self.y_std, Some(&col_std));
+            self.y_fused = fused;
+            self.col_std = col_std;
+            return Ok(out);
+        }
         let sigma = if self.window.len() == 1 {
             fused.clear();
             fused.extend_from_slice(&self.window[0].1);
@@ -685,8 +723,61 @@ impl Recovery {
         Ok(())
     }
 
+    /// The change-tested fusion ([`Fusion::change_test`]): per column, the weighted mean of
+    /// the longest consistent run of measurements ending at the newest, and its noise σ.
+    fn fuse_by_column(&self, newest: u64, fused: &mut Vec<f64>, col_std: &mut Vec<f64>) {
+        let (z, m) = (self.z, self.m);
+        let kappa = self.fuse.change_test;
+        let s2 = self.y_std.max(1e-9).powi(2);
+        let len = self.window.len();
+        fused.clear();
+        fused.resize(z * m, 0.0);
+        col_std.clear();
+        let mut sum = vec![0.0; z];
+        let mut sq = vec![0.0; z];
+        for j in 0..m {
+            sum.iter_mut().for_each(|v| *v = 0.0);
+            sq.iter_mut().for_each(|v| *v = 0.0);
+            let mut run = 0;
+            for (l, (_, y)) in self.window.iter().rev().enumerate() {
+                for r in 0..z {
+                    let v = y[r * m + j];
+                    sum[r] += v;
+                    sq[r] += v * v;
+                }
+                let k = (l + 1) as f64;
+                if l > 0 {
+                    let rss: f64 = (0..z).map(|r| sq[r] - sum[r] * sum[r] / k).sum();
+                    let dof = (l * z) as f64;
+                    if rss > s2 * (dof + kappa * (2.0 * dof).sqrt()) {
+                        break;
+                    }
+                }
+                run = l + 1;
+            }
+            let (mut wsum, mut wsq) = (0.0, 0.0);
+            for (seq, y) in self.window.iter().skip(len - run) {
+                let w = self.fuse.weight(newest - seq);
+                wsum += w;
+                wsq += w * w;
+                for r in 0..z {
+                    fused[r * m + j] += w * y[r * m + j];
+                }
+            }
+            for r in 0..z {
+                fused[r * m + j] /= wsum;
+            }
+            col_std.push(self.y_std * wsq.sqrt() / wsum);
+        }
+    }
+
     /// Decodes validated y (z × m, row-major) whose noise has standard deviation `sigma`.
     fn decode(&mut self, y: &[f64], sigma: f64) -> Recovered {
+        self.decode_columns(y, sigma, None)
+    }
+
+    /// [`Self::decode`], each column `j` tuned to its own noise `col_std[j]` when given.
+    fn decode_columns(&mut self, y: &[f64], sigma: f64, col_std: Option<&[f64]>) -> Recovered {
         let (z, n, m) = (self.z, self.n, self.m);
         let mut stats = RecoveryStats {
             measurements: 1,
@@ -700,12 +791,18 @@ impl Recovery {
             for (r, yc) in y_col.iter_mut().enumerate() {
                 *yc = y[r * m + j];
             }
+            if let Some(s) = col_std {
+                solver.set_noise_std(s[j]);
+            }
             solver.solve_column(&y_col, &mut x_col, &mut stats);
             stats.columns += 1;
             for (l, &v) in x_col.iter().enumerate() {
                 // The decoders guarantee finite output; keep the guarantee local anyway.
                 x[l * m + j] = if v.is_finite() { v } else { 0.0 };
             }
+        }
+        if col_std.is_some() {
+            solver.set_noise_std(self.tuned_std);
         }
         self.totals.add(&stats);
         let x_hat = RecoveredMatrix {
@@ -715,7 +812,10 @@ impl Recovery {
         };
         let mut x_defuzi = x_hat.defuzzify();
         if let Some(refiner) = &mut self.refine {
-            refiner.refine(y, sigma, x_defuzi.counts_mut());
+            match col_std {
+                Some(s) => refiner.refine_columns(y, s, x_defuzi.counts_mut()),
+                None => refiner.refine(y, sigma, x_defuzi.counts_mut()),
+            };
         }
         Recovered {
             x_hat,

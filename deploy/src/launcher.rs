@@ -121,6 +121,10 @@ pub struct LaunchOptions {
     pub model: Option<PathBuf>,
     /// How the FuzzyLight actors infer (the controller nodes and the in-process runs alike).
     pub inference: Inference,
+    /// How many measurements the FuzzyLight controllers fuse (`None`: their default); the
+    /// world's lockstep rounds then carry that many frames (at most
+    /// [`MAX_FRAMES_PER_ROUND`](fuzzylight_proto::lockstep::MAX_FRAMES_PER_ROUND)).
+    pub fuse: Option<fuzzylight_controller_node::recovery::Fusion>,
     /// Channel noise.
     pub noise: NoiseModel,
     /// Seed of the channel's noise draws.
@@ -196,6 +200,7 @@ impl LaunchOptions {
             controller: SignalControl::Strategy(NamedStrategy::FuzzyLight(Variant::Full)),
             model: None,
             inference: Inference::Candle,
+            fuse: None,
             noise: NoiseModel::Gaussian { scale: 1.0 },
             noise_seed: 0,
             link: fuzzylight_channel_sim::LinkConfig::default(),
@@ -735,6 +740,29 @@ impl Deployment {
     }
 
     /// The controllers' strategy (an error under the roadnet's own plan, which has none).
+    /// The FuzzyLight controllers' fusion, as their configs will say.
+    fn fusion(&self) -> fuzzylight_controller_node::recovery::Fusion {
+        match &self.options.node_settings {
+            Some(e) => e.fuzzy.recovery.fuse,
+            None => self
+                .options
+                .fuse
+                .unwrap_or_else(|| ControllerNodeConfig::default().fuzzy.recovery.fuse),
+        }
+    }
+
+    /// The frames a lockstep round carries: the controllers' fused steps for FuzzyLight, as
+    /// in the in-process episode ([`fuzzylight_sim_world::frame_ring`]).
+    fn frames_per_round(&self) -> u32 {
+        match self.options.controller.strategy() {
+            Some(NamedStrategy::FuzzyLight(_)) => self
+                .fusion()
+                .steps
+                .min(fuzzylight_proto::lockstep::MAX_FRAMES_PER_ROUND),
+            _ => 1,
+        }
+    }
+
     fn strategy(&self) -> Result<NamedStrategy> {
         self.options
             .controller
@@ -848,6 +876,7 @@ impl Deployment {
                 }
                 c.realtime.speed = o.speed;
                 c.lockstep.min_step_ms = o.min_step_ms;
+                c.lockstep.frames_per_round = self.frames_per_round();
                 c.start.timeout_ms = o.startup_timeout.as_millis() as u64;
                 if let Some((roadnet, flow)) = o.scenario.files() {
                     c.roadnet = Some(roadnet);
@@ -942,6 +971,9 @@ impl Deployment {
                 c.zenoh = client(c.zenoh);
                 // The recovery assumes the link's noise, as in the in-process episode.
                 c.fuzzy.recovery.noise = o.noise;
+                if let Some(fuse) = o.fuse {
+                    c.fuzzy.recovery.fuse = fuse;
+                }
                 if let Some(e) = &o.node_settings {
                     c.baselines = e.baselines.clone();
                     c.matrix = e.matrix.clone();
@@ -1314,6 +1346,7 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
     let link = options.link.clone();
     let key_dir = options.key_dir.clone();
     let inference = options.inference;
+    let fuse = options.fuse;
     let noise = fuzzylight_channel_sim::NoiseConfig {
         model: options.noise,
         seed: options.noise_seed,
@@ -1347,7 +1380,7 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
             Some(dir) => crate::keys::load(dir, world.signals().len() as u32)?,
             None => Vec::new(),
         };
-        let config = EpisodeConfig {
+        let mut config = EpisodeConfig {
             steps,
             noise,
             link: link.clone(),
@@ -1355,6 +1388,9 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
             decision_steps: decision_steps_for(world.interval()),
             ..EpisodeConfig::default()
         };
+        if let Some(fuse) = fuse {
+            config.fuzzy.recovery.fuse = fuse;
+        }
         let result = if spec.needs_agent() {
             // The same checkpoint the controller nodes run (the shipped one by default).
             let mut agent = match &model {

@@ -17,6 +17,7 @@ use fuzzylight_proto::{
     SensorLayout, SignalStatus,
 };
 use fuzzylight_sensor_node::{SensorConfig, SensorPipeline, Streams};
+use fuzzylight_sim_world::frame_ring::FrameRing;
 use fuzzylight_sim_world::{
     IntersectionObservation, Metrics, SignalEvent, SignalSideConfig, SignalSides, World,
 };
@@ -464,47 +465,31 @@ pub fn run_episode_tapped(
     };
     let mut signals = SignalSides::new(world, side_config, &keys);
     let mut step_events = Vec::new();
-    // Controllers that fuse measurements between decisions: their sensors measure every step.
-    let fusing: Vec<bool> = controls
+    // A controller that fuses F measurements gets, with each decision round, the frames of up
+    // to F − 1 steps before it (since its last round) and then the round's own: the world
+    // keeps them ([`FrameRing`]), as the world node does in lockstep.
+    let mut rings: Vec<FrameRing> = controls
         .iter()
-        .map(|c| {
-            c.pipeline()
-                .fuzzylight()
-                .is_some_and(|f| f.fuse_steps() > 1)
-        })
+        .map(|c| FrameRing::new(c.pipeline().fuzzylight().map_or(1, |f| f.fuse_steps())))
         .collect();
-    let any_fusing = fusing.iter().any(|&f| f);
     for _ in 0..config.steps {
         let step = world.step_count();
         let now = Seconds(world.time());
         signals.begin_step(step);
         let due = signals.due(step);
-        if any_fusing {
-            // Between decisions every measurement crosses the channel under its own sequence
-            // number (its own noise) and joins the controller's fusion window; a lost one only
-            // thins the fusion (its gap notice matters only for a decision's own step).
-            for i in (0..controls.len()).filter(|i| fusing[*i] && !due.contains(i)) {
+        for (i, ring) in rings.iter_mut().enumerate() {
+            if ring.keeps() && !due.contains(&i) {
                 world.observe(i, &mut obs);
                 detections_of(&obs, &mut detections);
-                if let Some(tap) = tap.as_deref_mut() {
-                    let header = Header {
-                        intersection: controls[i].id(),
+                ring.keep(Detections {
+                    header: Header {
+                        intersection: IntersectionId(i as u32),
                         seq: step,
                         sim_time: now,
                         epoch: 0,
-                    };
-                    let vehicles = detections.clone();
-                    tap.detections(step, now, &Detections { header, vehicles })?;
-                }
-                for message in sensors[i].process(step, now, &detections) {
-                    let relayed = relay.relay(message).context("relaying a sensor message")?;
-                    for delivered in &relayed.delivered {
-                        if let Some(tap) = tap.as_deref_mut() {
-                            tap.received(step, now, delivered)?;
-                        }
-                        controls[i].handle(Input::Sensor(delivered));
-                    }
-                }
+                    },
+                    vehicles: detections.clone(),
+                });
             }
         }
         for i in due {
@@ -519,29 +504,41 @@ pub fn run_episode_tapped(
             control.handle(Input::Status(status));
             world.observe(i, &mut obs);
             detections_of(&obs, &mut detections);
-            if let Some(tap) = tap.as_deref_mut() {
-                let vehicles = detections.clone();
-                tap.detections(step, now, &Detections { header, vehicles })?;
-            }
-            for message in sensor.process(step, now, &detections) {
-                let relayed = relay.relay(message).context("relaying a sensor message")?;
-                for delivered in &relayed.delivered {
-                    if let Some(tap) = tap.as_deref_mut() {
-                        tap.received(step, now, delivered)?;
-                    }
-                    // A rejection is counted by the controller; the decision uses what it has.
-                    control.handle(Input::Sensor(delivered));
-                    if let Some(tap) = tap.as_deref_mut() {
-                        for extra in tap.inject(step, i, delivered) {
-                            control.handle(Input::Sensor(&extra));
+            // The round's frames: those kept since the last round, then this step's.
+            let kept = rings[i].take();
+            let mut frames: Vec<&Detections> = kept.iter().collect();
+            let current = Detections {
+                header,
+                vehicles: std::mem::take(&mut detections),
+            };
+            frames.push(&current);
+            for frame in frames {
+                let (step, now) = (frame.header.seq, frame.header.sim_time);
+                if let Some(tap) = tap.as_deref_mut() {
+                    tap.detections(step, now, frame)?;
+                }
+                for message in sensor.process(step, now, &frame.vehicles) {
+                    let relayed = relay.relay(message).context("relaying a sensor message")?;
+                    for delivered in &relayed.delivered {
+                        if let Some(tap) = tap.as_deref_mut() {
+                            tap.received(step, now, delivered)?;
+                        }
+                        // A rejection is counted by the controller; the decision uses what it has.
+                        control.handle(Input::Sensor(delivered));
+                        if let Some(tap) = tap.as_deref_mut() {
+                            for extra in tap.inject(step, i, delivered) {
+                                control.handle(Input::Sensor(&extra));
+                            }
                         }
                     }
-                }
-                // In lockstep the channel announces a message it did not deliver.
-                if !relayed.arrived {
-                    control.handle(Input::Sensor(&relayed.gap));
+                    // In lockstep the channel announces a message it did not deliver.
+                    if !relayed.arrived {
+                        control.handle(Input::Sensor(&relayed.gap));
+                    }
                 }
             }
+            let (step, now) = (current.header.seq, current.header.sim_time);
+            detections = current.vehicles;
             let lent = learning.as_mut().map(|l| DurationContext {
                 agent: &mut *l.agent,
                 explore: noises.get_mut(i),

@@ -548,11 +548,20 @@ impl Setting {
         }
     }
 
-    /// `self` fusing `steps` measurements with weight `decay` per second of age.
-    fn fused(self, steps: u32, decay: f64) -> Self {
+    /// `self` fusing `steps` measurements with weight `decay` per second of age, under the
+    /// change test `kappa` (0: none).
+    fn fused(self, steps: u32, decay: f64, kappa: f64) -> Self {
+        let test = if kappa > 0.0 {
+            format!("k{kappa}")
+        } else {
+            String::new()
+        };
         Self {
-            label: format!("{}+fuse{steps}d{decay}", self.label),
-            fuse: Fusion { steps, decay },
+            label: format!("{}+fuse{steps}d{decay}{test}", self.label),
+            fuse: Fusion {
+                change_test: kappa,
+                ..Fusion::window(steps, decay)
+            },
             ..self
         }
     }
@@ -1090,9 +1099,14 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
     let mut fusion = Vec::new();
     if opts.fuse_sweep {
         let mut settings = Vec::new();
-        for steps in [3, 5, 8, 12, 15] {
-            for decay in [1.0, 0.9, 0.8, 0.7] {
-                settings.push(Setting::queue(Method::Fista).fused(steps, decay));
+        for (steps, decay) in [(3, 0.7), (5, 0.7), (8, 0.8), (12, 0.7), (15, 0.7)] {
+            settings.push(Setting::queue(Method::Fista).fused(steps, decay, 0.0));
+        }
+        for kappa in [1.0, 2.0, 3.0, 5.0] {
+            for steps in [8, 15] {
+                for decay in [1.0, 0.85] {
+                    settings.push(Setting::queue(Method::Fista).fused(steps, decay, kappa));
+                }
             }
         }
         let t = Instant::now();
@@ -1100,7 +1114,7 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
         eprintln!("fusion sweep: {:.1} s", t.elapsed().as_secs_f64());
         print_cells(
             opts.json,
-            "fusion sweep at z = 20 (fista + queue prior; fuseS dD = S measurements, weight D per second of age)",
+            "fusion sweep at z = 20 (fista + queue prior; fuseS dD kK = S measurements, weight D per second of age, change test K)",
             &fusion,
         );
     }

@@ -20,6 +20,13 @@
 //! deadline. The tick carries one tag per keyed intersection under that intersection's world
 //! key ([`WorldTick::verify`]), so no one pair's key can forge a tick for the others. (No node
 //! steers by the tick: a controller decides on its sealed signal status.)
+//!
+//! Measurements between decisions: with `frames_per_round = F > 1` (for controllers that fuse
+//! F measurements) the world keeps each intersection's detections at every step at which it is
+//! not due, at most F − 1, the oldest leaving first, and a round writes them to the feed, oldest
+//! first, before the round's own frame. The sensor measures each; each measurement crosses the
+//! channel (and meets its noise and its link) under its own sequence number, in order, so the
+//! controller has them all when the round's own arrives. A round still costs one exchange.
 
 use serde::{Deserialize, Serialize};
 
@@ -29,6 +36,10 @@ use crate::ids::{IntersectionId, Seconds};
 use crate::layout::SensorLayout;
 use crate::messages::PhaseRequest;
 use crate::time_mode::TimeMode;
+
+/// Most detection frames one lockstep round carries (the round's own and those kept before
+/// it); the detector feed buffers this many frames per subscriber.
+pub const MAX_FRAMES_PER_ROUND: u32 = 16;
 
 /// Version byte of the coordination encoding (3: sealed answers and tagged ticks).
 pub const COORDINATION_VERSION: u8 = 3;

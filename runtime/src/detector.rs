@@ -397,7 +397,7 @@ fn open_services(name: &str, where_: &DetectorConfig) -> Result<Services, Detect
         .service_builder(&service_name)
         .publish_subscribe::<DetectionsFrame>()
         .enable_safe_overflow(true)
-        .subscriber_max_buffer_size(8)
+        .subscriber_max_buffer_size(fuzzylight_proto::lockstep::MAX_FRAMES_PER_ROUND as usize)
         .subscriber_max_borrowed_samples(2)
         .history_size(1)
         .max_publishers(4)

@@ -35,6 +35,7 @@ pub mod event_log;
 pub mod files;
 pub mod fixed_plan;
 pub mod flow;
+pub mod frame_ring;
 pub mod geometry;
 pub mod junction;
 pub mod layout;

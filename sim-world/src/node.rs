@@ -42,6 +42,11 @@ pub struct LockstepConfig {
     /// Least wall time per step, ms (0: as fast as the answers come). Paces a lockstep run,
     /// e.g. so a fault test can act mid-episode; it changes no result.
     pub min_step_ms: f64,
+    /// Detection frames a decision round carries: its own and up to this many − 1 kept from
+    /// the steps before it since the intersection's last round, for controllers that fuse
+    /// measurements (`fuzzy.recovery.fuse.steps`); 1 (the default): its own only; at most
+    /// [`MAX_FRAMES_PER_ROUND`](fuzzylight_proto::lockstep::MAX_FRAMES_PER_ROUND).
+    pub frames_per_round: u32,
 }
 
 impl Default for LockstepConfig {
@@ -51,6 +56,7 @@ impl Default for LockstepConfig {
             retransmit_ms: 250,
             misses_to_fallback: 1,
             min_step_ms: 0.0,
+            frames_per_round: 1,
         }
     }
 }
@@ -434,6 +440,13 @@ impl WorldNodeConfig {
             bail!(
                 "realtime.speed must be a positive number, got {}",
                 self.realtime.speed
+            );
+        }
+        let max_frames = fuzzylight_proto::lockstep::MAX_FRAMES_PER_ROUND;
+        if !(1..=max_frames).contains(&self.lockstep.frames_per_round) {
+            bail!(
+                "lockstep.frames_per_round must be in 1..={max_frames}, got {}",
+                self.lockstep.frames_per_round
             );
         }
         if self.realtime.sample_steps == 0 {

@@ -32,6 +32,10 @@ pub struct WorldReport {
     pub retransmissions: u64,
     /// Detections left out of full iceoryx2 frames.
     pub truncated_detections: u64,
+    /// Lockstep: frames of steps between decision rounds sent with a round
+    /// (`lockstep.frames_per_round` > 1).
+    #[serde(default)]
+    pub frames_between_rounds: u64,
     /// Lockstep: median wall time from writing a due step's detections to receiving its
     /// controller's answer (detector feed → sensor → channel → controller → world), ms.
     pub answer_p50_ms: f64,
@@ -52,6 +56,7 @@ impl WorldReport {
             completed: false,
             retransmissions: 0,
             truncated_detections: 0,
+            frames_between_rounds: 0,
             answer_p50_ms: 0.0,
             answer_p99_ms: 0.0,
         }

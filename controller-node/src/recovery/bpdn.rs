@@ -283,6 +283,11 @@ impl ColumnDecoder for Bpdn {
             stats.bpdn_fallbacks += 1;
         }
     }
+
+    fn set_noise_std(&mut self, y_std: f64) {
+        self.delta = self.cfg.delta(self.z, y_std);
+        self.fallback.set_noise_std(y_std);
+    }
 }
 
 #[cfg(test)]

@@ -103,6 +103,9 @@ pub struct Fista {
     gram: Vec<f64>,
     inv_l: f64,
     lambda: f64,
+    /// λ's rule ([`FistaConfig::lambda`]): per unit of σ_y·√z, and its floor.
+    lambda_per_std: f64,
+    lambda_min: f64,
     max_iter: u32,
     tol: f64,
     b: Vec<f64>,
@@ -179,6 +182,8 @@ impl Fista {
             gram,
             inv_l,
             lambda,
+            lambda_per_std: cfg.lambda_per_std,
+            lambda_min: cfg.lambda_min,
             max_iter: cfg.max_iter,
             tol: cfg.tol,
             b: vec![0.0; n],
@@ -262,6 +267,10 @@ impl ColumnDecoder for Fista {
         if !self.solve(y, out).converged {
             stats.fista_unconverged += 1;
         }
+    }
+
+    fn set_noise_std(&mut self, y_std: f64) {
+        self.lambda = (self.lambda_per_std * y_std * (self.z as f64).sqrt()).max(self.lambda_min);
     }
 }
 

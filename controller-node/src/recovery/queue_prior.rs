@@ -134,6 +134,8 @@ pub struct QueueRefiner {
     cost: Vec<[f64; STATES]>,
     back: Vec<[usize; STATES]>,
     g: Vec<f64>,
+    /// 1 / 2σ_j² per column.
+    inv: Vec<f64>,
 }
 
 impl QueueRefiner {
@@ -163,6 +165,7 @@ impl QueueRefiner {
             cost: vec![[0.0; STATES]; m],
             back: vec![[0; STATES]; m],
             g: vec![0.0; m],
+            inv: vec![0.0; m],
         }
     }
 
@@ -172,14 +175,35 @@ impl QueueRefiner {
     /// # Panics
     /// If `y` or `x` do not have the lengths z·m and n·m (a caller bug).
     pub fn refine(&mut self, y: &[f64], sigma: f64, x: &mut [u32]) -> usize {
+        let sigma = sigma.max(self.prior.sigma_floor);
+        let inv = 1.0 / (2.0 * sigma * sigma);
+        self.inv.clear();
+        self.inv.resize(self.m, inv);
+        self.refine_inner(y, x)
+    }
+
+    /// [`Self::refine`] with noise of standard deviation `sigmas[j]` on column `j` of y.
+    ///
+    /// # Panics
+    /// If `sigmas` does not hold m values, or on the shapes of [`Self::refine`].
+    pub fn refine_columns(&mut self, y: &[f64], sigmas: &[f64], x: &mut [u32]) -> usize {
+        assert_eq!(sigmas.len(), self.m, "queue prior: one sigma per column");
+        self.inv.clear();
+        for &s in sigmas {
+            let s = s.max(self.prior.sigma_floor);
+            self.inv.push(1.0 / (2.0 * s * s));
+        }
+        self.refine_inner(y, x)
+    }
+
+    fn refine_inner(&mut self, y: &[f64], x: &mut [u32]) -> usize {
         let (z, n, m) = (self.z, self.n, self.m);
         assert_eq!((y.len(), x.len()), (z * m, n * m), "queue prior: shapes");
         if m == 0 || n == 0 {
             return 0;
         }
         let prior = &self.prior;
-        let sigma = sigma.max(prior.sigma_floor);
-        let inv = 1.0 / (2.0 * sigma * sigma);
+        let inv = &self.inv;
         // Residual R = Y − A X, z × m row-major.
         let res = &mut self.res;
         res.copy_from_slice(y);
@@ -214,7 +238,7 @@ impl QueueRefiner {
                 }
                 let data = |j: usize, state: usize| {
                     let s = f64::from(count(state));
-                    (s * s * norm - 2.0 * s * g[j]) * inv
+                    (s * s * norm - 2.0 * s * g[j]) * inv[j]
                 };
                 for (b, c) in cost[0].iter_mut().enumerate() {
                     *c = prior.first(b) + data(0, b);

@@ -423,7 +423,7 @@ fn fusion_of_a_standing_queue_beats_single_shot() {
     let exact = |steps: u32| -> usize {
         let cfg = RecoveryConfig {
             queue_prior: Some(QueuePrior::default()),
-            fuse: Fusion { steps, decay: 0.9 },
+            fuse: Fusion::window(steps, 0.9),
             ..config(Method::Fista, noise)
         };
         let mut total = 0;
@@ -456,10 +456,7 @@ fn fusion_of_a_standing_queue_beats_single_shot() {
 fn the_window_slides_by_sequence_number() {
     let a = matrix(20, 1);
     let cfg = RecoveryConfig {
-        fuse: Fusion {
-            steps: 3,
-            decay: 0.5,
-        },
+        fuse: Fusion::window(3, 0.5),
         ..RecoveryConfig::default()
     };
     let mut rec = Recovery::new(ID, &a, &cfg).unwrap();
@@ -507,7 +504,7 @@ fn the_fused_measurement_is_the_weighted_mean() {
     assert!(x.iter().any(|&v| v > 0));
     for (decay, older, newer, expect) in [(1.0, &neg, &y, None), (0.5, &triple, &zero, Some(&x))] {
         let cfg = RecoveryConfig {
-            fuse: Fusion { steps: 2, decay },
+            fuse: Fusion::window(2, decay),
             ..RecoveryConfig::default()
         };
         let mut rec = Recovery::new(ID, &a, &cfg).unwrap();
@@ -519,10 +516,7 @@ fn the_fused_measurement_is_the_weighted_mean() {
             Some(x) => assert_eq!(out.x_defuzi.counts(), &x[..], "decay {decay}"),
         }
     }
-    let f = Fusion {
-        steps: 4,
-        decay: 0.5,
-    };
+    let f = Fusion::window(4, 0.5);
     let w: Vec<f64> = (0..4).map(|k| f.weight(k)).collect();
     assert_eq!(w, vec![1.0, 0.5, 0.25, 0.125]);
     let expect = w.iter().map(|v| v * v).sum::<f64>().sqrt() / w.iter().sum::<f64>();
@@ -533,41 +527,11 @@ fn the_fused_measurement_is_the_weighted_mean() {
 #[test]
 fn bad_fusion_settings_are_config_errors() {
     for (fuse, what) in [
-        (
-            Fusion {
-                steps: 0,
-                decay: 1.0,
-            },
-            "fuse.steps",
-        ),
-        (
-            Fusion {
-                steps: MAX_FUSE_STEPS + 1,
-                decay: 1.0,
-            },
-            "fuse.steps",
-        ),
-        (
-            Fusion {
-                steps: 3,
-                decay: 0.0,
-            },
-            "fuse.decay",
-        ),
-        (
-            Fusion {
-                steps: 3,
-                decay: 1.5,
-            },
-            "fuse.decay",
-        ),
-        (
-            Fusion {
-                steps: 3,
-                decay: f64::NAN,
-            },
-            "fuse.decay",
-        ),
+        (Fusion::window(0, 1.0), "fuse.steps"),
+        (Fusion::window(MAX_FUSE_STEPS + 1, 1.0), "fuse.steps"),
+        (Fusion::window(3, 0.0), "fuse.decay"),
+        (Fusion::window(3, 1.5), "fuse.decay"),
+        (Fusion::window(3, f64::NAN), "fuse.decay"),
     ] {
         let cfg = RecoveryConfig {
             fuse,

@@ -35,6 +35,14 @@ pub struct RunArgs {
     /// nodes and the in-process runs alike.
     #[arg(long, value_enum, default_value = "candle")]
     pub inference: Inference,
+    /// Measurements the FuzzyLight controllers fuse per decision (`recovery::Fusion`; default
+    /// theirs): the sensors then measure every step; a lockstep round carries the frames of up
+    /// to 16 steps (`lockstep.frames_per_round`).
+    #[arg(long, value_name = "STEPS")]
+    pub fuse: Option<u32>,
+    /// Weight factor per step of age among the fused measurements, in (0, 1].
+    #[arg(long, value_name = "FACTOR", requires = "fuse")]
+    pub fuse_decay: Option<f64>,
     /// Noise on the link.
     #[arg(long, default_value = "gaussian:1.0")]
     pub noise: NoiseModel,
@@ -118,6 +126,19 @@ pub fn execute(args: &RunArgs) -> Result<ExitCode> {
     );
     opts.model = args.model.clone();
     opts.inference = args.inference;
+    if let Some(steps) = args.fuse {
+        let mut fuse = fuzzylight_controller_node::node::ControllerNodeConfig::default()
+            .fuzzy
+            .recovery
+            .fuse;
+        fuse.steps = steps;
+        if let Some(decay) = args.fuse_decay {
+            fuse.decay = decay;
+        }
+        fuse.validate()
+            .map_err(|e| anyhow::anyhow!("--fuse/--fuse-decay: {e}"))?;
+        opts.fuse = Some(fuse);
+    }
     if opts.controller == SignalControl::RoadnetPlan {
         // The strategies need controllable layouts the scenario may not have.
         opts.in_process.clear();

@@ -184,10 +184,14 @@ fn training_writes_checkpoint_csv_and_curve_and_resumes() {
     assert_eq!(resumed[0].round, 3);
 }
 
-/// Counts the measurements each controller receives.
-struct MeasurementCount(Vec<u64>);
+/// The measurements each controller receives and the steps it decides at.
+#[derive(Default)]
+struct Rounds {
+    received: std::collections::BTreeMap<u32, Vec<u64>>,
+    decided: std::collections::BTreeMap<u32, Vec<u64>>,
+}
 
-impl fuzzylight_harness::experiment::EpisodeTap for MeasurementCount {
+impl fuzzylight_harness::experiment::EpisodeTap for Rounds {
     fn received(
         &mut self,
         _step: u64,
@@ -195,31 +199,40 @@ impl fuzzylight_harness::experiment::EpisodeTap for MeasurementCount {
         message: &fuzzylight_proto::Envelope,
     ) -> anyhow::Result<()> {
         if message.stream() == fuzzylight_proto::StreamKind::Measurement {
-            let i = message.claims().0.index();
-            if self.0.len() <= i {
-                self.0.resize(i + 1, 0);
-            }
-            self.0[i] += 1;
+            let (id, seq) = message.claims();
+            self.received.entry(id.0).or_default().push(seq);
         }
+        Ok(())
+    }
+
+    fn decision(
+        &mut self,
+        step: u64,
+        _now: fuzzylight_proto::Seconds,
+        status: &fuzzylight_proto::SignalStatus,
+        _request: Option<&fuzzylight_proto::PhaseRequest>,
+        _fallback: bool,
+    ) -> anyhow::Result<()> {
+        let id = status.header.intersection.0;
+        self.decided.entry(id).or_default().push(step);
         Ok(())
     }
 }
 
-fn fused_episode(steps: u32, agent: &mut Agent) -> (EpisodeResult, Vec<u64>) {
+fn fused_episode(steps: u32, agent: &mut Agent) -> (EpisodeResult, Rounds) {
     let mut world = Scenario::CITY1.load(WorldOptions::default()).unwrap();
     let mut config = EpisodeConfig {
         steps: 600,
         ..EpisodeConfig::default()
     };
     config.noise.model = NoiseModel::Gaussian { scale: 3.0 };
-    config.fuzzy.recovery.fuse.steps = steps;
-    config.fuzzy.recovery.fuse.decay = 0.9;
+    config.fuzzy.recovery.fuse = fuzzylight_controller_node::recovery::Fusion::window(steps, 0.9);
     let learning = Learning {
         agent,
         explore_seed: None,
         learn: false,
     };
-    let mut count = MeasurementCount(Vec::new());
+    let mut rounds = Rounds::default();
     let mut r = fuzzylight_harness::experiment::run_episode_tapped(
         &mut world,
         "city1",
@@ -227,25 +240,36 @@ fn fused_episode(steps: u32, agent: &mut Agent) -> (EpisodeResult, Vec<u64>) {
         &NamedStrategy::FuzzyLight(Variant::Full),
         &config,
         Some(learning),
-        Some(&mut count),
+        Some(&mut rounds),
     )
     .unwrap();
     r.wall_seconds = 0.0;
-    (r, count.0)
+    (r, rounds)
 }
 
 #[test]
-fn a_fusing_controller_gets_a_measurement_every_step_and_stays_deterministic() {
+fn a_fusing_controllers_round_carries_the_measurements_since_its_last() {
     let mut a = Agent::new(DdpgConfig::default(), 3).unwrap();
     let mut b = Agent::new(DdpgConfig::default(), 3).unwrap();
-    let (single, single_count) = fused_episode(1, &mut a);
-    let (fused, fused_count) = fused_episode(8, &mut b);
-    // Single-shot: one measurement per decision; fused: one per step (no link faults).
-    assert_eq!(single_count.iter().sum::<u64>(), single.decisions);
-    assert!(
-        fused_count.iter().all(|&c| c == 600),
-        "measurements per intersection: {fused_count:?}"
-    );
+    let (single, single_rounds) = fused_episode(1, &mut a);
+    let (fused, rounds) = fused_episode(8, &mut b);
+    // Single-shot: one measurement per decision, of its own step.
+    assert_eq!(single_rounds.received, single_rounds.decided);
+    // Fused (no link faults): a round at step d after one at p carries the steps
+    // max(p + 1, d − 7) ..= d, oldest first.
+    let mut between = 0;
+    for (id, decided) in &rounds.decided {
+        let mut expected = Vec::new();
+        let mut previous: Option<u64> = None;
+        for &d in decided {
+            let first = previous.map_or(0, |p| p + 1).max(d.saturating_sub(7));
+            expected.extend(first..=d);
+            previous = Some(d);
+        }
+        between += expected.len() - decided.len();
+        assert_eq!(rounds.received[id], expected, "intersection {id}");
+    }
+    assert!(between > 0);
     assert_eq!(fused.rejected_messages, 0);
     assert_eq!(fused.metrics.clearance_violations, 0);
     let mut c = Agent::new(DdpgConfig::default(), 3).unwrap();

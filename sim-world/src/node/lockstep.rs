@@ -39,6 +39,7 @@ pub async fn run(server: &mut Server, shutdown: &Shutdown) -> Result<()> {
         server.signals.begin_step(s);
         drain_late_answers(server, s);
         let due = server.signals.due(s);
+        server.keep_frames(&due);
         if !due.is_empty() {
             let answers =
                 collect_answers(server, &due, &mut caches, deadline, retransmit, shutdown).await?;

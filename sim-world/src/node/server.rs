@@ -25,6 +25,7 @@ use zenoh::Wait;
 
 use super::WorldNodeConfig;
 use crate::convert;
+use crate::frame_ring::FrameRing;
 use crate::{
     IntersectionObservation, SignalCounts, SignalEvent, SignalSideConfig, SignalSides, World,
     WorldReport,
@@ -202,6 +203,8 @@ pub struct Server {
     /// Keyed intersections' keys of their controllers' lockstep answers.
     answer_keys: Vec<Option<MessageKey>>,
     feeds: Vec<Option<DetectorFeed>>,
+    /// Lockstep: per intersection, the frames kept for its next round.
+    rings: Vec<FrameRing>,
     status_pubs: Vec<ports::Publisher>,
     detection_pubs: Vec<Option<ports::Publisher>>,
     tick_pub: ports::Publisher,
@@ -396,6 +399,10 @@ impl Server {
             None
         };
         fuzzylight_runtime::notify::ready(&format!("world serving {n} intersections"));
+        let rings = match config.mode {
+            TimeMode::Lockstep => vec![FrameRing::new(config.lockstep.frames_per_round); n],
+            TimeMode::Realtime => Vec::new(),
+        };
         Ok(Self {
             dashboard: None,
             event_log,
@@ -415,6 +422,7 @@ impl Server {
             bad_input: RateLimited::default(),
             answer_ms: Vec::new(),
             feeds,
+            rings,
             status_pubs,
             detection_pubs,
             tick_pub,
@@ -545,10 +553,52 @@ impl Server {
             convert::detections_of(&self.obs, &mut vehicles);
             let status = Message::SignalStatus(convert::signal_status(&self.world, i, header));
             *cache = Some((Detections { header, vehicles }, self.sealed(i, status)));
+            // A round's first sending carries the frames kept since the last, oldest first
+            // (a retransmission only its own).
+            for kept in self
+                .rings
+                .get_mut(i)
+                .map(FrameRing::take)
+                .unwrap_or_default()
+            {
+                self.publish_detections(i, &kept).await?;
+                self.report.frames_between_rounds += 1;
+            }
         }
         let Some((detections, status)) = cache.as_ref() else {
             return Ok(());
         };
+        self.publish_detections(i, detections).await?;
+        self.status_pubs[i]
+            .put(fuzzylight_proto::encode(status))
+            .await
+            .map_err(anyhow::Error::from_boxed)?;
+        Ok(())
+    }
+
+    /// Lockstep, rounds of more than one frame: keeps the detections of every intersection
+    /// not due at this step ([`FrameRing`]).
+    pub fn keep_frames(&mut self, due: &[usize]) {
+        let step = self.world.step_count();
+        for i in 0..self.rings.len() {
+            if !self.rings[i].keeps() || due.contains(&i) {
+                continue;
+            }
+            self.world.observe(i, &mut self.obs);
+            let mut vehicles = Vec::new();
+            convert::detections_of(&self.obs, &mut vehicles);
+            let header = Header {
+                intersection: IntersectionId(i as u32),
+                seq: step,
+                sim_time: Seconds(self.world.time()),
+                epoch: 0,
+            };
+            self.rings[i].keep(Detections { header, vehicles });
+        }
+    }
+
+    /// Writes one frame of detections to intersection `i`'s feeds.
+    async fn publish_detections(&mut self, i: usize, detections: &Detections) -> Result<()> {
         if let Some(feed) = &self.feeds[i] {
             match feed.publish(detections) {
                 Ok(0) => {}
@@ -574,10 +624,6 @@ impl Server {
                 .await
                 .map_err(anyhow::Error::from_boxed)?;
         }
-        self.status_pubs[i]
-            .put(fuzzylight_proto::encode(status))
-            .await
-            .map_err(anyhow::Error::from_boxed)?;
         Ok(())
     }
 

@@ -593,6 +593,33 @@ fn link_faults_have_the_same_effect_in_one_process_and_across_processes() {
 }
 
 #[test]
+fn fusing_controllers_in_lockstep_equal_the_in_process_run_bit_for_bit() {
+    // Issue 16: a controller fusing 8 measurements gets, with each decision round, the frames
+    // the world kept since its last round; each crosses the channel under its own sequence
+    // number (its own noise, loss and duplication), and `run` equals `bench` bit for bit.
+    let mut o = options(900, "fuzzylight");
+    o.noise = "gaussian:3.0".parse().unwrap();
+    o.inference = fuzzylight_controller_node::duration::Inference::Plain;
+    o.fuse = Some(fuzzylight_controller_node::recovery::Fusion::window(8, 0.8));
+    o.link = fuzzylight_channel_sim::LinkConfig {
+        loss: 0.1,
+        duplicate: 0.05,
+        ..fuzzylight_channel_sim::LinkConfig::default()
+    };
+    let result = run_deployment(o).expect("deployment");
+    let (d, r) = (&result.distributed, &result.in_process[0]);
+    assert!(d.world.completed, "{d:?}");
+    assert_eq!(d.world.signals.missed_deadlines, 0, "{d:?}");
+    assert!(
+        d.world.frames_between_rounds > d.world.signals.decisions,
+        "rounds must carry the frames between them: {d:?}"
+    );
+    assert_same_metrics(&d.world.metrics, &r.metrics);
+    assert_eq!(d.world.signals.decisions, r.decisions);
+    assert_eq!(result.equal_to_in_process, Some(true));
+}
+
+#[test]
 fn a_cityflow_config_under_its_own_plan_runs_the_world_alone_and_equals_bench() {
     use fuzzylight_harness::experiment::SignalControl;
     let Some(path) = cityflow_config(fuzzylight_sim_world::data::Foreign::Cologne3, false) else {
