@@ -61,11 +61,12 @@ pub struct Fusion {
     /// Weight factor per step of age, in (0, 1] (1 = a plain mean).
     pub decay: f64,
     /// The change test, per column of y (one cell position across the lanes): κ > 0 fuses
-    /// only the newest measurements that agree with each other — the longest run from the
-    /// newest whose residual sum of squares about its mean stays within
-    /// `σ² (d + κ √(2d))`, `d = (L − 1) z` its degrees of freedom — so a column whose queue
-    /// edge moved uses the measurements since, a standing one the whole window; each column is
-    /// then decoded for the noise of its own mean. 0 fuses the whole window in every column.
+    /// only the newest measurements that agree with each other — going back from the newest,
+    /// a measurement joins the run while, for every lane l, `|a_lᵀ (y_k − ȳ_run)|` stays
+    /// within `κ σ ‖a_l‖ √(1 + 1/run)` (what the noise alone gives; a vehicle more or less in
+    /// that cell adds `‖a_l‖²`) — so a column whose queue edge moved uses the measurements
+    /// since, a standing one the whole window, and each column is decoded for the noise of its
+    /// own mean. 0 fuses the whole window in every column.
     pub change_test: f64,
 }
 
@@ -504,6 +505,8 @@ pub struct Recovery {
     col_std: Vec<f64>,
     /// σ the decoders were built for (one measurement's times the full window's factor).
     tuned_std: f64,
+    /// Under the change test: A's columns (lane l at `l * z..`) and their norms.
+    lanes: Option<(Vec<f64>, Vec<f64>)>,
 }
 
 /// A's entries as `f64`, row-major z × n (exact: every `f32` is an `f64`).
@@ -557,6 +560,24 @@ impl Recovery {
             y_fused: Vec::new(),
             col_std: Vec::new(),
             tuned_std: y_std,
+            lanes: (cfg.fuse.steps > 1 && cfg.fuse.change_test > 0.0).then(|| {
+                let (z, n) = (a.rows(), a.cols());
+                let af = a_f64(a);
+                let cols: Vec<f64> = (0..n)
+                    .flat_map(|l| (0..z).map(move |r| (r, l)))
+                    .map(|(r, l)| af[r * n + l])
+                    .collect();
+                let norms = (0..n)
+                    .map(|l| {
+                        cols[l * z..(l + 1) * z]
+                            .iter()
+                            .map(|v| v * v)
+                            .sum::<f64>()
+                            .sqrt()
+                    })
+                    .collect();
+                (cols, norms)
+            }),
         })
     }
 
@@ -611,9 +632,9 @@ impl Recovery {
         // Reuse the buffer of the entry that leaves (or of a replaced one).
         let at = self.window.partition_point(|(s, _)| *s < seq);
         if self.window.get(at).is_some_and(|(s, _)| *s == seq) {
-            let slot = &mut self.window[at].1;
-            slot.clear();
-            slot.extend(values.iter().map(|&v| f64::from(v)));
+            let mut slot = std::mem::take(&mut self.window[at].1);
+            self.fill_entry(&mut slot, values);
+            self.window[at].1 = slot;
             return Ok(());
         }
         let newest = self.window.back().map_or(seq, |&(s, _)| s.max(seq));
@@ -626,11 +647,28 @@ impl Recovery {
                 buf = b;
             }
         }
-        buf.clear();
-        buf.extend(values.iter().map(|&v| f64::from(v)));
+        self.fill_entry(&mut buf, values);
         let at = self.window.partition_point(|(s, _)| *s < seq);
         self.window.insert(at, (seq, buf));
         Ok(())
+    }
+
+    /// A window entry: y (z × m) and, under the change test, each lane's projection
+    /// `a_lᵀ y_j` (n × m) after it.
+    fn fill_entry(&self, buf: &mut Vec<f64>, values: &[f32]) {
+        buf.clear();
+        buf.extend(values.iter().map(|&v| f64::from(v)));
+        if let Some((cols, _)) = &self.lanes {
+            let (z, n, m) = (self.z, self.n, self.m);
+            buf.resize(z * m + n * m, 0.0);
+            let (y, p) = buf.split_at_mut(z * m);
+            for l in 0..n {
+                let a = &cols[l * z..(l + 1) * z];
+                for j in 0..m {
+                    p[l * m + j] = a.iter().enumerate().map(|(r, c)| c * y[r * m + j]).sum();
+                }
+            }
+        }
     }
 
     /// The measurements in the fusion window, oldest first (sequence numbers).
@@ -658,7 +696,7 @@ impl Recovery {
         }
         let sigma = if self.window.len() == 1 {
             fused.clear();
-            fused.extend_from_slice(&self.window[0].1);
+            fused.extend_from_slice(&self.window[0].1[..self.z * self.m]);
             self.y_std
         } else {
             fused.clear();
@@ -726,34 +764,35 @@ impl Recovery {
     /// The change-tested fusion ([`Fusion::change_test`]): per column, the weighted mean of
     /// the longest consistent run of measurements ending at the newest, and its noise σ.
     fn fuse_by_column(&self, newest: u64, fused: &mut Vec<f64>, col_std: &mut Vec<f64>) {
-        let (z, m) = (self.z, self.m);
+        let (z, n, m) = (self.z, self.n, self.m);
         let kappa = self.fuse.change_test;
-        let s2 = self.y_std.max(1e-9).powi(2);
+        let sigma = self.y_std.max(1e-9);
         let len = self.window.len();
         fused.clear();
         fused.resize(z * m, 0.0);
         col_std.clear();
-        let mut sum = vec![0.0; z];
-        let mut sq = vec![0.0; z];
+        let norms: &[f64] = self.lanes.as_ref().map_or(&[], |(_, n)| n);
+        let mut sum = vec![0.0; n];
         for j in 0..m {
+            // The run: from the newest back while each older measurement agrees, lane by lane,
+            // with the run's mean (|a_lᵀ(y_k − ȳ)| ≤ κ σ ‖a_l‖ √(1 + 1/run)).
             sum.iter_mut().for_each(|v| *v = 0.0);
-            sq.iter_mut().for_each(|v| *v = 0.0);
             let mut run = 0;
-            for (l, (_, y)) in self.window.iter().rev().enumerate() {
-                for r in 0..z {
-                    let v = y[r * m + j];
-                    sum[r] += v;
-                    sq[r] += v * v;
-                }
-                let k = (l + 1) as f64;
-                if l > 0 {
-                    let rss: f64 = (0..z).map(|r| sq[r] - sum[r] * sum[r] / k).sum();
-                    let dof = (l * z) as f64;
-                    if rss > s2 * (dof + kappa * (2.0 * dof).sqrt()) {
+            for (_, entry) in self.window.iter().rev() {
+                let p = &entry[z * m..];
+                if run > 0 {
+                    let k = run as f64;
+                    let scale = sigma * (1.0 + 1.0 / k).sqrt();
+                    let changed = (0..n)
+                        .any(|l| (p[l * m + j] - sum[l] / k).abs() > kappa * scale * norms[l]);
+                    if changed {
                         break;
                     }
                 }
-                run = l + 1;
+                for l in 0..n {
+                    sum[l] += p[l * m + j];
+                }
+                run += 1;
             }
             let (mut wsum, mut wsq) = (0.0, 0.0);
             for (seq, y) in self.window.iter().skip(len - run) {

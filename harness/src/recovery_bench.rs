@@ -1099,15 +1099,21 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
     let mut fusion = Vec::new();
     if opts.fuse_sweep {
         let mut settings = Vec::new();
-        for (steps, decay) in [(3, 0.7), (5, 0.7), (8, 0.8), (12, 0.7), (15, 0.7)] {
-            settings.push(Setting::queue(Method::Fista).fused(steps, decay, 0.0));
-        }
-        for kappa in [1.0, 2.0, 3.0, 5.0] {
-            for steps in [8, 15] {
-                for decay in [1.0, 0.85] {
-                    settings.push(Setting::queue(Method::Fista).fused(steps, decay, kappa));
-                }
-            }
+        for (steps, decay, kappa) in [
+            (3, 0.7, 0.0),
+            (8, 0.8, 0.0),
+            (12, 0.7, 0.0),
+            (12, 0.8, 0.0),
+            (15, 0.75, 0.0),
+            (8, 0.8, 3.0),
+            (12, 0.75, 3.0),
+            (15, 0.8, 3.0),
+            (12, 0.75, 3.5),
+            (15, 0.8, 3.5),
+            (12, 0.75, 4.0),
+            (15, 0.8, 4.0),
+        ] {
+            settings.push(Setting::queue(Method::Fista).fused(steps, decay, kappa));
         }
         let t = Instant::now();
         fusion = evaluate(&samples, 20, &noise_models(), &settings)?;

@@ -542,3 +542,55 @@ fn bad_fusion_settings_are_config_errors() {
         assert!(Recovery::new(ID, &matrix(20, 1), &cfg).is_err());
     }
 }
+
+/// The change test: a column whose queue edge moved (a vehicle joined lane 3's queue in cell 4
+/// two measurements ago) fuses only the measurements since, a standing column the whole
+/// window; so fusion still recovers the newest X exactly where the plain mean would blur it.
+#[test]
+fn the_change_test_cuts_a_column_at_its_change_and_keeps_standing_ones() {
+    let a = matrix(20, 1);
+    let (n, m) = (a.cols(), 20);
+    let mut before = vec![0u32; n * m];
+    for (l, j) in [(0, 0), (0, 1), (3, 0), (3, 1), (3, 2), (3, 3), (7, 0)] {
+        before[l * m + j] = 1;
+    }
+    let mut after = before.clone();
+    after[3 * m + 4] = 1;
+    // (At σ = 0.5 a vehicle more in a cell moves a_lᵀy by ‖a_l‖² ≈ 20, some 7 standard
+    // deviations of the noise on it: the test sees it for sure.)
+    let noise = NoiseModel::Gaussian { scale: 0.5 };
+    let decode = |change_test: f64| {
+        let cfg = RecoveryConfig {
+            fuse: Fusion {
+                change_test,
+                ..Fusion::window(12, 1.0)
+            },
+            ..crate::testing::config(Method::Fista, noise)
+        };
+        let mut rec = Recovery::new(ID, &a, &cfg).unwrap();
+        for seq in 1..=12u64 {
+            let x = if seq >= 11 { &after } else { &before };
+            rec.push(&measured(&a, x, seq, noise)).unwrap();
+        }
+        rec.recover_fused().unwrap().x_defuzi.counts().to_vec()
+    };
+    let tested = decode(3.0);
+    assert_eq!(tested, after, "the change test recovers the newest X");
+    let plain = decode(0.0);
+    assert_eq!(
+        plain[3 * m + 4],
+        0,
+        "the plain mean of 10 before and 2 after blurs it away"
+    );
+    let bad = Fusion {
+        change_test: -1.0,
+        ..Fusion::window(3, 1.0)
+    };
+    assert!(matches!(
+        bad.validate(),
+        Err(RecoveryError::BadConfig {
+            what: "fuse.change_test",
+            ..
+        })
+    ));
+}

@@ -75,6 +75,10 @@ pub struct BenchArgs {
     /// Weight factor per step of age among the fused measurements, in (0, 1].
     #[arg(long, value_name = "FACTOR", requires = "fuse")]
     pub fuse_decay: Option<f64>,
+    /// The fusion's change test κ per column of y (`recovery::Fusion::change_test`; 0: none):
+    /// a column fuses only the newest measurements consistent with each other.
+    #[arg(long, value_name = "KAPPA", requires = "fuse")]
+    pub fuse_change_test: Option<f64>,
     /// How FuzzyLight's actor infers its greens: candle (default, the training path) or plain
     /// (a plain-Rust forward pass over the same weights; the same greens, ~20× less CPU).
     #[arg(long, value_enum)]
@@ -249,8 +253,11 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
         if let Some(decay) = args.fuse_decay {
             fuse.decay = decay;
         }
+        if let Some(kappa) = args.fuse_change_test {
+            fuse.change_test = kappa;
+        }
         fuse.validate()
-            .map_err(|e| anyhow::anyhow!("--fuse/--fuse-decay: {e}"))?;
+            .map_err(|e| anyhow::anyhow!("--fuse/--fuse-decay/--fuse-change-test: {e}"))?;
     }
     let (model, mut model_json) = model_for(&scenario, &controller, args.model.as_deref())?;
     let mut agent = agent_for(&controller, model.as_deref(), u64::from(seed))?;

@@ -43,6 +43,10 @@ pub struct RunArgs {
     /// Weight factor per step of age among the fused measurements, in (0, 1].
     #[arg(long, value_name = "FACTOR", requires = "fuse")]
     pub fuse_decay: Option<f64>,
+    /// The fusion's change test κ per column of y (`recovery::Fusion::change_test`; 0: none):
+    /// a column fuses only the newest measurements consistent with each other.
+    #[arg(long, value_name = "KAPPA", requires = "fuse")]
+    pub fuse_change_test: Option<f64>,
     /// Noise on the link.
     #[arg(long, default_value = "gaussian:1.0")]
     pub noise: NoiseModel,
@@ -135,8 +139,11 @@ pub fn execute(args: &RunArgs) -> Result<ExitCode> {
         if let Some(decay) = args.fuse_decay {
             fuse.decay = decay;
         }
+        if let Some(kappa) = args.fuse_change_test {
+            fuse.change_test = kappa;
+        }
         fuse.validate()
-            .map_err(|e| anyhow::anyhow!("--fuse/--fuse-decay: {e}"))?;
+            .map_err(|e| anyhow::anyhow!("--fuse/--fuse-decay/--fuse-change-test: {e}"))?;
         opts.fuse = Some(fuse);
     }
     if opts.controller == SignalControl::RoadnetPlan {
