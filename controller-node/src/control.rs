@@ -5,7 +5,9 @@
 //! Inputs arrive already decoded, as an [`Input`]; [`Control::handle`] applies one and says
 //! what became of it. In lockstep, [`Control::poll`] then says whether the pending step can be
 //! answered: with the step's data (adaptive), on the channel's notice that the step's data was
-//! not delivered (adaptive on the newest data, until `gaps_to_fallback` such decisions in a row),
+//! not delivered (adaptive on the newest data, until `gaps_to_fallback` such decisions in a row;
+//! a controller fusing F measurements counts the decision as delivered when its newest accepted
+//! measurement is less than F steps old — the round's batch brought one),
 //! or once the sensor is gone or the wait for its data is over (the fixed plan). The zenoh loop
 //! owns the clock and the sockets; this module owns every rule.
 //!
@@ -391,6 +393,21 @@ impl Control {
         }
     }
 
+    /// True when a controller fusing F > 1 measurements holds one fresher than F − 1 steps
+    /// before `step` (the staleness bound of a fused decision).
+    fn fused_data_for(&self, step: u64) -> bool {
+        let window = self
+            .pipeline
+            .fuzzylight()
+            .map_or(1, |f| u64::from(f.fuse_steps()));
+        window > 1
+            && self.pipeline.reads_measurements()
+            && self
+                .pipeline
+                .measurement()
+                .is_some_and(|m| m.header.seq.saturating_add(window) > step)
+    }
+
     /// Whether to wait no longer for step `step`'s data and how to decide: `None` while it may
     /// still come; `Some(adaptive)` once it is there or announced as not delivered.
     fn ready_for(&mut self, step: u64) -> Option<bool> {
@@ -399,6 +416,12 @@ impl Control {
             return Some(true);
         }
         if self.gap_seq == Some(step) {
+            if self.fused_data_for(step) {
+                // The round's own measurement was lost but its batch brought one within the
+                // fusion window: the decision fuses what arrived, as delivered.
+                self.gaps_in_a_row = 0;
+                return Some(true);
+            }
             self.gaps_in_a_row += 1;
             let limit = self.fallback.gaps_to_fallback;
             return Some(!(limit > 0 && self.gaps_in_a_row >= limit));

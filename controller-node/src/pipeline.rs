@@ -156,6 +156,8 @@ impl MatrixConfig {
 
 /// The decision strategy.
 #[derive(Debug, Clone, PartialEq)]
+// A configuration value, built once per controller and moved rarely: its size does not matter.
+#[allow(clippy::large_enum_variant)]
 pub enum StrategyConfig {
     /// A baseline on the fixed decision grid.
     Baseline(BaselineKind, BaselineConfig),

@@ -68,6 +68,10 @@ pub struct Fusion {
     /// since, a standing one the whole window, and each column is decoded for the noise of its
     /// own mean. 0 fuses the whole window in every column.
     pub change_test: f64,
+    /// The change test runs only while one vehicle is worth at least this many standard
+    /// deviations of one measurement's noise, `√z / σ ≥ change_test_min_snr` (beyond, it
+    /// could not see a vehicle and would only cut windows on false alarms); 0: always.
+    pub change_test_min_snr: f64,
 }
 
 impl Default for Fusion {
@@ -82,6 +86,7 @@ impl Fusion {
         steps: 1,
         decay: 1.0,
         change_test: 0.0,
+        change_test_min_snr: 0.0,
     };
 
     /// A window of `steps` measurements, weight `decay` per step of age, no change test.
@@ -90,6 +95,7 @@ impl Fusion {
             steps,
             decay,
             change_test: 0.0,
+            change_test_min_snr: 0.0,
         }
     }
 
@@ -108,6 +114,12 @@ impl Fusion {
         std_factor((0..u64::from(self.steps)).map(|age| self.weight(age)))
     }
 
+    /// True when the change test runs for z measurement rows under noise σ.
+    pub fn tests_changes(&self, z: usize, sigma: f64) -> bool {
+        self.change_test > 0.0
+            && (sigma <= 0.0 || (z as f64).sqrt() / sigma >= self.change_test_min_snr)
+    }
+
     /// Checks the ranges (a [`RecoveryError::BadConfig`] naming the field).
     pub fn validate(&self) -> Result<(), RecoveryError> {
         if !(1..=MAX_FUSE_STEPS).contains(&self.steps) {
@@ -124,12 +136,17 @@ impl Fusion {
                 expected: "in (0, 1]",
             });
         }
-        if !(self.change_test.is_finite() && self.change_test >= 0.0) {
-            return Err(RecoveryError::BadConfig {
-                what: "fuse.change_test",
-                value: self.change_test,
-                expected: "finite and >= 0",
-            });
+        for (what, value) in [
+            ("fuse.change_test", self.change_test),
+            ("fuse.change_test_min_snr", self.change_test_min_snr),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(RecoveryError::BadConfig {
+                    what,
+                    value,
+                    expected: "finite and >= 0",
+                });
+            }
         }
         Ok(())
     }
@@ -560,24 +577,26 @@ impl Recovery {
             y_fused: Vec::new(),
             col_std: Vec::new(),
             tuned_std: y_std,
-            lanes: (cfg.fuse.steps > 1 && cfg.fuse.change_test > 0.0).then(|| {
-                let (z, n) = (a.rows(), a.cols());
-                let af = a_f64(a);
-                let cols: Vec<f64> = (0..n)
-                    .flat_map(|l| (0..z).map(move |r| (r, l)))
-                    .map(|(r, l)| af[r * n + l])
-                    .collect();
-                let norms = (0..n)
-                    .map(|l| {
-                        cols[l * z..(l + 1) * z]
-                            .iter()
-                            .map(|v| v * v)
-                            .sum::<f64>()
-                            .sqrt()
-                    })
-                    .collect();
-                (cols, norms)
-            }),
+            lanes: (cfg.fuse.steps > 1 && cfg.fuse.tests_changes(a.rows(), single_std)).then(
+                || {
+                    let (z, n) = (a.rows(), a.cols());
+                    let af = a_f64(a);
+                    let cols: Vec<f64> = (0..n)
+                        .flat_map(|l| (0..z).map(move |r| (r, l)))
+                        .map(|(r, l)| af[r * n + l])
+                        .collect();
+                    let norms = (0..n)
+                        .map(|l| {
+                            cols[l * z..(l + 1) * z]
+                                .iter()
+                                .map(|v| v * v)
+                                .sum::<f64>()
+                                .sqrt()
+                        })
+                        .collect();
+                    (cols, norms)
+                },
+            ),
         })
     }
 
@@ -624,10 +643,10 @@ impl Recovery {
     pub fn push_values(&mut self, seq: u64, values: &[f32]) -> Result<(), RecoveryError> {
         self.check_values(values)?;
         let steps = u64::from(self.fuse.steps);
-        if let Some(&(newest, _)) = self.window.back() {
-            if newest >= seq.saturating_add(steps) {
-                return Ok(()); // older than the window
-            }
+        if let Some(&(newest, _)) = self.window.back()
+            && newest >= seq.saturating_add(steps)
+        {
+            return Ok(()); // older than the window
         }
         // Reuse the buffer of the entry that leaves (or of a replaced one).
         let at = self.window.partition_point(|(s, _)| *s < seq);
@@ -686,7 +705,7 @@ impl Recovery {
             });
         };
         let mut fused = std::mem::take(&mut self.y_fused);
-        if self.window.len() > 1 && self.fuse.change_test > 0.0 {
+        if self.window.len() > 1 && self.lanes.is_some() {
             let mut col_std = std::mem::take(&mut self.col_std);
             self.fuse_by_column(newest, &mut fused, &mut col_std);
             let out = self.decode_columns(&fused, self.y_std, Some(&col_std));

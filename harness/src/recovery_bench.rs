@@ -126,16 +126,18 @@ pub fn rows(report: &Report) -> Vec<Row> {
     let accuracy = report
         .cells
         .iter()
-        .filter(|c| c.setting == "default" || c.setting == QUEUE_SETTING)
+        .filter(|c| c.setting == "default" || c.setting == QUEUE_SETTING || c.fuse > 1)
         .map(|c| Row {
             kind: "accuracy",
             z: c.z,
             noise: c.noise_kind,
             scale: c.scale,
-            solver: match (c.method, c.setting == QUEUE_SETTING) {
-                (Method::Fista, true) => "fista+queue",
-                (Method::Bpdn, true) => "bpdn+queue",
-                (m, _) => method_name(m),
+            solver: match (c.method, c.setting == QUEUE_SETTING, c.fuse > 1) {
+                (Method::Fista, _, true) => "fista+queue+fuse",
+                (Method::Bpdn, _, true) => "bpdn+queue+fuse",
+                (Method::Fista, true, _) => "fista+queue",
+                (Method::Bpdn, true, _) => "bpdn+queue",
+                (m, _, _) => method_name(m),
             },
             inference: None,
             default: c.method == Method::default() && c.setting == "default",
@@ -154,8 +156,10 @@ pub fn rows(report: &Report) -> Vec<Row> {
         scale: l.scale,
         solver: method_name(l.method),
         inference: Some(l.inference.name()),
-        default: l.method == Method::default() && l.inference == Inference::default(),
-        fuse: 1,
+        default: l.method == Method::default()
+            && l.inference == Inference::default()
+            && l.setting == "default",
+        fuse: l.fuse,
         entry_exact: None,
         queue_error: None,
         phase_agree: None,
@@ -254,6 +258,10 @@ pub struct Cell {
 pub struct Latency {
     /// Recovery method.
     pub method: Method,
+    /// `default`, or the fused decoder's label (queue prior and fusion).
+    pub setting: String,
+    /// Measurements fused per decision (their pushes are timed with the decision).
+    pub fuse: u32,
     /// How the actor inferred (candle or the plain-Rust forward pass).
     pub inference: Inference,
     /// Noise the recovery assumed and the link added.
@@ -550,16 +558,20 @@ impl Setting {
 
     /// `self` fusing `steps` measurements with weight `decay` per second of age, under the
     /// change test `kappa` (0: none).
-    fn fused(self, steps: u32, decay: f64, kappa: f64) -> Self {
-        let test = if kappa > 0.0 {
+    fn fused(self, steps: u32, decay: f64, kappa: f64, min_snr: f64) -> Self {
+        let mut test = if kappa > 0.0 {
             format!("k{kappa}")
         } else {
             String::new()
         };
+        if kappa > 0.0 && min_snr > 0.0 {
+            test.push_str(&format!("s{min_snr}"));
+        }
         Self {
             label: format!("{}+fuse{steps}d{decay}{test}", self.label),
             fuse: Fusion {
                 change_test: kappa,
+                change_test_min_snr: min_snr,
                 ..Fusion::window(steps, decay)
             },
             ..self
@@ -623,6 +635,12 @@ fn add_stats(total: &mut RecoveryStats, s: &RecoveryStats) {
     total.bpdn_retries += s.bpdn_retries;
     total.bpdn_fallbacks += s.bpdn_fallbacks;
     total.fista_unconverged += s.fista_unconverged;
+}
+
+/// The fused decoder the latency rows time beside the single-shot ones: FISTA with the queue
+/// prior, 8 measurements, weight 0.8 per second of age, change test κ = 3 while √z/σ ≥ 2.
+fn fused_candidate() -> Setting {
+    Setting::queue(Method::Fista).fused(8, 0.8, 3.0, 2.0)
 }
 
 /// Sequence numbers of the older measurements of a sample (their noise): far above the
@@ -755,6 +773,7 @@ fn latency(
     method: Method,
     model: NoiseModel,
     inference: Inference,
+    fused: Option<&Setting>,
 ) -> Result<Latency> {
     let mut agent = Agent::new(DdpgConfig::default(), 0)?;
     agent.set_inference(inference);
@@ -765,6 +784,8 @@ fn latency(
     let cfg = RecoveryConfig {
         method,
         noise: model,
+        queue_prior: fused.and_then(|s| s.queue_prior.clone()),
+        fuse: fused.map_or(Fusion::SINGLE, |s| s.fuse),
         ..RecoveryConfig::default()
     };
     let (mut rec_t, mut all_t, mut rest_sum) = (Vec::new(), Vec::new(), 0.0);
@@ -780,9 +801,36 @@ fn latency(
         };
         let mut msg = measurement(header, &a, &sample.x)?;
         noise.corrupt_measurement(&mut msg);
+        // The measurements of the steps before (what the sensor sent since the last decision).
+        let steps = cfg.fuse.steps as usize;
+        let hist = &sample.history[..sample.history.len().saturating_sub(1)];
+        let older: Vec<Vec<f32>> = hist
+            .iter()
+            .rev()
+            .take(steps.saturating_sub(1))
+            .enumerate()
+            .map(|(age, x)| {
+                let h = Header {
+                    seq: HISTORY_SEQ + (k as u64) * 64 + age as u64 + 1,
+                    ..header
+                };
+                let mut m = measurement(h, &a, x)?;
+                noise.corrupt_measurement(&mut m);
+                Ok(m.values)
+            })
+            .collect::<Result<_>>()?;
         let mut rec = Recovery::new(id, &a, &cfg)?;
+        // Every measurement fused is pushed (checked, projected) inside the timed decision.
         let t0 = Instant::now();
-        let out = rec.recover(&msg)?;
+        let out = if steps == 1 {
+            rec.recover(&msg)?
+        } else {
+            for (age, values) in older.iter().enumerate().rev() {
+                rec.push_values(WINDOW_SEQ - age as u64 - 1, values)?;
+            }
+            rec.push_values(WINDOW_SEQ, &msg.values)?;
+            rec.recover_fused()?
+        };
         let t1 = Instant::now();
         let d = choose_phase(&out.x_defuzi, &sample.phase_lanes)?;
         let seg = segment_state(&out.x_defuzi, SEGMENTS)?;
@@ -804,6 +852,8 @@ fn latency(
     all_t.sort_by(f64::total_cmp);
     Ok(Latency {
         method,
+        setting: fused.map_or_else(|| "default".to_owned(), |s| s.label.clone()),
+        fuse: cfg.fuse.steps,
         inference,
         noise: noise_label(&model),
         noise_kind: noise_kind(&model),
@@ -1011,6 +1061,7 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
         .iter()
         .map(|&m| Setting::default_for(m))
         .chain([Method::Fista, Method::Bpdn].map(Setting::queue))
+        .chain([fused_candidate()])
         .collect();
     let mut cells = Vec::new();
     for &z in &zs {
@@ -1035,16 +1086,25 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
                 method,
                 NoiseModel::Gaussian { scale: 1.0 },
                 inference,
+                None,
             )?);
         }
     }
+    let candidate = fused_candidate();
+    lat.push(latency(
+        &samples,
+        candidate.method,
+        NoiseModel::Gaussian { scale: 1.0 },
+        Inference::Plain,
+        Some(&candidate),
+    )?);
     say!(
         opts.json,
         "\nFuzzyLight per-decision latency (z = 20, gaussian:1; recovery + phase rule + segment state + actor forward), single thread:"
     );
     say!(
         opts.json,
-        "{:<6} {:<7} {:>6} {:>12} {:>12} {:>12} {:>13} {:>13} {:>10}",
+        "{:<30} {:<7} {:>6} {:>12} {:>12} {:>12} {:>13} {:>13} {:>10}",
         "method",
         "actor",
         "n",
@@ -1058,8 +1118,12 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
     for l in &lat {
         say!(
             opts.json,
-            "{:<6} {:<7} {:>6} {:>9.4} ms {:>9.4} ms {:>9.4} ms {:>10.4} ms {:>10.4} ms {:>7.2} ms",
-            method_name(l.method),
+            "{:<30} {:<7} {:>6} {:>9.4} ms {:>9.4} ms {:>9.4} ms {:>10.4} ms {:>10.4} ms {:>7.2} ms",
+            if l.setting == "default" {
+                method_name(l.method).to_owned()
+            } else {
+                format!("{} {}", method_name(l.method), l.setting)
+            },
             l.inference.name(),
             l.decisions,
             l.recovery_ms_mean,
@@ -1099,21 +1163,19 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
     let mut fusion = Vec::new();
     if opts.fuse_sweep {
         let mut settings = Vec::new();
-        for (steps, decay, kappa) in [
-            (3, 0.7, 0.0),
-            (8, 0.8, 0.0),
-            (12, 0.7, 0.0),
-            (12, 0.8, 0.0),
-            (15, 0.75, 0.0),
-            (8, 0.8, 3.0),
-            (12, 0.75, 3.0),
-            (15, 0.8, 3.0),
-            (12, 0.75, 3.5),
-            (15, 0.8, 3.5),
-            (12, 0.75, 4.0),
-            (15, 0.8, 4.0),
+        for (steps, decay, kappa, min_snr) in [
+            (3, 0.7, 0.0, 0.0),
+            (8, 0.8, 0.0, 0.0),
+            (12, 0.7, 0.0, 0.0),
+            (15, 0.75, 0.0, 0.0),
+            (8, 0.8, 3.0, 0.0),
+            (12, 0.7, 3.0, 0.0),
+            (12, 0.75, 4.0, 0.0),
+            (8, 0.8, 3.0, 2.0),
+            (10, 0.75, 3.0, 2.0),
+            (12, 0.7, 3.0, 2.0),
         ] {
-            settings.push(Setting::queue(Method::Fista).fused(steps, decay, kappa));
+            settings.push(Setting::queue(Method::Fista).fused(steps, decay, kappa, min_snr));
         }
         let t = Instant::now();
         fusion = evaluate(&samples, 20, &noise_models(), &settings)?;

@@ -47,6 +47,9 @@ pub struct RunArgs {
     /// a column fuses only the newest measurements consistent with each other.
     #[arg(long, value_name = "KAPPA", requires = "fuse")]
     pub fuse_change_test: Option<f64>,
+    /// The change test runs only while √z / σ is at least this (`change_test_min_snr`).
+    #[arg(long, value_name = "SNR", requires = "fuse_change_test")]
+    pub fuse_min_snr: Option<f64>,
     /// Noise on the link.
     #[arg(long, default_value = "gaussian:1.0")]
     pub noise: NoiseModel,
@@ -141,6 +144,9 @@ pub fn execute(args: &RunArgs) -> Result<ExitCode> {
         }
         if let Some(kappa) = args.fuse_change_test {
             fuse.change_test = kappa;
+        }
+        if let Some(snr) = args.fuse_min_snr {
+            fuse.change_test_min_snr = snr;
         }
         fuse.validate()
             .map_err(|e| anyhow::anyhow!("--fuse/--fuse-decay/--fuse-change-test: {e}"))?;
