@@ -349,7 +349,11 @@ fn bench_recovery_json_prints_one_row_per_cell_and_latency_row() {
     let accuracy: Vec<&serde_json::Value> =
         rows.iter().filter(|r| r["kind"] == "accuracy").collect();
     let latency: Vec<&serde_json::Value> = rows.iter().filter(|r| r["kind"] == "latency").collect();
-    assert_eq!(latency.len(), 6, "three decoders × two inference paths");
+    assert_eq!(
+        latency.len(),
+        7,
+        "three decoders × two inference paths, and the fused decoder on the plain actor"
+    );
     assert!(
         latency
             .iter()
@@ -368,5 +372,30 @@ fn bench_recovery_json_prints_one_row_per_cell_and_latency_row() {
         noisy["queue_error"].as_f64().unwrap() > clean["queue_error"].as_f64().unwrap(),
         "{clean} {noisy}"
     );
-    assert!(accuracy.iter().all(|r| r["fuse"] == 1));
+    let fused_steps = |r: &serde_json::Value| {
+        if r["solver"] == "fista+queue+fuse" {
+            8
+        } else {
+            1
+        }
+    };
+    assert!(accuracy.iter().all(|r| r["fuse"] == fused_steps(r)));
+    // Fused against single-shot on the same sampled X (JiNan1 under MaxPressure, each older
+    // measurement with its own noise): at Gaussian s = 3 the fused decoder agrees with the
+    // noise-free phase far more often and misjudges each lane's queue far less.
+    let single = cell("gaussian", 3.0, "fista");
+    let fused = cell("gaussian", 3.0, "fista+queue+fuse");
+    assert!(
+        fused["phase_agree"].as_f64().unwrap() > single["phase_agree"].as_f64().unwrap(),
+        "{single} {fused}"
+    );
+    assert!(
+        fused["queue_error"].as_f64().unwrap() < 0.5 * single["queue_error"].as_f64().unwrap(),
+        "{single} {fused}"
+    );
+    let fused_latency = latency
+        .iter()
+        .find(|r| r["fuse"] == 8)
+        .expect("a latency row of the fused decoder");
+    assert_eq!(fused_latency["inference"], "plain", "{fused_latency}");
 }
