@@ -29,11 +29,12 @@ use fuzzylight_controller_node::phase_rule::{
     SEGMENTS, choose_phase, queue_per_lane, segment_state,
 };
 use fuzzylight_controller_node::recovery::{
-    BpdnConfig, FistaConfig, Fusion, Method, QueuePrior, Recovery, RecoveryConfig, RecoveryStats,
+    BpdnConfig, FistaConfig, Fusion, Method, QueuePrior, Recovered, Recovery, RecoveryConfig,
+    RecoveryStats,
 };
 use fuzzylight_proto::{
-    Detection, Detections, HandshakeReply, Header, IntersectionId, MatrixSpec, NoiseModel, Seconds,
-    SensingMatrix, SensorLayout,
+    Detection, Detections, HandshakeReply, Header, IntersectionId, MatrixSpec, Measurement,
+    NoiseModel, Seconds, SensingMatrix, SensorLayout,
 };
 use fuzzylight_sensor_node::sparse::{SparseConfig, VehicleMatrix, build_x, measurement};
 use fuzzylight_sim_world::convert::detections_of;
@@ -649,6 +650,52 @@ const HISTORY_SEQ: u64 = 1 << 40;
 /// The fusion window's sequence number of a sample's newest measurement.
 const WINDOW_SEQ: u64 = 1 << 20;
 
+/// The noisy measurements of up to `count` steps before `sample`'s own, newest first, each
+/// under its own sequence number (its own noise), as a sensor measuring every step sent them.
+fn older_measurements(
+    sample: &Sample,
+    k: usize,
+    header: Header,
+    a: &SensingMatrix,
+    noise: &Noise,
+    count: usize,
+) -> Result<Vec<Vec<f32>>> {
+    let hist = &sample.history[..sample.history.len().saturating_sub(1)];
+    hist.iter()
+        .rev()
+        .take(count)
+        .enumerate()
+        .map(|(age, x)| {
+            let h = Header {
+                seq: HISTORY_SEQ + (k as u64) * 64 + age as u64 + 1,
+                ..header
+            };
+            let mut m = measurement(h, a, x)?;
+            noise.corrupt_measurement(&mut m);
+            Ok(m.values)
+        })
+        .collect()
+}
+
+/// Recovers from `newest` after pushing up to `steps − 1` of `older` (newest first) under
+/// consecutive window numbers; one step is the single-shot decoder.
+fn recover_window(
+    rec: &mut Recovery,
+    steps: usize,
+    older: &[Vec<f32>],
+    newest: &Measurement,
+) -> Result<Recovered> {
+    if steps == 1 {
+        return Ok(rec.recover(newest)?);
+    }
+    let n_old = (steps - 1).min(older.len());
+    for age in (1..=n_old).rev() {
+        rec.push_values(WINDOW_SEQ - age as u64, &older[age - 1])?;
+    }
+    rec.push_values(WINDOW_SEQ, &newest.values)?;
+    Ok(rec.recover_fused()?)
+}
+
 /// Evaluates `settings` on every sample at `z` under every noise model (a fused setting
 /// recovers from the sample's last `fuse.steps` measurements, each with its own noise).
 fn evaluate(
@@ -690,25 +737,7 @@ fn evaluate(
             noise.corrupt_measurement(&mut msg);
             // The measurements of the steps before: each under its own sequence number (its
             // own noise); pushed with consecutive window numbers, the newest (`msg`) last.
-            let older: Vec<Vec<f32>> = if max_fuse > 1 {
-                let hist = &sample.history[..sample.history.len().saturating_sub(1)];
-                hist.iter()
-                    .rev()
-                    .take(max_fuse - 1)
-                    .enumerate()
-                    .map(|(age, x)| {
-                        let h = Header {
-                            seq: HISTORY_SEQ + (k as u64) * 64 + age as u64 + 1,
-                            ..header
-                        };
-                        let mut m = measurement(h, &a, x)?;
-                        noise.corrupt_measurement(&mut m);
-                        Ok(m.values)
-                    })
-                    .collect::<Result<_>>()?
-            } else {
-                Vec::new()
-            };
+            let older = older_measurements(sample, k, header, &a, &noise, max_fuse - 1)?;
             for (si, s) in settings.iter().enumerate() {
                 let cfg = RecoveryConfig {
                     method: s.method,
@@ -721,16 +750,7 @@ fn evaluate(
                 };
                 let mut rec = Recovery::new(id, &a, &cfg)?;
                 let t0 = Instant::now();
-                let out = if s.fuse.steps == 1 {
-                    rec.recover(&msg)?
-                } else {
-                    let n_old = (s.fuse.steps as usize - 1).min(older.len());
-                    for age in (1..=n_old).rev() {
-                        rec.push_values(WINDOW_SEQ - age as u64, &older[age - 1])?;
-                    }
-                    rec.push_values(WINDOW_SEQ, &msg.values)?;
-                    rec.recover_fused()?
-                };
+                let out = recover_window(&mut rec, s.fuse.steps as usize, &older, &msg)?;
                 let ms = t0.elapsed().as_secs_f64() * 1e3;
                 let acc = &mut accs[ni][si];
                 acc.times.push(ms);
@@ -803,34 +823,11 @@ fn latency(
         noise.corrupt_measurement(&mut msg);
         // The measurements of the steps before (what the sensor sent since the last decision).
         let steps = cfg.fuse.steps as usize;
-        let hist = &sample.history[..sample.history.len().saturating_sub(1)];
-        let older: Vec<Vec<f32>> = hist
-            .iter()
-            .rev()
-            .take(steps.saturating_sub(1))
-            .enumerate()
-            .map(|(age, x)| {
-                let h = Header {
-                    seq: HISTORY_SEQ + (k as u64) * 64 + age as u64 + 1,
-                    ..header
-                };
-                let mut m = measurement(h, &a, x)?;
-                noise.corrupt_measurement(&mut m);
-                Ok(m.values)
-            })
-            .collect::<Result<_>>()?;
+        let older = older_measurements(sample, k, header, &a, &noise, steps - 1)?;
         let mut rec = Recovery::new(id, &a, &cfg)?;
         // Every measurement fused is pushed (checked, projected) inside the timed decision.
         let t0 = Instant::now();
-        let out = if steps == 1 {
-            rec.recover(&msg)?
-        } else {
-            for (age, values) in older.iter().enumerate().rev() {
-                rec.push_values(WINDOW_SEQ - age as u64 - 1, values)?;
-            }
-            rec.push_values(WINDOW_SEQ, &msg.values)?;
-            rec.recover_fused()?
-        };
+        let out = recover_window(&mut rec, steps, &older, &msg)?;
         let t1 = Instant::now();
         let d = choose_phase(&out.x_defuzi, &sample.phase_lanes)?;
         let seg = segment_state(&out.x_defuzi, SEGMENTS)?;

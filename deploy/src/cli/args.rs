@@ -1,10 +1,12 @@
-//! Argument groups that several subcommands share: the scenario, the link's faults and noise.
+//! Argument groups that several subcommands share: the scenario, the link's faults and noise,
+//! the decoder's fusion.
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
 use fuzzylight_channel_sim::{LinkConfig, Noise, NoiseConfig, NoiseModel, Window};
+use fuzzylight_controller_node::recovery::Fusion;
 use fuzzylight_harness::experiment::{NamedStrategy, SignalControl};
 use fuzzylight_sim_world::Scenario;
 use fuzzylight_sim_world::scenario::Embedded;
@@ -60,6 +62,46 @@ pub fn signal_control(
     } else {
         SignalControl::Strategy(default)
     })
+}
+
+/// How many measurements FuzzyLight's decoder fuses (`recovery::Fusion`), for `bench` and `run`.
+#[derive(Debug, Clone, Args)]
+pub struct FuseArgs {
+    /// Measurements FuzzyLight's decoder fuses per decision: with more than one the sensors
+    /// measure every step, a lockstep round carries the frames of up to 16 steps
+    /// (`lockstep.frames_per_round`), and a decision decodes the weighted mean of the last
+    /// STEPS measurements (1: the paper's single-shot decoder; default: the controllers').
+    #[arg(long, value_name = "STEPS")]
+    pub fuse: Option<u32>,
+    /// Weight factor per step of age among the fused measurements, in (0, 1].
+    #[arg(long, value_name = "FACTOR", requires = "fuse")]
+    pub fuse_decay: Option<f64>,
+    /// The fusion's change test κ per column of y (`recovery::Fusion::change_test`; 0: none):
+    /// a column fuses only the newest measurements consistent with each other.
+    #[arg(long, value_name = "KAPPA", requires = "fuse")]
+    pub fuse_change_test: Option<f64>,
+    /// The change test runs only while √z / σ is at least this (`change_test_min_snr`).
+    #[arg(long, value_name = "SNR", requires = "fuse_change_test")]
+    pub fuse_min_snr: Option<f64>,
+}
+
+impl FuseArgs {
+    /// The fusion the flags ask for, the unset fields from `base`; `None` without `--fuse`.
+    pub fn fusion(&self, base: Fusion) -> Result<Option<Fusion>> {
+        let Some(steps) = self.fuse else {
+            return Ok(None);
+        };
+        let fusion = Fusion {
+            steps,
+            decay: self.fuse_decay.unwrap_or(base.decay),
+            change_test: self.fuse_change_test.unwrap_or(base.change_test),
+            change_test_min_snr: self.fuse_min_snr.unwrap_or(base.change_test_min_snr),
+        };
+        fusion
+            .validate()
+            .map_err(|e| anyhow::anyhow!("--fuse/--fuse-decay/--fuse-change-test: {e}"))?;
+        Ok(Some(fusion))
+    }
 }
 
 /// Link faults of the simulated channel (all off by default; seeded by --link-seed).

@@ -21,7 +21,7 @@ use fuzzylight_sim_world::Scenario;
 use fuzzylight_sim_world::event_log::EventLogConfig;
 
 use super::args::{
-    LinkArgs, ScenarioArgs, finish_replay, noise_config, signal_control, start_replay,
+    FuseArgs, LinkArgs, ScenarioArgs, finish_replay, noise_config, signal_control, start_replay,
 };
 
 /// `fuzzylight bench`.
@@ -67,21 +67,9 @@ pub struct BenchArgs {
     /// of waiting vehicles per lane; `recovery::QueuePrior`'s defaults).
     #[arg(long)]
     pub queue_prior: bool,
-    /// Measurements FuzzyLight's decoder fuses (`recovery::Fusion`): with more than one the
-    /// sensors measure every step and a decision decodes the weighted mean of the last
-    /// STEPS measurements (1: the paper's single-shot decoder).
-    #[arg(long, value_name = "STEPS")]
-    pub fuse: Option<u32>,
-    /// Weight factor per step of age among the fused measurements, in (0, 1].
-    #[arg(long, value_name = "FACTOR", requires = "fuse")]
-    pub fuse_decay: Option<f64>,
-    /// The fusion's change test κ per column of y (`recovery::Fusion::change_test`; 0: none):
-    /// a column fuses only the newest measurements consistent with each other.
-    #[arg(long, value_name = "KAPPA", requires = "fuse")]
-    pub fuse_change_test: Option<f64>,
-    /// The change test runs only while √z / σ is at least this (`change_test_min_snr`).
-    #[arg(long, value_name = "SNR", requires = "fuse_change_test")]
-    pub fuse_min_snr: Option<f64>,
+    /// The decoder's fusion of successive measurements.
+    #[command(flatten)]
+    pub fusion: FuseArgs,
     /// How FuzzyLight's actor infers its greens: candle (default, the training path) or plain
     /// (a plain-Rust forward pass over the same weights; the same greens, ~20× less CPU).
     #[arg(long, value_enum)]
@@ -250,20 +238,8 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
         config.fuzzy.recovery.queue_prior =
             Some(fuzzylight_controller_node::recovery::QueuePrior::default());
     }
-    if let Some(steps) = args.fuse {
-        let fuse = &mut config.fuzzy.recovery.fuse;
-        fuse.steps = steps;
-        if let Some(decay) = args.fuse_decay {
-            fuse.decay = decay;
-        }
-        if let Some(kappa) = args.fuse_change_test {
-            fuse.change_test = kappa;
-        }
-        if let Some(snr) = args.fuse_min_snr {
-            fuse.change_test_min_snr = snr;
-        }
-        fuse.validate()
-            .map_err(|e| anyhow::anyhow!("--fuse/--fuse-decay/--fuse-change-test: {e}"))?;
+    if let Some(fuse) = args.fusion.fusion(config.fuzzy.recovery.fuse)? {
+        config.fuzzy.recovery.fuse = fuse;
     }
     let (model, mut model_json) = model_for(&scenario, &controller, args.model.as_deref())?;
     let mut agent = agent_for(&controller, model.as_deref(), u64::from(seed))?;
@@ -379,7 +355,7 @@ fn bench_roadnet_plan(args: &BenchArgs, scenario: &Scenario, seed: u32) -> Resul
         (args.recovery.is_some(), "--recovery"),
         (args.inference.is_some(), "--inference"),
         (args.queue_prior, "--queue-prior"),
-        (args.fuse.is_some(), "--fuse"),
+        (args.fusion.fuse.is_some(), "--fuse"),
         (args.spat.is_some(), "--spat"),
     ];
     if let Some((_, flag)) = unused.iter().find(|(given, _)| *given) {

@@ -12,7 +12,7 @@ use fuzzylight_controller_node::fuzzylight::Variant;
 use fuzzylight_harness::experiment::{NamedStrategy, SignalControl};
 use fuzzylight_proto::TimeMode;
 
-use super::args::{LinkArgs, ScenarioArgs, noise_config, signal_control};
+use super::args::{FuseArgs, LinkArgs, ScenarioArgs, noise_config, signal_control};
 use crate::launcher::{LaunchOptions, NodePrograms, print_launch_table, run_deployment};
 
 /// `fuzzylight run`.
@@ -35,21 +35,9 @@ pub struct RunArgs {
     /// nodes and the in-process runs alike.
     #[arg(long, value_enum, default_value = "candle")]
     pub inference: Inference,
-    /// Measurements the FuzzyLight controllers fuse per decision (`recovery::Fusion`; default
-    /// theirs): the sensors then measure every step; a lockstep round carries the frames of up
-    /// to 16 steps (`lockstep.frames_per_round`).
-    #[arg(long, value_name = "STEPS")]
-    pub fuse: Option<u32>,
-    /// Weight factor per step of age among the fused measurements, in (0, 1].
-    #[arg(long, value_name = "FACTOR", requires = "fuse")]
-    pub fuse_decay: Option<f64>,
-    /// The fusion's change test κ per column of y (`recovery::Fusion::change_test`; 0: none):
-    /// a column fuses only the newest measurements consistent with each other.
-    #[arg(long, value_name = "KAPPA", requires = "fuse")]
-    pub fuse_change_test: Option<f64>,
-    /// The change test runs only while √z / σ is at least this (`change_test_min_snr`).
-    #[arg(long, value_name = "SNR", requires = "fuse_change_test")]
-    pub fuse_min_snr: Option<f64>,
+    /// The decoder's fusion of successive measurements.
+    #[command(flatten)]
+    pub fusion: FuseArgs,
     /// Noise on the link.
     #[arg(long, default_value = "gaussian:1.0")]
     pub noise: NoiseModel,
@@ -133,25 +121,12 @@ pub fn execute(args: &RunArgs) -> Result<ExitCode> {
     );
     opts.model = args.model.clone();
     opts.inference = args.inference;
-    if let Some(steps) = args.fuse {
-        let mut fuse = fuzzylight_controller_node::node::ControllerNodeConfig::default()
+    opts.fuse = args.fusion.fusion(
+        fuzzylight_controller_node::node::ControllerNodeConfig::default()
             .fuzzy
             .recovery
-            .fuse;
-        fuse.steps = steps;
-        if let Some(decay) = args.fuse_decay {
-            fuse.decay = decay;
-        }
-        if let Some(kappa) = args.fuse_change_test {
-            fuse.change_test = kappa;
-        }
-        if let Some(snr) = args.fuse_min_snr {
-            fuse.change_test_min_snr = snr;
-        }
-        fuse.validate()
-            .map_err(|e| anyhow::anyhow!("--fuse/--fuse-decay/--fuse-change-test: {e}"))?;
-        opts.fuse = Some(fuse);
-    }
+            .fuse,
+    )?;
     if opts.controller == SignalControl::RoadnetPlan {
         // The strategies need controllable layouts the scenario may not have.
         opts.in_process.clear();
