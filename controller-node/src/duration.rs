@@ -59,9 +59,10 @@ pub use replay::Transition;
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum Inference {
     /// candle's tensors (the training path; about 0.45 ms per decision on one core).
-    #[default]
     Candle,
-    /// A plain-Rust forward pass over candle's weights (tens of microseconds).
+    /// A plain-Rust forward pass over candle's weights (tens of microseconds): the nodes' and
+    /// `bench`'s default since issue 16 (the same greens as candle on the shipped checkpoints).
+    #[default]
     Plain,
 }
 

@@ -115,9 +115,9 @@ pub struct ControllerNodeConfig {
     /// FuzzyLight: the DDPG checkpoint directory (`fuzzylight train --out`); required by the
     /// variants with a learned green unless online learning starts from a fresh agent.
     pub model: Option<PathBuf>,
-    /// FuzzyLight: how the actor infers its greens, `candle` (default) or `plain` (a
-    /// plain-Rust forward pass over the same weights: the same greens at a fraction of the
-    /// CPU). Training passes run on candle either way.
+    /// FuzzyLight: how the actor infers its greens, `plain` (the default: a plain-Rust forward
+    /// pass over the candle weights, the same greens at a fraction of the CPU) or `candle`.
+    /// Training passes run on candle either way.
     pub inference: Inference,
     /// FuzzyLight: on-board training.
     pub learning: OnlineLearning,
@@ -152,7 +152,7 @@ impl Default for ControllerNodeConfig {
             baselines: BaselineConfig::default(),
             fuzzy: FuzzyConfig::default(),
             model: None,
-            inference: Inference::Candle,
+            inference: Inference::default(),
             learning: OnlineLearning::default(),
             key_dir: None,
             matrix: MatrixConfig::default(),

@@ -75,12 +75,24 @@ pub struct Fusion {
 }
 
 impl Default for Fusion {
+    /// The controllers' default, [`Fusion::DEFAULT`].
     fn default() -> Self {
-        Self::SINGLE
+        Self::DEFAULT
     }
 }
 
 impl Fusion {
+    /// The controllers' default: the last 8 measurements (one per second since the last
+    /// decision at the 5 s minimum green plus the clearance), weight 0.8 per second of age,
+    /// the change test at κ = 3 while √z / σ ≥ 2. Measured with `fuzzylight bench-recovery
+    /// --fuse-sweep` (README: "Fusion").
+    pub const DEFAULT: Fusion = Fusion {
+        steps: 8,
+        decay: 0.8,
+        change_test: 3.0,
+        change_test_min_snr: 2.0,
+    };
+
     /// Single-shot decoding (the paper's).
     pub const SINGLE: Fusion = Fusion {
         steps: 1,
@@ -188,14 +200,34 @@ pub struct RecoveryConfig {
     /// hundred at most for real queues).
     pub max_abs_value: f64,
     /// Refine the decoder's X_defuzi under the queue-structure prior ([`QueuePrior`]: one
-    /// contiguous block of waiting vehicles per lane); `None` (the default) keeps the
-    /// column decoder's result.
+    /// contiguous block of waiting vehicles per lane; on by default with its default costs);
+    /// `None` keeps the column decoder's result. In a config file `queue_prior = false` turns
+    /// it off, `queue_prior = true` or a `[fuzzy.recovery.queue_prior]` table turns it on.
+    #[serde(with = "queue_prior::toggle")]
     pub queue_prior: Option<QueuePrior>,
-    /// How many successive measurements a recovery fuses ([`Fusion`]; one by default).
+    /// How many successive measurements a recovery fuses, and how ([`Fusion`];
+    /// [`Fusion::DEFAULT`] by default).
     pub fuse: Fusion,
 }
 
 impl RecoveryConfig {
+    /// The paper's single-shot decoder, the controllers' default before issue 16: the column
+    /// decoder alone on the newest measurement (no queue prior, one fused step). The golden
+    /// values recorded before the fused default reproduce under it (`--fuse 1 --queue-prior
+    /// off`).
+    pub fn single_shot() -> Self {
+        Self {
+            queue_prior: None,
+            fuse: Fusion::SINGLE,
+            ..Self::default()
+        }
+    }
+
+    /// True for the decoder [`RecoveryConfig::single_shot`] describes (any column decoder).
+    pub fn is_single_shot(&self) -> bool {
+        self.queue_prior.is_none() && self.fuse.steps == 1
+    }
+
     /// Checks the settings and the solver parameters they give any A the protocol admits (at
     /// most [`fuzzylight_proto::matrix::MAX_ENTRIES`] entries, so as many rows at most): a
     /// noise scale so large that FISTA's λ or BPDN's δ is not finite is refused here, when a
@@ -275,8 +307,8 @@ impl Default for RecoveryConfig {
             bpdn: BpdnConfig::default(),
             fista: FistaConfig::default(),
             max_abs_value: 1e6,
-            queue_prior: None,
-            fuse: Fusion::SINGLE,
+            queue_prior: Some(QueuePrior::default()),
+            fuse: Fusion::DEFAULT,
         }
     }
 }

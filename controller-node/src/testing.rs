@@ -129,7 +129,7 @@ pub fn config(method: Method, noise: NoiseModel) -> RecoveryConfig {
     RecoveryConfig {
         method,
         noise,
-        ..RecoveryConfig::default()
+        ..RecoveryConfig::single_shot()
     }
 }
 

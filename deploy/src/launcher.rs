@@ -125,6 +125,9 @@ pub struct LaunchOptions {
     /// world's lockstep rounds then carry that many frames (at most
     /// [`MAX_FRAMES_PER_ROUND`](fuzzylight_proto::lockstep::MAX_FRAMES_PER_ROUND)).
     pub fuse: Option<fuzzylight_controller_node::recovery::Fusion>,
+    /// Whether the FuzzyLight controllers refine X under the queue prior (`None`: their
+    /// default, on).
+    pub queue_prior: Option<bool>,
     /// Channel noise.
     pub noise: NoiseModel,
     /// Seed of the channel's noise draws.
@@ -199,8 +202,9 @@ impl LaunchOptions {
             scenario: Scenario::CITY1,
             controller: SignalControl::Strategy(NamedStrategy::FuzzyLight(Variant::Full)),
             model: None,
-            inference: Inference::Candle,
+            inference: Inference::default(),
             fuse: None,
+            queue_prior: None,
             noise: NoiseModel::Gaussian { scale: 1.0 },
             noise_seed: 0,
             link: fuzzylight_channel_sim::LinkConfig::default(),
@@ -971,9 +975,7 @@ impl Deployment {
                 c.zenoh = client(c.zenoh);
                 // The recovery assumes the link's noise, as in the in-process episode.
                 c.fuzzy.recovery.noise = o.noise;
-                if let Some(fuse) = o.fuse {
-                    c.fuzzy.recovery.fuse = fuse;
-                }
+                apply_decoder(&mut c.fuzzy.recovery, o.fuse, o.queue_prior);
                 if let Some(e) = &o.node_settings {
                     c.baselines = e.baselines.clone();
                     c.matrix = e.matrix.clone();
@@ -1346,7 +1348,7 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
     let link = options.link.clone();
     let key_dir = options.key_dir.clone();
     let inference = options.inference;
-    let fuse = options.fuse;
+    let (fuse, queue_prior) = (options.fuse, options.queue_prior);
     let noise = fuzzylight_channel_sim::NoiseConfig {
         model: options.noise,
         seed: options.noise_seed,
@@ -1388,9 +1390,7 @@ pub fn run_deployment(options: LaunchOptions) -> Result<LaunchResult> {
             decision_steps: decision_steps_for(world.interval()),
             ..EpisodeConfig::default()
         };
-        if let Some(fuse) = fuse {
-            config.fuzzy.recovery.fuse = fuse;
-        }
+        apply_decoder(&mut config.fuzzy.recovery, fuse, queue_prior);
         let result = if spec.needs_agent() {
             // The same checkpoint the controller nodes run (the shipped one by default).
             let mut agent = match &model {
@@ -1506,4 +1506,19 @@ fn absolute(path: PathBuf) -> PathBuf {
         return path;
     }
     std::env::current_dir().map_or(path.clone(), |d| d.join(&path))
+}
+
+/// The decoder overrides of [`LaunchOptions`] (`fuse`, `queue_prior`) on a controller's recovery
+/// settings, the same for the nodes and the in-process runs.
+fn apply_decoder(
+    recovery: &mut fuzzylight_controller_node::recovery::RecoveryConfig,
+    fuse: Option<fuzzylight_controller_node::recovery::Fusion>,
+    queue_prior: Option<bool>,
+) {
+    if let Some(fuse) = fuse {
+        recovery.fuse = fuse;
+    }
+    if let Some(on) = queue_prior {
+        recovery.queue_prior = on.then(fuzzylight_controller_node::recovery::QueuePrior::default);
+    }
 }

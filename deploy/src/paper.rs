@@ -738,6 +738,7 @@ fn export_models(opts: &PaperOptions) -> Result<()> {
                 fuzzylight_sim_world::Scenario::from_args(Some(&d.roadnet()), Some(&d.flow()))?;
             let (roadnet_sha256, flow_sha256) = crate::models::scenario_digests(&scenario)?
                 .context("a benchmark dataset is given by files")?;
+            let recovery = fuzzylight_controller_node::recovery::RecoveryConfig::default();
             let provenance = Provenance {
                 method: method.name().to_owned(),
                 dataset: dataset.key(),
@@ -747,17 +748,30 @@ fn export_models(opts: &PaperOptions) -> Result<()> {
                 noise_seed: opts.seed,
                 seed: opts.seed,
                 rounds: u64::from(opts.rounds),
-                decoder: "fista".to_owned(),
-                fused_steps: 1,
+                // The training's evaluations ran the controllers' default decoder on candle.
+                decoder: decoder_name(recovery.method).to_owned(),
+                queue_prior: recovery.queue_prior.is_some(),
+                fuse: recovery.fuse,
                 inference: "candle".to_owned(),
                 eval_log_att_noise_free: last.eval_att,
                 eval_log_att_noisy: last.noisy_eval_att,
+                single_shot: None,
             };
             set_provenance(&out, provenance)
                 .with_context(|| format!("writing the provenance into {}", out.display()))?;
         }
     }
     Ok(())
+}
+
+/// The name `--recovery` gives a column decoder.
+fn decoder_name(method: fuzzylight_controller_node::recovery::Method) -> &'static str {
+    use fuzzylight_controller_node::recovery::Method;
+    match method {
+        Method::Bpdn => "bpdn",
+        Method::Fista => "fista",
+        Method::LeastSquares => "least-squares",
+    }
 }
 
 /// A finished training run counts only for the same number of rounds.

@@ -141,7 +141,7 @@ pub fn rows(report: &Report) -> Vec<Row> {
                 (m, _, _) => method_name(m),
             },
             inference: None,
-            default: c.method == Method::default() && c.setting == "default",
+            default: c.default,
             fuse: c.fuse,
             entry_exact: Some(c.entry_exact),
             queue_error: Some(c.queue_error),
@@ -157,9 +157,7 @@ pub fn rows(report: &Report) -> Vec<Row> {
         scale: l.scale,
         solver: method_name(l.method),
         inference: Some(l.inference.name()),
-        default: l.method == Method::default()
-            && l.inference == Inference::default()
-            && l.setting == "default",
+        default: l.default,
         fuse: l.fuse,
         entry_exact: None,
         queue_error: None,
@@ -229,6 +227,8 @@ pub struct Cell {
     pub setting: String,
     /// Measurements fused per decision (1: single-shot).
     pub fuse: u32,
+    /// True for the decoder controllers use by default (`RecoveryConfig::default()`).
+    pub default: bool,
     /// Decisions.
     pub decisions: usize,
     /// Share of entries of X_defuzi equal to X.
@@ -265,6 +265,8 @@ pub struct Latency {
     pub fuse: u32,
     /// How the actor inferred (candle or the plain-Rust forward pass).
     pub inference: Inference,
+    /// True for the controllers' default decoder on their default inference path.
+    pub default: bool,
     /// Noise the recovery assumed and the link added.
     pub noise: String,
     /// `none`, `gaussian` or `uniform`.
@@ -589,6 +591,18 @@ impl Setting {
     }
 }
 
+impl Setting {
+    /// True when this is the decoder controllers run by default (`RecoveryConfig::default()`).
+    fn is_controllers_default(&self) -> bool {
+        let d = RecoveryConfig::default();
+        self.method == d.method
+            && self.queue_prior == d.queue_prior
+            && self.fuse == d.fuse
+            && self.bpdn == d.bpdn
+            && self.fista == d.fista
+    }
+}
+
 /// The label of the settings with the queue-structure refinement.
 const QUEUE_SETTING: &str = "queue";
 
@@ -615,6 +629,7 @@ impl Acc {
             method: s.method,
             setting: s.label.clone(),
             fuse: s.fuse.steps,
+            default: s.is_controllers_default(),
             decisions: self.times.len(),
             entry_exact: self.exact as f64 / self.entries.max(1) as f64,
             phase_agree: self.agree as f64 / d,
@@ -638,10 +653,28 @@ fn add_stats(total: &mut RecoveryStats, s: &RecoveryStats) {
     total.fista_unconverged += s.fista_unconverged;
 }
 
-/// The fused decoder the latency rows time beside the single-shot ones: FISTA with the queue
-/// prior, 8 measurements, weight 0.8 per second of age, change test κ = 3 while √z/σ ≥ 2.
-fn fused_candidate() -> Setting {
-    Setting::queue(Method::Fista).fused(8, 0.8, 3.0, 2.0)
+/// The decoder controllers run by default (`RecoveryConfig::default()`: FISTA with the queue
+/// prior, fusing 8 measurements with weight 0.8 per second of age under the change test κ = 3
+/// while √z/σ ≥ 2), scored and timed beside the single-shot decoders.
+fn controllers_default() -> Setting {
+    let d = RecoveryConfig::default();
+    let base = match &d.queue_prior {
+        Some(_) => Setting::queue(d.method),
+        None => Setting::default_for(d.method),
+    };
+    let f = d.fuse;
+    let s = if f.steps > 1 {
+        base.fused(f.steps, f.decay, f.change_test, f.change_test_min_snr)
+    } else {
+        base
+    };
+    Setting {
+        queue_prior: d.queue_prior,
+        fuse: f,
+        bpdn: d.bpdn,
+        fista: d.fista,
+        ..s
+    }
 }
 
 /// Sequence numbers of the older measurements of a sample (their noise): far above the
@@ -847,11 +880,17 @@ fn latency(
     let (rm, am) = (mean(&rec_t), mean(&all_t));
     rec_t.sort_by(f64::total_cmp);
     all_t.sort_by(f64::total_cmp);
+    let default = inference == Inference::default()
+        && fused.map_or_else(
+            || Setting::default_for(method).is_controllers_default(),
+            Setting::is_controllers_default,
+        );
     Ok(Latency {
         method,
         setting: fused.map_or_else(|| "default".to_owned(), |s| s.label.clone()),
         fuse: cfg.fuse.steps,
         inference,
+        default,
         noise: noise_label(&model),
         noise_kind: noise_kind(&model),
         scale: noise_scale(&model),
@@ -1058,7 +1097,7 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
         .iter()
         .map(|&m| Setting::default_for(m))
         .chain([Method::Fista, Method::Bpdn].map(Setting::queue))
-        .chain([fused_candidate()])
+        .chain([controllers_default()])
         .collect();
     let mut cells = Vec::new();
     for &z in &zs {
@@ -1087,7 +1126,7 @@ pub fn run(opts: &BenchOptions) -> Result<Report> {
             )?);
         }
     }
-    let candidate = fused_candidate();
+    let candidate = controllers_default();
     lat.push(latency(
         &samples,
         candidate.method,

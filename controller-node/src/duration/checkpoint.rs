@@ -70,7 +70,7 @@ pub struct CheckpointMeta {
 
 /// The provenance of a checkpoint exported by `fuzzylight paper`: what it was trained on and
 /// how, and the two evaluation log-ATTs that `bench --model` reproduces exactly with the
-/// decoder, fused steps and inference path recorded here.
+/// decoder (column method, queue prior, fusion) and inference path recorded here.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Provenance {
@@ -92,15 +92,31 @@ pub struct Provenance {
     pub rounds: u64,
     /// The recovery decoder of the evaluations (`fista`, `bpdn`, `least-squares`).
     pub decoder: String,
-    /// Measurements fused per decision in the evaluations (1: the newest only).
-    pub fused_steps: u32,
-    /// The actor's inference path in the evaluations (`candle`).
+    /// Whether the evaluations refined X under the queue prior (its default costs).
+    pub queue_prior: bool,
+    /// The evaluations' fusion of successive measurements (`steps` = 1: the newest only).
+    pub fuse: crate::recovery::Fusion,
+    /// The actor's inference path in the evaluations (`candle`, `plain`).
     pub inference: String,
     /// Evaluation log-ATT without noise (s): `bench --model DIR --noise none`.
     pub eval_log_att_noise_free: f64,
     /// Evaluation log-ATT under the training noise (s): `bench --model DIR --noise NOISE
     /// --noise-seed NOISE_SEED`.
     pub eval_log_att_noisy: f64,
+    /// The same two evaluations under the paper's single-shot decoder (`--fuse 1
+    /// --queue-prior off`), when measured: what the default decoder gains.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub single_shot: Option<Evaluation>,
+}
+
+/// A pair of evaluation log-ATTs, noise-free and under the training noise (s).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Evaluation {
+    /// Without noise.
+    pub noise_free: f64,
+    /// Under the training noise with its seed.
+    pub noisy: f64,
 }
 
 /// Why a checkpoint could not be written or read. Every variant names the file.
@@ -541,10 +557,15 @@ mod tests {
             seed: 0,
             rounds: 20,
             decoder: "fista".into(),
-            fused_steps: 1,
-            inference: "candle".into(),
+            queue_prior: true,
+            fuse: crate::recovery::Fusion::DEFAULT,
+            inference: "plain".into(),
             eval_log_att_noise_free: 250.5,
             eval_log_att_noisy: 260.25,
+            single_shot: Some(Evaluation {
+                noise_free: 251.0,
+                noisy: 262.5,
+            }),
         };
         let before = std::fs::read(dir.join(ACTOR_FILE)).unwrap();
         set_provenance(&dir, provenance.clone()).unwrap();

@@ -288,6 +288,63 @@ impl QueueRefiner {
     }
 }
 
+/// Serde of `RecoveryConfig::queue_prior`: `false` (off), `true` (on, the default costs) or a
+/// table of [`QueuePrior`]'s fields (on, the unnamed fields at their defaults); written back as
+/// `false` or the table.
+pub(crate) mod toggle {
+    use std::fmt;
+
+    use super::QueuePrior;
+    use serde::de::{self, MapAccess, Visitor};
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub(crate) fn serialize<S: Serializer>(
+        prior: &Option<QueuePrior>,
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        match prior {
+            None => false.serialize(s),
+            Some(p) => p.serialize(s),
+        }
+    }
+
+    struct Setting;
+
+    impl<'de> Visitor<'de> for Setting {
+        type Value = Option<QueuePrior>;
+
+        fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+            f.write_str("true, false or a table of the queue prior's costs")
+        }
+
+        fn visit_bool<E: de::Error>(self, on: bool) -> Result<Self::Value, E> {
+            Ok(on.then(QueuePrior::default))
+        }
+
+        fn visit_unit<E: de::Error>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+
+        fn visit_none<E: de::Error>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+
+        fn visit_some<D: Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+            d.deserialize_any(Setting)
+        }
+
+        fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<Self::Value, A::Error> {
+            QueuePrior::deserialize(de::value::MapAccessDeserializer::new(map)).map(Some)
+        }
+    }
+
+    pub(crate) fn deserialize<'de, D: Deserializer<'de>>(
+        d: D,
+    ) -> Result<Option<QueuePrior>, D::Error> {
+        d.deserialize_any(Setting)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use rand::{RngExt, SeedableRng};
@@ -421,5 +478,41 @@ mod config_tests {
             ..RecoveryConfig::default()
         };
         ok.validate().unwrap();
+    }
+
+    #[test]
+    fn a_config_turns_the_prior_off_with_false_and_on_with_true_or_a_table() {
+        let parse = |text: &str| toml::from_str::<RecoveryConfig>(text).map(|c| c.queue_prior);
+        assert_eq!(
+            parse("").unwrap(),
+            Some(QueuePrior::default()),
+            "on by default"
+        );
+        assert_eq!(parse("queue_prior = false").unwrap(), None);
+        assert_eq!(
+            parse("queue_prior = true").unwrap(),
+            Some(QueuePrior::default())
+        );
+        let table = parse("[queue_prior]\nstay = 0.5").unwrap().unwrap();
+        assert_eq!(
+            table,
+            QueuePrior {
+                stay: 0.5,
+                ..QueuePrior::default()
+            }
+        );
+        let e = parse("[queue_prior]\nstai = 0.5").unwrap_err().to_string();
+        assert!(e.contains("stai"), "an unknown field is named: {e}");
+        let e = parse("queue_prior = 3").unwrap_err().to_string();
+        assert!(e.contains("true, false or a table"), "{e}");
+        // Written back as it reads.
+        for c in [RecoveryConfig::default(), RecoveryConfig::single_shot()] {
+            let text = toml::to_string(&c).unwrap();
+            assert_eq!(
+                toml::from_str::<RecoveryConfig>(&text).unwrap(),
+                c,
+                "{text}"
+            );
+        }
     }
 }

@@ -31,7 +31,7 @@ fn header(seq: u64, epoch: u32) -> Header {
 #[test]
 fn rejects_bad_measurements_with_typed_errors() {
     let a = matrix(20, 3);
-    let mut rec = Recovery::new(ID, &a, &RecoveryConfig::default()).unwrap();
+    let mut rec = Recovery::new(ID, &a, &RecoveryConfig::single_shot()).unwrap();
     let good = Measurement {
         header: header(1, 3),
         fingerprint: a.fingerprint(),
@@ -134,7 +134,7 @@ fn rejects_bad_configs() {
         (
             RecoveryConfig {
                 max_abs_value: 0.0,
-                ..RecoveryConfig::default()
+                ..RecoveryConfig::single_shot()
             },
             "max_abs_value",
         ),
@@ -143,7 +143,7 @@ fn rejects_bad_configs() {
                 noise: NoiseModel::Gaussian {
                     scale: f64::INFINITY,
                 },
-                ..RecoveryConfig::default()
+                ..RecoveryConfig::single_shot()
             },
             "noise scale",
         ),
@@ -153,7 +153,7 @@ fn rejects_bad_configs() {
                     tol: 0.0,
                     ..FistaConfig::default()
                 },
-                ..RecoveryConfig::default()
+                ..RecoveryConfig::single_shot()
             },
             "fista.tol",
         ),
@@ -164,7 +164,7 @@ fn rejects_bad_configs() {
                     max_iter: 0,
                     ..BpdnConfig::default()
                 },
-                ..RecoveryConfig::default()
+                ..RecoveryConfig::single_shot()
             },
             "bpdn.max_iter",
         ),
@@ -457,7 +457,7 @@ fn the_window_slides_by_sequence_number() {
     let a = matrix(20, 1);
     let cfg = RecoveryConfig {
         fuse: Fusion::window(3, 0.5),
-        ..RecoveryConfig::default()
+        ..RecoveryConfig::single_shot()
     };
     let mut rec = Recovery::new(ID, &a, &cfg).unwrap();
     assert_eq!(
@@ -505,7 +505,7 @@ fn the_fused_measurement_is_the_weighted_mean() {
     for (decay, older, newer, expect) in [(1.0, &neg, &y, None), (0.5, &triple, &zero, Some(&x))] {
         let cfg = RecoveryConfig {
             fuse: Fusion::window(2, decay),
-            ..RecoveryConfig::default()
+            ..RecoveryConfig::single_shot()
         };
         let mut rec = Recovery::new(ID, &a, &cfg).unwrap();
         rec.push_values(1, older).unwrap();
@@ -535,7 +535,7 @@ fn bad_fusion_settings_are_config_errors() {
     ] {
         let cfg = RecoveryConfig {
             fuse,
-            ..RecoveryConfig::default()
+            ..RecoveryConfig::single_shot()
         };
         let e = cfg.validate().unwrap_err().to_string();
         assert!(e.contains(what), "{e}");

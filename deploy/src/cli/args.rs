@@ -64,13 +64,30 @@ pub fn signal_control(
     })
 }
 
-/// How many measurements FuzzyLight's decoder fuses (`recovery::Fusion`), for `bench` and `run`.
+/// On or off (`--queue-prior off`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Toggle {
+    /// On.
+    On,
+    /// Off.
+    Off,
+}
+
+/// FuzzyLight's decoder beyond its column method: the queue prior and the fusion of successive
+/// measurements (`recovery::QueuePrior`, `recovery::Fusion`), for `bench` and `run`. Without
+/// these flags the controllers' default decoder runs (queue prior on, `Fusion::DEFAULT`);
+/// `--fuse 1 --queue-prior off` is the paper's single-shot decoder.
 #[derive(Debug, Clone, Args)]
 pub struct FuseArgs {
+    /// Refine the recovered X under the queue-structure prior (one contiguous block of waiting
+    /// vehicles per lane; `recovery::QueuePrior`'s defaults): `on` (the default; a bare
+    /// `--queue-prior` means on) or `off`.
+    #[arg(long, value_name = "on|off", num_args = 0..=1, default_missing_value = "on")]
+    pub queue_prior: Option<Toggle>,
     /// Measurements FuzzyLight's decoder fuses per decision: with more than one the sensors
     /// measure every step, a lockstep round carries the frames of up to 16 steps
     /// (`lockstep.frames_per_round`), and a decision decodes the weighted mean of the last
-    /// STEPS measurements (1: the paper's single-shot decoder; default: the controllers').
+    /// STEPS measurements (1: single-shot, as in the paper; default: the controllers', 8).
     #[arg(long, value_name = "STEPS")]
     pub fuse: Option<u32>,
     /// Weight factor per step of age among the fused measurements, in (0, 1].
@@ -86,6 +103,11 @@ pub struct FuseArgs {
 }
 
 impl FuseArgs {
+    /// `--queue-prior`: `Some(on)` when given.
+    pub fn queue_prior(&self) -> Option<bool> {
+        self.queue_prior.map(|t| t == Toggle::On)
+    }
+
     /// The fusion the flags ask for, the unset fields from `base`; `None` without `--fuse`.
     pub fn fusion(&self, base: Fusion) -> Result<Option<Fusion>> {
         let Some(steps) = self.fuse else {

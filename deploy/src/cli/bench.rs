@@ -63,15 +63,11 @@ pub struct BenchArgs {
     /// Recovery decoder of FuzzyLight: fista (default), bpdn (clarabel), least-squares.
     #[arg(long, value_enum)]
     pub recovery: Option<RecoveryMethod>,
-    /// Refine FuzzyLight's recovered X under the queue-structure prior (one contiguous block
-    /// of waiting vehicles per lane; `recovery::QueuePrior`'s defaults).
-    #[arg(long)]
-    pub queue_prior: bool,
     /// The decoder's fusion of successive measurements.
     #[command(flatten)]
     pub fusion: FuseArgs,
-    /// How FuzzyLight's actor infers its greens: candle (default, the training path) or plain
-    /// (a plain-Rust forward pass over the same weights; the same greens, ~20× less CPU).
+    /// How FuzzyLight's actor infers its greens: plain (the default: a plain-Rust forward pass
+    /// over the candle weights; the same greens, ~20× less CPU) or candle (the training path).
     #[arg(long, value_enum)]
     pub inference: Option<Inference>,
     /// Link faults of the channel.
@@ -234,17 +230,17 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
     if let Some(method) = args.recovery {
         config.fuzzy.recovery.method = method;
     }
-    if args.queue_prior {
+    if let Some(on) = args.fusion.queue_prior() {
         config.fuzzy.recovery.queue_prior =
-            Some(fuzzylight_controller_node::recovery::QueuePrior::default());
+            on.then(fuzzylight_controller_node::recovery::QueuePrior::default);
     }
     if let Some(fuse) = args.fusion.fusion(config.fuzzy.recovery.fuse)? {
         config.fuzzy.recovery.fuse = fuse;
     }
     let (model, mut model_json) = model_for(&scenario, &controller, args.model.as_deref())?;
     let mut agent = agent_for(&controller, model.as_deref(), u64::from(seed))?;
-    if let (Some(inference), Some((agent, _))) = (args.inference, agent.as_mut()) {
-        agent.set_inference(inference);
+    if let Some((agent, _)) = agent.as_mut() {
+        agent.set_inference(args.inference.unwrap_or_default());
     }
     if let (Some((agent, _)), Some(obj)) = (agent.as_ref(), model_json.as_object_mut()) {
         obj.insert("inference".into(), agent.inference().name().into());
@@ -354,7 +350,7 @@ fn bench_roadnet_plan(args: &BenchArgs, scenario: &Scenario, seed: u32) -> Resul
         (args.model.is_some(), "--model"),
         (args.recovery.is_some(), "--recovery"),
         (args.inference.is_some(), "--inference"),
-        (args.queue_prior, "--queue-prior"),
+        (args.fusion.queue_prior.is_some(), "--queue-prior"),
         (args.fusion.fuse.is_some(), "--fuse"),
         (args.spat.is_some(), "--spat"),
     ];

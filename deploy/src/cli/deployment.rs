@@ -30,10 +30,10 @@ pub struct RunArgs {
     /// city2-gaussian1 under --scenario city2, city1-gaussian1 otherwise).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// How the FuzzyLight actors infer: candle (default) or plain (a plain-Rust forward pass
-    /// over the same weights; the same greens at a fraction of the CPU), in the controller
-    /// nodes and the in-process runs alike.
-    #[arg(long, value_enum, default_value = "candle")]
+    /// How the FuzzyLight actors infer: plain (the default: a plain-Rust forward pass over the
+    /// candle weights; the same greens at a fraction of the CPU) or candle (the training path),
+    /// in the controller nodes and the in-process runs alike.
+    #[arg(long, value_enum, default_value = "plain")]
     pub inference: Inference,
     /// The decoder's fusion of successive measurements.
     #[command(flatten)]
@@ -127,6 +127,7 @@ pub fn execute(args: &RunArgs) -> Result<ExitCode> {
             .recovery
             .fuse,
     )?;
+    opts.queue_prior = args.fusion.queue_prior();
     if opts.controller == SignalControl::RoadnetPlan {
         // The strategies need controllable layouts the scenario may not have.
         opts.in_process.clear();

@@ -341,9 +341,10 @@ fn bench_recovery_json_prints_one_row_per_cell_and_latency_row() {
             ["none", "gaussian", "uniform"].contains(&r["noise"].as_str().unwrap()),
             "{r}"
         );
-        // The default decoder, and on latency rows the default inference path.
-        let default =
-            r["solver"] == "fista" && (r["kind"] == "accuracy" || r["inference"] == "candle");
+        // The default decoder (FISTA + queue prior + fusion of 8), and on latency rows the
+        // default inference path (plain).
+        let default = r["solver"] == "fista+queue+fuse"
+            && (r["kind"] == "accuracy" || r["inference"] == "plain");
         assert_eq!(r["default"], default, "{r}");
     }
     let accuracy: Vec<&serde_json::Value> =

@@ -5,6 +5,11 @@
 //! throughput, vehicles, clearance violations and the state hash. The distributed run of the
 //! main job is checked against the same file by `tests/tests/e2e.rs`.
 //!
+//! Issue 16 made the fused decoder (queue prior, 8 measurements) FuzzyLight's default: the
+//! `city1/fuzzylight/*` cells and the main job were re-recorded under it, and the
+//! `*/single-shot` cells run the decoder of before (`--fuse 1 --queue-prior off`) against the
+//! values recorded at a1d7df2.
+//!
 //! Each cell runs the built `fuzzylight` binary, so the whole CLI path is covered.
 
 use std::path::{Path, PathBuf};
@@ -34,7 +39,8 @@ fn every_golden_cell_is_reproduced_exactly() {
     let cells: Vec<Value> = serde_json::from_str(GOLDEN).expect("golden.json");
     let mut failures = Vec::new();
     let mut checked = 0;
-    // The FuzzyLight cells run twice: on candle (as recorded) and on the plain-Rust actor.
+    // The FuzzyLight cells run twice: on the default plain-Rust actor and on candle (the
+    // single-shot cells were recorded on candle; both paths give the same greens).
     let runs = cells
         .iter()
         .filter(|c| c["command"] == "bench")
@@ -44,7 +50,7 @@ fn every_golden_cell_is_reproduced_exactly() {
                 .unwrap()
                 .iter()
                 .any(|a| a == "fuzzylight");
-            let plain = fuzzy.then_some((c, Some("plain")));
+            let plain = fuzzy.then_some((c, Some("candle")));
             std::iter::once((c, None)).chain(plain)
         });
     for (cell, inference) in runs {
@@ -96,8 +102,8 @@ fn every_golden_cell_is_reproduced_exactly() {
     }
     assert_eq!(
         checked,
-        24 + 2,
-        "golden bench cells (and the two on the plain actor)"
+        26 + 4,
+        "golden bench cells (and the four FuzzyLight ones on candle)"
     );
     assert!(
         failures.is_empty(),

@@ -41,8 +41,9 @@ fn the_city2_checkpoint_is_ahead_of_every_baseline_on_city2_clean_and_noisy() {
 /// exported by `fuzzylight paper`): `bench --controller METHOD` on its dataset, without
 /// `--model`, picks it (the JSON's `model` names it) and reproduces both evaluation log-ATTs
 /// its `meta.json` records exactly, noise-free and under the training noise with its seed,
-/// with the decoder it records — on the inference path it records and on the plain-Rust
-/// actor.
+/// with the decoder it records (column method, queue prior, fusion) — on the inference path it
+/// records and on the other one — and, where it records them, the single-shot decoder's two
+/// (`--fuse 1 --queue-prior off`).
 #[test]
 fn each_dataset_checkpoint_is_picked_by_bench_and_reproduces_its_recorded_numbers() {
     use fuzzylight_sim_world::data::{self, Dataset};
@@ -72,41 +73,91 @@ fn each_dataset_checkpoint_is_picked_by_bench_and_reproduces_its_recorded_number
         ) else {
             continue;
         };
-        for (noise, key) in [
-            ("none".to_owned(), "eval_log_att_noise_free"),
+        let f = &p["fuse"];
+        let recorded_decoder: Vec<String> = [
+            "--queue-prior",
+            if p["queue_prior"] == true {
+                "on"
+            } else {
+                "off"
+            },
+            "--fuse",
+            &f["steps"].to_string(),
+            "--fuse-decay",
+            &f["decay"].to_string(),
+            "--fuse-change-test",
+            &f["change_test"].to_string(),
+            "--fuse-min-snr",
+            &f["change_test_min_snr"].to_string(),
+        ]
+        .map(str::to_owned)
+        .to_vec();
+        let single_shot: Vec<String> = ["--queue-prior", "off", "--fuse", "1"]
+            .map(str::to_owned)
+            .to_vec();
+        let recorded_inference = p["inference"].as_str().unwrap();
+        let other_inference = if recorded_inference == "plain" {
+            "candle"
+        } else {
+            "plain"
+        };
+        let mut runs = Vec::new();
+        for (noise, key, single) in [
+            ("none".to_owned(), "eval_log_att_noise_free", "noise_free"),
             (
                 p["noise"].as_str().unwrap().to_owned(),
                 "eval_log_att_noisy",
+                "noisy",
             ),
         ] {
-            // The recorded inference path, and the plain-Rust actor: the same greens, so the
-            // same log-ATT to the last digit.
-            for inference in [p["inference"].as_str().unwrap(), "plain"] {
-                let out = run_ok(
-                    fuzzylight()
-                        .args(["bench", "--json", "--controller", method])
-                        .arg("--roadnet")
-                        .arg(&roadnet)
-                        .arg("--flow")
-                        .arg(&flow)
-                        .args(["--noise", &noise])
-                        .args(["--noise-seed", &p["noise_seed"].to_string()])
-                        .args(["--seed", &p["seed"].to_string()])
-                        .args(["--recovery", p["decoder"].as_str().unwrap()])
-                        .args(["--inference", inference]),
-                );
-                let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-                assert_eq!(v["model"]["source"], "shipped", "{name} {noise}: {v}");
-                assert_eq!(v["model"]["name"], name.as_str(), "{name} {noise}");
-                assert_eq!(v["model"]["inference"], inference, "{name} {noise}");
-                assert_eq!(
-                    v["log_att"].as_f64().unwrap(),
-                    p[key].as_f64().unwrap(),
-                    "{name} under {noise}, {inference} inference: bench does not reproduce the \
-                     recorded {key}"
-                );
-                assert_eq!(v["clearance_violations"], 0, "{name} {noise}");
+            // The recorded inference path, and the other one: the same greens, so the same
+            // log-ATT to the last digit.
+            for inference in [recorded_inference, other_inference] {
+                runs.push((
+                    noise.clone(),
+                    &recorded_decoder,
+                    inference,
+                    p[key].as_f64(),
+                    key,
+                ));
             }
+            let single_shot_att = p["single_shot"].get(single).and_then(|v| v.as_f64());
+            if single_shot_att.is_some() {
+                runs.push((
+                    noise.clone(),
+                    &single_shot,
+                    recorded_inference,
+                    single_shot_att,
+                    single,
+                ));
+            }
+        }
+        for (noise, decoder, inference, want, key) in runs {
+            let out = run_ok(
+                fuzzylight()
+                    .args(["bench", "--json", "--controller", method])
+                    .arg("--roadnet")
+                    .arg(&roadnet)
+                    .arg("--flow")
+                    .arg(&flow)
+                    .args(["--noise", &noise])
+                    .args(["--noise-seed", &p["noise_seed"].to_string()])
+                    .args(["--seed", &p["seed"].to_string()])
+                    .args(["--recovery", p["decoder"].as_str().unwrap()])
+                    .args(decoder)
+                    .args(["--inference", inference]),
+            );
+            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+            assert_eq!(v["model"]["source"], "shipped", "{name} {noise}: {v}");
+            assert_eq!(v["model"]["name"], name.as_str(), "{name} {noise}");
+            assert_eq!(v["model"]["inference"], inference, "{name} {noise}");
+            assert_eq!(
+                v["log_att"].as_f64(),
+                want,
+                "{name} under {noise}, {decoder:?}, {inference} inference: bench does not \
+                 reproduce the recorded {key}"
+            );
+            assert_eq!(v["clearance_violations"], 0, "{name} {noise}");
         }
         checked += 1;
     }
@@ -229,9 +280,9 @@ fn on_every_benchmark_dataset_a_shipped_fuzzylight_is_ahead_of_every_baseline_an
     );
 }
 
-/// `bench --queue-prior`: the queue-structure refinement of the recovered X makes JiNan1's
-/// shipped FuzzyLight-Plus lose less to noise (measured 257.32 → 251.50 under Gaussian s = 1)
-/// and changes nothing without noise.
+/// `bench --queue-prior on|off` on the single-shot decoder (`--fuse 1`): the queue-structure
+/// refinement of the recovered X makes JiNan1's shipped FuzzyLight-Plus lose less to noise
+/// (measured 257.32 → 251.50 under Gaussian s = 1) and changes nothing without noise.
 #[test]
 fn the_queue_prior_makes_the_shipped_checkpoint_lose_less_to_noise() {
     use fuzzylight_sim_world::data::{self, Dataset};
@@ -248,10 +299,8 @@ fn the_queue_prior_makes_the_shipped_checkpoint_lose_less_to_noise() {
             .arg(&roadnet)
             .arg("--flow")
             .arg(&flow)
-            .args(["--noise", noise]);
-        if prior {
-            cmd.arg("--queue-prior");
-        }
+            .args(["--noise", noise, "--fuse", "1"])
+            .args(["--queue-prior", if prior { "on" } else { "off" }]);
         let v: serde_json::Value = serde_json::from_slice(&run_ok(&mut cmd).stdout).unwrap();
         v["log_att"].as_f64().unwrap()
     };
