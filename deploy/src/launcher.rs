@@ -267,6 +267,7 @@ impl LaunchOptions {
         config.noise.model = self.noise;
         config.noise.seed = self.noise_seed;
         config.link = self.link.clone();
+        apply_decoder(&mut config.fuzzy.recovery, self.fuse, self.queue_prior);
         let agent = match (&self.model, &controller) {
             (Some(dir), NamedStrategy::FuzzyLight(v)) if v.learns() => {
                 let abs = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.clone());
@@ -281,6 +282,7 @@ impl LaunchOptions {
         // Keyed: the recorder opens what the controllers accept with the pairs' keys and
         // records it opened; the file holds no key, a replay runs under fresh keys.
         setup.keyed = self.key_dir.is_some();
+        setup.inference = self.inference;
         setup.node_overrides = self
             .extra
             .iter()

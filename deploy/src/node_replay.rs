@@ -31,7 +31,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow};
-use fuzzylight_harness::experiment::SignalControl;
+use fuzzylight_harness::experiment::{NamedStrategy, SignalControl};
 use fuzzylight_harness::recording::{
     AgentSource, Difference, Ordered, Pace, RecordingSummary, ReplayError, ReplayFrom,
     ReplayOptions, ReplayReport, compare, describe, fresh_key, recorded_checkpoint, summarise,
@@ -46,6 +46,7 @@ use fuzzylight_proto::{
 };
 use fuzzylight_runtime::detector::DetectorFeed;
 use fuzzylight_runtime::{ZenohConfig, ZenohMode};
+use fuzzylight_sim_world::frame_ring::FrameRing;
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::SampleKind;
@@ -410,6 +411,9 @@ struct StepGroup {
     dues: Vec<Due>,
     /// The first detections of each intersection at this step.
     detections: BTreeMap<u32, Detections>,
+    /// Each due intersection's frames kept since its last round, oldest first (a fusing
+    /// controller's: [`FrameRing`], as the world keeps them).
+    between: BTreeMap<u32, Vec<Detections>>,
     /// Each due intersection's next recorded decision (its status step), when the look-ahead
     /// found one.
     next_decision: BTreeMap<u32, u64>,
@@ -437,11 +441,20 @@ struct Steps {
     /// The recorded messages to the controllers not yet checked, with the offset of the
     /// first of each key.
     received: BTreeMap<MessageKeyOf, (u64, BTreeSet<Vec<u8>>)>,
+    /// Per intersection, the recorded frames of the steps it was not due at, kept for its next
+    /// round as the world keeps them (in file order, so the look-ahead does not change them).
+    rings: Vec<FrameRing>,
+    /// The frames a round carried.
+    frames_per_round: u32,
 }
 
 impl Steps {
-    fn new(ordered: Ordered, n: usize) -> Self {
+    /// The steps of a recording of `n` intersections whose rounds carried `frames_per_round`
+    /// frames.
+    fn new(ordered: Ordered, n: usize, frames_per_round: u32) -> Self {
         Self {
+            rings: vec![FrameRing::new(frames_per_round); n],
+            frames_per_round,
             ordered,
             peeked: None,
             ahead: Default::default(),
@@ -475,6 +488,7 @@ impl Steps {
                 step,
                 dues: Vec::new(),
                 detections: BTreeMap::new(),
+                between: BTreeMap::new(),
                 next_decision: BTreeMap::new(),
             };
             let mut bytes = 0;
@@ -486,6 +500,21 @@ impl Steps {
                 }
                 bytes += self.take(&mut group, offset, r);
                 record = self.next_record()?;
+            }
+            // A due intersection's round takes the frames kept since its last; every other
+            // intersection's frame of this step is kept for its next.
+            for due in &group.dues {
+                if let Some(ring) = self.rings.get_mut(due.id.index()) {
+                    if ring.keeps() {
+                        group.between.insert(due.id.0, ring.take());
+                    }
+                }
+            }
+            let due: BTreeSet<u32> = group.dues.iter().map(|d| d.id.0).collect();
+            for (i, d) in &group.detections {
+                if let (false, Some(ring)) = (due.contains(i), self.rings.get_mut(*i as usize)) {
+                    ring.keep(d.clone());
+                }
             }
             if !group.dues.is_empty() {
                 return Ok(Some((group, bytes)));
@@ -589,6 +618,8 @@ struct Pending {
     due: usize,
     status: Vec<u8>,
     detections: Option<Detections>,
+    /// The frames kept since its last round, written before its own on the first sending.
+    between: Vec<Detections>,
 }
 
 /// Replays a recording's detections into real node processes (see the module docs). Prints
@@ -678,7 +709,18 @@ pub fn replay_into_nodes(
              checkpoint does not reproduce: decisions are expected to differ"
         );
     }
-    let mut steps = Steps::new(Ordered::open(&options.path, &summary)?, n);
+    // The frames a round carried, as the launcher set the world's (`frames_per_round`).
+    let frames_per_round = match controller {
+        NamedStrategy::FuzzyLight(_) => setup
+            .episode
+            .fuzzy
+            .recovery
+            .fuse
+            .steps
+            .min(lockstep::MAX_FRAMES_PER_ROUND),
+        _ => 1,
+    };
+    let mut steps = Steps::new(Ordered::open(&options.path, &summary)?, n, frames_per_round);
     let decision_grid = setup.episode.decision_steps.max(1);
 
     // The stand-in serves the run's private socket (no other local user can reach it).
@@ -691,6 +733,7 @@ pub fn replay_into_nodes(
     let mut launch = LaunchOptions::new(options.programs.clone());
     launch.controller = SignalControl::Strategy(controller);
     launch.model = model;
+    launch.inference = setup.inference;
     launch.noise = setup.episode.noise.model;
     launch.noise_seed = setup.episode.noise.seed;
     launch.link = setup.episode.link.clone();
@@ -838,7 +881,7 @@ fn drive(
     let pace_start = Instant::now();
     let mut sim_start = None;
     let mut checker = MeasurementChecker::new(keys);
-    let mut previous_step = None;
+    let mut previous_step: Option<u64> = None;
     let mut last_step = 0;
     let mut stopped = false;
     let mut last_time = Seconds(0.0);
@@ -866,13 +909,15 @@ fn drive(
                 }
                 None => Envelope::Plain(status),
             };
-            let detections = if d.fallback {
-                // The recorded controller's data was late or missing: so it is here.
+            let between = group.between.get(&due.id.0).cloned().unwrap_or_default();
+            let (detections, between) = if d.fallback {
+                // The recorded controller's data was late or missing: so it is here (the
+                // frames of its batch too).
                 withheld += 1;
                 checker.withheld.insert((due.id.0, d.status.header.seq));
-                None
+                (None, Vec::new())
             } else {
-                group.detections.get(&due.id.0).cloned()
+                (group.detections.get(&due.id.0).cloned(), between)
             };
             checker.replayed.insert((due.id.0, d.status.header.seq));
             pending.insert(
@@ -881,10 +926,15 @@ fn drive(
                     due: k,
                     status: fuzzylight_proto::encode(&status),
                     detections,
+                    between,
                 },
             );
         }
-        for (&i, p) in &pending {
+        for (&i, p) in &mut pending {
+            // A round's first sending carries the frames kept since the last, oldest first.
+            for kept in std::mem::take(&mut p.between) {
+                frames += publish_frame(world, i, &kept)?;
+            }
             frames += send_inputs(world, i, p)?;
         }
         let mut tick = lockstep::WorldTick {
@@ -1044,10 +1094,12 @@ fn drive(
             }
         }
         // The messages delivered so far are checked; the recorded ones of the steps before the
-        // previous one, which no delivery can still match, are let go.
+        // previous one, which no delivery can still match, are let go — those of the frames a
+        // later round may still carry (up to `frames_per_round − 1` steps older) stay.
         checker.check(keys, &steps.received, delivered.drain(..));
         if let Some(before) = previous_step {
-            checker.evict(&mut steps.received, before, false);
+            let kept = u64::from(steps.frames_per_round.saturating_sub(1));
+            checker.evict(&mut steps.received, before.saturating_sub(kept), false);
         }
         previous_step = Some(step);
         if !pending.is_empty() {
@@ -1100,18 +1152,27 @@ fn drive(
 /// Writes one due intersection's detections into its iceoryx2 feed (unless withheld) and
 /// publishes its status; returns the frames written.
 fn send_inputs(world: &WorldStandIn, i: u32, p: &Pending) -> Result<u64> {
-    let mut frames = 0;
-    if let (Some(d), Some(feed)) = (&p.detections, world.feeds.get(i as usize)) {
-        let left_out = feed.publish(d)?;
-        if left_out > 0 {
-            tracing::warn!(intersection = i, left_out, "detections frame full");
-        }
-        frames += 1;
-    }
+    let frames = match &p.detections {
+        Some(d) => publish_frame(world, i, d)?,
+        None => 0,
+    };
     if let Some(publisher) = world.status_pubs.get(i as usize) {
         publisher.put(p.status.clone()).wait().map_err(boxed)?;
     }
     Ok(frames)
+}
+
+/// Writes one detections frame into intersection `i`'s iceoryx2 feed; returns the frames
+/// written.
+fn publish_frame(world: &WorldStandIn, i: u32, d: &Detections) -> Result<u64> {
+    let Some(feed) = world.feeds.get(i as usize) else {
+        return Ok(0);
+    };
+    let left_out = feed.publish(d)?;
+    if left_out > 0 {
+        tracing::warn!(intersection = i, left_out, "detections frame full");
+    }
+    Ok(1)
 }
 
 /// Waits up to `timeout` for the next event: presence is taken in, delivered messages kept;

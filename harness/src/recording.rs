@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use fuzzylight_channel_sim::Relay;
-use fuzzylight_controller_node::duration::{Agent, DdpgConfig};
+use fuzzylight_controller_node::duration::{Agent, DdpgConfig, Inference};
 use fuzzylight_controller_node::fuzzylight::DurationContext;
 use fuzzylight_controller_node::{ControllerPipeline, FallbackPlan};
 use fuzzylight_proto::auth::{self, MessageKey};
@@ -78,6 +78,25 @@ pub struct RecordedSetup {
     /// keys. A keyed pair's A is derived from its key, so its y cannot be replayed as received.
     #[serde(default)]
     pub keyed: bool,
+    /// How the recorded actor inferred its greens (a replay infers the same way, so the greens
+    /// agree to the bit; recordings before it: candle, then the only default).
+    #[serde(default = "candle")]
+    pub inference: Inference,
+}
+
+fn candle() -> Inference {
+    Inference::Candle
+}
+
+/// [`RecordedSetup`] as recordings before the inference path encoded it (no `inference`).
+#[derive(Deserialize)]
+struct SetupWithoutInference {
+    controller: String,
+    world_seed: u32,
+    episode: EpisodeConfig,
+    agent: AgentSource,
+    node_overrides: Vec<String>,
+    keyed: bool,
 }
 
 /// [`RecordedSetup`] as recordings before keyed runs encoded it (no `keyed`).
@@ -96,6 +115,17 @@ impl RecordedSetup {
         if let Ok(setup) = postcard::from_bytes::<Self>(config) {
             return Ok(setup);
         }
+        if let Ok(old) = postcard::from_bytes::<SetupWithoutInference>(config) {
+            return Ok(Self {
+                controller: old.controller,
+                world_seed: old.world_seed,
+                episode: old.episode,
+                agent: old.agent,
+                node_overrides: old.node_overrides,
+                keyed: old.keyed,
+                inference: Inference::Candle,
+            });
+        }
         let old: SetupWithoutKeyed = postcard::from_bytes(config)
             .context("the recorded setup does not decode (written by another version?)")?;
         Ok(Self {
@@ -105,12 +135,14 @@ impl RecordedSetup {
             agent: old.agent,
             node_overrides: old.node_overrides,
             keyed: false,
+            inference: Inference::Candle,
         })
     }
 }
 
 impl RecordedSetup {
-    /// The setup of an episode.
+    /// The setup of an episode (its actor inferring on the default path; set `inference`
+    /// otherwise).
     pub fn of_episode(
         controller: &NamedStrategy,
         world_seed: u32,
@@ -127,6 +159,7 @@ impl RecordedSetup {
             agent,
             node_overrides: Vec::new(),
             keyed: false,
+            inference: Inference::default(),
         }
     }
 
@@ -812,6 +845,9 @@ pub fn replay(options: &ReplayOptions, out: &mut dyn Write) -> Result<ReplayRepo
         )));
     }
     let mut agent = agent_for_replay(&setup.agent, options.model.as_deref())?;
+    if let Some(agent) = agent.as_mut() {
+        agent.set_inference(setup.inference);
+    }
     let mut relay = Relay::new(config.noise, config.link.clone())
         .context("recorded link configuration")
         .map_err(setup_error)?;

@@ -133,13 +133,7 @@ pub fn rows(report: &Report) -> Vec<Row> {
             z: c.z,
             noise: c.noise_kind,
             scale: c.scale,
-            solver: match (c.method, c.setting == QUEUE_SETTING, c.fuse > 1) {
-                (Method::Fista, _, true) => "fista+queue+fuse",
-                (Method::Bpdn, _, true) => "bpdn+queue+fuse",
-                (Method::Fista, true, _) => "fista+queue",
-                (Method::Bpdn, true, _) => "bpdn+queue",
-                (m, _, _) => method_name(m),
-            },
+            solver: solver_name(c.method, c.setting == QUEUE_SETTING, c.fuse),
             inference: None,
             default: c.default,
             fuse: c.fuse,
@@ -155,7 +149,7 @@ pub fn rows(report: &Report) -> Vec<Row> {
         z: 20,
         noise: l.noise_kind,
         scale: l.scale,
-        solver: method_name(l.method),
+        solver: solver_name(l.method, l.queue_prior, l.fuse),
         inference: Some(l.inference.name()),
         default: l.default,
         fuse: l.fuse,
@@ -167,6 +161,18 @@ pub fn rows(report: &Report) -> Vec<Row> {
         decision_ms_p99: l.decision_ms_p99,
     });
     accuracy.chain(latency).collect()
+}
+
+/// A decoder's name in the rows: the column method, `+queue` with the queue prior and `+fuse`
+/// when it fuses more than one measurement (the fused settings all refine by the queue prior).
+fn solver_name(method: Method, queue_prior: bool, fuse: u32) -> &'static str {
+    match (method, queue_prior, fuse > 1) {
+        (Method::Fista, _, true) => "fista+queue+fuse",
+        (Method::Bpdn, _, true) => "bpdn+queue+fuse",
+        (Method::Fista, true, _) => "fista+queue",
+        (Method::Bpdn, true, _) => "bpdn+queue",
+        (m, _, _) => method_name(m),
+    }
 }
 
 /// One sampled X with what its phase rule needs.
@@ -265,6 +271,8 @@ pub struct Latency {
     pub fuse: u32,
     /// How the actor inferred (candle or the plain-Rust forward pass).
     pub inference: Inference,
+    /// Whether the recovery refined X under the queue prior.
+    pub queue_prior: bool,
     /// True for the controllers' default decoder on their default inference path.
     pub default: bool,
     /// Noise the recovery assumed and the link added.
@@ -890,6 +898,7 @@ fn latency(
         setting: fused.map_or_else(|| "default".to_owned(), |s| s.label.clone()),
         fuse: cfg.fuse.steps,
         inference,
+        queue_prior: cfg.queue_prior.is_some(),
         default,
         noise: noise_label(&model),
         noise_kind: noise_kind(&model),

@@ -288,9 +288,10 @@ impl QueueRefiner {
     }
 }
 
-/// Serde of `RecoveryConfig::queue_prior`: `false` (off), `true` (on, the default costs) or a
-/// table of [`QueuePrior`]'s fields (on, the unnamed fields at their defaults); written back as
-/// `false` or the table.
+/// Serde of `RecoveryConfig::queue_prior` in human-readable formats (TOML, JSON): `false`
+/// (off), `true` (on, the default costs) or a table of [`QueuePrior`]'s fields (on, the unnamed
+/// fields at their defaults); written back as `false` or the table. Binary formats (the
+/// recordings' postcard) keep the plain `Option`.
 pub(crate) mod toggle {
     use std::fmt;
 
@@ -302,6 +303,9 @@ pub(crate) mod toggle {
         prior: &Option<QueuePrior>,
         s: S,
     ) -> Result<S::Ok, S::Error> {
+        if !s.is_human_readable() {
+            return prior.serialize(s);
+        }
         match prior {
             None => false.serialize(s),
             Some(p) => p.serialize(s),
@@ -341,6 +345,9 @@ pub(crate) mod toggle {
     pub(crate) fn deserialize<'de, D: Deserializer<'de>>(
         d: D,
     ) -> Result<Option<QueuePrior>, D::Error> {
+        if !d.is_human_readable() {
+            return Option::<QueuePrior>::deserialize(d);
+        }
         d.deserialize_any(Setting)
     }
 }

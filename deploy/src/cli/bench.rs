@@ -249,7 +249,10 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
         let source = agent
             .as_ref()
             .map_or(AgentSource::None, |(_, source)| source.clone());
-        let setup = RecordedSetup::of_episode(&controller, seed, &config, source);
+        let mut setup = RecordedSetup::of_episode(&controller, seed, &config, source);
+        if let Some((agent, _)) = agent.as_ref() {
+            setup.inference = agent.inference();
+        }
         BenchRecorder::new(path, setup, &scenario.name(), args.steps)
     });
     let learning = agent.as_mut().map(|(agent, _)| Learning {

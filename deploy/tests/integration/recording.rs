@@ -293,7 +293,7 @@ fn a_recorder_killed_mid_run_loses_at_most_the_record_it_was_writing() {
     let deadline = Instant::now() + Duration::from_secs(120);
     loop {
         let len = std::fs::metadata(&file).map(|m| m.len()).unwrap_or(0);
-        if len > 200_000 {
+        if len > 600_000 {
             break;
         }
         assert!(Instant::now() < deadline, "the recording did not grow");
