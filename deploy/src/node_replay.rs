@@ -504,10 +504,10 @@ impl Steps {
             // A due intersection's round takes the frames kept since its last; every other
             // intersection's frame of this step is kept for its next.
             for due in &group.dues {
-                if let Some(ring) = self.rings.get_mut(due.id.index()) {
-                    if ring.keeps() {
-                        group.between.insert(due.id.0, ring.take());
-                    }
+                if let Some(ring) = self.rings.get_mut(due.id.index())
+                    && ring.keeps()
+                {
+                    group.between.insert(due.id.0, ring.take());
                 }
             }
             let due: BTreeSet<u32> = group.dues.iter().map(|d| d.id.0).collect();
