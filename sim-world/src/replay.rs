@@ -113,18 +113,20 @@ fn outline(net: &RoadNet, i: usize) -> Vec<Point> {
         d.y.atan2(d.x)
     };
     crate::cxx::sort(&mut points, &|a: &Point, b: &Point| angle(a) < angle(b));
+    // CityFlow's scan: a point equal to the only one on the stack is skipped; otherwise the
+    // stack gives up every point that does not turn strictly left (collinear points and
+    // repeats leave), the closing edge back to p0 unchecked.
     let mut stack = vec![p0];
-    let Some(&first) = points.first() else {
-        return stack;
-    };
-    stack.push(first);
-    for &point in &points[1..] {
-        let mut p1 = stack[stack.len() - 2];
+    for &point in &points {
         let mut p2 = stack[stack.len() - 1];
-        if point.x == p2.x && point.y == p2.y {
+        if stack.len() < 2 {
+            if point.x != p2.x || point.y != p2.y {
+                stack.push(point);
+            }
             continue;
         }
-        while stack.len() > 1 && cross(point - p2, p2 - p1) > 0.0 {
+        let mut p1 = stack[stack.len() - 2];
+        while stack.len() > 1 && cross(point - p2, p2 - p1) >= 0.0 {
             p2 = p1;
             stack.pop();
             if stack.len() > 1 {

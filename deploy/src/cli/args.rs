@@ -215,21 +215,42 @@ pub fn replay_files(scenario: &Scenario) -> Option<(PathBuf, PathBuf)> {
     }
 }
 
-/// Starts `world`'s replay output when the scenario's CityFlow config asks for it; returns
+/// The replay files of a `bench` episode: `DIR/roadnetLog.json` and `DIR/replay.txt` with
+/// `--viewer-replay DIR` (the directory made if missing), else those the scenario's CityFlow
+/// config asks for.
+pub fn viewer_replay_files(
+    viewer_replay: Option<&std::path::Path>,
+    scenario: &Scenario,
+) -> Result<Option<(PathBuf, PathBuf)>> {
+    let Some(dir) = viewer_replay else {
+        return Ok(replay_files(scenario));
+    };
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("--viewer-replay {}: cannot create it", dir.display()))?;
+    Ok(Some((dir.join("roadnetLog.json"), dir.join("replay.txt"))))
+}
+
+/// Starts `world`'s replay output into `files` (roadnet log, replay log) when given; returns
 /// whether it did.
-pub fn start_replay(scenario: &Scenario, world: &mut fuzzylight_sim_world::World) -> Result<bool> {
-    let Some((roadnet_log, replay_log)) = replay_files(scenario) else {
+pub fn start_replay(
+    files: Option<&(PathBuf, PathBuf)>,
+    world: &mut fuzzylight_sim_world::World,
+) -> Result<bool> {
+    let Some((roadnet_log, replay_log)) = files else {
         return Ok(false);
     };
-    fuzzylight_sim_world::files::start_replay_files(world, &roadnet_log, &replay_log)
+    fuzzylight_sim_world::files::start_replay_files(world, roadnet_log, replay_log)
         .map_err(anyhow::Error::msg)
-        .context("saveReplay")?;
+        .context("the viewer replay (saveReplay)")?;
     Ok(true)
 }
 
 /// Ends the replay output [`start_replay`] started, naming the file on a write error.
-pub fn finish_replay(scenario: &Scenario, world: &mut fuzzylight_sim_world::World) -> Result<()> {
-    if let Some((_, replay_log)) = replay_files(scenario) {
+pub fn finish_replay(
+    files: Option<&(PathBuf, PathBuf)>,
+    world: &mut fuzzylight_sim_world::World,
+) -> Result<()> {
+    if let Some((_, replay_log)) = files {
         world
             .finish_replay()
             .with_context(|| format!("writing the replay {}", replay_log.display()))?;

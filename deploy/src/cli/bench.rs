@@ -22,6 +22,7 @@ use fuzzylight_sim_world::event_log::EventLogConfig;
 
 use super::args::{
     FuseArgs, LinkArgs, ScenarioArgs, finish_replay, noise_config, signal_control, start_replay,
+    viewer_replay_files,
 };
 
 /// `fuzzylight bench`.
@@ -93,6 +94,11 @@ pub struct BenchArgs {
     /// line; docs/SPAT.md) to FILE: what the world node publishes on `…/i/<id>/spat`.
     #[arg(long, value_name = "FILE")]
     pub spat: Option<PathBuf>,
+    /// Write the episode's replay for CityFlow's web viewer into DIR: `roadnetLog.json` (the
+    /// roadnet drawing) and `replay.txt` (one line per step), as CityFlow writes them with
+    /// `saveReplay: true` (docs/VIEWER_REPLAY.md); over a CityFlow config's own replay files.
+    #[arg(long, value_name = "DIR")]
+    pub viewer_replay: Option<PathBuf>,
 }
 
 /// `--event-log-start`: `YYYY-MM-DDTHH:MM:SS[.mmm]` in milliseconds since the epoch.
@@ -216,7 +222,8 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
         SignalControl::Strategy(s) => s,
     };
     let mut world = scenario.load(scenario.controlled_options(seed))?;
-    start_replay(&scenario, &mut world)?;
+    let viewer = viewer_replay_files(args.viewer_replay.as_deref(), &scenario)?;
+    start_replay(viewer.as_ref(), &mut world)?;
     let mut config = EpisodeConfig {
         steps: args.steps,
         decision_steps: decision_steps_for(world.interval()),
@@ -296,7 +303,7 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
         let records = recorder.finish()?;
         eprintln!("recorded {records} records to {}", path.display());
     }
-    finish_replay(&scenario, &mut world)?;
+    finish_replay(viewer.as_ref(), &mut world)?;
     if !args.json
         && let Some(note) = model_json.get("note").and_then(serde_json::Value::as_str)
     {
@@ -364,7 +371,8 @@ fn bench_roadnet_plan(args: &BenchArgs, scenario: &Scenario, seed: u32) -> Resul
         );
     }
     let mut world = scenario.load(scenario.roadnet_plan_options(seed))?;
-    start_replay(scenario, &mut world)?;
+    let viewer = viewer_replay_files(args.viewer_replay.as_deref(), scenario)?;
+    start_replay(viewer.as_ref(), &mut world)?;
     let mut events = event_log_tap(args, &world)?;
     let result = run_roadnet_plan_tapped(
         &mut world,
@@ -376,7 +384,7 @@ fn bench_roadnet_plan(args: &BenchArgs, scenario: &Scenario, seed: u32) -> Resul
     if let Some(events) = events {
         events.finish(&world)?;
     }
-    finish_replay(scenario, &mut world)?;
+    finish_replay(viewer.as_ref(), &mut world)?;
     print_result(args.json, result)
 }
 

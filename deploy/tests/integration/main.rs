@@ -14,3 +14,4 @@ mod models;
 mod paper;
 mod recording;
 mod util;
+mod viewer_replay;
