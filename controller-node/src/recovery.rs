@@ -713,10 +713,15 @@ impl Recovery {
             let (z, n, m) = (self.z, self.n, self.m);
             buf.resize(z * m + n * m, 0.0);
             let (y, p) = buf.split_at_mut(z * m);
-            for l in 0..n {
-                let a = &cols[l * z..(l + 1) * z];
-                for j in 0..m {
-                    p[l * m + j] = a.iter().enumerate().map(|(r, c)| c * y[r * m + j]).sum();
+            // p[l][j] = Σ_r a_l[r] · y[r][j], summed over r in order from −0.0 (as `Sum` does),
+            // row by row so that the inner loop runs over contiguous j.
+            p.fill(-0.0);
+            for (r, y_r) in y.chunks_exact(m).enumerate() {
+                for (l, p_l) in p.chunks_exact_mut(m).enumerate() {
+                    let c = cols[l * z + r];
+                    for (pj, &yj) in p_l.iter_mut().zip(y_r) {
+                        *pj += c * yj;
+                    }
                 }
             }
         }
