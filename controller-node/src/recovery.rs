@@ -223,11 +223,6 @@ impl RecoveryConfig {
         }
     }
 
-    /// True for the decoder [`RecoveryConfig::single_shot`] describes (any column decoder).
-    pub fn is_single_shot(&self) -> bool {
-        self.queue_prior.is_none() && self.fuse.steps == 1
-    }
-
     /// Checks the settings and the solver parameters they give any A the protocol admits (at
     /// most [`fuzzylight_proto::matrix::MAX_ENTRIES`] entries, so as many rows at most): a
     /// noise scale so large that FISTA's λ or BPDN's δ is not finite is refused here, when a

@@ -80,12 +80,7 @@ pub struct RecordedSetup {
     pub keyed: bool,
     /// How the recorded actor inferred its greens (a replay infers the same way, so the greens
     /// agree to the bit; recordings before it: candle, then the only default).
-    #[serde(default = "candle")]
     pub inference: Inference,
-}
-
-fn candle() -> Inference {
-    Inference::Candle
 }
 
 /// [`RecordedSetup`] as recordings before the inference path encoded it (no `inference`).

@@ -1,5 +1,5 @@
 //! Argument groups that several subcommands share: the scenario, the link's faults and noise,
-//! the decoder's fusion.
+//! the decoder's queue prior and fusion.
 
 use std::path::PathBuf;
 
@@ -78,7 +78,7 @@ pub enum Toggle {
 /// these flags the controllers' default decoder runs (queue prior on, `Fusion::DEFAULT`);
 /// `--fuse 1 --queue-prior off` is the paper's single-shot decoder.
 #[derive(Debug, Clone, Args)]
-pub struct FuseArgs {
+pub struct DecoderArgs {
     /// Refine the recovered X under the queue-structure prior (one contiguous block of waiting
     /// vehicles per lane; `recovery::QueuePrior`'s defaults): `on` (the default; a bare
     /// `--queue-prior` means on) or `off`.
@@ -102,7 +102,7 @@ pub struct FuseArgs {
     pub fuse_min_snr: Option<f64>,
 }
 
-impl FuseArgs {
+impl DecoderArgs {
     /// `--queue-prior`: `Some(on)` when given.
     pub fn queue_prior(&self) -> Option<bool> {
         self.queue_prior.map(|t| t == Toggle::On)

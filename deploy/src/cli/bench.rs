@@ -21,7 +21,7 @@ use fuzzylight_sim_world::Scenario;
 use fuzzylight_sim_world::event_log::EventLogConfig;
 
 use super::args::{
-    FuseArgs, LinkArgs, ScenarioArgs, finish_replay, noise_config, signal_control, start_replay,
+    DecoderArgs, LinkArgs, ScenarioArgs, finish_replay, noise_config, signal_control, start_replay,
     viewer_replay_files,
 };
 
@@ -64,9 +64,9 @@ pub struct BenchArgs {
     /// Recovery decoder of FuzzyLight: fista (default), bpdn (clarabel), least-squares.
     #[arg(long, value_enum)]
     pub recovery: Option<RecoveryMethod>,
-    /// The decoder's fusion of successive measurements.
+    /// The decoder beyond its column method: the queue prior and the fusion.
     #[command(flatten)]
-    pub fusion: FuseArgs,
+    pub decoder: DecoderArgs,
     /// How FuzzyLight's actor infers its greens: plain (the default: a plain-Rust forward pass
     /// over the candle weights; the same greens, ~20× less CPU) or candle (the training path).
     #[arg(long, value_enum)]
@@ -237,11 +237,11 @@ pub fn execute(args: &BenchArgs) -> Result<ExitCode> {
     if let Some(method) = args.recovery {
         config.fuzzy.recovery.method = method;
     }
-    if let Some(on) = args.fusion.queue_prior() {
+    if let Some(on) = args.decoder.queue_prior() {
         config.fuzzy.recovery.queue_prior =
             on.then(fuzzylight_controller_node::recovery::QueuePrior::default);
     }
-    if let Some(fuse) = args.fusion.fusion(config.fuzzy.recovery.fuse)? {
+    if let Some(fuse) = args.decoder.fusion(config.fuzzy.recovery.fuse)? {
         config.fuzzy.recovery.fuse = fuse;
     }
     let (model, mut model_json) = model_for(&scenario, &controller, args.model.as_deref())?;
@@ -360,8 +360,8 @@ fn bench_roadnet_plan(args: &BenchArgs, scenario: &Scenario, seed: u32) -> Resul
         (args.model.is_some(), "--model"),
         (args.recovery.is_some(), "--recovery"),
         (args.inference.is_some(), "--inference"),
-        (args.fusion.queue_prior.is_some(), "--queue-prior"),
-        (args.fusion.fuse.is_some(), "--fuse"),
+        (args.decoder.queue_prior.is_some(), "--queue-prior"),
+        (args.decoder.fuse.is_some(), "--fuse"),
         (args.spat.is_some(), "--spat"),
     ];
     if let Some((_, flag)) = unused.iter().find(|(given, _)| *given) {

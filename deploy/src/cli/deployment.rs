@@ -12,7 +12,7 @@ use fuzzylight_controller_node::fuzzylight::Variant;
 use fuzzylight_harness::experiment::{NamedStrategy, SignalControl};
 use fuzzylight_proto::TimeMode;
 
-use super::args::{FuseArgs, LinkArgs, ScenarioArgs, noise_config, signal_control};
+use super::args::{DecoderArgs, LinkArgs, ScenarioArgs, noise_config, signal_control};
 use crate::launcher::{LaunchOptions, NodePrograms, print_launch_table, run_deployment};
 
 /// `fuzzylight run`.
@@ -35,9 +35,9 @@ pub struct RunArgs {
     /// in the controller nodes and the in-process runs alike.
     #[arg(long, value_enum, default_value = "plain")]
     pub inference: Inference,
-    /// The decoder's fusion of successive measurements.
+    /// The decoder beyond its column method: the queue prior and the fusion.
     #[command(flatten)]
-    pub fusion: FuseArgs,
+    pub decoder: DecoderArgs,
     /// Noise on the link.
     #[arg(long, default_value = "gaussian:1.0")]
     pub noise: NoiseModel,
@@ -121,13 +121,13 @@ pub fn execute(args: &RunArgs) -> Result<ExitCode> {
     );
     opts.model = args.model.clone();
     opts.inference = args.inference;
-    opts.fuse = args.fusion.fusion(
+    opts.fuse = args.decoder.fusion(
         fuzzylight_controller_node::node::ControllerNodeConfig::default()
             .fuzzy
             .recovery
             .fuse,
     )?;
-    opts.queue_prior = args.fusion.queue_prior();
+    opts.queue_prior = args.decoder.queue_prior();
     if opts.controller == SignalControl::RoadnetPlan {
         // The strategies need controllable layouts the scenario may not have.
         opts.in_process.clear();
