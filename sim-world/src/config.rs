@@ -63,6 +63,8 @@ struct ConfigJson {
 pub struct CityFlowConfig {
     /// The config file itself (for messages).
     pub file: String,
+    /// `dir`: the prefix of every path in the config.
+    pub dir: String,
     /// Step length.
     pub interval: f64,
     /// Engine seed (cast to 32 bits as `std::mt19937::seed` does).
@@ -128,6 +130,7 @@ pub fn parse_config(text: &str, file: &str) -> Result<CityFlowConfig, LoadError>
     };
     Ok(CityFlowConfig {
         file: file.to_owned(),
+        dir: c.dir.clone(),
         interval: c.interval,
         seed: c.seed as u32,
         roadnet_path: format!("{}{}", c.dir, c.roadnet_file),

@@ -5,9 +5,11 @@
 
 use std::collections::{BTreeSet, VecDeque};
 
-use rand_mt::Mt;
-
+mod api;
+pub use api::PUSH_DEFAULTS;
 mod bitset;
+mod rng;
+pub use rng::Rng;
 mod crossing;
 mod insertion;
 mod lane_change;
@@ -74,12 +76,13 @@ impl StepPart {
 }
 
 /// Mutable simulation state of one run.
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
 pub struct Engine {
     /// Step length T.
     pub interval: f64,
     /// Steps done.
     pub step: u64,
-    rng: Mt,
+    rng: Rng,
     /// Vehicle slots (a slot is reused after its vehicle is gone).
     pub vehicles: Vec<Vehicle>,
     free: Vec<u32>,
@@ -165,6 +168,12 @@ pub struct Engine {
     next_serial: u32,
     /// The lane-change model's state (`laneChange: true`), `None` when off.
     lc: Option<Box<lane_change::LaneChange>>,
+    /// Per vehicle slot: a custom speed for its next step (`set_vehicle_speed`; NaN: none),
+    /// read only while `any_custom`.
+    custom_speed: Vec<f64>,
+    any_custom: bool,
+    /// Vehicles pushed through the API so far (the next `manually_pushed_<k>`).
+    manual_count: u32,
 }
 
 impl Engine {
@@ -219,7 +228,7 @@ impl Engine {
         Engine {
             interval,
             step: 0,
-            rng: Mt::new(seed),
+            rng: Rng::new(seed),
             vehicles: Vec::new(),
             free: Vec::new(),
             priorities: BTreeSet::new(),
@@ -277,6 +286,9 @@ impl Engine {
             stops: 0,
             next_serial: 0,
             lc: None,
+            custom_speed: Vec::new(),
+            any_custom: false,
+            manual_count: 0,
         }
     }
 
@@ -367,6 +379,7 @@ impl Engine {
         self.update_location();
         done(StepPart::Location);
         self.update_action();
+        self.clear_used_custom_speeds();
         done(StepPart::Commit);
         self.update_leaders();
         if self.timer || self.any_timed {
@@ -517,30 +530,36 @@ impl Engine {
         let mut v = a.p.max_speed;
         v = min2(v, a.v + a.p.max_pos_acc * t);
         v = min2(v, self.drv_speed[cur as usize]);
-        // car following
+        // car following (`getCarFollowSpeed`, with the custom speed of `set_vehicle_speed`)
+        let custom = self.custom_speed_of(vid);
         let cf = if a.leader == NONE {
-            a.p.max_speed
+            custom.unwrap_or(a.p.max_speed)
         } else {
             let l = &self.vehicles[a.leader as usize];
-            let mut w =
-                no_collision_speed(l.v, l.p.max_neg_acc, a.v, a.p.max_neg_acc, a.gap, t, 0.0);
-            let assume = if a.v > l.v { a.v - l.v } else { 0.0 };
-            w = min2(
-                w,
-                no_collision_speed(
-                    l.v,
-                    l.p.usual_neg_acc,
-                    a.v,
-                    a.p.usual_neg_acc,
-                    a.gap,
-                    t,
-                    a.p.min_gap,
-                ),
-            );
-            min2(
-                w,
-                (a.gap + (l.v + assume / 2.0) * t - a.v * t / 2.0) / (a.p.headway_time + t / 2.0),
-            )
+            let w = no_collision_speed(l.v, l.p.max_neg_acc, a.v, a.p.max_neg_acc, a.gap, t, 0.0);
+            match custom {
+                Some(c) => min2(c, w),
+                None => {
+                    let assume = if a.v > l.v { a.v - l.v } else { 0.0 };
+                    let w = min2(
+                        w,
+                        no_collision_speed(
+                            l.v,
+                            l.p.usual_neg_acc,
+                            a.v,
+                            a.p.usual_neg_acc,
+                            a.gap,
+                            t,
+                            a.p.min_gap,
+                        ),
+                    );
+                    min2(
+                        w,
+                        (a.gap + (l.v + assume / 2.0) * t - a.v * t / 2.0)
+                            / (a.p.headway_time + t / 2.0),
+                    )
+                }
+            }
         };
         v = min2(v, cf);
         let related = cur >= self.n_lanes

@@ -85,7 +85,7 @@ fn int_or(v: &Option<serde_json::Value>, default: i32) -> i32 {
 }
 
 /// One flow and its generator state.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Flow {
     /// Vehicle template.
     pub params: VehicleParams,

@@ -25,6 +25,7 @@
 //!
 //! The static map ([`roadnet::RoadNet`]) is built once; the mutable state lives in
 //! [`engine::Engine`]; [`World`] is the public face.
+pub mod api;
 pub mod config;
 pub mod convert;
 pub mod cxx;
@@ -69,4 +70,5 @@ pub use signal_side::{
     Command, PlanReason, Refusal, SignalCounts, SignalEvent, SignalSideConfig, SignalSides,
 };
 pub use source::{Scenario, SourceError};
+pub use world::snapshot_file;
 pub use world::{GeometryReport, LaneGeometry, LinkGeometry, VehicleSnapshot, World, WorldOptions};

@@ -93,7 +93,7 @@ impl<'de> Deserialize<'de> for StateHash {
     }
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 struct Record {
     enter: f64,
     leave: f64,
@@ -121,7 +121,7 @@ impl Hasher for KeyHasher {
 }
 
 /// Per-step log-ATT and queue bookkeeping.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub(crate) struct LogTracker {
     lanes: Vec<Vec<u32>>,
     /// The signals each lane is an entering lane of.
@@ -144,6 +144,26 @@ pub(crate) struct LogTracker {
 }
 
 impl LogTracker {
+    /// A restored tracker (an archive) fits `initial`'s lanes and its indices are in range.
+    pub(crate) fn check_restored(&self, initial: &LogTracker) -> Result<(), String> {
+        let n = initial.lanes.len();
+        let fits = self.lanes == initial.lanes
+            && self.lane_signals == initial.lane_signals
+            && self.prev.len() == n
+            && self.has_prev.n_words() == initial.has_prev.n_words()
+            && self.active.n_words() == initial.active.n_words()
+            && self.active_list.iter().all(|&s| (s as usize) < n)
+            && self
+                .index
+                .values()
+                .all(|&r| (r as usize) < self.records.len());
+        if fits {
+            Ok(())
+        } else {
+            Err("its log-ATT records do not fit this roadnet".into())
+        }
+    }
+
     /// `lanes[s]`: the entering lanes of signal s.
     pub fn new(lanes: Vec<Vec<u32>>) -> Self {
         let n = lanes.len();

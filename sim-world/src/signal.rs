@@ -10,7 +10,7 @@ use crate::roadnet::RoadNet;
 /// `yellow_steps + red_clearance_steps` steps after the green it ends (the roadnet's clearance
 /// phase shows all of it: CityFlow has no amber); the event log ([`crate::event_log`]) splits it
 /// back into yellow (codes 8/9) and red clearance (10/11).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct PhaseTiming {
     /// A change request is held until the green has lasted this many steps (`None`: off).
     pub min_green_steps: Option<u32>,
@@ -129,7 +129,7 @@ fn whole_steps(seconds: f64, interval: f64) -> u32 {
 }
 
 /// What a signal shows and has been asked for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct SignalState {
     /// The current (or, during clearance, the previous) green phase.
     pub current_green: usize,
@@ -151,7 +151,7 @@ pub struct SignalState {
 /// phase 0). The partial clearances last their roadnet `time`; the last clearance phase, after
 /// which the next green starts, lasts [`SignalConfig::clearance_steps`]. A roadnet without any
 /// clearance phase switches greens directly (the monitor counts what that does).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SignalPlan {
     greens: Vec<usize>,
     all_greens: Vec<usize>,
@@ -253,6 +253,15 @@ impl SignalPlan {
         }
     }
 
+    /// The clearance shown when leaving green `p` under `cfg`: each phase and its steps.
+    pub fn clearance_stages(&self, p: usize, cfg: &SignalConfig) -> Vec<(usize, u32)> {
+        self.clearance_after(p)
+            .iter()
+            .enumerate()
+            .map(|(k, &q)| (q, self.stage_steps(p, k, cfg)))
+            .collect()
+    }
+
     /// Green `p`'s timing under `cfg`.
     pub fn timing(&self, p: usize, cfg: &SignalConfig) -> PhaseTiming {
         cfg.timing(self.phase_number(p))
@@ -279,7 +288,7 @@ pub(crate) fn next_in(list: &[usize], p: usize) -> usize {
 }
 
 /// One intersection's state machine.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub(crate) struct SignalMachine {
     pub state: SignalState,
     /// Off after `set_raw_phase` or in built-in-timer mode.
@@ -294,7 +303,7 @@ pub(crate) struct SignalMachine {
 }
 
 /// What ended a green (the hi-res log's 5 and 6).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Termination {
     /// A request of the controller (or of the signal's own plan): a force off.
     ForceOff,
@@ -394,7 +403,7 @@ impl SignalMachine {
 }
 
 /// Cabinet-style conflict monitor of one intersection.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 struct MonitorUnit {
     intersection: u32,
     /// Per local roadLink: not green in every phase.
@@ -406,7 +415,7 @@ struct MonitorUnit {
 }
 
 /// Counts conflicting greens that start without a full clearance.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub(crate) struct Monitor {
     units: Vec<MonitorUnit>,
     window: u64,
@@ -415,6 +424,18 @@ pub(crate) struct Monitor {
 }
 
 impl Monitor {
+    /// A restored monitor (an archive) fits `initial`'s intersections.
+    pub(crate) fn fits(&self, initial: &Monitor) -> bool {
+        self.window == initial.window
+            && self.units.len() == initial.units.len()
+            && self.units.iter().zip(&initial.units).all(|(a, b)| {
+                a.intersection == b.intersection
+                    && a.protected == b.protected
+                    && a.conflicts == b.conflicts
+                    && a.last_green.len() == b.last_green.len()
+            })
+    }
+
     pub fn new(net: &RoadNet, signals: &[u32], initial: &[u32], clearance_steps: u32) -> Monitor {
         let units = signals
             .iter()

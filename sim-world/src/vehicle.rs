@@ -13,7 +13,7 @@ const EPS: f64 = 1e-8;
 
 /// Vehicle parameters, from the flow file plus the two fixed ones. (`repr(C)`: the fields that
 /// car following reads most, from `len` to `max_speed`, fill one cache line of a [`Vehicle`].)
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
 pub struct VehicleParams {
     /// Length.
@@ -41,7 +41,7 @@ pub struct VehicleParams {
 }
 
 /// Where a vehicle is in its life.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Status {
     /// Queued on a lane's waiting buffer, not yet on the network.
     Waiting,
@@ -52,7 +52,7 @@ pub enum Status {
 }
 
 /// The buffered result of a step's action (CityFlow's `Vehicle::Buffer`).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
 pub struct Action {
     /// Next speed.
@@ -74,7 +74,7 @@ pub struct Action {
 /// `max_speed`, the first 64 bytes), the action buffer, and last what only the rarer rules
 /// and the bookkeeping read. On a large network the vehicle table does not stay in the near
 /// caches, so this keeps the cache lines a step touches per vehicle few.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
 pub struct Vehicle {
     /// Distance along the current drivable.
@@ -121,13 +121,19 @@ pub struct Vehicle {
     pub log_seen: (u64, u32),
     /// Random unique priority among live vehicles.
     pub priority: i32,
-    /// Flow index (the `i` in `flow_i_k`).
+    /// Flow index (the `i` in `flow_i_k`; for a vehicle pushed through the API, the
+    /// non-generating flow made for it).
     pub flow: u32,
+    /// The flow whose `route` the vehicle drives: its own flow, or the one made for it when
+    /// its route was replaced ([`crate::World::set_vehicle_route`]).
+    pub route: u32,
     /// Sequence number within the flow (the `k`).
     pub seq: u32,
     /// A lane-change shadow (CityFlow's `partnerType` 2, id `<id>_shadow`): a copy of a
     /// changing vehicle on its target lane ([`crate::engine`]'s lane-change model).
     pub shadow: bool,
+    /// Pushed through the API (`push_vehicle`): its id is `manually_pushed_<k>`.
+    pub manual: bool,
 }
 
 /// `getNoCollisionSpeed`.
@@ -163,6 +169,7 @@ impl Vehicle {
     ) -> Self {
         Vehicle {
             flow,
+            route: flow,
             seq,
             serial,
             priority,
@@ -192,6 +199,7 @@ impl Vehicle {
             },
             log_seen: (u64::MAX, NONE),
             shadow: false,
+            manual: false,
         }
     }
 
@@ -265,9 +273,13 @@ impl Vehicle {
             || (dist < 0.0 && dist + self.p.len < 0.0)
     }
 
-    /// Printable id `flow_<i>_<k>`, `flow_<i>_<k>_shadow` for a lane-change shadow.
+    /// Printable id `flow_<i>_<k>` (`manually_pushed_<k>` for a pushed one), with `_shadow` for
+    /// a lane-change shadow.
     pub fn id(&self) -> String {
-        if self.shadow {
+        if self.manual {
+            let suffix = if self.shadow { "_shadow" } else { "" };
+            format!("manually_pushed_{}{suffix}", self.seq)
+        } else if self.shadow {
             format!("flow_{}_{}_shadow", self.flow, self.seq)
         } else {
             format!("flow_{}_{}", self.flow, self.seq)

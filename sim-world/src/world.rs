@@ -2,6 +2,8 @@
 
 use std::path::Path;
 
+pub mod snapshot_file;
+
 use crate::config::CityFlowConfig;
 pub use crate::config::WorldOptions;
 use crate::engine::{Engine, StepPart};
@@ -79,10 +81,12 @@ pub struct World {
 }
 
 /// Where the replay lines go, and the first error writing them.
-struct ReplaySink {
+pub(crate) struct ReplaySink {
     out: Box<dyn std::io::Write + Send>,
     line: String,
     error: Option<std::io::Error>,
+    /// No lines while paused (CityFlow's `set_save_replay(false)`).
+    paused: bool,
 }
 
 impl World {
@@ -314,8 +318,38 @@ impl World {
             out: steps,
             line: String::new(),
             error: None,
+            paused: false,
         });
         Ok(())
+    }
+
+    /// Pauses (`false`) or resumes the replay lines (CityFlow's `set_save_replay`); returns
+    /// false when no replay output was started.
+    pub fn set_replay_lines(&mut self, on: bool) -> bool {
+        match self.replay.as_mut() {
+            Some(sink) => {
+                sink.paused = !on;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Sends the replay lines from now on to `steps` (CityFlow's `set_replay_file`), after
+    /// flushing the old output; returns the first error the old output had, if any.
+    pub fn redirect_replay(
+        &mut self,
+        steps: Box<dyn std::io::Write + Send>,
+    ) -> std::io::Result<()> {
+        let paused = self.replay.as_ref().is_some_and(|s| s.paused);
+        let old = self.finish_replay();
+        self.replay = Some(ReplaySink {
+            out: steps,
+            line: String::new(),
+            error: None,
+            paused,
+        });
+        old
     }
 
     /// Ends the replay output: flushes the lines and returns the first error writing them.
@@ -333,7 +367,7 @@ impl World {
         let Some(sink) = self.replay.as_mut() else {
             return;
         };
-        if sink.error.is_some() {
+        if sink.error.is_some() || sink.paused {
             return;
         }
         let n = self.engine.n_lanes();
@@ -596,6 +630,54 @@ impl World {
             }
         }
         h
+    }
+
+    /// A copy of the whole state without the replay output ([`crate::api::Snapshot`]).
+    pub(crate) fn clone_state(&self) -> World {
+        World {
+            net: self.net.clone(),
+            engine: self.engine.clone(),
+            cfg: self.cfg.clone(),
+            signal_inter: self.signal_inter.clone(),
+            machines: self.machines.clone(),
+            controlled: self.controlled.clone(),
+            layouts: self.layouts.clone(),
+            public_layouts: self.public_layouts.clone(),
+            uncontrolled: self.uncontrolled.clone(),
+            monitor: self.monitor.clone(),
+            log: self.log.clone(),
+            replay: None,
+        }
+    }
+
+    pub(crate) fn take_replay(&mut self) -> Option<ReplaySink> {
+        self.replay.take()
+    }
+
+    pub(crate) fn put_replay(&mut self, replay: Option<ReplaySink>) {
+        self.replay = replay;
+    }
+
+    pub(crate) fn engine_ref(&self) -> &Engine {
+        &self.engine
+    }
+
+    pub(crate) fn engine_mut(&mut self) -> &mut Engine {
+        &mut self.engine
+    }
+
+    pub(crate) fn net_and_engine(&mut self) -> (&RoadNet, &mut Engine) {
+        (&self.net, &mut self.engine)
+    }
+
+    /// The rank among the signalised intersections of intersection `i` (file index).
+    pub(crate) fn signal_rank(&self, i: u32) -> Option<usize> {
+        self.signal_inter.iter().position(|&s| s == i)
+    }
+
+    /// The id of drivable `d` (a lane or a lane link).
+    pub(crate) fn drivable_name(&self, d: u32) -> String {
+        self.drivable_id(d)
     }
 
     fn drivable_id(&self, d: u32) -> String {

@@ -3,7 +3,7 @@
 //! visits what holds vehicles instead of the whole network.
 
 /// A bitset over `0..n`.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub(crate) struct BitSet {
     words: Vec<u64>,
 }

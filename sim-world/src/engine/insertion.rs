@@ -60,27 +60,7 @@ impl Engine {
             p.max_speed * p.max_speed / p.usual_neg_acc / 2.0 + p.max_speed * self.interval * 2.0,
         );
         self.next_serial += 1;
-        let vid = match self.free.pop() {
-            Some(slot) => {
-                let old_gap = self.vehicles[slot as usize].gap;
-                self.vehicles[slot as usize] = vehicle;
-                if self.lc.is_some() {
-                    // CityFlow leaves a new vehicle's gap uninitialised, and the lane-change
-                    // signal reads it while the vehicle has no leader: like the memory of the
-                    // vehicle freed last that malloc hands out again, the slot keeps the gap of
-                    // its previous vehicle (a fresh slot starts at 0)
-                    self.vehicles[slot as usize].gap = old_gap;
-                }
-                slot
-            }
-            None => {
-                self.vehicles.push(vehicle);
-                self.running_set.grow(self.vehicles.len());
-                self.moved.push(false);
-                (self.vehicles.len() - 1) as u32
-            }
-        };
-        self.lc_reset_slot(vid);
+        let vid = self.new_slot(vehicle);
         let road = self.flows[fi].first_road;
         self.plan.push((road, vid));
     }
@@ -103,7 +83,7 @@ impl Engine {
         let mut plan = std::mem::take(&mut self.plan);
         plan.sort_by_key(|&(road, _)| road);
         for &(_, vid) in &plan {
-            let fi = self.vehicles[vid as usize].flow as usize;
+            let fi = self.vehicles[vid as usize].route as usize;
             let Some(route) = self.flows[fi].route.as_deref() else {
                 self.flows[fi].valid = false;
                 self.release(vid);

@@ -117,7 +117,7 @@ const COOLING_TIME: f64 = 3.0;
 const SEGMENT_LENGTH: f64 = (5.0 + 2.0) * 10.0;
 
 /// `LaneChange::Signal`: the lane a vehicle wants to move to.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub(crate) struct Signal {
     /// Target lane ([`NONE`]: no target).
     target: u32,
@@ -129,7 +129,7 @@ pub(crate) struct Signal {
 
 /// The lane-change state of one vehicle slot: CityFlow's `LaneChange` object and the
 /// vehicle's `LaneChangeInfo`.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 pub(crate) struct LcVehicle {
     /// `partnerType`: 0 none, 1 a real vehicle with a shadow, 2 a shadow.
     partner_type: u8,
@@ -180,7 +180,7 @@ impl Default for LcVehicle {
 }
 
 /// Counters of the lane-change model.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct LaneChangeCounts {
     /// Shadows created (lane changes started, CityFlow's `insertShadow` calls).
     pub shadows_created: u64,
@@ -203,6 +203,7 @@ pub struct LaneChangeCounts {
 }
 
 /// The lane-change model's state in an engine.
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
 pub(crate) struct LaneChange {
     /// Per vehicle slot.
     pub(crate) veh: Vec<LcVehicle>,
@@ -232,6 +233,51 @@ pub(crate) struct LaneChange {
 }
 
 impl LaneChange {
+    /// A restored state's indices are in range (see `Engine::check_restored`).
+    pub(crate) fn check_restored(
+        &self,
+        n_veh: usize,
+        n_lanes: usize,
+        n_paths: usize,
+    ) -> Result<(), String> {
+        let slot = |v: u32| v == NONE || (v as usize) < n_veh;
+        let per_lane = self.seg_start.len() == n_lanes
+            && self.segs.len() == n_lanes
+            && self.seg_stamp.len() == n_lanes
+            && self.lane_count.len() == n_lanes
+            && self.lane_index.len() == n_lanes
+            && self.lane_width.len() == n_lanes
+            && self.exit_lane.len() == n_lanes
+            && self
+                .segs
+                .iter()
+                .zip(&self.seg_start)
+                .all(|(s, st)| s.len() == st.len() && !s.is_empty());
+        let vehicles = self.veh.len() <= n_veh
+            && self.veh.iter().all(|v| {
+                slot(v.partner)
+                    && slot(v.recv)
+                    && slot(v.target_leader)
+                    && slot(v.target_follower)
+                    && v.send
+                        .is_none_or(|g| g.target == NONE || (g.target as usize) < n_lanes)
+            })
+            && self.segs.iter().flatten().flatten().all(|&v| slot(v))
+            && self.buffer.iter().chain(&self.involved).all(|&v| slot(v))
+            && self.promoted.iter().all(|&(_, v)| slot(v))
+            && self
+                .paths
+                .values()
+                .all(|&(off, len, _)| off as usize + len as usize <= n_paths);
+        if !per_lane {
+            return Err("its lane-change segments do not fit this roadnet".into());
+        }
+        if !vehicles {
+            return Err("its lane-change state refers to vehicles that do not exist".into());
+        }
+        Ok(())
+    }
+
     pub(crate) fn new(net: &RoadNet) -> Self {
         let mut seg_start = Vec::with_capacity(net.lanes.len());
         let mut segs = Vec::with_capacity(net.lanes.len());
@@ -322,6 +368,24 @@ impl Engine {
         }
     }
 
+    /// After `set_route`: the vehicle's path now starts at its current road (route index 0).
+    pub(super) fn lc_rerouted(&mut self, vid: u32) {
+        if let Some(lc) = self.lc.as_mut()
+            && let Some(v) = lc.veh.get_mut(vid as usize)
+        {
+            v.road_base = 0;
+        }
+    }
+
+    /// The route index of the road a vehicle's path starts on (a shadow's path starts on
+    /// the road its original changed lanes on).
+    pub(super) fn path_road_base(&self, vid: u32) -> u32 {
+        self.lc
+            .as_deref()
+            .and_then(|lc| lc.veh.get(vid as usize))
+            .map_or(0, |v| v.road_base)
+    }
+
     fn lc(&self) -> &LaneChange {
         self.lc.as_deref().expect("lane change on")
     }
@@ -397,7 +461,7 @@ impl Engine {
 
     /// `router.getNextDrivable(lane) != nullptr` for a vehicle on route index `k`.
     fn lane_continues(&self, net: &RoadNet, vid: u32, k: u32, lane: u32) -> bool {
-        let fi = self.vehicles[vid as usize].flow as usize;
+        let fi = self.vehicles[vid as usize].route as usize;
         match self.flows[fi].route.as_deref() {
             Some(r) => route::next_link(net, r, k as usize, lane).is_some(),
             None => false,
@@ -406,7 +470,7 @@ impl Engine {
 
     /// Whether route index `k` is the vehicle's last road.
     fn on_last_road(&self, vid: u32, k: u32) -> bool {
-        let fi = self.vehicles[vid as usize].flow as usize;
+        let fi = self.vehicles[vid as usize].route as usize;
         self.flows[fi]
             .route
             .as_deref()
@@ -639,7 +703,7 @@ impl Engine {
         let s = self.lc().veh[vid as usize];
         let target = s.send.map_or(NONE, |g| g.target);
         let k = self.route_index(vid);
-        let fi = self.vehicles[vid as usize].flow;
+        let fi = self.vehicles[vid as usize].route;
         let (off, len, complete) = match self.lc().paths.get(&(fi, k, target)) {
             Some(&p) => p,
             None => {

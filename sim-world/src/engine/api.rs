@@ -1,0 +1,390 @@
+//! The engine's side of CityFlow's Python API (CITYFLOW_MODEL.md §1.11): the commands that
+//! change a vehicle or the random stream (`set_vehicle_speed`, `set_vehicle_route`,
+//! `push_vehicle`, `set_random_seed`), with CityFlow's semantics and RNG draws. The queries
+//! live on [`crate::World`] (`crate::api`).
+
+use super::{Engine, Rng};
+use crate::flow::Flow;
+use crate::roadnet::RoadNet;
+use crate::route;
+use crate::vehicle::{NONE, Status, Vehicle, VehicleParams};
+
+impl Engine {
+    /// `set_random_seed`: reseeds the engine's Mersenne Twister (the seed of the config is
+    /// what `reset(seed=True)` goes back to).
+    pub fn set_random_seed(&mut self, seed: u32) {
+        self.rng = Rng::new(seed);
+    }
+
+    /// The random stream's state (kept across `reset(seed=False)`).
+    pub fn rng(&self) -> &Rng {
+        &self.rng
+    }
+
+    /// Replaces the random stream's state.
+    pub fn set_rng(&mut self, rng: Rng) {
+        self.rng = rng;
+    }
+
+    /// The vehicle slot of a live (waiting or running) vehicle by its printable id.
+    pub fn find_vehicle(&self, id: &str) -> Option<u32> {
+        let (base, shadow) = match id.strip_suffix("_shadow") {
+            Some(b) => (b, true),
+            None => (id, false),
+        };
+        let (manual, flow, seq) = if let Some(k) = base.strip_prefix("manually_pushed_") {
+            (true, None, k.parse::<u32>().ok()?)
+        } else {
+            let (f, k) = base.strip_prefix("flow_")?.split_once('_')?;
+            (false, Some(f.parse::<u32>().ok()?), k.parse::<u32>().ok()?)
+        };
+        self.vehicles
+            .iter()
+            .position(|v| {
+                v.status != Status::Gone
+                    && v.shadow == shadow
+                    && v.manual == manual
+                    && v.seq == seq
+                    && flow.is_none_or(|f| v.flow == f)
+            })
+            .map(|i| i as u32)
+    }
+
+    /// `set_vehicle_speed`: the vehicle's car-following speed is `speed` (at most the
+    /// collision-free speed behind a leader) in the next step it moves, then the custom speed
+    /// is gone, as in CityFlow (`Buffer::customSpeed`, cleared by `Vehicle::update`).
+    pub fn set_custom_speed(&mut self, vid: u32, speed: f64) {
+        let n = self.vehicles.len();
+        if self.custom_speed.len() < n {
+            self.custom_speed.resize(n, f64::NAN);
+        }
+        self.custom_speed[vid as usize] = speed;
+        self.any_custom = true;
+    }
+
+    /// The custom speed set for `vid`, if any.
+    #[inline]
+    pub(super) fn custom_speed_of(&self, vid: u32) -> Option<f64> {
+        if !self.any_custom {
+            return None;
+        }
+        self.custom_speed
+            .get(vid as usize)
+            .copied()
+            .filter(|s| !s.is_nan())
+    }
+
+    /// After a step: the vehicles that moved used their custom speed up.
+    pub(super) fn clear_used_custom_speeds(&mut self) {
+        if !self.any_custom {
+            return;
+        }
+        let mut left = false;
+        for (vid, s) in self.custom_speed.iter_mut().enumerate() {
+            if s.is_nan() {
+                continue;
+            }
+            // a running vehicle committed this step's action; a gone one left (its slot may
+            // be reused); a waiting one keeps it for its first step on the network
+            if self
+                .vehicles
+                .get(vid)
+                .is_none_or(|v| v.status != Status::Waiting)
+            {
+                *s = f64::NAN;
+            } else {
+                left = true;
+            }
+        }
+        self.any_custom = left;
+    }
+
+    /// `set_vehicle_route` (`Router::setRoute`): the vehicle drives from its current road
+    /// through `anchors` by the shortest paths. False (and nothing changes) when it is on a
+    /// lane link or not on the network, when a leg has no path, or when its current lane
+    /// cannot reach the new route's next road.
+    pub fn set_route(&mut self, net: &RoadNet, vid: u32, anchors: &[u32]) -> bool {
+        let v = &self.vehicles[vid as usize];
+        if v.status != Status::Running || v.drivable >= self.n_lanes {
+            return false;
+        }
+        let lane = v.drivable;
+        let cur_road = net.lanes[lane as usize].road;
+        let mut all = Vec::with_capacity(anchors.len() + 1);
+        all.push(cur_road);
+        all.extend_from_slice(anchors);
+        let Some(new_route) = route::expand(net, &all) else {
+            return false;
+        };
+        // `onValidLane`: on the last road, or a link to the next road
+        if new_route.len() > 1 && !net.lane_reaches(lane, new_route[1]) {
+            return false;
+        }
+        let off = self.paths.len() as u32;
+        let complete = route::drivable_path(net, &new_route, lane, &mut self.paths);
+        let len = self.paths.len() as u32 - off;
+        let base = &self.flows[self.vehicles[vid as usize].route as usize];
+        let flow = Flow {
+            params: base.params,
+            route: Some(new_route),
+            interval: 1.0,
+            start_time: i32::MAX,
+            end_time: -1,
+            now_time: 0.0,
+            count: 0,
+            valid: true,
+            paths: Vec::new(),
+            first_road: cur_road,
+        };
+        self.flows.push(flow);
+        let next = self.path_entry(off, len, 1);
+        let v = &mut self.vehicles[vid as usize];
+        v.route = (self.flows.len() - 1) as u32;
+        v.path_off = off;
+        v.path_len = len;
+        v.path_complete = complete;
+        v.pos = 0;
+        v.next = next;
+        self.lc_rerouted(vid);
+        true
+    }
+
+    /// `push_vehicle`: a new vehicle `manually_pushed_<k>` with parameters `p` and initial
+    /// speed `speed`, on the route through `anchors`, queued for route planning on its first
+    /// road (it enters in a later step like a flow's vehicle). Draws its priority and the
+    /// thread index as CityFlow does. Returns `k`.
+    pub fn push_manual(
+        &mut self,
+        net: &RoadNet,
+        p: VehicleParams,
+        speed: f64,
+        anchors: &[u32],
+    ) -> u32 {
+        let priority = loop {
+            let r = self.rng.next_u32() as i32;
+            if !self.priorities.contains(&r) {
+                break r;
+            }
+        };
+        let _thread = self.rng.next_u32();
+        self.priorities.insert(priority);
+        let route = route::expand(net, anchors)
+            .filter(|r| route::first_lane_candidates(net, r).next().is_some());
+        let first_road = anchors[0];
+        self.flows.push(Flow {
+            params: p,
+            route,
+            interval: 1.0,
+            start_time: i32::MAX,
+            end_time: -1,
+            now_time: 0.0,
+            count: 1,
+            valid: true,
+            paths: Vec::new(),
+            first_road,
+        });
+        let fi = (self.flows.len() - 1) as u32;
+        let k = self.manual_count;
+        self.manual_count += 1;
+        let mut vehicle = Vehicle::waiting(
+            (fi, k, self.next_serial),
+            priority,
+            self.step as f64 * self.interval,
+            p,
+            p.max_speed * p.max_speed / p.usual_neg_acc / 2.0 + p.max_speed * self.interval * 2.0,
+        );
+        vehicle.manual = true;
+        vehicle.v = speed;
+        self.next_serial += 1;
+        let vid = self.new_slot(vehicle);
+        self.plan.push((first_road, vid));
+        k
+    }
+
+    /// The indices of the roads a vehicle still drives, from its current one
+    /// (on a lane link: from the road it came from), as `Router::getFollowingRoads`.
+    pub fn following_roads(&self, vid: u32) -> Vec<u32> {
+        let v = &self.vehicles[vid as usize];
+        let Some(route) = self.flows[v.route as usize].route.as_deref() else {
+            return Vec::new();
+        };
+        // the path alternates lane, link, lane…: the road index in the route is the number
+        // of lanes passed
+        let k = (self.path_road_base(vid) + v.pos / 2) as usize;
+        route.get(k..).map(<[u32]>::to_vec).unwrap_or_default()
+    }
+
+    /// A vehicle's leader ([`crate::vehicle::NONE`] if none).
+    pub fn leader_of(&self, vid: u32) -> u32 {
+        self.vehicles[vid as usize].leader
+    }
+
+    /// Puts `vehicle` in a free slot (or a new one) and returns the slot.
+    pub(super) fn new_slot(&mut self, vehicle: Vehicle) -> u32 {
+        let vid = match self.free.pop() {
+            Some(slot) => {
+                let old_gap = self.vehicles[slot as usize].gap;
+                self.vehicles[slot as usize] = vehicle;
+                if self.lc.is_some() {
+                    // see `create_vehicle`: the slot keeps its previous vehicle's gap
+                    self.vehicles[slot as usize].gap = old_gap;
+                }
+                slot
+            }
+            None => {
+                self.vehicles.push(vehicle);
+                self.running_set.grow(self.vehicles.len());
+                self.moved.push(false);
+                (self.vehicles.len() - 1) as u32
+            }
+        };
+        self.lc_reset_slot(vid);
+        vid
+    }
+}
+
+/// CityFlow's `VehicleInfo` defaults (`vehicle.h`): what `push_vehicle` uses for a key its
+/// dict leaves out.
+pub const PUSH_DEFAULTS: VehicleParams = VehicleParams {
+    len: 5.0,
+    width: 2.0,
+    max_pos_acc: 4.5,
+    max_neg_acc: 4.5,
+    usual_pos_acc: 2.5,
+    usual_neg_acc: 2.5,
+    min_gap: 2.0,
+    max_speed: 16.66667,
+    headway_time: 1.0,
+    yield_distance: 5.0,
+    turn_speed: 8.3333,
+};
+
+impl Engine {
+    /// Whether a restored engine (from an archive file) fits the network of `initial` (the
+    /// engine as loaded from the same roadnet and flows) and holds only indices that exist:
+    /// the checks that make stepping it safe. Names the first thing that does not fit.
+    pub(crate) fn check_restored(&self, net: &RoadNet, initial: &Engine) -> Result<(), String> {
+        let n_roads = net.roads.len() as u32;
+        let same = |what: &str, ok: bool| {
+            if ok {
+                Ok(())
+            } else {
+                Err(format!("its {what} differ from this engine's roadnet"))
+            }
+        };
+        same(
+            "lane lengths",
+            self.n_lanes == initial.n_lanes
+                && self.drv_len.len() == initial.drv_len.len()
+                && self
+                    .drv_len
+                    .iter()
+                    .zip(&initial.drv_len)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+        )?;
+        same(
+            "lane links",
+            self.link_start == initial.link_start
+                && self.link_end == initial.link_end
+                && self.lane_links == initial.lane_links
+                && self.inter_links == initial.inter_links
+                && self.linked_inters == initial.linked_inters
+                && self.link_rl_index == initial.link_rl_index
+                && self.link_turn == initial.link_turn
+                && self.link_rank == initial.link_rank
+                && self.drv_speed.len() == initial.drv_speed.len(),
+        )?;
+        same(
+            "per-drivable tables",
+            self.lists.len() == initial.lists.len()
+                && self.waiting.len() == initial.waiting.len()
+                && self.is_dirty.len() == initial.is_dirty.len()
+                && self.notify_mark.len() == initial.notify_mark.len()
+                && self.link_green.len() == initial.link_green.len()
+                && self.occupied.n_words() == initial.occupied.n_words()
+                && self.waiting_lanes.n_words() == initial.waiting_lanes.n_words(),
+        )?;
+        same(
+            "per-intersection tables",
+            self.phase.len() == initial.phase.len()
+                && self.remain.len() == initial.remain.len()
+                && self.timed.len() == initial.timed.len()
+                && self.green_phase.len() == initial.green_phase.len()
+                && self.notify_vehicle.len() == initial.notify_vehicle.len()
+                && self.notify_dist.len() == initial.notify_dist.len(),
+        )?;
+        same(
+            "file flows",
+            self.flows.len() >= initial.flows.len() && self.by_start == initial.by_start,
+        )?;
+        if self.interval.to_bits() != initial.interval.to_bits() {
+            return Err("its interval differs from this engine's config".into());
+        }
+        let n_veh = self.vehicles.len();
+        let n_drv = self.lists.len() as u32;
+        if self.moved.len() != n_veh
+            || self.running_set.n_words() < n_veh.div_ceil(64)
+            || self.custom_speed.len() > n_veh
+        {
+            return Err("its vehicle tables have different lengths".into());
+        }
+        let slot_ok = |vid: u32| (vid as usize) < n_veh;
+        for (d, list) in self.lists.iter().enumerate() {
+            if !list.iter().all(|&v| slot_ok(v)) {
+                return Err(format!("drivable {d} lists a vehicle that does not exist"));
+            }
+        }
+        for (l, w) in self.waiting.iter().enumerate() {
+            if !w.iter().all(|&v| slot_ok(v)) {
+                return Err(format!("lane {l} waits for a vehicle that does not exist"));
+            }
+        }
+        if !self.free.iter().all(|&v| slot_ok(v))
+            || !self.plan.iter().all(|&(r, v)| slot_ok(v) && r < n_roads)
+            || !self.active.iter().all(|&f| (f as usize) < self.flows.len())
+            || self.next_start > self.by_start.len()
+        {
+            return Err("its vehicle or flow indices are out of range".into());
+        }
+        if !self.paths.iter().all(|&d| d < n_drv) {
+            return Err("a vehicle path names a drivable that does not exist".into());
+        }
+        for (i, f) in self.flows.iter().enumerate() {
+            let roads_ok = f.first_road < n_roads
+                && f.route
+                    .as_ref()
+                    .is_none_or(|r| r.len() > 1 && r.iter().all(|&x| x < n_roads));
+            let paths_ok = f.paths.iter().all(|&(lane, off, len, _)| {
+                lane < self.n_lanes && (off as usize + len as usize) <= self.paths.len()
+            });
+            if !roads_ok || !paths_ok {
+                return Err(format!("flow {i}'s route or paths are out of range"));
+            }
+        }
+        for (vid, v) in self.vehicles.iter().enumerate() {
+            if v.status == Status::Gone {
+                continue;
+            }
+            let path_ok = (v.path_off as usize + v.path_len as usize) <= self.paths.len()
+                && (v.status == Status::Waiting || v.pos < v.path_len);
+            let refs_ok = (v.drivable < n_drv || v.drivable == NONE)
+                && (v.prev_drivable < n_drv || v.prev_drivable == NONE)
+                && (v.next < n_drv || v.next == NONE)
+                && (v.leader == NONE || slot_ok(v.leader))
+                && (v.blocker == NONE || slot_ok(v.blocker))
+                && (v.act.blocker == NONE || slot_ok(v.act.blocker))
+                && (v.act.pos < v.path_len || v.path_len == 0)
+                && (v.flow as usize) < self.flows.len()
+                && (v.route as usize) < self.flows.len();
+            if !path_ok || !refs_ok {
+                return Err(format!("vehicle slot {vid} refers to what does not exist"));
+            }
+        }
+        if let Some(lc) = &self.lc {
+            lc.check_restored(n_veh, self.n_lanes as usize, self.paths.len())?;
+        } else if initial.lc.is_some() {
+            return Err("it has no lane-change state but this engine changes lanes".into());
+        }
+        Ok(())
+    }
+}
