@@ -31,7 +31,11 @@ import pettingzoo
 
 from ._native import Engine
 
-__all__ = ["ParallelEnv", "GymEnv", "Protocol", "observation_size"]
+__all__ = ["ParallelEnv", "GymEnv", "Protocol", "observation_size", "COUNT_HIGH"]
+
+# The observation space's upper bound: more vehicles than any lane holds (a 10 km lane of
+# 1 m vehicles); the one-hot entries are 0 or 1.
+COUNT_HIGH = 10_000.0
 
 
 class Protocol:
@@ -190,7 +194,7 @@ class ParallelEnv(pettingzoo.ParallelEnv):
         self.agents = []
         self._index = {a: k for k, a in enumerate(self.possible_agents)}
         self._obs_spaces = {
-            a: spaces.Box(0.0, np.inf, (observation_size(s),), np.float32)
+            a: spaces.Box(0.0, COUNT_HIGH, (observation_size(s),), np.float32)
             for a, s in zip(self.possible_agents, self._core.signal_list)
         }
         self._act_spaces = {
@@ -273,7 +277,7 @@ class GymEnv(gymnasium.Env):
         self._core = _Core(config_file, decision_seconds, episode_seconds, thread_num)
         self.signals = self._core.signal_list
         size = sum(observation_size(s) for s in self.signals)
-        self.observation_space = spaces.Box(0.0, np.inf, (size,), np.float32)
+        self.observation_space = spaces.Box(0.0, COUNT_HIGH, (size,), np.float32)
         self.action_space = spaces.MultiDiscrete([len(s["greens"]) for s in self.signals])
 
     @property
