@@ -171,3 +171,16 @@ def test_load_errors_name_the_file_and_the_place(tmp_path, jinan1):
     with pytest.raises(ValueError, match="thread_num"):
         cityflow.Engine(str(jinan1), thread_num=0)
     assert isinstance(cityflow.LoadError("x"), RuntimeError)
+
+
+def test_the_readme_example_runs(monkeypatch, capsys):
+    """README.md's Python example, verbatim, from the repository root."""
+    from conftest import REPO
+
+    text = (REPO / "README.md").read_text()
+    start = text.index("```python\nimport fuzzylight as cityflow")
+    code = text[start + len("```python\n"):text.index("```", start + 10)]
+    monkeypatch.chdir(REPO)
+    exec(compile(code, "README.md", "exec"), {})
+    att, waiting, state = capsys.readouterr().out.split()
+    assert float(att) > 0 and int(waiting) >= 0 and len(state) == 16

@@ -12,6 +12,7 @@ mod golden;
 mod hardening;
 mod models;
 mod paper;
+mod python_package;
 mod recording;
 mod util;
 mod viewer_replay;
