@@ -145,7 +145,7 @@ pub(crate) struct LogTracker {
 
 impl LogTracker {
     /// A restored tracker (an archive) fits `initial`'s lanes and its indices are in range.
-    pub(crate) fn check_restored(&self, initial: &LogTracker) -> Result<(), String> {
+    pub(crate) fn check_restored(&self, initial: &LogTracker, n_veh: usize) -> Result<(), String> {
         let n = initial.lanes.len();
         let fits = self.lanes == initial.lanes
             && self.lane_signals == initial.lane_signals
@@ -153,6 +153,12 @@ impl LogTracker {
             && self.has_prev.n_words() == initial.has_prev.n_words()
             && self.active.n_words() == initial.active.n_words()
             && self.active_list.iter().all(|&s| (s as usize) < n)
+            && self
+                .prev
+                .iter()
+                .flatten()
+                .chain(&self.cur)
+                .all(|&(_, vid)| (vid as usize) < n_veh)
             && self
                 .index
                 .values()

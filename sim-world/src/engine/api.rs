@@ -259,6 +259,35 @@ pub const PUSH_DEFAULTS: VehicleParams = VehicleParams {
     turn_speed: 8.3333,
 };
 
+/// The most vehicles one run may have made for its archive to load (67 million): a bound on
+/// the per-serial tables a restored state can make the next steps allocate.
+pub const MAX_SERIALS: u32 = 1 << 26;
+
+/// Vehicle parameters a step can use: finite, the accelerations and the speed positive.
+fn params_ok(p: &VehicleParams) -> bool {
+    let all = [
+        p.len,
+        p.width,
+        p.max_pos_acc,
+        p.max_neg_acc,
+        p.usual_pos_acc,
+        p.usual_neg_acc,
+        p.min_gap,
+        p.max_speed,
+        p.headway_time,
+        p.yield_distance,
+        p.turn_speed,
+    ];
+    all.iter().all(|x| x.is_finite())
+        && p.max_pos_acc > 0.0
+        && p.max_neg_acc > 0.0
+        && p.usual_pos_acc > 0.0
+        && p.usual_neg_acc > 0.0
+        && p.max_speed > 0.0
+        && p.turn_speed > 0.0
+        && p.len >= 0.0
+}
+
 impl Engine {
     /// Whether a restored engine (from an archive file) fits the network of `initial` (the
     /// engine as loaded from the same roadnet and flows) and holds only indices that exist:
@@ -317,11 +346,26 @@ impl Engine {
             "file flows",
             self.flows.len() >= initial.flows.len() && self.by_start == initial.by_start,
         )?;
-        if self.interval.to_bits() != initial.interval.to_bits() {
+        if self.interval.to_bits() != initial.interval.to_bits()
+            || !self.flow_clock.is_finite()
+            || !self.cum_tt.is_finite()
+            || self.remain.iter().any(|r| !r.is_finite())
+        {
             return Err("its interval differs from this engine's config".into());
         }
         let n_veh = self.vehicles.len();
         let n_drv = self.lists.len() as u32;
+        // serials index per-vehicle tables (the log-ATT's): bounded, each below the next one
+        if self.next_serial > MAX_SERIALS
+            || self
+                .vehicles
+                .iter()
+                .any(|v| v.status != Status::Gone && v.serial >= self.next_serial)
+        {
+            return Err(format!(
+                "its vehicle serials are out of range (at most {MAX_SERIALS} vehicles a run)"
+            ));
+        }
         if self.moved.len() != n_veh
             || self.running_set.n_words() < n_veh.div_ceil(64)
             || self.custom_speed.len() > n_veh
@@ -351,14 +395,28 @@ impl Engine {
         }
         for (i, f) in self.flows.iter().enumerate() {
             let roads_ok = f.first_road < n_roads
-                && f.route
-                    .as_ref()
-                    .is_none_or(|r| r.len() > 1 && r.iter().all(|&x| x < n_roads));
+                && f.route.as_ref().is_none_or(|r| {
+                    r.len() > 1
+                        && r.iter().all(|&x| x < n_roads)
+                        && route::first_lane_candidates(net, r).next().is_some()
+                });
             let paths_ok = f.paths.iter().all(|&(lane, off, len, _)| {
                 lane < self.n_lanes && (off as usize + len as usize) <= self.paths.len()
             });
             if !roads_ok || !paths_ok {
                 return Err(format!("flow {i}'s route or paths are out of range"));
+            }
+            // the generator's clock: between decisions `now_time` stays below
+            // `interval + T` (a flow not yet started holds `interval`)
+            let clock_ok = f.interval.is_finite()
+                && f.interval > 0.0
+                && f.now_time.is_finite()
+                && f.now_time >= 0.0
+                && f.now_time <= f.interval + self.interval * (1.0 + 1e-9);
+            if !clock_ok || !params_ok(&f.params) {
+                return Err(format!(
+                    "flow {i}'s interval, clock or vehicle is out of range"
+                ));
             }
         }
         for (vid, v) in self.vehicles.iter().enumerate() {
@@ -376,14 +434,123 @@ impl Engine {
                 && (v.act.pos < v.path_len || v.path_len == 0)
                 && (v.flow as usize) < self.flows.len()
                 && (v.route as usize) < self.flows.len();
-            if !path_ok || !refs_ok {
+            if !path_ok || !refs_ok || !params_ok(&v.p) || !v.approach_dist.is_finite() {
                 return Err(format!("vehicle slot {vid} refers to what does not exist"));
             }
         }
+        let n_cross = self.notify_vehicle.len();
+        let scratch_ok = self.touched.iter().all(|&c| (c as usize) < n_cross)
+            && self
+                .notify_vehicle
+                .iter()
+                .flatten()
+                .all(|&v| v == NONE || slot_ok(v))
+            && self
+                .notify_links
+                .iter()
+                .all(|&k| (k as usize) < self.notify_mark.len())
+            && self.occ_list.iter().all(|&d| d < n_drv)
+            && self.dirty.iter().all(|&d| d < n_drv)
+            && self.order.iter().all(|&v| slot_ok(v))
+            && self.push.iter().all(|&(v, _)| slot_ok(v))
+            && self.green_phase.iter().all(|&p| p == NONE || p < u32::MAX)
+            && self
+                .phase
+                .iter()
+                .zip(&net.intersections)
+                .all(|(&p, it)| it.phases.is_empty() || (p as usize) < it.phases.len());
+        if !scratch_ok {
+            return Err("its step tables or phases are out of range".into());
+        }
+        self.check_membership()?;
+        if self.lc.is_some() != initial.lc.is_some() {
+            return Err("its lane-change model is not this engine's (laneChange)".into());
+        }
         if let Some(lc) = &self.lc {
             lc.check_restored(n_veh, self.n_lanes as usize, self.paths.len())?;
-        } else if initial.lc.is_some() {
-            return Err("it has no lane-change state but this engine changes lanes".into());
+        } else if self
+            .vehicles
+            .iter()
+            .any(|v| v.shadow && v.status != Status::Gone)
+        {
+            return Err("it has lane-change shadows but no lane-change model".into());
+        }
+        Ok(())
+    }
+}
+
+impl Engine {
+    /// The membership invariants a step relies on: each running vehicle sits on the drivable
+    /// its path says, once, in that drivable's list; each waiting one in its lane's buffer;
+    /// the occupancy sets and counters agree with the lists.
+    fn check_membership(&self) -> Result<(), String> {
+        let n_veh = self.vehicles.len();
+        let mut seen = vec![0u8; n_veh];
+        for (d, list) in self.lists.iter().enumerate() {
+            if list.is_empty() == self.occupied.contains(d as u32) {
+                return Err(format!(
+                    "drivable {d}'s occupancy mark disagrees with its list"
+                ));
+            }
+            for &vid in list {
+                let v = &self.vehicles[vid as usize];
+                seen[vid as usize] += 1;
+                if v.status != Status::Running || v.drivable != d as u32 {
+                    return Err(format!("drivable {d} lists vehicle slot {vid}, not on it"));
+                }
+            }
+        }
+        for (l, w) in self.waiting.iter().enumerate() {
+            if w.is_empty() == self.waiting_lanes.contains(l as u32) {
+                return Err(format!("lane {l}'s waiting mark disagrees with its buffer"));
+            }
+            for &vid in w {
+                let v = &self.vehicles[vid as usize];
+                seen[vid as usize] += 1;
+                if v.status != Status::Waiting || v.drivable != l as u32 {
+                    return Err(format!(
+                        "lane {l} waits for vehicle slot {vid}, not waiting there"
+                    ));
+                }
+            }
+        }
+        for &(_, vid) in &self.plan {
+            seen[vid as usize] += 1;
+            if self.vehicles[vid as usize].status != Status::Waiting {
+                return Err(format!("vehicle slot {vid} is planned but not waiting"));
+            }
+        }
+        for &vid in &self.free {
+            seen[vid as usize] += 1;
+            if self.vehicles[vid as usize].status != Status::Gone {
+                return Err(format!("vehicle slot {vid} is free but not gone"));
+            }
+        }
+        let mut running = 0u64;
+        for (vid, v) in self.vehicles.iter().enumerate() {
+            if seen[vid] != 1 {
+                return Err(format!("vehicle slot {vid} is held {} times", seen[vid]));
+            }
+            let is_running = v.status == Status::Running;
+            if is_running != self.running_set.contains(vid as u32) {
+                return Err(format!("vehicle slot {vid}'s running mark disagrees"));
+            }
+            if is_running {
+                running += 1;
+                let at = |k: u32| self.path_entry(v.path_off, v.path_len, k);
+                if at(v.pos) != v.drivable || at(v.pos + 1) != v.next {
+                    return Err(format!("vehicle slot {vid} is not where its path says"));
+                }
+                if !(v.x.is_finite() && v.v.is_finite() && v.gap.is_finite()) {
+                    return Err(format!("vehicle slot {vid} has a non-finite state"));
+                }
+            }
+        }
+        if running != self.running {
+            return Err(format!(
+                "{} running vehicles counted, {running} found",
+                self.running
+            ));
         }
         Ok(())
     }

@@ -37,9 +37,10 @@ impl BitSet {
 
     /// Whether `i` is in the set.
     #[inline]
-    #[cfg(test)]
     pub(crate) fn contains(&self, i: u32) -> bool {
-        self.words[(i / 64) as usize] & (1 << (i % 64)) != 0
+        self.words
+            .get((i / 64) as usize)
+            .is_some_and(|w| w & (1 << (i % 64)) != 0)
     }
 
     /// Number of 64-bit words.

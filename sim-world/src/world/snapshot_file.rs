@@ -78,7 +78,11 @@ pub fn decode(bytes: &[u8], initial: &Snapshot, file: &str) -> Result<Snapshot, 
         return Err(fail(format!("{} bytes after the state", rest.len())));
     }
     let base = initial.world();
-    let wrong = |what: &str| fail(format!("it was made from another roadnet or flows: {what}"));
+    let wrong = |what: &str| {
+        fail(format!(
+            "it does not fit this engine (made from another roadnet or flows, or damaged): {what}"
+        ))
+    };
     state
         .engine
         .check_restored(&base.net, &base.engine)
@@ -96,7 +100,10 @@ pub fn decode(bytes: &[u8], initial: &Snapshot, file: &str) -> Result<Snapshot, 
     if !state.monitor.fits(&base.monitor) {
         return Err(wrong("its clearance monitor differs"));
     }
-    state.log.check_restored(&base.log).map_err(|e| wrong(&e))?;
+    state
+        .log
+        .check_restored(&base.log, state.engine.vehicles.len())
+        .map_err(|e| wrong(&e))?;
     let mut world = base.clone_state();
     world.engine = state.engine;
     world.machines = state.machines;
@@ -123,4 +130,105 @@ pub fn read(path: &std::path::Path, initial: &Snapshot) -> Result<Snapshot, Load
         )));
     }
     decode(&bytes, initial, &name)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::World;
+    use crate::source::Scenario;
+    use crate::world::WorldOptions;
+
+    fn world() -> World {
+        world_with(false)
+    }
+
+    fn world_with(lane_change: bool) -> World {
+        let options = WorldOptions {
+            lane_change,
+            ..WorldOptions::default()
+        };
+        let mut w = Scenario::CITY1.load(options).unwrap();
+        w.cityflow_signals();
+        for k in 0..w.signalised() {
+            w.set_raw_phase(k, 1);
+        }
+        w
+    }
+
+    /// Re-seals a changed body with a matching checksum, so that decoding gets past it.
+    fn seal(body: &[u8]) -> Vec<u8> {
+        let mut out = MAGIC.to_vec();
+        out.extend_from_slice(body);
+        out.extend_from_slice(&crc32fast::hash(body).to_le_bytes());
+        out
+    }
+
+    #[test]
+    fn an_archive_round_trips_and_continues_identically() {
+        let mut w = world();
+        let initial = w.snapshot();
+        for _ in 0..400 {
+            w.step();
+        }
+        let bytes = encode(&w.snapshot());
+        let back = decode(&bytes, &initial, "a").unwrap();
+        let mut v = world();
+        v.load(&back);
+        assert_eq!(v.state_hash(), w.state_hash());
+        for _ in 0..400 {
+            w.step();
+            v.step();
+        }
+        assert_eq!(v.state_hash(), w.state_hash());
+        assert_eq!(v.metrics(), w.metrics());
+    }
+
+    /// Damaged bodies that still carry a valid checksum (the checksum stops accidents, not
+    /// an adversary): every one decodes to an error or to a world that steps without a panic.
+    #[test]
+    fn a_resealed_damaged_archive_is_an_error_or_a_world_that_steps() {
+        damaged_archives(false, 400, 9);
+        damaged_archives(true, 200, 10);
+    }
+
+    fn damaged_archives(lane_change: bool, trials: usize, seed: u32) {
+        let world = || world_with(lane_change);
+        let mut w = world();
+        let initial = w.snapshot();
+        for _ in 0..300 {
+            w.step();
+        }
+        let good = encode(&w.snapshot());
+        let body = &good[MAGIC.len()..good.len() - 4];
+        let mut rng = crate::engine::Rng::new(seed);
+        let (mut errors, mut loaded) = (0, 0);
+        for trial in 0..trials {
+            let mut b = body.to_vec();
+            let flips = 1 + (rng.next_u32() % 4) as usize;
+            for _ in 0..flips {
+                let at = rng.next_u32() as usize % b.len();
+                let bit = rng.next_u32() % 8;
+                b[at] ^= 1 << bit;
+            }
+            if trial % 10 == 0 {
+                b.truncate(rng.next_u32() as usize % b.len());
+            }
+            match decode(&seal(&b), &initial, "damaged") {
+                Err(_) => errors += 1,
+                Ok(s) => {
+                    let mut v = world();
+                    v.load(&s);
+                    for _ in 0..20 {
+                        v.step();
+                    }
+                    loaded += 1;
+                }
+            }
+        }
+        assert!(
+            errors > 0 && errors + loaded == trials,
+            "{errors} errors, {loaded} loaded"
+        );
+    }
 }
