@@ -418,6 +418,21 @@ impl Engine {
                     "flow {i}'s interval, clock or vehicle is out of range"
                 ));
             }
+            // a file flow is the config's (only its generator state moves); one made by the
+            // API never generates
+            let same_flow = match initial.flows.get(i) {
+                Some(g) => {
+                    f.params == g.params
+                        && f.interval.to_bits() == g.interval.to_bits()
+                        && (f.start_time, f.end_time, f.first_road)
+                            == (g.start_time, g.end_time, g.first_road)
+                        && f.route == g.route
+                }
+                None => f.interval == 1.0 && f.start_time == i32::MAX && f.end_time == -1,
+            };
+            if !same_flow {
+                return Err(format!("flow {i} is not this engine's"));
+            }
         }
         for (vid, v) in self.vehicles.iter().enumerate() {
             if v.status == Status::Gone {
