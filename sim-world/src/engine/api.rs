@@ -226,7 +226,10 @@ impl Engine {
                 let old_gap = self.vehicles[slot as usize].gap;
                 self.vehicles[slot as usize] = vehicle;
                 if self.lc.is_some() {
-                    // see `create_vehicle`: the slot keeps its previous vehicle's gap
+                    // CityFlow leaves a new vehicle's gap uninitialised, and the lane-change
+                    // signal reads it while the vehicle has no leader: like the memory of the
+                    // vehicle freed last that malloc hands out again, the slot keeps the gap of
+                    // its previous vehicle (a fresh slot starts at 0)
                     self.vehicles[slot as usize].gap = old_gap;
                 }
                 slot
