@@ -62,7 +62,8 @@ pub struct GeometryReport {
 
 /// A simulated road network with its traffic and signals.
 pub struct World {
-    net: RoadNet,
+    /// The static map, shared by the world's snapshots.
+    net: std::sync::Arc<RoadNet>,
     engine: Engine,
     cfg: SignalConfig,
     /// Every signalised (non-virtual) intersection, in file order: the raw-phase index space.
@@ -217,7 +218,7 @@ impl World {
             monitor,
             log: LogTracker::new(log_lanes),
             replay: None,
-            net,
+            net: std::sync::Arc::new(net),
         })
     }
 
