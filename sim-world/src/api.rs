@@ -225,7 +225,7 @@ impl World {
         }
         info.push(("distance", to_string_f64(v.x)));
         info.push(("speed", to_string_f64(v.v)));
-        info.push(("drivable", self.drivable_name(v.drivable)));
+        info.push(("drivable", self.drivable_id(v.drivable)));
         if v.drivable < e.n_lanes() {
             let road = &net.roads[net.lanes[v.drivable as usize].road as usize];
             info.push(("road", road.id.clone()));

@@ -677,11 +677,7 @@ impl World {
     }
 
     /// The id of drivable `d` (a lane or a lane link).
-    pub(crate) fn drivable_name(&self, d: u32) -> String {
-        self.drivable_id(d)
-    }
-
-    fn drivable_id(&self, d: u32) -> String {
+    pub(crate) fn drivable_id(&self, d: u32) -> String {
         let n = self.engine.n_lanes();
         if d < n {
             self.net.lanes[d as usize].id.clone()
@@ -692,15 +688,8 @@ impl World {
 
     /// Where running vehicle `id` (`flow_<i>_<k>`) is; `None` if it is not running.
     pub fn vehicle_state(&self, id: &str) -> Option<VehicleSnapshot> {
-        let rest = id.strip_prefix("flow_")?;
-        let (f, k) = rest.split_once('_')?;
-        let (f, k): (u32, u32) = (f.parse().ok()?, k.parse().ok()?);
-        let v = self
-            .engine
-            .vehicles
-            .iter()
-            .find(|v| v.status == Status::Running && !v.shadow && v.flow == f && v.seq == k)?;
-        Some(VehicleSnapshot {
+        let v = &self.engine.vehicles[self.engine.find_vehicle(id)? as usize];
+        (v.status == Status::Running && !v.shadow).then(|| VehicleSnapshot {
             drivable: self.drivable_id(v.drivable),
             distance: v.x,
             speed: v.v,

@@ -160,14 +160,7 @@ impl Engine {
         speed: f64,
         anchors: &[u32],
     ) -> u32 {
-        let priority = loop {
-            let r = self.rng.next_u32() as i32;
-            if !self.priorities.contains(&r) {
-                break r;
-            }
-        };
-        let _thread = self.rng.next_u32();
-        self.priorities.insert(priority);
+        let priority = self.draw_priority_and_thread();
         let route = route::expand(net, anchors)
             .filter(|r| route::first_lane_candidates(net, r).next().is_some());
         let first_road = anchors[0];

@@ -39,15 +39,29 @@ impl Engine {
         self.flow_clock += t;
     }
 
-    fn create_vehicle(&mut self, fi: usize) {
+    /// A new vehicle's random priority, unique among the live ones (CityFlow's
+    /// `while (engine->checkPriority(priority = engine->rnd()))`), taken.
+    pub(super) fn draw_priority(&mut self) -> i32 {
         let priority = loop {
             let p = self.rng.next_u32() as i32;
             if !self.priorities.contains(&p) {
                 break p;
             }
         };
-        let _thread = self.rng.next_u32();
         self.priorities.insert(priority);
+        priority
+    }
+
+    /// A new vehicle's priority, then the thread index `Engine::pushVehicle` draws (one draw
+    /// even with one thread).
+    pub(super) fn draw_priority_and_thread(&mut self) -> i32 {
+        let priority = self.draw_priority();
+        let _thread = self.rng.next_u32();
+        priority
+    }
+
+    fn create_vehicle(&mut self, fi: usize) {
+        let priority = self.draw_priority_and_thread();
         let f = &mut self.flows[fi];
         let p = f.params;
         let seq = f.count;

@@ -693,13 +693,7 @@ impl Engine {
     /// `Engine::insertShadow` with `LaneChange::insertShadow`: a copy of `vid` with a new
     /// priority on its target lane, at the same distance, before its target follower.
     fn insert_shadow(&mut self, net: &RoadNet, vid: u32) {
-        let priority = loop {
-            let p = self.rng.next_u32() as i32;
-            if !self.priorities.contains(&p) {
-                break p;
-            }
-        };
-        self.priorities.insert(priority);
+        let priority = self.draw_priority();
         let s = self.lc().veh[vid as usize];
         let target = s.send.map_or(NONE, |g| g.target);
         let k = self.route_index(vid);
