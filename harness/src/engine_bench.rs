@@ -1,20 +1,129 @@
 //! `fuzzylight bench-engine`: the simulator's speed on the benchmark roadnets and on generated
 //! grids under the fixed 30 s + 5 s plan (CITYFLOW_MODEL.md's speed reference), reported as
-//! steps per second and vehicle-steps per second, so the cost per vehicle-step of a small and a
-//! large network can be compared in one run (it should not grow with the network's size).
+//! CPU nanoseconds per vehicle-step, so the cost of a small and a large network can be compared
+//! in one run (it should not grow with the network's size).
 //!
-//! Each row also gives the load (mean running vehicles per intersection and per lane, to compare
-//! networks at similar densities), the CPU time of the steps (steadier than wall time on a
-//! shared machine) and the cost per vehicle-step of each part of a step ([`StepPart`]).
+//! The scenarios ([`SCENARIOS`]) are JiNan1 and HangZhou1 (the benchmark files), the embedded
+//! City1 and the grids of `fuzzylight scenario grid --rows R --cols C --seed 7` for 10 × 10,
+//! 7 × 28 (New York's size) and 16 × 16. Each row gives vehicles, steps, wall and CPU seconds of
+//! the steps (CPU time from Linux's schedstat: steadier than wall time on a shared machine),
+//! CPU ns per vehicle-step and its ratio to JiNan1's in the same run; `--parts` adds a timed run with the cost of each part of a step
+//! ([`StepPart`]).
 
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use fuzzylight_sim_world::data::Dataset;
-use fuzzylight_sim_world::scenario::{DemandProfile, GridSpec, generate_flows, generate_roadnet};
+use fuzzylight_sim_world::scenario::{
+    DemandProfile, NetSpec, PhasePlan, generate_network_flows, generate_network_roadnet,
+};
 use fuzzylight_sim_world::{Scenario, StepPart, World, WorldOptions};
 use serde::Serialize;
+
+/// A scenario of the report.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BenchScenario {
+    /// A benchmark dataset's files.
+    Dataset(&'static str, Dataset),
+    /// The embedded City1.
+    City1,
+    /// `fuzzylight scenario grid --rows R --cols C --seed S` (its defaults otherwise: 400 m
+    /// east–west and 800 m north–south roads, 3 lanes, the benchmark plan, City1's demand).
+    Grid {
+        /// Rows of intersections.
+        rows: usize,
+        /// Columns of intersections.
+        cols: usize,
+        /// Seed of the arrivals and turns.
+        seed: u64,
+    },
+}
+
+/// The report's scenarios, in order.
+pub const SCENARIOS: [BenchScenario; 6] = [
+    BenchScenario::Dataset("jinan1", Dataset::JiNan1),
+    BenchScenario::Dataset("hangzhou1", Dataset::HangZhou1),
+    BenchScenario::City1,
+    BenchScenario::Grid {
+        rows: 10,
+        cols: 10,
+        seed: 7,
+    },
+    BenchScenario::Grid {
+        rows: 7,
+        cols: 28,
+        seed: 7,
+    },
+    BenchScenario::Grid {
+        rows: 16,
+        cols: 16,
+        seed: 7,
+    },
+];
+
+impl BenchScenario {
+    /// Its name in the report (`grid-RxC-sS` for a grid).
+    pub fn name(&self) -> String {
+        match self {
+            BenchScenario::Dataset(name, _) => (*name).to_owned(),
+            BenchScenario::City1 => Scenario::CITY1.name(),
+            BenchScenario::Grid { rows, cols, seed } => format!("grid-{rows}x{cols}-s{seed}"),
+        }
+    }
+
+    /// Loads a fresh world (default options); `Ok(None)` when a dataset's files are missing.
+    pub fn load(&self, datasets: &Path) -> Result<Option<World>> {
+        let options = WorldOptions::default();
+        match *self {
+            BenchScenario::Dataset(name, dataset) => {
+                let (roadnet, flow) = (dataset.roadnet_in(datasets), dataset.flow_in(datasets));
+                if !(roadnet.is_file() && flow.is_file()) {
+                    return Ok(None);
+                }
+                let files = Scenario::Files { roadnet, flow };
+                Ok(Some(
+                    files
+                        .load(options)
+                        .with_context(|| format!("loading {name}"))?,
+                ))
+            }
+            BenchScenario::City1 => Ok(Some(Scenario::CITY1.load(options)?)),
+            BenchScenario::Grid { rows, cols, seed } => {
+                let spec = NetSpec {
+                    rows,
+                    cols,
+                    ew_lengths: vec![400.0],
+                    ns_lengths: vec![800.0],
+                    ew_lanes: vec![3],
+                    ns_lanes: vec![3],
+                    three_way: Vec::new(),
+                    plan: PhasePlan::Benchmark,
+                    node_offset: (0, 0),
+                    origin: (0.0, 0.0),
+                };
+                let parts = [spec];
+                let name = self.name();
+                let roadnet = generate_network_roadnet(&parts)?;
+                let flow = generate_network_flows(&parts, &DemandProfile::default(), seed)?;
+                Ok(Some(World::from_json(
+                    &roadnet, &name, &flow, &name, options,
+                )?))
+            }
+        }
+    }
+}
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    /// Steps per scenario.
+    pub steps: u64,
+    /// Only the scenarios of these names (all when empty).
+    pub only: Vec<String>,
+    /// Also time each part of a step (a second run per scenario).
+    pub parts: bool,
+}
 
 /// The cost of one part of a step.
 #[derive(Debug, Clone, Serialize)]
@@ -36,6 +145,8 @@ pub struct EngineTiming {
     pub intersections: usize,
     /// Lanes.
     pub lanes: usize,
+    /// Vehicles that entered the network.
+    pub vehicles: u64,
     /// Steps run.
     pub steps: u64,
     /// Sum over steps of the running vehicles.
@@ -43,159 +154,157 @@ pub struct EngineTiming {
     /// Loading time (parse, geometry, crosses), s.
     pub load_seconds: f64,
     /// Wall time of the steps, s.
-    pub run_seconds: f64,
-    /// Steps per second.
-    pub steps_per_second: f64,
-    /// Vehicle-steps per second.
-    pub vehicle_steps_per_second: f64,
-    /// Nanoseconds per vehicle-step.
-    pub ns_per_vehicle_step: f64,
+    pub wall_seconds: f64,
     /// CPU time of the steps, s (from Linux's schedstat; `None` where it is not available).
     pub cpu_seconds: Option<f64>,
-    /// CPU nanoseconds per vehicle-step.
-    pub cpu_ns_per_vehicle_step: Option<f64>,
+    /// Wall nanoseconds per vehicle-step.
+    pub wall_ns_per_vehicle_step: f64,
+    /// CPU nanoseconds per vehicle-step (wall where CPU time is not available).
+    pub cpu_ns_per_vehicle_step: f64,
+    /// This scenario's CPU ns per vehicle-step over JiNan1's in the same run.
+    pub vs_jinan1: Option<f64>,
     /// Mean running vehicles per step.
     pub mean_running: f64,
-    /// Mean running vehicles per signalised intersection.
-    pub running_per_intersection: f64,
     /// Mean running vehicles per lane.
     pub running_per_lane: f64,
-    /// Wall time per vehicle-step of each part of the step, in step order.
-    pub breakdown: Vec<PartTiming>,
     /// Engine ATT at the end (a sanity check that the run did what the reference run does).
     pub engine_att: f64,
+    /// State hash at the end.
+    pub state_hash: String,
+    /// Wall time per vehicle-step of each part of the step, in step order (`--parts`).
+    pub breakdown: Vec<PartTiming>,
 }
 
 /// CPU time of this thread so far, s (Linux `/proc/thread-self/schedstat`).
-fn cpu_seconds() -> Option<f64> {
-    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+fn thread_cpu_seconds() -> Option<f64> {
+    schedstat("/proc/thread-self/schedstat")
+}
+
+fn schedstat(path: &str) -> Option<f64> {
+    let s = std::fs::read_to_string(path).ok()?;
     let ns: f64 = s.split_whitespace().next()?.parse().ok()?;
     Some(ns / 1e9)
 }
 
-/// Times `steps` steps of a world under the fixed plan (k = s mod 140: phase 1 + ⌊k/35⌋ for
-/// k mod 35 < 30, else 0), metrics on.
-pub fn time_world(
-    name: &str,
-    load: impl FnOnce() -> Result<World>,
-    steps: u64,
-) -> Result<EngineTiming> {
-    let t0 = Instant::now();
-    let mut world = load()?;
-    let load_seconds = t0.elapsed().as_secs_f64();
-    let n = world.signals().len();
-    let lanes = world.roadnet().lanes.len();
-    let mut vehicle_steps = 0u64;
-    let mut parts = [0.0; StepPart::COUNT];
-    let cpu0 = cpu_seconds();
-    let t1 = Instant::now();
-    for _ in 0..steps {
-        let k = world.step_count() % 140;
-        let phase = if k % 35 < 30 {
-            1 + (k / 35) as usize
-        } else {
-            0
-        };
-        for i in 0..n {
-            world.set_raw_phase(i, phase);
-        }
-        world.step_timed(&mut parts);
-        vehicle_steps += world.running_vehicles() as u64;
+/// Sets the fixed plan's phase for the world's next step (k = s mod 140: phase 1 + ⌊k/35⌋
+/// for k mod 35 < 30, else 0).
+fn set_fixed_plan(world: &mut World, signals: usize) {
+    let k = world.step_count() % 140;
+    let phase = if k % 35 < 30 {
+        1 + (k / 35) as usize
+    } else {
+        0
+    };
+    for i in 0..signals {
+        world.set_raw_phase(i, phase);
     }
-    let run_seconds = t1.elapsed().as_secs_f64().max(1e-9);
-    let cpu = cpu_seconds().zip(cpu0).map(|(end, start)| end - start);
-    let per_vehicle_step = |seconds: f64| seconds * 1e9 / vehicle_steps.max(1) as f64;
-    let timed = parts.iter().sum::<f64>().max(1e-12);
-    let breakdown = StepPart::ALL
-        .iter()
-        .map(|&p| PartTiming {
-            part: p.name().to_owned(),
-            ns_per_vehicle_step: per_vehicle_step(parts[p as usize]),
-            share: parts[p as usize] / timed,
-        })
-        .collect();
-    let mean_running = vehicle_steps as f64 / steps.max(1) as f64;
-    Ok(EngineTiming {
-        scenario: name.to_owned(),
-        intersections: n,
-        lanes,
-        steps,
-        vehicle_steps,
-        load_seconds,
-        run_seconds,
-        steps_per_second: steps as f64 / run_seconds,
-        vehicle_steps_per_second: vehicle_steps as f64 / run_seconds,
-        ns_per_vehicle_step: per_vehicle_step(run_seconds),
-        cpu_seconds: cpu,
-        cpu_ns_per_vehicle_step: cpu.map(per_vehicle_step),
-        mean_running,
-        running_per_intersection: mean_running / n.max(1) as f64,
-        running_per_lane: mean_running / lanes.max(1) as f64,
-        breakdown,
-        engine_att: world.metrics().engine_att,
-    })
 }
 
-/// The scenarios of the report: JiNan1 and HangZhou1 from `datasets` (skipped with a note when
-/// absent), the embedded City1, generated grids of 4, 49 and 196 intersections with the same
-/// demand per entering approach (300 veh/h), and the 196-intersection grid at 100 veh/h
-/// (`grid-28x7-light`), so that network sizes are also compared at similar, light loads.
-pub fn run(datasets: &Path, steps: u64) -> Result<(Vec<EngineTiming>, Vec<String>)> {
-    let mut out = Vec::new();
+/// Steps a world `steps` times under the fixed plan; returns (vehicle-steps, wall s).
+fn run_steps(world: &mut World, steps: u64) -> (u64, f64) {
+    let n = world.signals().len();
+    let mut vehicle_steps = 0u64;
+    let t = Instant::now();
+    for _ in 0..steps {
+        set_fixed_plan(world, n);
+        world.step();
+        vehicle_steps += world.running_vehicles() as u64;
+    }
+    (vehicle_steps, t.elapsed().as_secs_f64().max(1e-9))
+}
+
+/// Times one scenario; `Ok(None)` when its files are missing.
+pub fn time_scenario(
+    scenario: &BenchScenario,
+    datasets: &Path,
+    options: &BenchOptions,
+) -> Result<Option<EngineTiming>> {
+    let name = scenario.name();
+    let t0 = Instant::now();
+    let Some(mut world) = scenario.load(datasets)? else {
+        return Ok(None);
+    };
+    let load_seconds = t0.elapsed().as_secs_f64();
+    let intersections = world.signals().len();
+    let lanes = world.roadnet().lanes.len();
+    let cpu0 = thread_cpu_seconds();
+    let (vehicle_steps, wall_seconds) = run_steps(&mut world, options.steps);
+    let cpu_seconds = thread_cpu_seconds()
+        .zip(cpu0)
+        .map(|(end, start)| end - start);
+    let per_vehicle_step = |seconds: f64| seconds * 1e9 / vehicle_steps.max(1) as f64;
+    let mut breakdown = Vec::new();
+    if options.parts
+        && let Some(mut w) = scenario.load(datasets)?
+    {
+        let mut parts = [0.0; StepPart::COUNT];
+        for _ in 0..options.steps {
+            set_fixed_plan(&mut w, intersections);
+            w.step_timed(&mut parts);
+        }
+        let timed = parts.iter().sum::<f64>().max(1e-12);
+        breakdown = StepPart::ALL
+            .iter()
+            .map(|&p| PartTiming {
+                part: p.name().to_owned(),
+                ns_per_vehicle_step: per_vehicle_step(parts[p as usize]),
+                share: parts[p as usize] / timed,
+            })
+            .collect();
+    }
+    let mean_running = vehicle_steps as f64 / options.steps.max(1) as f64;
+    let metrics = world.metrics();
+    Ok(Some(EngineTiming {
+        scenario: name,
+        intersections,
+        lanes,
+        vehicles: metrics.vehicles,
+        steps: options.steps,
+        vehicle_steps,
+        load_seconds,
+        wall_seconds,
+        cpu_seconds,
+        wall_ns_per_vehicle_step: per_vehicle_step(wall_seconds),
+        cpu_ns_per_vehicle_step: per_vehicle_step(cpu_seconds.unwrap_or(wall_seconds)),
+        vs_jinan1: None,
+        mean_running,
+        running_per_lane: mean_running / lanes.max(1) as f64,
+        engine_att: metrics.engine_att,
+        state_hash: metrics.state_hash.to_string(),
+        breakdown,
+    }))
+}
+
+/// Runs the report's scenarios ([`SCENARIOS`], or those `options.only` names); a missing
+/// dataset is skipped with a note.
+pub fn run(datasets: &Path, options: &BenchOptions) -> Result<(Vec<EngineTiming>, Vec<String>)> {
+    let known: Vec<String> = SCENARIOS.iter().map(BenchScenario::name).collect();
+    if let Some(bad) = options.only.iter().find(|n| !known.contains(n)) {
+        bail!("no scenario {bad:?} (known: {})", known.join(", "));
+    }
+    let mut out: Vec<EngineTiming> = Vec::new();
     let mut notes = Vec::new();
-    let options = WorldOptions::default();
-    for (name, dataset) in [
-        ("jinan1", Dataset::JiNan1),
-        ("hangzhou1", Dataset::HangZhou1),
-    ] {
-        let (r, f) = (dataset.roadnet_in(datasets), dataset.flow_in(datasets));
-        if let Some(missing) = [&r, &f].into_iter().find(|p| !p.is_file()) {
-            notes.push(format!(
-                "SKIPPED {name}: {} not found (set FUZZYLIGHT_DATASETS)",
-                missing.display()
-            ));
+    for s in &SCENARIOS {
+        let name = s.name();
+        if !options.only.is_empty() && !options.only.contains(&name) {
             continue;
         }
-        let files = Scenario::Files {
-            roadnet: r,
-            flow: f,
-        };
-        out.push(time_world(
-            name,
-            || Ok(files.load(options.clone())?),
-            steps,
-        )?);
+        match time_scenario(s, datasets, options)? {
+            Some(t) => out.push(t),
+            None => notes.push(format!(
+                "SKIPPED {name}: its files are not in {} (set FUZZYLIGHT_DATASETS)",
+                datasets.display()
+            )),
+        }
     }
-    let city1 = Scenario::CITY1;
-    out.push(time_world(
-        &city1.name(),
-        || Ok(city1.load(options.clone())?),
-        steps,
-    )?);
-    let demand = DemandProfile::parse("0-3600:300").context("grid demand")?;
-    let light = DemandProfile::parse("0-3600:100").context("light grid demand")?;
-    for (rows, cols, demand, suffix) in [
-        (2, 2, &demand, ""),
-        (7, 7, &demand, ""),
-        (28, 7, &demand, ""),
-        (28, 7, &light, "-light"),
-    ] {
-        let spec = GridSpec {
-            rows,
-            cols,
-            ew_length: 400.0,
-            ns_length: 400.0,
-        };
-        let name = format!("grid-{rows}x{cols}{suffix}");
-        out.push(time_world(
-            &name,
-            || {
-                let r = generate_roadnet(&spec)?;
-                let f = generate_flows(&spec, demand, 0)?;
-                World::from_json(&r, &name, &f, &name, options.clone()).map_err(Into::into)
-            },
-            steps,
-        )?);
+    if let Some(base) = out
+        .iter()
+        .find(|t| t.scenario == "jinan1")
+        .map(|t| t.cpu_ns_per_vehicle_step)
+    {
+        for t in &mut out {
+            t.vs_jinan1 = Some(t.cpu_ns_per_vehicle_step / base);
+        }
     }
     Ok((out, notes))
 }
@@ -203,52 +312,59 @@ pub fn run(datasets: &Path, steps: u64) -> Result<(Vec<EngineTiming>, Vec<String
 /// Prints the report and writes it as JSON to `out`.
 pub fn report(timings: &[EngineTiming], notes: &[String], out: &Path) -> Result<()> {
     println!(
-        "{:<16} {:>6} {:>6} {:>12} {:>8} {:>9} {:>12} {:>14} {:>9} {:>9} {:>8} {:>8}",
+        "{:<16} {:>6} {:>6} {:>8} {:>6} {:>11} {:>8} {:>8} {:>8} {:>11} {:>11} {:>8} {:>8}",
         "scenario",
         "inter.",
+        "lanes",
+        "vehicles",
         "steps",
         "veh-steps",
         "load s",
-        "run s",
-        "steps/s",
-        "veh-steps/s",
-        "ns/veh-st",
+        "wall s",
+        "cpu s",
+        "wall ns/vs",
         "cpu ns/vs",
-        "veh/int.",
+        "vs jinan",
         "veh/lane"
     );
     for t in timings {
         let cpu = t
-            .cpu_ns_per_vehicle_step
-            .map_or_else(|| "-".to_owned(), |c| format!("{c:.1}"));
+            .cpu_seconds
+            .map_or_else(|| "-".to_owned(), |c| format!("{c:.3}"));
+        let ratio = t
+            .vs_jinan1
+            .map_or_else(|| "-".to_owned(), |r| format!("{r:.2}"));
         println!(
-            "{:<16} {:>6} {:>6} {:>12} {:>8.3} {:>9.3} {:>12.0} {:>14.0} {:>9.1} {:>9} {:>8.1} {:>8.2}",
+            "{:<16} {:>6} {:>6} {:>8} {:>6} {:>11} {:>8.3} {:>8.3} {:>8} {:>11.1} {:>11.1} {:>8} {:>8.2}",
             t.scenario,
             t.intersections,
+            t.lanes,
+            t.vehicles,
             t.steps,
             t.vehicle_steps,
             t.load_seconds,
-            t.run_seconds,
-            t.steps_per_second,
-            t.vehicle_steps_per_second,
-            t.ns_per_vehicle_step,
+            t.wall_seconds,
             cpu,
-            t.running_per_intersection,
+            t.wall_ns_per_vehicle_step,
+            t.cpu_ns_per_vehicle_step,
+            ratio,
             t.running_per_lane
         );
     }
-    println!();
-    print!("{:<16}", "ns/veh-st by part");
-    for p in StepPart::ALL {
-        print!(" {:>8}", p.name());
-    }
-    println!();
-    for t in timings {
-        print!("{:<16}", t.scenario);
-        for p in &t.breakdown {
-            print!(" {:>8.1}", p.ns_per_vehicle_step);
+    if timings.iter().any(|t| !t.breakdown.is_empty()) {
+        println!();
+        print!("{:<16}", "ns/veh-st by part");
+        for p in StepPart::ALL {
+            print!(" {:>8}", p.name());
         }
         println!();
+        for t in timings {
+            print!("{:<16}", t.scenario);
+            for p in &t.breakdown {
+                print!(" {:>8.1}", p.ns_per_vehicle_step);
+            }
+            println!();
+        }
     }
     for n in notes {
         println!("{n}");

@@ -75,6 +75,27 @@ impl StepPart {
     }
 }
 
+/// How many vehicles ahead of the one being computed a pass over the vehicles asks the memory
+/// for (the vehicle table of a large network does not stay in the near caches).
+const PREFETCH_AHEAD: usize = 6;
+
+/// Asks for the first `lines` cache lines of a vehicle (a hint: no effect on any value).
+#[inline(always)]
+fn prefetch_vehicle(v: &Vehicle, lines: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        let p = std::ptr::from_ref(v).cast::<i8>();
+        for line in 0..lines.min(4) {
+            // SAFETY: a prefetch never faults and reads nothing; the address is within `v`
+            // (a `Vehicle` is four 64-byte lines).
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(p.add(64 * line)) };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (v, lines);
+}
+
 /// Mutable simulation state of one run.
 #[derive(Clone, serde::Serialize, serde::Deserialize)]
 pub struct Engine {
@@ -112,11 +133,10 @@ pub struct Engine {
     moved: Vec<bool>,
     /// Scratch: occupied drivables in increasing order.
     occ_list: Vec<u32>,
-    /// Each cross's two notification slots (one per link): the nearest relevant vehicle on
-    /// the link ([`NONE`] if none) and, apart, its signed distance to the cross (read only
-    /// when there is a vehicle, so the empty check touches only the dense vehicle slots).
-    notify_vehicle: Vec<[u32; 2]>,
-    notify_dist: Vec<[f64; 2]>,
+    /// Each lane link's cross notifications this step: (offset, count) of its runs in `runs`
+    /// (`(0, 0)`: none), reset through `touched`, the links that have runs.
+    link_runs: Vec<(u32, u32)>,
+    runs: Vec<crossing::NotifyRun>,
     touched: Vec<u32>,
     /// Scratch: the links whose crosses may be notified this step, and their marks.
     notify_links: Vec<u32>,
@@ -246,8 +266,8 @@ impl Engine {
             running_set: BitSet::new(0),
             moved: Vec::new(),
             occ_list: Vec::new(),
-            notify_vehicle: vec![[NONE; 2]; net.crosses.len()],
-            notify_dist: vec![[0.0; 2]; net.crosses.len()],
+            link_runs: vec![(0, 0); net.links.len()],
+            runs: Vec::new(),
             touched: Vec::new(),
             notify_links: Vec::new(),
             notify_mark: vec![false; net.links.len()],
@@ -477,6 +497,10 @@ impl Engine {
             if d >= self.n_lanes {
                 let start_lane = self.link_start[(d - self.n_lanes) as usize];
                 for &k in &self.lane_links[start_lane as usize] {
+                    // (the dense occupancy bits first: most links of a lane are empty)
+                    if !self.occupied.contains(self.n_lanes + k) {
+                        continue;
+                    }
                     if let Some(&c) = self.lists[(self.n_lanes + k) as usize].last() {
                         let cv = &self.vehicles[c as usize];
                         let cand = dis + cv.x - cv.p.len;
@@ -633,8 +657,12 @@ impl Engine {
             self.get_action_lane_change(net);
             return;
         }
-        // (drivable order: a vehicle's leader and drivable were just visited, so are cached)
+        // (drivable order: a vehicle's leader and drivable were just visited, so are cached;
+        // the vehicles a few places ahead are fetched while this one is computed)
         for idx in 0..self.order.len() {
+            if let Some(&ahead) = self.order.get(idx + PREFETCH_AHEAD) {
+                prefetch_vehicle(&self.vehicles[ahead as usize], 3);
+            }
             let vid = self.order[idx];
             let act = self.action(net, vid);
             let v = &mut self.vehicles[vid as usize];

@@ -169,6 +169,10 @@ pub struct CrossRef {
     pub side: u8,
     /// Distance of the cross along this link.
     pub dist: f64,
+    /// The cross's other link.
+    pub other_link: u32,
+    /// The cross's place in the other link's (sorted) `crosses`.
+    pub other_idx: u32,
 }
 
 /// A lane link: a drivable through an intersection from a lane to a lane.
@@ -622,12 +626,26 @@ fn build_crosses(intersections: &[Intersection], links: &mut [LaneLink]) -> Vec<
                     cross: ci as u32,
                     side: side as u8,
                     dist: c.dist[side],
+                    other_link: c.links[1 - side],
+                    other_idx: 0,
                 });
             }
         }
         for &l in ls {
             let list = &mut links[l as usize].crosses;
             cxx::sort(list, &|a: &CrossRef, b: &CrossRef| a.dist < b.dist);
+        }
+        // each cross's place in its two links' sorted lists
+        let mut place = vec![[0u32; 2]; crosses.len() - first];
+        for &l in ls {
+            for (idx, c) in links[l as usize].crosses.iter().enumerate() {
+                place[c.cross as usize - first][c.side as usize] = idx as u32;
+            }
+        }
+        for &l in ls {
+            for c in &mut links[l as usize].crosses {
+                c.other_idx = place[c.cross as usize - first][1 - c.side as usize];
+            }
         }
     }
     crosses

@@ -73,9 +73,10 @@ pub struct Action {
 /// speed, leader, path; 62 bytes), then the parameters (car following reads `len` to
 /// `max_speed`, the first 64 bytes), the action buffer, and last what only the rarer rules
 /// and the bookkeeping read. On a large network the vehicle table does not stay in the near
-/// caches, so this keeps the cache lines a step touches per vehicle few.
+/// caches, so this keeps the cache lines a step touches per vehicle few; aligned to a cache
+/// line, so that the first 64 bytes are one line (256 bytes in all, four lines).
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-#[repr(C)]
+#[repr(C, align(64))]
 pub struct Vehicle {
     /// Distance along the current drivable.
     pub x: f64,
@@ -290,6 +291,15 @@ impl Vehicle {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_vehicle_is_four_cache_lines_with_its_hot_state_in_the_first() {
+        assert_eq!(std::mem::size_of::<Vehicle>(), 256);
+        assert_eq!(std::mem::align_of::<Vehicle>(), 64);
+        assert!(std::mem::offset_of!(Vehicle, status) < 64);
+        assert_eq!(std::mem::offset_of!(Vehicle, p), 64);
+        assert!(std::mem::offset_of!(Vehicle, p.max_speed) + 8 <= 128);
+    }
 
     fn vehicle(v: f64) -> Vehicle {
         let p = crate::flow::VehicleJson::BENCHMARK.params();

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 use clap::Args;
-use fuzzylight_harness::engine_bench;
+use fuzzylight_harness::engine_bench::{self, BenchOptions};
 
 /// `fuzzylight bench-engine`.
 #[derive(Debug, Args)]
@@ -13,6 +13,13 @@ pub struct BenchEngineArgs {
     /// Steps per scenario.
     #[arg(long, default_value_t = 3600)]
     pub steps: u64,
+    /// Only this scenario (repeatable): jinan1, hangzhou1, city1-default, grid-10x10-s7,
+    /// grid-7x28-s7, grid-16x16-s7.
+    #[arg(long = "scenario")]
+    pub scenarios: Vec<String>,
+    /// Also time each part of a step (a second, timed run per scenario).
+    #[arg(long)]
+    pub parts: bool,
     /// Where the JSON report goes.
     #[arg(long, default_value = "target/bench-engine.json")]
     pub out: PathBuf,
@@ -21,7 +28,12 @@ pub struct BenchEngineArgs {
 /// Runs `fuzzylight bench-engine` on the datasets of [`fuzzylight_sim_world::data`].
 pub fn execute(args: &BenchEngineArgs) -> Result<ExitCode> {
     let datasets = fuzzylight_sim_world::data::datasets_dir();
-    let (timings, notes) = engine_bench::run(&datasets, args.steps)?;
+    let options = BenchOptions {
+        steps: args.steps,
+        only: args.scenarios.clone(),
+        parts: args.parts,
+    };
+    let (timings, notes) = engine_bench::run(&datasets, &options)?;
     engine_bench::report(&timings, &notes, &args.out)?;
     Ok(ExitCode::SUCCESS)
 }

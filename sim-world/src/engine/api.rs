@@ -335,8 +335,7 @@ impl Engine {
                 && self.remain.len() == initial.remain.len()
                 && self.timed.len() == initial.timed.len()
                 && self.green_phase.len() == initial.green_phase.len()
-                && self.notify_vehicle.len() == initial.notify_vehicle.len()
-                && self.notify_dist.len() == initial.notify_dist.len(),
+                && self.link_runs.len() == initial.link_runs.len(),
         )?;
         same(
             "file flows",
@@ -449,13 +448,24 @@ impl Engine {
                 return Err(format!("vehicle slot {vid} refers to what does not exist"));
             }
         }
-        let n_cross = self.notify_vehicle.len();
-        let scratch_ok = self.touched.iter().all(|&c| (c as usize) < n_cross)
-            && self
-                .notify_vehicle
-                .iter()
-                .flatten()
-                .all(|&v| v == NONE || slot_ok(v))
+        let n_links = self.link_runs.len();
+        let scratch_ok = self.touched.iter().all(|&k| (k as usize) < n_links)
+            && self.link_runs.iter().all(|&(off, n)| {
+                usize::try_from(u64::from(off) + u64::from(n))
+                    .is_ok_and(|end| end <= self.runs.len())
+            })
+            && self.runs.iter().all(|run| slot_ok(run.vehicle))
+            && {
+                // the next step resets the runs of the touched links only
+                let mut listed = vec![false; n_links];
+                for &k in &self.touched {
+                    listed[k as usize] = true;
+                }
+                self.link_runs
+                    .iter()
+                    .zip(&listed)
+                    .all(|(&(_, n), &t)| n == 0 || t)
+            }
             && self
                 .notify_links
                 .iter()

@@ -5,16 +5,34 @@ use crate::geometry::min2;
 use crate::roadnet::{CrossRef, RoadNet};
 use crate::vehicle::{NONE, Vehicle};
 
-impl Engine {
-    fn notify_one(&mut self, c: &CrossRef, vehicle: u32, dist: f64) {
-        let slots = &mut self.notify_vehicle[c.cross as usize];
-        if slots[0] == NONE && slots[1] == NONE {
-            self.touched.push(c.cross);
-        }
-        slots[c.side as usize] = vehicle;
-        self.notify_dist[c.cross as usize][c.side as usize] = dist;
-    }
+/// Whose notification a run of a link's crosses holds, and how its distance is measured
+/// (the three cases of `threadNotifyCross`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub(crate) enum RunKind {
+    /// (a) the end lane's last vehicle, which came from the link: `−(x + (len − dist))`.
+    Left,
+    /// (b) a vehicle on the link: `dist − x`.
+    On,
+    /// (c) the start lane's first vehicle, heading into the link: `(lane length − x) + dist`.
+    Approaching,
+}
 
+/// One vehicle's notification of a run of a link's crosses: every cross of the link's sorted
+/// list from `lo` up to the previous run's `lo` (the link's end for its first run).
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
+pub(crate) struct NotifyRun {
+    /// The run's lowest cross index.
+    pub lo: u32,
+    /// The notified vehicle.
+    pub vehicle: u32,
+    /// Its case.
+    pub kind: RunKind,
+    /// `x` for [`RunKind::Left`] and [`RunKind::On`], the distance to the link for
+    /// [`RunKind::Approaching`].
+    pub val: f64,
+}
+
+impl Engine {
     /// `threadNotifyCross`.
     ///
     /// Each notification slot belongs to one link (a cross's side), and a link's pass writes
@@ -23,11 +41,17 @@ impl Engine {
     /// only if (a) its end lane's last vehicle came from it, (b) it holds vehicles, or (c) its
     /// start lane's first vehicle heads into it: every such link is found from the occupied
     /// drivables (`occ_list`, fresh), so the pass costs the vehicles, not the network.
+    ///
+    /// A link's pass gives its crosses, from its far end back, to one vehicle after another,
+    /// so its slots are kept as a few runs ([`NotifyRun`]) instead of one write per cross; a
+    /// cross's slot is read from its link's runs ([`Engine::notified`]) with the distance
+    /// computed as CityFlow's pass computes it.
     pub(super) fn notify_cross(&mut self, net: &RoadNet) {
         for k in 0..self.touched.len() {
-            self.notify_vehicle[self.touched[k] as usize] = [NONE; 2];
+            self.link_runs[self.touched[k] as usize] = (0, 0);
         }
         self.touched.clear();
+        self.runs.clear();
         let n_lanes = self.n_lanes;
         let mut links = std::mem::take(&mut self.notify_links);
         links.clear();
@@ -58,7 +82,7 @@ impl Engine {
         self.notify_links = links;
     }
 
-    /// `threadNotifyCross` for lane link `k`.
+    /// `threadNotifyCross` for lane link `k`: its runs.
     fn notify_link(&mut self, net: &RoadNet, k: u32) {
         let link = &net.links[k as usize];
         let crosses = &link.crosses;
@@ -67,6 +91,7 @@ impl Engine {
         }
         let me = self.n_lanes + k;
         let len = self.drv_len[me as usize];
+        let off = self.runs.len() as u32;
         let mut r = crosses.len();
         // (a) the end lane's last vehicle, if it came from this link
         if let Some(&vid) = self.lists[link.end_lane as usize].last() {
@@ -74,36 +99,48 @@ impl Engine {
             if v.prev_drivable == me {
                 let (x, vlen) = (v.x, v.p.len);
                 let veh_distance = x - vlen;
+                let hi = r;
                 while r > 0 {
-                    let c = &crosses[r - 1];
-                    let cross_distance = len - c.dist;
+                    let cross_distance = len - crosses[r - 1].dist;
                     if cross_distance + veh_distance < 0.0 {
-                        self.notify_one(c, vid, -(x + cross_distance));
                         r -= 1;
                     } else {
                         break;
                     }
                 }
+                if r < hi {
+                    self.runs.push(NotifyRun {
+                        lo: r as u32,
+                        vehicle: vid,
+                        kind: RunKind::Left,
+                        val: x,
+                    });
+                }
             }
         }
         // (b) vehicles on the link, front first
         for idx in 0..self.lists[me as usize].len() {
+            if r == 0 {
+                break;
+            }
             let vid = self.lists[me as usize][idx];
             let v = &self.vehicles[vid as usize];
             let (x, vlen) = (v.x, v.p.len);
+            let hi = r;
             while r > 0 {
-                let c = &crosses[r - 1];
-                let cd = c.dist;
-                if x > cd {
-                    if x - cd - vlen <= 0.0 {
-                        self.notify_one(c, vid, cd - x);
-                    } else {
-                        break;
-                    }
-                } else {
-                    self.notify_one(c, vid, cd - x);
+                let cd = crosses[r - 1].dist;
+                if x > cd && x - cd - vlen > 0.0 {
+                    break;
                 }
                 r -= 1;
+            }
+            if r < hi {
+                self.runs.push(NotifyRun {
+                    lo: r as u32,
+                    vehicle: vid,
+                    kind: RunKind::On,
+                    val: x,
+                });
             }
         }
         // (c) the start lane's first vehicle, if it heads here on green
@@ -114,12 +151,40 @@ impl Engine {
             let v = &self.vehicles[vid as usize];
             if self.next_drivable(v, 0) == me {
                 let veh_distance = self.drv_len[link.start_lane as usize] - v.x;
-                while r > 0 {
-                    let c = &crosses[r - 1];
-                    self.notify_one(c, vid, veh_distance + c.dist);
-                    r -= 1;
-                }
+                self.runs.push(NotifyRun {
+                    lo: 0,
+                    vehicle: vid,
+                    kind: RunKind::Approaching,
+                    val: veh_distance,
+                });
             }
+        }
+        let n = self.runs.len() as u32 - off;
+        if n > 0 {
+            self.link_runs[k as usize] = (off, n);
+            self.touched.push(k);
+        }
+    }
+
+    /// The run that notified cross `idx` of link `link` this step, if any.
+    #[inline]
+    fn notified(&self, link: u32, idx: u32) -> Option<&NotifyRun> {
+        let (off, n) = self.link_runs[link as usize];
+        self.runs[off as usize..(off + n) as usize]
+            .iter()
+            .find(|run| idx >= run.lo)
+    }
+
+    /// The notified vehicle's signed distance to a cross at `dist` along link `link`.
+    #[inline]
+    fn notified_dist(&self, run: &NotifyRun, link: u32, dist: f64) -> f64 {
+        match run.kind {
+            RunKind::Left => {
+                let cross_distance = self.drv_len[(self.n_lanes + link) as usize] - dist;
+                -(run.val + cross_distance)
+            }
+            RunKind::On => dist - run.val,
+            RunKind::Approaching => run.val + dist,
         }
     }
 
@@ -138,16 +203,19 @@ impl Engine {
     /// `Cross::canPass` for vehicle `a` heading along `link`, at signed distance `sigma` from
     /// the link's start.
     fn can_pass(&self, net: &RoadNet, a: &Vehicle, link: u32, c: &CrossRef, sigma: f64) -> bool {
-        let i = c.side as usize;
-        let slot_vehicle = self.notify_vehicle[c.cross as usize][1 - i];
-        if slot_vehicle == NONE {
+        let Some(run) = self.notified(c.other_link, c.other_idx) else {
             return true;
-        }
-        let other = net.crosses[c.cross as usize].links[1 - i];
+        };
+        let slot_vehicle = run.vehicle;
+        let other = c.other_link;
         let t1 = self.link_rank[link as usize];
         let t2 = self.link_rank[other as usize];
         let d1 = c.dist - sigma;
-        let d2 = self.notify_dist[c.cross as usize][1 - i];
+        let d2 = self.notified_dist(
+            run,
+            other,
+            net.crosses[c.cross as usize].dist[1 - c.side as usize],
+        );
         if !a.can_yield(d1) {
             return true;
         }
@@ -259,7 +327,9 @@ impl Engine {
                     v,
                     a.stop_before_speed(c.dist - sigma - a.p.yield_distance, t),
                 );
-                *blocker = self.notify_vehicle[c.cross as usize][1 - c.side as usize];
+                *blocker = self
+                    .notified(c.other_link, c.other_idx)
+                    .map_or(NONE, |run| run.vehicle);
                 break;
             }
         }
