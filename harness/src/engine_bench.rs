@@ -7,7 +7,9 @@
 //! City1 and the grids of `fuzzylight scenario grid --rows R --cols C --seed 7` for 10 × 10,
 //! 7 × 28 (New York's size) and 16 × 16. Each row gives vehicles, steps, wall and CPU seconds of
 //! the steps (CPU time from Linux's schedstat: steadier than wall time on a shared machine),
-//! CPU ns per vehicle-step and its ratio to JiNan1's in the same run; `--parts` adds a timed run with the cost of each part of a step
+//! CPU ns per vehicle-step and its ratio to JiNan1's in the same run; `--threads` adds a run per
+//! thread count and its speed-up over one thread (the state hash must be the same for every
+//! count, or the run fails); `--parts` adds a timed run with the cost of each part of a step
 //! ([`StepPart`]).
 
 use std::path::Path;
@@ -121,6 +123,8 @@ pub struct BenchOptions {
     pub steps: u64,
     /// Only the scenarios of these names (all when empty).
     pub only: Vec<String>,
+    /// Thread counts to compare with one thread (empty: one thread only).
+    pub threads: Vec<usize>,
     /// Also time each part of a step (a second run per scenario).
     pub parts: bool,
 }
@@ -134,6 +138,19 @@ pub struct PartTiming {
     pub ns_per_vehicle_step: f64,
     /// Its share of the timed parts.
     pub share: f64,
+}
+
+/// A run of the steps at one thread count.
+#[derive(Debug, Clone, Serialize)]
+pub struct ThreadRun {
+    /// Threads of the step.
+    pub threads: usize,
+    /// Wall time of the steps, s.
+    pub wall_seconds: f64,
+    /// CPU time of the steps over all of the process's threads, s.
+    pub cpu_seconds: Option<f64>,
+    /// One-thread wall time over this run's.
+    pub speedup: f64,
 }
 
 /// One scenario's timing.
@@ -171,6 +188,8 @@ pub struct EngineTiming {
     pub engine_att: f64,
     /// State hash at the end.
     pub state_hash: String,
+    /// The runs with more threads (`--threads`).
+    pub thread_runs: Vec<ThreadRun>,
     /// Wall time per vehicle-step of each part of the step, in step order (`--parts`).
     pub breakdown: Vec<PartTiming>,
 }
@@ -178,6 +197,18 @@ pub struct EngineTiming {
 /// CPU time of this thread so far, s (Linux `/proc/thread-self/schedstat`).
 fn thread_cpu_seconds() -> Option<f64> {
     schedstat("/proc/thread-self/schedstat")
+}
+
+/// CPU time of the whole process so far, s, its finished threads included (user + system
+/// from `/proc/self/stat`, in clock ticks of 10 ms: Linux's `USER_HZ`).
+fn process_cpu_seconds() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // the fields after the command name, which is in parentheses and may hold spaces
+    let rest = &s[s.rfind(')')? + 2..];
+    let mut fields = rest.split_whitespace().skip(11);
+    let utime: f64 = fields.next()?.parse().ok()?;
+    let stime: f64 = fields.next()?.parse().ok()?;
+    Some((utime + stime) / 100.0)
 }
 
 fn schedstat(path: &str) -> Option<f64> {
@@ -233,6 +264,30 @@ pub fn time_scenario(
         .zip(cpu0)
         .map(|(end, start)| end - start);
     let per_vehicle_step = |seconds: f64| seconds * 1e9 / vehicle_steps.max(1) as f64;
+    let hash = world.metrics().state_hash;
+    let mut thread_runs = Vec::new();
+    for &threads in &options.threads {
+        let Some(mut w) = scenario.load(datasets)? else {
+            break;
+        };
+        w.set_threads(threads)
+            .map_err(|e| anyhow::anyhow!("{name}: --threads {threads}: {e}"))?;
+        let cpu0 = process_cpu_seconds();
+        let (_, wall) = run_steps(&mut w, options.steps);
+        let cpu = process_cpu_seconds()
+            .zip(cpu0)
+            .map(|(end, start)| end - start);
+        let h = w.metrics().state_hash;
+        if h != hash {
+            bail!("{name}: {threads} threads end in state hash {h}, one thread in {hash}");
+        }
+        thread_runs.push(ThreadRun {
+            threads,
+            wall_seconds: wall,
+            cpu_seconds: cpu,
+            speedup: wall_seconds / wall,
+        });
+    }
     let mut breakdown = Vec::new();
     if options.parts
         && let Some(mut w) = scenario.load(datasets)?
@@ -271,6 +326,7 @@ pub fn time_scenario(
         running_per_lane: mean_running / lanes.max(1) as f64,
         engine_att: metrics.engine_att,
         state_hash: metrics.state_hash.to_string(),
+        thread_runs,
         breakdown,
     }))
 }
@@ -350,6 +406,24 @@ pub fn report(timings: &[EngineTiming], notes: &[String], out: &Path) -> Result<
             ratio,
             t.running_per_lane
         );
+    }
+    if timings.iter().any(|t| !t.thread_runs.is_empty()) {
+        println!();
+        println!(
+            "{:<16} {:>8} {:>8} {:>8} {:>8}",
+            "threads", "n", "wall s", "cpu s", "speed-up"
+        );
+        for t in timings {
+            for r in &t.thread_runs {
+                let cpu = r
+                    .cpu_seconds
+                    .map_or_else(|| "-".to_owned(), |c| format!("{c:.3}"));
+                println!(
+                    "{:<16} {:>8} {:>8.3} {:>8} {:>8.2}",
+                    t.scenario, r.threads, r.wall_seconds, cpu, r.speedup
+                );
+            }
+        }
     }
     if timings.iter().any(|t| !t.breakdown.is_empty()) {
         println!();

@@ -104,8 +104,8 @@ impl Engine {
     /// `Engine(config_file, thread_num=1)`: loads a CityFlow config (`interval`, `seed`,
     /// `dir`, `roadnetFile`, `flowFile`, `rlTrafficLight`, `laneChange`, `saveReplay`,
     /// `roadnetLogFile`, `replayLogFile`; paths are `dir` + name, relative to the current
-    /// directory, as in CityFlow). The engine runs on one thread whatever `thread_num` is
-    /// (CityFlow's results do not depend on it either, but for tie orders).
+    /// directory, as in CityFlow). `thread_num` threads compute the vehicles' actions; the
+    /// results are the same for any count (CityFlow's differ only in tie orders).
     #[new]
     #[pyo3(signature = (config_file, thread_num = 1))]
     fn new(py: Python<'_>, config_file: PathBuf, thread_num: i64) -> PyResult<Self> {
@@ -126,6 +126,8 @@ impl Engine {
         )
         .map_err(|e| LoadError::new_err(e.to_string()))?;
         world.cityflow_signals();
+        let threads = usize::try_from(thread_num).unwrap_or(usize::MAX);
+        world.set_threads(threads).map_err(PyValueError::new_err)?;
         let initial = world.snapshot();
         if let Some((roadnet_log, replay_log)) = &config.replay {
             let (roadnet_log, replay_log) = (Path::new(roadnet_log), Path::new(replay_log));

@@ -184,3 +184,21 @@ def test_the_readme_example_runs(monkeypatch, capsys):
     exec(compile(code, "README.md", "exec"), {})
     att, waiting, state = capsys.readouterr().out.split()
     assert float(att) > 0 and int(waiting) >= 0 and len(state) == 16
+
+
+def test_any_thread_num_gives_the_same_run(jinan1):
+    """thread_num threads compute the vehicles' actions: the same state every step (the split
+    itself, from 2048 running vehicles, is checked on a large grid in sim-world's tests)."""
+    one = cityflow.Engine(str(jinan1), thread_num=1)
+    three = cityflow.Engine(str(jinan1), thread_num=3)
+    for eng in (one, three):
+        for i in eng.signals():
+            eng.set_tl_phase(i["id"], 1)
+    for step in range(600):
+        one.next_step()
+        three.next_step()
+        if step % 100 == 99:
+            assert one.state_hash() == three.state_hash()
+    assert one.get_vehicle_count() > 0
+    assert one.get_vehicles() == three.get_vehicles()
+    assert one.get_vehicle_speed() == three.get_vehicle_speed()

@@ -100,8 +100,11 @@ impl World {
     /// on where it is).
     pub fn load(&mut self, snapshot: &Snapshot) {
         let replay = self.take_replay();
+        let threads = self.threads();
         *self = snapshot.0.clone_state();
         self.put_replay(replay);
+        // (the thread count is the engine's setting, not its state)
+        let _ = self.set_threads(threads);
     }
 
     /// `reset(seed)`: back to the state at `initial` (the world as loaded); the random stream

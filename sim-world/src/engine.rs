@@ -37,9 +37,10 @@ pub enum StepPart {
     Action,
     /// Moving vehicles between drivables, finishing.
     Location,
-    /// Committing the actions.
+    /// Committing the actions (and, without lane change, the leaders within each drivable).
     Commit,
-    /// Leaders and gaps, and the built-in timers.
+    /// Leaders and gaps (without lane change, of each drivable's front vehicle), and the
+    /// built-in timers.
     Leaders,
     /// Log-ATT and queue bookkeeping (world).
     Metrics,
@@ -194,6 +195,24 @@ pub struct Engine {
     any_custom: bool,
     /// Vehicles pushed through the API so far (the next `manually_pushed_<k>`).
     manual_count: u32,
+    /// Threads that compute the vehicles' actions ([`Engine::set_threads`]). Not part of the
+    /// state: a decoded engine runs on one thread.
+    #[serde(skip, default = "one_thread")]
+    threads: usize,
+    /// Scratch of a parallel action pass: the actions in `order`.
+    #[serde(skip)]
+    acts: Vec<Action>,
+}
+
+/// The fewest running vehicles for which a step's action pass is split between threads (below
+/// it waking the threads costs more than they save: measured on JiNan1's ~800).
+pub const PARALLEL_MIN_VEHICLES: usize = 2048;
+
+/// Most threads of the action pass.
+pub const MAX_THREADS: usize = 256;
+
+fn one_thread() -> usize {
+    1
 }
 
 impl Engine {
@@ -309,7 +328,30 @@ impl Engine {
             custom_speed: Vec::new(),
             any_custom: false,
             manual_count: 0,
+            threads: 1,
+            acts: Vec::new(),
         }
+    }
+
+    /// Computes the vehicles' actions on `threads` threads (1: this thread alone): this one
+    /// and `threads − 1` helpers started for each step's action pass, from
+    /// [`PARALLEL_MIN_VEHICLES`] running vehicles up. Every action reads only the committed
+    /// state of the last step and is written back in the same order, so the results — every
+    /// state hash — are the same for any thread count; the lane-change model's actions stay on
+    /// one thread.
+    pub fn set_threads(&mut self, threads: usize) -> Result<(), String> {
+        if !(1..=MAX_THREADS).contains(&threads) {
+            return Err(format!(
+                "the engine runs on 1 to {MAX_THREADS} threads, not {threads}"
+            ));
+        }
+        self.threads = threads;
+        Ok(())
+    }
+
+    /// Threads that compute the actions.
+    pub fn threads(&self) -> usize {
+        self.threads
     }
 
     /// Number of lanes (drivables below this index are lanes).
@@ -398,10 +440,17 @@ impl Engine {
         done(StepPart::Action);
         self.update_location();
         done(StepPart::Location);
-        self.update_action();
-        self.clear_used_custom_speeds();
-        done(StepPart::Commit);
-        self.update_leaders();
+        if self.lc.is_none() {
+            self.commit_and_leaders();
+            self.clear_used_custom_speeds();
+            done(StepPart::Commit);
+            self.update_fronts();
+        } else {
+            self.update_action();
+            self.clear_used_custom_speeds();
+            done(StepPart::Commit);
+            self.update_leaders();
+        }
         if self.timer || self.any_timed {
             for (i, it) in net.intersections.iter().enumerate() {
                 if it.is_virtual || it.phases.is_empty() || !(self.timer || self.timed[i]) {
@@ -657,6 +706,10 @@ impl Engine {
             self.get_action_lane_change(net);
             return;
         }
+        if self.threads > 1 && self.order.len() >= PARALLEL_MIN_VEHICLES {
+            self.get_action_parallel(net);
+            return;
+        }
         // (drivable order: a vehicle's leader and drivable were just visited, so are cached;
         // the vehicles a few places ahead are fetched while this one is computed)
         for idx in 0..self.order.len() {
@@ -669,6 +722,49 @@ impl Engine {
             self.moved[vid as usize] = act.end || act.pos != v.pos;
             v.act = act;
         }
+    }
+
+    /// The action pass on the engine's threads: `order` in as many contiguous parts, each
+    /// computed from the committed state (read-only) into its part of `acts`, this thread
+    /// taking the first; then written back in order. (If a helper cannot be started, this
+    /// thread computes every action again, alone: the same values.)
+    fn get_action_parallel(&mut self, net: &RoadNet) {
+        fn fill(e: &Engine, net: &RoadNet, out: &mut [Action], vids: &[u32]) {
+            for (a, &vid) in out.iter_mut().zip(vids) {
+                *a = e.action(net, vid);
+            }
+        }
+        let mut acts = std::mem::take(&mut self.acts);
+        acts.clear();
+        acts.resize(self.order.len(), Action::NONE);
+        let mut failed = false;
+        {
+            let this = &*self;
+            let per = this.order.len().div_ceil(this.threads);
+            std::thread::scope(|s| {
+                let mut parts = acts.chunks_mut(per).zip(this.order.chunks(per));
+                let first = parts.next();
+                for (out, vids) in parts {
+                    failed |= std::thread::Builder::new()
+                        .name("sim-step".into())
+                        .spawn_scoped(s, move || fill(this, net, out, vids))
+                        .is_err();
+                }
+                if let Some((out, vids)) = first {
+                    fill(this, net, out, vids);
+                }
+            });
+            if failed {
+                fill(this, net, &mut acts, &this.order);
+            }
+        }
+        for (idx, &act) in acts.iter().enumerate() {
+            let vid = self.order[idx];
+            let v = &mut self.vehicles[vid as usize];
+            self.moved[vid as usize] = act.end || act.pos != v.pos;
+            v.act = act;
+        }
+        self.acts = acts;
     }
 
     /// `getAction` with lane change: every next speed (with the yield speed), the partners'
@@ -803,6 +899,42 @@ impl Engine {
             v.next = next;
         }
         v.blocker = blocker;
+    }
+
+    /// `updateAction` and the within-drivable part of `updateLeaderAndGap` in one pass, drivable
+    /// by drivable (without lane change): each vehicle commits, then takes the vehicle before it
+    /// on its drivable, already committed, as its leader. The commits may run in any order (each
+    /// reads only its own buffer and its blocker's status) and the drivables' lists hold exactly
+    /// the running vehicles after `update_location`, so this equals `update_action` followed by
+    /// [`Engine::update_leaders`] while every vehicle is fetched once; the fronts follow in
+    /// [`Engine::update_fronts`].
+    fn commit_and_leaders(&mut self) {
+        self.collect_occupied();
+        for idx in 0..self.occ_list.len() {
+            let d = self.occ_list[idx] as usize;
+            let mut prev = NONE;
+            for k in 0..self.lists[d].len() {
+                let vid = self.lists[d][k];
+                self.commit(vid);
+                if prev != NONE {
+                    let l = &self.vehicles[prev as usize];
+                    let gap = l.x - l.p.len - self.vehicles[vid as usize].x;
+                    let a = &mut self.vehicles[vid as usize];
+                    a.leader = prev;
+                    a.gap = gap;
+                }
+                prev = vid;
+            }
+        }
+    }
+
+    /// `updateLeaderAndGap` of every drivable's front vehicle (after [`Engine::commit_and_leaders`],
+    /// whose `occ_list` is still fresh).
+    fn update_fronts(&mut self) {
+        for idx in 0..self.occ_list.len() {
+            let front = self.lists[self.occ_list[idx] as usize][0];
+            self.update_leader(front, NONE);
+        }
     }
 
     /// `updateLeaderAndGap` over every drivable.

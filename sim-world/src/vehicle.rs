@@ -67,6 +67,17 @@ pub struct Action {
     pub end: bool,
 }
 
+impl Action {
+    /// An empty action (no speed, no move, no blocker).
+    pub const NONE: Action = Action {
+        speed: 0.0,
+        x: 0.0,
+        pos: 0,
+        blocker: NONE,
+        end: false,
+    };
+}
+
 /// A vehicle (one slot of the engine's vehicle table).
 ///
 /// `repr(C)`, in the order of use: first the state every pass of a step reads (position,

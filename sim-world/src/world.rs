@@ -427,6 +427,17 @@ impl World {
         self.engine.time()
     }
 
+    /// Computes the vehicles' actions on `threads` threads ([`crate::engine::Engine::set_threads`]:
+    /// the same results for any count).
+    pub fn set_threads(&mut self, threads: usize) -> Result<(), String> {
+        self.engine.set_threads(threads)
+    }
+
+    /// Threads that compute the vehicles' actions.
+    pub fn threads(&self) -> usize {
+        self.engine.threads()
+    }
+
     /// Steps done.
     pub fn step_count(&self) -> u64 {
         self.engine.step

@@ -17,6 +17,10 @@ pub struct BenchEngineArgs {
     /// grid-7x28-s7, grid-16x16-s7.
     #[arg(long = "scenario")]
     pub scenarios: Vec<String>,
+    /// Also run with these thread counts (comma-separated, e.g. `2,4`) and report each one's
+    /// speed-up over one thread; the run fails if a count ends in another state hash.
+    #[arg(long, value_delimiter = ',', value_parser = clap::value_parser!(u64).range(1..=256))]
+    pub threads: Vec<u64>,
     /// Also time each part of a step (a second, timed run per scenario).
     #[arg(long)]
     pub parts: bool,
@@ -31,6 +35,7 @@ pub fn execute(args: &BenchEngineArgs) -> Result<ExitCode> {
     let options = BenchOptions {
         steps: args.steps,
         only: args.scenarios.clone(),
+        threads: args.threads.iter().map(|&t| t as usize).collect(),
         parts: args.parts,
     };
     let (timings, notes) = engine_bench::run(&datasets, &options)?;

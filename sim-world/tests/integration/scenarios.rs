@@ -235,3 +235,62 @@ fn same_seed_same_benchmark_run() {
     assert!(a.0.throughput > 0);
     assert_eq!(a, run());
 }
+
+#[test]
+fn any_thread_count_gives_the_same_run() {
+    use fuzzylight_sim_world::scenario::{
+        DemandProfile, NetSpec, PhasePlan, generate_network_flows, generate_network_roadnet,
+    };
+    // a 10 × 10 grid under City1's peak demand: over the running vehicles from which the action
+    // pass is split
+    let parts = [NetSpec {
+        rows: 10,
+        cols: 10,
+        ew_lengths: vec![400.0],
+        ns_lengths: vec![800.0],
+        ew_lanes: vec![3],
+        ns_lanes: vec![3],
+        three_way: Vec::new(),
+        plan: PhasePlan::Benchmark,
+        node_offset: (0, 0),
+        origin: (0.0, 0.0),
+    }];
+    let roadnet = generate_network_roadnet(&parts).unwrap();
+    let flow = generate_network_flows(&parts, &DemandProfile::default(), 7).unwrap();
+    let run = |threads: &[usize]| {
+        let mut w =
+            World::from_json(&roadnet, "grid", &flow, "grid", WorldOptions::default()).unwrap();
+        let mut hashes = Vec::new();
+        let mut most_running = 0;
+        for (k, &t) in threads.iter().enumerate() {
+            w.set_threads(t).unwrap();
+            assert_eq!(w.threads(), t);
+            for _ in 0..600 {
+                if w.step_count().is_multiple_of(15) {
+                    for i in 0..w.signals().len() {
+                        let s = w.signal_state(i);
+                        w.request_phase(i, s.current_green % 4 + 1).unwrap();
+                    }
+                }
+                w.step();
+                most_running = most_running.max(w.running_vehicles());
+            }
+            hashes.push((k, w.state_hash()));
+        }
+        (hashes, w.metrics(), most_running)
+    };
+    let one = run(&[1, 1, 1, 1]);
+    assert!(
+        one.2 > fuzzylight_sim_world::engine::PARALLEL_MIN_VEHICLES,
+        "only {} vehicles ran at once",
+        one.2
+    );
+    assert_eq!(one, run(&[2, 2, 2, 2]));
+    assert_eq!(one, run(&[3, 1, 4, 2]));
+    assert!(
+        World::from_json(&roadnet, "grid", &flow, "grid", WorldOptions::default())
+            .unwrap()
+            .set_threads(0)
+            .is_err()
+    );
+}
