@@ -18,7 +18,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use fuzzylight_sim_world::data::Dataset;
 use fuzzylight_sim_world::scenario::{
-    DemandProfile, NetSpec, PhasePlan, generate_network_flows, generate_network_roadnet,
+    DemandProfile, GridSpec, NetSpec, generate_network_flows, generate_network_roadnet,
 };
 use fuzzylight_sim_world::{Scenario, StepPart, World, WorldOptions};
 use serde::Serialize;
@@ -92,19 +92,13 @@ impl BenchScenario {
             }
             BenchScenario::City1 => Ok(Some(Scenario::CITY1.load(options)?)),
             BenchScenario::Grid { rows, cols, seed } => {
-                let spec = NetSpec {
+                // (`scenario grid`'s defaults: 3 lanes, the benchmark plan)
+                let parts = [NetSpec::from(GridSpec {
                     rows,
                     cols,
-                    ew_lengths: vec![400.0],
-                    ns_lengths: vec![800.0],
-                    ew_lanes: vec![3],
-                    ns_lanes: vec![3],
-                    three_way: Vec::new(),
-                    plan: PhasePlan::Benchmark,
-                    node_offset: (0, 0),
-                    origin: (0.0, 0.0),
-                };
-                let parts = [spec];
+                    ew_length: 400.0,
+                    ns_length: 800.0,
+                })];
                 let name = self.name();
                 let roadnet = generate_network_roadnet(&parts)?;
                 let flow = generate_network_flows(&parts, &DemandProfile::default(), seed)?;

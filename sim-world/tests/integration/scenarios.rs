@@ -239,22 +239,16 @@ fn same_seed_same_benchmark_run() {
 #[test]
 fn any_thread_count_gives_the_same_run() {
     use fuzzylight_sim_world::scenario::{
-        DemandProfile, NetSpec, PhasePlan, generate_network_flows, generate_network_roadnet,
+        DemandProfile, GridSpec, NetSpec, generate_network_flows, generate_network_roadnet,
     };
     // a 10 × 10 grid under City1's peak demand: over the running vehicles from which the action
     // pass is split
-    let parts = [NetSpec {
+    let parts = [NetSpec::from(GridSpec {
         rows: 10,
         cols: 10,
-        ew_lengths: vec![400.0],
-        ns_lengths: vec![800.0],
-        ew_lanes: vec![3],
-        ns_lanes: vec![3],
-        three_way: Vec::new(),
-        plan: PhasePlan::Benchmark,
-        node_offset: (0, 0),
-        origin: (0.0, 0.0),
-    }];
+        ew_length: 400.0,
+        ns_length: 800.0,
+    })];
     let roadnet = generate_network_roadnet(&parts).unwrap();
     let flow = generate_network_flows(&parts, &DemandProfile::default(), 7).unwrap();
     let run = |threads: &[usize]| {
